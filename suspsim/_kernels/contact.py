@@ -1,0 +1,306 @@
+"""Soft frictional contacts (MODEL.md §3): sphere pairs and free spheres on the plates.
+
+Sign conventions: for a pair (i, j), n points from i to j; the force computed is the one
+on i (j gets its opposite); the stress accumulator receives the Love–Weber term f ⊗ l with
+f the force on j from i and l = x_j − x_i, compression-positive (MODEL.md §6); the caller
+divides by the volume.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .neighbours import minimum_image
+
+
+@njit(cache=True, inline="always")
+def _shear_update(fs, n, vt_slip, spin_n, ks, dt, fn, tan_phi):
+    """Advance one tangential spring force fs [3] (in place) and return it capped.
+
+    The stored force is first carried into the new contact frame (projected on the new
+    tangent plane with its magnitude kept, then turned with the pair's mean spin about n),
+    then loaded by k_s times the slip at the contact point, then capped by Coulomb.
+    """
+    f0 = fs[0]
+    f1 = fs[1]
+    f2 = fs[2]
+    mag = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+    if mag > 0.0:
+        fn_dot = f0 * n[0] + f1 * n[1] + f2 * n[2]
+        f0 -= fn_dot * n[0]
+        f1 -= fn_dot * n[1]
+        f2 -= fn_dot * n[2]
+        m2 = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+        if m2 > 0.0:
+            s = mag / m2
+            f0 *= s
+            f1 *= s
+            f2 *= s
+        # rotation about n by the mean spin: f += (Ω × f) dt with Ω = spin_n n
+        t = spin_n * dt
+        g0 = f0 + t * (n[1] * f2 - n[2] * f1)
+        g1 = f1 + t * (n[2] * f0 - n[0] * f2)
+        g2 = f2 + t * (n[0] * f1 - n[1] * f0)
+        f0, f1, f2 = g0, g1, g2
+    f0 += ks * vt_slip[0] * dt
+    f1 += ks * vt_slip[1] * dt
+    f2 += ks * vt_slip[2] * dt
+    cap = tan_phi * fn
+    mag = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+    if mag > cap:
+        s = cap / mag if mag > 0.0 else 0.0
+        f0 *= s
+        f1 *= s
+        f2 *= s
+    fs[0] = f0
+    fs[1] = f1
+    fs[2] = f2
+
+
+@njit(cache=True, inline="always")
+def _damping_coefficient(restitution, m_eff, kn):
+    """Normal dashpot c_n [N s/m] giving the restitution coefficient e (0 when e = 1)."""
+    if restitution >= 1.0:
+        return 0.0
+    le = math.log(restitution)
+    zeta = -le / math.sqrt(math.pi * math.pi + le * le)
+    return 2.0 * zeta * math.sqrt(m_eff * kn)
+
+
+@njit(cache=True)
+def pair_contacts(
+    x, v, omega, radius, mass, pi, pj, fs, length, width,
+    kappa, ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt,
+    force, torque, stress, n_contacts,
+):
+    """Add contact forces and torques of the pair list; update tangential springs.
+
+    x, v, omega: [n, 3] positions [m], velocities [m/s], angular velocities [rad/s];
+    radius, mass: [n] [m], [kg]; pi, pj: [p] pair indices; fs: [p, 3] tangential spring
+    force on pi [N], history, reset when a contact opens; length, width: periodic lengths [m];
+    kappa: k_n / a [Pa]; ks_ratio: k_s / k_n; tan_phi: Coulomb coefficient; eps_r: roughness
+    ε / a; offset_mode: False = contact while h < ε (δ = ε − h), True = while h < 0 (δ = −h);
+    restitution: e in (0, 1], 1 = no damping; dt [s].
+    Accumulates into force, torque [n, 3], stress [3, 3] (Σ f ⊗ l [N m]) and n_contacts [n].
+    Returns the number of contacts.
+    """
+    count = 0
+    n = np.empty(3)
+    vt = np.empty(3)
+    for p in range(pi.shape[0]):
+        i = pi[p]
+        j = pj[p]
+        dx = minimum_image(x[j, 0] - x[i, 0], length)
+        dy = x[j, 1] - x[i, 1]
+        dz = minimum_image(x[j, 2] - x[i, 2], width)
+        ai = radius[i]
+        aj = radius[j]
+        big_a = ai + aj
+        eps = eps_r * 0.5 * big_a
+        reach = big_a if offset_mode else big_a + eps
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 >= reach * reach:
+            fs[p, 0] = 0.0
+            fs[p, 1] = 0.0
+            fs[p, 2] = 0.0
+            continue
+        d = math.sqrt(d2)
+        n[0] = dx / d
+        n[1] = dy / d
+        n[2] = dz / d
+        h = d - big_a
+        delta = -h if offset_mode else eps - h
+        kn = kappa * 2.0 * ai * aj / big_a
+        dv0 = v[j, 0] - v[i, 0]
+        dv1 = v[j, 1] - v[i, 1]
+        dv2 = v[j, 2] - v[i, 2]
+        vn = dv0 * n[0] + dv1 * n[1] + dv2 * n[2]
+        # objective tangential velocity (MODEL.md §4), then the slip of the material points
+        # at the contact point, (A + h)/A v_t, which is what the spring stores
+        s = big_a / (big_a + h)
+        w0 = ai * omega[i, 0] + aj * omega[j, 0]
+        w1 = ai * omega[i, 1] + aj * omega[j, 1]
+        w2 = ai * omega[i, 2] + aj * omega[j, 2]
+        g = (big_a + h) / big_a
+        vt[0] = g * (s * (dv0 - vn * n[0]) - (w1 * n[2] - w2 * n[1]))
+        vt[1] = g * (s * (dv1 - vn * n[1]) - (w2 * n[0] - w0 * n[2]))
+        vt[2] = g * (s * (dv2 - vn * n[2]) - (w0 * n[1] - w1 * n[0]))
+        fn = kn * delta
+        if restitution < 1.0:
+            m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
+            fn -= _damping_coefficient(restitution, m_eff, kn) * vn
+            if fn < 0.0:
+                fn = 0.0
+        spin_n = 0.5 * (
+            (omega[i, 0] + omega[j, 0]) * n[0]
+            + (omega[i, 1] + omega[j, 1]) * n[1]
+            + (omega[i, 2] + omega[j, 2]) * n[2]
+        )
+        _shear_update(fs[p], n, vt, spin_n, ks_ratio * kn, dt, fn, tan_phi)
+        f0 = -fn * n[0] + fs[p, 0]
+        f1 = -fn * n[1] + fs[p, 1]
+        f2 = -fn * n[2] + fs[p, 2]
+        force[i, 0] += f0
+        force[i, 1] += f1
+        force[i, 2] += f2
+        force[j, 0] -= f0
+        force[j, 1] -= f1
+        force[j, 2] -= f2
+        # torque λ n × f_s on both spheres, λ_i = a_i (A + h)/A, λ_j = a_j (A + h)/A
+        c0 = n[1] * fs[p, 2] - n[2] * fs[p, 1]
+        c1 = n[2] * fs[p, 0] - n[0] * fs[p, 2]
+        c2 = n[0] * fs[p, 1] - n[1] * fs[p, 0]
+        li = ai * g
+        lj = aj * g
+        torque[i, 0] += li * c0
+        torque[i, 1] += li * c1
+        torque[i, 2] += li * c2
+        torque[j, 0] += lj * c0
+        torque[j, 1] += lj * c1
+        torque[j, 2] += lj * c2
+        # Love–Weber: force on j from i is −f, branch l = (dx, dy, dz)
+        stress[0, 0] -= f0 * dx
+        stress[0, 1] -= f0 * dy
+        stress[0, 2] -= f0 * dz
+        stress[1, 0] -= f1 * dx
+        stress[1, 1] -= f1 * dy
+        stress[1, 2] -= f1 * dz
+        stress[2, 0] -= f2 * dx
+        stress[2, 1] -= f2 * dy
+        stress[2, 2] -= f2 * dz
+        n_contacts[i] += 1
+        n_contacts[j] += 1
+        count += 1
+    return count
+
+
+@njit(cache=True)
+def plate_contacts(
+    x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top,
+    kappa, ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt,
+    force, torque, stress, n_contacts, plate_force,
+):
+    """Add the contacts of free spheres with the bottom (y = 0) and top (y = height) plates.
+
+    A plate is the limit of a sphere of infinite radius: k_n = 2 κ a_k, ε = ε_r a_k, lever
+    arm a_k, no spin. fs_plate: [n, 2, 3] tangential spring force on the sphere [N] (history,
+    index 0 bottom, 1 top); v_bottom, v_top: [3] plate velocities [m/s]; plate_force: [2, 3],
+    receives the force on each plate [N]. Stress: f ⊗ l with f the force on the sphere and l
+    from its foot on the plate to its centre. Other arguments as in pair_contacts.
+    """
+    count = 0
+    n = np.zeros(3)
+    vt = np.empty(3)
+    for k in range(x.shape[0]):
+        if group[k] != 0:
+            continue
+        a = radius[k]
+        eps = eps_r * a
+        for side in range(2):
+            if side == 0:
+                h = x[k, 1] - a
+                n[1] = -1.0
+                vp = v_bottom
+                foot_y = 0.0
+            else:
+                h = height - x[k, 1] - a
+                n[1] = 1.0
+                vp = v_top
+                foot_y = height
+            if (h >= 0.0) if offset_mode else (h >= eps):
+                fs_plate[k, side, 0] = 0.0
+                fs_plate[k, side, 1] = 0.0
+                fs_plate[k, side, 2] = 0.0
+                continue
+            delta = -h if offset_mode else eps - h
+            kn = 2.0 * kappa * a
+            dv0 = vp[0] - v[k, 0]
+            dv1 = vp[1] - v[k, 1]
+            dv2 = vp[2] - v[k, 2]
+            vn = dv1 * n[1]
+            # v_t = Δv_t − a ω × n, n = (0, ±1, 0)
+            vt[0] = dv0 + a * omega[k, 2] * n[1]
+            vt[1] = 0.0
+            vt[2] = dv2 - a * omega[k, 0] * n[1]
+            fn = kn * delta
+            if restitution < 1.0:
+                fn -= _damping_coefficient(restitution, mass[k], kn) * vn
+                if fn < 0.0:
+                    fn = 0.0
+            spin_n = 0.5 * omega[k, 1] * n[1]
+            _shear_update(fs_plate[k, side], n, vt, spin_n, ks_ratio * kn, dt, fn, tan_phi)
+            f0 = fs_plate[k, side, 0]
+            f1 = -fn * n[1] + fs_plate[k, side, 1]
+            f2 = fs_plate[k, side, 2]
+            force[k, 0] += f0
+            force[k, 1] += f1
+            force[k, 2] += f2
+            plate_force[side, 0] -= f0
+            plate_force[side, 1] -= f1
+            plate_force[side, 2] -= f2
+            # torque a n × f_s
+            torque[k, 0] += a * n[1] * f2
+            torque[k, 2] -= a * n[1] * f0
+            ly = x[k, 1] - foot_y
+            stress[0, 1] += f0 * ly
+            stress[1, 1] += f1 * ly
+            stress[2, 1] += f2 * ly
+            n_contacts[k] += 1
+            count += 1
+        n[1] = 0.0
+    return count
+
+
+@njit(cache=True)
+def contact_stiffness(
+    x, radius, group, pi, pj, length, width, height, kappa, ks_ratio, eps_r, offset_mode
+):
+    """Per-sphere sums of contact stiffness for the critical time step (MODEL.md §2).
+
+    Returns (k_trans [n] = Σ (k_n + k_s) [N/m], k_rot [n] = Σ k_s λ² [N m]) over the current
+    contacts, floored at one contact with an equal sphere so that a sphere in free flight
+    still gets a step small enough for its first collision.
+    """
+    nsph = x.shape[0]
+    kt = np.empty(nsph)
+    kr = np.empty(nsph)
+    for k in range(nsph):
+        kn = kappa * radius[k]
+        kt[k] = kn * (1.0 + ks_ratio)
+        kr[k] = ks_ratio * kn * radius[k] ** 2
+    st = np.zeros(nsph)
+    sr = np.zeros(nsph)
+    for p in range(pi.shape[0]):
+        i = pi[p]
+        j = pj[p]
+        dx = minimum_image(x[j, 0] - x[i, 0], length)
+        dy = x[j, 1] - x[i, 1]
+        dz = minimum_image(x[j, 2] - x[i, 2], width)
+        big_a = radius[i] + radius[j]
+        reach = big_a if offset_mode else big_a * (1.0 + 0.5 * eps_r)
+        if dx * dx + dy * dy + dz * dz >= reach * reach:
+            continue
+        kn = kappa * 2.0 * radius[i] * radius[j] / big_a
+        st[i] += kn * (1.0 + ks_ratio)
+        st[j] += kn * (1.0 + ks_ratio)
+        sr[i] += ks_ratio * kn * radius[i] ** 2
+        sr[j] += ks_ratio * kn * radius[j] ** 2
+    for k in range(nsph):
+        if group[k] != 0:
+            continue
+        a = radius[k]
+        reach = a if offset_mode else a * (1.0 + eps_r)
+        kn = 2.0 * kappa * a
+        if x[k, 1] < reach:
+            st[k] += kn * (1.0 + ks_ratio)
+            sr[k] += ks_ratio * kn * a * a
+        if height - x[k, 1] < reach:
+            st[k] += kn * (1.0 + ks_ratio)
+            sr[k] += ks_ratio * kn * a * a
+    for k in range(nsph):
+        if st[k] > kt[k]:
+            kt[k] = st[k]
+        if sr[k] > kr[k]:
+            kr[k] = sr[k]
+    return kt, kr

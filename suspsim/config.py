@@ -1,0 +1,253 @@
+"""Validated configuration: one run (RunConfig) and a campaign (base run + a sweep).
+
+Every default is the reference set-up of MODEL.md §7. All quantities are SI. Models forbid
+unknown keys, so a typo in a campaign file is an error that names the field, not a silently
+ignored setting.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+
+class ConfigError(Exception):
+    """Bad input: the message names the file, the line or the field, and what is allowed."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+class Material(_Model):
+    """Spheres and their contacts (MODEL.md §2, §3)."""
+
+    density: float = Field(2500.0, gt=0, description="grain density ρ [kg/m³]")
+    radius_mean: float = Field(0.025, gt=0, description="mean radius a [m]")
+    radius_halfwidth: float = Field(
+        0.01, ge=0, description="radii uniform in [a − w, a + w] [m]"
+    )
+    stiffness: float = Field(5e5, gt=0, description="κ = k_n / a [Pa]")
+    stiffness_ratio: float = Field(0.5, gt=0, le=1, description="k_s / k_n")
+    friction_angle: float = Field(30.0, ge=0, lt=90, description="contact friction angle [deg]")
+    roughness: float = Field(0.035, ge=0, le=0.5, description="ε_r: roughness ε = ε_r a")
+    roughness_mode: Literal["threshold", "offset"] = "threshold"
+    restitution: float | None = Field(
+        None, gt=0, le=1, description="normal restitution coefficient (None: no contact damping)"
+    )
+
+    @model_validator(mode="after")
+    def _radii_positive(self) -> Material:
+        if self.radius_halfwidth >= self.radius_mean:
+            raise ValueError(
+                f"radius_halfwidth ({self.radius_halfwidth}) must be smaller than "
+                f"radius_mean ({self.radius_mean}) so that every radius is positive"
+            )
+        return self
+
+
+class Geometry(_Model):
+    """The shear cell: N spheres between plates, periodic in x and z (MODEL.md §1, §7)."""
+
+    n_particles: int = Field(1000, ge=20, le=200_000)
+    height_ratio: float = Field(
+        18.0, ge=4, le=200, description="target height after compaction, H / a (mean radius)"
+    )
+    aspect_ratio: float = Field(1.0, gt=0.2, le=5, description="L / W (x length over z width)")
+    phi_estimate: float = Field(
+        0.6, gt=0.3, lt=0.74, description="solid fraction expected after compaction, sizes L, W"
+    )
+
+
+class Loading(_Model):
+    """Normal stress and shear rate (MODEL.md §1, §7)."""
+
+    pressure: float = Field(750.0, gt=0, description="imposed normal stress P [Pa]")
+    inertial_number: float | None = Field(
+        0.14, gt=0, le=1, description="I = γ̇ d √(ρ/P); sets γ̇ unless shear_rate is given"
+    )
+    shear_rate: float | None = Field(None, gt=0, description="γ̇ [1/s]; overrides inertial_number")
+    velocity_control: Literal["constant_shear_rate", "constant_velocity"] = "constant_shear_rate"
+    strain: float = Field(5.0, gt=0, le=1000, description="total shear strain to run")
+    plate_mass: float | None = Field(
+        None, gt=0, description="top plate mass [kg] (None: the mass of its glued layer)"
+    )
+
+    @model_validator(mode="after")
+    def _rate_given(self) -> Loading:
+        if self.inertial_number is None and self.shear_rate is None:
+            raise ValueError("give loading.inertial_number or loading.shear_rate")
+        return self
+
+
+class Compaction(_Model):
+    """Preparation: random loose packing compacted to P, dry, at reduced friction."""
+
+    initial_phi: float = Field(0.3, gt=0.05, le=0.4, description="solid fraction of the gas")
+    friction_angle: float = Field(5.0, ge=0, lt=90, description="friction during compaction [deg]")
+    damping: float = Field(0.4, ge=0, lt=1, description="Cundall local damping during compaction")
+    plate_speed: float = Field(
+        0.05, gt=0, description="largest top plate speed during compaction, in units of "
+        "a·√(κ a / m) (keeps impact overlaps near 1 % of a)"
+    )
+    tolerance: float = Field(0.01, gt=0, lt=0.5, description="|T_y − P| / P and unbalanced force")
+    max_steps: int = Field(2_000_000, ge=1000)
+
+
+class Numerics(_Model):
+    """Time step and neighbour search (MODEL.md §2)."""
+
+    dt_factor: float = Field(0.2, gt=0, le=1, description="c_dt, fraction of the critical step")
+    skin: float = Field(
+        0.2, gt=0, le=2, description="Verlet skin in units of the mean radius"
+    )
+
+
+class Output(_Model):
+    """What is recorded and how the steady state is averaged."""
+
+    record_interval: float = Field(0.01, gt=0, le=1, description="strain between samples")
+    steady_min_strain: float = Field(
+        1.0, ge=0, description="the steady window starts at the earliest at this strain"
+    )
+    bulk_band: float = Field(0.6, gt=0, le=1, description="φ_bulk: central fraction of H")
+    profile_bins: int = Field(20, ge=2, le=1000, description="height bins for the mean flow")
+
+
+class RunConfig(_Model):
+    """Everything that determines one run; its hash is the run id."""
+
+    seed: int = Field(0, ge=0, lt=2**32)
+    material: Material = Material()
+    geometry: Geometry = Geometry()
+    loading: Loading = Loading()
+    compaction: Compaction = Compaction()
+    numerics: Numerics = Numerics()
+    output: Output = Output()
+
+    @property
+    def run_id(self) -> str:
+        """Stable id: hash of the canonical JSON (sorted keys) of the configuration."""
+        return _hash(self.model_dump(mode="json"))
+
+    @property
+    def packing_id(self) -> str:
+        """Hash of what determines the prepared packing, so that a series reuses one."""
+        m = self.material
+        return _hash(
+            {
+                "seed": self.seed,
+                "geometry": self.geometry.model_dump(mode="json"),
+                "compaction": self.compaction.model_dump(mode="json"),
+                "pressure": self.loading.pressure,
+                "material": m.model_dump(
+                    mode="json", exclude={"friction_angle", "restitution"}
+                ),
+                "skin": self.numerics.skin,
+                "dt_factor": self.numerics.dt_factor,
+            }
+        )
+
+    def shear_rate(self) -> float:
+        """Imposed γ̇ [1/s]: given, or from I = γ̇ d̄ √(ρ/P) with d̄ the mean diameter."""
+        if self.loading.shear_rate is not None:
+            return self.loading.shear_rate
+        d_mean = 2.0 * self.material.radius_mean
+        return self.loading.inertial_number / (
+            d_mean * math.sqrt(self.material.density / self.loading.pressure)
+        )
+
+
+class Sweep(_Model):
+    """One parameter varied over a list of values (dotted path into RunConfig)."""
+
+    field: str = Field(description="dotted path, e.g. 'loading.inertial_number'")
+    values: list[Any] = Field(min_length=1)
+
+
+class Campaign(_Model):
+    """A named set of runs: a base configuration and an optional sweep of one field."""
+
+    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
+    description: str = ""
+    base: RunConfig = RunConfig()
+    sweep: Sweep | None = None
+
+    def runs(self) -> list[RunConfig]:
+        """Expand into run configurations, in task order."""
+        if self.sweep is None:
+            return [self.base]
+        runs = []
+        for value in self.sweep.values:
+            data = self.base.model_dump()
+            _set_path(data, self.sweep.field, value)
+            runs.append(RunConfig.model_validate(data))
+        return runs
+
+    @model_validator(mode="after")
+    def _sweep_valid(self) -> Campaign:
+        if self.sweep is not None:
+            data = self.base.model_dump()
+            for value in self.sweep.values:
+                _set_path(data, self.sweep.field, value)
+                try:
+                    RunConfig.model_validate(data)
+                except ValidationError as exc:
+                    raise ValueError(
+                        f"sweep value {value!r} for {self.sweep.field}: "
+                        + _format_errors(exc, prefix="")
+                    ) from None
+        return self
+
+
+def _set_path(data: dict, path: str, value: Any) -> None:
+    keys = path.split(".")
+    node = data
+    for key in keys[:-1]:
+        if not isinstance(node.get(key), dict):
+            raise ValueError(f"sweep field {path!r} is not a field of the run configuration")
+        node = node[key]
+    if keys[-1] not in node:
+        raise ValueError(f"sweep field {path!r} is not a field of the run configuration")
+    node[keys[-1]] = value
+
+
+def _hash(data: Any) -> str:
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _format_errors(exc: ValidationError, prefix: str) -> str:
+    lines = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"])
+        where = f"{prefix}{loc}" if loc else prefix.rstrip(".") or "(top level)"
+        value = err.get("input")
+        shown = "" if isinstance(value, dict) else f" (got {value!r})"
+        lines.append(f"{where}: {err['msg']}{shown}")
+    return "; ".join(lines)
+
+
+def load_campaign(path: str | Path) -> Campaign:
+    """Read and validate a campaign TOML file; raise ConfigError naming line or field."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the file ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        # tomllib's message already carries "(at line L, column C)".
+        raise ConfigError(f"{path}: TOML syntax error: {exc}") from None
+    data.setdefault("name", path.stem)
+    try:
+        return Campaign.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(f"{path}: invalid configuration: {_format_errors(exc, '')}") from None

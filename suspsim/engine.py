@@ -1,0 +1,202 @@
+"""Simulation: a State, its force terms, the leapfrog integrator and the plate kinematics.
+
+One step: forces at the current positions (contacts between spheres, free spheres on the
+plates), then the top plate (rigid body with its glued spheres, under −P S plus the load of
+the sample; or, during compaction, a velocity servo), then the spheres.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._kernels import contact as kc
+from ._kernels import integrate as ki
+from ._kernels import neighbours as kn
+from .state import BOTTOM, FREE, TOP, State
+
+
+@dataclass(frozen=True)
+class ContactLaw:
+    """Parameters of the contact kernel (MODEL.md §3)."""
+
+    stiffness: float  # κ = k_n / a [Pa]
+    stiffness_ratio: float  # k_s / k_n
+    friction: float  # tan of the friction angle
+    roughness: float  # ε_r
+    offset_mode: bool  # False: 'threshold', True: 'offset'
+    restitution: float = 1.0  # 1: no normal damping
+
+    @classmethod
+    def from_material(cls, material, friction_angle: float | None = None) -> ContactLaw:
+        """From config.Material; friction_angle [deg] overrides the material's (compaction)."""
+        angle = material.friction_angle if friction_angle is None else friction_angle
+        return cls(
+            stiffness=material.stiffness,
+            stiffness_ratio=material.stiffness_ratio,
+            friction=math.tan(math.radians(angle)),
+            roughness=material.roughness,
+            offset_mode=material.roughness_mode == "offset",
+            restitution=1.0 if material.restitution is None else material.restitution,
+        )
+
+    @property
+    def reach(self) -> float:
+        """Largest contact reach beyond touching, relative to the larger radius."""
+        return 0.0 if self.offset_mode else self.roughness
+
+
+@dataclass
+class PlateControl:
+    """How the plates move.
+
+    pressure: imposed normal stress P [Pa]; shear_rate: γ̇ [1/s] (0 during compaction);
+    constant_velocity: hold V fixed at its initial γ̇ H instead of γ̇; plate_mass: [kg];
+    servo_speed: if set, the top plate is velocity-driven, v_y = −servo_speed ·
+    clip((P − T_y)/P, −1, 1) [m/s], instead of moving as a rigid body.
+    """
+
+    pressure: float
+    shear_rate: float = 0.0
+    constant_velocity: bool = False
+    plate_mass: float = 1.0
+    servo_speed: float | None = None
+
+
+class Simulation:
+    """Dry DEM shear cell. Arrays are owned by the State and updated in place."""
+
+    def __init__(
+        self,
+        state: State,
+        law: ContactLaw,
+        plates: PlateControl,
+        dt_factor: float = 0.2,
+        skin: float = 0.005,
+        damping: float = 0.0,
+    ):
+        """skin: Verlet skin [m]; damping: Cundall local damping (compaction only)."""
+        self.state = state
+        self.law = law
+        self.plates = plates
+        self.dt_factor = dt_factor
+        self.skin = skin
+        self.damping = damping
+        n = state.n
+        self.force = np.zeros((n, 3))
+        self.torque = np.zeros((n, 3))
+        self.stress_sum = np.zeros((3, 3))  # Σ f ⊗ l of this step's contacts [N m]
+        self.n_contacts = np.zeros(n, np.int64)
+        self.plate_force = np.zeros((2, 3))  # force on bottom / top plate from free spheres
+        self.fs_plate = np.zeros((n, 2, 3))
+        self.pi = np.zeros(0, np.int64)
+        self.pj = np.zeros(0, np.int64)
+        self.fs = np.zeros((0, 3))
+        self.x_ref = state.x.copy()
+        self.v_bottom = np.zeros(3)
+        self.v_top = np.zeros(3)
+        self.plate_accel = np.zeros(3)  # last acceleration of the top plate [m/s²]
+        self.n_rebuilds = 0
+        self.n_steps = 0
+        self.velocity = plates.shear_rate * state.height  # V, relative plate speed [m/s]
+        self._set_plate_velocities()
+        self.rebuild()
+
+    # -- neighbour list and time step -------------------------------------------------
+    def rebuild(self) -> None:
+        """New pair list (tangential history carried over by pair ids) and time step."""
+        s = self.state
+        margin = self.law.reach * s.radius.max() + self.skin
+        pi, pj = kn.build_pairs(s.x, s.radius, s.group, s.length, s.width, margin)
+        self.fs = kn.carry_history(self.pi, self.pj, self.fs, pi, pj, s.n)
+        self.pi, self.pj = pi, pj
+        self.x_ref[:] = s.x
+        self.n_rebuilds += 1
+        self.dt = self.critical_dt() * self.dt_factor
+
+    def critical_dt(self) -> float:
+        """min over free spheres of √(m/Σk) and √(J/Σ k_s λ²) [s] (MODEL.md §2)."""
+        s, law = self.state, self.law
+        kt, kr = kc.contact_stiffness(
+            s.x, s.radius, s.group, self.pi, self.pj, s.length, s.width, s.height,
+            law.stiffness, law.stiffness_ratio, law.roughness, law.offset_mode,
+        )
+        free = s.group == FREE
+        if not free.any():
+            free = np.ones(s.n, bool)
+        return float(
+            min(np.sqrt(s.mass[free] / kt[free]).min(), np.sqrt(s.inertia[free] / kr[free]).min())
+        )
+
+    # -- one step ----------------------------------------------------------------------
+    def compute_forces(self) -> None:
+        """Forces and torques at the current positions; stress sums and contact counts."""
+        s, law = self.state, self.law
+        self.force.fill(0.0)
+        self.torque.fill(0.0)
+        self.stress_sum.fill(0.0)
+        self.n_contacts.fill(0)
+        self.plate_force.fill(0.0)
+        kc.pair_contacts(
+            s.x, s.v, s.omega, s.radius, s.mass, self.pi, self.pj, self.fs, s.length, s.width,
+            law.stiffness, law.stiffness_ratio, law.friction, law.roughness, law.offset_mode,
+            law.restitution, self.dt, self.force, self.torque, self.stress_sum, self.n_contacts,
+        )
+        kc.plate_contacts(
+            s.x, s.v, s.omega, s.radius, s.mass, s.group, self.fs_plate, s.height,
+            self.v_bottom, self.v_top, law.stiffness, law.stiffness_ratio, law.friction,
+            law.roughness, law.offset_mode, law.restitution, self.dt, self.force, self.torque,
+            self.stress_sum, self.n_contacts, self.plate_force,
+        )
+
+    def top_load(self) -> np.ndarray:
+        """Force [3] [N] the sample exerts on the top plate and its glued spheres."""
+        return ki.group_force(self.force, self.state.group, TOP) + self.plate_force[1]
+
+    def bottom_load(self) -> np.ndarray:
+        """Force [3] [N] the sample exerts on the bottom plate and its glued spheres."""
+        return ki.group_force(self.force, self.state.group, BOTTOM) + self.plate_force[0]
+
+    def advance(self) -> None:
+        """Move the top plate, then the spheres, by one step (forces must be current)."""
+        s, p, dt = self.state, self.plates, self.dt
+        load_y = self.top_load()[1]
+        vy_old = s.plate_vy
+        if p.servo_speed is not None:
+            ratio = (p.pressure - load_y / s.area) / p.pressure
+            s.plate_vy = -p.servo_speed * min(1.0, max(-1.0, ratio))
+        else:
+            s.plate_vy += (load_y - p.pressure * s.area) / p.plate_mass * dt
+        s.height += s.plate_vy * dt
+        v_old = self.velocity
+        if not p.constant_velocity:
+            self.velocity = p.shear_rate * s.height
+        self.plate_accel[:] = ((self.velocity - v_old) / (2 * dt), (s.plate_vy - vy_old) / dt, 0)
+        self._set_plate_velocities()
+        worst = ki.leapfrog(
+            s.x, s.v, s.omega, self.force, self.torque, s.mass, s.inertia, s.group, dt,
+            s.length, s.width, self.v_bottom, self.v_top, self.damping, self.x_ref,
+        )
+        rate = self.velocity / s.height
+        s.time += dt
+        s.strain += rate * dt
+        self.n_steps += 1
+        if worst > (0.5 * self.skin) ** 2:
+            self.rebuild()
+
+    def step(self) -> None:
+        self.compute_forces()
+        self.advance()
+
+    def _set_plate_velocities(self) -> None:
+        s = self.state
+        s.plate_vx = 0.5 * self.velocity
+        self.v_bottom[:] = (-0.5 * self.velocity, 0.0, 0.0)
+        self.v_top[:] = (0.5 * self.velocity, s.plate_vy, 0.0)
+
+    @property
+    def shear_rate(self) -> float:
+        """Measured γ̇ = V/H [1/s]."""
+        return self.velocity / self.state.height

@@ -1,0 +1,94 @@
+"""Run dataset schema (INTERFACE.md), atomic netCDF writes, reading."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import tempfile
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from .observables import STRESS_SIGN_CONVENTION
+from .steady import SteadyWindow
+
+UNITS = {
+    "time": "s", "strain": "1", "shear_rate": "1/s", "height": "m", "T_x": "Pa", "T_y": "Pa",
+    "mu": "1", "phi": "1", "phi_contact": "1", "phi_bulk": "1", "I": "1", "I_v": "1",
+    "pore_pressure": "Pa", "coordination": "1", "dt": "s",
+}
+LONG_NAMES = {
+    "T_x": "shear stress on the top plate", "T_y": "normal stress on the top plate",
+    "mu": "stress ratio T_x / T_y", "phi": "solid fraction (smooth radii, whole cell)",
+    "phi_contact": "solid fraction with contact radii a (1 + eps_r / 2)",
+    "phi_bulk": "solid fraction of the central band", "I": "inertial number",
+    "I_v": "viscous number", "pore_pressure": "mean pore pressure",
+    "coordination": "contacts per free sphere", "dt": "time step",
+}
+STEADY_FIELDS = ("mu", "phi", "phi_bulk", "T_x", "T_y", "I_v", "I", "coordination")
+
+
+def suspsim_version() -> str:
+    try:
+        return version("suspsim")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def run_dataset(
+    samples: dict[str, np.ndarray],
+    steady: dict[str, tuple[float, float]],
+    window: SteadyWindow | None,
+    attrs: dict[str, str | int | float],
+) -> xr.Dataset:
+    """The per-run dataset: time series on dimension `time`, steady means and errors as
+    scalars `<name>_steady`, `<name>_steady_err`, and the attributes of INTERFACE.md."""
+    data = {}
+    for name, values in samples.items():
+        if name == "time":
+            continue
+        unit = "Pa" if name.startswith(("tau_", "sigma_")) else UNITS.get(name, "1")
+        data[name] = ("time", values, {"units": unit, "long_name": LONG_NAMES.get(name, name)})
+    for name, (mean, err) in steady.items():
+        unit = data[name][2]["units"] if name in data else "1"
+        data[f"{name}_steady"] = ((), mean, {"units": unit})
+        data[f"{name}_steady_err"] = (
+            (), err, {"units": unit, "long_name": f"standard error of {name}_steady"}
+        )
+    if window is not None:
+        data["steady_strain_start"] = ((), window.strain_start)
+        data["steady_strain_end"] = ((), window.strain_end)
+    ds = xr.Dataset(data, coords={"time": ("time", samples["time"], {"units": "s"})})
+    ds.attrs.update(
+        {
+            "suspsim_version": suspsim_version(),
+            "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            "stress_sign_convention": STRESS_SIGN_CONVENTION,
+            "steady_method": "" if window is None else window.method + "; batch-means errors",
+            **attrs,
+        }
+    )
+    return ds
+
+
+def write_atomic(ds: xr.Dataset, path: Path) -> None:
+    """Write netCDF to a temporary file beside `path`, then rename: readers never see a
+    partial file and a crash never corrupts an existing result."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".nc.tmp")
+    os.close(fd)
+    try:
+        ds.to_netcdf(tmp, engine="netcdf4")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def read_run(path: Path) -> xr.Dataset:
+    """Open a run dataset fully into memory (the file is closed on return)."""
+    with xr.open_dataset(path, engine="netcdf4") as ds:
+        return ds.load()

@@ -1,0 +1,88 @@
+"""Observables of one step: boundary stress, decomposed bulk stress, solid fractions, rates.
+
+Stress sign convention (MODEL.md §6): the Love–Weber sums (1/V) Σ f ⊗ l are
+compression-positive (they equal −Cauchy), so T_y ≈ σ_yy and the resisting shear stress is
+τ = −σ_xy. Boundary stress: T_x = −F_x/S, T_y = +F_y/S with F the load of the sample on
+the top plate and its glued spheres (both positive in a compressed sample resisting the
+imposed shear; MODEL.md §1 writes T = −F/S, which would make T_y negative in compression).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .state import BOTTOM, FREE, TOP, State
+
+STRESS_SIGN_CONVENTION = (
+    "compression-positive Love-Weber sums (= -Cauchy): sigma_yy_* > 0 in compression, "
+    "tau_* = -sigma_xy > 0 resisting the imposed shear; T_x = -F_x/S, T_y = F_y/S with F "
+    "the load of the sample on the top plate"
+)
+
+
+def solid_volume_in_band(y: np.ndarray, radius: np.ndarray, y0: float, y1: float) -> float:
+    """Volume [m³] of the parts of spheres (centres y [n], radii [n]) with y0 ≤ y ≤ y1."""
+
+    def below(t):  # volume of each sphere below the plane y = centre + t, t in [-a, a]
+        t = np.clip(t, -radius, radius)
+        return math.pi * (radius + t) ** 2 * (2 * radius - t) / 3.0
+
+    return float(np.sum(below(y1 - y) - below(y0 - y)))
+
+
+def solid_fraction(state: State, radius: np.ndarray | None = None, band: float = 1.0) -> float:
+    """Solid fraction of the central `band` fraction of the height (1: Σ(4/3)π a³ / (L W H))."""
+    r = state.radius if radius is None else radius
+    h = state.height
+    if band >= 1.0:
+        return float(4.0 / 3.0 * math.pi * np.sum(r**3) / state.volume)
+    y0, y1 = 0.5 * h * (1 - band), 0.5 * h * (1 + band)
+    return solid_volume_in_band(state.x[:, 1], r, y0, y1) / (state.area * (y1 - y0))
+
+
+def inertial_stress(state: State, bins: int) -> np.ndarray:
+    """σ^I = (1/V) Σ m v' ⊗ v' [3, 3] [Pa] over free spheres, v' relative to the mass-weighted
+    mean velocity of the height bin (of `bins` equal bins) the sphere is in."""
+    free = state.group == FREE
+    if not free.any():
+        return np.zeros((3, 3))
+    y, v, m = state.x[free, 1], state.v[free], state.mass[free]
+    b = np.clip((y / state.height * bins).astype(np.int64), 0, bins - 1)
+    mass_bin = np.bincount(b, weights=m, minlength=bins)
+    mean = np.stack([np.bincount(b, weights=m * v[:, c], minlength=bins) for c in range(3)], 1)
+    mean /= np.maximum(mass_bin, 1e-300)[:, None]
+    dv = v - mean[b]
+    return np.einsum("k,ki,kj->ij", m, dv, dv) / state.volume
+
+
+def glued_constraint_stress(
+    state: State, force: np.ndarray, plate_accel: np.ndarray
+) -> np.ndarray:
+    """Σ C ⊗ l [3, 3] [N m] of the forces C = m a − F that hold the glued spheres to their
+    plate, l from the foot on the plate to the centre (MODEL.md §6).
+
+    force: [n, 3] interaction forces on each sphere [N]; plate_accel: [3] acceleration of the
+    top plate [m/s²] (x: half the rate of change of V; the bottom plate has −x, no y).
+    """
+    out = np.zeros((3, 3))
+    for group, sign, foot in ((BOTTOM, -1.0, 0.0), (TOP, 1.0, state.height)):
+        sel = state.group == group
+        if not sel.any():
+            continue
+        accel = np.array([sign * plate_accel[0], plate_accel[1] if group == TOP else 0.0, 0.0])
+        c = state.mass[sel, None] * accel[None, :] - force[sel]
+        out[:, 1] += c.T @ (state.x[sel, 1] - foot)
+    return out
+
+
+def shear_and_normal(sigma: np.ndarray) -> tuple[float, float]:
+    """(τ, σ_yy) = (−σ_xy, σ_yy) of a compression-positive stress tensor [Pa]."""
+    return float(-sigma[0, 1]), float(sigma[1, 1])
+
+
+def coordination(state: State, n_contacts: np.ndarray) -> float:
+    """Mean number of contacts (spheres and plates) per free sphere."""
+    free = state.group == FREE
+    return float(n_contacts[free].mean()) if free.any() else 0.0

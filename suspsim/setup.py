@@ -1,0 +1,183 @@
+"""Preparation of a packing: random gas, dry compaction to P between flat plates, gluing.
+
+The prepared packing depends only on RunConfig.packing_id (seed, geometry, material,
+pressure, compaction settings), so it is cached on disk under that id and a series of
+runs that differ in shear rate, friction or fluid reuses it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ._kernels.packing import random_sequential_addition
+from .config import RunConfig
+from .engine import ContactLaw, PlateControl, Simulation
+from .state import BOTTOM, FREE, TOP, State
+
+
+class PreparationError(RuntimeError):
+    """The packing could not be prepared with the given settings."""
+
+
+@dataclass
+class Packing:
+    """A compacted packing with its glued plate layers.
+
+    x: [n, 3] positions [m]; radius: [n] [m]; group: [n] int8; length, width, height: [m];
+    compaction_steps: steps the compaction took.
+    """
+
+    x: np.ndarray
+    radius: np.ndarray
+    group: np.ndarray
+    length: float
+    width: float
+    height: float
+    compaction_steps: int
+
+    def state(self, density: float) -> State:
+        return State.from_spheres(
+            self.x, self.radius, density, self.length, self.width, self.height, self.group
+        )
+
+    def save(self, path: Path) -> None:
+        """Write atomically (temporary file in the same folder, then rename)."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(
+                fh, x=self.x, radius=self.radius, group=self.group,
+                cell=np.array([self.length, self.width, self.height]),
+                compaction_steps=self.compaction_steps,
+            )
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Path) -> Packing:
+        with np.load(path) as f:
+            length, width, height = f["cell"]
+            return cls(
+                f["x"], f["radius"], f["group"], float(length), float(width), float(height),
+                int(f["compaction_steps"]),
+            )
+
+
+def draw_radii(cfg: RunConfig, rng: np.random.Generator) -> np.ndarray:
+    """Radii [n] uniform in [a − w, a + w] [m]."""
+    m = cfg.material
+    return rng.uniform(
+        m.radius_mean - m.radius_halfwidth, m.radius_mean + m.radius_halfwidth,
+        cfg.geometry.n_particles,
+    )
+
+
+def cell_size(cfg: RunConfig, radius: np.ndarray) -> tuple[float, float]:
+    """L and W [m] such that the compacted packing is height_ratio · a high (MODEL.md §7)."""
+    g = cfg.geometry
+    solid = 4.0 / 3.0 * math.pi * float(np.sum(radius**3))
+    height = g.height_ratio * cfg.material.radius_mean
+    area = solid / (g.phi_estimate * height)
+    width = math.sqrt(area / g.aspect_ratio)
+    return g.aspect_ratio * width, width
+
+
+def prepare(cfg: RunConfig, cache_dir: Path | None = None, log=None) -> Packing:
+    """The packing of cfg: loaded from cache_dir/<packing_id>.npz, or made and cached."""
+    path = None if cache_dir is None else Path(cache_dir) / f"{cfg.packing_id}.npz"
+    if path is not None and path.exists():
+        return Packing.load(path)
+    packing = make_packing(cfg, log)
+    if path is not None:
+        packing.save(path)
+    return packing
+
+
+def make_packing(cfg: RunConfig, log=None) -> Packing:
+    """Random gas, compaction to P at reduced friction (Cundall damping), then gluing."""
+    rng = np.random.default_rng(cfg.seed)
+    radius = np.sort(draw_radii(cfg, rng))[::-1].copy()  # large first: RSA packs better
+    length, width = cell_size(cfg, radius)
+    if min(length, width) < 3.0 * (2.0 * radius.max()):
+        raise PreparationError(
+            f"cell {length:.3g} m x {width:.3g} m is too small for the largest sphere: "
+            "use more particles (geometry.n_particles) or a lower geometry.height_ratio"
+        )
+    solid = 4.0 / 3.0 * math.pi * float(np.sum(radius**3))
+    height = solid / (length * width * cfg.compaction.initial_phi)
+    seed = int(rng.integers(2**31))
+    x, placed = random_sequential_addition(radius, length, height, width, seed, 10_000)
+    if placed < len(radius):
+        raise PreparationError(
+            f"random placement stalled at {placed}/{len(radius)} spheres: lower "
+            "compaction.initial_phi"
+        )
+    # shuffle so that sphere index is not correlated with size (keeps memory access mixed)
+    order = rng.permutation(len(radius))
+    state = State.from_spheres(x[order], radius[order], cfg.material.density, length, width,
+                               height)
+    steps = compact(state, cfg, log)
+    glue(state, cfg.material.roughness)
+    return Packing(state.x, state.radius, state.group, length, width, state.height, steps)
+
+
+def compact(state: State, cfg: RunConfig, log=None, check_every: int = 200) -> int:
+    """Push the top plate down by a velocity servo until T_y = P in a balanced packing.
+
+    The servo speed is compaction.plate_speed · a √(κ a / m) (impact overlaps ≈ that
+    fraction of a). Converged when, averaged over `check_every` steps, |T_y − P| / P and
+    the unbalanced force (mean |net force| on spheres over P d̄²) are both below
+    compaction.tolerance. Returns the number of steps.
+    """
+    c, m = cfg.compaction, cfg.material
+    law = ContactLaw.from_material(m, friction_angle=c.friction_angle)
+    a = m.radius_mean
+    mass = m.density * 4.0 / 3.0 * math.pi * a**3
+    speed = c.plate_speed * a * math.sqrt(m.stiffness * a / mass)
+    plates = PlateControl(pressure=cfg.loading.pressure, servo_speed=speed)
+    sim = Simulation(
+        state, law, plates, dt_factor=cfg.numerics.dt_factor,
+        skin=cfg.numerics.skin * a, damping=c.damping,
+    )
+    p = cfg.loading.pressure
+    force_scale = p * (2 * a) ** 2
+    ok_checks = 0
+    while sim.n_steps < c.max_steps:
+        load = 0.0
+        for _ in range(check_every):
+            sim.step()
+            load += sim.top_load()[1]
+        stress = load / check_every / state.area
+        unbalanced = float(np.mean(np.linalg.norm(sim.force[state.group == FREE], axis=1)))
+        unbalanced /= force_scale
+        if log is not None and sim.n_steps % (20 * check_every) == 0:
+            log(f"compaction: step {sim.n_steps}, T_y/P = {stress / p:.3f}, "
+                f"unbalanced = {unbalanced:.3g}, H = {state.height:.4g} m")
+        if abs(stress - p) < c.tolerance * p and unbalanced < c.tolerance:
+            ok_checks += 1
+            if ok_checks == 2:
+                return sim.n_steps
+        else:
+            ok_checks = 0
+    raise PreparationError(
+        f"compaction did not converge in compaction.max_steps = {c.max_steps} steps "
+        f"(T_y/P = {stress / p:.3f}, unbalanced force {unbalanced:.3g}); raise max_steps or "
+        "compaction.tolerance"
+    )
+
+
+def glue(state: State, roughness: float) -> None:
+    """Glue to each plate the spheres whose gap to it is below ε = ε_r a (MODEL.md §1)."""
+    gap_bottom = state.x[:, 1] - state.radius
+    gap_top = state.height - state.x[:, 1] - state.radius
+    eps = roughness * state.radius
+    state.group[:] = FREE
+    state.group[gap_bottom < eps] = BOTTOM
+    state.group[gap_top < eps] = TOP
+    state.v[:] = 0.0
+    state.omega[:] = 0.0
