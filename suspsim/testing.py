@@ -1,0 +1,51 @@
+"""Factories for tests: two-sphere states and small random systems made by the package."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import RunConfig
+from .engine import ContactLaw, PlateControl, Simulation
+from .state import State
+
+
+def two_spheres(
+    a1: float, a2: float, gap: float, density: float = 2500.0, box: float = 1.0,
+    normal=(1.0, 0.0, 0.0),
+) -> State:
+    """Two spheres of radii a1, a2 [m] with surface gap `gap` [m] along `normal`, in the
+    middle of a box periodic in x and z, far from the plates."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    centre = np.full(3, 0.5 * box)
+    x = np.array([centre, centre + (a1 + a2 + gap) * n])
+    return State.from_spheres(x, np.array([a1, a2]), density, box, box, box)
+
+
+def random_cluster(n: int, seed: int, box: float = 1.0, radius: float = 0.025,
+                   spread: float = 0.15) -> State:
+    """n spheres (radii uniform in radius·[0.6, 1.4]) with overlapping random positions in a
+    ball of radius `spread` [m] at the centre of the box; random velocities and spins."""
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(0.6 * radius, 1.4 * radius, n)
+    direction = rng.normal(size=(n, 3))
+    direction /= np.linalg.norm(direction, axis=1)[:, None]
+    x = 0.5 * box + direction * spread * rng.uniform(0, 1, (n, 1)) ** (1 / 3)
+    s = State.from_spheres(x, r, 2500.0, box, box, box)
+    s.v[:] = rng.normal(0, 0.05, (n, 3))
+    s.omega[:] = rng.normal(0, 2.0, (n, 3))
+    return s
+
+
+def simulation(state: State, law: ContactLaw | None = None, pressure: float = 750.0,
+               skin: float = 0.005) -> Simulation:
+    """A Simulation of `state` with the default contact law, plates at rest (no shear)."""
+    law = law or ContactLaw.from_material(RunConfig().material)
+    return Simulation(state, law, PlateControl(pressure=pressure, plate_mass=1.0), skin=skin)
+
+
+def small_run_config(n_particles: int = 200, strain: float = 2.0, **loading) -> RunConfig:
+    """A fast RunConfig (small system, short shear) for end-to-end tests."""
+    return RunConfig.model_validate(
+        {"geometry": {"n_particles": n_particles},
+         "loading": {"strain": strain, **loading}}
+    )

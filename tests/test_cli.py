@@ -1,0 +1,90 @@
+"""Command line: bad input exits 2 naming the line or field; quickstart end to end."""
+
+from pathlib import Path
+
+import pytest
+import xarray as xr
+from typer.testing import CliRunner
+
+from suspsim.cli import app
+from suspsim.config import RunConfig, load_campaign
+
+ROOT = Path(__file__).resolve().parents[1]
+cli = CliRunner()
+
+
+def write(tmp_path, text, name="c.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_malformed_toml_names_the_line(tmp_path):
+    path = write(tmp_path, 'name = "x"\n[base.loading]\npressure = = 3\n')
+    result = cli.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2
+    assert "line 3" in result.output and str(path) in result.output
+
+
+@pytest.mark.parametrize(
+    "body,field",
+    [
+        ("[base.loading]\npressure = -5.0\n", "base.loading.pressure"),
+        ("[base.material]\nfriction_angle = 95\n", "base.material.friction_angle"),
+        ("[base.geometry]\nn_particlez = 10\n", "base.geometry.n_particlez"),
+        ('[sweep]\nfield = "loading.strain"\nvalues = [1.0, -2.0]\n', "loading.strain"),
+        ('[sweep]\nfield = "loading.nothing"\nvalues = [1]\n', "loading.nothing"),
+    ],
+)
+def test_bad_values_name_the_field(tmp_path, body, field):
+    path = write(tmp_path, 'name = "x"\n' + body)
+    for command in ("validate", "run"):
+        result = cli.invoke(app, [command, str(path), *(["--out", str(tmp_path)] * (command == "run"))])
+        assert result.exit_code == 2, result.output
+        assert field in result.output
+
+
+def test_message_states_the_allowed_range_and_the_value(tmp_path):
+    path = write(tmp_path, 'name = "x"\n[base.material]\nroughness = 0.9\n')
+    result = cli.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2
+    assert "base.material.roughness" in result.output
+    assert "less than or equal to 0.5" in result.output and "0.9" in result.output
+
+
+def test_run_id_is_stable_and_sensitive():
+    a = RunConfig()
+    assert a.run_id == RunConfig().run_id
+    b = RunConfig.model_validate({"loading": {"pressure": 751.0}})
+    assert b.run_id != a.run_id and b.packing_id != a.packing_id
+    c = RunConfig.model_validate({"loading": {"inertial_number": 0.1}})
+    assert c.run_id != a.run_id and c.packing_id == a.packing_id  # a series reuses its packing
+
+
+def test_quickstart_end_to_end(tmp_path):
+    campaign = load_campaign(ROOT / "campaigns" / "quickstart.toml")
+    result = cli.invoke(app, ["run", str(ROOT / "campaigns" / "quickstart.toml"),
+                              "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    files = sorted((tmp_path / "runs").glob("*.nc"))
+    assert len(files) == len(campaign.runs())
+    with xr.open_dataset(files[0]) as ds:
+        for name in ["strain", "shear_rate", "height", "T_x", "T_y", "mu", "phi", "phi_bulk",
+                     "I_v", "I", "pore_pressure", "coordination", "steady_strain_start",
+                     "steady_strain_end", "mu_steady", "mu_steady_err", "phi_steady_err"]:
+            assert name in ds, name
+        for term in ("contact", "lub_normal", "lub_shear", "fluid", "inertial"):
+            assert f"tau_{term}" in ds and f"sigma_yy_{term}" in ds
+            assert f"tau_{term}_steady" in ds
+        for attr in ("run_id", "campaign", "config", "suspsim_version", "created", "seed",
+                     "stress_sign_convention", "status"):
+            assert attr in ds.attrs, attr
+        assert ds.attrs["status"] == "done"
+        assert RunConfig.model_validate_json(ds.attrs["config"]).run_id == ds.attrs["run_id"]
+    # a second invocation finds every run done and runs nothing
+    again = cli.invoke(app, ["run", str(ROOT / "campaigns" / "quickstart.toml"),
+                             "--out", str(tmp_path)])
+    assert again.exit_code == 0 and "skipped" in again.output
+    listing = cli.invoke(app, ["list", str(ROOT / "campaigns" / "quickstart.toml"),
+                               "--out", str(tmp_path)])
+    assert listing.output.count("done") == len(campaign.runs())

@@ -1,0 +1,65 @@
+"""A small sheared packing: boundary vs bulk stress, imposed normal stress, determinism."""
+
+import numpy as np
+import pytest
+
+from suspsim import runner, setup
+from suspsim.testing import small_run_config
+
+
+@pytest.fixture(scope="module")
+def sheared(tmp_path_factory):
+    cfg = small_run_config(n_particles=250, strain=5.0, inertial_number=0.05)
+    packing = setup.prepare(cfg, tmp_path_factory.mktemp("packings"))
+    samples, sim = runner.shear(cfg, packing)
+    window, steady = runner.steady_state(cfg, samples)
+    return cfg, samples, window, steady
+
+
+def test_packing_is_compacted_and_glued(sheared):
+    cfg, samples, window, steady = sheared
+    packing = setup.prepare(cfg, None)
+    assert 0.5 < samples["phi"][0] < 0.66
+    assert (packing.group == 1).sum() > 5 and (packing.group == 2).sum() > 5
+    h_over_a = packing.height / cfg.material.radius_mean
+    assert abs(h_over_a - cfg.geometry.height_ratio) < 0.15 * cfg.geometry.height_ratio
+
+
+def test_normal_stress_holds_imposed_pressure(sheared):
+    cfg, samples, window, steady = sheared
+    assert window is not None and window.strain_end - window.strain_start > 2
+    t_y, err = steady["T_y"]
+    assert abs(t_y - cfg.loading.pressure) < 0.02 * cfg.loading.pressure
+
+
+def test_bulk_stress_matches_boundary_stress(sheared):
+    cfg, samples, window, steady = sheared
+    sl = slice(window.start, window.stop)
+    tau = sum(samples[f"tau_{t}"][sl] for t in runner.STRESS_TERMS).mean()
+    syy = sum(samples[f"sigma_yy_{t}"][sl] for t in runner.STRESS_TERMS).mean()
+    assert abs(tau / samples["T_x"][sl].mean() - 1) < 0.05
+    assert abs(syy / samples["T_y"][sl].mean() - 1) < 0.05
+    assert 0.2 < steady["mu"][0] < 0.6  # dry friction at small I, not a broken cell
+    assert steady["mu"][1] > 0 and steady["phi"][1] > 0
+
+
+def test_measured_rates(sheared):
+    cfg, samples, window, steady = sheared
+    np.testing.assert_allclose(samples["shear_rate"], cfg.shear_rate(), rtol=1e-9)
+    np.testing.assert_allclose(steady["I"][0], 0.05, rtol=0.03)
+    assert np.all(np.diff(samples["strain"]) > 0)
+
+
+def test_same_seed_same_result(tmp_path):
+    cfg = small_run_config(n_particles=200, strain=0.2, inertial_number=0.1)
+    runs = []
+    for k in range(2):
+        packing = setup.make_packing(cfg)
+        samples, _ = runner.shear(cfg, packing)
+        runs.append((packing, samples))
+    (p1, s1), (p2, s2) = runs
+    np.testing.assert_array_equal(p1.x, p2.x)
+    for name in ("T_x", "T_y", "phi", "tau_contact"):
+        np.testing.assert_array_equal(s1[name], s2[name])
+    other = setup.make_packing(cfg.model_copy(update={"seed": cfg.seed + 1}))
+    assert not np.array_equal(other.x, p1.x)
