@@ -105,7 +105,7 @@ class Numerics(_Model):
 
     dt_factor: float = Field(0.2, gt=0, le=1, description="c_dt, fraction of the critical step")
     skin: float = Field(
-        0.2, gt=0, le=2, description="Verlet skin in units of the mean radius"
+        0.4, gt=0, le=2, description="Verlet skin in units of the mean radius"
     )
 
 

@@ -15,22 +15,20 @@ from .neighbours import minimum_image
 
 
 @njit(cache=True, inline="always")
-def _shear_update(fs, n, vt_slip, spin_n, ks, dt, fn, tan_phi):
-    """Advance one tangential spring force fs [3] (in place) and return it capped.
+def _shear_update(f0, f1, f2, n0, n1, n2, u0, u1, u2, spin_n, ks, dt, fn, tan_phi):
+    """Advance one tangential spring force (f0, f1, f2) [N]; returns the new, capped force.
 
-    The stored force is first carried into the new contact frame (projected on the new
-    tangent plane with its magnitude kept, then turned with the pair's mean spin about n),
-    then loaded by k_s times the slip at the contact point, then capped by Coulomb.
+    The stored force is first carried into the new contact frame n (projected on the new
+    tangent plane with its magnitude kept, then turned with the pair's mean spin spin_n
+    about n), then loaded by k_s times the slip (u0, u1, u2) · dt at the contact point,
+    then capped by Coulomb at tan_phi · fn.
     """
-    f0 = fs[0]
-    f1 = fs[1]
-    f2 = fs[2]
     mag = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
     if mag > 0.0:
-        fn_dot = f0 * n[0] + f1 * n[1] + f2 * n[2]
-        f0 -= fn_dot * n[0]
-        f1 -= fn_dot * n[1]
-        f2 -= fn_dot * n[2]
+        fn_dot = f0 * n0 + f1 * n1 + f2 * n2
+        f0 -= fn_dot * n0
+        f1 -= fn_dot * n1
+        f2 -= fn_dot * n2
         m2 = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
         if m2 > 0.0:
             s = mag / m2
@@ -39,13 +37,13 @@ def _shear_update(fs, n, vt_slip, spin_n, ks, dt, fn, tan_phi):
             f2 *= s
         # rotation about n by the mean spin: f += (Ω × f) dt with Ω = spin_n n
         t = spin_n * dt
-        g0 = f0 + t * (n[1] * f2 - n[2] * f1)
-        g1 = f1 + t * (n[2] * f0 - n[0] * f2)
-        g2 = f2 + t * (n[0] * f1 - n[1] * f0)
+        g0 = f0 + t * (n1 * f2 - n2 * f1)
+        g1 = f1 + t * (n2 * f0 - n0 * f2)
+        g2 = f2 + t * (n0 * f1 - n1 * f0)
         f0, f1, f2 = g0, g1, g2
-    f0 += ks * vt_slip[0] * dt
-    f1 += ks * vt_slip[1] * dt
-    f2 += ks * vt_slip[2] * dt
+    f0 += ks * u0 * dt
+    f1 += ks * u1 * dt
+    f2 += ks * u2 * dt
     cap = tan_phi * fn
     mag = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
     if mag > cap:
@@ -53,9 +51,7 @@ def _shear_update(fs, n, vt_slip, spin_n, ks, dt, fn, tan_phi):
         f0 *= s
         f1 *= s
         f2 *= s
-    fs[0] = f0
-    fs[1] = f1
-    fs[2] = f2
+    return f0, f1, f2
 
 
 @njit(cache=True, inline="always")
@@ -86,8 +82,6 @@ def pair_contacts(
     Returns the number of contacts.
     """
     count = 0
-    n = np.empty(3)
-    vt = np.empty(3)
     for p in range(pi.shape[0]):
         i = pi[p]
         j = pj[p]
@@ -106,26 +100,26 @@ def pair_contacts(
             fs[p, 2] = 0.0
             continue
         d = math.sqrt(d2)
-        n[0] = dx / d
-        n[1] = dy / d
-        n[2] = dz / d
+        n0 = dx / d
+        n1 = dy / d
+        n2 = dz / d
         h = d - big_a
         delta = -h if offset_mode else eps - h
         kn = kappa * 2.0 * ai * aj / big_a
         dv0 = v[j, 0] - v[i, 0]
         dv1 = v[j, 1] - v[i, 1]
         dv2 = v[j, 2] - v[i, 2]
-        vn = dv0 * n[0] + dv1 * n[1] + dv2 * n[2]
-        # objective tangential velocity (MODEL.md §4), then the slip of the material points
-        # at the contact point, (A + h)/A v_t, which is what the spring stores
-        s = big_a / (big_a + h)
-        w0 = ai * omega[i, 0] + aj * omega[j, 0]
-        w1 = ai * omega[i, 1] + aj * omega[j, 1]
-        w2 = ai * omega[i, 2] + aj * omega[j, 2]
-        g = (big_a + h) / big_a
-        vt[0] = g * (s * (dv0 - vn * n[0]) - (w1 * n[2] - w2 * n[1]))
-        vt[1] = g * (s * (dv1 - vn * n[1]) - (w2 * n[0] - w0 * n[2]))
-        vt[2] = g * (s * (dv2 - vn * n[2]) - (w0 * n[1] - w1 * n[0]))
+        vn = dv0 * n0 + dv1 * n1 + dv2 * n2
+        # The spring stores the slip of the material points at the contact point,
+        # (A + h)/A v_t with v_t the objective velocity of MODEL.md §4:
+        # (A + h)/A v_t = Δv_t − (λ_i ω_i + λ_j ω_j) × n, λ = a (A + h)/A.
+        g = d / big_a
+        w0 = g * (ai * omega[i, 0] + aj * omega[j, 0])
+        w1 = g * (ai * omega[i, 1] + aj * omega[j, 1])
+        w2 = g * (ai * omega[i, 2] + aj * omega[j, 2])
+        u0 = dv0 - vn * n0 - (w1 * n2 - w2 * n1)
+        u1 = dv1 - vn * n1 - (w2 * n0 - w0 * n2)
+        u2 = dv2 - vn * n2 - (w0 * n1 - w1 * n0)
         fn = kn * delta
         if restitution < 1.0:
             m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
@@ -133,14 +127,20 @@ def pair_contacts(
             if fn < 0.0:
                 fn = 0.0
         spin_n = 0.5 * (
-            (omega[i, 0] + omega[j, 0]) * n[0]
-            + (omega[i, 1] + omega[j, 1]) * n[1]
-            + (omega[i, 2] + omega[j, 2]) * n[2]
+            (omega[i, 0] + omega[j, 0]) * n0
+            + (omega[i, 1] + omega[j, 1]) * n1
+            + (omega[i, 2] + omega[j, 2]) * n2
         )
-        _shear_update(fs[p], n, vt, spin_n, ks_ratio * kn, dt, fn, tan_phi)
-        f0 = -fn * n[0] + fs[p, 0]
-        f1 = -fn * n[1] + fs[p, 1]
-        f2 = -fn * n[2] + fs[p, 2]
+        t0, t1, t2 = _shear_update(
+            fs[p, 0], fs[p, 1], fs[p, 2], n0, n1, n2, u0, u1, u2, spin_n, ks_ratio * kn, dt,
+            fn, tan_phi,
+        )
+        fs[p, 0] = t0
+        fs[p, 1] = t1
+        fs[p, 2] = t2
+        f0 = -fn * n0 + t0
+        f1 = -fn * n1 + t1
+        f2 = -fn * n2 + t2
         force[i, 0] += f0
         force[i, 1] += f1
         force[i, 2] += f2
@@ -148,17 +148,15 @@ def pair_contacts(
         force[j, 1] -= f1
         force[j, 2] -= f2
         # torque λ n × f_s on both spheres, λ_i = a_i (A + h)/A, λ_j = a_j (A + h)/A
-        c0 = n[1] * fs[p, 2] - n[2] * fs[p, 1]
-        c1 = n[2] * fs[p, 0] - n[0] * fs[p, 2]
-        c2 = n[0] * fs[p, 1] - n[1] * fs[p, 0]
-        li = ai * g
-        lj = aj * g
-        torque[i, 0] += li * c0
-        torque[i, 1] += li * c1
-        torque[i, 2] += li * c2
-        torque[j, 0] += lj * c0
-        torque[j, 1] += lj * c1
-        torque[j, 2] += lj * c2
+        c0 = g * (n1 * t2 - n2 * t1)
+        c1 = g * (n2 * t0 - n0 * t2)
+        c2 = g * (n0 * t1 - n1 * t0)
+        torque[i, 0] += ai * c0
+        torque[i, 1] += ai * c1
+        torque[i, 2] += ai * c2
+        torque[j, 0] += aj * c0
+        torque[j, 1] += aj * c1
+        torque[j, 2] += aj * c2
         # Love–Weber: force on j from i is −f, branch l = (dx, dy, dz)
         stress[0, 0] -= f0 * dx
         stress[0, 1] -= f0 * dy
@@ -190,22 +188,20 @@ def plate_contacts(
     from its foot on the plate to its centre. Other arguments as in pair_contacts.
     """
     count = 0
-    n = np.zeros(3)
-    vt = np.empty(3)
     for k in range(x.shape[0]):
         if group[k] != 0:
             continue
         a = radius[k]
         eps = eps_r * a
         for side in range(2):
-            if side == 0:
+            if side == 0:  # n from the sphere to the plate
                 h = x[k, 1] - a
-                n[1] = -1.0
+                n1 = -1.0
                 vp = v_bottom
                 foot_y = 0.0
             else:
                 h = height - x[k, 1] - a
-                n[1] = 1.0
+                n1 = 1.0
                 vp = v_top
                 foot_y = height
             if (h >= 0.0) if offset_mode else (h >= eps):
@@ -215,40 +211,39 @@ def plate_contacts(
                 continue
             delta = -h if offset_mode else eps - h
             kn = 2.0 * kappa * a
-            dv0 = vp[0] - v[k, 0]
-            dv1 = vp[1] - v[k, 1]
-            dv2 = vp[2] - v[k, 2]
-            vn = dv1 * n[1]
-            # v_t = Δv_t − a ω × n, n = (0, ±1, 0)
-            vt[0] = dv0 + a * omega[k, 2] * n[1]
-            vt[1] = 0.0
-            vt[2] = dv2 - a * omega[k, 0] * n[1]
+            vn = (vp[1] - v[k, 1]) * n1
+            # slip Δv_t − a ω × n with n = (0, n1, 0)
+            u0 = vp[0] - v[k, 0] + a * omega[k, 2] * n1
+            u2 = vp[2] - v[k, 2] - a * omega[k, 0] * n1
             fn = kn * delta
             if restitution < 1.0:
                 fn -= _damping_coefficient(restitution, mass[k], kn) * vn
                 if fn < 0.0:
                     fn = 0.0
-            spin_n = 0.5 * omega[k, 1] * n[1]
-            _shear_update(fs_plate[k, side], n, vt, spin_n, ks_ratio * kn, dt, fn, tan_phi)
-            f0 = fs_plate[k, side, 0]
-            f1 = -fn * n[1] + fs_plate[k, side, 1]
-            f2 = fs_plate[k, side, 2]
-            force[k, 0] += f0
+            t0, t1, t2 = _shear_update(
+                fs_plate[k, side, 0], fs_plate[k, side, 1], fs_plate[k, side, 2],
+                0.0, n1, 0.0, u0, 0.0, u2, 0.5 * omega[k, 1] * n1, ks_ratio * kn, dt, fn,
+                tan_phi,
+            )
+            fs_plate[k, side, 0] = t0
+            fs_plate[k, side, 1] = t1
+            fs_plate[k, side, 2] = t2
+            f1 = -fn * n1 + t1
+            force[k, 0] += t0
             force[k, 1] += f1
-            force[k, 2] += f2
-            plate_force[side, 0] -= f0
+            force[k, 2] += t2
+            plate_force[side, 0] -= t0
             plate_force[side, 1] -= f1
-            plate_force[side, 2] -= f2
+            plate_force[side, 2] -= t2
             # torque a n × f_s
-            torque[k, 0] += a * n[1] * f2
-            torque[k, 2] -= a * n[1] * f0
+            torque[k, 0] += a * n1 * t2
+            torque[k, 2] -= a * n1 * t0
             ly = x[k, 1] - foot_y
-            stress[0, 1] += f0 * ly
+            stress[0, 1] += t0 * ly
             stress[1, 1] += f1 * ly
-            stress[2, 1] += f2 * ly
+            stress[2, 1] += t2 * ly
             n_contacts[k] += 1
             count += 1
-        n[1] = 0.0
     return count
 
 

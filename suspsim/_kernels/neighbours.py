@@ -19,12 +19,26 @@ def minimum_image(d, length):
 
 
 @njit(cache=True)
-def _cell_offsets(nc, periodic):
-    """Distinct neighbour-cell offsets in {-1, 0, 1} along one axis of nc cells."""
-    if periodic and nc < 3:
-        # with one or two cells the offsets -1 and +1 reach the same cells: keep each once
-        return np.arange(0, nc)
-    return np.arange(-1, 2)
+def _axis_neighbours(nc, periodic):
+    """[nc, 3] neighbour cells of each cell along one axis, -1 where there is none; with
+    one or two periodic cells the same cell would come twice and is listed once."""
+    out = -np.ones((nc, 3), np.int64)
+    for c in range(nc):
+        m = 0
+        for d in range(-1, 2):
+            cc = c + d
+            if periodic:
+                cc %= nc
+            elif cc < 0 or cc >= nc:
+                continue
+            dup = False
+            for q in range(m):
+                if out[c, q] == cc:
+                    dup = True
+            if not dup:
+                out[c, m] = cc
+                m += 1
+    return out
 
 
 @njit(cache=True)
@@ -51,54 +65,78 @@ def build_pairs(x, radius, group, length, width, margin):
         iy = min(int((x[k, 1] - ymin) / cutoff), ny - 1)
         iz = min(int(x[k, 2] / cz), nz - 1)
         cell[k] = (ix * ny + iy) * nz + iz
-    order = np.argsort(cell)
+    # counting sort of the spheres by cell; positions copied in that order for locality
     ncell = nx * ny * nz
     start = np.zeros(ncell + 1, np.int64)
     for k in range(n):
         start[cell[k] + 1] += 1
     for c in range(ncell):
         start[c + 1] += start[c]
-    ox = _cell_offsets(nx, True)
-    oz = _cell_offsets(nz, True)
-    cap = 16 * n
+    fill = start[:-1].copy()
+    order = np.empty(n, np.int64)
+    for k in range(n):
+        order[fill[cell[k]]] = k
+        fill[cell[k]] += 1
+    xs = np.empty((n, 3))
+    for q in range(n):
+        xs[q] = x[order[q]]
+    nbx = _axis_neighbours(nx, True)
+    nby = _axis_neighbours(ny, False)
+    nbz = _axis_neighbours(nz, True)
+    cap = 12 * n
     pi = np.empty(cap, np.int64)
     pj = np.empty(cap, np.int64)
+    buf = np.empty(n, np.int64)
     m = 0
     for i in range(n):
         c = cell[i]
         iz = c % nz
         iy = (c // nz) % ny
         ix = c // (nz * ny)
-        for dxc in ox:
-            jx = (ix + dxc) % nx
-            for dyc in range(-1, 2):
-                jy = iy + dyc
-                if jy < 0 or jy >= ny:
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2]
+        ri = radius[i] + margin
+        gi = group[i]
+        nb = 0
+        for a in range(3):
+            jx = nbx[ix, a]
+            if jx < 0:
+                continue
+            for b in range(3):
+                jy = nby[iy, b]
+                if jy < 0:
                     continue
-                for dzc in oz:
-                    jz = (iz + dzc) % nz
+                for e in range(3):
+                    jz = nbz[iz, e]
+                    if jz < 0:
+                        continue
                     cc = (jx * ny + jy) * nz + jz
                     for q in range(start[cc], start[cc + 1]):
                         j = order[q]
-                        if j <= i:
+                        if j <= i or (gi != 0 and gi == group[j]):
                             continue
-                        if group[i] != 0 and group[i] == group[j]:
-                            continue
-                        dx = minimum_image(x[j, 0] - x[i, 0], length)
-                        dy = x[j, 1] - x[i, 1]
-                        dz = minimum_image(x[j, 2] - x[i, 2], width)
-                        reach = radius[i] + radius[j] + margin
+                        dx = minimum_image(xs[q, 0] - xi0, length)
+                        dy = xs[q, 1] - xi1
+                        dz = minimum_image(xs[q, 2] - xi2, width)
+                        reach = ri + radius[j]
                         if dx * dx + dy * dy + dz * dz < reach * reach:
-                            if m == cap:
-                                cap *= 2
-                                pi = _grow(pi, cap)
-                                pj = _grow(pj, cap)
-                            pi[m] = i
-                            pj[m] = j
-                            m += 1
-    keys = pi[:m] * n + pj[:m]
-    s = np.argsort(keys)
-    return pi[:m][s], pj[:m][s]
+                            # insertion into the sorted partners of i
+                            t = nb
+                            while t > 0 and buf[t - 1] > j:
+                                buf[t] = buf[t - 1]
+                                t -= 1
+                            buf[t] = j
+                            nb += 1
+        if m + nb > cap:
+            cap = 2 * cap + nb
+            pi = _grow(pi, cap)
+            pj = _grow(pj, cap)
+        for t in range(nb):
+            pi[m] = i
+            pj[m] = buf[t]
+            m += 1
+    return pi[:m].copy(), pj[:m].copy()
 
 
 @njit(cache=True)
