@@ -17,6 +17,11 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 
+# Part of every packing id: bump it when setup.py changes the packing it makes for the same
+# configuration, so that stale cached packings are not reused.
+PACKING_ALGORITHM = 1
+
+
 class ConfigError(Exception):
     """Bad input: the message names the file, the line or the field, and what is allowed."""
 
@@ -142,6 +147,7 @@ class RunConfig(_Model):
         m = self.material
         return _hash(
             {
+                "algorithm": PACKING_ALGORITHM,
                 "seed": self.seed,
                 "geometry": self.geometry.model_dump(mode="json"),
                 "compaction": self.compaction.model_dump(mode="json"),

@@ -55,7 +55,7 @@ class PlateControl:
     pressure: imposed normal stress P [Pa]; shear_rate: γ̇ [1/s] (0 during compaction);
     constant_velocity: hold V fixed at its initial γ̇ H instead of γ̇; plate_mass: [kg];
     servo_speed: if set, the top plate is velocity-driven, v_y = −servo_speed ·
-    clip((P − T_y)/P, −1, 1) [m/s], instead of moving as a rigid body.
+    clip((P − T_y)/P, −1, 1) [m/s], instead of moving as a rigid body (0: held fixed).
     """
 
     pressure: float

@@ -26,6 +26,8 @@ LONG_NAMES = {
     "phi_bulk": "solid fraction of the central band", "I": "inertial number",
     "I_v": "viscous number", "pore_pressure": "mean pore pressure",
     "coordination": "contacts per free sphere", "dt": "time step",
+    "sigma_contact": "contact stress tensor (Love-Weber, compression-positive)",
+    "sigma_inertial": "inertial (streaming) stress tensor, compression-positive",
 }
 STEADY_FIELDS = ("mu", "phi", "phi_bulk", "T_x", "T_y", "I_v", "I", "coordination")
 
@@ -50,7 +52,8 @@ def run_dataset(
         if name == "time":
             continue
         unit = "Pa" if name.startswith(("tau_", "sigma_")) else UNITS.get(name, "1")
-        data[name] = ("time", values, {"units": unit, "long_name": LONG_NAMES.get(name, name)})
+        dims = ("time", "row", "col") if np.ndim(values) == 3 else "time"
+        data[name] = (dims, values, {"units": unit, "long_name": LONG_NAMES.get(name, name)})
     for name, (mean, err) in steady.items():
         unit = data[name][2]["units"] if name in data else "1"
         data[f"{name}_steady"] = ((), mean, {"units": unit})
@@ -60,7 +63,10 @@ def run_dataset(
     if window is not None:
         data["steady_strain_start"] = ((), window.strain_start)
         data["steady_strain_end"] = ((), window.strain_end)
-    ds = xr.Dataset(data, coords={"time": ("time", samples["time"], {"units": "s"})})
+    coords = {"time": ("time", samples["time"], {"units": "s"})}
+    if any(np.ndim(v) == 3 for v in samples.values()):
+        coords.update(row=["x", "y", "z"], col=["x", "y", "z"])
+    ds = xr.Dataset(data, coords=coords)
     ds.attrs.update(
         {
             "suspsim_version": suspsim_version(),

@@ -27,18 +27,20 @@ SAMPLE_FIELDS = (
     *(f"tau_{t}" for t in STRESS_TERMS), *(f"sigma_yy_{t}" for t in STRESS_TERMS),
     "coordination", "dt",
 )
+TENSOR_TERMS = ("contact", "inertial")  # full tensors recorded as sigma_<term> [time, 3, 3]
 
 
 @dataclass
 class Recorder:
-    """Samples of the observables, one list per SAMPLE_FIELDS name."""
+    """Samples of the observables: one list per SAMPLE_FIELDS name, and the stress tensors
+    [3, 3] [Pa] of TENSOR_TERMS (compression-positive)."""
 
     viscosity: float
     density: float
     mean_diameter: float
     band: float
     bins: int
-    data: dict[str, list[float]] = field(default_factory=dict)
+    data: dict[str, list] = field(default_factory=dict)
 
     def sample(self, sim: Simulation) -> None:
         """Record one sample; forces of the current positions must have been computed."""
@@ -68,6 +70,8 @@ class Recorder:
             row[f"tau_{term}"], row[f"sigma_yy_{term}"] = obs.shear_and_normal(sig)
         for name in SAMPLE_FIELDS:
             self.data.setdefault(name, []).append(float(row[name]))
+        for term in TENSOR_TERMS:
+            self.data.setdefault(f"sigma_{term}", []).append(sigma[term])
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in self.data.items()}

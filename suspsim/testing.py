@@ -38,9 +38,9 @@ def random_cluster(n: int, seed: int, box: float = 1.0, radius: float = 0.025,
 
 def simulation(state: State, law: ContactLaw | None = None, pressure: float = 750.0,
                skin: float = 0.005) -> Simulation:
-    """A Simulation of `state` with the default contact law, plates at rest (no shear)."""
+    """A Simulation of `state` with the default contact law, both plates held at rest."""
     law = law or ContactLaw.from_material(RunConfig().material)
-    return Simulation(state, law, PlateControl(pressure=pressure, plate_mass=1.0), skin=skin)
+    return Simulation(state, law, PlateControl(pressure=pressure, servo_speed=0.0), skin=skin)
 
 
 def small_run_config(n_particles: int = 200, strain: float = 2.0, **loading) -> RunConfig:

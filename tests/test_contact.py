@@ -143,3 +143,39 @@ def test_action_reaction_and_angular_momentum(seed):
     assert np.abs(total).max() < 1e-12 * scale
     moment = np.cross(s.x, sim.force).sum(axis=0) + sim.torque.sum(axis=0)
     assert np.abs(moment).max() < 1e-12 * scale * s.length  # lever arms ≤ box size
+
+
+def clipped_dashpot_restitution(e: float) -> float:
+    """Restitution of a linear spring-dashpot contact that ends when its force (not its
+    overlap) vanishes, from the exact damped-oscillator solution; it exceeds e, the value
+    of the classical formula (which lets the dashpot pull at the end)."""
+    from scipy.optimize import brentq
+
+    zeta = -math.log(e) / math.sqrt(math.pi**2 + math.log(e) ** 2)
+    wd = math.sqrt(1 - zeta**2)  # ω0 = 1, v0 = 1
+
+    def overlap_rate(t):
+        return math.exp(-zeta * t) * (math.cos(wd * t) - zeta / wd * math.sin(wd * t))
+
+    def force(t):  # k δ + c δ̇ in units of k v0 / ω0
+        return math.exp(-zeta * t) * math.sin(wd * t) / wd + 2 * zeta * overlap_rate(t)
+
+    t_end = brentq(force, 0.5 * math.pi / wd, math.pi / wd)
+    return -overlap_rate(t_end)
+
+
+@pytest.mark.parametrize("restitution", [None, 0.5, 0.8])
+def test_head_on_collision_restitution(restitution):
+    s = two_spheres(A1, A2, gap=EPS + 2e-4)  # just out of contact
+    s.v[0] = (0.05, 0, 0)
+    s.v[1] = (-0.05, 0, 0)
+    sim = simulation(s, law=law(restitution=restitution))
+    approach = s.v[1, 0] - s.v[0, 0]
+    for _ in range(20000):
+        sim.step()
+        if sim.n_contacts.sum() == 0 and s.v[1, 0] - s.v[0, 0] > 0:
+            break
+    e = (s.v[1, 0] - s.v[0, 0]) / -approach
+    expected = 1.0 if restitution is None else clipped_dashpot_restitution(restitution)
+    # ~15 steps per collision: the explicit scheme is accurate to about 1 %
+    np.testing.assert_allclose(e, expected, rtol=0.02)

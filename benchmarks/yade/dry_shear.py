@@ -10,14 +10,19 @@ Run (one OpenMP thread, no GUI, exit when done):
 
 Optional environment variables (defaults in brackets):
     N           number of spheres                                   [1000]
-    STEPS       number of timed shear steps                         [3000]
-    WARM        untimed shear steps before the timed run            [1000]
-    RATE        shear rate dvx/dy in 1/s                            [0.5]
+    STEPS       number of timed shear steps                         [5000]
+    WARM        untimed shear steps before the timed run            [2000]
+    RATE        shear rate dvx/dy in 1/s                            [0.2]
     P0          isotropic confining stress for preparation, Pa      [750]
     COMP_FRIC   friction angle (deg) used during compression        [30]
     TSTEPS      steps of the (optional) run with O.timingEnabled    [500]
                 (0 disables the timing breakdown)
     SEED        random seed for makeCloud                           [1]
+    CONTROL     "p": during shear keep sigma_yy = -P0 with a
+                PeriTriaxController (x, z lengths fixed), i.e. shear under
+                constant normal stress like sheared plates;
+                "v": constant-volume simple shear (only velGrad)       [p]
+    MAXPREP     max. number of compression steps                      [50000]
 
 Physics (see README.md):
   * radii uniform in [0.015, 0.035] m, density 2500 kg/m^3, no gravity
@@ -49,13 +54,15 @@ if len(sys.argv) > 1:
         N = int(sys.argv[1])
     except ValueError:
         pass
-STEPS = _arg("STEPS", 3000, int)
-WARM = _arg("WARM", 1000, int)
-RATE = _arg("RATE", 0.5, float)
+STEPS = _arg("STEPS", 5000, int)
+WARM = _arg("WARM", 2000, int)
+RATE = _arg("RATE", 0.2, float)
 P0 = _arg("P0", 750.0, float)
 COMP_FRIC = _arg("COMP_FRIC", 30.0, float)
 TSTEPS = _arg("TSTEPS", 500, int)
 SEED = _arg("SEED", 1, int)
+CONTROL = _arg("CONTROL", "p", str).lower()
+MAXPREP = _arg("MAXPREP", 50000, int)
 
 RMIN, RMAX = 0.015, 0.035
 RMEAN, RFUZZ = 0.5 * (RMIN + RMAX), (RMAX - RMIN) / (RMAX + RMIN)  # 0.025, 0.4
@@ -67,8 +74,8 @@ FRIC = 30.0           # degrees
 PHI0 = 0.25           # initial (loose) packing fraction for makeCloud
 
 print("=" * 70)
-print("dry_shear.py  N=%d STEPS=%d WARM=%d RATE=%g P0=%g COMP_FRIC=%g SEED=%d"
-      % (N, STEPS, WARM, RATE, P0, COMP_FRIC, SEED))
+print("dry_shear.py  N=%d STEPS=%d WARM=%d RATE=%g P0=%g COMP_FRIC=%g SEED=%d CONTROL=%s"
+      % (N, STEPS, WARM, RATE, P0, COMP_FRIC, SEED, CONTROL))
 print("OMP threads: %s" % os.environ.get("OMP_NUM_THREADS", "?"))
 
 # ---- scene --------------------------------------------------------------
@@ -125,7 +132,7 @@ def compressionDone():
 # ---- preparation: isotropic compression to P0 --------------------------
 t0 = time.time()
 print("compressing to %g Pa ..." % P0)
-maxPrep = 200000
+maxPrep = MAXPREP
 while not prep_done[0] and O.iter < maxPrep:
     O.run(2000, True)
     s = utils.getStress()
@@ -140,7 +147,21 @@ print("compression done: iter=%d, %.1f s wall, p=%.1f Pa, phi=%.4f, z=%.3f"
          utils.getSpheresVolume() / O.cell.volume, utils.avgNumInteractions()))
 
 # ---- switch to shear ----------------------------------------------------
-O.engines = O.engines[:3] + [newton]          # drop PeriTriaxController
+base = O.engines[:3]
+if CONTROL == "p":
+    # constant normal stress on y (the shear-gradient direction), fixed x and z
+    # lengths; PeriTriaxController only drives the diagonal of velGrad, the
+    # shear component velGrad[0,1] set below is left untouched.
+    ctrl = PeriTriaxController(label="shearctrl", stressMask=2,
+                               goal=Vector3(math.log(O.cell.trsf[0, 0]), -P0,
+                                            math.log(O.cell.trsf[2, 2])),
+                               maxStrainRate=Vector3(1, 1, 1), maxUnbalanced=-1,
+                               relStressTol=0.01, doneHook="")
+    O.engines = base + [ctrl, newton]
+elif CONTROL == "v":
+    O.engines = base + [newton]                # drop PeriTriaxController
+else:
+    raise ValueError("CONTROL must be p or v")
 newton.damping = 0.0
 O.cell.velGrad = Matrix3(0, RATE, 0, 0, 0, 0, 0, 0, 0)   # v_x = RATE * y
 # friction angle for shear (materials and existing contacts)
@@ -204,9 +225,9 @@ p = -s.trace() / 3.0
 strain = RATE * O.dt * (WARM + STEPS)
 
 print("-" * 70)
-print("RESULT N=%d steps=%d seconds=%.3f steps/s=%.2f particle-steps/s=%.4g "
+print("RESULT control=%s N=%d steps=%d seconds=%.3f steps/s=%.2f particle-steps/s=%.4g "
       "z_mean=%.3f (before %.3f, after %.3f) contacts=%d dt=%.6e"
-      % (N, STEPS, sec, STEPS / sec, N * STEPS / sec, 0.5 * (z_before + z_after),
+      % (CONTROL, N, STEPS, sec, STEPS / sec, N * STEPS / sec, 0.5 * (z_before + z_after),
          z_before, z_after, nc, O.dt))
 print("state after shear: shear strain=%.4f  p=%.1f Pa  sxy=%.1f Pa  mu_eff=%.3f  "
       "phi=%.4f  unbalanced=%.3g  avgNumInteractions(skipFree)=%.3f"
