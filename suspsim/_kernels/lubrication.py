@@ -1,0 +1,253 @@
+"""Pairwise lubrication forces and torques (MODEL.md §4).
+
+Pair (i, j): n from i to j, Δv = v_j − v_i, forces computed on i (j gets the opposite),
+A = a_i + a_j, a = A/2. Stress accumulators receive the Love–Weber terms f ⊗ l with f the
+force on j from i and l = x_j − x_i (compression-positive); the caller divides by V.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .neighbours import minimum_image
+
+FRANKEL_ACRIVOS = 0
+JEFFREY_ONISHI = 1
+
+
+@njit(cache=True, inline="always")
+def effective_gap(h, eps, h_min, offset_mode):
+    """Regularised gap h_e [m]: max(h, h_min) (threshold), max(h, 0) + 2ε (offset)."""
+    if offset_mode:
+        return max(h, 0.0) + 2.0 * eps
+    return max(h, h_min)
+
+
+@njit(cache=True, inline="always")
+def normal_coefficient(eta, a, he):
+    """ν_n = (3/2) π η a² / h_e [N s/m]."""
+    return 1.5 * math.pi * eta * a * a / he
+
+
+@njit(cache=True, inline="always")
+def shear_coefficient(eta, a, he, model):
+    """c_s [N s/m]: Frankel–Acrivos (π η/2)[−2a + (2a + h) ln((2a + h)/h)] or
+    Jeffrey–Onishi π η a ln(a/h) (zero beyond h = a, where its logarithm changes sign)."""
+    if model == JEFFREY_ONISHI:
+        return math.pi * eta * a * math.log(a / he) if he < a else 0.0
+    return 0.5 * math.pi * eta * (-2.0 * a + (2.0 * a + he) * math.log((2.0 * a + he) / he))
+
+
+@njit(cache=True, inline="always")
+def rolling_coefficient(eta, a, he, lead):
+    """c_r = π η a³ (lead ln(a/h) + (63/500)(h/a) ln(a/h)) [N m s], 0 for h ≥ a."""
+    if he >= a:
+        return 0.0
+    lg = math.log(a / he)
+    return math.pi * eta * a**3 * (lead * lg + 0.126 * (he / a) * lg)
+
+
+@njit(cache=True, inline="always")
+def twist_coefficient(eta, a, he):
+    """c_t = π η a² h ln(a/h) [N m s], 0 for h ≥ a."""
+    if he >= a:
+        return 0.0
+    return math.pi * eta * a * a * he * math.log(a / he)
+
+
+@njit(cache=True)
+def lubrication(
+    x, v, omega, radius, li, lj, f_normal, length, width,
+    kappa, eta, eps_r, offset_mode, min_gap, h_cut,
+    use_normal, use_shear, use_rolling, use_twist, shear_model, roll_lead, deflected_gap,
+    dt, force, torque, f_shear,
+):
+    """Add the lubrication forces and torques of the pairs (li, lj); update the Maxwell forces.
+
+    x, v, omega: [n, 3] [m], [m/s], [rad/s]; radius: [n] [m]; li, lj: [p] pair indices;
+    f_normal: [p] Maxwell normal force F [N] (history; force on i is F n, F > 0 when the
+    pair separates); length, width: periodic lengths [m]; kappa: k_n / a [Pa] of the
+    Maxwell spring; eta: η [Pa s]; eps_r: ε/a; offset_mode: gap convention (effective_gap);
+    min_gap: h_min / ε; h_cut: pairs with h ≥ h_cut·a get nothing (and F reset; inf for
+    the triangulation's pairs); use_*: switches; shear_model: FRANKEL_ACRIVOS or
+    JEFFREY_ONISHI; roll_lead: leading coefficient of c_r; deflected_gap: ν_n at
+    h − F/k_n instead of h; dt [s]. Accumulates into force, torque [n, 3]; writes the shear
+    force on i of each pair into f_shear [p, 3] [N] (for the stress, see pair_stress).
+    Returns the number of pairs whose gap was floored at h_min.
+    """
+    floored = 0
+    for p in range(li.shape[0]):
+        i = li[p]
+        j = lj[p]
+        dx = minimum_image(x[j, 0] - x[i, 0], length)
+        dy = x[j, 1] - x[i, 1]
+        dz = minimum_image(x[j, 2] - x[i, 2], width)
+        ai = radius[i]
+        aj = radius[j]
+        big_a = ai + aj
+        a = 0.5 * big_a
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        h = d - big_a
+        if h >= h_cut * a:
+            f_normal[p] = 0.0
+            f_shear[p, 0] = 0.0
+            f_shear[p, 1] = 0.0
+            f_shear[p, 2] = 0.0
+            continue
+        n0 = dx / d
+        n1 = dy / d
+        n2 = dz / d
+        eps = eps_r * a
+        h_min = min_gap * eps
+        he = effective_gap(h, eps, h_min, offset_mode)
+        if not offset_mode and h < h_min:
+            floored += 1
+        dv0 = v[j, 0] - v[i, 0]
+        dv1 = v[j, 1] - v[i, 1]
+        dv2 = v[j, 2] - v[i, 2]
+        vn = dv0 * n0 + dv1 * n1 + dv2 * n2
+        if use_normal:
+            kn = kappa * 2.0 * ai * aj / big_a
+            h_nu = he
+            if deflected_gap:
+                h_nu = effective_gap(h - f_normal[p] / kn, eps, h_min, offset_mode)
+            nu = normal_coefficient(eta, a, h_nu)
+            # backward Euler of dF/dt = k_n (v − F/ν): stable for any k_n dt/ν
+            fn = (f_normal[p] + kn * vn * dt) / (1.0 + kn * dt / nu)
+            f_normal[p] = fn
+            force[i, 0] += fn * n0
+            force[i, 1] += fn * n1
+            force[i, 2] += fn * n2
+            force[j, 0] -= fn * n0
+            force[j, 1] -= fn * n1
+            force[j, 2] -= fn * n2
+        if not use_shear:
+            f_shear[p, 0] = 0.0
+            f_shear[p, 1] = 0.0
+            f_shear[p, 2] = 0.0
+        else:
+            cs = shear_coefficient(eta, a, he, shear_model)
+            # objective tangential velocity: A/(A + h) Δv_t − (a_i ω_i + a_j ω_j) × n
+            s = big_a / d
+            w0 = ai * omega[i, 0] + aj * omega[j, 0]
+            w1 = ai * omega[i, 1] + aj * omega[j, 1]
+            w2 = ai * omega[i, 2] + aj * omega[j, 2]
+            f0 = cs * (s * (dv0 - vn * n0) - (w1 * n2 - w2 * n1))
+            f1 = cs * (s * (dv1 - vn * n1) - (w2 * n0 - w0 * n2))
+            f2 = cs * (s * (dv2 - vn * n2) - (w0 * n1 - w1 * n0))
+            force[i, 0] += f0
+            force[i, 1] += f1
+            force[i, 2] += f2
+            force[j, 0] -= f0
+            force[j, 1] -= f1
+            force[j, 2] -= f2
+            f_shear[p, 0] = f0
+            f_shear[p, 1] = f1
+            f_shear[p, 2] = f2
+            # torques λ n × F_s, λ_i = a_i d/A, λ_j = a_j d/A (they sum to d)
+            c0 = (n1 * f2 - n2 * f1) / s
+            c1 = (n2 * f0 - n0 * f2) / s
+            c2 = (n0 * f1 - n1 * f0) / s
+            torque[i, 0] += ai * c0
+            torque[i, 1] += ai * c1
+            torque[i, 2] += ai * c2
+            torque[j, 0] += aj * c0
+            torque[j, 1] += aj * c1
+            torque[j, 2] += aj * c2
+        if (use_rolling or use_twist) and he < a:
+            dw0 = omega[i, 0] - omega[j, 0]
+            dw1 = omega[i, 1] - omega[j, 1]
+            dw2 = omega[i, 2] - omega[j, 2]
+            wn = dw0 * n0 + dw1 * n1 + dw2 * n2
+            cr = rolling_coefficient(eta, a, he, roll_lead) if use_rolling else 0.0
+            ct = twist_coefficient(eta, a, he) if use_twist else 0.0
+            # torque on i: −c_r Δω_⊥ − c_t Δω_∥; on j the opposite
+            t0 = -cr * (dw0 - wn * n0) - ct * wn * n0
+            t1 = -cr * (dw1 - wn * n1) - ct * wn * n1
+            t2 = -cr * (dw2 - wn * n2) - ct * wn * n2
+            torque[i, 0] += t0
+            torque[i, 1] += t1
+            torque[i, 2] += t2
+            torque[j, 0] -= t0
+            torque[j, 1] -= t1
+            torque[j, 2] -= t2
+    return floored
+
+
+@njit(cache=True)
+def pair_stress(x, li, lj, length, width, f_normal, f_shear):
+    """Love–Weber sums Σ f ⊗ l [3, 3] [N m] of the normal (F n on i) and shear (f_shear on
+    i) pair forces: f = the force on j, l = x_j − x_i (compression-positive)."""
+    sn = np.zeros((3, 3))
+    ss = np.zeros((3, 3))
+    for p in range(li.shape[0]):
+        i = li[p]
+        j = lj[p]
+        l0 = minimum_image(x[j, 0] - x[i, 0], length)
+        l1 = x[j, 1] - x[i, 1]
+        l2 = minimum_image(x[j, 2] - x[i, 2], width)
+        d = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
+        fn = f_normal[p] / d  # force on j is −F n = −(F/d) l
+        sn[0, 0] -= fn * l0 * l0
+        sn[0, 1] -= fn * l0 * l1
+        sn[0, 2] -= fn * l0 * l2
+        sn[1, 1] -= fn * l1 * l1
+        sn[1, 2] -= fn * l1 * l2
+        sn[2, 2] -= fn * l2 * l2
+        for r in range(3):
+            ss[r, 0] -= f_shear[p, r] * l0
+            ss[r, 1] -= f_shear[p, r] * l1
+            ss[r, 2] -= f_shear[p, r] * l2
+    sn[1, 0] = sn[0, 1]
+    sn[2, 0] = sn[0, 2]
+    sn[2, 1] = sn[1, 2]
+    return sn, ss
+
+
+@njit(cache=True)
+def lubrication_limits(
+    x, radius, li, lj, length, width, kappa, eta, eps_r, offset_mode, min_gap, h_cut,
+    use_normal, use_shear, use_rolling, use_twist, shear_model, roll_lead, dt,
+    k_trans, c_trans, c_rot,
+):
+    """Add each pair's contribution to the per-sphere stiffness and viscous sums of the
+    critical time step (MODEL.md §2): the Maxwell spring k_n to k_trans [n] [N/m]; the
+    Maxwell dashpot bounded by k_n dt (in series with the spring) and c_s to c_trans [n]
+    [N s/m]; c_s λ² + c_r + c_t to c_rot [n] [N m s]. Coefficients are evaluated at the
+    current regularised gap: re-evaluated at every re-mesh, within which gaps change by
+    less than ε, so that c grows by a factor well inside the margin c_dt leaves."""
+    for p in range(li.shape[0]):
+        i = li[p]
+        j = lj[p]
+        dx = minimum_image(x[j, 0] - x[i, 0], length)
+        dy = x[j, 1] - x[i, 1]
+        dz = minimum_image(x[j, 2] - x[i, 2], width)
+        ai = radius[i]
+        aj = radius[j]
+        big_a = ai + aj
+        a = 0.5 * big_a
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        h = d - big_a
+        if h >= h_cut * a:
+            continue
+        eps = eps_r * a
+        he = effective_gap(h, eps, min_gap * eps, offset_mode)
+        ct = 0.0
+        cr = 0.0
+        if use_normal:
+            kn = kappa * 2.0 * ai * aj / big_a
+            k_trans[i] += kn
+            k_trans[j] += kn
+            ct += min(normal_coefficient(eta, a, he), kn * dt)
+        cs = shear_coefficient(eta, a, he, shear_model) if use_shear else 0.0
+        ct += cs
+        if use_rolling:
+            cr += rolling_coefficient(eta, a, he, roll_lead)
+        if use_twist:
+            cr += twist_coefficient(eta, a, he)
+        c_trans[i] += ct
+        c_trans[j] += ct
+        g = d / big_a
+        c_rot[i] += cs * (ai * g) ** 2 + cr
+        c_rot[j] += cs * (aj * g) ** 2 + cr

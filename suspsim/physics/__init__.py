@@ -1,0 +1,1 @@
+"""Physics modules: parameters of each force term and the calls into its kernels."""

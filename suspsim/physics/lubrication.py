@@ -1,0 +1,141 @@
+"""Lubrication between sphere pairs (MODEL.md §4): parameters, pair selection, history.
+
+Pairs are the sphere–sphere edges of the periodic regular triangulation (`delaunay`,
+default) or all pairs with h < h_cut (`cutoff`). They are re-selected every
+`remesh_interval` steps, or earlier once a sphere has moved `remesh_displacement` radii;
+the Maxwell normal force follows its pair of ids across re-selections. Pairs of spheres
+glued to the same plate are skipped (they move rigidly together).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._kernels import lubrication as kl
+from .._kernels import neighbours as kn
+from .contact import ContactLaw
+
+
+@dataclass(frozen=True)
+class LubricationParams:
+    """Kernel parameters: η [Pa s], switches, models and the pair policy."""
+
+    viscosity: float
+    normal: bool = True
+    shear: bool = True
+    rolling: bool = True
+    twist: bool = True
+    shear_model: str = "frankel_acrivos"
+    rolling_coefficient: float = 1.5
+    min_gap: float = 0.01
+    deflected_gap: bool = False
+    pairs: str = "delaunay"
+    cutoff: float = 1.0
+    remesh_interval: int = 100
+    remesh_displacement: float = 0.3
+
+    @classmethod
+    def from_config(cls, hydro, viscosity: float) -> LubricationParams:
+        """From config.Hydrodynamics and the resolved η [Pa s]."""
+        return cls(
+            viscosity=viscosity, normal=hydro.normal, shear=hydro.shear,
+            rolling=hydro.rolling, twist=hydro.twist, shear_model=hydro.shear_model,
+            rolling_coefficient=hydro.rolling_coefficient, min_gap=hydro.min_gap,
+            deflected_gap=hydro.maxwell_gap == "deflected", pairs=hydro.pairs,
+            cutoff=hydro.cutoff, remesh_interval=hydro.remesh_interval,
+            remesh_displacement=hydro.remesh_displacement,
+        )
+
+
+class Lubrication:
+    """The lubrication force term of a Simulation (see engine.ForceTerm)."""
+
+    def __init__(self, params: LubricationParams, law: ContactLaw):
+        self.p = params
+        self.law = law
+        self.li = np.zeros(0, np.int64)
+        self.lj = np.zeros(0, np.int64)
+        self.f_normal = np.zeros(0)
+        self.f_shear = np.zeros((0, 3))
+        self.n_remesh = 0
+        self.floor_hits = 0  # pair-steps whose gap was floored at h_min
+        self.pair_steps = 0
+        self._steps_since = 0
+        self._shear_model = (
+            kl.JEFFREY_ONISHI if params.shear_model == "jeffrey_onishi" else kl.FRANKEL_ACRIVOS
+        )
+        self._h_cut = params.cutoff if params.pairs == "cutoff" else math.inf
+
+    # -- pairs ------------------------------------------------------------------------
+    def attach(self, sim) -> None:
+        self.x_ref = sim.state.x.copy()
+        self.remesh(sim)
+
+    def prepare(self, sim) -> None:
+        s = sim.state
+        self._steps_since += 1
+        if self._steps_since >= self.p.remesh_interval:
+            self.remesh(sim)
+            return
+        limit = self.p.remesh_displacement * s.radius.min()
+        if kn.max_displacement_sq(s.x, self.x_ref, s.length, s.width) > limit * limit:
+            self.remesh(sim)
+
+    def remesh(self, sim) -> None:
+        """Re-select the pairs, carry the Maxwell forces over by pair ids, update dt."""
+        s = sim.state
+        li, lj = self.select_pairs(s)
+        hist = kn.carry_history(self.li, self.lj, self.f_normal[:, None], li, lj, s.n)
+        self.li, self.lj, self.f_normal = li, lj, hist[:, 0].copy()
+        self.f_shear = np.zeros((len(li), 3))
+        self.x_ref[:] = s.x
+        self._steps_since = 0
+        self.n_remesh += 1
+        if sim.dt > 0:
+            sim.update_dt()
+
+    def select_pairs(self, s) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (i < j) sorted by (i, j), without pairs glued to the same plate."""
+        if self.p.pairs == "cutoff":
+            # margin: the cutoff gap plus twice the displacement that forces a re-selection
+            margin = self.p.cutoff * s.radius.max() + 2 * self.p.remesh_displacement * (
+                s.radius.min()
+            )
+            return kn.build_pairs(s.x, s.radius, s.group, s.length, s.width, margin)
+        from .pfv.triangulation import triangulate
+
+        tri = triangulate(s.x, s.radius, s.length, s.width, s.height)
+        li, lj = tri.sphere_pairs()
+        keep = (s.group[li] == 0) | (s.group[li] != s.group[lj])
+        return np.ascontiguousarray(li[keep]), np.ascontiguousarray(lj[keep])
+
+    # -- forces -----------------------------------------------------------------------
+    def add_forces(self, sim) -> None:
+        s, p, law = sim.state, self.p, self.law
+        self.floor_hits += kl.lubrication(
+            s.x, s.v, s.omega, s.radius, self.li, self.lj, self.f_normal, s.length, s.width,
+            law.stiffness, p.viscosity, law.roughness, law.offset_mode, p.min_gap, self._h_cut,
+            p.normal, p.shear, p.rolling, p.twist, self._shear_model, p.rolling_coefficient,
+            p.deflected_gap, sim.dt, sim.force, sim.torque, self.f_shear,
+        )
+        self.pair_steps += len(self.li)
+
+    def stress(self, sim) -> dict[str, np.ndarray]:
+        """Love–Weber sums [3, 3] [N m] of the last forces, by share name."""
+        s = sim.state
+        normal, shear = kl.pair_stress(
+            s.x, self.li, self.lj, s.length, s.width, self.f_normal, self.f_shear
+        )
+        return {"lub_normal": normal, "lub_shear": shear}
+
+    def add_limits(self, sim, k_trans, c_trans, c_rot) -> None:
+        s, p, law = sim.state, self.p, self.law
+        kl.lubrication_limits(
+            s.x, s.radius, self.li, self.lj, s.length, s.width, law.stiffness, p.viscosity,
+            law.roughness, law.offset_mode, p.min_gap, self._h_cut, p.normal, p.shear,
+            p.rolling, p.twist, self._shear_model, p.rolling_coefficient, sim.dt, k_trans,
+            c_trans, c_rot,
+        )
