@@ -21,7 +21,8 @@ import numpy as np  # noqa: E402
 
 from suspsim import setup  # noqa: E402
 from suspsim.config import RunConfig  # noqa: E402
-from suspsim.engine import ContactLaw, PlateControl, Simulation  # noqa: E402
+from suspsim.engine import PlateControl, Simulation  # noqa: E402
+from suspsim.physics.contact import ContactLaw  # noqa: E402
 from suspsim.state import TOP  # noqa: E402
 
 CACHE = "results/bench/packings"

@@ -11,6 +11,7 @@ import hashlib
 import json
 import math
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -71,24 +72,53 @@ class Geometry(_Model):
 
 
 class Loading(_Model):
-    """Normal stress and shear rate (MODEL.md §1, §7)."""
+    """Normal stress, shear rate and viscous number (MODEL.md §1, §7).
+
+    With `viscous_number` set, `iv_control` says which quantity realises it:
+    'viscosity' (P and γ̇ as given, η = I_v P / γ̇), 'shear_rate' (P and η given,
+    γ̇ = I_v P / η) or 'pressure' (η and γ̇ given, P = η γ̇ / I_v). γ̇, where it is not
+    derived, is `shear_rate` or follows from the inertial number I = γ̇ d̄ √(ρ/P).
+    """
 
     pressure: float = Field(750.0, gt=0, description="imposed normal stress P [Pa]")
     inertial_number: float | None = Field(
-        0.14, gt=0, le=1, description="I = γ̇ d √(ρ/P); sets γ̇ unless shear_rate is given"
+        None, gt=0, le=1, description="I = γ̇ d̄ √(ρ/P) setting γ̇ (None: 0.14, lowered to "
+        "5 I_v below I_v = 0.028, and 0.005 when dry)"
     )
     shear_rate: float | None = Field(None, gt=0, description="γ̇ [1/s]; overrides inertial_number")
+    viscous_number: float | None = Field(None, gt=0, le=10, description="I_v = η γ̇ / P")
+    iv_control: Literal["viscosity", "shear_rate", "pressure"] = "viscosity"
     velocity_control: Literal["constant_shear_rate", "constant_velocity"] = "constant_shear_rate"
     strain: float = Field(5.0, gt=0, le=1000, description="total shear strain to run")
     plate_mass: float | None = Field(
         None, gt=0, description="top plate mass [kg] (None: the mass of its glued layer)"
     )
 
-    @model_validator(mode="after")
-    def _rate_given(self) -> Loading:
-        if self.inertial_number is None and self.shear_rate is None:
-            raise ValueError("give loading.inertial_number or loading.shear_rate")
-        return self
+
+class Hydrodynamics(_Model):
+    """Interstitial fluid and the lubrication terms (MODEL.md §4); η = 0 is a dry run."""
+
+    viscosity: float | None = Field(
+        None, ge=0, description="η [Pa s] (None: derived from loading.viscous_number, or dry)"
+    )
+    normal: bool = Field(True, description="normal lubrication (visco-elastic, Maxwell)")
+    shear: bool = Field(True, description="shear lubrication force and its torques")
+    rolling: bool = Field(True, description="rolling lubrication torque")
+    twist: bool = Field(True, description="twisting lubrication torque")
+    shear_model: Literal["frankel_acrivos", "jeffrey_onishi"] = "frankel_acrivos"
+    rolling_coefficient: float = Field(
+        1.5, gt=0, le=10, description="leading coefficient of c_r (3/20 YADE, 3/5 J-O)"
+    )
+    min_gap: float = Field(0.01, gt=0, le=1, description="h_min / ε (threshold mode)")
+    maxwell_gap: Literal["geometric", "deflected"] = Field(
+        "geometric", description="gap of ν_n: h, or h − F/k_n as in YADE"
+    )
+    pairs: Literal["delaunay", "cutoff"] = "delaunay"
+    cutoff: float = Field(1.0, gt=0, le=10, description="h_cut / a for pairs = 'cutoff'")
+    remesh_interval: int = Field(100, ge=1, le=100_000, description="steps between meshes")
+    remesh_displacement: float = Field(
+        0.3, gt=0, le=5, description="re-mesh early once a sphere moved this fraction of a"
+    )
 
 
 class Compaction(_Model):
@@ -132,6 +162,7 @@ class RunConfig(_Model):
     material: Material = Material()
     geometry: Geometry = Geometry()
     loading: Loading = Loading()
+    hydrodynamics: Hydrodynamics = Hydrodynamics()
     compaction: Compaction = Compaction()
     numerics: Numerics = Numerics()
     output: Output = Output()
@@ -151,7 +182,7 @@ class RunConfig(_Model):
                 "seed": self.seed,
                 "geometry": self.geometry.model_dump(mode="json"),
                 "compaction": self.compaction.model_dump(mode="json"),
-                "pressure": self.loading.pressure,
+                "pressure": self.rates().pressure,
                 "material": m.model_dump(
                     mode="json", exclude={"friction_angle", "restitution"}
                 ),
@@ -160,14 +191,76 @@ class RunConfig(_Model):
             }
         )
 
-    def shear_rate(self) -> float:
-        """Imposed γ̇ [1/s]: given, or from I = γ̇ d̄ √(ρ/P) with d̄ the mean diameter."""
-        if self.loading.shear_rate is not None:
-            return self.loading.shear_rate
+    @model_validator(mode="after")
+    def _rates_consistent(self) -> RunConfig:
+        self.rates()  # raises ValueError naming the fields in conflict
+        return self
+
+    def rates(self) -> Rates:
+        """P, γ̇, η and the I target of this run, resolved as Loading's docstring says."""
+        load, eta = self.loading, self.hydrodynamics.viscosity
+        given = self.loading.model_fields_set
         d_mean = 2.0 * self.material.radius_mean
-        return self.loading.inertial_number / (
-            d_mean * math.sqrt(self.material.density / self.loading.pressure)
-        )
+        rho = self.material.density
+        iv = load.viscous_number
+        if iv is not None and load.inertial_number is None and load.shear_rate is None:
+            i_target = 0.14 if iv >= 0.028 else 5.0 * iv
+        elif iv is None and load.inertial_number is None:
+            i_target = 0.005 if not eta else 0.14
+        else:
+            i_target = load.inertial_number
+
+        def rate_at(pressure: float) -> float:
+            if load.shear_rate is not None:
+                return load.shear_rate
+            return i_target / (d_mean * math.sqrt(rho / pressure))
+
+        if iv is None:
+            return Rates(load.pressure, rate_at(load.pressure), eta or 0.0)
+        if load.iv_control == "viscosity":
+            if eta is not None:
+                raise ValueError(
+                    "hydrodynamics.viscosity is derived from loading.viscous_number when "
+                    "loading.iv_control = 'viscosity': give one of them"
+                )
+            rate = rate_at(load.pressure)
+            return Rates(load.pressure, rate, iv * load.pressure / rate)
+        if eta is None or eta <= 0:
+            raise ValueError(
+                f"loading.iv_control = '{load.iv_control}' needs hydrodynamics.viscosity > 0"
+            )
+        if load.iv_control == "shear_rate":
+            if load.shear_rate is not None or load.inertial_number is not None:
+                raise ValueError(
+                    "loading.shear_rate and loading.inertial_number are derived from "
+                    "loading.viscous_number when loading.iv_control = 'shear_rate'"
+                )
+            return Rates(load.pressure, iv * load.pressure / eta, eta)
+        if "pressure" in given:
+            raise ValueError(
+                "loading.pressure is derived from loading.viscous_number when "
+                "loading.iv_control = 'pressure'"
+            )
+        if load.shear_rate is None:
+            raise ValueError("loading.iv_control = 'pressure' needs loading.shear_rate")
+        return Rates(eta * load.shear_rate / iv, load.shear_rate, eta)
+
+    def shear_rate(self) -> float:
+        """Imposed γ̇ [1/s]."""
+        return self.rates().shear_rate
+
+
+@dataclass(frozen=True)
+class Rates:
+    """Resolved loading of a run: P [Pa], γ̇ [1/s], η [Pa s]."""
+
+    pressure: float
+    shear_rate: float
+    viscosity: float
+
+    @property
+    def viscous_number(self) -> float:
+        return self.viscosity * self.shear_rate / self.pressure
 
 
 class Sweep(_Model):

@@ -1,51 +1,46 @@
 """Simulation: a State, its force terms, the leapfrog integrator and the plate kinematics.
 
 One step: forces at the current positions (contacts between spheres, free spheres on the
-plates), then the top plate (rigid body with its glued spheres, under −P S plus the load of
-the sample; or, during compaction, a velocity servo), then the spheres.
+plates, then each extra force term such as lubrication), then the top plate (rigid body
+with its glued spheres, under −P S plus the load of the sample; or, during compaction, a
+velocity servo), then the spheres.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from ._kernels import contact as kc
 from ._kernels import integrate as ki
 from ._kernels import neighbours as kn
+from .physics.contact import ContactLaw
 from .state import BOTTOM, FREE, TOP, State
 
 
-@dataclass(frozen=True)
-class ContactLaw:
-    """Parameters of the contact kernel (MODEL.md §3)."""
+class ForceTerm(Protocol):
+    """An extra force term (lubrication, fluid coupling) plugged into a Simulation."""
 
-    stiffness: float  # κ = k_n / a [Pa]
-    stiffness_ratio: float  # k_s / k_n
-    friction: float  # tan of the friction angle
-    roughness: float  # ε_r
-    offset_mode: bool  # False: 'threshold', True: 'offset'
-    restitution: float = 1.0  # 1: no normal damping
+    def attach(self, sim: Simulation) -> None:
+        """Allocate for sim's state (called once, before the first time step estimate)."""
 
-    @classmethod
-    def from_material(cls, material, friction_angle: float | None = None) -> ContactLaw:
-        """From config.Material; friction_angle [deg] overrides the material's (compaction)."""
-        angle = material.friction_angle if friction_angle is None else friction_angle
-        return cls(
-            stiffness=material.stiffness,
-            stiffness_ratio=material.stiffness_ratio,
-            friction=math.tan(math.radians(angle)),
-            roughness=material.roughness,
-            offset_mode=material.roughness_mode == "offset",
-            restitution=1.0 if material.restitution is None else material.restitution,
-        )
+    def prepare(self, sim: Simulation) -> None:
+        """Update pair lists / meshes if needed (called before each force evaluation)."""
 
-    @property
-    def reach(self) -> float:
-        """Largest contact reach beyond touching, relative to the larger radius."""
-        return 0.0 if self.offset_mode else self.roughness
+    def add_forces(self, sim: Simulation) -> None:
+        """Accumulate forces and torques into sim.force, sim.torque."""
+
+    def stress(self, sim: Simulation) -> dict[str, np.ndarray]:
+        """Love–Weber sums Σ f ⊗ l [3, 3] [N m] of the last forces, by share name (e.g.
+        'lub_normal'); called only when a sample is recorded."""
+
+    def add_limits(
+        self, sim: Simulation, k_trans: np.ndarray, c_trans: np.ndarray, c_rot: np.ndarray
+    ) -> None:
+        """Add per-sphere stiffness [N/m], viscous [N s/m] and rotational viscous [N m s]
+        coefficients for the critical time step."""
 
 
 @dataclass
@@ -76,8 +71,10 @@ class Simulation:
         dt_factor: float = 0.2,
         skin: float = 0.005,
         damping: float = 0.0,
+        terms: tuple[ForceTerm, ...] = (),
     ):
-        """skin: Verlet skin [m]; damping: Cundall local damping (compaction only)."""
+        """skin: Verlet skin [m]; damping: Cundall local damping (compaction only);
+        terms: extra force terms evaluated after the contacts."""
         self.state = state
         self.law = law
         self.plates = plates
@@ -102,10 +99,15 @@ class Simulation:
         self.n_steps = 0
         self.velocity = plates.shear_rate * state.height  # V, relative plate speed [m/s]
         self._set_plate_velocities()
-        self.rebuild()
+        self.terms = terms
+        self.dt = 0.0
+        self.rebuild(update_dt=False)
+        for term in terms:
+            term.attach(self)
+        self.update_dt()
 
     # -- neighbour list and time step -------------------------------------------------
-    def rebuild(self) -> None:
+    def rebuild(self, update_dt: bool = True) -> None:
         """New pair list (tangential history carried over by pair ids) and time step."""
         s = self.state
         margin = self.law.reach * s.radius.max() + self.skin
@@ -114,21 +116,34 @@ class Simulation:
         self.pi, self.pj = pi, pj
         self.x_ref[:] = s.x
         self.n_rebuilds += 1
+        if update_dt:
+            self.update_dt()
+
+    def update_dt(self) -> None:
         self.dt = self.critical_dt() * self.dt_factor
 
     def critical_dt(self) -> float:
-        """min over free spheres of √(m/Σk) and √(J/Σ k_s λ²) [s] (MODEL.md §2)."""
+        """min over free spheres of √(m/Σk), √(J/Σ k_s λ²), m/Σc and J/Σ(c λ²) [s]
+        (MODEL.md §2), from the contacts and the extra terms."""
         s, law = self.state, self.law
         kt, kr = kc.contact_stiffness(
             s.x, s.radius, s.group, self.pi, self.pj, s.length, s.width, s.height,
             law.stiffness, law.stiffness_ratio, law.roughness, law.offset_mode,
         )
+        c_trans = np.zeros(s.n)
+        c_rot = np.zeros(s.n)
+        for term in self.terms:
+            term.add_limits(self, kt, c_trans, c_rot)
         free = s.group == FREE
         if not free.any():
             free = np.ones(s.n, bool)
-        return float(
-            min(np.sqrt(s.mass[free] / kt[free]).min(), np.sqrt(s.inertia[free] / kr[free]).min())
-        )
+        m, j = s.mass[free], s.inertia[free]
+        with np.errstate(divide="ignore"):
+            limits = (
+                np.sqrt(m / kt[free]).min(), np.sqrt(j / kr[free]).min(),
+                (m / c_trans[free]).min(), (j / c_rot[free]).min(),
+            )
+        return float(min(limits))
 
     # -- one step ----------------------------------------------------------------------
     def compute_forces(self) -> None:
@@ -150,6 +165,9 @@ class Simulation:
             law.roughness, law.offset_mode, law.restitution, self.dt, self.force, self.torque,
             self.stress_sum, self.n_contacts, self.plate_force,
         )
+        for term in self.terms:
+            term.prepare(self)
+            term.add_forces(self)
 
     def top_load(self) -> np.ndarray:
         """Force [3] [N] the sample exerts on the top plate and its glued spheres."""

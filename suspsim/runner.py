@@ -14,7 +14,9 @@ import numpy as np
 from . import io, setup
 from . import observables as obs
 from .config import RunConfig
-from .engine import ContactLaw, PlateControl, Simulation
+from .engine import PlateControl, Simulation
+from .physics.contact import ContactLaw
+from .physics.lubrication import Lubrication, LubricationParams
 from .state import FREE, TOP
 from .steady import detect_window, steady_stats
 
@@ -53,6 +55,9 @@ class Recorder:
             sim.stress_sum + obs.glued_constraint_stress(s, sim.force, sim.plate_accel)
         ) / s.volume
         sigma["inertial"] = obs.inertial_stress(s, self.bins)
+        for term in sim.terms:
+            for name, sig in term.stress(sim).items():
+                sigma[name] = sig / s.volume
         contact_radius = s.radius * (1.0 + 0.5 * sim.law.roughness)
         row = {
             "time": s.time, "strain": s.strain, "shear_rate": rate, "height": s.height,
@@ -128,20 +133,22 @@ def shear(
 ) -> tuple[dict[str, np.ndarray], Simulation]:
     """Shear the packing to cfg.loading.strain; returns the samples and the simulation."""
     m, load = cfg.material, cfg.loading
+    rates = cfg.rates()
     state = packing.state(m.density)
     plate_mass = load.plate_mass or float(state.mass[state.group == TOP].sum())
     if plate_mass <= 0:
         raise setup.PreparationError("no sphere is glued to the top plate")
     plates = PlateControl(
-        pressure=load.pressure, shear_rate=cfg.shear_rate(),
+        pressure=rates.pressure, shear_rate=rates.shear_rate,
         constant_velocity=load.velocity_control == "constant_velocity", plate_mass=plate_mass,
     )
+    law = ContactLaw.from_material(m)
     sim = Simulation(
-        state, ContactLaw.from_material(m), plates, dt_factor=cfg.numerics.dt_factor,
-        skin=cfg.numerics.skin * m.radius_mean,
+        state, law, plates, dt_factor=cfg.numerics.dt_factor,
+        skin=cfg.numerics.skin * m.radius_mean, terms=force_terms(cfg, law),
     )
     rec = Recorder(
-        viscosity=0.0, density=m.density, mean_diameter=2 * m.radius_mean,
+        viscosity=rates.viscosity, density=m.density, mean_diameter=2 * m.radius_mean,
         band=cfg.output.bulk_band, bins=cfg.output.profile_bins,
     )
     interval = cfg.output.record_interval
@@ -160,6 +167,23 @@ def shear(
                 break
         sim.advance()
     return rec.arrays(), sim
+
+
+def force_terms(cfg: RunConfig, law: ContactLaw) -> tuple:
+    """The extra force terms of a run: lubrication when η > 0 and any of its terms is on."""
+    hydro, eta = cfg.hydrodynamics, cfg.rates().viscosity
+    if eta > 0 and (hydro.normal or hydro.shear or hydro.rolling or hydro.twist):
+        return (Lubrication(LubricationParams.from_config(hydro, eta), law),)
+    return ()
+
+
+def hydrodynamic_terms(cfg: RunConfig) -> str:
+    """Which hydrodynamic terms are on, for the dataset attributes."""
+    hydro = cfg.hydrodynamics
+    if cfg.rates().viscosity <= 0:
+        return "none (dry)"
+    on = [t for t in ("normal", "shear", "rolling", "twist") if getattr(hydro, t)]
+    return ", ".join(on) + f" lubrication; pairs: {hydro.pairs}" if on else "none"
 
 
 def _check(sim: Simulation) -> None:
@@ -217,7 +241,8 @@ def execute(
         "cell_width": sim.state.width, "steps": sim.n_steps, "neighbour_rebuilds": sim.n_rebuilds,
         "compaction_steps": packing.compaction_steps,
         "wall_time_preparation": t1 - t0, "wall_time_shear": t2 - t1,
-        "hydrodynamic_terms": "none (dry)",
+        "hydrodynamic_terms": hydrodynamic_terms(cfg), "viscosity": cfg.rates().viscosity,
+        "pressure": cfg.rates().pressure, "imposed_shear_rate": cfg.rates().shear_rate,
     }
     io.write_atomic(io.run_dataset(samples, steady, window, attrs), path)
     return path, steady

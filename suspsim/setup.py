@@ -17,7 +17,8 @@ import numpy as np
 
 from ._kernels.packing import random_sequential_addition
 from .config import RunConfig
-from .engine import ContactLaw, PlateControl, Simulation
+from .engine import PlateControl, Simulation
+from .physics.contact import ContactLaw
 from .state import BOTTOM, FREE, TOP, State
 
 
@@ -141,12 +142,12 @@ def compact(state: State, cfg: RunConfig, log=None, check_every: int = 200) -> i
     a = m.radius_mean
     mass = m.density * 4.0 / 3.0 * math.pi * a**3
     speed = c.plate_speed * a * math.sqrt(m.stiffness * a / mass)
-    plates = PlateControl(pressure=cfg.loading.pressure, servo_speed=speed)
+    p = cfg.rates().pressure
+    plates = PlateControl(pressure=p, servo_speed=speed)
     sim = Simulation(
         state, law, plates, dt_factor=cfg.numerics.dt_factor,
         skin=cfg.numerics.skin * a, damping=c.damping,
     )
-    p = cfg.loading.pressure
     force_scale = p * (2 * a) ** 2
     ok_checks = 0
     while sim.n_steps < c.max_steps:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from .config import RunConfig
-from .engine import ContactLaw, PlateControl, Simulation
+from .engine import PlateControl, Simulation
+from .physics.contact import ContactLaw
 from .state import State
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from suspsim.config import Material
-from suspsim.engine import ContactLaw
+from suspsim.physics.contact import ContactLaw
 from suspsim.testing import random_cluster, simulation, two_spheres
 
 A1, A2 = 0.02, 0.03

@@ -162,3 +162,17 @@ def carry_history(old_i, old_j, old_hist, new_i, new_j, n):
         if q < n_old and old_i[q] * n + old_j[q] == key:
             new_hist[p, :] = old_hist[q, :]
     return new_hist
+
+
+@njit(cache=True)
+def max_displacement_sq(x, x_ref, length, width):
+    """Largest squared displacement [m²] of x [n, 3] since x_ref [n, 3], through wraps."""
+    worst = 0.0
+    for k in range(x.shape[0]):
+        d0 = minimum_image(x[k, 0] - x_ref[k, 0], length)
+        d1 = x[k, 1] - x_ref[k, 1]
+        d2 = minimum_image(x[k, 2] - x_ref[k, 2], width)
+        d = d0 * d0 + d1 * d1 + d2 * d2
+        if d > worst:
+            worst = d
+    return worst
