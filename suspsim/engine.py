@@ -16,6 +16,7 @@ import numpy as np
 from ._kernels import contact as kc
 from ._kernels import integrate as ki
 from ._kernels import neighbours as kn
+from ._kernels.stress import pair_stress
 from .physics.contact import ContactLaw
 from .state import BOTTOM, FREE, TOP, State
 
@@ -84,13 +85,14 @@ class Simulation:
         n = state.n
         self.force = np.zeros((n, 3))
         self.torque = np.zeros((n, 3))
-        self.stress_sum = np.zeros((3, 3))  # Σ f ⊗ l of this step's contacts [N m]
+        self.plate_stress = np.zeros((3, 3))  # Σ f ⊗ l of this step's plate contacts [N m]
         self.n_contacts = np.zeros(n, np.int64)
         self.plate_force = np.zeros((2, 3))  # force on bottom / top plate from free spheres
         self.fs_plate = np.zeros((n, 2, 3))
         self.pi = np.zeros(0, np.int64)
         self.pj = np.zeros(0, np.int64)
-        self.fs = np.zeros((0, 3))
+        self.fs = np.zeros((0, 3))  # tangential spring force on pi of each pair [N]
+        self.fc = np.zeros((0, 3))  # contact force on pi of each pair, this step [N]
         self.x_ref = state.x.copy()
         self.v_bottom = np.zeros(3)
         self.v_top = np.zeros(3)
@@ -114,6 +116,7 @@ class Simulation:
         pi, pj = kn.build_pairs(s.x, s.radius, s.group, s.length, s.width, margin)
         self.fs = kn.carry_history(self.pi, self.pj, self.fs, pi, pj, s.n)
         self.pi, self.pj = pi, pj
+        self.fc = np.zeros((len(pi), 3))
         self.x_ref[:] = s.x
         self.n_rebuilds += 1
         if update_dt:
@@ -151,23 +154,29 @@ class Simulation:
         s, law = self.state, self.law
         self.force.fill(0.0)
         self.torque.fill(0.0)
-        self.stress_sum.fill(0.0)
+        self.plate_stress.fill(0.0)
         self.n_contacts.fill(0)
         self.plate_force.fill(0.0)
         kc.pair_contacts(
-            s.x, s.v, s.omega, s.radius, s.mass, self.pi, self.pj, self.fs, s.length, s.width,
-            law.stiffness, law.stiffness_ratio, law.friction, law.roughness, law.offset_mode,
-            law.restitution, self.dt, self.force, self.torque, self.stress_sum, self.n_contacts,
+            s.x, s.v, s.omega, s.radius, s.mass, self.pi, self.pj, self.fs, self.fc, s.length,
+            s.width, law.stiffness, law.stiffness_ratio, law.friction, law.roughness,
+            law.offset_mode, law.restitution, self.dt, self.force, self.torque, self.n_contacts,
         )
         kc.plate_contacts(
             s.x, s.v, s.omega, s.radius, s.mass, s.group, self.fs_plate, s.height,
             self.v_bottom, self.v_top, law.stiffness, law.stiffness_ratio, law.friction,
             law.roughness, law.offset_mode, law.restitution, self.dt, self.force, self.torque,
-            self.stress_sum, self.n_contacts, self.plate_force,
+            self.plate_stress, self.n_contacts, self.plate_force,
         )
         for term in self.terms:
             term.prepare(self)
             term.add_forces(self)
+
+    def contact_stress_sum(self) -> np.ndarray:
+        """Σ f ⊗ l [3, 3] [N m] of the contacts of the last force evaluation (sphere pairs and
+        free spheres on the plates; the glued spheres' constraint forces are not included)."""
+        s = self.state
+        return pair_stress(s.x, self.pi, self.pj, s.length, s.width, self.fc) + self.plate_stress
 
     def top_load(self) -> np.ndarray:
         """Force [3] [N] the sample exerts on the top plate and its glued spheres."""

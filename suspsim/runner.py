@@ -52,7 +52,7 @@ class Recorder:
         rate = sim.shear_rate
         sigma = {t: np.zeros((3, 3)) for t in STRESS_TERMS}
         sigma["contact"] = (
-            sim.stress_sum + obs.glued_constraint_stress(s, sim.force, sim.plate_accel)
+            sim.contact_stress_sum() + obs.glued_constraint_stress(s, sim.force, sim.plate_accel)
         ) / s.volume
         sigma["inertial"] = obs.inertial_stress(s, self.bins)
         for term in sim.terms:

@@ -23,18 +23,18 @@ def lubrication(params=None, **kw):
 
 
 def kernel_call(s, li, lj, f_normal, dt, params: LubricationParams, law=LAW):
-    """One evaluation of the kernel; returns (force [n, 3], torque [n, 3], f_shear)."""
+    """One evaluation of the kernel; returns (force [n, 3], torque [n, 3], f_pair)."""
     force = np.zeros((s.n, 3))
     torque = np.zeros((s.n, 3))
-    f_shear = np.zeros((len(li), 3))
+    f_pair = np.zeros((len(li), 2, 3))
     model = kl.JEFFREY_ONISHI if params.shear_model == "jeffrey_onishi" else kl.FRANKEL_ACRIVOS
     kl.lubrication(
-        s.x, s.v, s.omega, s.radius, li, lj, f_normal, s.length, s.width, law.stiffness,
+        s.x, s.v, s.omega, s.radius, li, lj, f_normal, f_pair, s.length, s.width, law.stiffness,
         params.viscosity, law.roughness, law.offset_mode, params.min_gap, math.inf,
         params.normal, params.shear, params.rolling, params.twist, model,
-        params.rolling_coefficient, params.deflected_gap, dt, force, torque, f_shear,
+        params.rolling_coefficient, params.deflected_gap, dt, force, torque,
     )
-    return force, torque, f_shear
+    return force, torque, f_pair
 
 
 class ConstantForce:

@@ -1,9 +1,8 @@
 """Soft frictional contacts (MODEL.md §3): sphere pairs and free spheres on the plates.
 
 Sign conventions: for a pair (i, j), n points from i to j; the force computed is the one
-on i (j gets its opposite); the stress accumulator receives the Love–Weber term f ⊗ l with
-f the force on j from i and l = x_j − x_i, compression-positive (MODEL.md §6); the caller
-divides by the volume.
+on i (j gets its opposite). Pair stresses are summed from the stored pair forces when a
+sample is recorded (_kernels/stress.py); plate contacts accumulate theirs directly.
 """
 
 import math
@@ -66,9 +65,9 @@ def _damping_coefficient(restitution, m_eff, kn):
 
 @njit(cache=True)
 def pair_contacts(
-    x, v, omega, radius, mass, pi, pj, fs, length, width,
+    x, v, omega, radius, mass, pi, pj, fs, fc, length, width,
     kappa, ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt,
-    force, torque, stress, n_contacts,
+    force, torque, n_contacts,
 ):
     """Add contact forces and torques of the pair list; update tangential springs.
 
@@ -78,8 +77,8 @@ def pair_contacts(
     kappa: k_n / a [Pa]; ks_ratio: k_s / k_n; tan_phi: Coulomb coefficient; eps_r: roughness
     ε / a; offset_mode: False = contact while h < ε (δ = ε − h), True = while h < 0 (δ = −h);
     restitution: e in (0, 1], 1 = no damping; dt [s].
-    Accumulates into force, torque [n, 3], stress [3, 3] (Σ f ⊗ l [N m]) and n_contacts [n].
-    Returns the number of contacts.
+    Accumulates into force, torque [n, 3] and n_contacts [n]; writes the contact force on
+    pi into fc [p, 3] [N] (zero for open pairs). Returns the number of contacts.
     """
     count = 0
     for p in range(pi.shape[0]):
@@ -98,6 +97,9 @@ def pair_contacts(
             fs[p, 0] = 0.0
             fs[p, 1] = 0.0
             fs[p, 2] = 0.0
+            fc[p, 0] = 0.0
+            fc[p, 1] = 0.0
+            fc[p, 2] = 0.0
             continue
         d = math.sqrt(d2)
         n0 = dx / d
@@ -157,16 +159,9 @@ def pair_contacts(
         torque[j, 0] += aj * c0
         torque[j, 1] += aj * c1
         torque[j, 2] += aj * c2
-        # Love–Weber: force on j from i is −f, branch l = (dx, dy, dz)
-        stress[0, 0] -= f0 * dx
-        stress[0, 1] -= f0 * dy
-        stress[0, 2] -= f0 * dz
-        stress[1, 0] -= f1 * dx
-        stress[1, 1] -= f1 * dy
-        stress[1, 2] -= f1 * dz
-        stress[2, 0] -= f2 * dx
-        stress[2, 1] -= f2 * dy
-        stress[2, 2] -= f2 * dz
+        fc[p, 0] = f0
+        fc[p, 1] = f1
+        fc[p, 2] = f2
         n_contacts[i] += 1
         n_contacts[j] += 1
         count += 1

@@ -7,7 +7,6 @@ force on j from i and l = x_j − x_i (compression-positive); the caller divides
 
 import math
 
-import numpy as np
 from numba import njit
 
 from .neighbours import minimum_image
@@ -58,22 +57,22 @@ def twist_coefficient(eta, a, he):
 
 @njit(cache=True)
 def lubrication(
-    x, v, omega, radius, li, lj, f_normal, length, width,
+    x, v, omega, radius, li, lj, f_normal, f_pair, length, width,
     kappa, eta, eps_r, offset_mode, min_gap, h_cut,
     use_normal, use_shear, use_rolling, use_twist, shear_model, roll_lead, deflected_gap,
-    dt, force, torque, f_shear,
+    dt, force, torque,
 ):
     """Add the lubrication forces and torques of the pairs (li, lj); update the Maxwell forces.
 
     x, v, omega: [n, 3] [m], [m/s], [rad/s]; radius: [n] [m]; li, lj: [p] pair indices;
     f_normal: [p] Maxwell normal force F [N] (history; force on i is F n, F > 0 when the
-    pair separates); length, width: periodic lengths [m]; kappa: k_n / a [Pa] of the
+    pair separates); f_pair: [p, 2, 3] receives the normal (0) and shear (1) force on i [N]
+    (for the stress sums); length, width: periodic lengths [m]; kappa: k_n / a [Pa] of the
     Maxwell spring; eta: η [Pa s]; eps_r: ε/a; offset_mode: gap convention (effective_gap);
     min_gap: h_min / ε; h_cut: pairs with h ≥ h_cut·a get nothing (and F reset; inf for
     the triangulation's pairs); use_*: switches; shear_model: FRANKEL_ACRIVOS or
     JEFFREY_ONISHI; roll_lead: leading coefficient of c_r; deflected_gap: ν_n at
-    h − F/k_n instead of h; dt [s]. Accumulates into force, torque [n, 3]; writes the shear
-    force on i of each pair into f_shear [p, 3] [N] (for the stress, see pair_stress).
+    h − F/k_n instead of h; dt [s]. Accumulates into force, torque [n, 3].
     Returns the number of pairs whose gap was floored at h_min.
     """
     floored = 0
@@ -89,11 +88,9 @@ def lubrication(
         a = 0.5 * big_a
         d = math.sqrt(dx * dx + dy * dy + dz * dz)
         h = d - big_a
+        f_pair[p, :, :] = 0.0
         if h >= h_cut * a:
             f_normal[p] = 0.0
-            f_shear[p, 0] = 0.0
-            f_shear[p, 1] = 0.0
-            f_shear[p, 2] = 0.0
             continue
         n0 = dx / d
         n1 = dy / d
@@ -122,11 +119,10 @@ def lubrication(
             force[j, 0] -= fn * n0
             force[j, 1] -= fn * n1
             force[j, 2] -= fn * n2
-        if not use_shear:
-            f_shear[p, 0] = 0.0
-            f_shear[p, 1] = 0.0
-            f_shear[p, 2] = 0.0
-        else:
+            f_pair[p, 0, 0] = fn * n0
+            f_pair[p, 0, 1] = fn * n1
+            f_pair[p, 0, 2] = fn * n2
+        if use_shear:
             cs = shear_coefficient(eta, a, he, shear_model)
             # objective tangential velocity: A/(A + h) Δv_t − (a_i ω_i + a_j ω_j) × n
             s = big_a / d
@@ -142,9 +138,9 @@ def lubrication(
             force[j, 0] -= f0
             force[j, 1] -= f1
             force[j, 2] -= f2
-            f_shear[p, 0] = f0
-            f_shear[p, 1] = f1
-            f_shear[p, 2] = f2
+            f_pair[p, 1, 0] = f0
+            f_pair[p, 1, 1] = f1
+            f_pair[p, 1, 2] = f2
             # torques λ n × F_s, λ_i = a_i d/A, λ_j = a_j d/A (they sum to d)
             c0 = (n1 * f2 - n2 * f1) / s
             c1 = (n2 * f0 - n0 * f2) / s
@@ -173,36 +169,6 @@ def lubrication(
             torque[j, 1] -= t1
             torque[j, 2] -= t2
     return floored
-
-
-@njit(cache=True)
-def pair_stress(x, li, lj, length, width, f_normal, f_shear):
-    """Love–Weber sums Σ f ⊗ l [3, 3] [N m] of the normal (F n on i) and shear (f_shear on
-    i) pair forces: f = the force on j, l = x_j − x_i (compression-positive)."""
-    sn = np.zeros((3, 3))
-    ss = np.zeros((3, 3))
-    for p in range(li.shape[0]):
-        i = li[p]
-        j = lj[p]
-        l0 = minimum_image(x[j, 0] - x[i, 0], length)
-        l1 = x[j, 1] - x[i, 1]
-        l2 = minimum_image(x[j, 2] - x[i, 2], width)
-        d = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
-        fn = f_normal[p] / d  # force on j is −F n = −(F/d) l
-        sn[0, 0] -= fn * l0 * l0
-        sn[0, 1] -= fn * l0 * l1
-        sn[0, 2] -= fn * l0 * l2
-        sn[1, 1] -= fn * l1 * l1
-        sn[1, 2] -= fn * l1 * l2
-        sn[2, 2] -= fn * l2 * l2
-        for r in range(3):
-            ss[r, 0] -= f_shear[p, r] * l0
-            ss[r, 1] -= f_shear[p, r] * l1
-            ss[r, 2] -= f_shear[p, r] * l2
-    sn[1, 0] = sn[0, 1]
-    sn[2, 0] = sn[0, 2]
-    sn[2, 1] = sn[1, 2]
-    return sn, ss
 
 
 @njit(cache=True)

@@ -16,6 +16,7 @@ import numpy as np
 
 from .._kernels import lubrication as kl
 from .._kernels import neighbours as kn
+from .._kernels.stress import pair_stress
 from .contact import ContactLaw
 
 
@@ -59,7 +60,7 @@ class Lubrication:
         self.li = np.zeros(0, np.int64)
         self.lj = np.zeros(0, np.int64)
         self.f_normal = np.zeros(0)
-        self.f_shear = np.zeros((0, 3))
+        self.f_pair = np.zeros((0, 2, 3))  # normal and shear force on i of each pair [N]
         self.n_remesh = 0
         self.floor_hits = 0  # pair-steps whose gap was floored at h_min
         self.pair_steps = 0
@@ -90,7 +91,7 @@ class Lubrication:
         li, lj = self.select_pairs(s)
         hist = kn.carry_history(self.li, self.lj, self.f_normal[:, None], li, lj, s.n)
         self.li, self.lj, self.f_normal = li, lj, hist[:, 0].copy()
-        self.f_shear = np.zeros((len(li), 3))
+        self.f_pair = np.zeros((len(li), 2, 3))
         self.x_ref[:] = s.x
         self._steps_since = 0
         self.n_remesh += 1
@@ -116,20 +117,21 @@ class Lubrication:
     def add_forces(self, sim) -> None:
         s, p, law = sim.state, self.p, self.law
         self.floor_hits += kl.lubrication(
-            s.x, s.v, s.omega, s.radius, self.li, self.lj, self.f_normal, s.length, s.width,
+            s.x, s.v, s.omega, s.radius, self.li, self.lj, self.f_normal, self.f_pair,
+            s.length, s.width,
             law.stiffness, p.viscosity, law.roughness, law.offset_mode, p.min_gap, self._h_cut,
             p.normal, p.shear, p.rolling, p.twist, self._shear_model, p.rolling_coefficient,
-            p.deflected_gap, sim.dt, sim.force, sim.torque, self.f_shear,
+            p.deflected_gap, sim.dt, sim.force, sim.torque,
         )
         self.pair_steps += len(self.li)
 
     def stress(self, sim) -> dict[str, np.ndarray]:
         """Love–Weber sums [3, 3] [N m] of the last forces, by share name."""
         s = sim.state
-        normal, shear = kl.pair_stress(
-            s.x, self.li, self.lj, s.length, s.width, self.f_normal, self.f_shear
-        )
-        return {"lub_normal": normal, "lub_shear": shear}
+        return {
+            name: pair_stress(s.x, self.li, self.lj, s.length, s.width, self.f_pair[:, k])
+            for k, name in enumerate(("lub_normal", "lub_shear"))
+        }
 
     def add_limits(self, sim, k_trans, c_trans, c_rot) -> None:
         s, p, law = sim.state, self.p, self.law
