@@ -62,7 +62,8 @@ class PlateControl:
 
 
 class Simulation:
-    """Dry DEM shear cell. Arrays are owned by the State and updated in place."""
+    """DEM shear cell: contacts plus extra force terms. Arrays are owned by the State and
+    updated in place."""
 
     def __init__(
         self,

@@ -11,7 +11,7 @@ Run (one OpenMP thread, no GUI, exit when done):
 Optional environment variables (defaults in brackets):
     N           number of spheres                                   [1000]
     STEPS       number of timed shear steps                         [5000]
-    WARM        untimed shear steps before the timed run            [2000]
+    WARM        untimed shear steps before the timed run            [6000]
     RATE        shear rate dvx/dy in 1/s                            [0.2]
     P0          isotropic confining stress for preparation, Pa      [750]
     COMP_FRIC   friction angle (deg) used during compression        [30]
@@ -23,6 +23,11 @@ Optional environment variables (defaults in brackets):
                 constant normal stress like sheared plates;
                 "v": constant-volume simple shear (only velGrad)       [p]
     MAXPREP     max. number of compression steps                      [50000]
+    FAST_RATE, FAST_UNTIL, SLOW_RATE
+                compression: maxStrainRate FAST_RATE (1/s) until
+                p > FAST_UNTIL*P0, then SLOW_RATE                 [0.5, 0.2, 0.05]
+    YRATE       CONTROL=p: cap on |d eps_yy/dt| of the normal-stress
+                controller during shear, 1/s                          [0.05]
 
 Physics (see README.md):
   * radii uniform in [0.015, 0.035] m, density 2500 kg/m^3, no gravity
@@ -55,7 +60,7 @@ if len(sys.argv) > 1:
     except ValueError:
         pass
 STEPS = _arg("STEPS", 5000, int)
-WARM = _arg("WARM", 2000, int)
+WARM = _arg("WARM", 6000, int)
 RATE = _arg("RATE", 0.2, float)
 P0 = _arg("P0", 750.0, float)
 COMP_FRIC = _arg("COMP_FRIC", 30.0, float)
@@ -63,6 +68,10 @@ TSTEPS = _arg("TSTEPS", 500, int)
 SEED = _arg("SEED", 1, int)
 CONTROL = _arg("CONTROL", "p", str).lower()
 MAXPREP = _arg("MAXPREP", 50000, int)
+FAST_RATE = _arg("FAST_RATE", 0.5, float)
+FAST_UNTIL = _arg("FAST_UNTIL", 0.2, float)
+SLOW_RATE = _arg("SLOW_RATE", 0.05, float)
+YRATE = _arg("YRATE", 0.05, float)
 
 RMIN, RMAX = 0.015, 0.035
 RMEAN, RFUZZ = 0.5 * (RMIN + RMAX), (RMAX - RMIN) / (RMAX + RMIN)  # 0.025, 0.4
@@ -110,8 +119,8 @@ O.engines = [
         [Ip2_FrictMat_FrictMat_FrictPhys()],
         [Law2_ScGeom_FrictPhys_CundallStrack()]),
     PeriTriaxController(label="triax", goal=Vector3(-P0, -P0, -P0),
-                        stressMask=7, maxStrainRate=Vector3(1, 1, 1),
-                        maxUnbalanced=0.01, relStressTol=0.01,
+                        stressMask=7,
+                        maxUnbalanced=0.02, relStressTol=0.02,
                         doneHook="compressionDone()"),
     NewtonIntegrator(damping=0.4, label="newton", gravity=Vector3(0, 0, 0)),
 ]
@@ -132,13 +141,28 @@ def compressionDone():
 # ---- preparation: isotropic compression to P0 --------------------------
 t0 = time.time()
 print("compressing to %g Pa ..." % P0)
-maxPrep = MAXPREP
-while not prep_done[0] and O.iter < maxPrep:
-    O.run(2000, True)
-    s = utils.getStress()
-    print("  iter %6d  p=%8.1f Pa  unb=%.3g  phi=%.4f  z=%.2f"
-          % (O.iter, -s.trace() / 3.0, utils.unbalancedForce(),
-             utils.getSpheresVolume() / O.cell.volume, utils.avgNumInteractions()))
+# PeriTriaxController (dynCell=False) estimates the cell stiffness as
+# <k_contact>/L, which underestimates the real packing modulus by ~10x (more for
+# bigger cells); with the default maxStrainRate=1 it then runs "bang-bang" at
+# +-maxStrainRate and keeps pumping kinetic energy into large packings (seen for
+# N=8000: p stuck near 300 Pa, unbalanced force ~0.3). We therefore compress
+# fast (FAST_RATE) until the contact network carries FAST_UNTIL*P0, then cap the
+# strain rate at SLOW_RATE so that the controller oscillation is tiny.
+triax.maxStrainRate = Vector3(FAST_RATE, FAST_RATE, FAST_RATE)
+slow = False
+last = 0
+while not prep_done[0] and O.iter < MAXPREP:
+    O.run(200, True)
+    p = -utils.getStress().trace() / 3.0
+    if not slow and p > FAST_UNTIL * P0:
+        slow = True
+        triax.maxStrainRate = Vector3(SLOW_RATE, SLOW_RATE, SLOW_RATE)
+        print("  iter %6d  p=%8.1f Pa: switching to maxStrainRate=%g" % (O.iter, p, SLOW_RATE))
+    if O.iter - last >= 2000:
+        last = O.iter
+        print("  iter %6d  p=%8.1f Pa  unb=%.3g  phi=%.4f  z=%.2f"
+              % (O.iter, p, utils.unbalancedForce(),
+                 utils.getSpheresVolume() / O.cell.volume, utils.avgNumInteractions()))
 if not prep_done[0]:
     print("WARNING: compression not converged after %d steps" % O.iter)
 s = utils.getStress()
@@ -155,7 +179,7 @@ if CONTROL == "p":
     ctrl = PeriTriaxController(label="shearctrl", stressMask=2,
                                goal=Vector3(math.log(O.cell.trsf[0, 0]), -P0,
                                             math.log(O.cell.trsf[2, 2])),
-                               maxStrainRate=Vector3(1, 1, 1), maxUnbalanced=-1,
+                               maxStrainRate=Vector3(0, YRATE, 0), maxUnbalanced=-1,
                                relStressTol=0.01, doneHook="")
     O.engines = base + [ctrl, newton]
 elif CONTROL == "v":
@@ -216,9 +240,15 @@ z_before, _ = coord()
 
 # ---- timed shear run ----------------------------------------------------
 O.timingEnabled = False
+load0 = os.getloadavg()
 t0 = time.time()
+c0 = time.process_time()
 O.run(STEPS, True)
 sec = time.time() - t0
+cpu = time.process_time() - c0
+print("load average before/after timed run: %s / %s" % (load0, os.getloadavg()))
+print("process CPU time of timed run: %.3f s (wall %.3f s) -> CPU-based steps/s=%.2f"
+      % (cpu, sec, STEPS / cpu))
 z_after, nc = coord()
 s = utils.getStress()
 p = -s.trace() / 3.0
