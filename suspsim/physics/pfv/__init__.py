@@ -1,0 +1,5 @@
+"""DEM-PFV pore-pressure coupling (MODEL.md §5): triangulation, pore geometry, flow."""
+
+from .triangulation import Triangulation, triangulate
+
+__all__ = ["Triangulation", "triangulate"]
