@@ -44,9 +44,11 @@ def simulation(state: State, law: ContactLaw | None = None, pressure: float = 75
     return Simulation(state, law, PlateControl(pressure=pressure, servo_speed=0.0), skin=skin)
 
 
-def small_run_config(n_particles: int = 200, strain: float = 2.0, **loading) -> RunConfig:
+def small_run_config(
+    n_particles: int = 200, strain: float = 2.0, hydrodynamics: dict | None = None, **loading
+) -> RunConfig:
     """A fast RunConfig (small system, short shear) for end-to-end tests."""
     return RunConfig.model_validate(
         {"geometry": {"n_particles": n_particles},
-         "loading": {"strain": strain, **loading}}
+         "loading": {"strain": strain, **loading}, "hydrodynamics": hydrodynamics or {}}
     )

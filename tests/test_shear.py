@@ -63,3 +63,27 @@ def test_same_seed_same_result(tmp_path):
         np.testing.assert_array_equal(s1[name], s2[name])
     other = setup.make_packing(cfg.model_copy(update={"seed": cfg.seed + 1}))
     assert not np.array_equal(other.x, p1.x)
+
+
+@pytest.fixture(scope="module")
+def sheared_wet(tmp_path_factory):
+    cfg = small_run_config(n_particles=200, strain=3.0, viscous_number=0.2,
+                           hydrodynamics={"rolling": False, "twist": False})
+    packing = setup.prepare(cfg, tmp_path_factory.mktemp("packings"))
+    samples, sim = runner.shear(cfg, packing)
+    return cfg, samples, sim
+
+
+def test_v7_wet_bulk_stress_matches_boundary_stress(sheared_wet):
+    """V7 with normal + shear lubrication on the triangulation's pairs (small, fast)."""
+    cfg, samples, sim = sheared_wet
+    sl = samples["strain"] >= 1.0
+    tau = sum(samples[f"tau_{t}"][sl] for t in runner.STRESS_TERMS).mean()
+    syy = sum(samples[f"sigma_yy_{t}"][sl] for t in runner.STRESS_TERMS).mean()
+    assert abs(tau / samples["T_x"][sl].mean() - 1) < 0.05
+    assert abs(syy / samples["T_y"][sl].mean() - 1) < 0.05
+    # lubrication carries a real share of the shear stress at I_v = 0.2
+    assert samples["tau_lub_normal"][sl].mean() > 0.1 * samples["T_x"][sl].mean()
+    assert samples["tau_lub_shear"][sl].mean() > 0.05 * samples["T_x"][sl].mean()
+    np.testing.assert_allclose(samples["I_v"][sl].mean(), 0.2, rtol=0.05)
+    assert sim.terms[0].n_remesh > 10
