@@ -2,7 +2,7 @@
 
     python benchmarks/bench_dem.py [--sizes 1000 8000] [--steps 3000]
 
-For each N: particle-steps per second of full shear steps (contacts, plates, integration,
+For each N: particle-steps per second of full shear steps at the given I (contacts, plates, integration,
 neighbour rebuilds) on one core, the split of the time between force evaluation,
 integration and rebuilds, and the wall time per unit strain of the MODEL.md §7 set-up
 (dry, at I = 0.14 and at the dry reference I = 0.005). Packings are prepared once and
@@ -47,8 +47,8 @@ def simulation(n: int, inertial_number: float) -> tuple[RunConfig, Simulation]:
     return cfg, sim
 
 
-def measure(n: int, steps: int) -> dict:
-    cfg, sim = simulation(n, 0.14)
+def measure(n: int, steps: int, inertial_number: float) -> dict:
+    cfg, sim = simulation(n, inertial_number)
     for _ in range(300):  # leave the start-up, compile everything
         sim.step()
     t_force = t_adv = 0.0
@@ -84,9 +84,11 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 8000])
     parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--inertial-number", type=float, default=0.005,
+                        help="I of the measured shear (0.005: the dense dry reference)")
     args = parser.parse_args()
-    rows = [measure(n, args.steps if n <= 2000 else max(300, args.steps // 6))
-            for n in args.sizes]
+    rows = [measure(n, args.steps if n <= 2000 else max(300, args.steps // 6),
+                    args.inertial_number) for n in args.sizes]
     print()
     print("| N | steps | particle-steps/s | forces | advance (incl. rebuilds) | steps per rebuild "
           "| pairs/sphere | contacts/free sphere | dt [s] | wall s/strain at I=0.14 | at I=0.005 |")
