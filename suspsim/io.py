@@ -28,6 +28,8 @@ LONG_NAMES = {
     "coordination": "contacts per free sphere", "dt": "time step",
     "sigma_contact": "contact stress tensor (Love-Weber, compression-positive)",
     "sigma_inertial": "inertial (streaming) stress tensor, compression-positive",
+    "sigma_lub_normal": "normal lubrication stress tensor, compression-positive",
+    "sigma_lub_shear": "shear lubrication stress tensor, compression-positive",
 }
 STEADY_FIELDS = ("mu", "phi", "phi_bulk", "T_x", "T_y", "I_v", "I", "coordination")
 

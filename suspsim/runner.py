@@ -29,7 +29,8 @@ SAMPLE_FIELDS = (
     *(f"tau_{t}" for t in STRESS_TERMS), *(f"sigma_yy_{t}" for t in STRESS_TERMS),
     "coordination", "dt",
 )
-TENSOR_TERMS = ("contact", "inertial")  # full tensors recorded as sigma_<term> [time, 3, 3]
+# full tensors recorded as sigma_<term> [time, 3, 3]
+TENSOR_TERMS = ("contact", "lub_normal", "lub_shear", "inertial")
 
 
 @dataclass
@@ -177,6 +178,17 @@ def force_terms(cfg: RunConfig, law: ContactLaw) -> tuple:
     return ()
 
 
+def term_statistics(sim: Simulation) -> dict[str, float | int]:
+    """Counters of the extra force terms for the dataset attributes."""
+    out: dict[str, float | int] = {}
+    for term in sim.terms:
+        if isinstance(term, Lubrication):
+            out["lubrication_remeshes"] = term.n_remesh
+            out["lubrication_pairs_last"] = len(term.li)
+            out["lubrication_floor_fraction"] = term.floor_hits / max(1, term.pair_steps)
+    return out
+
+
 def hydrodynamic_terms(cfg: RunConfig) -> str:
     """Which hydrodynamic terms are on, for the dataset attributes."""
     hydro = cfg.hydrodynamics
@@ -242,6 +254,7 @@ def execute(
         "compaction_steps": packing.compaction_steps,
         "wall_time_preparation": t1 - t0, "wall_time_shear": t2 - t1,
         "hydrodynamic_terms": hydrodynamic_terms(cfg), "viscosity": cfg.rates().viscosity,
+        **term_statistics(sim),
         "pressure": cfg.rates().pressure, "imposed_shear_rate": cfg.rates().shear_rate,
     }
     io.write_atomic(io.run_dataset(samples, steady, window, attrs), path)
