@@ -12,7 +12,7 @@ from pathlib import Path
 import xarray as xr
 
 from .config import Campaign, RunConfig
-from .runner import run_directory_paths
+from .runner import Interrupted, checkpoint_path, execute, run_directory_paths
 
 
 @dataclass(frozen=True)
@@ -40,9 +40,11 @@ def entries(campaign: Campaign, out_dir: Path) -> list[RunEntry]:
 
 
 def status(entry: RunEntry) -> str:
-    """'done' or 'failed' from the run's dataset, 'todo' if there is none."""
+    """'done' or 'failed' from the run's dataset; 'running' (or interrupted) when only its
+    checkpoint exists; 'todo' if there is neither."""
     if not entry.path.exists():
-        return "todo"
+        out_dir = entry.path.parent.parent
+        return "running" if checkpoint_path(out_dir, entry.run_id).exists() else "todo"
     with xr.open_dataset(entry.path, engine="netcdf4") as ds:
         return str(ds.attrs.get("status", "failed"))
 
@@ -61,27 +63,35 @@ def field_value(cfg: RunConfig, path: str):
 def run_all(
     campaign: Campaign, out_dir: Path, task: int | None = None,
     on_done: Callable[[RunEntry, dict], None] | None = None,
-    log: Callable[[str], None] | None = None,
+    log: Callable[[str], None] | None = None, checkpoint_every: float = 300.0,
 ) -> list[RunEntry]:
-    """Run every unfinished run (or only `task`); returns the entries that were run."""
-    from .runner import execute
-
+    """Run every run that is not done (or only `task`), in task order; a run that fails
+    is logged and the others go on. Returns the entries that failed. Interrupted (SIGTERM,
+    SIGINT) propagates after the running run has written its checkpoint."""
     todo = entries(campaign, out_dir)
     if task is not None:
         if not 0 <= task < len(todo):
             raise IndexError(f"task {task} out of range: the campaign has {len(todo)} runs")
         todo = [todo[task]]
-    ran = []
+    failed = []
     for entry in todo:
         if status(entry) == "done":
             if log:
                 log(f"task {entry.task} ({entry.run_id}): done already, skipped")
             continue
-        _, steady = execute(
-            entry.config, out_dir, campaign=campaign.name, log=log,
-            progress_label=f"[{entry.task}] {entry.run_id}",
-        )
-        ran.append(entry)
+        try:
+            _, steady = execute(
+                entry.config, out_dir, campaign=campaign.name, log=log,
+                progress_label=f"[{entry.task}] {entry.run_id}",
+                checkpoint_every=checkpoint_every,
+            )
+        except Interrupted:
+            raise
+        except Exception as exc:  # noqa: BLE001 - one bad run must not stop the campaign
+            failed.append(entry)
+            if log:
+                log(f"task {entry.task} ({entry.run_id}): FAILED: {type(exc).__name__}: {exc}")
+            continue
         if on_done:
             on_done(entry, steady)
-    return ran
+    return failed

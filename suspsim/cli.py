@@ -11,6 +11,9 @@ import typer
 
 from . import campaign as camp
 from .config import ConfigError, load_campaign
+from .runner import Interrupted
+
+EXIT_INTERRUPTED = 75  # EX_TEMPFAIL: stopped on request with a checkpoint, run again
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
 
@@ -45,8 +48,15 @@ def run(
         typer.Option("--task", help="run only this task index (job arrays); default: "
                      "$SLURM_ARRAY_TASK_ID / $PBS_ARRAYID / $SGE_TASK_ID when set"),
     ] = None,
+    checkpoint_every: Annotated[
+        float, typer.Option("--checkpoint-every", min=1.0,
+                            help="seconds of wall time between checkpoints of a run")
+    ] = 300.0,
 ) -> None:
-    """Run every run of the campaign that has no finished result yet."""
+    """Run every run of the campaign that has no finished result yet.
+
+    A run checkpoints every --checkpoint-every seconds and on SIGTERM / SIGINT (then the
+    command exits with code 75); the same command resumes it."""
     campaign = _load(campaign_file)
     out_dir = out or camp.default_out_dir(campaign)
     if task is None:
@@ -62,13 +72,15 @@ def run(
              f"phi = {_fmt(*steady['phi'])}")
 
     try:
-        camp.run_all(campaign, out_dir, task=task, on_done=done, log=_log)
+        failed = camp.run_all(campaign, out_dir, task=task, on_done=done, log=_log,
+                              checkpoint_every=checkpoint_every)
     except IndexError as exc:
         typer.echo(f"error: --task: {exc}", err=True)
         raise typer.Exit(2) from None
-    except Exception as exc:  # a run failed: say which, exit 1
-        typer.echo(f"error: run failed: {type(exc).__name__}: {exc}", err=True)
-        raise typer.Exit(1) from None
+    except Interrupted as exc:
+        typer.echo(f"interrupted: {exc}; checkpoint written, run the same command to resume",
+                   err=True)
+        raise typer.Exit(EXIT_INTERRUPTED) from None
     if rows:
         varying = camp.varying_fields(campaign)
         header = ["task", "run_id", *varying, "mu", "phi", "I", "T_y [Pa]"]
@@ -78,6 +90,11 @@ def run(
             typer.echo("  ".join([str(entry.task), entry.run_id, *vals, _fmt(*st["mu"]),
                                   _fmt(*st["phi"]), _fmt(*st["I"]), _fmt(*st["T_y"])]))
     typer.echo(f"results in {out_dir}/runs/")
+    if failed:
+        typer.echo(f"error: {len(failed)} run(s) failed: tasks "
+                   + ", ".join(str(e.task) for e in failed)
+                   + " (their datasets say why; run again with --task to retry one)", err=True)
+        raise typer.Exit(1)
 
 
 @app.command()
@@ -105,3 +122,5 @@ def list_runs(campaign_file: CampaignArg, out: OutOpt = None) -> None:
 
 def main() -> None:  # pragma: no cover
     sys.exit(app())
+if __name__ == "__main__":  # python -m suspsim.cli
+    main()

@@ -142,6 +142,9 @@ class Numerics(_Model):
     skin: float = Field(
         0.4, gt=0, le=2, description="Verlet skin in units of the mean radius"
     )
+    max_overlap: float = Field(
+        0.3, gt=0, le=2, description="a run stops as diverged beyond this overlap / radius"
+    )
 
 
 class Output(_Model):

@@ -37,6 +37,12 @@ class ForceTerm(Protocol):
         """Love–Weber sums Σ f ⊗ l [3, 3] [N m] of the last forces, by share name (e.g.
         'lub_normal'); called only when a sample is recorded."""
 
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Everything needed to continue bit for bit (histories, pair lists, counters)."""
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        """Inverse of snapshot."""
+
     def add_limits(
         self, sim: Simulation, k_trans: np.ndarray, c_trans: np.ndarray, c_rot: np.ndarray
     ) -> None:
@@ -108,6 +114,35 @@ class Simulation:
         for term in terms:
             term.attach(self)
         self.update_dt()
+
+    # -- checkpoints ----------------------------------------------------------------------
+    _SNAPSHOT = ("pi", "pj", "fs", "fs_plate", "x_ref", "plate_accel", "velocity", "dt",
+                 "n_steps", "n_rebuilds")
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """All state needed to continue bit for bit: the State, pair lists and histories,
+        counters, and each term's snapshot (keys prefixed 'state/', 'sim/', 'term<k>/')."""
+        out = {f"state/{k}": np.asarray(v) for k, v in vars(self.state).items()}
+        out.update({f"sim/{k}": np.asarray(getattr(self, k)) for k in self._SNAPSHOT})
+        for k, term in enumerate(self.terms):
+            out.update({f"term{k}/{name}": v for name, v in term.snapshot().items()})
+        return out
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        """Continue from a snapshot of a Simulation built with the same configuration."""
+        for key, value in snap.items():
+            owner, name = key.split("/", 1)
+            value = value[()] if value.ndim == 0 else value.copy()
+            if owner == "state":
+                setattr(self.state, name, value)
+            elif owner == "sim":
+                setattr(self, name, value)
+        self.fc = np.zeros((len(self.pi), 3))
+        for k, term in enumerate(self.terms):
+            prefix = f"term{k}/"
+            term.restore({key[len(prefix):]: v for key, v in snap.items()
+                          if key.startswith(prefix)})
+        self._set_plate_velocities()
 
     # -- neighbour list and time step -------------------------------------------------
     def rebuild(self, update_dt: bool = True) -> None:

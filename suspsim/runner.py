@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +22,7 @@ from .physics.contact import ContactLaw
 from .physics.lubrication import Lubrication, LubricationParams
 from .state import FREE, TOP
 from .steady import detect_window, steady_stats
+from ._kernels.contact import max_overlap_ratio
 
 # recorded per sample, in this order; stress shares of terms that are not in the model
 # (lubrication, fluid) are recorded as exact zeros so that sums over shares stay defined
@@ -125,49 +129,105 @@ def _duration(seconds: float) -> str:
 
 
 class DivergenceError(RuntimeError):
-    """The simulation left the physically meaningful range (NaN, spheres out of the cell)."""
+    """The simulation left the physically meaningful range (NaN, deep overlaps, spheres
+    out of the cell)."""
 
 
-def shear(
-    cfg: RunConfig, packing: setup.Packing, progress: Progress | None = None,
-    on_sample: Callable[[Simulation], None] | None = None,
-) -> tuple[dict[str, np.ndarray], Simulation]:
+class Interrupted(Exception):
+    """The run was asked to stop (SIGTERM, SIGINT); its checkpoint has been written."""
+
+
+@dataclass
+class StopFlag:
+    """Set asynchronously (signal handler) to ask a running shear to checkpoint and stop."""
+
+    requested: bool = False
+
+
+class ShearRun:
+    """The shear phase of one run: a Simulation, its Recorder and the next sample mark;
+    resumable from a snapshot (engine state + recorded samples)."""
+
+    def __init__(self, cfg: RunConfig, packing: setup.Packing):
+        m, load = cfg.material, cfg.loading
+        rates = cfg.rates()
+        state = packing.state(m.density)
+        plate_mass = load.plate_mass or float(state.mass[state.group == TOP].sum())
+        if plate_mass <= 0:
+            raise setup.PreparationError("no sphere is glued to the top plate")
+        plates = PlateControl(
+            pressure=rates.pressure, shear_rate=rates.shear_rate,
+            constant_velocity=load.velocity_control == "constant_velocity",
+            plate_mass=plate_mass,
+        )
+        law = ContactLaw.from_material(m)
+        self.cfg = cfg
+        self.sim = Simulation(
+            state, law, plates, dt_factor=cfg.numerics.dt_factor,
+            skin=cfg.numerics.skin * m.radius_mean, terms=force_terms(cfg, law),
+        )
+        self.recorder = Recorder(
+            viscosity=rates.viscosity, density=m.density, mean_diameter=2 * m.radius_mean,
+            band=cfg.output.bulk_band, bins=cfg.output.profile_bins,
+        )
+        self.next_mark = 0.0
+
+    def run(
+        self, progress: Progress | None = None, stop: StopFlag | None = None,
+        checkpoint: Callable[[ShearRun], None] | None = None, checkpoint_every: float = 300.0,
+    ) -> None:
+        """Shear to cfg.loading.strain. Every `checkpoint_every` s of wall time, and when
+        `stop` is requested, calls `checkpoint(self)`; on a stop request then raises
+        Interrupted. Raises DivergenceError when a sample fails the sanity checks."""
+        sim, state, rec = self.sim, self.sim.state, self.recorder
+        interval, target = self.cfg.output.record_interval, self.cfg.loading.strain
+        max_overlap = self.cfg.numerics.max_overlap
+        stop = stop or StopFlag()
+        last_checkpoint = time.monotonic()
+        due = False
+        while True:
+            # checkpoints are taken here, before the force evaluation, because evaluating
+            # forces advances the pair histories (tangential springs, Maxwell forces)
+            if stop.requested or due:
+                if checkpoint is not None:
+                    checkpoint(self)
+                    last_checkpoint = time.monotonic()
+                if stop.requested:
+                    raise Interrupted(f"stopped at strain {state.strain:.4g}")
+                due = False
+            sim.compute_forces()
+            if state.strain >= self.next_mark - 1e-12:
+                rec.sample(sim)
+                check_sanity(sim, max_overlap)
+                self.next_mark += interval
+                if progress is not None:
+                    progress.update(state.strain, sim.n_steps)
+                if state.strain >= target - 1e-12:
+                    return
+                due = time.monotonic() - last_checkpoint > checkpoint_every
+            sim.advance()
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        snap = self.sim.snapshot()
+        snap["run/next_mark"] = np.asarray(self.next_mark)
+        for name, values in self.recorder.data.items():
+            snap[f"rec/{name}"] = np.asarray(values)
+        return snap
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        self.sim.restore({k: v for k, v in snap.items() if not k.startswith(("run/", "rec/"))})
+        self.next_mark = float(snap["run/next_mark"])
+        self.recorder.data = {
+            k[4:]: list(v) for k, v in snap.items() if k.startswith("rec/")
+        }
+
+
+def shear(cfg: RunConfig, packing: setup.Packing, progress: Progress | None = None,
+          ) -> tuple[dict[str, np.ndarray], Simulation]:
     """Shear the packing to cfg.loading.strain; returns the samples and the simulation."""
-    m, load = cfg.material, cfg.loading
-    rates = cfg.rates()
-    state = packing.state(m.density)
-    plate_mass = load.plate_mass or float(state.mass[state.group == TOP].sum())
-    if plate_mass <= 0:
-        raise setup.PreparationError("no sphere is glued to the top plate")
-    plates = PlateControl(
-        pressure=rates.pressure, shear_rate=rates.shear_rate,
-        constant_velocity=load.velocity_control == "constant_velocity", plate_mass=plate_mass,
-    )
-    law = ContactLaw.from_material(m)
-    sim = Simulation(
-        state, law, plates, dt_factor=cfg.numerics.dt_factor,
-        skin=cfg.numerics.skin * m.radius_mean, terms=force_terms(cfg, law),
-    )
-    rec = Recorder(
-        viscosity=rates.viscosity, density=m.density, mean_diameter=2 * m.radius_mean,
-        band=cfg.output.bulk_band, bins=cfg.output.profile_bins,
-    )
-    interval = cfg.output.record_interval
-    next_mark = 0.0
-    while True:
-        sim.compute_forces()
-        if state.strain >= next_mark - 1e-12:
-            rec.sample(sim)
-            _check(sim)
-            if on_sample is not None:
-                on_sample(sim)
-            next_mark += interval
-            if progress is not None:
-                progress.update(state.strain, sim.n_steps)
-            if state.strain >= load.strain - 1e-12:
-                break
-        sim.advance()
-    return rec.arrays(), sim
+    run = ShearRun(cfg, packing)
+    run.run(progress)
+    return run.recorder.arrays(), run.sim
 
 
 def force_terms(cfg: RunConfig, law: ContactLaw) -> tuple:
@@ -198,19 +258,32 @@ def hydrodynamic_terms(cfg: RunConfig) -> str:
     return ", ".join(on) + f" lubrication; pairs: {hydro.pairs}" if on else "none"
 
 
-def _check(sim: Simulation) -> None:
+def check_sanity(sim: Simulation, max_overlap: float) -> None:
+    """Raise DivergenceError for non-finite values, a sphere through a plate, or an
+    overlap beyond max_overlap times the smaller radius of a pair."""
     s = sim.state
+    if not (np.isfinite(s.height) and np.isfinite(s.x).all() and np.isfinite(s.v).all()):
+        raise DivergenceError(f"non-finite positions or velocities at strain {s.strain:.4g}")
     free = s.group == FREE
-    if not (np.isfinite(s.height) and np.isfinite(s.x).all()):
-        raise DivergenceError(f"non-finite positions at strain {s.strain:.4g}")
     y = s.x[free, 1]
-    if free.any() and (y.min() < -s.radius.max() or y.max() > s.height + s.radius.max()):
+    if free.any() and (y.min() < 0.0 or y.max() > s.height):
         raise DivergenceError(f"a sphere left the cell through a plate at strain {s.strain:.4g}")
+    worst = max_overlap_ratio(s.x, s.radius, sim.pi, sim.pj, s.length, s.width)
+    if worst > max_overlap:
+        raise DivergenceError(
+            f"overlap of {worst:.3g} times the smaller radius at strain {s.strain:.4g} "
+            f"(numerics.max_overlap = {max_overlap:g}): the time step is too large or the "
+            "spheres too soft for this load"
+        )
 
 
 def run_directory_paths(out_dir: Path, run_id: str) -> tuple[Path, Path]:
     """(dataset path, packing cache folder) of a run in a campaign output folder."""
     return out_dir / "runs" / f"{run_id}.nc", out_dir / "packings"
+
+
+def checkpoint_path(out_dir: Path, run_id: str) -> Path:
+    return Path(out_dir) / "checkpoints" / f"{run_id}.npz"
 
 
 def steady_state(cfg: RunConfig, samples: dict[str, np.ndarray]):
@@ -227,35 +300,86 @@ def steady_state(cfg: RunConfig, samples: dict[str, np.ndarray]):
     return window, steady_stats({k: samples[k] for k in names}, window)
 
 
+class RunFailed(RuntimeError):
+    """A run stopped with an error; its dataset (status 'failed') records why."""
+
+
+@contextmanager
+def stop_on_signals(flag: StopFlag):
+    """Within the block, SIGTERM and SIGINT set `flag` instead of killing the process (in
+    the main thread only; elsewhere signals keep their handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {}
+
+    def handler(signum, frame):
+        flag.requested = True
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        previous[sig] = signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, h in previous.items():
+            signal.signal(sig, h)
+
+
 def execute(
     cfg: RunConfig, out_dir: Path, campaign: str = "", log: Callable[[str], None] | None = None,
-    progress_label: str = "",
+    progress_label: str = "", checkpoint_every: float = 300.0,
 ) -> tuple[Path, dict[str, tuple[float, float]]]:
-    """Prepare (or reuse) the packing, shear, and write DIR/runs/<run_id>.nc atomically.
+    """Prepare (or reuse) the packing, shear (from the run's checkpoint if there is one),
+    and write DIR/runs/<run_id>.nc atomically.
 
-    Returns the dataset path and the steady-state means and errors."""
-    path, packings = run_directory_paths(Path(out_dir), cfg.run_id)
+    Checkpoints go to DIR/checkpoints/<run_id>.npz every `checkpoint_every` s of wall time
+    and on SIGTERM / SIGINT (then Interrupted is raised); the checkpoint is removed once the
+    dataset is written. A diverging run writes a dataset with status 'failed' and the
+    samples up to the failure, then raises RunFailed. Returns the dataset path and the
+    steady-state means and errors."""
+    out_dir = Path(out_dir)
+    path, packings = run_directory_paths(out_dir, cfg.run_id)
+    ckpt = checkpoint_path(out_dir, cfg.run_id)
     t0 = time.monotonic()
     packing = setup.prepare(cfg, packings, log=log)
     t1 = time.monotonic()
+    run = ShearRun(cfg, packing)
+    if ckpt.exists():
+        run.restore(io.read_checkpoint(ckpt))
+        if log:
+            log(f"{cfg.run_id}: resumed from its checkpoint at strain "
+                f"{run.sim.state.strain:.4g}")
     progress = Progress(cfg.loading.strain, label=progress_label)
+    flag = StopFlag()
+    error = None
     try:
-        samples, sim = shear(cfg, packing, progress)
+        with stop_on_signals(flag):
+            run.run(progress, stop=flag, checkpoint_every=checkpoint_every,
+                    checkpoint=lambda r: io.write_checkpoint(r.snapshot(), ckpt))
+    except DivergenceError as exc:
+        error = str(exc)
     finally:
         progress.close()
     t2 = time.monotonic()
-    window, steady = steady_state(cfg, samples)
+    samples, sim = run.recorder.arrays(), run.sim
+    window, steady = steady_state(cfg, samples) if error is None else (None, {})
+    rates = cfg.rates()
     attrs = {
         "run_id": cfg.run_id, "campaign": campaign, "config": cfg.model_dump_json(),
-        "seed": cfg.seed, "status": "done", "packing_id": cfg.packing_id,
-        "n_particles": cfg.geometry.n_particles, "n_glued_bottom": int((sim.state.group == 1).sum()),
+        "seed": cfg.seed, "status": "done" if error is None else "failed",
+        "error": error or "", "packing_id": cfg.packing_id,
+        "n_particles": cfg.geometry.n_particles,
+        "n_glued_bottom": int((sim.state.group == 1).sum()),
         "n_glued_top": int((sim.state.group == 2).sum()), "cell_length": sim.state.length,
-        "cell_width": sim.state.width, "steps": sim.n_steps, "neighbour_rebuilds": sim.n_rebuilds,
-        "compaction_steps": packing.compaction_steps,
+        "cell_width": sim.state.width, "steps": int(sim.n_steps),
+        "neighbour_rebuilds": int(sim.n_rebuilds), "compaction_steps": packing.compaction_steps,
         "wall_time_preparation": t1 - t0, "wall_time_shear": t2 - t1,
-        "hydrodynamic_terms": hydrodynamic_terms(cfg), "viscosity": cfg.rates().viscosity,
+        "hydrodynamic_terms": hydrodynamic_terms(cfg), "viscosity": rates.viscosity,
+        "pressure": rates.pressure, "imposed_shear_rate": rates.shear_rate,
         **term_statistics(sim),
-        "pressure": cfg.rates().pressure, "imposed_shear_rate": cfg.rates().shear_rate,
     }
     io.write_atomic(io.run_dataset(samples, steady, window, attrs), path)
+    ckpt.unlink(missing_ok=True)
+    if error is not None:
+        raise RunFailed(f"{cfg.run_id}: {error}")
     return path, steady

@@ -294,3 +294,20 @@ def contact_stiffness(
         if sr[k] > kr[k]:
             kr[k] = sr[k]
     return kt, kr
+
+
+@njit(cache=True)
+def max_overlap_ratio(x, radius, pi, pj, length, width):
+    """Largest overlap −h of the smooth surfaces of a pair, over its smaller radius."""
+    worst = 0.0
+    for p in range(pi.shape[0]):
+        i = pi[p]
+        j = pj[p]
+        dx = minimum_image(x[j, 0] - x[i, 0], length)
+        dy = x[j, 1] - x[i, 1]
+        dz = minimum_image(x[j, 2] - x[i, 2], width)
+        overlap = radius[i] + radius[j] - math.sqrt(dx * dx + dy * dy + dz * dz)
+        ratio = overlap / min(radius[i], radius[j])
+        if ratio > worst:
+            worst = ratio
+    return worst

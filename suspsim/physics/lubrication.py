@@ -113,6 +113,19 @@ class Lubrication:
         keep = (s.group[li] == 0) | (s.group[li] != s.group[lj])
         return np.ascontiguousarray(li[keep]), np.ascontiguousarray(lj[keep])
 
+    # -- checkpoints ------------------------------------------------------------------
+    _SNAPSHOT = ("li", "lj", "f_normal", "x_ref", "n_remesh", "floor_hits", "pair_steps",
+                 "_steps_since")
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(getattr(self, k)) for k in self._SNAPSHOT}
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        for k in self._SNAPSHOT:
+            value = snap[k]
+            setattr(self, k, value[()] if value.ndim == 0 else value.copy())
+        self.f_pair = np.zeros((len(self.li), 2, 3))
+
     # -- forces -----------------------------------------------------------------------
     def add_forces(self, sim) -> None:
         s, p, law = sim.state, self.p, self.law

@@ -1,0 +1,119 @@
+"""Robustness: checkpoints and resume (SIGKILL, SIGTERM), parallel tasks, failed runs."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from suspsim.config import load_campaign
+from suspsim.runner import checkpoint_path
+
+CAMPAIGN = """
+name = "resume"
+[base]
+seed = 3
+[base.geometry]
+n_particles = 300
+[base.loading]
+inertial_number = 0.01
+strain = 1.0
+[base.output]
+steady_min_strain = 0.2
+"""
+
+
+def suspsim(*args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "suspsim.cli", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def write(tmp_path, text=CAMPAIGN, name="c.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def wait_for(path: Path, proc, timeout=120.0):
+    t0 = time.monotonic()
+    while not path.exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - t0 < timeout, "no checkpoint appeared"
+        time.sleep(0.05)
+
+
+def assert_same_samples(a: Path, b: Path):
+    with xr.open_dataset(a) as da, xr.open_dataset(b) as db:
+        assert da.sizes["time"] == db.sizes["time"]
+        for name in ("strain", "T_x", "T_y", "phi", "tau_contact", "height"):
+            np.testing.assert_array_equal(da[name].values, db[name].values, err_msg=name)
+        assert float(da.mu_steady) == float(db.mu_steady)
+
+
+def test_sigkill_then_resume_gives_the_uninterrupted_result(tmp_path):
+    toml = write(tmp_path)
+    entry_id = load_campaign(toml).runs()[0].run_id
+    ref = suspsim("run", str(toml), "--out", str(tmp_path / "ref"))
+    assert ref.wait() == 0, ref.communicate()
+    out = tmp_path / "killed"
+    proc = suspsim("run", str(toml), "--out", str(out), "--checkpoint-every", "1")
+    ckpt = checkpoint_path(out, entry_id)
+    wait_for(ckpt, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "runs" / f"{entry_id}.nc").exists()
+    again = suspsim("run", str(toml), "--out", str(out))
+    stdout, stderr = again.communicate()
+    assert again.returncode == 0, stderr
+    assert "resumed from its checkpoint" in stderr
+    assert not ckpt.exists()
+    assert_same_samples(out / "runs" / f"{entry_id}.nc", tmp_path / "ref" / "runs" / f"{entry_id}.nc")
+
+
+def test_sigterm_writes_a_checkpoint_and_exits_cleanly(tmp_path):
+    toml = write(tmp_path)
+    entry_id = load_campaign(toml).runs()[0].run_id
+    out = tmp_path / "out"
+    proc = suspsim("run", str(toml), "--out", str(out), "--checkpoint-every", "1")
+    wait_for(checkpoint_path(out, entry_id), proc)  # the shear phase has started
+    os.remove(checkpoint_path(out, entry_id))
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 75, stderr
+    assert "Traceback" not in stderr and "resume" in stderr
+    assert checkpoint_path(out, entry_id).exists()  # written on the signal
+    listing = subprocess.run([sys.executable, "-m", "suspsim.cli", "list", str(toml), "--out",
+                              str(out)], capture_output=True, text=True)
+    assert "running" in listing.stdout
+
+
+def test_two_tasks_in_parallel_on_one_folder(tmp_path):
+    toml = write(tmp_path, CAMPAIGN.replace("strain = 1.0", "strain = 0.3")
+                 + '[sweep]\nfield = "loading.inertial_number"\nvalues = [0.01, 0.02]\n')
+    out = tmp_path / "out"
+    procs = [suspsim("run", str(toml), "--out", str(out), "--task", str(k)) for k in (0, 1)]
+    for p in procs:
+        stdout, stderr = p.communicate(timeout=300)
+        assert p.returncode == 0, stderr
+    files = sorted((out / "runs").glob("*.nc"))
+    assert len(files) == 2
+    assert not list(out.rglob("*.tmp"))  # no leftovers of the atomic writes
+
+
+def test_a_diverging_run_fails_alone(tmp_path):
+    toml = write(tmp_path, CAMPAIGN.replace("strain = 1.0", "strain = 0.2")
+                 + '[sweep]\nfield = "numerics.max_overlap"\nvalues = [0.3, 1e-6]\n')
+    out = tmp_path / "out"
+    proc = suspsim("run", str(toml), "--out", str(out))
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 1
+    assert "FAILED" in stderr and "overlap" in stderr
+    runs = load_campaign(toml).runs()
+    with xr.open_dataset(out / "runs" / f"{runs[0].run_id}.nc") as ok:
+        assert ok.attrs["status"] == "done"
+    with xr.open_dataset(out / "runs" / f"{runs[1].run_id}.nc") as bad:
+        assert bad.attrs["status"] == "failed" and "overlap" in bad.attrs["error"]
