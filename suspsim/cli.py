@@ -11,11 +11,13 @@ import typer
 
 from . import campaign as camp
 from .config import ConfigError, load_campaign
-from .runner import Interrupted
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="suspsim: rheology of dense suspensions by DEM(-PFV).")
 
 EXIT_INTERRUPTED = 75  # EX_TEMPFAIL: stopped on request with a checkpoint, run again
-
-app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
+ARRAY_TASK_VARIABLES = ("SLURM_ARRAY_TASK_ID", "PBS_ARRAYID", "PBS_ARRAY_INDEX", "SGE_TASK_ID",
+                        "LSB_JOBINDEX")
 
 CampaignArg = Annotated[Path, typer.Argument(help="campaign TOML file")]
 OutOpt = Annotated[
@@ -35,18 +37,33 @@ def _log(msg: str) -> None:
     typer.echo(msg, err=True)
 
 
-def _fmt(value: float, err: float) -> str:
+def _fmt(pair) -> str:
+    value, err = pair
     return f"{value:.4g} ± {err:.2g}"
+
+
+def _table(rows: list[list[str]]) -> str:
+    widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
+
+
+def _label_cells(entry, columns) -> list[str]:
+    return [str(entry.labels.get(c, "")) for c in columns]
 
 
 @app.command()
 def run(
     campaign_file: CampaignArg,
     out: OutOpt = None,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="processes")] = 1,
     task: Annotated[
         Optional[int],
         typer.Option("--task", help="run only this task index (job arrays); default: "
-                     "$SLURM_ARRAY_TASK_ID / $PBS_ARRAYID / $SGE_TASK_ID when set"),
+                     "$SLURM_ARRAY_TASK_ID (or PBS, SGE, LSF equivalents) when set"),
+    ] = None,
+    executor: Annotated[str, typer.Option("--executor", help="local or dask")] = "local",
+    scheduler: Annotated[
+        Optional[str], typer.Option("--scheduler", help="Dask scheduler address")
     ] = None,
     checkpoint_every: Annotated[
         float, typer.Option("--checkpoint-every", min=1.0,
@@ -56,44 +73,46 @@ def run(
     """Run every run of the campaign that has no finished result yet.
 
     A run checkpoints every --checkpoint-every seconds and on SIGTERM / SIGINT (then the
-    command exits with code 75); the same command resumes it."""
+    command exits with code 75); the same command resumes it. A failed run does not stop
+    the others; the command then exits with code 1."""
     campaign = _load(campaign_file)
+    if executor not in ("local", "dask"):
+        typer.echo(f"error: --executor: '{executor}' is not one of local, dask", err=True)
+        raise typer.Exit(2)
     out_dir = out or camp.default_out_dir(campaign)
     if task is None:
-        for var in ("SLURM_ARRAY_TASK_ID", "PBS_ARRAYID", "SGE_TASK_ID"):
+        for var in ARRAY_TASK_VARIABLES:
             if os.environ.get(var, "").isdigit():
                 task = int(os.environ[var])
+                _log(f"task {task} from ${var}")
                 break
-    rows = []
-
-    def done(entry, steady):
-        rows.append((entry, steady))
-        _log(f"task {entry.task} ({entry.run_id}): done, mu = {_fmt(*steady['mu'])}, "
-             f"phi = {_fmt(*steady['phi'])}")
-
+    done_rows = []
     try:
-        failed = camp.run_all(campaign, out_dir, task=task, on_done=done, log=_log,
-                              checkpoint_every=checkpoint_every)
-    except IndexError as exc:
-        typer.echo(f"error: --task: {exc}", err=True)
+        outcomes = camp.run_campaign(
+            campaign, out_dir, task=task, workers=workers, executor=executor,
+            scheduler=scheduler, checkpoint_every=checkpoint_every, log=_log,
+            on_outcome=lambda e, o: done_rows.append((e, o)) if o.status == "done" else None,
+        )
+    except (IndexError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
-    except Interrupted as exc:
-        typer.echo(f"interrupted: {exc}; checkpoint written, run the same command to resume",
-                   err=True)
-        raise typer.Exit(EXIT_INTERRUPTED) from None
-    if rows:
-        varying = camp.varying_fields(campaign)
-        header = ["task", "run_id", *varying, "mu", "phi", "I", "T_y [Pa]"]
-        typer.echo("  ".join(header))
-        for entry, st in rows:
-            vals = [str(camp.field_value(entry.config, f)) for f in varying]
-            typer.echo("  ".join([str(entry.task), entry.run_id, *vals, _fmt(*st["mu"]),
-                                  _fmt(*st["phi"]), _fmt(*st["I"]), _fmt(*st["T_y"])]))
+    if done_rows:
+        cols = camp.label_columns([e for e, _ in done_rows])
+        rows = [["task", "run_id", *cols, "mu", "phi", "I", "I_v", "T_y [Pa]"]]
+        for e, o in sorted(done_rows, key=lambda r: r[0].task):
+            st = o.steady
+            rows.append([str(e.task), e.run_id, *_label_cells(e, cols), _fmt(st["mu"]),
+                         _fmt(st["phi"]), _fmt(st["I"]), _fmt(st["I_v"]), _fmt(st["T_y"])])
+        typer.echo(_table(rows))
     typer.echo(f"results in {out_dir}/runs/")
+    if any(o.status == "interrupted" for o in outcomes):
+        typer.echo("interrupted: checkpoints written; run the same command to resume", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED)
+    failed = [o for o in outcomes if o.status == "failed"]
     if failed:
         typer.echo(f"error: {len(failed)} run(s) failed: tasks "
-                   + ", ".join(str(e.task) for e in failed)
-                   + " (their datasets say why; run again with --task to retry one)", err=True)
+                   + ", ".join(str(o.task) for o in failed)
+                   + " (their datasets say why; retry one with --task)", err=True)
         raise typer.Exit(1)
 
 
@@ -101,26 +120,44 @@ def run(
 def validate(campaign_file: CampaignArg) -> None:
     """Check the campaign file and print the expanded runs; run nothing."""
     campaign = _load(campaign_file)
-    varying = camp.varying_fields(campaign)
-    typer.echo("  ".join(["task", "run_id", *varying]))
-    for task, cfg in enumerate(campaign.runs()):
-        typer.echo("  ".join([str(task), cfg.run_id,
-                              *(str(camp.field_value(cfg, f)) for f in varying)]))
+    items = camp.entries(campaign, Path("."))
+    cols = camp.label_columns(items)
+    rows = [["task", "run_id", *cols, "P [Pa]", "eta [Pa s]", "shear rate [1/s]"]]
+    for e in items:
+        r = e.config.rates()
+        rows.append([str(e.task), e.run_id, *_label_cells(e, cols), f"{r.pressure:.4g}",
+                     f"{r.viscosity:.4g}", f"{r.shear_rate:.4g}"])
+    typer.echo(_table(rows))
+    typer.echo(f"{len(items)} runs")
 
 
 @app.command("list")
 def list_runs(campaign_file: CampaignArg, out: OutOpt = None) -> None:
-    """One line per run: task, run id, varying parameters, status."""
+    """One line per run: task, run id, what varies, status."""
     campaign = _load(campaign_file)
-    out_dir = out or camp.default_out_dir(campaign)
-    varying = camp.varying_fields(campaign)
-    typer.echo("  ".join(["task", "run_id", *varying, "status"]))
-    for e in camp.entries(campaign, out_dir):
-        vals = [str(camp.field_value(e.config, f)) for f in varying]
-        typer.echo("  ".join([str(e.task), e.run_id, *vals, camp.status(e)]))
+    items = camp.entries(campaign, out or camp.default_out_dir(campaign))
+    cols = camp.label_columns(items)
+    rows = [["task", "run_id", *cols, "status", "detail"]]
+    for e in items:
+        st, detail = camp.status(e)
+        rows.append([str(e.task), e.run_id, *_label_cells(e, cols), st, detail])
+    typer.echo(_table(rows))
+
+
+@app.command()
+def collect(out_dir: Annotated[Path, typer.Argument(help="campaign output folder")]) -> None:
+    """Merge the finished runs' datasets into DIR/steady.nc."""
+    try:
+        ds = camp.collect(out_dir)
+    except FileNotFoundError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"{ds.sizes['run']} runs collected into {out_dir / 'steady.nc'}")
 
 
 def main() -> None:  # pragma: no cover
     sys.exit(app())
+
+
 if __name__ == "__main__":  # python -m suspsim.cli
     main()

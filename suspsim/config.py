@@ -266,6 +266,51 @@ class Rates:
         return self.viscosity * self.shear_rate / self.pressure
 
 
+SECTIONS = ("material", "geometry", "loading", "hydrodynamics", "compaction", "numerics",
+            "output")
+
+
+class _Overrides(_Model):
+    """Partial run configuration: any fields of the RunConfig sections (checked when the
+    campaign is expanded, where an unknown or bad field is reported with its path)."""
+
+    seed: int | None = None
+    material: dict[str, Any] = {}
+    geometry: dict[str, Any] = {}
+    loading: dict[str, Any] = {}
+    hydrodynamics: dict[str, Any] = {}
+    compaction: dict[str, Any] = {}
+    numerics: dict[str, Any] = {}
+    output: dict[str, Any] = {}
+
+    def apply(self, data: dict) -> None:
+        if self.seed is not None:
+            data["seed"] = self.seed
+        for section in SECTIONS:
+            data[section].update(getattr(self, section))
+
+
+class Series(_Overrides):
+    """A series of viscous numbers realised by one control quantity (MODEL.md §7)."""
+
+    name: str = Field("", description="label (default: the control)")
+    control: Literal["viscosity", "shear_rate", "pressure"] = "viscosity"
+    viscous_number: list[float] = Field(min_length=1, description="I_v values")
+
+    @property
+    def label(self) -> str:
+        return self.name or self.control
+
+
+class Variant(_Overrides):
+    """Named overrides of the base (e.g. which hydrodynamic terms are on)."""
+
+    name: str = Field(min_length=1)
+    cross_series: bool = Field(
+        True, description="crossed with every series value; False: one run (e.g. dry)"
+    )
+
+
 class Sweep(_Model):
     """One parameter varied over a list of values (dotted path into RunConfig)."""
 
@@ -273,38 +318,81 @@ class Sweep(_Model):
     values: list[Any] = Field(min_length=1)
 
 
+@dataclass(frozen=True)
+class PlannedRun:
+    """One run of a campaign: its configuration and the labels of what varies."""
+
+    config: RunConfig
+    labels: dict[str, Any]
+
+
 class Campaign(_Model):
-    """A named set of runs: a base configuration and an optional sweep of one field."""
+    """A named set of runs: the product of variants × series values × roughness values ×
+    seeds × sweep values, each applied to the base configuration in that order."""
 
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
     description: str = ""
     base: RunConfig = RunConfig()
+    series: list[Series] = []
+    variants: list[Variant] = []
+    roughness: list[float] = Field([], description="values of material.roughness (ε_r)")
+    seeds: list[int] = []
     sweep: Sweep | None = None
 
+    def expand(self) -> list[PlannedRun]:
+        """All runs, in task order; raises ValueError naming the run and the field."""
+        base = self.base.model_dump()
+        series_points = [(s, v) for s in self.series for v in s.viscous_number] or [None]
+        planned, seen = [], {}
+        for variant in self.variants or [None]:
+            points = series_points if variant is None or variant.cross_series else [None]
+            for point in points:
+                for eps in self.roughness or [None]:
+                    for seed in self.seeds or [None]:
+                        for value in (self.sweep.values if self.sweep else [None]):
+                            data = json.loads(json.dumps(base))
+                            labels: dict[str, Any] = {}
+                            if point is not None:
+                                ser, iv = point
+                                ser.apply(data)
+                                data["loading"].update(viscous_number=iv, iv_control=ser.control)
+                                labels.update(series=ser.label, I_v=iv)
+                            if variant is not None:
+                                variant.apply(data)
+                                labels["variant"] = variant.name
+                            if eps is not None:
+                                data["material"]["roughness"] = eps
+                                labels["roughness"] = eps
+                            if seed is not None:
+                                data["seed"] = seed
+                                labels["seed"] = seed
+                            if value is not None:
+                                _set_path(data, self.sweep.field, value)
+                                labels[self.sweep.field] = value
+                            try:
+                                cfg = RunConfig.model_validate(data)
+                            except ValidationError as exc:
+                                where = ", ".join(f"{k} = {v}" for k, v in labels.items())
+                                raise ValueError(
+                                    f"run {len(planned)} ({where or 'base'}): "
+                                    + _format_errors(exc, prefix="")
+                                ) from None
+                            if cfg.run_id in seen:
+                                raise ValueError(
+                                    f"runs {seen[cfg.run_id]} and {len(planned)} have the same "
+                                    f"configuration ({labels}): remove the duplicate"
+                                )
+                            seen[cfg.run_id] = len(planned)
+                            planned.append(PlannedRun(cfg, labels))
+        return planned
+
     def runs(self) -> list[RunConfig]:
-        """Expand into run configurations, in task order."""
-        if self.sweep is None:
-            return [self.base]
-        runs = []
-        for value in self.sweep.values:
-            data = self.base.model_dump()
-            _set_path(data, self.sweep.field, value)
-            runs.append(RunConfig.model_validate(data))
-        return runs
+        """Run configurations in task order."""
+        return [p.config for p in self.expand()]
 
     @model_validator(mode="after")
-    def _sweep_valid(self) -> Campaign:
-        if self.sweep is not None:
-            data = self.base.model_dump()
-            for value in self.sweep.values:
-                _set_path(data, self.sweep.field, value)
-                try:
-                    RunConfig.model_validate(data)
-                except ValidationError as exc:
-                    raise ValueError(
-                        f"sweep value {value!r} for {self.sweep.field}: "
-                        + _format_errors(exc, prefix="")
-                    ) from None
+    def _expandable(self) -> Campaign:
+        self.expand()
         return self
 
 

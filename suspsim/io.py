@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import os
 import tempfile
 from importlib.metadata import PackageNotFoundError, version
@@ -122,3 +123,13 @@ def write_checkpoint(arrays: dict[str, np.ndarray], path: Path) -> None:
 def read_checkpoint(path: Path) -> dict[str, np.ndarray]:
     with np.load(path) as f:
         return {k: f[k] for k in f.files}
+
+
+def write_json_atomic(data: dict, path: Path) -> None:
+    """Write a small JSON file atomically (temporary file beside it, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".json.tmp")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(data, fh)
+    os.replace(tmp, path)

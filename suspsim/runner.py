@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import signal
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -88,26 +91,36 @@ class Recorder:
 
 
 class Progress:
-    """One self-overwriting status line on a terminal (strain, steps/s, time left); silent
-    when the stream is not a terminal, so logs from cron and job arrays stay clean."""
+    """Progress of a run: one self-overwriting status line on a terminal (strain, steps/s,
+    time left), silent when the stream is not a terminal (cron, job arrays); and, if
+    `live` is given, a JSON status file refreshed every few seconds for other processes."""
 
-    def __init__(self, target: float, label: str = "", stream=None, every: float = 1.0):
+    def __init__(self, target: float, label: str = "", stream=None, every: float = 1.0,
+                 live: Path | None = None, show: bool = True):
         self.stream = sys.stderr if stream is None else stream
-        self.active = self.stream.isatty()
+        self.active = show and self.stream.isatty()
         self.target, self.label, self.every = target, label, every
+        self.live = live
         self.t0 = self.t_last = time.monotonic()
-        self.steps0 = 0
+        self.t_live = -math.inf
+        self.start = None  # (strain, steps) at the first update: a resumed run starts late
 
     def update(self, strain: float, steps: int) -> None:
-        if not self.active:
-            return
         now = time.monotonic()
-        if now - self.t_last < self.every:
+        if self.start is None:
+            self.start = (strain, steps)
+        elapsed = now - self.t0
+        done = strain - self.start[0]
+        rate = (steps - self.start[1]) / elapsed if elapsed > 0 else 0.0
+        left = elapsed * (self.target - strain) / done if done > 0 else math.inf
+        if self.live is not None and now - self.t_live > 2.0:
+            self.t_live = now
+            io.write_json_atomic({"strain": float(strain), "target": self.target,
+                                  "steps": int(steps), "steps_per_s": float(rate),
+                                  "pid": os.getpid()}, self.live)
+        if not self.active or now - self.t_last < self.every:
             return
         self.t_last = now
-        elapsed = now - self.t0
-        rate = steps / elapsed if elapsed > 0 else 0.0
-        left = elapsed * (self.target - strain) / strain if strain > 0 else math.inf
         self.stream.write(
             f"\r{self.label} strain {strain:7.3f}/{self.target:g}  {rate:8.0f} steps/s  "
             f"{_duration(left)} left   "
@@ -115,6 +128,8 @@ class Progress:
         self.stream.flush()
 
     def close(self) -> None:
+        if self.live is not None:
+            self.live.unlink(missing_ok=True)
         if self.active:
             self.stream.write("\n")
             self.stream.flush()
@@ -286,6 +301,33 @@ def checkpoint_path(out_dir: Path, run_id: str) -> Path:
     return Path(out_dir) / "checkpoints" / f"{run_id}.npz"
 
 
+def status_path(out_dir: Path, run_id: str) -> Path:
+    """Small JSON file a shearing run refreshes with its strain (read by `suspsim list`
+    and the campaign display); removed when the run ends."""
+    return Path(out_dir) / "status" / f"{run_id}.json"
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel of a run, on a tiny system, so
+    that processes forked afterwards do not each compile them."""
+    from .testing import random_cluster
+
+    s = random_cluster(40, 0, spread=0.1)
+    law = ContactLaw.from_material(RunConfig().material)
+    with warnings.catch_warnings():  # a cluster in a big box: triangulation fallbacks
+        warnings.simplefilter("ignore")
+        _warm_up_steps(s, law)
+
+
+def _warm_up_steps(s, law) -> None:
+    for pairs in ("cutoff", "delaunay"):
+        lub = Lubrication(LubricationParams(viscosity=1.0, pairs=pairs), law)
+        sim = Simulation(s, law, PlateControl(pressure=1.0, servo_speed=0.0), terms=(lub,))
+        sim.step()
+        lub.stress(sim)
+        sim.contact_stress_sum()
+
+
 def steady_state(cfg: RunConfig, samples: dict[str, np.ndarray]):
     """(window, {name: (mean, err)}) over the steady window of mu and phi; (None, NaNs)
     when the run is too short for a window."""
@@ -327,14 +369,16 @@ def stop_on_signals(flag: StopFlag):
 
 def execute(
     cfg: RunConfig, out_dir: Path, campaign: str = "", log: Callable[[str], None] | None = None,
-    progress_label: str = "", checkpoint_every: float = 300.0,
+    progress_label: str | None = "", checkpoint_every: float = 300.0,
+    labels: dict | None = None, task: int = -1,
 ) -> tuple[Path, dict[str, tuple[float, float]]]:
     """Prepare (or reuse) the packing, shear (from the run's checkpoint if there is one),
     and write DIR/runs/<run_id>.nc atomically.
 
     Checkpoints go to DIR/checkpoints/<run_id>.npz every `checkpoint_every` s of wall time
     and on SIGTERM / SIGINT (then Interrupted is raised); the checkpoint is removed once the
-    dataset is written. A diverging run writes a dataset with status 'failed' and the
+    dataset is written. While it shears, DIR/status/<run_id>.json tells its strain.
+    progress_label None: no progress line; labels, task: campaign labels for the dataset. A diverging run writes a dataset with status 'failed' and the
     samples up to the failure, then raises RunFailed. Returns the dataset path and the
     steady-state means and errors."""
     out_dir = Path(out_dir)
@@ -349,7 +393,9 @@ def execute(
         if log:
             log(f"{cfg.run_id}: resumed from its checkpoint at strain "
                 f"{run.sim.state.strain:.4g}")
-    progress = Progress(cfg.loading.strain, label=progress_label)
+    progress = Progress(cfg.loading.strain, label=progress_label or "",
+                        live=status_path(out_dir, cfg.run_id),
+                        show=progress_label is not None)
     flag = StopFlag()
     error = None
     try:
@@ -366,6 +412,7 @@ def execute(
     rates = cfg.rates()
     attrs = {
         "run_id": cfg.run_id, "campaign": campaign, "config": cfg.model_dump_json(),
+        "labels": json.dumps(labels or {}), "task": task,
         "seed": cfg.seed, "status": "done" if error is None else "failed",
         "error": error or "", "packing_id": cfg.packing_id,
         "n_particles": cfg.geometry.n_particles,

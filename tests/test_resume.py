@@ -80,6 +80,9 @@ def test_sigterm_writes_a_checkpoint_and_exits_cleanly(tmp_path):
     out = tmp_path / "out"
     proc = suspsim("run", str(toml), "--out", str(out), "--checkpoint-every", "1")
     wait_for(checkpoint_path(out, entry_id), proc)  # the shear phase has started
+    live = subprocess.run([sys.executable, "-m", "suspsim.cli", "list", str(toml), "--out",
+                           str(out)], capture_output=True, text=True)
+    assert "running" in live.stdout and "strain" in live.stdout
     os.remove(checkpoint_path(out, entry_id))
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=60)
@@ -88,7 +91,7 @@ def test_sigterm_writes_a_checkpoint_and_exits_cleanly(tmp_path):
     assert checkpoint_path(out, entry_id).exists()  # written on the signal
     listing = subprocess.run([sys.executable, "-m", "suspsim.cli", "list", str(toml), "--out",
                               str(out)], capture_output=True, text=True)
-    assert "running" in listing.stdout
+    assert "interrupted" in listing.stdout
 
 
 def test_two_tasks_in_parallel_on_one_folder(tmp_path):

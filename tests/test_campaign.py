@@ -1,0 +1,144 @@
+"""Campaign expansion, run ids, bad campaign files, process pool, Dask, collection."""
+
+from pathlib import Path
+
+import pytest
+import xarray as xr
+from typer.testing import CliRunner
+
+from suspsim import campaign as camp
+from suspsim.cli import app
+from suspsim.config import ConfigError, load_campaign
+
+cli = CliRunner()
+ROOT = Path(__file__).resolve().parents[1]
+
+STUDY = """
+name = "study"
+seeds = [1, 2]
+[base]
+seed = 1
+[base.geometry]
+n_particles = 200
+[base.loading]
+strain = 0.05
+[[series]]
+control = "viscosity"
+viscous_number = [0.1, 0.2]
+[[series]]
+name = "by_rate"
+control = "shear_rate"
+viscous_number = [0.1]
+hydrodynamics = { viscosity = 50.0 }
+[[variants]]
+name = "normal"
+hydrodynamics = { shear = false, rolling = false, twist = false }
+[[variants]]
+name = "dry"
+cross_series = false
+loading = { inertial_number = 0.1 }
+"""
+
+
+def write(tmp_path, text, name="c.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_expansion_product_and_labels(tmp_path):
+    c = load_campaign(write(tmp_path, STUDY))
+    runs = c.expand()
+    # (3 series points for 'normal' + 1 for 'dry') x 2 seeds
+    assert len(runs) == 8
+    wet = [r for r in runs if r.labels["variant"] == "normal"]
+    assert {(r.labels["series"], r.labels["I_v"]) for r in wet} == {
+        ("viscosity", 0.1), ("viscosity", 0.2), ("by_rate", 0.1)}
+    for r in wet:
+        assert r.config.rates().viscous_number == pytest.approx(r.labels["I_v"])
+        assert not r.config.hydrodynamics.shear
+    by_rate = next(r for r in wet if r.labels["series"] == "by_rate")
+    assert by_rate.config.rates().viscosity == 50.0
+    dry = [r for r in runs if r.labels["variant"] == "dry"]
+    assert len(dry) == 2 and all(r.config.rates().viscosity == 0 for r in dry)
+    assert {r.config.seed for r in runs} == {1, 2}
+
+
+def test_run_ids_are_stable_and_sensitive(tmp_path):
+    a = [r.run_id for r in load_campaign(write(tmp_path, STUDY)).runs()]
+    b = [r.run_id for r in load_campaign(write(tmp_path, STUDY, "again.toml")).runs()]
+    assert a == b and len(set(a)) == len(a)
+    changed = STUDY.replace("viscous_number = [0.1, 0.2]", "viscous_number = [0.1, 0.25]")
+    c = [r.run_id for r in load_campaign(write(tmp_path, changed, "c2.toml")).runs()]
+    assert sum(x != y for x, y in zip(a, c)) == 2  # the two runs at I_v = 0.2 (two seeds)
+
+
+@pytest.mark.parametrize("body,words", [
+    ("[base.loading]\nstrainn = 1\n", "loading.strainn"),
+    ("[[series]]\nviscous_number = []\n", "series.0.viscous_number"),
+    ("[base.hydrodynamics]\nviscosity = -1.0\n", "hydrodynamics.viscosity"),
+    ('[[series]]\ncontrol = "shear_rate"\nviscous_number = [0.1]\n', "viscosity > 0"),
+    ('[[variants]]\nname = "x"\nhydrodynamics = { normall = true }\n', "hydrodynamics.normall"),
+    ("bogus = 3\n", "bogus"),
+])
+def test_bad_campaign_files_exit_2_naming_the_field(tmp_path, body, words):
+    path = write(tmp_path, 'name = "bad"\n' + body)
+    result = cli.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2, result.output
+    assert words in result.output
+    with pytest.raises(ConfigError):
+        load_campaign(path)
+
+
+def test_validate_prints_the_expanded_table(tmp_path):
+    result = cli.invoke(app, ["validate", str(write(tmp_path, STUDY))])
+    assert result.exit_code == 0
+    assert "8 runs" in result.output and "by_rate" in result.output and "dry" in result.output
+
+
+SMALL = """
+name = "small"
+[base]
+seed = 2
+[base.geometry]
+n_particles = 200
+[base.loading]
+inertial_number = 0.1
+strain = 0.3
+[base.output]
+steady_min_strain = 0.05
+[sweep]
+field = "loading.inertial_number"
+values = [0.05, 0.1]
+"""
+
+
+def test_worker_pool_runs_all_and_collect(tmp_path):
+    out = tmp_path / "out"
+    result = cli.invoke(app, ["run", str(write(tmp_path, SMALL)), "--out", str(out),
+                              "--workers", "2"])
+    assert result.exit_code == 0, result.output
+    assert len(list((out / "runs").glob("*.nc"))) == 2
+    result = cli.invoke(app, ["collect", str(out)])
+    assert result.exit_code == 0, result.output
+    with xr.open_dataset(out / "steady.nc") as ds:
+        assert ds.sizes["run"] == 2
+        for name in ("mu", "mu_err", "phi", "phi_err", "tau_contact", "T_y"):
+            assert name in ds
+        for coord in ("I_v", "pressure", "viscosity", "shear_rate", "roughness", "seed",
+                      "run_id", "variant", "series"):
+            assert coord in ds.coords
+        assert sorted(ds.task.values.tolist()) == [0, 1]
+
+
+def test_dask_executor_on_a_local_cluster(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    out = tmp_path / "out"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        result = cli.invoke(app, ["run", str(write(tmp_path, SMALL)), "--out", str(out),
+                                  "--executor", "dask", "--scheduler", cluster.scheduler_address])
+    assert result.exit_code == 0, result.output
+    assert len(list((out / "runs").glob("*.nc"))) == 2
+    for entry in camp.entries(load_campaign(tmp_path / "c.toml"), out):
+        assert camp.status(entry)[0] == "done"
