@@ -23,6 +23,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 PACKING_ALGORITHM = 1
 
 
+DEFAULT_PRESSURE = 750.0  # P of the reference set-up [Pa] (MODEL.md §7)
+
+
 class ConfigError(Exception):
     """Bad input: the message names the file, the line or the field, and what is allowed."""
 
@@ -80,7 +83,10 @@ class Loading(_Model):
     derived, is `shear_rate` or follows from the inertial number I = γ̇ d̄ √(ρ/P).
     """
 
-    pressure: float = Field(750.0, gt=0, description="imposed normal stress P [Pa]")
+    pressure: float | None = Field(
+        None, gt=0, description="imposed normal stress P [Pa] (None: 750 Pa, or derived "
+        "from viscous_number when iv_control = 'pressure')"
+    )
     inertial_number: float | None = Field(
         None, gt=0, le=1, description="I = γ̇ d̄ √(ρ/P) setting γ̇ (None: 0.14, lowered to "
         "5 I_v below I_v = 0.028, and 0.005 when dry)"
@@ -202,7 +208,7 @@ class RunConfig(_Model):
     def rates(self) -> Rates:
         """P, γ̇, η and the I target of this run, resolved as Loading's docstring says."""
         load, eta = self.loading, self.hydrodynamics.viscosity
-        given = self.loading.model_fields_set
+        pressure = DEFAULT_PRESSURE if load.pressure is None else load.pressure
         d_mean = 2.0 * self.material.radius_mean
         rho = self.material.density
         iv = load.viscous_number
@@ -219,15 +225,15 @@ class RunConfig(_Model):
             return i_target / (d_mean * math.sqrt(rho / pressure))
 
         if iv is None:
-            return Rates(load.pressure, rate_at(load.pressure), eta or 0.0)
+            return Rates(pressure, rate_at(pressure), eta or 0.0)
         if load.iv_control == "viscosity":
             if eta is not None:
                 raise ValueError(
                     "hydrodynamics.viscosity is derived from loading.viscous_number when "
                     "loading.iv_control = 'viscosity': give one of them"
                 )
-            rate = rate_at(load.pressure)
-            return Rates(load.pressure, rate, iv * load.pressure / rate)
+            rate = rate_at(pressure)
+            return Rates(pressure, rate, iv * pressure / rate)
         if eta is None or eta <= 0:
             raise ValueError(
                 f"loading.iv_control = '{load.iv_control}' needs hydrodynamics.viscosity > 0"
@@ -238,8 +244,8 @@ class RunConfig(_Model):
                     "loading.shear_rate and loading.inertial_number are derived from "
                     "loading.viscous_number when loading.iv_control = 'shear_rate'"
                 )
-            return Rates(load.pressure, iv * load.pressure / eta, eta)
-        if "pressure" in given:
+            return Rates(pressure, iv * pressure / eta, eta)
+        if load.pressure is not None:
             raise ValueError(
                 "loading.pressure is derived from loading.viscous_number when "
                 "loading.iv_control = 'pressure'"

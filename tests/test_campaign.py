@@ -142,3 +142,13 @@ def test_dask_executor_on_a_local_cluster(tmp_path):
     assert len(list((out / "runs").glob("*.nc"))) == 2
     for entry in camp.entries(load_campaign(tmp_path / "c.toml"), out):
         assert camp.status(entry)[0] == "done"
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "campaigns").glob("*.toml")), ids=lambda p: p.stem)
+def test_shipped_campaigns_expand_and_round_trip(path):
+    runs = load_campaign(path).runs()
+    assert runs
+    for cfg in runs:
+        # what a run dataset stores must read back to the same run (collect relies on it)
+        again = type(cfg).model_validate_json(cfg.model_dump_json())
+        assert again.run_id == cfg.run_id and again.rates() == cfg.rates()
