@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import math
 import os
+import socket
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -89,14 +91,49 @@ def cell_size(cfg: RunConfig, radius: np.ndarray) -> tuple[float, float]:
 
 
 def prepare(cfg: RunConfig, cache_dir: Path | None = None, log=None) -> Packing:
-    """The packing of cfg: loaded from cache_dir/<packing_id>.npz, or made and cached."""
-    path = None if cache_dir is None else Path(cache_dir) / f"{cfg.packing_id}.npz"
-    if path is not None and path.exists():
-        return Packing.load(path)
-    packing = make_packing(cfg, log)
-    if path is not None:
-        packing.save(path)
-    return packing
+    """The packing of cfg: loaded from cache_dir/<packing_id>.npz, or made and cached.
+
+    Processes sharing the cache (a pool, job-array tasks) make each packing once: the
+    maker holds cache_dir/<packing_id>.lock, the others wait for the file."""
+    if cache_dir is None:
+        return make_packing(cfg, log)
+    path = Path(cache_dir) / f"{cfg.packing_id}.npz"
+    lock = path.with_suffix(".lock")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    while not path.exists():
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            if _stale(lock):
+                lock.unlink(missing_ok=True)
+            else:
+                time.sleep(0.5)
+            continue
+        try:
+            os.write(fd, f"{socket.gethostname()} {os.getpid()}".encode())
+            os.close(fd)
+            if not path.exists():  # made by another process meanwhile
+                make_packing(cfg, log).save(path)
+        finally:
+            lock.unlink(missing_ok=True)
+    return Packing.load(path)
+
+
+def _stale(lock: Path, max_age: float = 3600.0) -> bool:
+    """A lock is stale if its maker (same host) is dead, or if it is older than max_age s."""
+    try:
+        host, pid = lock.read_text().split()
+        age = time.time() - lock.stat().st_mtime
+    except (OSError, ValueError):
+        return False  # being written, or gone: look again
+    if host == socket.gethostname():
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:
+            pass
+    return age > max_age
 
 
 def make_packing(cfg: RunConfig, log=None) -> Packing:

@@ -120,3 +120,28 @@ def test_a_diverging_run_fails_alone(tmp_path):
         assert ok.attrs["status"] == "done"
     with xr.open_dataset(out / "runs" / f"{runs[1].run_id}.nc") as bad:
         assert bad.attrs["status"] == "failed" and "overlap" in bad.attrs["error"]
+
+
+def test_packing_made_once_under_a_lock(tmp_path):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from suspsim import setup
+    from suspsim.testing import small_run_config
+
+    cfg = small_run_config(n_particles=200)
+    calls = []
+    real = setup.make_packing
+
+    def counting(c, log=None):
+        calls.append(1)
+        return real(c, log)
+
+    setup.make_packing = counting
+    try:
+        with ThreadPoolExecutor(2) as pool:
+            packings = list(pool.map(lambda _: setup.prepare(cfg, tmp_path), range(2)))
+    finally:
+        setup.make_packing = real
+    assert len(calls) == 1
+    np.testing.assert_array_equal(packings[0].x, packings[1].x)
+    assert not list(tmp_path.glob("*.lock"))
