@@ -95,9 +95,14 @@ def status(entry: RunEntry) -> tuple[str, str]:
 
 
 # -- running ---------------------------------------------------------------------------
+_STOP = None  # in pool workers: the campaign's stop event (set by _worker_init)
+
+
 def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
               show_progress: bool) -> Outcome:
     """Run one entry; failures are returned, not raised (for pools and Dask)."""
+    if _STOP is not None and _STOP.is_set():
+        return Outcome(entry.task, "interrupted", message="not started: the campaign stops")
     try:
         _, steady = execute(
             entry.config, entry.out_dir, campaign=campaign, labels=entry.labels,
@@ -118,13 +123,18 @@ def _stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def _worker_init() -> None:
+def _worker_init(stop) -> None:
+    global _STOP
+    _STOP = stop  # runs queued before a stop request must not start
     # one numba thread per worker: the workers already fill the cores
     os.environ["NUMBA_NUM_THREADS"] = "1"
     import numba
 
     numba.set_num_threads(1)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent forwards SIGTERM instead
+    # idle workers ignore both signals: the parent cancels what has not started and
+    # forwards SIGTERM; a worker running a run handles it there (checkpoint, then stop)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def run_campaign(
@@ -181,20 +191,26 @@ def _run_pool(todo, name, workers, checkpoint_every, report) -> list[Outcome]:
     warm_up()  # compile or load every kernel once; forked workers inherit them
     ctx = multiprocessing.get_context("fork" if sys.platform != "win32" else "spawn")
     outcomes = []
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                             initializer=_worker_init) as pool:
-        forward = _forward_signals(pool)
+    stop = ctx.Event()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                             initargs=(stop,)) as pool:
+        futures = [pool.submit(run_entry, e, name, checkpoint_every, False) for e in todo]
+        forward = _forward_signals(pool, futures, stop)
         try:
-            futures = [pool.submit(run_entry, e, name, checkpoint_every, False) for e in todo]
             display = CampaignDisplay(todo)
             pending = set(futures)
             while pending:
                 finished = [f for f in pending if f.done()]
                 for f in finished:
                     pending.discard(f)
-                    outcomes.append(f.result())
+                    if f.cancelled():
+                        continue
+                    outcome = f.result()
+                    if outcome.message.startswith("not started"):
+                        continue
+                    outcomes.append(outcome)
                     display.clear()
-                    report(outcomes[-1])
+                    report(outcome)
                 display.show(outcomes)
                 time.sleep(0.5)
             display.clear()
@@ -224,16 +240,22 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report) -> list[Outcome]:
 
 
 class _forward_signals:
-    """While a pool runs, SIGTERM / SIGINT to this process go to the workers, which
-    checkpoint and stop; the campaign then returns their 'interrupted' outcomes."""
+    """While a pool runs, SIGTERM / SIGINT to this process cancel the runs not started yet
+    and go on to the workers, whose running runs checkpoint and stop; the campaign then
+    returns their 'interrupted' outcomes."""
 
-    def __init__(self, pool: ProcessPoolExecutor):
+    def __init__(self, pool: ProcessPoolExecutor, futures, stop):
         self.pool = pool
+        self.futures = futures
+        self.stop = stop
         self.previous = {}
         for sig in (signal.SIGTERM, signal.SIGINT):
             self.previous[sig] = signal.signal(sig, self._handler)
 
     def _handler(self, signum, frame):
+        self.stop.set()  # runs already handed to a worker's queue check it before starting
+        for f in self.futures:
+            f.cancel()  # only those not queued yet
         for proc in list(getattr(self.pool, "_processes", {}).values()):
             try:
                 os.kill(proc.pid, signal.SIGTERM)

@@ -384,28 +384,30 @@ def execute(
     out_dir = Path(out_dir)
     path, packings = run_directory_paths(out_dir, cfg.run_id)
     ckpt = checkpoint_path(out_dir, cfg.run_id)
-    t0 = time.monotonic()
-    packing = setup.prepare(cfg, packings, log=log)
-    t1 = time.monotonic()
-    run = ShearRun(cfg, packing)
-    if ckpt.exists():
-        run.restore(io.read_checkpoint(ckpt))
-        if log:
-            log(f"{cfg.run_id}: resumed from its checkpoint at strain "
-                f"{run.sim.state.strain:.4g}")
-    progress = Progress(cfg.loading.strain, label=progress_label or "",
-                        live=status_path(out_dir, cfg.run_id),
-                        show=progress_label is not None)
     flag = StopFlag()
     error = None
-    try:
-        with stop_on_signals(flag):
+    # a signal during the preparation is honoured as soon as the shear starts (at
+    # strain 0, with a checkpoint), so that a stopped campaign never runs on
+    with stop_on_signals(flag):
+        t0 = time.monotonic()
+        packing = setup.prepare(cfg, packings, log=log)
+        t1 = time.monotonic()
+        run = ShearRun(cfg, packing)
+        if ckpt.exists():
+            run.restore(io.read_checkpoint(ckpt))
+            if log:
+                log(f"{cfg.run_id}: resumed from its checkpoint at strain "
+                    f"{run.sim.state.strain:.4g}")
+        progress = Progress(cfg.loading.strain, label=progress_label or "",
+                            live=status_path(out_dir, cfg.run_id),
+                            show=progress_label is not None)
+        try:
             run.run(progress, stop=flag, checkpoint_every=checkpoint_every,
                     checkpoint=lambda r: io.write_checkpoint(r.snapshot(), ckpt))
-    except DivergenceError as exc:
-        error = str(exc)
-    finally:
-        progress.close()
+        except DivergenceError as exc:
+            error = str(exc)
+        finally:
+            progress.close()
     t2 = time.monotonic()
     samples, sim = run.recorder.arrays(), run.sim
     window, steady = steady_state(cfg, samples) if error is None else (None, {})

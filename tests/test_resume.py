@@ -145,3 +145,26 @@ def test_packing_made_once_under_a_lock(tmp_path):
     assert len(calls) == 1
     np.testing.assert_array_equal(packings[0].x, packings[1].x)
     assert not list(tmp_path.glob("*.lock"))
+
+
+def test_sigterm_to_a_worker_pool_stops_everything_resumably(tmp_path):
+    toml = write(tmp_path, CAMPAIGN.replace("strain = 1.0", "strain = 2.0")
+                 + '[sweep]\nfield = "loading.inertial_number"\nvalues = [0.01, 0.011, 0.012]\n')
+    out = tmp_path / "out"
+    runs = load_campaign(toml).runs()
+    proc = suspsim("run", str(toml), "--out", str(out), "--workers", "2")
+    t0 = time.monotonic()
+    while len(list((out / "status").glob("*.json"))) < 2 if (out / "status").exists() else True:
+        assert proc.poll() is None and time.monotonic() - t0 < 120, proc.communicate()
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 75, stderr
+    ckpts = {p.stem for p in (out / "checkpoints").glob("*.npz")}
+    assert ckpts == {runs[0].run_id, runs[1].run_id}  # the third never started
+    assert not list((out / "runs").glob("*.nc"))
+    again = suspsim("run", str(toml), "--out", str(out), "--workers", "2")
+    stdout, stderr = again.communicate(timeout=300)
+    assert again.returncode == 0, stderr
+    assert stderr.count("resumed from its checkpoint") == 2
+    assert len(list((out / "runs").glob("*.nc"))) == 3
