@@ -39,7 +39,7 @@ def simulation(n: int, inertial_number: float) -> tuple[RunConfig, Simulation]:
         print(f"  (prepared N = {n} in {dt_prep:.0f} s, cached)")
     state = packing.state(cfg.material.density)
     plates = PlateControl(
-        pressure=cfg.loading.pressure, shear_rate=cfg.shear_rate(),
+        pressure=cfg.rates().pressure, shear_rate=cfg.shear_rate(),
         plate_mass=float(state.mass[state.group == TOP].sum()),
     )
     sim = Simulation(state, ContactLaw.from_material(cfg.material), plates,

@@ -126,8 +126,8 @@ def _stderr(msg: str) -> None:
 def _worker_init(stop) -> None:
     global _STOP
     _STOP = stop  # runs queued before a stop request must not start
-    # one numba thread per worker: the workers already fill the cores
-    os.environ["NUMBA_NUM_THREADS"] = "1"
+    # one numba thread per worker: the workers already fill the cores. (Not through the
+    # NUMBA_NUM_THREADS variable: numba refuses a change of it once its threads exist.)
     import numba
 
     numba.set_num_threads(1)

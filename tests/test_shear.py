@@ -29,7 +29,8 @@ def test_normal_stress_holds_imposed_pressure(sheared):
     cfg, samples, window, steady = sheared
     assert window is not None and window.strain_end - window.strain_start > 2
     t_y, err = steady["T_y"]
-    assert abs(t_y - cfg.loading.pressure) < 0.02 * cfg.loading.pressure
+    pressure = cfg.rates().pressure
+    assert abs(t_y - pressure) < 0.02 * pressure
 
 
 def test_bulk_stress_matches_boundary_stress(sheared):
