@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .neighbours import minimum_image
+from .neighbours import pair_branch
 
 
 @njit(cache=True, inline="always")
@@ -84,9 +84,7 @@ def pair_contacts(
     for p in range(pi.shape[0]):
         i = pi[p]
         j = pj[p]
-        dx = minimum_image(x[j, 0] - x[i, 0], length)
-        dy = x[j, 1] - x[i, 1]
-        dz = minimum_image(x[j, 2] - x[i, 2], width)
+        dx, dy, dz = pair_branch(x, i, j, length, width)
         ai = radius[i]
         aj = radius[j]
         big_a = ai + aj
@@ -264,9 +262,7 @@ def contact_stiffness(
     for p in range(pi.shape[0]):
         i = pi[p]
         j = pj[p]
-        dx = minimum_image(x[j, 0] - x[i, 0], length)
-        dy = x[j, 1] - x[i, 1]
-        dz = minimum_image(x[j, 2] - x[i, 2], width)
+        dx, dy, dz = pair_branch(x, i, j, length, width)
         big_a = radius[i] + radius[j]
         reach = big_a if offset_mode else big_a * (1.0 + 0.5 * eps_r)
         if dx * dx + dy * dy + dz * dz >= reach * reach:
@@ -303,9 +299,7 @@ def max_overlap_ratio(x, radius, pi, pj, length, width):
     for p in range(pi.shape[0]):
         i = pi[p]
         j = pj[p]
-        dx = minimum_image(x[j, 0] - x[i, 0], length)
-        dy = x[j, 1] - x[i, 1]
-        dz = minimum_image(x[j, 2] - x[i, 2], width)
+        dx, dy, dz = pair_branch(x, i, j, length, width)
         overlap = radius[i] + radius[j] - math.sqrt(dx * dx + dy * dy + dz * dz)
         ratio = overlap / min(radius[i], radius[j])
         if ratio > worst:

@@ -3,7 +3,7 @@
 import numpy as np
 from numba import njit
 
-from .neighbours import minimum_image
+from .neighbours import displacement_sq
 
 
 @njit(cache=True)
@@ -60,10 +60,5 @@ def leapfrog(
             x[k, 2] -= width
         elif x[k, 2] < 0.0:
             x[k, 2] += width
-        d0 = minimum_image(x[k, 0] - x_ref[k, 0], length)
-        d1 = x[k, 1] - x_ref[k, 1]
-        d2 = minimum_image(x[k, 2] - x_ref[k, 2], width)
-        d = d0 * d0 + d1 * d1 + d2 * d2
-        if d > worst:
-            worst = d
+        worst = max(worst, displacement_sq(x, x_ref, k, length, width))
     return worst

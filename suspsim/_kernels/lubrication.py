@@ -9,7 +9,7 @@ import math
 
 from numba import njit
 
-from .neighbours import minimum_image
+from .neighbours import pair_branch
 
 FRANKEL_ACRIVOS = 0
 JEFFREY_ONISHI = 1
@@ -79,9 +79,7 @@ def lubrication(
     for p in range(li.shape[0]):
         i = li[p]
         j = lj[p]
-        dx = minimum_image(x[j, 0] - x[i, 0], length)
-        dy = x[j, 1] - x[i, 1]
-        dz = minimum_image(x[j, 2] - x[i, 2], width)
+        dx, dy, dz = pair_branch(x, i, j, length, width)
         ai = radius[i]
         aj = radius[j]
         big_a = ai + aj
@@ -186,9 +184,7 @@ def lubrication_limits(
     for p in range(li.shape[0]):
         i = li[p]
         j = lj[p]
-        dx = minimum_image(x[j, 0] - x[i, 0], length)
-        dy = x[j, 1] - x[i, 1]
-        dz = minimum_image(x[j, 2] - x[i, 2], width)
+        dx, dy, dz = pair_branch(x, i, j, length, width)
         ai = radius[i]
         aj = radius[j]
         big_a = ai + aj

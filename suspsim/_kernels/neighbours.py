@@ -18,6 +18,25 @@ def minimum_image(d, length):
     return d
 
 
+@njit(cache=True, inline="always")
+def pair_branch(x, i, j, length, width):
+    """Branch vector x_j − x_i [m] of x [n, 3], minimum image in x and z."""
+    return (
+        minimum_image(x[j, 0] - x[i, 0], length),
+        x[j, 1] - x[i, 1],
+        minimum_image(x[j, 2] - x[i, 2], width),
+    )
+
+
+@njit(cache=True, inline="always")
+def displacement_sq(x, x_ref, k, length, width):
+    """Squared displacement [m²] of sphere k since x_ref, through periodic wraps."""
+    d0 = minimum_image(x[k, 0] - x_ref[k, 0], length)
+    d1 = x[k, 1] - x_ref[k, 1]
+    d2 = minimum_image(x[k, 2] - x_ref[k, 2], width)
+    return d0 * d0 + d1 * d1 + d2 * d2
+
+
 @njit(cache=True)
 def _axis_neighbours(nc, periodic):
     """[nc, 3] neighbour cells of each cell along one axis, -1 where there is none; with
@@ -169,10 +188,5 @@ def max_displacement_sq(x, x_ref, length, width):
     """Largest squared displacement [m²] of x [n, 3] since x_ref [n, 3], through wraps."""
     worst = 0.0
     for k in range(x.shape[0]):
-        d0 = minimum_image(x[k, 0] - x_ref[k, 0], length)
-        d1 = x[k, 1] - x_ref[k, 1]
-        d2 = minimum_image(x[k, 2] - x_ref[k, 2], width)
-        d = d0 * d0 + d1 * d1 + d2 * d2
-        if d > worst:
-            worst = d
+        worst = max(worst, displacement_sq(x, x_ref, k, length, width))
     return worst

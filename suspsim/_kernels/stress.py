@@ -3,7 +3,7 @@
 from numba import njit
 import numpy as np
 
-from .neighbours import minimum_image
+from .neighbours import pair_branch
 
 
 @njit(cache=True)
@@ -19,9 +19,7 @@ def pair_stress(x, pi, pj, length, width, force_on_i):
             continue
         i = pi[p]
         j = pj[p]
-        l0 = minimum_image(x[j, 0] - x[i, 0], length)
-        l1 = x[j, 1] - x[i, 1]
-        l2 = minimum_image(x[j, 2] - x[i, 2], width)
+        l0, l1, l2 = pair_branch(x, i, j, length, width)
         out[0, 0] -= f0 * l0
         out[0, 1] -= f0 * l1
         out[0, 2] -= f0 * l2
