@@ -1,0 +1,358 @@
+"""Pore-pressure system of the DEM-PFV method (MODEL.md §5): L p = −V̇ + b.
+
+Mass balance of every pore i: V̇_i = Σ_j K_ij (p_j − p_i) + Σ_b K_b (p_b − p_i), the second
+sum over its boundary facets on plates with an imposed pressure. Hence L p = −V̇ + b with
+L_ii = Σ_j K_ij + Σ_b K_b, L_ij = −K_ij, b_i = Σ_b K_b p_b (+ the mean-gradient terms).
+L depends only on the geometry: it is factorised once per triangulation and every
+solve reuses the factorisation.
+
+Boundary conditions (`boundary` dict):
+- "top", "bottom": ("pressure", p) — **decision** (MODEL.md §5 leaves it open): each
+  boundary facet on that plate is a throat from its pore to a reservoir at p behind the
+  plate, with conductance K_b = α S_b R_b² / (2 η l_b) (geometry.boundary_conductances:
+  R_b the pore's hydraulic radius, l_b the distance from its centroid to the plate).
+  ("dirichlet", p): every pore with a boundary facet on that plate is held at p
+  (eliminated from the system) — the YADE practice for its boundary cells; offered to
+  compare. ("no_flux", None) or absent: nothing is added.
+- "mean_gradient": (g_x, g_z) [Pa/m] or None: imposed mean pressure gradient across the
+  periodic faces. The pressure is p = p' + g·x with p' periodic: an image of pore j
+  translated by (T_x L, 0, T_z W) has pressure p_j + g_x T_x L + g_z T_z W (the jump of p
+  across the x face, going from x = L back to x = 0, is −g_x L). Mean flow is along −g.
+  With a gradient, an imposed plate pressure is the periodic part p': the reservoir
+  behind a boundary facet is at p + g·x_f (x_f its centroid, in its pore's frame).
+- "reference": p_ref or None: with no imposed pressure anywhere (both plates no-flux,
+  e.g. flow driven by the mean gradient alone) the system is singular up to a constant;
+  "reference" fixes the volume-weighted mean pore pressure to p_ref. Then Σ_i V̇_i must
+  vanish (a closed cell cannot change volume): solve raises otherwise.
+With no imposed pressure and no reference the system is singular: ValueError.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .geometry import FACES, PoreGeometry
+from .triangulation import BOTTOM_PLATE, TOP_PLATE, Triangulation
+
+try:  # optional: scikit-sparse's CHOLMOD, used if importable (not a dependency)
+    from sksparse.cholmod import cholesky as _cholmod_cholesky
+except (ImportError, OSError):  # pragma: no cover - depends on the environment
+    _cholmod_cholesky = None
+
+METHODS = ("auto", "splu", "cholmod")
+_PLATES = {"bottom": BOTTOM_PLATE, "top": TOP_PLATE}
+# relative tolerance of the compatibility check Σ rhs = 0 of a closed cell
+CLOSED_TOLERANCE = 1e-9
+
+
+def cholmod_available() -> bool:
+    return _cholmod_cholesky is not None
+
+
+class PressureSolver:
+    """L p = rhs with L_ii = Σ_j K_ij (+ reservoir conductances), L_ij = −K_ij, Dirichlet
+    pores (imposed pressure) eliminated; factorised once, reused by every `solve`.
+
+    tri, geom: the triangulation and its pore geometry; K [f]: throat conductances
+    (geometry.conductances); boundary: see the module docstring; method: "splu"
+    (SuperLU with a geometric nested-dissection ordering and diagonal pivots), "cholmod"
+    (scikit-sparse's supernodal Cholesky, if importable) or "auto" (CHOLMOD if
+    importable, else SuperLU);
+    K_boundary [b]: reservoir conductances of the boundary facets; by default derived from
+    K with the same α/η (K must then be proportional to geom.conductance_factor(), as
+    geometry.conductances gives).
+    """
+
+    def __init__(self, tri: Triangulation, geom: PoreGeometry, K, boundary: dict,
+                 method: str = "auto", K_boundary=None):
+        t, f = geom.n_pores, geom.n_throats
+        if tri.n_tets != t:
+            raise ValueError(f"geometry has {t} pores, the triangulation {tri.n_tets}")
+        K = np.asarray(K, dtype=np.float64)
+        if K.shape != (f,):
+            raise ValueError(f"K must have one value per throat ({f}), got {K.shape}")
+        if not np.all(np.isfinite(K)) or np.any(K < 0):
+            raise ValueError("conductances must be finite and non-negative")
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if method == "cholmod" and _cholmod_cholesky is None:
+            raise ValueError("method 'cholmod' needs scikit-sparse (sksparse.cholmod), "
+                             "which is not importable")
+        unknown = set(boundary) - {"top", "bottom", "mean_gradient", "reference"}
+        if unknown:
+            raise ValueError(f"unknown boundary keys {sorted(unknown)}")
+        self.tri, self.geom, self.K = tri, geom, K
+        self.boundary = dict(boundary)
+
+        # -- plates ----------------------------------------------------------------------
+        kinds = {}
+        for name, code in _PLATES.items():
+            spec = boundary.get(name, ("no_flux", None))
+            if spec is None:
+                spec = ("no_flux", None)
+            kind, value = spec
+            if kind not in ("pressure", "dirichlet", "no_flux"):
+                raise ValueError(f"boundary[{name!r}]: kind must be 'pressure', 'dirichlet' "
+                                 f"or 'no_flux', got {kind!r}")
+            if kind != "no_flux" and not np.isfinite(float(value)):
+                raise ValueError(f"boundary[{name!r}]: pressure must be a finite number")
+            kinds[code] = (kind, None if kind == "no_flux" else float(value))
+        self._kinds = kinds
+
+        g = boundary.get("mean_gradient")
+        self.mean_gradient = np.zeros(2) if g is None else np.asarray(g, float).reshape(2)
+        ref = boundary.get("reference")
+        imposed = any(k != "no_flux" for k, _ in kinds.values())
+        if imposed and ref is not None:
+            raise ValueError("'reference' is only for cells with no imposed pressure "
+                             "(both plates no-flux)")
+        if not imposed and ref is None:
+            raise ValueError(
+                "no imposed pressure anywhere: the incompressible pressure system is "
+                "singular (defined up to a constant, and solvable only if the total volume "
+                "is conserved). Impose a pressure on a plate, e.g. boundary['top'] = "
+                "('pressure', 0.0), or fix the mean pressure with boundary['reference'] = "
+                "p_ref")
+        self.reference = None if ref is None else float(ref)
+
+        # -- reservoir conductances of the boundary facets ---------------------------------
+        bplate = geom.boundary_facet_plate
+        res = np.array([kinds[int(c)][0] == "pressure" for c in bplate], dtype=bool)
+        if K_boundary is None:
+            kb = self._default_boundary_conductances() if np.any(res) else np.zeros(
+                len(bplate))
+        else:
+            kb = np.asarray(K_boundary, dtype=np.float64)
+            if kb.shape != bplate.shape or np.any(kb < 0) or not np.all(np.isfinite(kb)):
+                raise ValueError(f"K_boundary must have one finite value ≥ 0 per boundary "
+                                 f"facet ({len(bplate)})")
+        self.K_boundary = np.where(res, kb, 0.0)
+        # reservoir pressure behind each boundary facet (periodic part + g·x_f)
+        pres = np.array([kinds[int(c)][1] if kinds[int(c)][1] is not None else 0.0
+                         for c in bplate])
+        self._reservoir = pres + self._gradient_at_boundary_facets()
+
+        # -- Dirichlet pores ---------------------------------------------------------------
+        fixed = np.full(t, np.nan)
+        for code, (kind, value) in kinds.items():
+            if kind == "dirichlet":
+                pores = geom.boundary_facet_pore[bplate == code]
+                if np.any(np.isfinite(fixed[pores]) & (fixed[pores] != value)):
+                    raise ValueError("a pore touches both plates with different imposed "
+                                     "pressures")
+                fixed[pores] = value
+        centroids = tri.vertex_positions().mean(axis=1)
+        if np.any(self.mean_gradient != 0):
+            # with a gradient a held pore holds the periodic part: p = p_b + g·x (centroid)
+            held = np.isfinite(fixed)
+            fixed[held] += centroids[held][:, [0, 2]] @ self.mean_gradient
+        if self.reference is not None:
+            fixed[0] = 0.0  # gauge; shifted to the reference mean after each solve
+        self.dirichlet = np.isfinite(fixed)
+        self.free = np.flatnonzero(~self.dirichlet)
+
+        # -- the matrix, the constant right-hand side, the factorisation -------------------
+        i, j = geom.throat_i, geom.throat_j
+        diag = np.bincount(i, K, t) + np.bincount(j, K, t)
+        np.add.at(diag, geom.boundary_facet_pore, self.K_boundary)
+        lap = sp.coo_matrix((np.r_[-K, -K], (np.r_[i, j], np.r_[j, i])), shape=(t, t)).tocsr()
+        lap = (lap + sp.diags(diag)).tocsr()
+        self.matrix = lap
+        # b: reservoirs, and the mean-gradient jumps: flux i→j = K (p_i − p_j − Δ_ij)
+        b = np.zeros(t)
+        np.add.at(b, geom.boundary_facet_pore, self.K_boundary * self._reservoir)
+        self._delta = self._gradient_jumps()
+        b += np.bincount(i, K * self._delta, t) - np.bincount(j, K * self._delta, t)
+        self._b = b
+        p_fixed = np.where(self.dirichlet, fixed, 0.0)
+        self._p_fixed = p_fixed
+        self._b_free = b[self.free] - lap[self.free][:, self.dirichlet] @ p_fixed[
+            self.dirichlet]
+        a = lap[self.free][:, self.free].tocsc()
+        self.method = ("cholmod" if _cholmod_cholesky is not None else "splu") if (
+            method == "auto") else method
+        t0 = time.perf_counter()
+        self._solve = _factorise(a, self.method, centroids[self.free])
+        self.factor_seconds = time.perf_counter() - t0
+
+    # -- public ---------------------------------------------------------------------------
+
+    def solve(self, volume_rate) -> np.ndarray:
+        """Pressures p [t] [Pa] given the pore volume rates V̇ [t] [m³/s] (= E ẋ):
+        Σ_j K_ij (p_j − p_i) (+ reservoir inflow) = V̇_i in every free pore."""
+        vr = np.asarray(volume_rate, dtype=np.float64)
+        if vr.shape != (self.geom.n_pores,):
+            raise ValueError(f"volume_rate must have one value per pore "
+                             f"({self.geom.n_pores}), got {vr.shape}")
+        if self.reference is not None:
+            total = float(np.sum(self._b - vr))
+            scale = float(np.sum(np.abs(vr)) + np.sum(np.abs(self._b)))
+            if abs(total) > CLOSED_TOLERANCE * scale + 1e-300:
+                raise ValueError(f"closed cell (no imposed pressure): the pore volume "
+                                 f"rates must sum to 0 (incompressible fluid), got "
+                                 f"Σ V̇ = {float(np.sum(vr)):.6g} m³/s")
+        p = self._p_fixed.copy()
+        p[self.free] = self._solve(self._b_free - vr[self.free])
+        if self.reference is not None:
+            v = self.geom.volume
+            p += self.reference - float(np.dot(v, p) / v.sum())
+        return p
+
+    def fluxes(self, p) -> np.ndarray:
+        """Throat fluxes q_ij = K_ij (p_i − p_j − Δ_ij) [f] [m³/s] from pore i to pore j
+        (Δ_ij the mean-gradient jump of pore j's adjacent image)."""
+        p = np.asarray(p, dtype=np.float64)
+        g = self.geom
+        return self.K * (p[g.throat_i] - p[g.throat_j] - self._delta)
+
+    def boundary_fluxes(self, p, volume_rate=None) -> np.ndarray:
+        """Flux [b] [m³/s] out of each boundary facet's pore through the plate into the
+        reservoir behind it: K_b (p_i − p_b) on "pressure" plates, 0 on no-flux plates; on
+        "dirichlet" plates the flux the held pore must shed to the plate (needs
+        volume_rate; split among a pore's boundary facets by area)."""
+        p = np.asarray(p, dtype=np.float64)
+        g = self.geom
+        out = self.K_boundary * (p[g.boundary_facet_pore] - self._reservoir)
+        dmask = np.array([self._kinds[int(c)][0] == "dirichlet"
+                          for c in g.boundary_facet_plate], dtype=bool)
+        if np.any(dmask):
+            if volume_rate is None:
+                raise ValueError("boundary fluxes on a 'dirichlet' plate need volume_rate")
+            vr = np.asarray(volume_rate, dtype=np.float64)
+            q = self.fluxes(p)
+            t = g.n_pores
+            # outflow to neighbours, then the balance: shed = −outflow − V̇
+            outflow = np.bincount(g.throat_i, q, t) - np.bincount(g.throat_j, q, t)
+            outflow += np.bincount(g.boundary_facet_pore, np.where(dmask, 0.0, out), t)
+            shed = -outflow - vr
+            pore = g.boundary_facet_pore[dmask]
+            area = g.boundary_facet_area[dmask]
+            total_area = np.bincount(pore, area, t)
+            out[dmask] = shed[pore] * area / total_area[pore]
+        return out
+
+    def plate_flux(self, p, plate: str, volume_rate=None) -> float:
+        """Total flux [m³/s] out of the sample through a plate ("bottom" or "top")."""
+        code = _PLATES[plate]
+        q = self.boundary_fluxes(p, volume_rate)
+        return float(np.sum(q[self.geom.boundary_facet_plate == code]))
+
+    def periodic_flux(self, p) -> np.ndarray:
+        """Total flux [2] [m³/s] through the periodic x face (x = L) in +x and the z face in
+        +z: Σ_f q_f T_f over the throats that cross them."""
+        q = self.fluxes(p)
+        return q @ self.geom.throat_shift.astype(np.float64)
+
+    # -- internals ------------------------------------------------------------------------
+
+    def _default_boundary_conductances(self) -> np.ndarray:
+        g = self.geom
+        factor = g.conductance_factor()
+        ok = factor > 0
+        ratio = self.K[ok] / factor[ok]
+        if len(ratio) == 0 or not np.all(np.abs(ratio - ratio[0]) <= 1e-9 * abs(ratio[0])):
+            raise ValueError("K is not α/η × geometry.conductance_factor(): give the "
+                             "reservoir conductances K_boundary explicitly")
+        return ratio[0] * g.boundary_conductance_factor()
+
+    def _gradient_jumps(self) -> np.ndarray:
+        gx, gz = self.mean_gradient
+        s = self.geom.throat_shift
+        return gx * s[:, 0] * self.tri.length + gz * s[:, 1] * self.tri.width
+
+    def _gradient_at_boundary_facets(self) -> np.ndarray:
+        gx, gz = self.mean_gradient
+        g = self.geom
+        if gx == 0 and gz == 0:
+            return np.zeros(len(g.boundary_facet_pore))
+        pos = self.tri.vertex_positions()
+        pb = pos[g.boundary_facet_pore[:, None], FACES[g.boundary_facet_face]]
+        cen = pb.mean(axis=1)
+        return gx * cen[:, 0] + gz * cen[:, 2]
+
+
+def _factorise(a, method, coords):
+    """A solve function for the SPD matrix a (csc), coords [k, 3] the positions of its
+    unknowns (for the nested-dissection ordering of the SuperLU path)."""
+    if a.shape[0] == 0:
+        return lambda rhs: np.zeros(0)
+    if method == "cholmod":
+        factor = _cholmod_cholesky(a)
+        return factor.solve_A if hasattr(factor, "solve_A") else factor
+    # SuperLU's own orderings fill badly on these 3-D pore graphs (N = 8000: COLAMD 20 s,
+    # MMD_AT_PLUS_A ~ 10 min); a geometric nested dissection, kept by a natural column
+    # order and diagonal pivots (L is SPD), factorises in ~2 s
+    coo = a.tocoo()
+    off = coo.row != coo.col
+    perm = nested_dissection(coo.row[off], coo.col[off], coords)
+    ap = a[perm][:, perm].tocsc()
+    lu = spla.splu(ap, permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                   options={"SymmetricMode": True})
+    inv = np.empty_like(perm)
+    inv[perm] = np.arange(len(perm))
+
+    def solve(rhs):
+        return lu.solve(np.asarray(rhs, dtype=np.float64)[perm])[inv]
+
+    solve.factor = lu
+    return solve
+
+
+def nested_dissection(rows, cols, coords, leaf: int = 64) -> np.ndarray:
+    """Fill-reducing ordering [k] of a sparse symmetric matrix with off-diagonal pattern
+    (rows, cols) (both directions) whose unknowns sit at coords [k, 3].
+
+    Geometric nested dissection, all parts of a level at once: each part with more than
+    `leaf` nodes is split at the median of its widest coordinate, and the nodes of the
+    lower half with a neighbour in the upper half (across the cut or across a periodic
+    face: the graph knows) form its separator. Order: the leaves by part, then the
+    separators, deepest level first (every separator after both of its halves).
+    """
+    n = len(coords)
+    part = np.zeros(n, np.int64)
+    active = np.ones(n, bool)
+    sep_level = np.full(n, -1, np.int64)
+    level = 0
+    while True:
+        idx = np.flatnonzero(active)
+        if len(idx) == 0:
+            break
+        big = np.bincount(part[idx])[part[idx]] > leaf
+        if not np.any(big):
+            break
+        idx = idx[big]
+        pi = part[idx]
+        n_parts = int(pi.max()) + 1
+        ext = np.empty((n_parts, 3))
+        for ax in range(3):
+            hi = np.full(n_parts, -np.inf)
+            lo = np.full(n_parts, np.inf)
+            np.maximum.at(hi, pi, coords[idx, ax])
+            np.minimum.at(lo, pi, coords[idx, ax])
+            ext[:, ax] = hi - lo
+        axis = np.argmax(np.where(np.isfinite(ext), ext, -1.0), axis=1)[pi]
+        order = np.lexsort((coords[idx, axis], pi))
+        ps = pi[order]
+        rank = np.arange(len(order)) - np.searchsorted(ps, ps, side="left")
+        side = np.zeros(n, np.int64)
+        side[idx[order]] = rank >= np.bincount(ps)[ps] // 2
+        inside = np.zeros(n, bool)
+        inside[idx] = True
+        cut = (inside[rows] & inside[cols] & (part[rows] == part[cols]) & (side[rows] == 0)
+               & (side[cols] == 1))
+        sep = np.zeros(n, bool)
+        sep[rows[cut]] = True
+        sep_level[sep] = level
+        active[sep] = False
+        # every active part gets a fresh id (small ones keep theirs doubled): no clash
+        part[active] *= 2
+        part[idx] += side[idx]
+        level += 1
+    leaves = np.flatnonzero(active)
+    seps = np.flatnonzero(~active)
+    return np.r_[leaves[np.argsort(part[leaves], kind="stable")],
+                 seps[np.lexsort((part[seps], -sep_level[seps]))]]
