@@ -18,7 +18,7 @@ from ._kernels import integrate as ki
 from ._kernels import neighbours as kn
 from ._kernels.stress import pair_stress
 from .physics.contact import ContactLaw
-from .state import BOTTOM, FREE, TOP, State
+from .state import FREE, TOP, State
 
 
 class ForceTerm(Protocol):
@@ -217,10 +217,6 @@ class Simulation:
     def top_load(self) -> np.ndarray:
         """Force [3] [N] the sample exerts on the top plate and its glued spheres."""
         return ki.group_force(self.force, self.state.group, TOP) + self.plate_force[1]
-
-    def bottom_load(self) -> np.ndarray:
-        """Force [3] [N] the sample exerts on the bottom plate and its glued spheres."""
-        return ki.group_force(self.force, self.state.group, BOTTOM) + self.plate_force[0]
 
     def advance(self) -> None:
         """Move the top plate, then the spheres, by one step (forces must be current)."""
