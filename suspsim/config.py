@@ -119,6 +119,10 @@ class Hydrodynamics(_Model):
     maxwell_gap: Literal["geometric", "deflected"] = Field(
         "geometric", description="gap of ν_n: h, or h − F/k_n as in YADE"
     )
+    pore_pressure: bool = Field(False, description="DEM-PFV pore-pressure coupling")
+    permeability_factor: float = Field(
+        1.0, gt=0, le=1e4, description="α: conductances K = α S R_h² / (2 η l)"
+    )
     pairs: Literal["delaunay", "cutoff"] = "delaunay"
     cutoff: float = Field(1.0, gt=0, le=10, description="h_cut / a for pairs = 'cutoff'")
     remesh_interval: int = Field(100, ge=1, le=100_000, description="steps between meshes")

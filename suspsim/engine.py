@@ -121,9 +121,10 @@ class Simulation:
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """All state needed to continue bit for bit: the State, pair lists and histories,
-        counters, and each term's snapshot (keys prefixed 'state/', 'sim/', 'term<k>/')."""
-        out = {f"state/{k}": np.asarray(v) for k, v in vars(self.state).items()}
-        out.update({f"sim/{k}": np.asarray(getattr(self, k)) for k in self._SNAPSHOT})
+        counters, and each term's snapshot (keys prefixed 'state/', 'sim/', 'term<k>/').
+        Arrays are copies: the simulation goes on updating its own in place."""
+        out = {f"state/{k}": np.array(v) for k, v in vars(self.state).items()}
+        out.update({f"sim/{k}": np.array(getattr(self, k)) for k in self._SNAPSHOT})
         for k, term in enumerate(self.terms):
             out.update({f"term{k}/{name}": v for name, v in term.snapshot().items()})
         return out

@@ -23,6 +23,7 @@ from .config import RunConfig
 from .engine import PlateControl, Simulation
 from .physics.contact import ContactLaw
 from .physics.lubrication import Lubrication, LubricationParams
+from .physics.pore_flow import PoreFlow, PoreFlowParams
 from .state import FREE, TOP
 from .steady import detect_window, steady_stats
 from ._kernels.contact import max_overlap_ratio
@@ -75,7 +76,8 @@ class Recorder:
             "phi_bulk": obs.solid_fraction(s, band=self.band),
             "I": rate * self.mean_diameter * math.sqrt(self.density / t_y) if t_y > 0 else math.nan,
             "I_v": self.viscosity * rate / t_y if t_y > 0 else math.nan,
-            "pore_pressure": 0.0,
+            "pore_pressure": next(
+                (t.mean_pressure() for t in sim.terms if isinstance(t, PoreFlow)), 0.0),
             "coordination": obs.coordination(s, sim.n_contacts),
             "dt": sim.dt,
         }
@@ -246,11 +248,19 @@ def shear(cfg: RunConfig, packing: setup.Packing, progress: Progress | None = No
 
 
 def force_terms(cfg: RunConfig, law: ContactLaw) -> tuple:
-    """The extra force terms of a run: lubrication when η > 0 and any of its terms is on."""
+    """The extra force terms of a run: lubrication when η > 0 and any of its terms is on;
+    the pore-pressure coupling when η > 0 and hydrodynamics.pore_pressure."""
     hydro, eta = cfg.hydrodynamics, cfg.rates().viscosity
+    terms = []
     if eta > 0 and (hydro.normal or hydro.shear or hydro.rolling or hydro.twist):
-        return (Lubrication(LubricationParams.from_config(hydro, eta), law),)
-    return ()
+        terms.append(Lubrication(LubricationParams.from_config(hydro, eta), law))
+    if eta > 0 and hydro.pore_pressure:
+        terms.append(PoreFlow(PoreFlowParams(
+            viscosity=eta, alpha=hydro.permeability_factor,
+            remesh_interval=hydro.remesh_interval,
+            remesh_displacement=hydro.remesh_displacement,
+        )))
+    return tuple(terms)
 
 
 def term_statistics(sim: Simulation) -> dict[str, float | int]:
@@ -270,7 +280,10 @@ def hydrodynamic_terms(cfg: RunConfig) -> str:
     if cfg.rates().viscosity <= 0:
         return "none (dry)"
     on = [t for t in ("normal", "shear", "rolling", "twist") if getattr(hydro, t)]
-    return ", ".join(on) + f" lubrication; pairs: {hydro.pairs}" if on else "none"
+    text = ", ".join(on) + f" lubrication; pairs: {hydro.pairs}" if on else "no lubrication"
+    if hydro.pore_pressure:
+        text += f"; pore pressure (DEM-PFV, alpha = {hydro.permeability_factor:g})"
+    return text
 
 
 def check_sanity(sim: Simulation, max_overlap: float) -> None:

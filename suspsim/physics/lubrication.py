@@ -118,7 +118,7 @@ class Lubrication:
                  "_steps_since")
 
     def snapshot(self) -> dict[str, np.ndarray]:
-        return {k: np.asarray(getattr(self, k)) for k in self._SNAPSHOT}
+        return {k: np.array(getattr(self, k)) for k in self._SNAPSHOT}
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
         for k in self._SNAPSHOT:

@@ -1,0 +1,132 @@
+"""DEM-PFV pore-pressure coupling as an engine force term (MODEL.md §5).
+
+At every re-mesh: the periodic regular triangulation, the pore geometry, the conductances
+K = α S R_h²/(2 η l), the volume-rate matrix E, the factorised pressure system and the
+force matrix G. Every step: V̇ = E ẋ from the sphere velocities and the plates' velocities
+given to their plate points, p from L p = −V̇ + b (drained top plate p = 0, no flux
+through the bottom), then the fluid forces G p on the spheres and on the plates (their
+load enters T).
+
+**Decision** (MODEL.md §5 says only a plate's normal velocity enters): the plate points
+take their plate's full velocity, tangential part included. The glued layer slides with
+its plate at ±V/2; with the plate points held still, the wall pores spanned by glued
+spheres and plate points would be sheared and exchange fluid (spurious pressure dipoles
+at every plate), while the plate and its glued layer are one rigid body (MODEL.md §1),
+whose motion changes no pore volume when its points move with it.
+
+Fluid stress share (compression-positive, like the Love–Weber sums): the fluid forces on
+the solids F_v (spheres and plate points) give σ^fluid_{iy} = (1/V) Σ_v F_v,i y_v, whose
+xy and yy components are τ_fluid = −σ_xy and σ_yy^fluid. This follows from the equilibrium
+of every sphere in the Love–Weber identity; only the y column is defined (x and z are
+periodic), which is all the τ and yy shares need. Under uniform p it gives σ_yy = p.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._kernels import neighbours as kn
+from .pfv.coupling import fluid_force_matrix, mean_pressure, plate_forces
+from .pfv.geometry import conductances, pore_geometry, volume_rate_matrix
+from .pfv.solver import PressureSolver
+from .pfv.triangulation import TOP_PLATE, triangulate
+
+
+@dataclass(frozen=True)
+class PoreFlowParams:
+    """η [Pa s], permeability factor α, re-mesh policy (as for lubrication)."""
+
+    viscosity: float
+    alpha: float = 1.0
+    remesh_interval: int = 100
+    remesh_displacement: float = 0.3
+
+
+class PoreFlow:
+    """The pore-pressure force term of a Simulation (see engine.ForceTerm)."""
+
+    def __init__(self, params: PoreFlowParams):
+        self.p = params
+        self.n_remesh = 0
+        self._steps_since = 0
+        self.pressure = np.zeros(0)  # pore pressures of the last step [Pa]
+        self.forces = np.zeros((0, 3))  # fluid force on every vertex, last step [N]
+        self._stale = False
+
+    def attach(self, sim) -> None:
+        self.x_ref = sim.state.x.copy()
+        self.remesh(sim)
+
+    def prepare(self, sim) -> None:
+        s = sim.state
+        if self._stale:  # restored from a checkpoint: the same mesh as before, rebuilt
+            self._build(s)
+            self._stale = False
+        self._steps_since += 1
+        limit = self.p.remesh_displacement * s.radius.min()
+        if (self._steps_since >= self.p.remesh_interval
+                or kn.max_displacement_sq(s.x, self.x_ref, s.length, s.width) > limit**2):
+            self.remesh(sim)
+
+    def remesh(self, sim) -> None:
+        s = sim.state
+        self.x_ref[:] = s.x
+        self.mesh_height = s.height
+        self._build(s)
+        self._steps_since = 0
+        self.n_remesh += 1
+
+    def _build(self, s) -> None:
+        """Mesh, geometry, factorisation and force matrix from x_ref and mesh_height."""
+        tri = triangulate(self.x_ref, s.radius, s.length, s.width, self.mesh_height)
+        geom = pore_geometry(tri)
+        k = conductances(geom, self.p.viscosity, self.p.alpha)
+        self.tri, self.geom = tri, geom
+        self.solver = PressureSolver(
+            tri, geom, k, {"top": ("pressure", 0.0), "bottom": ("no_flux", None)}
+        )
+        self.E = volume_rate_matrix(tri)
+        self.G = fluid_force_matrix(tri, geom)
+
+    def add_forces(self, sim) -> None:
+        s, n = sim.state, sim.state.n
+        xdot = np.empty((len(self.tri.plate), 3))
+        xdot[:n] = s.v
+        # plate points move with their plate, like the glued spheres: the plate and its
+        # glued layer are one rigid body, whose tangential motion changes no pore volume
+        xdot[n:] = np.where((self.tri.plate[n:] == TOP_PLATE)[:, None], sim.v_top, sim.v_bottom)
+        self.pressure = self.solver.solve(self.E @ xdot.ravel())
+        self.forces = (self.G @ self.pressure).reshape(-1, 3)
+        sim.force += self.forces[:n]
+        bottom, top = plate_forces(self.forces, self.tri)
+        sim.plate_force[0] += bottom
+        sim.plate_force[1] += top
+
+    def mean_pressure(self) -> float:
+        """Fluid-volume-weighted mean pore pressure of the last step [Pa]."""
+        return mean_pressure(self.pressure, self.geom) if len(self.pressure) else 0.0
+
+    def stress(self, sim) -> dict[str, np.ndarray]:
+        s = sim.state
+        y = np.empty(len(self.tri.plate))
+        y[: s.n] = s.x[:, 1]
+        y[s.n:] = np.where(self.tri.plate[s.n:] == TOP_PLATE, s.height, 0.0)
+        sigma = np.zeros((3, 3))
+        sigma[:, 1] = self.forces.T @ y
+        return {"fluid": sigma}
+
+    def add_limits(self, sim, k_trans, c_trans, c_rot) -> None:
+        """The drag limit of the explicit coupling is not estimated yet (see the issue)."""
+
+    _SNAPSHOT = ("x_ref", "mesh_height", "n_remesh", "_steps_since")
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        return {k: np.array(getattr(self, k)) for k in self._SNAPSHOT}
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        for k in self._SNAPSHOT:
+            value = snap[k]
+            setattr(self, k, value[()] if value.ndim == 0 else value.copy())
+        self._stale = True  # rebuilt from x_ref and mesh_height at the next step

@@ -1,0 +1,87 @@
+"""The DEM-PFV force term in the engine: kinematic checks, the start of a coupled shear
+(negative pore pressure, stress balance with the fluid share) and bit-exact resume."""
+
+import numpy as np
+import pytest
+
+from suspsim import runner, setup
+from suspsim.engine import PlateControl, Simulation
+from suspsim.physics.contact import ContactLaw
+from suspsim.physics.pore_flow import PoreFlow, PoreFlowParams
+from suspsim.testing import small_run_config
+
+COUPLED = {"rolling": False, "twist": False, "pore_pressure": True,
+           "permeability_factor": 100.0}
+
+
+@pytest.fixture(scope="module")
+def packing(tmp_path_factory):
+    cfg = small_run_config(n_particles=200, viscous_number=0.2, hydrodynamics=COUPLED)
+    return cfg, setup.prepare(cfg, tmp_path_factory.mktemp("packings"))
+
+
+def still_simulation(cfg, packing):
+    state = packing.state(cfg.material.density)
+    term = PoreFlow(PoreFlowParams(viscosity=100.0, alpha=1.0))
+    sim = Simulation(state, ContactLaw.from_material(cfg.material),
+                     PlateControl(pressure=750.0, servo_speed=0.0), terms=(term,))
+    return sim, term
+
+
+def test_rigid_translation_gives_no_pore_pressure(packing):
+    sim, term = still_simulation(*packing)
+    motion = np.array([0.3, 0.0, 0.2])  # spheres and plates move together
+    sim.state.v[:] = motion
+    sim.v_bottom[:] = motion
+    sim.v_top[:] = motion
+    sim.compute_forces()
+    scale = 100.0 * 0.3 / 0.025  # η v / a, a pressure scale [Pa]
+    assert np.abs(term.pressure).max() < 1e-9 * scale
+
+
+def test_dilation_sucks_fluid_in_and_pulls_the_plate(packing):
+    sim, term = still_simulation(*packing)
+    s = sim.state
+    rate = 0.1  # 1/s: affine vertical expansion, top plate moving up
+    s.v[:, 1] = rate * s.x[:, 1]
+    s.plate_vy = sim.v_top[1] = rate * s.height
+    sim.compute_forces()
+    assert term.mean_pressure() < 0
+    assert (term.pressure <= 1e-9).mean() > 0.99  # suction nearly everywhere
+    assert sim.plate_force[1, 1] < 0  # the fluid holds the top plate back
+    sig = term.stress(sim)["fluid"]
+    assert sig[1, 1] < 0  # suction: a tensile (negative) compression-positive share
+
+
+def test_coupled_shear_start_negative_pressure_and_stress_balance(packing):
+    cfg, pk = packing
+    cfg = small_run_config(n_particles=200, strain=0.25, viscous_number=0.2,
+                           hydrodynamics=COUPLED)
+    samples, sim = runner.shear(cfg, pk)
+    late = samples["strain"] > 0.05
+    assert samples["pore_pressure"][late].max() < 0  # dilation sucks fluid in
+    # the fluid share of sigma_yy is the mean pore pressure (the drag adds little)
+    np.testing.assert_allclose(samples["sigma_yy_fluid"][late], samples["pore_pressure"][late],
+                               rtol=0.05)
+    total = sum(samples[f"tau_{t}"][late] for t in runner.STRESS_TERMS)
+    assert abs(total.mean() / samples["T_x"][late].mean() - 1) < 0.06
+    # the peak shear stress of the coupled start is far above the uncoupled steady value
+    assert samples["T_x"].max() > 3 * 1.6 * cfg.rates().pressure
+
+
+def test_resume_with_pore_pressure_is_bit_exact(packing):
+    cfg, pk = packing
+    cfg = small_run_config(n_particles=200, strain=0.03, viscous_number=0.2,
+                           hydrodynamics=COUPLED)
+    whole = runner.ShearRun(cfg, pk)
+    whole.run()
+    first = runner.ShearRun(cfg, pk)
+    snaps = []
+    first.run(checkpoint=lambda r: snaps.append(r.snapshot()), checkpoint_every=0.0)
+    assert len(snaps) > 2
+    resumed = runner.ShearRun(cfg, pk)
+    resumed.restore(snaps[len(snaps) // 2])
+    resumed.run()
+    for name in ("T_x", "T_y", "pore_pressure", "phi"):
+        np.testing.assert_array_equal(resumed.recorder.arrays()[name],
+                                      whole.recorder.arrays()[name], err_msg=name)
