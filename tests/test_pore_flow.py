@@ -85,3 +85,28 @@ def test_resume_with_pore_pressure_is_bit_exact(packing):
     for name in ("T_x", "T_y", "pore_pressure", "phi"):
         np.testing.assert_array_equal(resumed.recorder.arrays()[name],
                                       whole.recorder.arrays()[name], err_msg=name)
+
+
+def test_drag_rate_estimate_matches_the_dense_eigenvalue(packing):
+    cfg, pk = packing
+    sim, term = still_simulation(cfg, pk)
+    free = sim.state.group == 0
+    k = int(free.sum())
+    mass = sim.state.mass[free]
+    # dense M^-1/2 D M^-1/2 from the operator, column by column
+    dense = np.empty((3 * k, 3 * k))
+    for col in range(3 * k):
+        e = np.zeros(3 * k)
+        e[col] = 1.0 / np.sqrt(mass[col // 3])
+        dense[:, col] = (term.drag_operator(sim, e.reshape(k, 3)).ravel()
+                         * np.sqrt(np.repeat(mass, 3)))
+    eig = np.linalg.eigvals(dense)
+    dominant = eig[np.argmax(np.abs(eig))]
+    assert abs(dominant.imag) < 1e-6 * abs(dominant)  # a real decay rate
+    assert dominant.real > 0  # dissipative
+    exact = abs(dominant)
+    estimate = term.drag_rate(sim)
+    print(f"drag rate: power iteration {estimate:.6g} 1/s, dense {exact:.6g} 1/s")
+    assert abs(estimate / exact - 1) < 0.1
+    # and the time step honours it
+    assert sim.critical_dt() <= 1.0 / estimate * (1 + 1e-12)

@@ -77,6 +77,8 @@ class PoreFlow:
         self._build(s)
         self._steps_since = 0
         self.n_remesh += 1
+        if sim.dt > 0:
+            sim.update_dt()
 
     def _build(self, s) -> None:
         """Mesh, geometry, factorisation and force matrix from x_ref and mesh_height."""
@@ -89,6 +91,7 @@ class PoreFlow:
         )
         self.E = volume_rate_matrix(tri)
         self.G = fluid_force_matrix(tri, geom)
+        self._lambda = None  # drag rate of this mesh, estimated when the time step needs it
 
     def add_forces(self, sim) -> None:
         s, n = sim.state, sim.state.n
@@ -117,8 +120,40 @@ class PoreFlow:
         sigma[:, 1] = self.forces.T @ y
         return {"fluid": sigma}
 
+    def drag_operator(self, sim, v_free: np.ndarray) -> np.ndarray:
+        """M⁻¹ D v for velocities v [k, 3] of the free spheres (everything else at rest):
+        the fluid's deceleration of the free spheres, D = −G L⁻¹ E [1/s · m/s]."""
+        s, n = sim.state, sim.state.n
+        free = s.group == 0
+        xdot = np.zeros((len(self.tri.plate), 3))
+        xdot[:n][free] = v_free
+        p = self.solver.solve(self.E @ xdot.ravel())
+        force = (self.G @ p).reshape(-1, 3)[:n][free]
+        return -force / s.mass[free, None]
+
+    def drag_rate(self, sim, iterations: int = 20) -> float:
+        """Spectral radius of M⁻¹ D [1/s] by power iteration (MODEL.md §2): the explicit
+        update of the fluid drag is stable for dt < 2/λ (real dominant eigenvalue). D is not
+        symmetric (the force formula's drag share is not exactly the adjoint of E), so the
+        estimate is the growth ratio of the iterate in the mass norm."""
+        free = sim.state.group == 0
+        mass = sim.state.mass[free, None]
+        v = np.random.default_rng(0).normal(size=(int(free.sum()), 3))
+        v /= np.sqrt(np.sum(mass * v * v))
+        lam = 0.0
+        for _ in range(iterations):
+            w = self.drag_operator(sim, v)
+            lam = float(np.sqrt(np.sum(mass * w * w)))
+            v = w / max(lam, 1e-300)
+        return lam
+
     def add_limits(self, sim, k_trans, c_trans, c_rot) -> None:
-        """The drag limit of the explicit coupling is not estimated yet (see the issue)."""
+        """The drag limit enters as a viscous coefficient m λ on every free sphere, so that
+        m/Σc ≤ 1/λ (non-local, so it is estimated once per mesh)."""
+        if self._lambda is None:
+            self._lambda = self.drag_rate(sim)
+        free = sim.state.group == 0
+        c_trans[free] += sim.state.mass[free] * self._lambda
 
     _SNAPSHOT = ("x_ref", "mesh_height", "n_remesh", "_steps_since")
 
