@@ -23,6 +23,7 @@ from .config import RunConfig
 from .engine import PlateControl, Simulation
 from .physics.contact import ContactLaw
 from .physics.lubrication import Lubrication, LubricationParams
+from .physics.pfv.triangulation import SharedMesh
 from .physics.pore_flow import PoreFlow, PoreFlowParams
 from .state import FREE, TOP
 from .steady import detect_window, steady_stats
@@ -251,15 +252,16 @@ def force_terms(cfg: RunConfig, law: ContactLaw) -> tuple:
     """The extra force terms of a run: lubrication when η > 0 and any of its terms is on;
     the pore-pressure coupling when η > 0 and hydrodynamics.pore_pressure."""
     hydro, eta = cfg.hydrodynamics, cfg.rates().viscosity
+    mesh = SharedMesh()  # both terms re-mesh on the same schedule: one Qhull call
     terms = []
     if eta > 0 and (hydro.normal or hydro.shear or hydro.rolling or hydro.twist):
-        terms.append(Lubrication(LubricationParams.from_config(hydro, eta), law))
+        terms.append(Lubrication(LubricationParams.from_config(hydro, eta), law, mesh))
     if eta > 0 and hydro.pore_pressure:
         terms.append(PoreFlow(PoreFlowParams(
             viscosity=eta, alpha=hydro.permeability_factor,
             remesh_interval=hydro.remesh_interval,
             remesh_displacement=hydro.remesh_displacement,
-        )))
+        ), mesh))
     return tuple(terms)
 
 

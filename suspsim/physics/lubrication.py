@@ -54,9 +54,12 @@ class LubricationParams:
 class Lubrication:
     """The lubrication force term of a Simulation (see engine.ForceTerm)."""
 
-    def __init__(self, params: LubricationParams, law: ContactLaw):
+    def __init__(self, params: LubricationParams, law: ContactLaw, mesh=None):
+        """mesh: a pfv.triangulation.SharedMesh to share the triangulation with other
+        terms (None: this term triangulates on its own)."""
         self.p = params
         self.law = law
+        self.mesh = mesh
         self.li = np.zeros(0, np.int64)
         self.lj = np.zeros(0, np.int64)
         self.f_normal = np.zeros(0)
@@ -88,7 +91,7 @@ class Lubrication:
     def remesh(self, sim) -> None:
         """Re-select the pairs, carry the Maxwell forces over by pair ids, update dt."""
         s = sim.state
-        li, lj = self.select_pairs(s)
+        li, lj = self.select_pairs(s, sim.n_steps)
         hist = kn.carry_history(self.li, self.lj, self.f_normal[:, None], li, lj, s.n)
         self.li, self.lj, self.f_normal = li, lj, hist[:, 0].copy()
         self.f_pair = np.zeros((len(li), 2, 3))
@@ -98,7 +101,7 @@ class Lubrication:
         if sim.dt > 0:
             sim.update_dt()
 
-    def select_pairs(self, s) -> tuple[np.ndarray, np.ndarray]:
+    def select_pairs(self, s, step: int = -1) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (i < j) sorted by (i, j), without pairs glued to the same plate."""
         if self.p.pairs == "cutoff":
             # margin: the cutoff gap plus twice the displacement that forces a re-selection
@@ -106,9 +109,10 @@ class Lubrication:
                 s.radius.min()
             )
             return kn.build_pairs(s.x, s.radius, s.group, s.length, s.width, margin)
-        from .pfv.triangulation import triangulate
+        from .pfv.triangulation import SharedMesh
 
-        tri = triangulate(s.x, s.radius, s.length, s.width, s.height)
+        mesh = self.mesh or SharedMesh()
+        tri = mesh.get(step, s.x, s.radius, s.length, s.width, s.height)
         li, lj = tri.sphere_pairs()
         keep = (s.group[li] == 0) | (s.group[li] != s.group[lj])
         return np.ascontiguousarray(li[keep]), np.ascontiguousarray(lj[keep])

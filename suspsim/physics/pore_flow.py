@@ -31,7 +31,7 @@ from .._kernels import neighbours as kn
 from .pfv.coupling import fluid_force_matrix, mean_pressure, plate_forces
 from .pfv.geometry import conductances, pore_geometry, volume_rate_matrix
 from .pfv.solver import PressureSolver
-from .pfv.triangulation import TOP_PLATE, triangulate
+from .pfv.triangulation import TOP_PLATE, SharedMesh, triangulate
 
 
 @dataclass(frozen=True)
@@ -47,8 +47,10 @@ class PoreFlowParams:
 class PoreFlow:
     """The pore-pressure force term of a Simulation (see engine.ForceTerm)."""
 
-    def __init__(self, params: PoreFlowParams):
+    def __init__(self, params: PoreFlowParams, mesh=None):
+        """mesh: a SharedMesh, to triangulate once per re-mesh with the lubrication."""
         self.p = params
+        self.mesh = mesh or SharedMesh()
         self.n_remesh = 0
         self._steps_since = 0
         self.pressure = np.zeros(0)  # pore pressures of the last step [Pa]
@@ -62,7 +64,7 @@ class PoreFlow:
     def prepare(self, sim) -> None:
         s = sim.state
         if self._stale:  # restored from a checkpoint: the same mesh as before, rebuilt
-            self._build(s)
+            self._build(s, step=None)
             self._stale = False
         self._steps_since += 1
         limit = self.p.remesh_displacement * s.radius.min()
@@ -74,15 +76,20 @@ class PoreFlow:
         s = sim.state
         self.x_ref[:] = s.x
         self.mesh_height = s.height
-        self._build(s)
+        self._build(s, sim.n_steps)
         self._steps_since = 0
         self.n_remesh += 1
         if sim.dt > 0:
             sim.update_dt()
 
-    def _build(self, s) -> None:
-        """Mesh, geometry, factorisation and force matrix from x_ref and mesh_height."""
-        tri = triangulate(self.x_ref, s.radius, s.length, s.width, self.mesh_height)
+    def _build(self, s, step: int | None) -> None:
+        """Mesh, geometry, factorisation and force matrix from x_ref and mesh_height (the
+        shared mesh of this step when step is given)."""
+        if step is None:
+            tri = triangulate(self.x_ref, s.radius, s.length, s.width, self.mesh_height)
+        else:
+            tri = self.mesh.get(step, self.x_ref, s.radius, s.length, s.width,
+                                self.mesh_height)
         geom = pore_geometry(tri)
         k = conductances(geom, self.p.viscosity, self.p.alpha)
         self.tri, self.geom = tri, geom
