@@ -1,0 +1,74 @@
+"""Cost of the DEM-PFV coupling (run by hand; prints a table).
+
+    python benchmarks/bench_pfv.py [--sizes 1000 8000] [--steps 400]
+
+Set-up of MODEL.md §7 at I_v = 0.2, α = 100, normal + shear lubrication, re-mesh every
+100 steps. For each N: the cost of one re-mesh of the coupled model (triangulation,
+geometry, factorisation, force matrix, drag-rate estimate) and of one coupled step
+(right-hand side, solve, forces), and ms per full step with and without the coupling,
+whose ratio is the cost of the pore pressure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+from suspsim import runner, setup  # noqa: E402
+from suspsim.config import RunConfig  # noqa: E402
+from suspsim.physics.pore_flow import PoreFlow  # noqa: E402
+
+CACHE = "results/bench/packings"
+
+
+def shear_run(n: int, coupled: bool) -> runner.ShearRun:
+    cfg = RunConfig.model_validate({
+        "geometry": {"n_particles": n},
+        "loading": {"viscous_number": 0.2},
+        "hydrodynamics": {"rolling": False, "twist": False, "pore_pressure": coupled,
+                          "permeability_factor": 100.0},
+    })
+    return runner.ShearRun(cfg, setup.prepare(cfg, CACHE))
+
+
+def per_step(sim, steps: int) -> float:
+    for _ in range(20):
+        sim.step()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.step()
+    return (time.perf_counter() - t0) / steps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 8000])
+    parser.add_argument("--steps", type=int, default=400)
+    args = parser.parse_args()
+    print("| N | re-mesh with PFV [s] | coupled step: rhs + solve + forces [ms] "
+          "| ms/step uncoupled | ms/step coupled | ratio | pores | dt [s] |")
+    print("|---|---|---|---|---|---|---|---|")
+    for n in args.sizes:
+        steps = args.steps if n <= 2000 else max(100, args.steps // 4)
+        plain = shear_run(n, coupled=False).sim
+        t_plain = per_step(plain, steps)
+        sim = shear_run(n, coupled=True).sim
+        pfv = next(t for t in sim.terms if isinstance(t, PoreFlow))
+        t0 = time.perf_counter()
+        pfv.remesh(sim)  # includes the time-step update and its drag-rate estimate
+        t_mesh = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for _ in range(20):
+            pfv.add_forces(sim)
+        t_coupled_part = (time.perf_counter() - t0) / 20
+        t_full = per_step(sim, steps)
+        print(f"| {n} | {t_mesh:.3f} | {1e3 * t_coupled_part:.2f} | {1e3 * t_plain:.2f} "
+              f"| {1e3 * t_full:.2f} | {t_full / t_plain:.2f} | {pfv.geom.n_pores} "
+              f"| {sim.dt:.2e} |")
+
+
+if __name__ == "__main__":
+    main()
