@@ -71,3 +71,15 @@ class State:
     def volume(self) -> float:
         """Cell volume L W H [m³]."""
         return self.length * self.width * self.height
+
+
+def snapshot_attributes(obj, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Copies of the named attributes of obj, as arrays (for checkpoints)."""
+    return {k: np.array(getattr(obj, k)) for k in names}
+
+
+def restore_attributes(obj, snap: dict[str, np.ndarray], names: tuple[str, ...]) -> None:
+    """Inverse of snapshot_attributes (0-d arrays come back as scalars)."""
+    for k in names:
+        value = snap[k]
+        setattr(obj, k, value[()] if value.ndim == 0 else value.copy())

@@ -17,6 +17,7 @@ import numpy as np
 from .._kernels import lubrication as kl
 from .._kernels import neighbours as kn
 from .._kernels.stress import pair_stress
+from ..state import restore_attributes, snapshot_attributes
 from .contact import ContactLaw
 
 
@@ -122,12 +123,10 @@ class Lubrication:
                  "_steps_since")
 
     def snapshot(self) -> dict[str, np.ndarray]:
-        return {k: np.array(getattr(self, k)) for k in self._SNAPSHOT}
+        return snapshot_attributes(self, self._SNAPSHOT)
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
-        for k in self._SNAPSHOT:
-            value = snap[k]
-            setattr(self, k, value[()] if value.ndim == 0 else value.copy())
+        restore_attributes(self, snap, self._SNAPSHOT)
         self.f_pair = np.zeros((len(self.li), 2, 3))
 
     # -- forces -----------------------------------------------------------------------

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._kernels import neighbours as kn
+from ..state import restore_attributes, snapshot_attributes
 from .pfv.coupling import fluid_force_matrix, mean_pressure, plate_forces
 from .pfv.geometry import conductances, pore_geometry, volume_rate_matrix
 from .pfv.solver import PressureSolver
@@ -165,10 +166,8 @@ class PoreFlow:
     _SNAPSHOT = ("x_ref", "mesh_height", "n_remesh", "_steps_since")
 
     def snapshot(self) -> dict[str, np.ndarray]:
-        return {k: np.array(getattr(self, k)) for k in self._SNAPSHOT}
+        return snapshot_attributes(self, self._SNAPSHOT)
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
-        for k in self._SNAPSHOT:
-            value = snap[k]
-            setattr(self, k, value[()] if value.ndim == 0 else value.copy())
+        restore_attributes(self, snap, self._SNAPSHOT)
         self._stale = True  # rebuilt from x_ref and mesh_height at the next step

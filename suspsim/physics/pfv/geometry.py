@@ -65,7 +65,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from .triangulation import SPHERE, Triangulation
+from .triangulation import SPHERE, Triangulation, _cross
 
 # face k of a positively oriented tetrahedron (opposite vertex k), ordered so that
 # (p_b − p_a) × (p_c − p_a) points out of the tetrahedron
@@ -380,12 +380,4 @@ def _offset(shift, length, width):
     out = np.zeros((len(shift), 3))
     out[:, 0] = shift[:, 0] * length
     out[:, 2] = shift[:, 1] * width
-    return out
-
-
-def _cross(a, b) -> np.ndarray:
-    out = np.empty_like(a)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
     return out
