@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .neighbours import pair_branch
+from .neighbours import add_pair_force, add_pair_torque, pair_branch
 
 
 @njit(cache=True, inline="always")
@@ -141,22 +141,12 @@ def pair_contacts(
         f0 = -fn * n0 + t0
         f1 = -fn * n1 + t1
         f2 = -fn * n2 + t2
-        force[i, 0] += f0
-        force[i, 1] += f1
-        force[i, 2] += f2
-        force[j, 0] -= f0
-        force[j, 1] -= f1
-        force[j, 2] -= f2
+        add_pair_force(force, i, j, f0, f1, f2)
         # torque λ n × f_s on both spheres, λ_i = a_i (A + h)/A, λ_j = a_j (A + h)/A
         c0 = g * (n1 * t2 - n2 * t1)
         c1 = g * (n2 * t0 - n0 * t2)
         c2 = g * (n0 * t1 - n1 * t0)
-        torque[i, 0] += ai * c0
-        torque[i, 1] += ai * c1
-        torque[i, 2] += ai * c2
-        torque[j, 0] += aj * c0
-        torque[j, 1] += aj * c1
-        torque[j, 2] += aj * c2
+        add_pair_torque(torque, i, j, ai, aj, c0, c1, c2)
         fc[p, 0] = f0
         fc[p, 1] = f1
         fc[p, 2] = f2

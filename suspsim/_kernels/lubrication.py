@@ -9,7 +9,7 @@ import math
 
 from numba import njit
 
-from .neighbours import pair_branch
+from .neighbours import add_pair_force, add_pair_torque, pair_branch
 
 FRANKEL_ACRIVOS = 0
 JEFFREY_ONISHI = 1
@@ -111,12 +111,7 @@ def lubrication(
             # backward Euler of dF/dt = k_n (v − F/ν): stable for any k_n dt/ν
             fn = (f_normal[p] + kn * vn * dt) / (1.0 + kn * dt / nu)
             f_normal[p] = fn
-            force[i, 0] += fn * n0
-            force[i, 1] += fn * n1
-            force[i, 2] += fn * n2
-            force[j, 0] -= fn * n0
-            force[j, 1] -= fn * n1
-            force[j, 2] -= fn * n2
+            add_pair_force(force, i, j, fn * n0, fn * n1, fn * n2)
             f_pair[p, 0, 0] = fn * n0
             f_pair[p, 0, 1] = fn * n1
             f_pair[p, 0, 2] = fn * n2
@@ -130,12 +125,7 @@ def lubrication(
             f0 = cs * (s * (dv0 - vn * n0) - (w1 * n2 - w2 * n1))
             f1 = cs * (s * (dv1 - vn * n1) - (w2 * n0 - w0 * n2))
             f2 = cs * (s * (dv2 - vn * n2) - (w0 * n1 - w1 * n0))
-            force[i, 0] += f0
-            force[i, 1] += f1
-            force[i, 2] += f2
-            force[j, 0] -= f0
-            force[j, 1] -= f1
-            force[j, 2] -= f2
+            add_pair_force(force, i, j, f0, f1, f2)
             f_pair[p, 1, 0] = f0
             f_pair[p, 1, 1] = f1
             f_pair[p, 1, 2] = f2
@@ -143,12 +133,7 @@ def lubrication(
             c0 = (n1 * f2 - n2 * f1) / s
             c1 = (n2 * f0 - n0 * f2) / s
             c2 = (n0 * f1 - n1 * f0) / s
-            torque[i, 0] += ai * c0
-            torque[i, 1] += ai * c1
-            torque[i, 2] += ai * c2
-            torque[j, 0] += aj * c0
-            torque[j, 1] += aj * c1
-            torque[j, 2] += aj * c2
+            add_pair_torque(torque, i, j, ai, aj, c0, c1, c2)
         if (use_rolling or use_twist) and he < a:
             dw0 = omega[i, 0] - omega[j, 0]
             dw1 = omega[i, 1] - omega[j, 1]

@@ -29,6 +29,28 @@ def pair_branch(x, i, j, length, width):
 
 
 @njit(cache=True, inline="always")
+def add_pair_force(force, i, j, f0, f1, f2):
+    """Add the force (f0, f1, f2) [N] to sphere i and its opposite to sphere j."""
+    force[i, 0] += f0
+    force[i, 1] += f1
+    force[i, 2] += f2
+    force[j, 0] -= f0
+    force[j, 1] -= f1
+    force[j, 2] -= f2
+
+
+@njit(cache=True, inline="always")
+def add_pair_torque(torque, i, j, li, lj, c0, c1, c2):
+    """Add li·c to the torque of i and lj·c to that of j [N m] (c = n × f, lever arms)."""
+    torque[i, 0] += li * c0
+    torque[i, 1] += li * c1
+    torque[i, 2] += li * c2
+    torque[j, 0] += lj * c0
+    torque[j, 1] += lj * c1
+    torque[j, 2] += lj * c2
+
+
+@njit(cache=True, inline="always")
 def displacement_sq(x, x_ref, k, length, width):
     """Squared displacement [m²] of sphere k since x_ref, through periodic wraps."""
     d0 = minimum_image(x[k, 0] - x_ref[k, 0], length)
