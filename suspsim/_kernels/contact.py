@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .neighbours import add_pair_force, add_pair_torque, pair_branch
+from .neighbours import add_pair_force, add_pair_torque, pair_branch, pair_gap
 
 
 @njit(cache=True, inline="always")
@@ -289,9 +289,8 @@ def max_overlap_ratio(x, radius, pi, pj, length, width):
     for p in range(pi.shape[0]):
         i = pi[p]
         j = pj[p]
-        dx, dy, dz = pair_branch(x, i, j, length, width)
-        overlap = radius[i] + radius[j] - math.sqrt(dx * dx + dy * dy + dz * dz)
-        ratio = overlap / min(radius[i], radius[j])
+        h = pair_gap(x, radius, i, j, length, width)[4]
+        ratio = -h / min(radius[i], radius[j])
         if ratio > worst:
             worst = ratio
     return worst

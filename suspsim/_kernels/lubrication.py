@@ -9,7 +9,7 @@ import math
 
 from numba import njit
 
-from .neighbours import add_pair_force, add_pair_torque, pair_branch
+from .neighbours import add_pair_force, add_pair_torque, pair_gap
 
 FRANKEL_ACRIVOS = 0
 JEFFREY_ONISHI = 1
@@ -79,13 +79,11 @@ def lubrication(
     for p in range(li.shape[0]):
         i = li[p]
         j = lj[p]
-        dx, dy, dz = pair_branch(x, i, j, length, width)
+        dx, dy, dz, d, h = pair_gap(x, radius, i, j, length, width)
         ai = radius[i]
         aj = radius[j]
         big_a = ai + aj
         a = 0.5 * big_a
-        d = math.sqrt(dx * dx + dy * dy + dz * dz)
-        h = d - big_a
         f_pair[p, :, :] = 0.0
         if h >= h_cut * a:
             f_normal[p] = 0.0
@@ -169,13 +167,11 @@ def lubrication_limits(
     for p in range(li.shape[0]):
         i = li[p]
         j = lj[p]
-        dx, dy, dz = pair_branch(x, i, j, length, width)
+        dx, dy, dz, d, h = pair_gap(x, radius, i, j, length, width)
         ai = radius[i]
         aj = radius[j]
         big_a = ai + aj
         a = 0.5 * big_a
-        d = math.sqrt(dx * dx + dy * dy + dz * dz)
-        h = d - big_a
         if h >= h_cut * a:
             continue
         eps = eps_r * a

@@ -4,6 +4,8 @@ Group codes (see state.py): 0 free sphere, 1 glued to the bottom plate, 2 glued 
 plate. Pairs of two spheres glued to the same plate never interact and are left out.
 """
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -26,6 +28,15 @@ def pair_branch(x, i, j, length, width):
         x[j, 1] - x[i, 1],
         minimum_image(x[j, 2] - x[i, 2], width),
     )
+
+
+@njit(cache=True, inline="always")
+def pair_gap(x, radius, i, j, length, width):
+    """(dx, dy, dz, d, h): branch x_j − x_i [m] (minimum image), centre distance d and
+    surface gap h = d − a_i − a_j [m] of spheres i, j."""
+    dx, dy, dz = pair_branch(x, i, j, length, width)
+    d = math.sqrt(dx * dx + dy * dy + dz * dz)
+    return dx, dy, dz, d, d - radius[i] - radius[j]
 
 
 @njit(cache=True, inline="always")
