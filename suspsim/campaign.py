@@ -24,6 +24,7 @@ import numpy as np
 import xarray as xr
 
 from . import io
+from . import microstructure as micro
 from .config import Campaign, RunConfig
 from .runner import (
     Interrupted, RunFailed, checkpoint_path, execute, run_directory_paths, status_path,
@@ -350,11 +351,32 @@ def collect(out_dir: Path) -> xr.Dataset:
         {k: ("run", np.asarray(v), {"units": _unit(rows[0], k)}) for k, v in data.items()},
         coords={k: ("run", np.asarray(v)) for k, v in coords.items()},
     )
+    out = out.merge(_microstructure(rows))
     out.attrs.update(campaign=str(rows[0].attrs.get("campaign", "")),
                      stress_sign_convention=str(rows[0].attrs["stress_sign_convention"]),
                      suspsim_version=io.suspsim_version(), n_runs=len(rows))
     io.write_atomic(out, out_dir / "steady.nc")
     return out
+
+
+def _microstructure(rows: list[xr.Dataset]) -> xr.Dataset:
+    """The runs' microstructure profiles on (run, theta); NaN rows for runs without them
+    (too short for a steady window). Empty when no run has them or the bins differ."""
+    with_theta = [ds for ds in rows if "theta" in ds.dims]
+    if not with_theta or any(ds.sizes["theta"] != with_theta[0].sizes["theta"]
+                             for ds in with_theta):
+        return xr.Dataset()
+    theta = with_theta[0]["theta"]
+    out = {}
+    for name in micro.PROFILES:
+        if name not in with_theta[0]:
+            continue
+        values = np.full((len(rows), theta.size), np.nan)
+        for k, ds in enumerate(rows):
+            if name in ds:
+                values[k] = ds[name].values
+        out[name] = (("run", "theta"), values, dict(with_theta[0][name].attrs))
+    return xr.Dataset(out, coords={"theta": theta})
 
 
 def _unit(ds: xr.Dataset, name: str) -> str:

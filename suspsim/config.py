@@ -166,6 +166,9 @@ class Output(_Model):
     )
     bulk_band: float = Field(0.6, gt=0, le=1, description="φ_bulk: central fraction of H")
     profile_bins: int = Field(20, ge=2, le=1000, description="height bins for the mean flow")
+    microstructure_bins: int = Field(
+        18, ge=2, le=360, description="angle bins on [0, π) of the xy-plane microstructure"
+    )
 
 
 class RunConfig(_Model):

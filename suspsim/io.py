@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from . import microstructure as micro
 from .observables import STRESS_SIGN_CONVENTION
 from .steady import SteadyWindow
 
@@ -47,9 +48,12 @@ def run_dataset(
     steady: dict[str, tuple[float, float]],
     window: SteadyWindow | None,
     attrs: dict[str, str | int | float],
+    microstructure: dict[str, np.ndarray] | None = None,
 ) -> xr.Dataset:
     """The per-run dataset: time series on dimension `time`, steady means and errors as
-    scalars `<name>_steady`, `<name>_steady_err`, and the attributes of INTERFACE.md."""
+    scalars `<name>_steady`, `<name>_steady_err`, the steady-window microstructure
+    profiles (microstructure.PROFILES [bins]) on dimension `theta` (bin centres [rad]),
+    and the attributes of INTERFACE.md."""
     data = {}
     for name, values in samples.items():
         if name == "time":
@@ -67,6 +71,13 @@ def run_dataset(
         data["steady_strain_start"] = ((), window.strain_start)
         data["steady_strain_end"] = ((), window.strain_end)
     coords = {"time": ("time", samples["time"], {"units": "s"})}
+    if microstructure:
+        bins = len(next(iter(microstructure.values())))
+        coords["theta"] = ("theta", micro.bin_centres(bins), {
+            "units": "rad", "long_name": "angle of the pair direction in the xy-plane, from x"})
+        for name, values in microstructure.items():
+            data[name] = ("theta", values, {"units": micro.UNITS.get(name, "1"),
+                                             "long_name": micro.LONG_NAMES[name]})
     if any(np.ndim(v) == 3 for v in samples.values()):
         coords.update(row=["x", "y", "z"], col=["x", "y", "z"])
     ds = xr.Dataset(data, coords=coords)

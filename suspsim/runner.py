@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from . import io, setup
+from . import microstructure as micro
 from . import observables as obs
 from .config import RunConfig
 from .engine import PlateControl, Simulation
@@ -40,18 +41,22 @@ SAMPLE_FIELDS = (
 )
 # full tensors recorded as sigma_<term> [time, 3, 3]
 TENSOR_TERMS = ("contact", "lub_normal", "lub_shear", "inertial")
+# per-sample angular sums [time, len(micro.SUMS), bins], reduced over the steady window
+MICRO_FIELD = "microstructure_sums"
 
 
 @dataclass
 class Recorder:
-    """Samples of the observables: one list per SAMPLE_FIELDS name, and the stress tensors
-    [3, 3] [Pa] of TENSOR_TERMS (compression-positive)."""
+    """Samples of the observables: one list per SAMPLE_FIELDS name, the stress tensors
+    [3, 3] [Pa] of TENSOR_TERMS (compression-positive), and the angular sums of the
+    microstructure (MICRO_FIELD, micro_bins bins)."""
 
     viscosity: float
     density: float
     mean_diameter: float
     band: float
     bins: int
+    micro_bins: int = 18
     data: dict[str, list] = field(default_factory=dict)
 
     def sample(self, sim: Simulation) -> None:
@@ -88,6 +93,18 @@ class Recorder:
             self.data.setdefault(name, []).append(float(row[name]))
         for term in TENSOR_TERMS:
             self.data.setdefault(f"sigma_{term}", []).append(sigma[term])
+        self.data.setdefault(MICRO_FIELD, []).append(self.microstructure(sim))
+
+    def microstructure(self, sim: Simulation) -> np.ndarray:
+        """Angular sums [len(micro.SUMS), micro_bins] of the current configuration."""
+        s, law = sim.state, sim.law
+        big_a = s.radius[sim.pi] + s.radius[sim.pj]
+        reach = big_a if law.offset_mode else big_a * (1.0 + 0.5 * law.roughness)
+        lub = next((t for t in sim.terms if isinstance(t, Lubrication)), None)
+        return micro.sample_bins(
+            s, sim.shear_rate, self.micro_bins, (sim.pi, sim.pj, sim.fc), reach,
+            None if lub is None else (lub.li, lub.lj, lub.f_pair),
+        )
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in self.data.items()}
@@ -187,6 +204,7 @@ class ShearRun:
         self.recorder = Recorder(
             viscosity=rates.viscosity, density=m.density, mean_diameter=2 * m.radius_mean,
             band=cfg.output.bulk_band, bins=cfg.output.profile_bins,
+            micro_bins=cfg.output.microstructure_bins,
         )
         self.next_mark = 0.0
 
@@ -425,8 +443,13 @@ def execute(
             progress.close()
     t2 = time.monotonic()
     samples, sim = run.recorder.arrays(), run.sim
+    sums = samples.pop(MICRO_FIELD, None)
     window, steady = steady_state(cfg, samples) if error is None else (None, {})
     rates = cfg.rates()
+    profiles = None
+    if window is not None and sums is not None:
+        profiles = micro.steady_profiles(sums[window.start:window.stop], sim.state.n,
+                                         rates.pressure)
     attrs = {
         "run_id": cfg.run_id, "campaign": campaign, "config": cfg.model_dump_json(),
         "labels": json.dumps(labels or {}), "task": task,
@@ -442,7 +465,7 @@ def execute(
         "pressure": rates.pressure, "imposed_shear_rate": rates.shear_rate,
         **term_statistics(sim),
     }
-    io.write_atomic(io.run_dataset(samples, steady, window, attrs), path)
+    io.write_atomic(io.run_dataset(samples, steady, window, attrs, profiles), path)
     ckpt.unlink(missing_ok=True)
     if error is not None:
         raise RunFailed(f"{cfg.run_id}: {error}")

@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 import xarray as xr
 from typer.testing import CliRunner
@@ -129,6 +130,10 @@ def test_worker_pool_runs_all_and_collect(tmp_path):
                       "run_id", "variant", "series"):
             assert coord in ds.coords
         assert sorted(ds.task.values.tolist()) == [0, 1]
+        # the steady-window microstructure of each run, on (run, theta)
+        for name in ("contact_density", "gap_mean", "vn_mean", "tau_contact_density"):
+            assert ds[name].dims == ("run", "theta")
+        assert ds.sizes["theta"] == 18 and np.isfinite(ds.contact_density).all()
 
 
 def test_dask_executor_on_a_local_cluster(tmp_path):

@@ -88,3 +88,28 @@ def test_v7_wet_bulk_stress_matches_boundary_stress(sheared_wet):
     assert samples["tau_lub_shear"][sl].mean() > 0.05 * samples["T_x"][sl].mean()
     np.testing.assert_allclose(samples["I_v"][sl].mean(), 0.2, rtol=0.05)
     assert sim.terms[0].n_remesh > 10
+
+
+def test_microstructure_of_a_sheared_wet_packing(sheared_wet):
+    """The steady angular profiles of a real run: signs of MODEL.md §8 that follow from the
+    kinematics of shear, and the τ densities integrate to the recorded τ shares."""
+    from suspsim import microstructure as micro
+
+    cfg, samples, sim = sheared_wet
+    sl = samples["strain"] >= 1.0
+    bins = cfg.output.microstructure_bins
+    prof = micro.steady_profiles(samples[runner.MICRO_FIELD][sl], sim.state.n,
+                                 cfg.rates().pressure)
+    theta = micro.bin_centres(bins)
+    ext, comp = theta < np.pi / 2, theta > np.pi / 2
+    # separating on the extension side, approaching on the compression side
+    assert (prof["vn_mean"][ext] > 0).mean() > 0.8 and (prof["vn_mean"][comp] < 0).mean() > 0.8
+    # more contacts on the compression side than on the extension side
+    assert prof["contact_density"][comp].sum() > 1.5 * prof["contact_density"][ext].sum()
+    width = np.pi / bins
+    pressure = cfg.rates().pressure
+    for term in ("contact", "lub_normal", "lub_shear"):
+        # the contact share of the dataset also holds the plate contacts and glued layers
+        tol = 0.35 if term == "contact" else 1e-9
+        share = samples[f"tau_{term}"][sl].mean() / pressure
+        assert prof[f"tau_{term}_density"].sum() * width == pytest.approx(share, rel=tol)

@@ -1,0 +1,141 @@
+"""Angular microstructure of the interactions in the xy-plane (MODEL.md §8, Fig. 13).
+
+Each interaction (pair i < j) is binned by the angle θ ∈ [0, π) of its branch vector
+l = x_j − x_i (minimum image) projected on the xy-plane, measured from x: θ = atan2(l_y,
+l_x) mod π (a pair and its reverse are the same direction). Under the imposed shear
+(u_x = γ̇ y) the extensional axis is at π/4 and the compressional one at 3π/4.
+
+One sample (`sample_bins`) gives per-bin sums; `steady_profiles` averages the samples of
+the steady window into the dataset variables of INTERFACE.md (dimension `theta`):
+
+- contact_density: P(θ) = N_c(θ) / (dθ N_s) [1/rad], contacts (the contact law's h < ε, or
+  h < 0 in offset mode) between spheres, N_s the number of spheres; ∫ P dθ = contacts per
+  sphere (half the sphere–sphere coordination).
+- gap_mean: mean h / (a_i + a_j) of the interactions (the lubrication pairs when there is
+  lubrication, else the contact pairs).
+- vn_mean: mean (v_j − v_i)·n / ((a_i + a_j) γ̇), n = l/|l|: > 0 for separating pairs.
+- vs_mean: mean in-plane shear velocity of the surfaces, (v_j − v_i − (a_i ω_i + a_j ω_j)
+  × n)·t / ((a_i + a_j) γ̇) with t = e_z × n_xy / |n_xy| (θ + π/2 direction in the plane).
+- tau_<term>_density: density of the share of τ = −σ_xy carried by the pairs of each term,
+  normalised by P: (1/(V P dθ)) Σ_bin f_x l_y, f the force on i, so that ∫ dθ = τ_term / P
+  (pair interactions only: the plate contacts carry a few % of τ_contact).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .state import State
+
+# per-bin sums of one sample, in this order (the row of a sample is [len(SUMS), bins])
+SUMS = ("n_contact", "n_pairs", "gap", "vn", "vs", "tau_lub_normal", "tau_lub_shear",
+        "tau_contact")
+PROFILES = ("contact_density", "gap_mean", "vn_mean", "vs_mean", "tau_lub_density",
+            "tau_lub_normal_density", "tau_lub_shear_density", "tau_contact_density")
+UNITS = {"contact_density": "1/rad", "tau_lub_density": "1/rad",
+         "tau_lub_normal_density": "1/rad", "tau_lub_shear_density": "1/rad",
+         "tau_contact_density": "1/rad"}
+LONG_NAMES = {
+    "contact_density": "contacts per sphere and per radian, N_c / (dtheta N_s)",
+    "gap_mean": "mean gap h / (a_i + a_j) of the interactions",
+    "vn_mean": "mean normal relative velocity / ((a_i + a_j) shear rate), > 0 separating",
+    "vs_mean": "mean in-plane shear velocity of the surfaces / ((a_i + a_j) shear rate)",
+    "tau_lub_density": "lubrication (normal + shear) share of tau per radian / P",
+    "tau_lub_normal_density": "normal lubrication share of tau per radian / P",
+    "tau_lub_shear_density": "shear lubrication share of tau per radian / P",
+    "tau_contact_density": "contact share of tau per radian / P (sphere pairs)",
+}
+
+
+def bin_centres(bins: int) -> np.ndarray:
+    """Centres [rad] of `bins` equal bins on [0, π)."""
+    return (np.arange(bins) + 0.5) * math.pi / bins
+
+
+def branches(state: State, pi: np.ndarray, pj: np.ndarray) -> np.ndarray:
+    """Branch vectors x_j − x_i [p, 3] [m], minimum image in x and z."""
+    l = state.x[pj] - state.x[pi]
+    for axis, period in ((0, state.length), (2, state.width)):
+        l[:, axis] -= period * np.round(l[:, axis] / period)
+    return l
+
+
+def angle_bins(l: np.ndarray, bins: int) -> np.ndarray:
+    """Bin index [p] of θ = atan2(l_y, l_x) mod π for branch vectors l [p, 3]."""
+    theta = np.mod(np.arctan2(l[:, 1], l[:, 0]), math.pi)
+    return np.minimum((theta * bins / math.pi).astype(np.int64), bins - 1)
+
+
+def sample_bins(
+    state: State, shear_rate: float, bins: int,
+    contacts: tuple[np.ndarray, np.ndarray, np.ndarray],
+    contact_reach: np.ndarray,
+    lubrication: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """Per-bin sums [len(SUMS), bins] of one configuration.
+
+    contacts: (pi, pj, fc) of the contact pair list, fc [p, 3] the contact force on pi [N];
+    contact_reach: [p] centre distance [m] below which a pair of that list is in contact;
+    lubrication: (li, lj, f_pair) with f_pair [q, 2, 3] the normal and shear lubrication
+    force on li [N], or None without lubrication (then the interactions are the contacts).
+    """
+    s = state
+    out = np.zeros((len(SUMS), bins))
+    row = {name: k for k, name in enumerate(SUMS)}
+    pi, pj, fc = contacts
+    l = branches(s, pi, pj)
+    touching = np.einsum("ij,ij->i", l, l) < contact_reach**2
+    b = angle_bins(l[touching], bins)
+    out[row["n_contact"]] = np.bincount(b, minlength=bins)
+    out[row["tau_contact"]] = np.bincount(
+        b, weights=fc[touching, 0] * l[touching, 1], minlength=bins) / s.volume
+    if lubrication is not None:
+        ii, jj, f_pair = lubrication
+        lub = branches(s, ii, jj)
+        b_lub = angle_bins(lub, bins)
+        for k, name in enumerate(("tau_lub_normal", "tau_lub_shear")):
+            out[row[name]] = np.bincount(
+                b_lub, weights=f_pair[:, k, 0] * lub[:, 1], minlength=bins) / s.volume
+    else:
+        ii, jj, lub, b_lub = pi[touching], pj[touching], l[touching], b
+    d = np.linalg.norm(lub, axis=1)
+    big_a = s.radius[ii] + s.radius[jj]
+    n = lub / d[:, None]
+    dv = s.v[jj] - s.v[ii]
+    surface = dv - np.cross(s.radius[ii, None] * s.omega[ii] + s.radius[jj, None] * s.omega[jj], n)
+    in_plane = np.hypot(n[:, 0], n[:, 1])
+    t = np.column_stack([-n[:, 1], n[:, 0]]) / np.maximum(in_plane, 1e-300)[:, None]
+    scale = big_a * shear_rate if shear_rate > 0 else big_a
+    out[row["n_pairs"]] = np.bincount(b_lub, minlength=bins)
+    out[row["gap"]] = np.bincount(b_lub, weights=(d - big_a) / big_a, minlength=bins)
+    out[row["vn"]] = np.bincount(b_lub, weights=np.einsum("ij,ij->i", dv, n) / scale,
+                                 minlength=bins)
+    out[row["vs"]] = np.bincount(
+        b_lub, weights=np.einsum("ij,ij->i", surface[:, :2], t) / scale, minlength=bins)
+    return out
+
+
+def steady_profiles(sums: np.ndarray, n_spheres: int, pressure: float
+                    ) -> dict[str, np.ndarray]:
+    """The PROFILES [bins] from the per-sample sums [samples, len(SUMS), bins] of the
+    steady window; n_spheres: N_s; pressure: P [Pa] that normalises the stress densities."""
+    row = {name: k for k, name in enumerate(SUMS)}
+    bins = sums.shape[2]
+    width = math.pi / bins
+    mean = sums.mean(axis=0)
+    total = sums.sum(axis=0)
+    pairs = np.where(total[row["n_pairs"]] > 0, total[row["n_pairs"]], np.nan)
+    density = {name: mean[row[name]] / (width * pressure)
+               for name in ("tau_lub_normal", "tau_lub_shear", "tau_contact")}
+    return {
+        "contact_density": mean[row["n_contact"]] / (width * n_spheres),
+        "gap_mean": total[row["gap"]] / pairs,
+        "vn_mean": total[row["vn"]] / pairs,
+        "vs_mean": total[row["vs"]] / pairs,
+        "tau_lub_density": density["tau_lub_normal"] + density["tau_lub_shear"],
+        "tau_lub_normal_density": density["tau_lub_normal"],
+        "tau_lub_shear_density": density["tau_lub_shear"],
+        "tau_contact_density": density["tau_contact"],
+    }

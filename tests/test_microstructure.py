@@ -1,0 +1,102 @@
+"""Angular microstructure bins: hand-made pairs, signs under shear, normalisation."""
+
+import math
+
+import numpy as np
+import pytest
+
+from suspsim import microstructure as micro
+from suspsim._kernels.stress import pair_stress
+from suspsim.state import State
+
+ROW = {name: k for k, name in enumerate(micro.SUMS)}
+BINS = 4  # [0, π/4), [π/4, π/2), [π/2, 3π/4), [3π/4, π)
+
+
+def hand_made(rate=2.0):
+    """Four spheres of radius a in a 1 m cell: pair (0, 1) along θ = π/4 + 0.1 (extension
+    side) with a gap, pair (0, 2) along θ = 3π/4 + 0.1 (compression side) overlapping by
+    0.2 a, pair (3, 0) crossing the periodic x boundary along θ ≈ 0.1 (x_0 - x_3 wraps).
+    Velocities follow the mean shear u_x = γ̇ y, spins the mean vorticity −γ̇/2."""
+    a = 0.05
+    x0 = np.array([0.05, 0.5, 0.5])
+    u = lambda t: np.array([math.cos(t), math.sin(t), 0.0])  # noqa: E731
+    x1 = x0 + (2 * a + 0.2 * a) * u(math.pi / 4 + 0.1)
+    x2 = x0 + (2 * a - 0.2 * a) * u(3 * math.pi / 4 + 0.1)
+    x3 = x0 - (2 * a + 0.1 * a) * u(0.1)  # at x < 0: wrapped to near x = 1
+    x3[0] %= 1.0
+    x = np.array([x0, x1, x2, x3])
+    s = State.from_spheres(x, np.full(4, a), 2500.0, 1.0, 1.0, 1.0)
+    s.v[:, 0] = rate * s.x[:, 1]
+    s.omega[:, 2] = -0.5 * rate
+    return s, a
+
+
+def test_counts_signs_and_periodic_pair():
+    s, a = hand_made()
+    pi, pj = np.array([0, 0, 3]), np.array([1, 2, 0])
+    l = micro.branches(s, pi, pj)
+    assert np.allclose(np.linalg.norm(l, axis=1), [2.2 * a, 1.8 * a, 2.1 * a])  # not the box
+    # repulsive contact force on i of the overlapping pair only: −F n
+    n02 = l[1] / np.linalg.norm(l[1])
+    fc = np.zeros((3, 3))
+    fc[1] = -3.0 * n02
+    reach = np.full(3, 2 * a)  # offset mode: contact while h < 0
+    out = micro.sample_bins(s, 2.0, BINS, (pi, pj, fc), reach)
+    # without lubrication the interactions are the contacts: one, on the compression side
+    assert out[ROW["n_contact"]].tolist() == [0, 0, 0, 1]
+    assert out[ROW["n_pairs"]].tolist() == [0, 0, 0, 1]
+    assert out[ROW["gap"], 3] == pytest.approx(-0.1)  # h / 2a = −0.2 a / 2a
+    # a compressive contact along the compression axis resists the shear (τ > 0) ...
+    assert out[ROW["tau_contact"], 3] > 0
+    # ... and its share is exactly what the Love–Weber sum gives
+    tau = -pair_stress(s.x, pi, pj, s.length, s.width, fc)[0, 1] / s.volume
+    assert out[ROW["tau_contact"]].sum() == pytest.approx(tau, rel=1e-12)
+    # approaching pair on the compression side in the mean shear: vn < 0
+    assert out[ROW["vn"], 3] < 0
+
+    # with lubrication pairs = all three: bins, signs of the normal velocity by side
+    f_pair = np.zeros((3, 2, 3))
+    f_pair[0, 0] = 1.0 * l[0] / np.linalg.norm(l[0])  # attractive (separating) on i
+    lub = micro.sample_bins(s, 2.0, BINS, (pi, pj, fc), reach, (pi, pj, f_pair))
+    assert lub[ROW["n_pairs"]].tolist() == [1, 1, 0, 1]
+    assert lub[ROW["vn"], 0] > 0 and lub[ROW["vn"], 1] > 0 and lub[ROW["vn"], 3] < 0
+    # vn / (2a γ̇) of a pair in the mean shear: (d / 2a) cos θ sin θ
+    theta = math.pi / 4 + 0.1
+    assert lub[ROW["vn"], 1] == pytest.approx(1.1 * math.cos(theta) * math.sin(theta))
+    # in-plane surface shear velocity in the mean flow with spin −γ̇/2:
+    # (d/2a) (−sin²θ) + 1/2
+    assert lub[ROW["vs"], 1] == pytest.approx(-1.1 * math.sin(theta) ** 2 + 0.5)
+    # a separating (attractive on i) normal lubrication force on the extension side
+    # also resists the shear
+    assert lub[ROW["tau_lub_normal"], 1] > 0
+    assert lub[ROW["tau_lub_shear"]].sum() == 0
+
+
+def test_steady_profiles_are_normalised_densities():
+    rng = np.random.default_rng(3)
+    bins = 6
+    sums = rng.uniform(0, 5, (10, len(micro.SUMS), bins))
+    sums[:, ROW["n_pairs"]] += 1
+    n_spheres, pressure = 50, 750.0
+    prof = micro.steady_profiles(sums, n_spheres, pressure)
+    width = math.pi / bins
+    mean = sums.mean(axis=0)
+    # ∫ P(θ) dθ = mean contacts per sphere; ∫ τ density dθ = τ / P
+    assert np.sum(prof["contact_density"]) * width == pytest.approx(
+        mean[ROW["n_contact"]].sum() / n_spheres)
+    assert np.sum(prof["tau_contact_density"]) * width == pytest.approx(
+        mean[ROW["tau_contact"]].sum() / pressure)
+    assert np.allclose(prof["tau_lub_density"],
+                       prof["tau_lub_normal_density"] + prof["tau_lub_shear_density"])
+    # means are per interaction, pooled over the samples
+    total = sums.sum(axis=0)
+    assert np.allclose(prof["gap_mean"], total[ROW["gap"]] / total[ROW["n_pairs"]])
+    assert set(prof) == set(micro.PROFILES)
+
+
+def test_bins_cover_the_half_circle():
+    l = np.array([[1.0, 0, 0], [-1.0, 1e-9, 0], [0, 1.0, 0], [-1.0, -1.0, 0], [1.0, -1e-12, 0]])
+    # the reverse of a direction is the same direction: θ and θ + π share a bin
+    assert micro.angle_bins(l, 4).tolist() == [0, 3, 2, 1, 3]
+    assert np.allclose(micro.bin_centres(4), [math.pi / 8 * k for k in (1, 3, 5, 7)])
