@@ -1,0 +1,195 @@
+"""VTU snapshots written and read back: particles, the network across periodic boundaries,
+force signs, skipped zero-force pairs, atomic writes; the force-network picture."""
+
+import xml.etree.ElementTree as ET
+
+import meshio
+import numpy as np
+import pytest
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+
+from suspsim import snapshot
+from suspsim._kernels.neighbours import pair_branch
+from suspsim.report.network import force_network
+from suspsim.snapshot import branch_vectors, read_network, read_particles, write_snapshot
+
+LENGTH, WIDTH, HEIGHT = 1.0, 0.8, 0.6  # [m]
+
+# sphere centres [m]: 0-1 touch across the periodic x boundary, 5-6 across z, 2 is glued to
+# the bottom plate and 3 to the top plate
+X = np.array(
+    [
+        [0.05, 0.30, 0.40],
+        [0.96, 0.32, 0.40],
+        [0.50, 0.05, 0.40],
+        [0.50, 0.55, 0.40],
+        [0.50, 0.149, 0.40],
+        [0.30, 0.30, 0.76],
+        [0.30, 0.30, 0.07],
+    ]
+)
+RADIUS = np.array([0.06, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05])
+GROUP = np.array([0, 0, 1, 2, 0, 0, 0])
+CONTACT = (  # (pi, pj, force on i [N]); the last pair has no force and is skipped
+    np.array([0, 2, 5]),
+    np.array([1, 4, 6]),
+    np.array([[1.5, -0.3, 0.0], [0.0, -3.0, 0.0], [0.0, 0.0, 0.0]]),
+)
+LUBRICATION = (  # 5-6 pulled together across z (suction), 3-4 zero and skipped
+    np.array([5, 1, 3]),
+    np.array([6, 4, 4]),
+    np.array([[0.0, 0.0, 0.5], [0.01, -0.02, 0.0], [0.0, 0.0, 0.0]]),
+)
+# expected network rows: contact (0,1), (2,4), then lubrication (5,6), (1,4)
+I, J = np.array([0, 2, 5, 1]), np.array([1, 4, 6, 4])
+BRANCH = np.array([[-0.09, 0.02, 0.0], [0.0, 0.099, 0.0], [0.0, 0.0, 0.11], [-0.46, -0.171, 0.0]])
+FORCE_ON_J = -np.array([[1.5, -0.3, 0.0], [0.0, -3.0, 0.0], [0.0, 0.0, 0.5], [0.01, -0.02, 0.0]])
+
+
+def write(folder, index=0, pairs=None, time=2.5):
+    """Write the hand-made snapshot with random velocities, forces, ...; returns
+    ((particles path, network path), those fields)."""
+    if pairs is None:
+        pairs = {"contact": CONTACT, "lubrication": LUBRICATION}
+    rng = np.random.default_rng(index)
+    n = len(RADIUS)
+    fields = {k: rng.normal(size=(n, 3)) for k in ("v", "omega", "force", "torque")}
+    paths = write_snapshot(
+        folder, index, x=X, radius=RADIUS, group=GROUP, length=LENGTH, width=WIDTH,
+        height=HEIGHT, pairs=pairs, time=time, **fields,
+    )
+    return paths, fields
+
+
+def test_particles_read_back(tmp_path):
+    (path, _), fields = write(tmp_path, index=3)
+    assert path.name == "particles_0003.vtu"
+    p = read_particles(path)
+    np.testing.assert_array_equal(p.x, X)
+    np.testing.assert_array_equal(p.radius, RADIUS)
+    np.testing.assert_array_equal(p.group, GROUP)
+    np.testing.assert_array_equal(p.id, np.arange(len(RADIUS)))
+    np.testing.assert_array_equal(p.velocity, fields["v"])
+    np.testing.assert_array_equal(p.angular_velocity, fields["omega"])
+    np.testing.assert_array_equal(p.force, fields["force"])
+    np.testing.assert_array_equal(p.torque, fields["torque"])
+    assert (p.length, p.width, p.height, p.time) == (LENGTH, WIDTH, HEIGHT, 2.5)
+    mesh = meshio.read(path)
+    np.testing.assert_array_equal(mesh.point_data["glued"], GROUP != 0)
+    assert [(c.type, len(c)) for c in mesh.cells] == [("vertex", len(RADIUS))]
+
+
+def test_network_read_back(tmp_path):
+    (_, path), _ = write(tmp_path)
+    assert path.name == "network_0000.vtu"
+    net = read_network(path)
+    # zero-force pairs skipped, contacts first
+    np.testing.assert_array_equal(net.kind, [0, 0, 1, 1])
+    np.testing.assert_array_equal(net.i, I)
+    np.testing.assert_array_equal(net.j, J)
+    np.testing.assert_array_equal(net.force, FORCE_ON_J)
+    np.testing.assert_allclose(net.segments[:, 0], X[I])
+    np.testing.assert_allclose(net.segments[:, 1] - net.segments[:, 0], BRANCH, atol=1e-15)
+    # the line across the x boundary has its true length, not about the box length
+    assert np.linalg.norm(net.segments[0, 1] - net.segments[0, 0]) == pytest.approx(
+        np.hypot(0.09, 0.02)
+    )
+    distance = np.linalg.norm(BRANCH, axis=1)
+    np.testing.assert_allclose(net.gap, distance - RADIUS[I] - RADIUS[J], atol=1e-15)
+    unit = BRANCH / distance[:, None]
+    normal = np.sum(FORCE_ON_J * unit, axis=1)
+    np.testing.assert_allclose(net.normal_force, normal)
+    np.testing.assert_allclose(
+        net.tangential_force, np.linalg.norm(FORCE_ON_J - normal[:, None] * unit, axis=1),
+        atol=1e-15,
+    )
+    # sign convention: repulsive contacts positive, lubrication suction negative
+    assert net.normal_force[0] > 0
+    assert net.normal_force[1] == pytest.approx(3.0)
+    assert net.normal_force[2] == pytest.approx(-0.5)
+    assert (net.length, net.width, net.height, net.time) == (LENGTH, WIDTH, HEIGHT, 2.5)
+
+
+def test_files_are_valid_vtu_with_field_data_first(tmp_path):
+    (particles, network), _ = write(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [network.name, particles.name]
+    for path in (particles, network):
+        mesh = meshio.read(path)
+        assert {k: float(v[0]) for k, v in mesh.field_data.items()} == {
+            "length": LENGTH, "width": WIDTH, "height": HEIGHT, "TimeValue": 2.5,
+        }
+        grid = ET.parse(path).getroot().find("UnstructuredGrid")
+        assert [child.tag for child in grid] == ["FieldData", "Piece"]
+    mesh = meshio.read(network)
+    assert [(c.type, len(c)) for c in mesh.cells] == [("line", 4)]
+    assert len(mesh.points) == 8  # each line has its own two points
+
+
+def test_empty_network_and_no_time(tmp_path):
+    zero = (np.array([0]), np.array([1]), np.zeros((1, 3)))
+    (_, path), _ = write(tmp_path, pairs={"contact": zero}, time=None)
+    net = read_network(path)
+    assert net.segments.shape == (0, 2, 3) and net.force.shape == (0, 3)
+    assert (net.length, net.width, net.height, net.time) == (LENGTH, WIDTH, HEIGHT, None)
+    (_, path), _ = write(tmp_path, index=1, pairs={})
+    assert len(read_network(path).kind) == 0
+
+
+def test_bad_input(tmp_path):
+    with pytest.raises(ValueError, match="unknown interaction kind"):
+        write(tmp_path, pairs={"friction": CONTACT})
+    with pytest.raises(ValueError, match="force"):
+        write(tmp_path, pairs={"contact": (CONTACT[0], CONTACT[1], CONTACT[2][:2])})
+
+
+def test_failed_write_keeps_the_previous_file(tmp_path, monkeypatch):
+    (_, path), _ = write(tmp_path)
+    before = path.read_bytes()
+
+    def broken(filename, *args, **kwargs):
+        with open(filename, "w") as fh:
+            fh.write("partial")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(snapshot.meshio, "write", broken)
+    with pytest.raises(OSError, match="disk full"):
+        write(tmp_path)
+    assert path.read_bytes() == before
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_branch_vectors_match_the_kernel():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0.0, 1.0, (50, 3)) * [LENGTH, HEIGHT, WIDTH]
+    pi, pj = rng.integers(0, 50, 200), rng.integers(0, 50, 200)
+    expected = [pair_branch(x, i, j, LENGTH, WIDTH) for i, j in zip(pi, pj)]
+    np.testing.assert_array_equal(branch_vectors(x, pi, pj, LENGTH, WIDTH), expected)
+
+
+def test_force_network_picture(tmp_path):
+    (_, path), _ = write(tmp_path)
+    net = read_network(path)
+    ax = Figure().add_subplot()
+    assert force_network(ax, net, max_width=4.0) is ax
+    lines = {c.get_label(): c for c in ax.collections if isinstance(c, LineCollection)}
+    assert set(lines) == {"contact", "lubrication"}
+    width = 4.0 * np.linalg.norm(FORCE_ON_J, axis=1) / 3.0  # 3 N is the largest force
+    # contact 0-1 leaves the cell at x < 0: drawn again shifted by +length
+    contact = lines["contact"]
+    assert len(contact.get_segments()) == 3
+    np.testing.assert_allclose(contact.get_linewidths(), [width[0], width[1], width[0]])
+    np.testing.assert_allclose(contact.get_segments()[2], net.segments[0, :, :2] + [LENGTH, 0])
+    lubrication = lines["lubrication"]
+    assert len(lubrication.get_segments()) == 2
+    np.testing.assert_allclose(lubrication.get_linewidths(), width[2:])
+    assert max(np.max(c.get_linewidths()) for c in lines.values()) == pytest.approx(4.0)
+    assert ax.get_xlabel() == "$x$ [m]" and ax.get_ylabel() == "$y$ [m]"
+    assert ax.get_xlim() == (0.0, LENGTH) and ax.get_ylim() == (0.0, HEIGHT)
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["contact", "lubrication"]
+
+
+def test_force_network_of_an_empty_network(tmp_path):
+    (_, path), _ = write(tmp_path, pairs={})
+    ax = force_network(Figure().add_subplot(), read_network(path))
+    assert not ax.collections and ax.get_legend() is None
