@@ -43,7 +43,7 @@ element is inserted into the written XML here, and it cannot read a grid without
 from __future__ import annotations
 
 import os
-import tempfile
+import secrets
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -262,13 +262,14 @@ def _array(value, name: str, shape: tuple[int, ...], dtype=np.float64) -> np.nda
 
 def _write_vtu_atomic(mesh: meshio.Mesh, path: Path, field_data: dict[str, float]) -> None:
     """Write `mesh` as VTU with scalar field data, through a temporary file beside `path`."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".vtu.tmp")
-    os.close(fd)
+    # a unique name rather than mkstemp, whose 0600 mode would survive the rename and hide
+    # the file from other users (ParaView on a shared machine); open() honours the umask
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.{secrets.token_hex(4)}.vtu.tmp")
     try:
         # meshio cannot read back compressed empty arrays; an empty grid is tiny anyway
         compression = "zlib" if len(mesh.points) else None
         meshio.write(tmp, mesh, file_format="vtu", compression=compression)
-        text = Path(tmp).read_text()
+        text = tmp.read_text()
         # meshio's VTU writer has no field data; VTK expects it first inside the grid
         anchor = "<UnstructuredGrid>\n"
         if text.count(anchor) != 1:
@@ -285,7 +286,7 @@ def _write_vtu_atomic(mesh: meshio.Mesh, path: Path, field_data: dict[str, float
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 

@@ -1,6 +1,7 @@
 """VTU snapshots written and read back: particles, the network across periodic boundaries,
 force signs, skipped zero-force pairs, atomic writes; the force-network picture."""
 
+import os
 import xml.etree.ElementTree as ET
 
 import meshio
@@ -141,6 +142,16 @@ def test_bad_input(tmp_path):
         write(tmp_path, pairs={"friction": CONTACT})
     with pytest.raises(ValueError, match="force"):
         write(tmp_path, pairs={"contact": (CONTACT[0], CONTACT[1], CONTACT[2][:2])})
+
+
+def test_files_are_readable_by_others_under_the_umask(tmp_path):
+    old = os.umask(0o022)
+    try:
+        (particles, network), _ = write(tmp_path)
+    finally:
+        os.umask(old)
+    assert particles.stat().st_mode & 0o777 == 0o644
+    assert network.stat().st_mode & 0o777 == 0o644
 
 
 def test_failed_write_keeps_the_previous_file(tmp_path, monkeypatch):
