@@ -169,6 +169,13 @@ class Output(_Model):
     microstructure_bins: int = Field(
         18, ge=2, le=360, description="angle bins on [0, π) of the xy-plane microstructure"
     )
+    snapshots: bool = Field(
+        True, description="write VTK snapshots (spheres and interaction network) of the "
+        "final state, and every snapshot_interval of strain if that is set"
+    )
+    snapshot_interval: float | None = Field(
+        None, gt=0, description="strain between VTK snapshots (None: the final state only)"
+    )
 
 
 class RunConfig(_Model):

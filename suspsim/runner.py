@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import io, setup
+from . import io, setup, snapshot
 from . import microstructure as micro
 from . import observables as obs
 from .config import RunConfig
@@ -207,6 +207,26 @@ class ShearRun:
             micro_bins=cfg.output.microstructure_bins,
         )
         self.next_mark = 0.0
+        self.snapshot_dir: Path | None = None  # VTK snapshots go here when set
+        self.n_snapshots = 0
+        self.next_snapshot = 0.0
+        self.last_snapshot_strain = -math.inf
+
+    def write_snapshot(self) -> None:
+        """VTK files of the spheres and the interaction network (contacts, lubrication)
+        with the forces of the current positions, numbered n_snapshots."""
+        sim, s = self.sim, self.sim.state
+        pairs = {"contact": (sim.pi, sim.pj, sim.fc)}
+        lub = next((t for t in sim.terms if isinstance(t, Lubrication)), None)
+        if lub is not None:
+            pairs["lubrication"] = (lub.li, lub.lj, lub.f_pair.sum(axis=1))
+        snapshot.write_snapshot(
+            self.snapshot_dir, self.n_snapshots, x=s.x, v=s.v, omega=s.omega,
+            radius=s.radius, group=s.group, force=sim.force, torque=sim.torque,
+            length=s.length, width=s.width, height=s.height, pairs=pairs, time=s.time,
+        )
+        self.n_snapshots += 1
+        self.last_snapshot_strain = s.strain
 
     def run(
         self, progress: Progress | None = None, stop: StopFlag | None = None,
@@ -236,6 +256,11 @@ class ShearRun:
                 rec.sample(sim)
                 check_sanity(sim, max_overlap)
                 self.next_mark += interval
+                every = self.cfg.output.snapshot_interval
+                if (self.snapshot_dir is not None and every is not None
+                        and state.strain >= self.next_snapshot - 1e-12):
+                    self.write_snapshot()
+                    self.next_snapshot += every
                 if progress is not None:
                     progress.update(state.strain, sim.n_steps)
                 if state.strain >= target - 1e-12:
@@ -246,6 +271,8 @@ class ShearRun:
     def snapshot(self) -> dict[str, np.ndarray]:
         snap = self.sim.snapshot()
         snap["run/next_mark"] = np.asarray(self.next_mark)
+        snap["run/n_snapshots"] = np.asarray(self.n_snapshots)
+        snap["run/next_snapshot"] = np.asarray(self.next_snapshot)
         for name, values in self.recorder.data.items():
             snap[f"rec/{name}"] = np.asarray(values)
         return snap
@@ -253,6 +280,8 @@ class ShearRun:
     def restore(self, snap: dict[str, np.ndarray]) -> None:
         self.sim.restore({k: v for k, v in snap.items() if not k.startswith(("run/", "rec/"))})
         self.next_mark = float(snap["run/next_mark"])
+        self.n_snapshots = int(snap.get("run/n_snapshots", 0))
+        self.next_snapshot = float(snap.get("run/next_snapshot", 0.0))
         self.recorder.data = {
             k[4:]: list(v) for k, v in snap.items() if k.startswith("rec/")
         }
@@ -332,6 +361,11 @@ def run_directory_paths(out_dir: Path, run_id: str) -> tuple[Path, Path]:
 
 def checkpoint_path(out_dir: Path, run_id: str) -> Path:
     return Path(out_dir) / "checkpoints" / f"{run_id}.npz"
+
+
+def snapshot_directory(out_dir: Path, run_id: str) -> Path:
+    """Folder of a run's VTK snapshots (particles_NNNN.vtu, network_NNNN.vtu)."""
+    return Path(out_dir) / "snapshots" / run_id
 
 
 def status_path(out_dir: Path, run_id: str) -> Path:
@@ -426,6 +460,8 @@ def execute(
         packing = setup.prepare(cfg, packings, log=log)
         t1 = time.monotonic()
         run = ShearRun(cfg, packing)
+        if cfg.output.snapshots:
+            run.snapshot_dir = snapshot_directory(out_dir, cfg.run_id)
         if ckpt.exists():
             run.restore(io.read_checkpoint(ckpt))
             if log:
@@ -442,6 +478,9 @@ def execute(
         finally:
             progress.close()
     t2 = time.monotonic()
+    if (error is None and run.snapshot_dir is not None
+            and run.last_snapshot_strain < run.sim.state.strain):
+        run.write_snapshot()  # the final state, which the report pictures
     samples, sim = run.recorder.arrays(), run.sim
     sums = samples.pop(MICRO_FIELD, None)
     window, steady = steady_state(cfg, samples) if error is None else (None, {})
@@ -463,7 +502,7 @@ def execute(
         "wall_time_preparation": t1 - t0, "wall_time_shear": t2 - t1,
         "hydrodynamic_terms": hydrodynamic_terms(cfg), "viscosity": rates.viscosity,
         "pressure": rates.pressure, "imposed_shear_rate": rates.shear_rate,
-        **term_statistics(sim),
+        "n_snapshots": run.n_snapshots, **term_statistics(sim),
     }
     io.write_atomic(io.run_dataset(samples, steady, window, attrs, profiles), path)
     ckpt.unlink(missing_ok=True)

@@ -100,3 +100,33 @@ def test_bins_cover_the_half_circle():
     # the reverse of a direction is the same direction: θ and θ + π share a bin
     assert micro.angle_bins(l, 4).tolist() == [0, 3, 2, 1, 3]
     assert np.allclose(micro.bin_centres(4), [math.pi / 8 * k for k in (1, 3, 5, 7)])
+
+
+def test_a_run_writes_vtk_snapshots_of_its_network(tmp_path):
+    """execute() writes a snapshot every snapshot_interval and the final state; the network
+    holds the contacts and lubrication pairs with the forces of the dataset's last sample."""
+    from suspsim import runner, snapshot
+    from suspsim.testing import small_run_config
+
+    cfg = small_run_config(n_particles=200, strain=0.1, viscous_number=0.2,
+                           hydrodynamics={"rolling": False, "twist": False})
+    cfg = cfg.model_copy(update={"output": cfg.output.model_copy(
+        update={"snapshot_interval": 0.04, "steady_min_strain": 0.0})})
+    path, _ = runner.execute(cfg, tmp_path, progress_label=None)
+    folder = runner.snapshot_directory(tmp_path, cfg.run_id)
+    # strains 0, 0.04, 0.08 on the way, then the final state at 0.1
+    assert sorted(p.name for p in folder.glob("network_*.vtu")) == [
+        f"network_{k:04d}.vtu" for k in range(4)]
+    net = snapshot.read_network(folder / "network_0003.vtu")
+    parts = snapshot.read_particles(folder / "particles_0003.vtu")
+    assert len(parts.radius) == 200 and set(np.unique(parts.group)) == {0, 1, 2}
+    kinds = {name: int((net.kind == code).sum()) for name, code in snapshot.KIND_CODES.items()}
+    assert kinds["contact"] > 50 and kinds["lubrication"] > kinds["contact"]
+    # the network's contact forces give the recorded contact share of τ up to the plate and
+    # glued-layer contributions, which the network does not hold
+    ds = __import__("suspsim.io", fromlist=["read_run"]).read_run(path)
+    contact = net.kind == snapshot.KIND_CODES["contact"]
+    l = net.segments[contact, 1] - net.segments[contact, 0]
+    tau = -(net.force[contact, 0] * l[:, 1]).sum() / (parts.length * parts.width * parts.height)
+    assert 0.5 < tau / float(ds.tau_contact[-1]) < 1.5
+    assert ds.attrs["n_snapshots"] == 4
