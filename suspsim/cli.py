@@ -155,6 +155,42 @@ def collect(out_dir: Annotated[Path, typer.Argument(help="campaign output folder
     typer.echo(f"{ds.sizes['run']} runs collected into {out_dir / 'steady.nc'}")
 
 
+def _csv_option(option: str, text: str, allowed: tuple[str, ...]) -> list[str]:
+    """A comma-separated option's values; exit 2 naming the option and the allowed values."""
+    values = [v.strip() for v in text.split(",") if v.strip()]
+    bad = [v for v in values if v not in allowed]
+    if bad or not values:
+        what = ", ".join(f"'{v}'" for v in bad) or "an empty list"
+        typer.echo(f"error: {option}: {what} is not allowed; choose from "
+                   f"{', '.join(allowed)} (comma-separated)", err=True)
+        raise typer.Exit(2)
+    return values
+
+
+@app.command()
+def report(
+    out_dir: Annotated[Path, typer.Argument(help="campaign output folder")],
+    figures: Annotated[
+        Optional[str], typer.Option("--figures", help="comma-separated figures to draw "
+                                    "(default all): fig7, ..., fig13, network")
+    ] = None,
+    formats: Annotated[
+        str, typer.Option("--format", help="comma-separated image formats: png, pdf, svg")
+    ] = "png,pdf",
+) -> None:
+    """Render the figures the results support and a summary page into DIR/report/."""
+    from .report import build  # matplotlib is loaded only for a report
+
+    names = None if figures is None else _csv_option("--figures", figures, build.FIGURES)
+    kinds = _csv_option("--format", formats, build.FORMATS)
+    try:
+        path = build.build_report(out_dir, figures=names, formats=kinds, log=_log)
+    except FileNotFoundError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"report in {path}")
+
+
 def main() -> None:  # pragma: no cover
     sys.exit(app())
 

@@ -1,0 +1,484 @@
+"""DIR/report/: the paper's figures (MODEL.md §8) from a campaign's results, and a summary
+page report.md (figures, the table of steady values against the Boyer law, and the reason
+for every figure the data cannot support).
+
+Reads DIR/steady.nc (collected first when it is missing or older than a finished run) and
+DIR/runs/*.nc; writes only under DIR/report/, each file to a temporary name first and then
+renamed, so that a reader never sees half a picture. Figures are drawn on matplotlib
+Figure objects with the Agg canvas, not through pyplot: nothing changes the caller's
+backend and no figure stays registered after it is saved.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import re
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from .. import campaign, io
+from . import figures as F
+from .boyer import I0, MU1, MU2, PHI_M, boyer_mu, boyer_phi
+
+FIGURES = ("fig7", "fig8", "fig9", "fig10", "fig11", "fig12", "fig13", "network")
+FORMATS = ("png", "pdf", "svg")
+TITLES = {
+    "fig7": "Fig. 7: start of shear with and without the pore-pressure coupling",
+    "fig8": "Fig. 8: shear stress and its shares versus strain",
+    "fig9": "Fig. 9: mu and phi versus I_v for the control series",
+    "fig10": "Fig. 10: mu and phi versus I_v per combination of hydrodynamic terms",
+    "fig11": "Fig. 11: decomposition of mu versus I_v",
+    "fig12": "Fig. 12: mu and phi versus I_v per roughness",
+    "fig13": "Fig. 13: angular microstructure",
+    "network": "Force network",
+}
+TARGET_IV = 0.21  # MODEL.md §8: the paper's stress partition and transient are at I_v ≈ 0.2
+MAX_MICRO_RUNS = 5  # lines per microstructure panel before they become unreadable
+PANEL_SIZE = (4.2, 3.4)  # inches per panel
+
+
+@dataclass
+class RunInfo:
+    """A per-run dataset's attributes (its data is read only when a figure needs it)."""
+
+    path: Path
+    attrs: dict
+
+    @property
+    def run_id(self) -> str:
+        return str(self.attrs.get("run_id", self.path.stem))
+
+    @property
+    def done(self) -> bool:
+        return self.attrs.get("status") == "done"
+
+    @property
+    def labels(self) -> dict:
+        return json.loads(self.attrs.get("labels", "{}") or "{}")
+
+    @property
+    def hydrodynamics(self) -> dict:
+        return json.loads(self.attrs.get("config", "{}")).get("hydrodynamics", {})
+
+    @property
+    def viscosity(self) -> float:
+        """η [Pa s] (0 for a dry run)."""
+        return float(self.attrs.get("viscosity", 0.0))
+
+    @property
+    def viscous_number(self) -> float:
+        """Nominal I_v: the campaign's label, else η γ̇ / P of the configuration."""
+        if "I_v" in self.labels:
+            return float(self.labels["I_v"])
+        p = float(self.attrs.get("pressure", 0.0))
+        return self.viscosity * float(self.attrs.get("imposed_shear_rate", 0.0)) / p if p else 0.0
+
+    @property
+    def coupled(self) -> bool:
+        return bool(self.hydrodynamics.get("pore_pressure", False))
+
+    def name(self) -> str:
+        """The run's variant label, else its run id."""
+        return str(self.labels.get("variant") or self.run_id)
+
+    def load(self) -> xr.Dataset:
+        return io.read_run(self.path)
+
+
+def run_infos(out_dir: Path) -> list[RunInfo]:
+    """Attributes of every dataset in DIR/runs, in task order."""
+    infos = []
+    for path in sorted((Path(out_dir) / "runs").glob("*.nc")):
+        with xr.open_dataset(path, engine="netcdf4") as ds:
+            infos.append(RunInfo(path, dict(ds.attrs)))
+    return sorted(infos, key=lambda r: int(r.attrs.get("task", 0)))
+
+
+def load_steady(out_dir: Path, infos: list[RunInfo] | None = None) -> xr.Dataset:
+    """DIR/steady.nc, collected first if it is missing or older than a finished run (a
+    report of stale numbers would mislead). Raises FileNotFoundError without results."""
+    out_dir = Path(out_dir)
+    infos = run_infos(out_dir) if infos is None else infos
+    path = out_dir / "steady.nc"
+    finished = [r.path.stat().st_mtime for r in infos if r.done]
+    if finished and (not path.exists() or path.stat().st_mtime < max(finished)):
+        campaign.collect(out_dir)
+    if not path.exists():
+        raise FileNotFoundError(
+            f"no results in {out_dir}: neither steady.nc nor a finished run in {out_dir / 'runs'}")
+    with xr.open_dataset(path, engine="netcdf4") as ds:
+        return ds.load()
+
+
+# -- what each figure shows (or why it cannot) -----------------------------------------
+@dataclass
+class Plan:
+    """A figure the data supports: its panels, how to draw them, and which runs it shows."""
+
+    panels: int
+    draw: Callable[[list], object]
+    caption: str
+    ncols: int | None = None
+
+
+@dataclass
+class Skip:
+    reason: str
+
+
+@dataclass
+class Outcome:
+    name: str
+    files: list[Path] = field(default_factory=list)
+    caption: str = ""
+    reason: str = ""
+
+
+def _is_text(values: np.ndarray) -> bool:
+    return values.dtype.kind in "USO"
+
+
+def _fix(steady: xr.Dataset, coord: str, keep_empty: bool = False) -> tuple[xr.Dataset, str]:
+    """Runs at the most common value of `coord` (ties: first in task order) when it takes
+    several, so that a figure over one parameter does not mix runs differing in another;
+    keep_empty also keeps runs without a value (e.g. the dry run outside any series).
+    Returns the subset and a note for the caption ('' when nothing was dropped)."""
+    if coord not in steady.coords:
+        return steady, ""
+    values = steady[coord].values
+    text = _is_text(values)
+    vals = [v for v in values.tolist() if not (text and v == "")]
+    distinct = list(dict.fromkeys(vals))
+    if len(distinct) <= 1:
+        return steady, ""
+    best = max(distinct, key=vals.count)
+    mask = values == best
+    if keep_empty and text:
+        mask |= values == ""
+    return steady.isel(run=np.flatnonzero(mask)), f"{coord} = {best}"
+
+
+def _distinct(steady: xr.Dataset, coord: str) -> list:
+    if coord not in steady.coords:
+        return []
+    values = steady[coord].values
+    text = _is_text(values)
+    return list(dict.fromkeys(v for v in values.tolist() if not (text and v == "")))
+
+
+def _caption(subset: xr.Dataset, notes: Sequence[str]) -> str:
+    notes = [n for n in notes if n]
+    n = subset.sizes["run"]
+    text = f"{n} run" + ("s" if n != 1 else "")
+    return text + (" (" + "; ".join(notes) + ")" if notes else "")
+
+
+def _plan_fig7(steady, infos):
+    done = [r for r in infos if r.done]
+    coupled = [r for r in done if r.coupled]
+    uncoupled = [r for r in done if not r.coupled and r.viscosity > 0]
+    if not coupled:
+        return Skip("no finished run with the pore-pressure coupling "
+                    "(hydrodynamics.pore_pressure = true)")
+    if not uncoupled:
+        return Skip("no finished lubricated run without the pore-pressure coupling to "
+                    "compare with")
+    c = min(coupled, key=lambda r: abs(r.viscous_number - TARGET_IV))
+    # its partner: the same I_v, roughness and seed as far as the campaign has them
+    u = min(uncoupled, key=lambda r: (abs(r.viscous_number - c.viscous_number),
+                                      r.labels.get("roughness") != c.labels.get("roughness"),
+                                      r.attrs.get("seed") != c.attrs.get("seed")))
+    runs = [(c.name() if c.name() != u.name() else "coupled", c.load()),
+            (u.name() if c.name() != u.name() else "uncoupled", u.load())]
+    return Plan(3, lambda axes: F.fig7_transient(runs, ax=axes),
+                f"runs {c.run_id} (coupled) and {u.run_id} (uncoupled), I_v = "
+                f"{c.viscous_number:.3g} and {u.viscous_number:.3g}")
+
+
+def _plan_fig8(steady, infos):
+    done = [r for r in infos if r.done]
+    if not done:
+        return Skip("no finished run")
+    wet = [r for r in done if r.viscosity > 0] or done
+    # nearest to the paper's I_v; among equals the coupled run, which has every share
+    run = min(wet, key=lambda r: (abs(r.viscous_number - TARGET_IV), not r.coupled))
+    ds = run.load()
+    return Plan(1, lambda axes: F.fig8_stress_decomposition(ds, ax=axes[0]),
+                f"run {run.run_id} ({run.name()}, I_v = {run.viscous_number:.3g})")
+
+
+def _plan_fig9(steady, infos):
+    series = _distinct(steady, "series")
+    if len(series) < 2:
+        return Skip("the campaign has " + ("no control series" if not series else
+                    f"only one control series ({series[0]})"))
+    subset = steady.isel(run=np.flatnonzero(steady["series"].values != ""))
+    # one variant: the one realised by the most series
+    if len(_distinct(subset, "variant")) > 1:
+        best = max(_distinct(subset, "variant"), key=lambda v: len(set(
+            subset["series"].values[subset["variant"].values == v].tolist())))
+        subset = subset.isel(run=np.flatnonzero(subset["variant"].values == best))
+        note = f"variant = {best}"
+    else:
+        note = ""
+    subset, note_eps = _fix(subset, "roughness")
+    return Plan(2, lambda axes: F.fig9_iv_scaling(subset, ax=axes),
+                _caption(subset, [note, note_eps]))
+
+
+def _plan_fig10(steady, infos):
+    variants = _distinct(steady, "variant")
+    if len(variants) < 2:
+        return Skip("the campaign has " + ("no variants" if not variants else
+                    f"only one combination of hydrodynamic terms ({variants[0]})"))
+    subset, note_series = _fix(steady, "series", keep_empty=True)
+    subset, note_eps = _fix(subset, "roughness")
+    return Plan(2, lambda axes: F.fig10_lubrication_terms(subset, ax=axes),
+                _caption(subset, [note_series, note_eps]))
+
+
+def _plan_fig11(steady, infos):
+    if not any(n.startswith("tau_") for n in steady.data_vars):
+        return Skip("steady.nc has no stress shares tau_*")
+    wet = steady.isel(run=np.flatnonzero(steady["viscosity"].values > 0))
+    if wet.sizes["run"] == 0:
+        return Skip("no lubricated run (I_v > 0): the decomposition is all contacts")
+    variants = _distinct(wet, "variant")
+    note = ""
+    if len(variants) > 1:
+        # the model with every term on, as in the paper, else the most common one
+        counts = wet["variant"].values.tolist()
+        best = "all" if "all" in variants else max(variants, key=counts.count)
+        wet = wet.isel(run=np.flatnonzero(wet["variant"].values == best))
+        note = f"variant = {best}"
+    wet, note_series = _fix(wet, "series")
+    wet, note_eps = _fix(wet, "roughness")
+    return Plan(1, lambda axes: F.fig11_mu_decomposition(wet, ax=axes[0]),
+                _caption(wet, [note, note_series, note_eps]))
+
+
+def _plan_fig12(steady, infos):
+    eps = _distinct(steady, "roughness")
+    if len(eps) < 2:
+        return Skip("the campaign has only one roughness value"
+                    + (f" (eps_r = {eps[0]:g})" if eps else ""))
+    subset, note_var = _fix(steady, "variant")
+    subset, note_series = _fix(subset, "series", keep_empty=True)
+    return Plan(2, lambda axes: F.fig12_roughness(subset, ax=axes),
+                _caption(subset, [note_var, note_series]))
+
+
+def _plan_fig13(steady, infos):
+    names = F.microstructure_variables(steady)
+    if not names:
+        return Skip("steady.nc has no microstructure variables ("
+                    + ", ".join(F.MICROSTRUCTURE) + " on dimensions run, theta)")
+    has_data = [i for i in range(steady.sizes["run"])
+                if any(np.any(np.isfinite(steady[n].transpose("run", "theta").values[i]))
+                       for n in names)]
+    if not has_data:
+        return Skip("the microstructure variables are NaN in every run")
+    iv = steady["I_v"].values
+    runs = sorted(has_data, key=lambda i: iv[i])
+    if len(runs) > MAX_MICRO_RUNS:  # evenly spread over the I_v range
+        keep = np.unique(np.round(np.linspace(0, len(runs) - 1, MAX_MICRO_RUNS)).astype(int))
+        runs = [runs[k] for k in keep]
+    ids = ", ".join(str(steady["run_id"].values[i]) for i in runs)
+    return Plan(len(names), lambda axes: F.fig13_microstructure(steady, runs=runs, ax=axes),
+                f"runs {ids}", ncols=4)
+
+
+def _network_files(out_dir: Path, run_id: str) -> list[Path]:
+    """DIR/snapshots/<run_id>/network_*.vtu in the order of the numbers in their names."""
+    def key(p: Path):
+        return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)]
+
+    return sorted((out_dir / "snapshots" / run_id).glob("network_*.vtu"), key=key)
+
+
+def _plan_network(steady, infos, out_dir: Path):
+    with_files = [r for r in infos if r.done and _network_files(out_dir, r.run_id)]
+    if not with_files:
+        return Skip("no force-network snapshot (DIR/snapshots/<run_id>/network_*.vtu)")
+    try:  # written in parallel with this module: optional until it lands
+        from ..snapshot import read_network
+        from .network import force_network
+    except ImportError as exc:
+        return Skip(f"the force-network reader is not available ({exc})")
+    candidates = [r for r in with_files if r.viscosity > 0] or with_files
+    run = max(candidates, key=lambda r: r.viscous_number)
+    path = _network_files(out_dir, run.run_id)[-1]
+    try:  # another module's reader on a file of another module's writer
+        net = read_network(path)
+    except Exception as exc:  # noqa: BLE001 - one unreadable snapshot must not stop the report
+        return Skip(f"{path.relative_to(out_dir)} could not be read ({type(exc).__name__}: {exc})")
+    return Plan(1, lambda axes: force_network(axes[0], net),
+                f"run {run.run_id} ({run.name()}, I_v = {run.viscous_number:.3g}), "
+                f"{path.relative_to(out_dir)}")
+
+
+# -- rendering -------------------------------------------------------------------------
+def _write_atomic(path: Path, write: Callable[[str], None]) -> None:
+    """Call write(temporary path beside `path`), then rename it to `path`."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _render(name: str, plan: Plan, report_dir: Path, formats: Sequence[str]) -> list[Path]:
+    ncols = min(plan.ncols or plan.panels, plan.panels)
+    nrows = -(-plan.panels // ncols)
+    fig = Figure(figsize=(PANEL_SIZE[0] * ncols, PANEL_SIZE[1] * nrows), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = list(fig.subplots(nrows, ncols, squeeze=False).ravel())
+    for extra in axes[plan.panels:]:
+        fig.delaxes(extra)
+    plan.draw(axes[: plan.panels])
+    fig.suptitle(TITLES[name], fontsize="medium")
+    files = []
+    for fmt in formats:
+        path = report_dir / f"{name}.{fmt}"
+        _write_atomic(path, lambda tmp, fmt=fmt: fig.savefig(tmp, format=fmt, dpi=150))
+        files.append(path)
+    return files
+
+
+def _fmt(value: float, err: float | None = None) -> str:
+    if not np.isfinite(value):
+        return "n/a"
+    if err is None or not np.isfinite(err):
+        return f"{value:.4g}"
+    return f"{value:.4g} ± {err:.2g}"
+
+
+def _deviation(value: float, reference: float) -> str:
+    if not (np.isfinite(value) and np.isfinite(reference)) or reference == 0:
+        return "n/a"
+    return f"{100.0 * (value - reference) / reference:+.1f}"
+
+
+def steady_table(steady: xr.Dataset) -> str:
+    """Markdown table, one row per run: labels, I_v, mu and phi with standard errors, the
+    Boyer law at the run's I_v and the deviations from it in %."""
+    iv, iv_err = F.viscous_number(steady)
+    mu, mu_err = F._values(steady, "mu")
+    phi, phi_err = F._values(steady, "phi")
+    mu_b = boyer_mu(np.where(np.isfinite(iv) & (iv >= 0), iv, 0.0))
+    phi_b = boyer_phi(np.where(np.isfinite(iv) & (iv >= 0), iv, 0.0))
+    header = ["task", "run_id", "series", "variant", "eps_r", "I_v (nominal)", "I_v",
+              "mu", "phi", "mu Boyer", "phi Boyer", "Δmu [%]", "Δphi [%]"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+
+    def coord(name, i, default=""):
+        return steady[name].values[i] if name in steady.coords else default
+
+    for i in range(steady.sizes["run"]):
+        valid = np.isfinite(iv[i])
+        row = [str(coord("task", i)), str(coord("run_id", i)), str(coord("series", i)),
+               str(coord("variant", i)), f"{float(coord('roughness', i, np.nan)):g}",
+               f"{float(coord('I_v', i, np.nan)):.4g}", _fmt(iv[i], iv_err[i]),
+               _fmt(mu[i], mu_err[i]), _fmt(phi[i], phi_err[i]),
+               _fmt(mu_b[i]) if valid else "n/a", _fmt(phi_b[i]) if valid else "n/a",
+               _deviation(mu[i], mu_b[i]) if valid else "n/a",
+               _deviation(phi[i], phi_b[i]) if valid else "n/a"]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
+              formats: Sequence[str]) -> str:
+    title = steady.attrs.get("campaign", "") or "campaign"
+    not_done = [r for r in infos if not r.done]
+    written = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    intro = (f"{steady.sizes['run']} finished runs from `steady.nc`; suspsim "
+             f"{io.suspsim_version()}, written {written}. What the paper found is summarised "
+             "in MODEL.md §8; the black lines are the Boyer et al. (2011) law "
+             f"(mu1 = {MU1}, mu2 = {MU2}, I0 = {I0}, phi_m = {PHI_M}).")
+    out = [f"# Report: {title}", "", intro, ""]
+    if not_done:
+        out += [f"{len(not_done)} run(s) in `runs/` did not finish and are not shown: "
+                + ", ".join(f"{r.run_id} ({r.attrs.get('status', '?')})" for r in not_done), ""]
+    out += ["## Figures", ""]
+    image = next((f for f in ("png", "svg") if f in formats), None)
+    for o in outcomes:
+        if not o.files:
+            continue
+        out += [f"### {TITLES[o.name]}", ""]
+        if image:
+            out += [f"![{TITLES[o.name]}]({o.name}.{image})", ""]
+        links = ", ".join(f"[{p.suffix[1:].upper()}]({p.name})" for p in o.files)
+        out += [f"{o.caption}. Files: {links}.", ""]
+    skipped = [o for o in outcomes if o.reason]
+    if skipped:
+        out += ["## Skipped figures", ""]
+        out += [f"- {TITLES[o.name].split(':')[0]} skipped: {o.reason}" for o in skipped]
+        out += [""]
+    note = ("Standard errors from block averaging; I_v is the measured steady value (the "
+            "nominal one where there is none); the Boyer law is evaluated at it.")
+    out += ["## Steady state", "", note, "", steady_table(steady), ""]
+    return "\n".join(out)
+
+
+def _check(values: Sequence[str], allowed: Sequence[str], what: str) -> list[str]:
+    """The values without repeats; ValueError naming the bad ones and the allowed ones."""
+    values = list(values)
+    bad = [v for v in values if v not in allowed]
+    if bad or not values:
+        raise ValueError(f"{what}: {', '.join(map(repr, bad)) or 'nothing given'} not in "
+                         f"the allowed values {', '.join(allowed)}")
+    return list(dict.fromkeys(values))
+
+
+def build_report(out_dir: Path, figures: Sequence[str] | None = None,
+                 formats: Sequence[str] = ("png", "pdf"),
+                 log: Callable[[str], None] | None = None) -> Path:
+    """Render the figures the results support into DIR/report/<name>.<format> and write
+    DIR/report/report.md; returns the path of report.md.
+
+    figures: names from FIGURES (default all); formats: from FORMATS. Raises
+    FileNotFoundError when DIR holds no results and ValueError for an unknown name."""
+    out_dir = Path(out_dir)
+    names = _check(FIGURES if figures is None else figures, FIGURES, "figures")
+    formats = _check(formats, FORMATS, "formats")
+    log = log or (lambda msg: None)
+    infos = run_infos(out_dir)
+    steady = load_steady(out_dir, infos)
+    report_dir = out_dir / "report"
+    report_dir.mkdir(parents=True, exist_ok=True)
+    planners = {"fig7": _plan_fig7, "fig8": _plan_fig8, "fig9": _plan_fig9,
+                "fig10": _plan_fig10, "fig11": _plan_fig11, "fig12": _plan_fig12,
+                "fig13": _plan_fig13,
+                "network": lambda s, i: _plan_network(s, i, out_dir)}
+    outcomes = []
+    for name in names:
+        plan = planners[name](steady, infos)
+        try:
+            if isinstance(plan, Skip):
+                raise F.NotEnoughData(plan.reason)
+            outcome = Outcome(name, _render(name, plan, report_dir, formats), plan.caption)
+            log(f"{name}: {', '.join(p.name for p in outcome.files)}")
+        except F.NotEnoughData as exc:
+            outcome = Outcome(name, reason=str(exc))
+            # a picture left from an earlier report would contradict this one
+            for fmt in FORMATS:
+                (report_dir / f"{name}.{fmt}").unlink(missing_ok=True)
+            log(f"{name} skipped: {exc}")
+        outcomes.append(outcome)
+    path = report_dir / "report.md"
+    text = _markdown(steady, outcomes, infos, formats)
+    _write_atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    return path
