@@ -6,6 +6,7 @@ import datetime as _dt
 import json
 import os
 import tempfile
+from contextlib import contextmanager
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
@@ -93,19 +94,35 @@ def run_dataset(
     return ds
 
 
-def write_atomic(ds: xr.Dataset, path: Path) -> None:
-    """Write netCDF to a temporary file beside `path`, then rename: readers never see a
-    partial file and a crash never corrupts an existing result."""
+@contextmanager
+def atomic_file(path: Path):
+    """Yield a temporary path beside `path`; on success make it readable like a normal new
+    file (mkstemp creates mode 0600, which would hide results from the other users of a
+    shared machine) and rename it to `path`; on any error remove it. Readers never see a
+    partial file and a crash never corrupts an existing one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".nc.tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        ds.to_netcdf(tmp, engine="netcdf4")
+        yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)  # reading the umask means setting it: put it straight back
+    os.umask(mask)
+    return mask
+
+
+def write_atomic(ds: xr.Dataset, path: Path) -> None:
+    """Write netCDF atomically (see atomic_file)."""
+    with atomic_file(path) as tmp:
+        ds.to_netcdf(tmp, engine="netcdf4")
 
 
 def read_run(path: Path) -> xr.Dataset:
@@ -115,20 +132,12 @@ def read_run(path: Path) -> xr.Dataset:
 
 
 def write_checkpoint(arrays: dict[str, np.ndarray], path: Path) -> None:
-    """Write a run's snapshot as .npz atomically (temporary file beside it, then rename):
-    a kill during the write leaves the previous checkpoint intact."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz.tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write a run's snapshot as .npz atomically (see atomic_file), flushed to disk: a kill
+    during the write leaves the previous checkpoint intact."""
+    with atomic_file(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+        fh.flush()
+        os.fsync(fh.fileno())
 
 
 def read_checkpoint(path: Path) -> dict[str, np.ndarray]:
@@ -137,10 +146,6 @@ def read_checkpoint(path: Path) -> dict[str, np.ndarray]:
 
 
 def write_json_atomic(data: dict, path: Path) -> None:
-    """Write a small JSON file atomically (temporary file beside it, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".json.tmp")
-    with os.fdopen(fd, "w") as fh:
+    """Write a small JSON file atomically (see atomic_file)."""
+    with atomic_file(path) as tmp, open(tmp, "w") as fh:
         json.dump(data, fh)
-    os.replace(tmp, path)

@@ -10,13 +10,13 @@ from __future__ import annotations
 import math
 import os
 import socket
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from . import io
 from ._kernels.packing import random_sequential_addition
 from .config import RunConfig
 from .engine import PlateControl, Simulation
@@ -51,15 +51,12 @@ class Packing:
 
     def save(self, path: Path) -> None:
         """Write atomically (temporary file in the same folder, then rename)."""
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-        with os.fdopen(fd, "wb") as fh:
+        with io.atomic_file(path) as tmp, open(tmp, "wb") as fh:
             np.savez(
                 fh, x=self.x, radius=self.radius, group=self.group,
                 cell=np.array([self.length, self.width, self.height]),
                 compaction_steps=self.compaction_steps,
             )
-        os.replace(tmp, path)
 
     @classmethod
     def load(cls, path: Path) -> Packing:

@@ -168,3 +168,18 @@ def test_sigterm_to_a_worker_pool_stops_everything_resumably(tmp_path):
     assert again.returncode == 0, stderr
     assert stderr.count("resumed from its checkpoint") == 2
     assert len(list((out / "runs").glob("*.nc"))) == 3
+
+
+def test_atomic_files_are_readable_like_normal_files(tmp_path):
+    """mkstemp's 0600 must not survive the rename: results are shared on HPC machines."""
+    import os
+    import stat
+
+    from suspsim import io
+
+    path = tmp_path / "a.json"
+    io.write_json_atomic({"x": 1}, path)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask
+    assert list(tmp_path.iterdir()) == [path]  # no temporary left behind
