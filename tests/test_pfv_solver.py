@@ -12,7 +12,13 @@ import pytest
 import scipy.sparse.linalg as spla
 
 from suspsim.physics.pfv.geometry import conductances, pore_geometry, volume_rate_matrix
-from suspsim.physics.pfv.solver import PressureSolver, cholmod_available, nested_dissection
+from suspsim.physics.pfv.solver import (
+    PressureSolver,
+    cholmod_available,
+    metis_available,
+    metis_ordering,
+    nested_dissection,
+)
 from suspsim.physics.pfv.triangulation import triangulate
 
 try:  # tests/ is not a package (pytest's default rootdir-relative imports)
@@ -284,6 +290,26 @@ def test_nested_dissection_ordering():
     natural = spla.splu(a, permc_spec="NATURAL", diag_pivot_thresh=0.0,
                         options={"SymmetricMode": True})
     assert nd.L.nnz + nd.U.nnz < 0.5 * (natural.L.nnz + natural.U.nnz)
+
+
+@pytest.mark.skipif(not metis_available(), reason="pymetis not importable")
+def test_metis_ordering_fills_less_and_agrees():
+    s = solver(method="splu", ordering="geometric")
+    a = s.matrix[s.free][:, s.free].tocsc()
+    coo = a.tocoo()
+    off = coo.row != coo.col
+    perm = metis_ordering(coo.row[off], coo.col[off], a.shape[0])
+    assert np.array_equal(np.sort(perm), np.arange(a.shape[0]))
+    assert np.array_equal(perm, metis_ordering(coo.row[off], coo.col[off], a.shape[0]))
+    m = solver(method="splu", ordering="metis")
+    assert m.ordering == "metis" and s.ordering == "geometric"
+    fill = {o.ordering: o._solve.factor.L.nnz for o in (s, m)}
+    assert fill["metis"] < fill["geometric"]
+    vdot = np.random.default_rng(5).normal(size=s.geom.n_pores)
+    pm, ps = m.solve(vdot), s.solve(vdot)
+    assert np.abs(pm - ps).max() < 1e-11 * np.abs(ps).max()  # round-off
+    with pytest.raises(ValueError):
+        solver(ordering="amd")
 
 
 @pytest.mark.skipif(not cholmod_available(), reason="scikit-sparse (CHOLMOD) not importable")

@@ -43,7 +43,13 @@ try:  # optional: scikit-sparse's CHOLMOD, used if importable (not a dependency)
 except (ImportError, OSError):  # pragma: no cover - depends on the environment
     _cholmod_cholesky = None
 
+try:  # METIS's nested dissection (a dependency; the geometric ordering if it is missing)
+    import pymetis as _pymetis
+except ImportError:  # pragma: no cover - depends on the environment
+    _pymetis = None
+
 METHODS = ("auto", "splu", "cholmod")
+ORDERINGS = ("auto", "metis", "geometric")
 _PLATES = {"bottom": BOTTOM_PLATE, "top": TOP_PLATE}
 # relative tolerance of the compatibility check Σ rhs = 0 of a closed cell
 CLOSED_TOLERANCE = 1e-9
@@ -51,6 +57,10 @@ CLOSED_TOLERANCE = 1e-9
 
 def cholmod_available() -> bool:
     return _cholmod_cholesky is not None
+
+
+def metis_available() -> bool:
+    return _pymetis is not None
 
 
 class PressureSolver:
@@ -61,14 +71,16 @@ class PressureSolver:
     (geometry.conductances); boundary: see the module docstring; method: "splu"
     (SuperLU with a geometric nested-dissection ordering and diagonal pivots), "cholmod"
     (scikit-sparse's supernodal Cholesky, if importable) or "auto" (CHOLMOD if
-    importable, else SuperLU);
+    importable, else SuperLU); ordering (SuperLU's fill-reducing ordering): "metis"
+    (METIS's nested dissection, pymetis), "geometric" (`nested_dissection`) or "auto"
+    (METIS if importable);
     K_boundary [b]: reservoir conductances of the boundary facets; by default derived from
     K with the same α/η (K must then be proportional to geom.conductance_factor(), as
     geometry.conductances gives).
     """
 
     def __init__(self, tri: Triangulation, geom: PoreGeometry, K, boundary: dict,
-                 method: str = "auto", K_boundary=None):
+                 method: str = "auto", K_boundary=None, ordering: str = "auto"):
         t, f = geom.n_pores, geom.n_throats
         if tri.n_tets != t:
             raise ValueError(f"geometry has {t} pores, the triangulation {tri.n_tets}")
@@ -79,6 +91,10 @@ class PressureSolver:
             raise ValueError("conductances must be finite and non-negative")
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if ordering not in ORDERINGS:
+            raise ValueError(f"ordering must be one of {ORDERINGS}, got {ordering!r}")
+        if ordering == "metis" and _pymetis is None:
+            raise ValueError("ordering 'metis' needs pymetis, which is not importable")
         if method == "cholmod" and _cholmod_cholesky is None:
             raise ValueError("method 'cholmod' needs scikit-sparse (sksparse.cholmod), "
                              "which is not importable")
@@ -176,7 +192,9 @@ class PressureSolver:
         self.method = ("cholmod" if _cholmod_cholesky is not None else "splu") if (
             method == "auto") else method
         t0 = time.perf_counter()
-        self._solve = _factorise(a, self.method, centroids[self.free])
+        self.ordering = ("metis" if _pymetis is not None else "geometric") if (
+            ordering == "auto") else ordering
+        self._solve = _factorise(a, self.method, centroids[self.free], self.ordering)
         self.factor_seconds = time.perf_counter() - t0
 
     # -- public ---------------------------------------------------------------------------
@@ -275,20 +293,25 @@ class PressureSolver:
         return gx * cen[:, 0] + gz * cen[:, 2]
 
 
-def _factorise(a, method, coords):
+def _factorise(a, method, coords, ordering="geometric"):
     """A solve function for the SPD matrix a (csc), coords [k, 3] the positions of its
-    unknowns (for the nested-dissection ordering of the SuperLU path)."""
+    unknowns (for the geometric nested-dissection ordering of the SuperLU path)."""
     if a.shape[0] == 0:
         return lambda rhs: np.zeros(0)
     if method == "cholmod":
         factor = _cholmod_cholesky(a)
         return factor.solve_A if hasattr(factor, "solve_A") else factor
     # SuperLU's own orderings fill badly on these 3-D pore graphs (N = 8000: COLAMD 20 s,
-    # MMD_AT_PLUS_A ~ 10 min); a geometric nested dissection, kept by a natural column
-    # order and diagonal pivots (L is SPD), factorises in ~2 s
+    # MMD_AT_PLUS_A ~ 10 min); a nested dissection, kept by a natural column order and
+    # diagonal pivots (L is SPD), factorises in ~1-2 s. METIS's separators fill about
+    # half as much as the geometric ones (N = 1000, 6800 pores: 0.37 against 0.66 million
+    # nonzeros in L), which halves the factorisation and cuts every solve by ~40 %.
     coo = a.tocoo()
     off = coo.row != coo.col
-    perm = nested_dissection(coo.row[off], coo.col[off], coords)
+    if ordering == "metis":
+        perm = metis_ordering(coo.row[off], coo.col[off], a.shape[0])
+    else:
+        perm = nested_dissection(coo.row[off], coo.col[off], coords)
     ap = a[perm][:, perm].tocsc()
     lu = spla.splu(ap, permc_spec="NATURAL", diag_pivot_thresh=0.0,
                    options={"SymmetricMode": True})
@@ -300,6 +323,16 @@ def _factorise(a, method, coords):
 
     solve.factor = lu
     return solve
+
+
+def metis_ordering(rows, cols, n: int) -> np.ndarray:
+    """METIS's nested-dissection ordering [n] (METIS_NodeND through pymetis, deterministic)
+    of a sparse symmetric matrix with off-diagonal pattern (rows, cols), both directions."""
+    order = np.argsort(rows, kind="stable")
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
+    perm, _ = _pymetis.nested_dissection(_pymetis.CSRAdjacency(indptr, cols[order]))
+    return np.asarray(perm, dtype=np.int64)
 
 
 def nested_dissection(rows, cols, coords, leaf: int = 64) -> np.ndarray:
