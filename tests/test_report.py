@@ -1,0 +1,443 @@
+"""Report: the figure functions on small synthetic datasets (lines, error bars, points,
+labels, missing optional variables), build_report on a synthetic campaign folder, and
+`suspsim report` on a tiny real campaign."""
+
+import json
+import os
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+import xarray as xr
+from matplotlib.container import ErrorbarContainer
+from typer.testing import CliRunner
+
+from suspsim import campaign as camp
+from suspsim import io
+from suspsim.cli import app
+from suspsim.config import load_campaign
+from suspsim.report import boyer, build
+from suspsim.report import figures as F
+
+cli = CliRunner()
+SHARES = ("contact", "lub_normal", "lub_shear", "fluid", "inertial")
+
+
+@pytest.fixture(autouse=True)
+def close_figures():
+    yield
+    plt.close("all")
+
+
+# -- synthetic data --------------------------------------------------------------------
+def steady_dataset(rows: list[dict], n_theta: int = 0, micro=tuple(F.MICROSTRUCTURE),
+                   zero_shares=("fluid",), errors: bool = True) -> xr.Dataset:
+    """A collected dataset (dimension run) with the coordinates and variables of
+    campaign.collect; rows: coordinates of each run (I_v, series, variant, roughness, ...).
+    mu, phi follow the Boyer law; shares tau_* split T_x, those in zero_shares are 0."""
+    n = len(rows)
+    iv = np.array([r["I_v"] for r in rows], float)
+    coords = {
+        "I_v": iv,
+        "series": [r.get("series", "") for r in rows],
+        "variant": [r.get("variant", "") for r in rows],
+        "roughness": [r.get("roughness", 0.035) for r in rows],
+        "viscosity": [0.0 if r["I_v"] == 0 else 10.0 for r in rows],
+        "seed": [1] * n,
+        "run_id": [f"run{i:03d}" for i in range(n)],
+        "task": list(range(n)),
+    }
+    t_y = np.full(n, 750.0)
+    mu = boyer.boyer_mu(iv) * 1.05
+    data = {"mu": mu, "phi": boyer.boyer_phi(iv) * 0.98, "T_y": t_y, "T_x": mu * t_y,
+            "I_v_measured": iv * 1.01}
+    weights = {"contact": 0.5, "lub_normal": 0.3, "lub_shear": 0.2, "fluid": 0.0,
+               "inertial": 0.01}
+    for s in SHARES:
+        data[f"tau_{s}"] = 0.0 * iv if s in zero_shares else weights[s] * mu * t_y
+    ds = xr.Dataset({k: ("run", np.asarray(v, float)) for k, v in data.items()},
+                    coords={k: ("run", np.asarray(v)) for k, v in coords.items()})
+    if errors:
+        for k in list(data):
+            ds[f"{k}_err"] = ("run", 0.01 * np.abs(np.asarray(data[k], float)) + 1e-4)
+    if n_theta:
+        theta = (np.arange(n_theta) + 0.5) * np.pi / n_theta
+        ds = ds.assign_coords(theta=("theta", theta, {"units": "rad"}))
+        for k, name in enumerate(micro):
+            values = np.sin(2 * theta[None, :] + k) * (1 + iv[:, None])
+            ds[name] = (("run", "theta"), values, {"units": "1/rad"})
+    ds.attrs["campaign"] = "synthetic"
+    return ds
+
+
+def run_dataset(n: int = 50, pore: bool = True, zero=("fluid",), missing=()) -> xr.Dataset:
+    """A per-run dataset: time series on dimension time and the steady window."""
+    strain = np.linspace(0.0, 2.0, n)
+    data = {"strain": strain, "T_x": 300 + 50 * np.exp(-strain), "phi": 0.57 - 0.01 * strain,
+            "pore_pressure": (-20 * np.exp(-3 * strain)) if pore else 0 * strain}
+    for k, s in enumerate(SHARES):
+        data[f"tau_{s}"] = 0 * strain if s in zero else (k + 1) * 10 + strain
+    ds = xr.Dataset({k: ("time", v) for k, v in data.items() if k not in missing},
+                    coords={"time": strain / 2.0})
+    ds["steady_strain_start"] = 1.0
+    ds["steady_strain_end"] = 2.0
+    return ds
+
+
+def iv_rows(series=("viscosity", "shear_rate", "pressure"), ivs=(0.05, 0.1, 0.2, 0.3),
+            **extra) -> list[dict]:
+    return [{"I_v": iv, "series": s, **extra} for s in series for iv in ivs]
+
+
+def containers(ax) -> list[ErrorbarContainer]:
+    return [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+
+
+def plain_lines(ax) -> list:
+    """Lines that are not part of an errorbar container (e.g. the Boyer law)."""
+    parts = {id(a) for c in containers(ax) for a in (c.lines[0], *c.lines[1]) if a is not None}
+    return [line for line in ax.lines if id(line) not in parts]
+
+
+def n_points(container: ErrorbarContainer) -> int:
+    return len(container.lines[0].get_xdata())
+
+
+def assert_labelled(*axes):
+    for ax in axes:
+        assert ax.get_xlabel() and ax.get_ylabel()
+
+
+# -- Boyer law -------------------------------------------------------------------------
+def test_boyer_law_limits_and_formula():
+    assert boyer.boyer_mu(0.0) == pytest.approx(boyer.MU1)
+    assert boyer.boyer_phi(0.0) == pytest.approx(boyer.PHI_M)
+    assert boyer.boyer_mu_contact(1e6) == pytest.approx(boyer.MU2, rel=1e-6)
+    iv = 0.1
+    expected = 0.32 + (0.7 - 0.32) / (1 + 0.005 / iv) + iv + 2.5 * 0.585 * np.sqrt(iv)
+    assert boyer.boyer_mu(iv) == pytest.approx(expected)
+    assert boyer.boyer_phi(iv) == pytest.approx(0.585 / (1 + np.sqrt(iv)))
+    assert boyer.boyer_mu(np.array([0.0, 0.1])).shape == (2,)
+    with pytest.raises(ValueError):
+        boyer.boyer_mu(-0.1)
+
+
+# -- figures ---------------------------------------------------------------------------
+def test_fig7_transient_three_panels_one_line_per_run():
+    runs = [("coupled", run_dataset(40)), ("uncoupled", run_dataset(40, pore=False))]
+    axes = F.fig7_transient(runs)
+    assert len(axes) == 3
+    for ax in axes:
+        assert len(ax.lines) == 2 and all(len(line.get_xdata()) == 40 for line in ax.lines)
+    assert_labelled(*axes)
+    assert "[Pa]" in axes[0].get_ylabel() and axes[0].get_xlabel() == r"$\gamma$"
+    assert [t.get_text() for t in axes[0].get_legend().get_texts()] == ["coupled", "uncoupled"]
+
+
+def test_fig7_skips_a_missing_variable():
+    runs = [("a", run_dataset(missing=("pore_pressure",))), ("b", run_dataset())]
+    axes = F.fig7_transient(runs)
+    assert [len(ax.lines) for ax in axes] == [2, 1, 2]
+    with pytest.raises(F.NotEnoughData):
+        F.fig7_transient([])
+
+
+def test_fig8_draws_T_x_and_the_non_zero_shares():
+    ax = F.fig8_stress_decomposition(run_dataset(30, zero=("fluid",)))
+    assert len(ax.lines) == 1 + 4  # T_x and four shares; tau_fluid is zero throughout
+    assert all(len(line.get_xdata()) == 30 for line in ax.lines)
+    assert_labelled(ax)
+    assert "[Pa]" in ax.get_ylabel()
+    ax = F.fig8_stress_decomposition(run_dataset(zero=("fluid", "lub_shear"),
+                                                 missing=("tau_inertial",)))
+    assert len(ax.lines) == 1 + 2
+    with pytest.raises(F.NotEnoughData):
+        F.fig8_stress_decomposition(run_dataset(missing=("T_x",)))
+
+
+def test_fig9_one_errorbar_series_per_control_and_the_boyer_line():
+    ds = steady_dataset(iv_rows())
+    ax_mu, ax_phi = F.fig9_iv_scaling(ds)
+    for ax in (ax_mu, ax_phi):
+        cs = containers(ax)
+        assert len(cs) == 3 and all(n_points(c) == 4 for c in cs)
+        assert all(c.has_yerr and c.has_xerr for c in cs)
+        assert len(plain_lines(ax)) == 1  # the Boyer law
+    assert_labelled(ax_mu, ax_phi)
+    assert ax_mu.get_xlabel() == r"$I_v$" and r"\mu" in ax_mu.get_ylabel()
+    assert r"\phi" in ax_phi.get_ylabel()
+    legend = [t.get_text() for t in ax_mu.get_legend().get_texts()]
+    assert len(legend) == 4 and r"$\eta$ varied" in legend
+    # the plotted x values are the measured I_v, sorted
+    x = containers(ax_mu)[0].lines[0].get_xdata()
+    assert np.allclose(x, np.array([0.05, 0.1, 0.2, 0.3]) * 1.01)
+
+
+def test_fig9_without_errors_or_measured_iv():
+    ds = steady_dataset(iv_rows(), errors=False).drop_vars("I_v_measured")
+    ax_mu, _ = F.fig9_iv_scaling(ds, boyer=False)
+    assert len(containers(ax_mu)) == 3 and not plain_lines(ax_mu)
+    assert np.allclose(containers(ax_mu)[0].lines[0].get_xdata(), [0.05, 0.1, 0.2, 0.3])
+
+
+def test_fig10_one_series_per_variant_with_the_dry_point():
+    rows = [{"I_v": 0.0, "variant": "dry"}] + [
+        {"I_v": iv, "series": "viscosity", "variant": v}
+        for v in ("normal", "normal+shear", "all") for iv in (0.01, 0.1, 0.3)]
+    _, axes = plt.subplots(1, 2)
+    returned = F.fig10_lubrication_terms(steady_dataset(rows), ax=axes)
+    assert list(returned) == list(axes)
+    counts = [n_points(c) for c in containers(axes[0])]
+    assert counts == [1, 3, 3, 3]
+    assert len(containers(axes[1])) == 4 and len(plain_lines(axes[1])) == 1
+    assert_labelled(*axes)
+    with pytest.raises(ValueError, match="2 panels"):
+        F.fig10_lubrication_terms(steady_dataset(rows), ax=axes[0])
+
+
+def test_fig10_leaves_out_runs_without_a_steady_state():
+    ds = steady_dataset([{"I_v": 0.1, "variant": "a"}, {"I_v": 0.2, "variant": "b"}])
+    ds["mu"][1] = np.nan
+    ax_mu, _ = F.fig10_lubrication_terms(ds)
+    assert len(containers(ax_mu)) == 1
+    ds["mu"][0] = np.nan
+    with pytest.raises(F.NotEnoughData):
+        F.fig10_lubrication_terms(ds)
+
+
+def test_fig11_mu_and_its_shares_with_the_boyer_law_and_contact_part():
+    ds = steady_dataset(iv_rows(series=("viscosity",)), zero_shares=("fluid",))
+    ax = F.fig11_mu_decomposition(ds)
+    cs = containers(ax)
+    assert len(cs) == 1 + 4  # mu and the shares except the all-zero tau_fluid
+    assert all(n_points(c) == 4 for c in cs)
+    assert len(plain_lines(ax)) == 2  # Boyer mu and mu_c
+    assert_labelled(ax)
+    # the contact share is tau_contact / T_y
+    contact = cs[1].lines[0].get_ydata()
+    assert np.allclose(contact, (ds.tau_contact / ds.T_y).values)
+    # the contact part of the Boyer law is its own line
+    assert any(np.allclose(line.get_ydata(), boyer.boyer_mu_contact(line.get_xdata()))
+               for line in plain_lines(ax))
+    ax = F.fig11_mu_decomposition(ds.drop_vars(["tau_lub_shear", "tau_lub_shear_err"]))
+    assert len(containers(ax)) == 1 + 3
+
+
+def test_fig12_one_series_per_roughness():
+    rows = [r for eps in (0.01, 0.035, 0.1) for r in iv_rows(("viscosity",), (0.02, 0.1, 0.3),
+                                                            roughness=eps)]
+    ax_mu, ax_phi = F.fig12_roughness(steady_dataset(rows))
+    for ax in (ax_mu, ax_phi):
+        assert [n_points(c) for c in containers(ax)] == [3, 3, 3]
+    assert_labelled(ax_mu, ax_phi)
+    legend = [t.get_text() for t in ax_mu.get_legend().get_texts()]
+    assert r"$\varepsilon_r$ = 0.035" in legend
+
+
+def test_fig13_one_panel_per_variable_one_line_per_run():
+    ds = steady_dataset(iv_rows(("viscosity",), (0.0, 0.025, 0.2)), n_theta=18)
+    axes = F.fig13_microstructure(ds)
+    assert len(axes) == 8
+    for ax in axes:
+        assert len(ax.lines) == 3 and all(len(line.get_xdata()) == 18 for line in ax.lines)
+        assert ax.get_xlabel() == r"$\theta$ [rad]" and ax.get_ylabel()
+        assert ax.get_xlim() == (0.0, np.pi)
+    assert "[1/rad]" in axes[0].get_ylabel()
+    axes = F.fig13_microstructure(ds, runs=["run002", 0])
+    assert all(len(ax.lines) == 2 for ax in axes)
+
+
+def test_fig13_skips_missing_variables_and_nan_runs():
+    ds = steady_dataset(iv_rows(("viscosity",), (0.0, 0.2)), n_theta=12,
+                        micro=("contact_density", "gap_mean", "vn_mean"))
+    ds["gap_mean"][0] = np.nan
+    axes = F.fig13_microstructure(ds.drop_vars("theta"))  # uniform bins without the coord
+    assert len(axes) == 3
+    assert [len(ax.lines) for ax in axes] == [2, 1, 2]
+    assert np.allclose(axes[0].lines[0].get_xdata(), (np.arange(12) + 0.5) * np.pi / 12)
+    with pytest.raises(F.NotEnoughData):
+        F.fig13_microstructure(steady_dataset(iv_rows()))
+
+
+# -- build_report on a synthetic campaign folder ----------------------------------------
+def write_run(out: Path, run_id: str, task: int, labels: dict, pore: bool,
+              viscosity: float = 10.0) -> Path:
+    ds = run_dataset(20, pore=pore, zero=() if pore else ("fluid",))
+    ds.attrs.update(run_id=run_id, status="done", task=task, labels=json.dumps(labels),
+                    config=json.dumps({"hydrodynamics": {"pore_pressure": pore}}),
+                    viscosity=viscosity, pressure=750.0,
+                    imposed_shear_rate=labels.get("I_v", 0.0) * 750.0 / max(viscosity, 1e-9))
+    path = out / "runs" / f"{run_id}.nc"
+    io.write_atomic(ds, path)
+    return path
+
+
+@pytest.fixture
+def synthetic_dir(tmp_path):
+    """A folder with per-run datasets (a coupled / uncoupled pair) and a steady.nc with
+    three roughness values and microstructure, written after the runs."""
+    out = tmp_path / "out"
+    write_run(out, "run000", 0, {"variant": "coupled", "I_v": 0.2, "series": "viscosity"}, True)
+    write_run(out, "run001", 1, {"variant": "uncoupled", "I_v": 0.2, "series": "viscosity"},
+              False)
+    old = 1_000_000_000
+    for p in (out / "runs").glob("*.nc"):
+        os.utime(p, (old, old))
+    rows = [r for eps in (0.01, 0.035, 0.1) for r in iv_rows(("viscosity",), (0.02, 0.2),
+                                                            roughness=eps)]
+    io.write_atomic(steady_dataset(rows, n_theta=10), out / "steady.nc")
+    return out
+
+
+def runs_state(out: Path) -> dict:
+    return {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()}
+
+
+def test_build_report_renders_what_the_data_supports(synthetic_dir):
+    out = synthetic_dir
+    before = runs_state(out)
+    messages = []
+    path = build.build_report(out, formats=("png", "svg"), log=messages.append)
+    assert path == out / "report" / "report.md"
+    for name in ("fig7", "fig8", "fig11", "fig12", "fig13"):
+        for fmt in ("png", "svg"):
+            assert (out / "report" / f"{name}.{fmt}").stat().st_size > 0
+    text = path.read_text()
+    assert "![" in text and "(fig12.png)" in text
+    assert "Fig. 9 skipped: the campaign has only one control series (viscosity)" in text
+    assert "Fig. 10 skipped:" in text and "Force network skipped:" in text
+    for i in range(6):
+        assert f"run{i:03d}" in text
+    assert "run000 (coupled) and run001 (uncoupled)" in text
+    assert any(m.startswith("fig9 skipped") for m in messages)
+    assert runs_state(out) == before  # the runs are only read
+    assert not list((out / "report").glob(".*tmp"))  # no temporary file left behind
+
+
+def test_steady_table_compares_with_boyer():
+    ds = steady_dataset([{"I_v": 0.1, "series": "viscosity", "variant": "all"},
+                         {"I_v": 0.0, "variant": "dry"}])
+    table = build.steady_table(ds).splitlines()
+    assert len(table) == 2 + 2
+    assert "mu Boyer" in table[0] and "Δmu [%]" in table[0]
+    row = table[2]
+    assert f"{boyer.boyer_mu(0.101):.4g}" in row and "±" in row
+    dev = 100 * (1.05 * boyer.boyer_mu(0.1) / boyer.boyer_mu(0.101) - 1)  # at measured I_v
+    assert f"{dev:+.1f}" in row
+    dry = table[3]  # the synthetic mu is 5 % above the law, phi 2 % below
+    assert "| 0.32 | 0.585 | +5.0 | -2.0 |" in dry
+
+
+def test_build_report_rejects_unknown_names(synthetic_dir):
+    with pytest.raises(ValueError, match="fig99"):
+        build.build_report(synthetic_dir, figures=["fig99"])
+    with pytest.raises(ValueError, match="gif"):
+        build.build_report(synthetic_dir, formats=["gif"])
+
+
+def test_network_hook_draws_the_last_snapshot_of_the_wettest_run(synthetic_dir, monkeypatch):
+    from suspsim import snapshot
+    from suspsim.report import network
+
+    for run_id in ("run000", "run001"):
+        folder = synthetic_dir / "snapshots" / run_id
+        folder.mkdir(parents=True)
+        for k in (2, 10):  # 10 is the last one, though it sorts first as text
+            (folder / f"network_{k}.vtu").write_text("")
+    read, drawn = [], []
+    monkeypatch.setattr(snapshot, "read_network", lambda path: read.append(path) or "net")
+    monkeypatch.setattr(network, "force_network",
+                        lambda ax, net: drawn.append(net) or ax.plot([0, 1], [0, 1]))
+    build.build_report(synthetic_dir, figures=["network"], formats=("png",))
+    assert read == [synthetic_dir / "snapshots" / "run000" / "network_10.vtu"]
+    assert drawn == ["net"] and (synthetic_dir / "report" / "network.png").exists()
+    # without the reader the figure is skipped with a reason
+    monkeypatch.setitem(__import__("sys").modules, "suspsim.report.network", None)
+    text = build.build_report(synthetic_dir, figures=["network"]).read_text()
+    assert "Force network skipped: the force-network reader is not available" in text
+    assert not (synthetic_dir / "report" / "network.png").exists()
+
+
+# -- the command on a tiny real campaign -------------------------------------------------
+TINY = """
+name = "tiny"
+[base]
+seed = 2
+[base.geometry]
+n_particles = 200
+[base.loading]
+strain = 0.2
+[base.output]
+steady_min_strain = 0.05
+[[series]]
+control = "viscosity"
+viscous_number = [0.1]
+[[series]]
+name = "shear_rate"
+control = "shear_rate"
+viscous_number = [0.1]
+hydrodynamics = { viscosity = 50.0 }
+[[variants]]
+name = "normal"
+hydrodynamics = { shear = false, rolling = false, twist = false }
+[[variants]]
+name = "dry"
+cross_series = false
+loading = { inertial_number = 0.1 }
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny_campaign(tmp_path_factory):
+    """Three runs of 200 spheres to strain 0.2 (a few seconds): two control series of
+    one wet variant, and a dry run."""
+    root = tmp_path_factory.mktemp("tiny")
+    path = root / "tiny.toml"
+    path.write_text(TINY)
+    out = root / "out"
+    outcomes = camp.run_campaign(load_campaign(path), out)
+    assert [o.status for o in outcomes] == ["done"] * 3
+    return out
+
+
+def test_report_command_on_a_tiny_campaign(tiny_campaign):
+    out = tiny_campaign
+    before = runs_state(out)
+    result = cli.invoke(app, ["report", str(out)])
+    assert result.exit_code == 0, result.output
+    assert (out / "steady.nc").exists()  # collected on the way
+    for name in ("fig8", "fig9", "fig10", "fig11"):
+        for fmt in ("png", "pdf"):
+            assert (out / "report" / f"{name}.{fmt}").stat().st_size > 0, name
+    text = (out / "report" / "report.md").read_text()
+    with xr.open_dataset(out / "steady.nc") as ds:
+        run_ids = ds.run_id.values.tolist()
+    assert len(run_ids) == 3
+    for run_id in run_ids:
+        assert f"| {run_id} |" in text
+    assert "Fig. 7 skipped:" in text and "Fig. 12 skipped:" in text
+    assert runs_state(out) == before
+    # a subset in one format
+    result = cli.invoke(app, ["report", str(out), "--figures", "fig9", "--format", "svg"])
+    assert result.exit_code == 0, result.output
+    assert (out / "report" / "fig9.svg").exists()
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--figures", "fig9,fig99"], ["--figures", "fig99", "fig7", "network"]),
+    (["--figures", ""], ["--figures"]),
+    (["--format", "png,gif"], ["--format", "gif", "png, pdf, svg"]),
+])
+def test_report_command_bad_options_exit_2(tmp_path, args, words):
+    result = cli.invoke(app, ["report", str(tmp_path), *args])
+    assert result.exit_code == 2
+    for w in words:
+        assert w in result.output
+
+
+def test_report_command_without_results_exits_2(tmp_path):
+    (tmp_path / "runs").mkdir()
+    result = cli.invoke(app, ["report", str(tmp_path)])
+    assert result.exit_code == 2
+    assert "no results" in result.output and str(tmp_path) in result.output
