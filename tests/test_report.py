@@ -313,6 +313,9 @@ def test_build_report_renders_what_the_data_supports(synthetic_dir):
     assert any(m.startswith("fig9 skipped") for m in messages)
     assert runs_state(out) == before  # the runs are only read
     assert not list((out / "report").glob(".*tmp"))  # no temporary file left behind
+    umask = os.umask(0o022)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's private 0600
 
 
 def test_steady_table_compares_with_boyer():

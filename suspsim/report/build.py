@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-import os
 import re
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -327,16 +325,11 @@ def _plan_network(steady, infos, out_dir: Path):
 
 
 # -- rendering -------------------------------------------------------------------------
-def _write_atomic(path: Path, write: Callable[[str], None]) -> None:
-    """Call write(temporary path beside `path`), then rename it to `path`."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+def _write_atomic(path: Path, write: Callable[[Path], None]) -> None:
+    """Call write(temporary path beside `path`), then rename it to `path` (io.atomic_file:
+    readers never see a partial file, and it gets normal permissions)."""
+    with io.atomic_file(path) as tmp:
         write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _render(name: str, plan: Plan, report_dir: Path, formats: Sequence[str]) -> list[Path]:
