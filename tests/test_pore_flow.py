@@ -98,7 +98,7 @@ def test_drag_rate_estimate_matches_the_dense_eigenvalue(packing):
     for col in range(3 * k):
         e = np.zeros(3 * k)
         e[col] = 1.0 / np.sqrt(mass[col // 3])
-        dense[:, col] = (term.drag_operator(sim, e.reshape(k, 3)).ravel()
+        dense[:, col] = (term.drag_operator(sim, e.reshape(k, 3))[0].ravel()
                          * np.sqrt(np.repeat(mass, 3)))
     eig = np.linalg.eigvals(dense)
     dominant = eig[np.argmax(np.abs(eig))]
@@ -110,3 +110,29 @@ def test_drag_rate_estimate_matches_the_dense_eigenvalue(packing):
     assert abs(estimate / exact - 1) < 0.1
     # and the time step honours it
     assert sim.critical_dt() <= 1.0 / estimate * (1 + 1e-12)
+
+
+def test_drag_limit_covers_a_light_top_plate(packing):
+    """The top plate's own drag mode (it and its glued layer squeezing the fluid) enters the
+    drag-rate estimate: with a plate 100 times lighter than its glued layer at α = 0.01 the
+    plate's rate is ~30 times the spheres', and a time step from the spheres alone lets the
+    explicit coupling blow up within ~10 steps (benchmarks/pfv_stability.py)."""
+    cfg, pk = packing
+    glued = float(pk.state(cfg.material.density).mass[pk.group == 2].sum())
+    hydro = dict(COUPLED, permeability_factor=0.01)
+    cfg = small_run_config(n_particles=200, viscous_number=0.2, hydrodynamics=hydro,
+                           plate_mass=0.01 * glued)
+    run = runner.ShearRun(cfg, pk)
+    sim = run.sim
+    term = next(t for t in sim.terms if isinstance(t, PoreFlow))
+    # the plate mode alone: unit y velocity of the plate body, all else at rest
+    _, plate_rate = term.drag_operator(sim, np.zeros((int((sim.state.group == 0).sum()), 3)),
+                                       1.0)
+    assert term._lambda > 0.9 * plate_rate > 0  # the estimate sees the plate's mode
+    assert sim.dt * plate_rate < 0.5  # well inside the explicit limit dt λ < 2
+    scale = sim.velocity
+    for _ in range(60):
+        sim.step()
+    assert np.isfinite(sim.state.v).all()
+    assert np.abs(sim.state.v).max() < 10 * scale
+    assert abs(sim.state.plate_vy) < 10 * scale

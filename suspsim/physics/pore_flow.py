@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._kernels import neighbours as kn
-from ..state import restore_attributes, snapshot_attributes
+from ..state import FREE, TOP, restore_attributes, snapshot_attributes
 from .pfv.coupling import fluid_force_matrix, mean_pressure, plate_forces
 from .pfv.geometry import conductances, pore_geometry, volume_rate_matrix
 from .pfv.solver import PressureSolver
@@ -100,6 +100,7 @@ class PoreFlow:
         self.E = volume_rate_matrix(tri)
         self.G = fluid_force_matrix(tri, geom)
         self._lambda = None  # drag rate of this mesh, estimated when the time step needs it
+        self._drag = None  # the matrices of its operator (see _drag_matrices)
 
     def add_forces(self, sim) -> None:
         s, n = sim.state, sim.state.n
@@ -128,31 +129,69 @@ class PoreFlow:
         sigma[:, 1] = self.forces.T @ y
         return {"fluid": sigma}
 
-    def drag_operator(self, sim, v_free: np.ndarray) -> np.ndarray:
-        """M⁻¹ D v for velocities v [k, 3] of the free spheres (everything else at rest):
-        the fluid's deceleration of the free spheres, D = −G L⁻¹ E [1/s · m/s]."""
-        s, n = sim.state, sim.state.n
-        free = s.group == 0
-        xdot = np.zeros((len(self.tri.plate), 3))
-        xdot[:n][free] = v_free
-        p = self.solver.solve(self.E @ xdot.ravel())
-        force = (self.G @ p).reshape(-1, 3)[:n][free]
-        return -force / s.mass[free, None]
+    def _drag_matrices(self, sim):
+        """(E_free [t, 3k], G_free [3k, t], e_plate [t], g_plate [t]) of the current mesh:
+        E's columns and G's rows of the free spheres' velocity components, and (if the top
+        plate is a rigid body: no servo) the sums of the y columns and rows of the top
+        plate's points and glued spheres, i.e. the plate's own degree of freedom (zeros
+        otherwise). Cached per mesh."""
+        if self._drag is None:
+            s, n = sim.state, sim.state.n
+            free = np.flatnonzero(s.group == FREE)
+            comp = (3 * free[:, None] + np.arange(3)).ravel()
+            e_csc = self.E.tocsc()
+            e_free = e_csc[:, comp].tocsr()
+            g_free = self.G[comp]
+            t = self.geom.n_pores
+            e_plate, g_plate = np.zeros(t), np.zeros(t)
+            if sim.plates.servo_speed is None:
+                body = np.r_[np.flatnonzero(s.group == TOP),
+                             n + np.flatnonzero(self.tri.plate[n:] == TOP_PLATE)]
+                e_plate = np.asarray(e_csc[:, 3 * body + 1].sum(axis=1)).ravel()
+                g_plate = np.asarray(self.G[3 * body + 1].sum(axis=0)).ravel()
+            self._drag = (e_free, g_free, e_plate, g_plate)
+        return self._drag
+
+    def drag_operator(self, sim, v_free: np.ndarray, plate_vy: float = 0.0
+                      ) -> tuple[np.ndarray, float]:
+        """M⁻¹ D (v, u): the fluid's deceleration [k, 3] of the free spheres moving at v
+        [k, 3] and [scalar] of the top plate (with its glued spheres) moving at u = plate_vy
+        in y, everything else at rest, D = −G L⁻¹ E [1/s · m/s]. The plate term is 0 when
+        the plate is servo-driven (its velocity is then imposed, not integrated)."""
+        free = sim.state.group == FREE
+        e_free, g_free, e_plate, g_plate = self._drag_matrices(sim)
+        rate = e_free @ np.asarray(v_free, dtype=np.float64).ravel()
+        if plate_vy != 0.0:
+            rate = rate + plate_vy * e_plate
+        p = self.solver.solve(rate)
+        force = (g_free @ p).reshape(-1, 3)
+        accel_plate = -float(g_plate @ p) / sim.plates.plate_mass
+        return -force / sim.state.mass[free, None], accel_plate
 
     def drag_rate(self, sim, iterations: int = 20) -> float:
         """Spectral radius of M⁻¹ D [1/s] by power iteration (MODEL.md §2): the explicit
         update of the fluid drag is stable for dt < 2/λ (real dominant eigenvalue). D is not
         symmetric (the force formula's drag share is not exactly the adjoint of E), so the
-        estimate is the growth ratio of the iterate in the mass norm."""
-        free = sim.state.group == 0
+        estimate is the growth ratio of the iterate in the mass norm.
+
+        The degrees of freedom are the free spheres' velocities and, when the top plate is
+        a rigid body, its y velocity (mass: the plate mass): a plate lighter than its glued
+        layer has a drag rate of its own above the spheres' (benchmarks/pfv_stability.py),
+        which the time step must honour too."""
+        free = sim.state.group == FREE
         mass = sim.state.mass[free, None]
-        v = np.random.default_rng(0).normal(size=(int(free.sum()), 3))
-        v /= np.sqrt(np.sum(mass * v * v))
+        plate_mass = sim.plates.plate_mass
+        dynamic = sim.plates.servo_speed is None
+        rng = np.random.default_rng(0)
+        v = rng.normal(size=(int(free.sum()), 3))
+        u = float(rng.normal()) if dynamic else 0.0
+        norm = np.sqrt(np.sum(mass * v * v) + plate_mass * u * u)
+        v, u = v / norm, u / norm
         lam = 0.0
         for _ in range(iterations):
-            w = self.drag_operator(sim, v)
-            lam = float(np.sqrt(np.sum(mass * w * w)))
-            v = w / max(lam, 1e-300)
+            w, wu = self.drag_operator(sim, v, u)
+            lam = float(np.sqrt(np.sum(mass * w * w) + plate_mass * wu * wu))
+            v, u = w / max(lam, 1e-300), wu / max(lam, 1e-300)
         return lam
 
     def add_limits(self, sim, k_trans, c_trans, c_rot) -> None:
@@ -160,7 +199,7 @@ class PoreFlow:
         m/Σc ≤ 1/λ (non-local, so it is estimated once per mesh)."""
         if self._lambda is None:
             self._lambda = self.drag_rate(sim)
-        free = sim.state.group == 0
+        free = sim.state.group == FREE
         c_trans[free] += sim.state.mass[free] * self._lambda
 
     _SNAPSHOT = ("x_ref", "mesh_height", "n_remesh", "_steps_since")

@@ -1,0 +1,131 @@
+"""Stability of the explicit DEM-PFV coupling at small permeability factor α (prints a table).
+
+    python benchmarks/pfv_stability.py [--n 300] [--steps 3000] [--alphas 100 1 0.1 0.01]
+
+Short shear runs of the set-up of MODEL.md §7 at I_v = 0.2 (normal + shear lubrication,
+pore pressure, re-mesh every 100 steps), for each α with the engine's drag-rate time-step
+guard as it is and with it disabled (PoreFlow.add_limits replaced by a no-op in this
+script only). Per run: dt, the drag rates λ of the free spheres (power iteration, as the
+guard) and of the top plate (its own rigid-body mode: the fluid force on the plate and its
+glued layer when they move in y alone, over the plate mass), dt·max(λ) (the explicit
+update of a drag is stable for dt λ < 2), and whether the run stays finite and bounded:
+max |v|/V over the free spheres (V the relative plate speed), max |p|/P, max |ΔH|/H.
+A run is stopped as diverged once a value is not finite or |v| > 100 V, and as an error
+when the engine refuses the state (a sphere thrown out of the cell).
+
+--plate-mass scales the top plate's mass (units of its glued layer's mass, the default):
+a light plate has a fast drag mode of its own, which the guard must see too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from suspsim import runner, setup  # noqa: E402
+from suspsim.config import RunConfig  # noqa: E402
+from suspsim.physics.pfv.triangulation import TOP_PLATE  # noqa: E402
+from suspsim.physics.pore_flow import PoreFlow  # noqa: E402
+from suspsim.state import TOP  # noqa: E402
+
+CACHE = "results/bench/packings"
+
+
+def shear_run(n: int, alpha: float) -> runner.ShearRun:
+    cfg = RunConfig.model_validate({
+        "geometry": {"n_particles": n},
+        "loading": {"viscous_number": 0.2},
+        "hydrodynamics": {"rolling": False, "twist": False, "pore_pressure": True,
+                          "permeability_factor": alpha},
+    })
+    return runner.ShearRun(cfg, setup.prepare(cfg, CACHE))
+
+
+def plate_drag_rate(sim, pfv: PoreFlow) -> float:
+    """Fluid force on the top plate and its glued spheres [N] per unit y velocity of them
+    (all else at rest), over the plate mass [1/s]: the rate of the plate's own mode."""
+    s, n = sim.state, sim.state.n
+    xdot = np.zeros((len(pfv.tri.plate), 3))
+    xdot[:n][s.group == TOP, 1] = 1.0
+    xdot[n:][pfv.tri.plate[n:] == TOP_PLATE, 1] = 1.0
+    p = pfv.solver.solve(pfv.E @ xdot.ravel())
+    f = (pfv.G @ p).reshape(-1, 3)
+    load = f[:n][s.group == TOP, 1].sum() + f[n:][pfv.tri.plate[n:] == TOP_PLATE, 1].sum()
+    return float(-load / sim.plates.plate_mass)
+
+
+def run_one(n: int, alpha: float, guard: bool, steps: int, plate_factor: float = 1.0
+            ) -> dict:
+    saved = PoreFlow.add_limits
+    if not guard:
+        PoreFlow.add_limits = lambda self, sim, k, c, r: None  # local hack: no drag limit
+    try:
+        run = shear_run(n, alpha)
+        sim = run.sim
+        pfv = next(t for t in sim.terms if isinstance(t, PoreFlow))
+        if plate_factor != 1.0:  # a lighter (or heavier) top plate than its glued layer
+            sim.plates.plate_mass *= plate_factor
+            pfv._lambda = None
+            sim.update_dt()
+        lam = pfv.drag_rate(sim)
+        lam_plate = plate_drag_rate(sim, pfv)
+        s = sim.state
+        dt0, h0 = sim.dt, s.height
+        free = s.group == 0
+        v_max = p_max = dh_max = 0.0
+        status, t0, done = "stable", time.perf_counter(), 0
+        for k in range(steps):
+            try:
+                sim.step()
+            except ValueError as err:  # e.g. a sphere thrown out of the cell
+                status = f"error: {str(err)[:40]}"
+                break
+            done = k + 1
+            speed = float(np.sqrt(np.max(np.sum(s.v[free] ** 2, axis=1))))
+            v_max = max(v_max, speed / sim.velocity)
+            p_max = max(p_max, float(np.max(np.abs(pfv.pressure))) / sim.plates.pressure)
+            dh_max = max(dh_max, abs(s.height - h0) / h0)
+            if not (np.isfinite(speed) and np.isfinite(p_max) and np.isfinite(s.height)):
+                status = "not finite"
+                break
+            if v_max > 100.0:
+                status = "diverged"
+                break
+        return dict(alpha=alpha, guard=guard, dt=dt0, dt_end=sim.dt, lam=lam,
+                    lam_plate=lam_plate, steps=done, status=status, v=v_max, p=p_max,
+                    dh=dh_max, seconds=time.perf_counter() - t0)
+    finally:
+        PoreFlow.add_limits = saved
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--n", type=int, default=300)
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--alphas", type=float, nargs="+", default=[100.0, 1.0, 0.1, 0.01])
+    parser.add_argument("--plate-mass", type=float, nargs="+", default=[1.0, 0.01],
+                        help="top plate masses, in units of its glued layer's mass")
+    args = parser.parse_args()
+    print(f"N = {args.n}, I_v = 0.2, {args.steps} steps")
+    print("| α | plate mass | guard | dt [s] | λ spheres [1/s] | λ plate [1/s] | dt·max λ | steps "
+          "| result | max |v|/V | max |p|/P | max |ΔH|/H |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for factor in args.plate_mass:
+        for alpha in args.alphas:
+            for guard in (True, False):
+                r = run_one(args.n, alpha, guard, args.steps, factor)
+                print(f"| {r['alpha']:g} | {factor:g} | {'on' if r['guard'] else 'off'} "
+                      f"| {r['dt']:.2e} "
+                      f"| {r['lam']:.3g} | {r['lam_plate']:.3g} "
+                      f"| {r['dt'] * max(r['lam'], r['lam_plate']):.3g} | {r['steps']} "
+                      f"| {r['status']} | {r['v']:.3g} | {r['p']:.3g} | {r['dh']:.3g} |",
+                      flush=True)
+
+
+if __name__ == "__main__":
+    main()
