@@ -42,14 +42,14 @@ element is inserted into the written XML here, and it cannot read a grid without
 
 from __future__ import annotations
 
-import os
-import secrets
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import meshio
 import numpy as np
+
+from .io import atomic_file
 
 KIND_CODES = {"contact": 0, "lubrication": 1}
 NORMAL_FORCE_SIGN = (
@@ -261,11 +261,8 @@ def _array(value, name: str, shape: tuple[int, ...], dtype=np.float64) -> np.nda
 
 
 def _write_vtu_atomic(mesh: meshio.Mesh, path: Path, field_data: dict[str, float]) -> None:
-    """Write `mesh` as VTU with scalar field data, through a temporary file beside `path`."""
-    # a unique name rather than mkstemp, whose 0600 mode would survive the rename and hide
-    # the file from other users (ParaView on a shared machine); open() honours the umask
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.{secrets.token_hex(4)}.vtu.tmp")
-    try:
+    """Write `mesh` as VTU with scalar field data, atomically (io.atomic_file)."""
+    with atomic_file(path) as tmp:
         # meshio cannot read back compressed empty arrays; an empty grid is tiny anyway
         compression = "zlib" if len(mesh.points) else None
         meshio.write(tmp, mesh, file_format="vtu", compression=compression)
@@ -279,15 +276,7 @@ def _write_vtu_atomic(mesh: meshio.Mesh, path: Path, field_data: dict[str, float
             f"{value!r}</DataArray>\n"
             for name, value in field_data.items()
         )
-        text = text.replace(anchor, f"{anchor}<FieldData>\n{arrays}</FieldData>\n")
-        with open(tmp, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+        tmp.write_text(text.replace(anchor, f"{anchor}<FieldData>\n{arrays}</FieldData>\n"))
 
 
 def _cell_size(field_data: dict[str, np.ndarray]) -> dict[str, float | None]:
