@@ -5,10 +5,11 @@
 Short shear runs of the set-up of MODEL.md §7 at I_v = 0.2 (normal + shear lubrication,
 pore pressure, re-mesh every 100 steps), for each α with the engine's drag-rate time-step
 guard as it is and with it disabled (PoreFlow.add_limits replaced by a no-op in this
-script only). Per run: dt, the drag rates λ of the free spheres (power iteration, as the
-guard) and of the top plate (its own rigid-body mode: the fluid force on the plate and its
-glued layer when they move in y alone, over the plate mass), dt·max(λ) (the explicit
-update of a drag is stable for dt λ < 2), and whether the run stays finite and bounded:
+script only). Per run: dt, the drag rate λ the guard estimates (power iteration over the
+free spheres and the top plate's y velocity) and that of the top plate alone (its own
+rigid-body mode: the fluid force on the plate and its glued layer when they move in y
+alone, over the plate mass), dt·max(λ) (the explicit update of a drag is stable for
+dt λ < 2), and whether the run stays finite and bounded:
 max |v|/V over the free spheres (V the relative plate speed), max |p|/P, max |ΔH|/H.
 A run is stopped as diverged once a value is not finite or |v| > 100 V, and as an error
 when the engine refuses the state (a sphere thrown out of the cell).
@@ -29,9 +30,7 @@ import numpy as np  # noqa: E402
 
 from suspsim import runner, setup  # noqa: E402
 from suspsim.config import RunConfig  # noqa: E402
-from suspsim.physics.pfv.triangulation import TOP_PLATE  # noqa: E402
 from suspsim.physics.pore_flow import PoreFlow  # noqa: E402
-from suspsim.state import TOP  # noqa: E402
 
 CACHE = "results/bench/packings"
 
@@ -49,14 +48,8 @@ def shear_run(n: int, alpha: float) -> runner.ShearRun:
 def plate_drag_rate(sim, pfv: PoreFlow) -> float:
     """Fluid force on the top plate and its glued spheres [N] per unit y velocity of them
     (all else at rest), over the plate mass [1/s]: the rate of the plate's own mode."""
-    s, n = sim.state, sim.state.n
-    xdot = np.zeros((len(pfv.tri.plate), 3))
-    xdot[:n][s.group == TOP, 1] = 1.0
-    xdot[n:][pfv.tri.plate[n:] == TOP_PLATE, 1] = 1.0
-    p = pfv.solver.solve(pfv.E @ xdot.ravel())
-    f = (pfv.G @ p).reshape(-1, 3)
-    load = f[:n][s.group == TOP, 1].sum() + f[n:][pfv.tri.plate[n:] == TOP_PLATE, 1].sum()
-    return float(-load / sim.plates.plate_mass)
+    k = int((sim.state.group == 0).sum())
+    return pfv.drag_operator(sim, np.zeros((k, 3)), 1.0)[1]
 
 
 def run_one(n: int, alpha: float, guard: bool, steps: int, plate_factor: float = 1.0
@@ -112,7 +105,7 @@ def main() -> None:
                         help="top plate masses, in units of its glued layer's mass")
     args = parser.parse_args()
     print(f"N = {args.n}, I_v = 0.2, {args.steps} steps")
-    print("| α | plate mass | guard | dt [s] | λ spheres [1/s] | λ plate [1/s] | dt·max λ | steps "
+    print("| α | plate mass | guard | dt [s] | λ guard [1/s] | λ plate alone [1/s] | dt·max λ | steps "
           "| result | max |v|/V | max |p|/P | max |ΔH|/H |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for factor in args.plate_mass:

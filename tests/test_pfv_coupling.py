@@ -7,15 +7,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from suspsim._kernels import pfv as kp
 from suspsim.physics.pfv.coupling import (
     facet_weights,
     fluid_force_matrix,
     fluid_forces,
+    force_weights,
     mean_gradient_forces,
     mean_pressure,
     plate_forces,
 )
-from suspsim.physics.pfv.geometry import conductances
+from suspsim.physics.pfv.geometry import conductances, volume_gradients, volume_rate_matrix
 from suspsim.physics.pfv.solver import PressureSolver
 from suspsim.physics.pfv.triangulation import BOTTOM_PLATE, SPHERE, TOP_PLATE
 
@@ -41,6 +43,25 @@ def plate_mean_pressure(g, p, code):
 
 
 # -- 1. uniform pressure ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", SAMPLES)
+def test_kernels_apply_the_matrices(name):
+    """The engine's matrix-free V̇ = E ẋ and G p (_kernels.pfv) equal the sparse products."""
+    tri, g, _ = triangulated(name)
+    rng = np.random.default_rng(7)
+    xdot = rng.normal(size=(len(tri.points), 3))
+    p = rng.normal(size=g.n_pores)
+    rates = np.empty(g.n_pores)
+    kp.volume_rates(tri.tets, volume_gradients(tri), xdot, rates)
+    expect = volume_rate_matrix(tri) @ xdot.ravel()
+    assert np.abs(rates - expect).max() <= 1e-12 * np.abs(expect).max()
+    forces = np.empty((len(tri.points), 3))
+    weights, load = force_weights(g)
+    kp.fluid_forces(g.throat_i, g.throat_j, g.facet_vertices, weights, g.boundary_facet_pore,
+                    g.boundary_facet_vertices, load, p, forces)
+    expect = (fluid_force_matrix(tri, g) @ p).reshape(-1, 3)
+    assert np.abs(forces - expect).max() <= 1e-12 * np.abs(expect).max()
 
 
 @pytest.mark.parametrize("name", SAMPLES)

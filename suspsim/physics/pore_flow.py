@@ -1,8 +1,9 @@
 """DEM-PFV pore-pressure coupling as an engine force term (MODEL.md §5).
 
 At every re-mesh: the periodic regular triangulation, the pore geometry, the conductances
-K = α S R_h²/(2 η l), the volume-rate matrix E, the factorised pressure system and the
-force matrix G. Every step: V̇ = E ẋ from the sphere velocities and the plates' velocities
+K = α S R_h²/(2 η l), the entries of the volume-rate matrix E, the factorised pressure
+system and the entries of the force matrix G (E and G are applied by the kernels of
+_kernels/pfv.py, never assembled). Every step: V̇ = E ẋ from the sphere velocities and the plates' velocities
 given to their plate points, p from L p = −V̇ + b (drained top plate p = 0, no flux
 through the bottom), then the fluid forces G p on the spheres and on the plates (their
 load enters T).
@@ -28,9 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._kernels import neighbours as kn
+from .._kernels import pfv as kp
 from ..state import FREE, TOP, restore_attributes, snapshot_attributes
-from .pfv.coupling import fluid_force_matrix, mean_pressure, plate_forces
-from .pfv.geometry import conductances, pore_geometry, volume_rate_matrix
+from .pfv.coupling import force_weights, mean_pressure, plate_forces
+from .pfv.geometry import conductances, pore_geometry, volume_gradients
 from .pfv.solver import PressureSolver
 from .pfv.triangulation import TOP_PLATE, SharedMesh, triangulate
 
@@ -84,8 +86,8 @@ class PoreFlow:
             sim.update_dt()
 
     def _build(self, s, step: int | None) -> None:
-        """Mesh, geometry, factorisation and force matrix from x_ref and mesh_height (the
-        shared mesh of this step when step is given)."""
+        """Mesh, geometry, factorisation and the factors of E and G from x_ref and
+        mesh_height (the shared mesh of this step when step is given)."""
         if step is None:
             tri = triangulate(self.x_ref, s.radius, s.length, s.width, self.mesh_height)
         else:
@@ -97,10 +99,26 @@ class PoreFlow:
         self.solver = PressureSolver(
             tri, geom, k, {"top": ("pressure", 0.0), "bottom": ("no_flux", None)}
         )
-        self.E = volume_rate_matrix(tri)
-        self.G = fluid_force_matrix(tri, geom)
+        # V̇ = E ẋ and forces = G p, applied by kernels from their entries (no matrices)
+        self._grad = volume_gradients(tri)
+        self._weights, self._load = force_weights(geom)
+        n = s.n
+        self._top_points = n + np.flatnonzero(tri.plate[n:] == TOP_PLATE)
         self._lambda = None  # drag rate of this mesh, estimated when the time step needs it
-        self._drag = None  # the matrices of its operator (see _drag_matrices)
+
+    def volume_rates(self, xdot: np.ndarray) -> np.ndarray:
+        """V̇ = E ẋ [t] [m³/s] for vertex velocities xdot [n + m, 3] [m/s]."""
+        out = np.empty(self.geom.n_pores)
+        kp.volume_rates(self.tri.tets, self._grad, xdot, out)
+        return out
+
+    def vertex_forces(self, p: np.ndarray) -> np.ndarray:
+        """G p [n + m, 3] [N]: the fluid forces on every vertex for pore pressures p [Pa]."""
+        g = self.geom
+        out = np.empty((len(self.tri.plate), 3))
+        kp.fluid_forces(g.throat_i, g.throat_j, g.facet_vertices, self._weights,
+                        g.boundary_facet_pore, g.boundary_facet_vertices, self._load, p, out)
+        return out
 
     def add_forces(self, sim) -> None:
         s, n = sim.state, sim.state.n
@@ -108,9 +126,10 @@ class PoreFlow:
         xdot[:n] = s.v
         # plate points move with their plate, like the glued spheres: the plate and its
         # glued layer are one rigid body, whose tangential motion changes no pore volume
-        xdot[n:] = np.where((self.tri.plate[n:] == TOP_PLATE)[:, None], sim.v_top, sim.v_bottom)
-        self.pressure = self.solver.solve(self.E @ xdot.ravel())
-        self.forces = (self.G @ self.pressure).reshape(-1, 3)
+        xdot[n:] = sim.v_bottom
+        xdot[self._top_points] = sim.v_top
+        self.pressure = self.solver.solve(self.volume_rates(xdot))
+        self.forces = self.vertex_forces(self.pressure)
         sim.force += self.forces[:n]
         bottom, top = plate_forces(self.forces, self.tri)
         sim.plate_force[0] += bottom
@@ -129,44 +148,23 @@ class PoreFlow:
         sigma[:, 1] = self.forces.T @ y
         return {"fluid": sigma}
 
-    def _drag_matrices(self, sim):
-        """(E_free [t, 3k], G_free [3k, t], e_plate [t], g_plate [t]) of the current mesh:
-        E's columns and G's rows of the free spheres' velocity components, and (if the top
-        plate is a rigid body: no servo) the sums of the y columns and rows of the top
-        plate's points and glued spheres, i.e. the plate's own degree of freedom (zeros
-        otherwise). Cached per mesh."""
-        if self._drag is None:
-            s, n = sim.state, sim.state.n
-            free = np.flatnonzero(s.group == FREE)
-            comp = (3 * free[:, None] + np.arange(3)).ravel()
-            e_csc = self.E.tocsc()
-            e_free = e_csc[:, comp].tocsr()
-            g_free = self.G[comp]
-            t = self.geom.n_pores
-            e_plate, g_plate = np.zeros(t), np.zeros(t)
-            if sim.plates.servo_speed is None:
-                body = np.r_[np.flatnonzero(s.group == TOP),
-                             n + np.flatnonzero(self.tri.plate[n:] == TOP_PLATE)]
-                e_plate = np.asarray(e_csc[:, 3 * body + 1].sum(axis=1)).ravel()
-                g_plate = np.asarray(self.G[3 * body + 1].sum(axis=0)).ravel()
-            self._drag = (e_free, g_free, e_plate, g_plate)
-        return self._drag
-
     def drag_operator(self, sim, v_free: np.ndarray, plate_vy: float = 0.0
                       ) -> tuple[np.ndarray, float]:
         """M⁻¹ D (v, u): the fluid's deceleration [k, 3] of the free spheres moving at v
         [k, 3] and [scalar] of the top plate (with its glued spheres) moving at u = plate_vy
         in y, everything else at rest, D = −G L⁻¹ E [1/s · m/s]. The plate term is 0 when
         the plate is servo-driven (its velocity is then imposed, not integrated)."""
-        free = sim.state.group == FREE
-        e_free, g_free, e_plate, g_plate = self._drag_matrices(sim)
-        rate = e_free @ np.asarray(v_free, dtype=np.float64).ravel()
-        if plate_vy != 0.0:
-            rate = rate + plate_vy * e_plate
-        p = self.solver.solve(rate)
-        force = (g_free @ p).reshape(-1, 3)
-        accel_plate = -float(g_plate @ p) / sim.plates.plate_mass
-        return -force / sim.state.mass[free, None], accel_plate
+        s, n = sim.state, sim.state.n
+        free = s.group == FREE
+        dynamic = sim.plates.servo_speed is None
+        body = np.r_[np.flatnonzero(s.group == TOP), self._top_points]
+        xdot = np.zeros((len(self.tri.plate), 3))
+        xdot[:n][free] = v_free
+        if dynamic:
+            xdot[body, 1] = plate_vy
+        force = self.vertex_forces(self.solver.solve(self.volume_rates(xdot)))
+        accel_plate = -force[body, 1].sum() / sim.plates.plate_mass if dynamic else 0.0
+        return -force[:n][free] / s.mass[free, None], float(accel_plate)
 
     def drag_rate(self, sim, iterations: int = 20) -> float:
         """Spectral radius of M⁻¹ D [1/s] by power iteration (MODEL.md §2): the explicit

@@ -53,6 +53,19 @@ def facet_weights(geom: PoreGeometry) -> np.ndarray:
     return geom.solid_area + fluid[:, None] * share
 
 
+def force_weights(geom: PoreGeometry, plate_pressure: bool = True
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The entries of G: (w_k,f n_{i→j} [f, 3 vertices, 3 components], ± S_b/3 [b]) [m²],
+    the latter the plate-pressure load per plate point of each boundary facet along the
+    fluid's outward normal (+y on the top plate, −y on the bottom; zeros unless
+    plate_pressure). _kernels.pfv.fluid_forces applies them without the matrix."""
+    weights = facet_weights(geom)[:, :, None] * geom.facet_normal[:, None, :]
+    sign = np.where(geom.boundary_facet_plate == TOP_PLATE, 1.0, -1.0)
+    load = sign * geom.boundary_facet_area / 3.0 if plate_pressure else np.zeros(
+        len(geom.boundary_facet_pore))
+    return weights, load
+
+
 def fluid_force_matrix(tri: Triangulation, geom: PoreGeometry,
                        plate_pressure: bool = True) -> sp.csr_matrix:
     """G [3 (n + m), t] [m²]: forces = G @ p [N] (p [t] [Pa] the pore pressures, the periodic
@@ -65,9 +78,7 @@ def fluid_force_matrix(tri: Triangulation, geom: PoreGeometry,
     present twice in a facet, in tiny cells, sums).
     """
     nv, t = len(tri.points), geom.n_pores
-    w = facet_weights(geom)  # [f, 3]
-    n = geom.facet_normal  # [f, 3]
-    val = w[:, :, None] * n[:, None, :]  # [f, 3 vertices, 3 components]
+    val, load = force_weights(geom, plate_pressure)  # [f, 3 vertices, 3 components], [b]
     rows = 3 * geom.facet_vertices[:, :, None] + np.arange(3)  # [f, 3, 3]
     ci = np.broadcast_to(geom.throat_i[:, None, None], rows.shape)
     cj = np.broadcast_to(geom.throat_j[:, None, None], rows.shape)
@@ -75,12 +86,9 @@ def fluid_force_matrix(tri: Triangulation, geom: PoreGeometry,
     c = [ci.ravel(), cj.ravel()]
     v = [val.ravel(), -val.ravel()]
     if plate_pressure and len(geom.boundary_facet_pore):
-        # outward normal of the fluid domain: −y on the bottom plate, +y on the top one
-        sign = np.where(geom.boundary_facet_plate == TOP_PLATE, 1.0, -1.0)
-        bval = np.repeat(sign * geom.boundary_facet_area / 3.0, 3)
         r.append((3 * geom.boundary_facet_vertices + 1).ravel())
         c.append(np.repeat(geom.boundary_facet_pore, 3))
-        v.append(bval)
+        v.append(np.repeat(load, 3))
     g = sp.coo_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))),
                       shape=(3 * nv, t)).tocsr()
     g.sum_duplicates()

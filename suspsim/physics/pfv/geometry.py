@@ -1,7 +1,8 @@
 """Pore geometry of the DEM-PFV method on a periodic regular triangulation (MODEL.md §5).
 
 Every tetrahedron of the `Triangulation` is a pore; two pores sharing a facet exchange
-fluid through it (a throat). Everything is vectorised numpy; no loop is needed.
+fluid through it (a throat). Everything is vectorised numpy, but for the solid angles
+(a numba kernel: numpy's temporaries made them ~40 % of the time).
 
 Conventions and decisions (see also MODEL.md §5):
 
@@ -65,6 +66,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from ..._kernels import pfv as kp
 from .triangulation import SPHERE, Triangulation, _cross
 
 # face k of a positively oriented tetrahedron (opposite vertex k), ordered so that
@@ -182,15 +184,15 @@ def pore_geometry(tri: Triangulation, plate_drag: bool = True) -> PoreGeometry:
     facet_shifts = tri.shifts[ti[:, None], FACES[ki]]  # [f, 3, 2]
     p = pos[ti[:, None], FACES[ki]]  # [f, 3, 3] in pore i's frame
     cr = _cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    norm = np.linalg.norm(cr, axis=1)
+    norm = _norm(cr)
     facet_area = 0.5 * norm
     normal = cr / np.where(norm > 0, norm, 1.0)[:, None]
 
     # angles of the facet triangle and sphere cross-sections
     u = p[:, _NEXT] - p  # [f, 3, 3]: edge to the next vertex, from each vertex
     w = p[:, _PREV] - p
-    uw = np.cross(u, w)
-    angle = np.arctan2(np.linalg.norm(uw, axis=2), np.einsum("fki,fki->fk", u, w))
+    uw = _cross(u.reshape(-1, 3), w.reshape(-1, 3)).reshape(u.shape)
+    angle = np.arctan2(_norm(uw), np.einsum("fki,fki->fk", u, w))
     ra = rv[ti[:, None], FACES[ki]]  # [f, 3] radii of the facet's vertices
     solid_area = 0.5 * ra**2 * angle
     raw_fluid = facet_area - solid_area.sum(axis=1)
@@ -201,7 +203,7 @@ def pore_geometry(tri: Triangulation, plate_drag: bool = True) -> PoreGeometry:
     centres = tri.power_centres()
     ci = centres[ti]
     cj = centres[tj] + _offset(tshift, tri.length, tri.width)
-    centre_distance = np.linalg.norm(cj - ci, axis=1)
+    centre_distance = _norm(cj - ci)
 
     # bi-pyramid {facet, c_i, c_j}: signed sub-tetrahedra (module docstring)
     h_i = np.einsum("fi,fi->f", normal, p[:, 0] - ci)
@@ -254,7 +256,7 @@ def pore_geometry(tri: Triangulation, plate_drag: bool = True) -> PoreGeometry:
     bverts = tri.tets[tb[:, None], FACES[kb]]
     bplate = tri.plate[bverts[:, 0]].astype(np.int8)
     pb = pos[tb[:, None], FACES[kb]]
-    b_area = 0.5 * np.linalg.norm(_cross(pb[:, 1] - pb[:, 0], pb[:, 2] - pb[:, 0]), axis=1)
+    b_area = 0.5 * _norm(_cross(pb[:, 1] - pb[:, 0], pb[:, 2] - pb[:, 0]))
     centroid_y = pos[tb, :, 1].mean(axis=1)
     b_length_raw = np.where(bplate == 1, centroid_y, tri.height - centroid_y)
     b_req = 0.5 * np.sqrt(b_area / np.pi)
@@ -299,20 +301,28 @@ def boundary_conductances(geom: PoreGeometry, viscosity: float, alpha: float = 1
     return (alpha / viscosity) * geom.boundary_conductance_factor()
 
 
+def volume_gradients(tri: Triangulation) -> np.ndarray:
+    """∂V_i/∂x_v [t, 4, 3] [m²] for the four vertices v of every pore i: one third of the
+    area vector of the face opposite v, pointing towards v (the entries of E, see
+    volume_rate_matrix; _kernels.pfv.volume_rates applies them without the matrix)."""
+    pos = tri.vertex_positions()
+    d1, d2, d3 = (pos[:, k] - pos[:, 0] for k in (1, 2, 3))
+    grad = np.empty((len(pos), 4, 3))
+    grad[:, 1] = _cross(d2, d3) / 6.0
+    grad[:, 2] = _cross(d3, d1) / 6.0
+    grad[:, 3] = _cross(d1, d2) / 6.0
+    grad[:, 0] = -(grad[:, 1] + grad[:, 2] + grad[:, 3])
+    return grad
+
+
 def volume_rate_matrix(tri: Triangulation) -> sp.csr_matrix:
     """E [t, 3 (n + m)] with V̇ = E ẋ, ẋ the vertex velocities flattened (vertex id,
     component): ∂V_i/∂x_v is one third of the area vector of the face opposite v, pointing
     towards v. Periodic images share their base vertex's columns (a shift does not change
     the velocity); a vertex present twice in a tetrahedron (with two shifts) sums. Plate
     points keep their x, z columns (only their y velocity changes a volume physically)."""
-    pos = tri.vertex_positions()
-    t = len(pos)
-    d1, d2, d3 = (pos[:, k] - pos[:, 0] for k in (1, 2, 3))
-    grad = np.empty((t, 4, 3))
-    grad[:, 1] = _cross(d2, d3) / 6.0
-    grad[:, 2] = _cross(d3, d1) / 6.0
-    grad[:, 3] = _cross(d1, d2) / 6.0
-    grad[:, 0] = -(grad[:, 1] + grad[:, 2] + grad[:, 3])
+    grad = volume_gradients(tri)
+    t = len(grad)
     rows = np.repeat(np.arange(t), 12)
     cols = (3 * tri.tets[:, :, None] + np.arange(3)).ravel()
     e = sp.csr_matrix((grad.ravel(), (rows, cols)), shape=(t, 3 * len(tri.points)))
@@ -368,11 +378,14 @@ def _match_faces(tri: Triangulation):
 def _solid_angle(a, b, c, unsigned=False):
     """Solid angle [k] of the trihedral angle (a, b, c) [k, 3] (Van Oosterom & Strackee),
     signed like det(a, b, c) unless unsigned; |Ω| < 2π."""
-    la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
-    det = np.einsum("ki,ki->k", a, _cross(b, c))
-    den = (la * lb * lc + np.einsum("ki,ki->k", a, b) * lc + np.einsum("ki,ki->k", a, c) * lb
-           + np.einsum("ki,ki->k", b, c) * la)
-    return 2.0 * np.arctan2(np.abs(det) if unsigned else det, den)
+    out = np.empty(len(a))
+    kp.solid_angles(a, b, c, unsigned, out)
+    return out
+
+
+def _norm(x):
+    """Euclidean norms over the last axis (np.linalg.norm is slow on rows of 3)."""
+    return np.sqrt(np.einsum("...i,...i->...", x, x))
 
 
 def _offset(shift, length, width):
