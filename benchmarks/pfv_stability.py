@@ -16,6 +16,12 @@ when the engine refuses the state (a sphere thrown out of the cell).
 
 --plate-mass scales the top plate's mass (units of its glued layer's mass, the default):
 a light plate has a fast drag mode of its own, which the guard must see too.
+
+Findings (N = 300, 3000 steps): λ ∝ 1/α (2.1e4/s at α = 1); the drag-free time step
+(1.7e-5 s, contacts and lubrication) is unstable from α ≈ 0.2 down (dt λ > 2: diverged
+within 4-12 steps at α = 0.1 and 0.01), and the guard's dt = 0.2/λ keeps every α stable.
+With a plate 100x lighter than its glued layer, the plate's own rate is ~30x the
+spheres': the guard needed the plate's y velocity among its degrees of freedom.
 """
 
 from __future__ import annotations
