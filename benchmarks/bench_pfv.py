@@ -1,6 +1,6 @@
 """Cost of the DEM-PFV coupling (run by hand; prints a table).
 
-    python benchmarks/bench_pfv.py [--sizes 1000 8000] [--steps 400]
+    python benchmarks/bench_pfv.py [--sizes 1000 8000] [--steps 400] [--remesh 100 1000]
 
 Set-up of MODEL.md §7 at I_v = 0.2, α = 100, normal + shear lubrication, re-mesh every
 100 steps. For each N: the cost of one re-mesh of the coupled model (triangulation,
@@ -24,12 +24,12 @@ from suspsim.physics.pore_flow import PoreFlow  # noqa: E402
 CACHE = "results/bench/packings"
 
 
-def shear_run(n: int, coupled: bool) -> runner.ShearRun:
+def shear_run(n: int, coupled: bool, remesh: int = 100) -> runner.ShearRun:
     cfg = RunConfig.model_validate({
         "geometry": {"n_particles": n},
         "loading": {"viscous_number": 0.2},
         "hydrodynamics": {"rolling": False, "twist": False, "pore_pressure": coupled,
-                          "permeability_factor": 100.0},
+                          "permeability_factor": 100.0, "remesh_interval": remesh},
     })
     return runner.ShearRun(cfg, setup.prepare(cfg, CACHE))
 
@@ -47,15 +47,19 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 8000])
     parser.add_argument("--steps", type=int, default=400)
+    # 100: the target's set-up; 1000: YADE's default rebuild interval (the remesh on a
+    # displacement of 0.3 a_min still applies)
+    parser.add_argument("--remesh", type=int, nargs="+", default=[100])
     args = parser.parse_args()
-    print("| N | re-mesh with PFV [s] | coupled step: rhs + solve + forces [ms] "
-          "| ms/step uncoupled | ms/step coupled | ratio | pores | dt [s] |")
-    print("|---|---|---|---|---|---|---|---|")
-    for n in args.sizes:
-        steps = args.steps if n <= 2000 else max(100, args.steps // 4)
-        plain = shear_run(n, coupled=False).sim
+    print("| N | re-mesh interval | re-mesh with PFV [s] | coupled step: rhs + solve + forces "
+          "[ms] | ms/step uncoupled | ms/step coupled | ratio | pores | dt [s] |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for n, remesh in ((n, r) for n in args.sizes for r in args.remesh):
+        # at least two re-meshes inside the timed steps, so that their cost is averaged in
+        steps = max(args.steps if n <= 2000 else max(100, args.steps // 4), 2 * remesh)
+        plain = shear_run(n, coupled=False, remesh=remesh).sim
         t_plain = per_step(plain, steps)
-        sim = shear_run(n, coupled=True).sim
+        sim = shear_run(n, coupled=True, remesh=remesh).sim
         pfv = next(t for t in sim.terms if isinstance(t, PoreFlow))
         t0 = time.perf_counter()
         pfv.remesh(sim)  # includes the time-step update and its drag-rate estimate
@@ -65,7 +69,7 @@ def main() -> None:
             pfv.add_forces(sim)
         t_coupled_part = (time.perf_counter() - t0) / 20
         t_full = per_step(sim, steps)
-        print(f"| {n} | {t_mesh:.3f} | {1e3 * t_coupled_part:.2f} | {1e3 * t_plain:.2f} "
+        print(f"| {n} | {remesh} | {t_mesh:.3f} | {1e3 * t_coupled_part:.2f} | {1e3 * t_plain:.2f} "
               f"| {1e3 * t_full:.2f} | {t_full / t_plain:.2f} | {pfv.geom.n_pores} "
               f"| {sim.dt:.2e} |")
 
