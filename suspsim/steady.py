@@ -44,18 +44,30 @@ def mser_truncation(y: np.ndarray, batch_size: int = 5, max_fraction: float = 0.
     return int(np.argmin(mser)) * batch_size
 
 
-def batch_means(y: np.ndarray, n_batches: int = 20, min_batch: int = 1) -> tuple[float, float]:
+def batch_means(y: np.ndarray, n_batches: int = 20, min_batch: int = 1, min_batches: int = 5,
+                max_lag1: float | None = 0.2) -> tuple[float, float]:
     """Mean and its standard error by non-overlapping batch means.
+
+    Batch means are independent only if a batch is much longer than the correlation of the
+    samples. Sheared packings fluctuate slowly (over about a unit of strain): 20 batches of
+    a window of a few strains gave batch means with lag-1 autocorrelations of 0.4–0.9 and
+    errors 1.5–2.5 times too small. So the number of batches is halved (20, 10, 5) while
+    the lag-1 autocorrelation of the batch means exceeds ``max_lag1`` (the batch-size test
+    of Law & Carson 1979, in its simplest form).
 
     Parameters
     ----------
     y : np.ndarray, shape (n,)
         Finite, (approximately) stationary samples.
     n_batches : int
-        Number of batches b (>= 2) if ``n >= 2 * n_batches``; shorter series use
+        Starting number of batches b (>= 2) if ``n >= 2 * n_batches``; shorter series use
         as many batches of at least ``min_batch`` samples as fit, but at least 2.
     min_batch : int
         Minimum batch length for short series.
+    min_batches : int
+        The halving stops at this many batches (fewer make the error itself too uncertain).
+    max_lag1 : float or None
+        Largest accepted lag-1 autocorrelation of the batch means; None: keep b.
 
     Returns
     -------
@@ -70,9 +82,20 @@ def batch_means(y: np.ndarray, n_batches: int = 20, min_batch: int = 1) -> tuple
     if n < 2:
         return (float(y[0]) if n == 1 else float("nan")), float("nan")
     b = n_batches if n >= 2 * n_batches else max(2, n // max(min_batch, 1))
-    z = y[n - b * (n // b) :].reshape(b, -1).mean(axis=1)
-    dz = z - z[0]  # shifted: exact (mean, 0) for constant series, less cancellation
+    while True:
+        z = y[n - b * (n // b) :].reshape(b, -1).mean(axis=1)
+        dz = z - z[0]  # shifted: exact (mean, 0) for constant series, less cancellation
+        if max_lag1 is None or b <= min_batches or _lag1(dz) <= max_lag1:
+            break
+        b = max(min_batches, b // 2)
     return float(z[0] + dz.mean()), float(dz.std(ddof=1) / np.sqrt(b))
+
+
+def _lag1(z: np.ndarray) -> float:
+    """Lag-1 autocorrelation of a short series (0 for a constant one)."""
+    d = z - z.mean()
+    norm = float(np.dot(d, d))
+    return float(np.dot(d[1:], d[:-1]) / norm) if norm > 0 else 0.0
 
 
 @dataclass(frozen=True)

@@ -64,9 +64,30 @@ def test_batch_means_error_matches_spread_of_independent_ar1_means():
     assert estimate >= 3 * naive  # naive std/sqrt(n) ignores the correlation (~4.4x here)
 
 
+def test_batch_means_adapts_the_batches_to_a_slow_correlation():
+    """A correlation time of ~400 samples in a window of 4000 (as φ(γ) of a sheared packing
+    over a few strains): 20 fixed batches underestimate the error by ~40 %; halving the
+    batches while their means stay correlated recovers most of it (5 batches of two
+    correlation times still leave ~20 % too little: the window is only ten times the
+    correlation time)."""
+    rng = np.random.default_rng(2)
+    phi, n = 0.995, 4000
+    e = rng.standard_normal((300, n))
+    y0 = rng.normal(0.0, np.sqrt(1.0 / (1.0 - phi**2)), (300, 1))
+    y, _ = lfilter([1.0], [1.0, -phi], e, axis=-1, zi=phi * y0)
+    theory = np.sqrt((1 + phi) / (1 - phi) / (1 - phi**2) / n)
+    empirical = y.mean(axis=1).std(ddof=1)  # 300 realisations: ~4 % scatter
+    assert empirical == pytest.approx(theory, rel=0.12)
+    fixed = np.sqrt(np.mean([batch_means(r, max_lag1=None)[1] ** 2 for r in y]))
+    adaptive = np.sqrt(np.mean([batch_means(r)[1] ** 2 for r in y]))
+    assert fixed < 0.7 * theory  # what the fixed 20 batches gave
+    assert 0.72 * theory < adaptive < 1.1 * theory
+    assert adaptive > 1.2 * fixed
+
+
 def test_batch_means_error_of_one_long_ar1_series():
     y = ar1(np.random.default_rng(7), (20000,))
-    mean, error = batch_means(y, n_batches=100)  # 100 batches: ~7 % scatter of the error
+    mean, error = batch_means(y, n_batches=100, max_lag1=None)  # ~7 % scatter of the error
     assert error == pytest.approx(sigma_mean_theory(y.size), rel=0.25)
     assert error >= 3 * y.std() / np.sqrt(y.size)
     assert abs(mean) < 4 * sigma_mean_theory(y.size)
@@ -75,12 +96,12 @@ def test_batch_means_error_of_one_long_ar1_series():
 def test_batch_means_layout_keeps_the_end_and_handles_short_series():
     y = np.arange(45.0)  # 20 batches of 2; the 5 leading samples are dropped
     z = np.array([y[5 + 2 * j : 7 + 2 * j].mean() for j in range(20)])
-    mean, error = batch_means(y)
+    mean, error = batch_means(y, max_lag1=None)  # a ramp: its batch means are correlated
     assert mean == pytest.approx(z.mean())
     assert error == pytest.approx(np.std(z, ddof=1) / np.sqrt(20))
 
     y = np.array([1.0, 2.0, 4.0, 8.0, 16.0])  # < 2 * n_batches: 2 batches of >= 2 samples
-    mean, error = batch_means(y, min_batch=2)
+    mean, error = batch_means(y, min_batch=2, max_lag1=None)
     assert mean == pytest.approx(np.mean([3.0, 12.0]))
     assert error == pytest.approx(np.std([3.0, 12.0], ddof=1) / np.sqrt(2))
 
