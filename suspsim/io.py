@@ -34,7 +34,9 @@ LONG_NAMES = {
     "sigma_lub_normal": "normal lubrication stress tensor, compression-positive",
     "sigma_lub_shear": "shear lubrication stress tensor, compression-positive",
 }
-STEADY_FIELDS = ("mu", "phi", "phi_bulk", "T_x", "T_y", "I_v", "I", "coordination")
+STEADY_FIELDS = (
+    "mu", "phi", "phi_bulk", "phi_contact", "T_x", "T_y", "I_v", "I", "coordination",
+)
 
 
 def suspsim_version() -> str:

@@ -50,7 +50,8 @@ def steady_dataset(rows: list[dict], n_theta: int = 0, micro=tuple(F.MICROSTRUCT
     }
     t_y = np.full(n, 750.0)
     mu = boyer.boyer_mu(iv) * 1.05
-    data = {"mu": mu, "phi": boyer.boyer_phi(iv) * 0.98, "T_y": t_y, "T_x": mu * t_y,
+    data = {"mu": mu, "phi": boyer.boyer_phi(iv) * 0.98, "phi_bulk": boyer.boyer_phi(iv) * 0.99,
+            "T_y": t_y, "T_x": mu * t_y,
             "I_v_measured": iv * 1.01}
     weights = {"contact": 0.5, "lub_normal": 0.3, "lub_shear": 0.2, "fluid": 0.0,
                "inertial": 0.01}
@@ -328,8 +329,8 @@ def test_steady_table_compares_with_boyer():
     assert f"{boyer.boyer_mu(0.101):.4g}" in row and "±" in row
     dev = 100 * (1.05 * boyer.boyer_mu(0.1) / boyer.boyer_mu(0.101) - 1)  # at measured I_v
     assert f"{dev:+.1f}" in row
-    dry = table[3]  # the synthetic mu is 5 % above the law, phi 2 % below
-    assert "| 0.32 | 0.585 | +5.0 | -2.0 |" in dry
+    dry = table[3]  # the synthetic mu is 5 % above the law, phi 2 % below, phi_bulk 1 %
+    assert "| 0.32 | 0.585 | +5.0 | -2.0 | -1.0 |" in dry
 
 
 def test_build_report_rejects_unknown_names(synthetic_dir):

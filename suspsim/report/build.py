@@ -366,14 +366,19 @@ def _deviation(value: float, reference: float) -> str:
 
 def steady_table(steady: xr.Dataset) -> str:
     """Markdown table, one row per run: labels, I_v, mu and phi with standard errors, the
-    Boyer law at the run's I_v and the deviations from it in %."""
+    Boyer law at the run's I_v and the deviations from it in %. phi is the whole cell's,
+    with its loose layers at the plates; phi_bulk, of the central band, is the fairer
+    comparison with a law for unbounded flow."""
     iv, iv_err = F.viscous_number(steady)
     mu, mu_err = F._values(steady, "mu")
     phi, phi_err = F._values(steady, "phi")
+    bulk, bulk_err = (F._values(steady, "phi_bulk") if "phi_bulk" in steady
+                      else (np.full_like(phi, np.nan), np.full_like(phi, np.nan)))
     mu_b = boyer_mu(np.where(np.isfinite(iv) & (iv >= 0), iv, 0.0))
     phi_b = boyer_phi(np.where(np.isfinite(iv) & (iv >= 0), iv, 0.0))
     header = ["task", "run_id", "series", "variant", "eps_r", "I_v (nominal)", "I_v",
-              "mu", "phi", "mu Boyer", "phi Boyer", "Δmu [%]", "Δphi [%]"]
+              "mu", "phi", "phi_bulk", "mu Boyer", "phi Boyer", "Δmu [%]", "Δphi [%]",
+              "Δphi_bulk [%]"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
 
     def coord(name, i, default=""):
@@ -384,10 +389,11 @@ def steady_table(steady: xr.Dataset) -> str:
         row = [str(coord("task", i)), str(coord("run_id", i)), str(coord("series", i)),
                str(coord("variant", i)), f"{float(coord('roughness', i, np.nan)):g}",
                f"{float(coord('I_v', i, np.nan)):.4g}", _fmt(iv[i], iv_err[i]),
-               _fmt(mu[i], mu_err[i]), _fmt(phi[i], phi_err[i]),
+               _fmt(mu[i], mu_err[i]), _fmt(phi[i], phi_err[i]), _fmt(bulk[i], bulk_err[i]),
                _fmt(mu_b[i]) if valid else "n/a", _fmt(phi_b[i]) if valid else "n/a",
                _deviation(mu[i], mu_b[i]) if valid else "n/a",
-               _deviation(phi[i], phi_b[i]) if valid else "n/a"]
+               _deviation(phi[i], phi_b[i]) if valid else "n/a",
+               _deviation(bulk[i], phi_b[i]) if valid else "n/a"]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
