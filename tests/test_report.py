@@ -352,15 +352,10 @@ def test_network_hook_draws_the_last_snapshot_of_the_wettest_run(synthetic_dir, 
     read, drawn = [], []
     monkeypatch.setattr(snapshot, "read_network", lambda path: read.append(path) or "net")
     monkeypatch.setattr(network, "force_network",
-                        lambda ax, net: drawn.append(net) or ax.plot([0, 1], [0, 1]))
+                        lambda ax, net, **kw: drawn.append(net) or ax.plot([0, 1], [0, 1]))
     build.build_report(synthetic_dir, figures=["network"], formats=("png",))
     assert read == [synthetic_dir / "snapshots" / "run000" / "network_10.vtu"]
     assert drawn == ["net"] and (synthetic_dir / "report" / "network.png").exists()
-    # without the reader the figure is skipped with a reason
-    monkeypatch.setitem(__import__("sys").modules, "suspsim.report.network", None)
-    text = build.build_report(synthetic_dir, figures=["network"]).read_text()
-    assert "Force network skipped: the force-network reader is not available" in text
-    assert not (synthetic_dir / "report" / "network.png").exists()
 
 
 # -- the command on a tiny real campaign -------------------------------------------------

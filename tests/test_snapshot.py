@@ -204,3 +204,15 @@ def test_force_network_of_an_empty_network(tmp_path):
     (_, path), _ = write(tmp_path, pairs={})
     ax = force_network(Figure().add_subplot(), read_network(path))
     assert not ax.collections and ax.get_legend() is None
+
+
+def test_force_network_slab_keeps_the_central_interactions(tmp_path):
+    (_, path), _ = write(tmp_path)
+    net = read_network(path)
+    z_mid = net.segments[:, :, 2].mean(axis=1) % WIDTH
+    inside = np.abs(z_mid - 0.5 * WIDTH) <= 0.1 * WIDTH
+    assert 0 < inside.sum() < len(inside)  # the hand-made pairs straddle the slab
+    ax = force_network(Figure().add_subplot(), net, slab=0.2)
+    drawn = sum(len(c.get_segments()) for c in ax.collections)
+    # each kept pair once, plus the periodic copy of the contact across x
+    assert drawn == inside.sum() + int(inside[0])

@@ -23,8 +23,9 @@ import xarray as xr
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .. import campaign, io
+from .. import campaign, io, snapshot
 from . import figures as F
+from . import network
 from .boyer import I0, MU1, MU2, PHI_M, boyer_mu, boyer_phi
 
 FIGURES = ("fig7", "fig8", "fig9", "fig10", "fig11", "fig12", "fig13", "network")
@@ -40,6 +41,7 @@ TITLES = {
     "network": "Force network",
 }
 TARGET_IV = 0.21  # MODEL.md §8: the paper's stress partition and transient are at I_v ≈ 0.2
+NETWORK_SLAB = 0.25  # fraction of the z period drawn in the force-network picture
 MAX_MICRO_RUNS = 5  # lines per microstructure panel before they become unreadable
 PANEL_SIZE = (4.2, 3.4)  # inches per panel
 
@@ -307,21 +309,17 @@ def _plan_network(steady, infos, out_dir: Path):
     with_files = [r for r in infos if r.done and _network_files(out_dir, r.run_id)]
     if not with_files:
         return Skip("no force-network snapshot (DIR/snapshots/<run_id>/network_*.vtu)")
-    try:  # written in parallel with this module: optional until it lands
-        from ..snapshot import read_network
-        from .network import force_network
-    except ImportError as exc:
-        return Skip(f"the force-network reader is not available ({exc})")
     candidates = [r for r in with_files if r.viscosity > 0] or with_files
     run = max(candidates, key=lambda r: r.viscous_number)
     path = _network_files(out_dir, run.run_id)[-1]
     try:  # another module's reader on a file of another module's writer
-        net = read_network(path)
+        net = snapshot.read_network(path)
     except Exception as exc:  # noqa: BLE001 - one unreadable snapshot must not stop the report
         return Skip(f"{path.relative_to(out_dir)} could not be read ({type(exc).__name__}: {exc})")
-    return Plan(1, lambda axes: force_network(axes[0], net),
+    return Plan(1, lambda axes: network.force_network(axes[0], net, slab=NETWORK_SLAB),
                 f"run {run.run_id} ({run.name()}, I_v = {run.viscous_number:.3g}), "
-                f"{path.relative_to(out_dir)}")
+                f"{path.relative_to(out_dir)}; interactions whose midpoint is in the central "
+                f"{NETWORK_SLAB:.0%} of the z period, line width proportional to |force|")
 
 
 # -- rendering -------------------------------------------------------------------------

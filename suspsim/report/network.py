@@ -15,8 +15,12 @@ def force_network(
     net: Network,
     max_width: float = 3.0,
     colors: tuple[str, str] = ("tab:red", "tab:blue"),
+    slab: float = 1.0,
 ) -> Axes:
     """Draw the network projected on the xy plane (shear plane), one line per interaction.
+
+    slab: keep only the interactions whose midpoint lies in the central `slab` fraction of
+    the z period (1: all; a thin slab keeps the chains of a 3-D packing readable).
 
     Line widths are proportional to |force|, max_width [points] for the largest force of
     all kinds together (one scale, so contact and lubrication widths compare); colours[k]
@@ -25,13 +29,16 @@ def force_network(
     part outside reappears on the other side; the axes clip both to the cell
     [0, length] × [0, height]. Returns ax.
     """
-    segments = net.segments[:, :, :2]  # [m, 2, 2] (x, y) of both end points
-    magnitude = net.force_magnitude
+    z_mid = net.segments[:, :, 2].mean(axis=1)
+    keep = np.abs(np.mod(z_mid, net.width) - 0.5 * net.width) <= 0.5 * slab * net.width
+    segments = net.segments[keep, :, :2]  # [m, 2, 2] (x, y) of both end points
+    magnitude = net.force_magnitude[keep]
+    kind = net.kind[keep]
     largest = magnitude.max() if len(magnitude) else 0.0
     widths = max_width * magnitude / largest if largest > 0 else np.zeros_like(magnitude)
     handles = []
     for name, code in KIND_CODES.items():
-        selected = net.kind == code
+        selected = kind == code
         if not selected.any():
             continue
         segs, lw = _with_periodic_images(segments[selected], widths[selected], net.length)
@@ -44,7 +51,7 @@ def force_network(
     ax.set_xlabel("$x$ [m]")
     ax.set_ylabel("$y$ [m]")
     if handles:
-        ax.legend(handles=handles, loc="upper right")
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncols=2)
     return ax
 
 
