@@ -51,7 +51,7 @@ def force_network(
     ax.set_xlabel("$x$ [m]")
     ax.set_ylabel("$y$ [m]")
     if handles:
-        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncols=2)
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.18), ncols=2)
     return ax
 
 
