@@ -440,3 +440,22 @@ def test_report_command_without_results_exits_2(tmp_path):
     result = cli.invoke(app, ["report", str(tmp_path)])
     assert result.exit_code == 2
     assert "no results" in result.output and str(tmp_path) in result.output
+
+
+def test_fig7_pairs_the_coupled_run_with_the_same_lubrication_terms():
+    """A campaign with several lubrication variants: the partner of the coupled run is the
+    uncoupled run with the same terms, not the first one at the same I_v."""
+    def info(name, iv, **hydro):
+        config = {"hydrodynamics": {"normal": True, "shear": True, "rolling": True,
+                                    "twist": True, "pore_pressure": False, **hydro}}
+        attrs = {"run_id": name, "status": "done", "seed": 1, "viscosity": 10.0,
+                 "labels": json.dumps({"I_v": iv, "variant": name}),
+                 "config": json.dumps(config)}
+        return build.RunInfo(Path(f"{name}.nc"), attrs)
+
+    coupled = info("all+pore_pressure", 0.2, pore_pressure=True)
+    normal = info("normal", 0.2, shear=False, rolling=False, twist=False)
+    everything = info("all", 0.2)
+    elsewhere = info("all at 0.1", 0.1)
+    assert build.fig7_partner(coupled, [normal, elsewhere, everything]) is everything
+    assert build.fig7_partner(coupled, [normal, elsewhere]) is normal  # I_v first

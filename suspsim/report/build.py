@@ -182,6 +182,20 @@ def _caption(subset: xr.Dataset, notes: Sequence[str]) -> str:
     return text + (" (" + "; ".join(notes) + ")" if notes else "")
 
 
+def fig7_partner(coupled: RunInfo, uncoupled: Sequence[RunInfo]) -> RunInfo:
+    """The uncoupled run to compare a coupled one with: the same I_v, then the same
+    hydrodynamic terms apart from the pore pressure (a campaign may hold several lubrication
+    variants), then the same roughness and seed, as far as the campaign has them."""
+    def other_terms(r: RunInfo) -> int:
+        a, b = r.hydrodynamics, coupled.hydrodynamics
+        return sum(a.get(k) != b.get(k) for k in set(a) | set(b) if k != "pore_pressure")
+
+    return min(uncoupled, key=lambda r: (
+        abs(r.viscous_number - coupled.viscous_number), other_terms(r),
+        r.labels.get("roughness") != coupled.labels.get("roughness"),
+        r.attrs.get("seed") != coupled.attrs.get("seed")))
+
+
 def _plan_fig7(steady, infos):
     done = [r for r in infos if r.done]
     coupled = [r for r in done if r.coupled]
@@ -193,10 +207,7 @@ def _plan_fig7(steady, infos):
         return Skip("no finished lubricated run without the pore-pressure coupling to "
                     "compare with")
     c = min(coupled, key=lambda r: abs(r.viscous_number - TARGET_IV))
-    # its partner: the same I_v, roughness and seed as far as the campaign has them
-    u = min(uncoupled, key=lambda r: (abs(r.viscous_number - c.viscous_number),
-                                      r.labels.get("roughness") != c.labels.get("roughness"),
-                                      r.attrs.get("seed") != c.attrs.get("seed")))
+    u = fig7_partner(c, uncoupled)
     runs = [(c.name() if c.name() != u.name() else "coupled", c.load()),
             (u.name() if c.name() != u.name() else "uncoupled", u.load())]
     return Plan(3, lambda axes: F.fig7_transient(runs, ax=axes),
