@@ -45,6 +45,11 @@ TENSOR_TERMS = ("contact", "lub_normal", "lub_shear", "inertial")
 MICRO_FIELD = "microstructure_sums"
 
 
+def find_term(sim: Simulation, kind: type):
+    """The simulation's force term of that class, or None."""
+    return next((t for t in sim.terms if isinstance(t, kind)), None)
+
+
 @dataclass
 class Recorder:
     """Samples of the observables: one list per SAMPLE_FIELDS name, the stress tensors
@@ -82,8 +87,7 @@ class Recorder:
             "phi_bulk": obs.solid_fraction(s, band=self.band),
             "I": rate * self.mean_diameter * math.sqrt(self.density / t_y) if t_y > 0 else math.nan,
             "I_v": self.viscosity * rate / t_y if t_y > 0 else math.nan,
-            "pore_pressure": next(
-                (t.mean_pressure() for t in sim.terms if isinstance(t, PoreFlow)), 0.0),
+            "pore_pressure": pfv.mean_pressure() if (pfv := find_term(sim, PoreFlow)) else 0.0,
             "coordination": obs.coordination(s, sim.n_contacts),
             "dt": sim.dt,
         }
@@ -100,7 +104,7 @@ class Recorder:
         s, law = sim.state, sim.law
         big_a = s.radius[sim.pi] + s.radius[sim.pj]
         reach = big_a if law.offset_mode else big_a * (1.0 + 0.5 * law.roughness)
-        lub = next((t for t in sim.terms if isinstance(t, Lubrication)), None)
+        lub = find_term(sim, Lubrication)
         return micro.sample_bins(
             s, sim.shear_rate, self.micro_bins, (sim.pi, sim.pj, sim.fc), reach,
             None if lub is None else (lub.li, lub.lj, lub.f_pair),
@@ -217,7 +221,7 @@ class ShearRun:
         with the forces of the current positions, numbered n_snapshots."""
         sim, s = self.sim, self.sim.state
         pairs = {"contact": (sim.pi, sim.pj, sim.fc)}
-        lub = next((t for t in sim.terms if isinstance(t, Lubrication)), None)
+        lub = find_term(sim, Lubrication)
         if lub is not None:
             pairs["lubrication"] = (lub.li, lub.lj, lub.f_pair.sum(axis=1))
         snapshot.write_snapshot(
