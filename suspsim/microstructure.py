@@ -27,6 +27,7 @@ import math
 
 import numpy as np
 
+from .observables import branch_vectors
 from .state import State
 
 # per-bin sums of one sample, in this order (the row of a sample is [len(SUMS), bins])
@@ -54,14 +55,6 @@ def bin_centres(bins: int) -> np.ndarray:
     return (np.arange(bins) + 0.5) * math.pi / bins
 
 
-def branches(state: State, pi: np.ndarray, pj: np.ndarray) -> np.ndarray:
-    """Branch vectors x_j − x_i [p, 3] [m], minimum image in x and z."""
-    l = state.x[pj] - state.x[pi]
-    for axis, period in ((0, state.length), (2, state.width)):
-        l[:, axis] -= period * np.round(l[:, axis] / period)
-    return l
-
-
 def angle_bins(l: np.ndarray, bins: int) -> np.ndarray:
     """Bin index [p] of θ = atan2(l_y, l_x) mod π for branch vectors l [p, 3]."""
     theta = np.mod(np.arctan2(l[:, 1], l[:, 0]), math.pi)
@@ -85,7 +78,7 @@ def sample_bins(
     out = np.zeros((len(SUMS), bins))
     row = {name: k for k, name in enumerate(SUMS)}
     pi, pj, fc = contacts
-    l = branches(s, pi, pj)
+    l = branch_vectors(s.x, pi, pj, s.length, s.width)
     touching = np.einsum("ij,ij->i", l, l) < contact_reach**2
     b = angle_bins(l[touching], bins)
     out[row["n_contact"]] = np.bincount(b, minlength=bins)
@@ -93,7 +86,7 @@ def sample_bins(
         b, weights=fc[touching, 0] * l[touching, 1], minlength=bins) / s.volume
     if lubrication is not None:
         ii, jj, f_pair = lubrication
-        lub = branches(s, ii, jj)
+        lub = branch_vectors(s.x, ii, jj, s.length, s.width)
         b_lub = angle_bins(lub, bins)
         for k, name in enumerate(("tau_lub_normal", "tau_lub_shear")):
             out[row[name]] = np.bincount(

@@ -77,6 +77,20 @@ def glued_constraint_stress(
     return out
 
 
+def branch_vectors(
+    x: np.ndarray, pi: np.ndarray, pj: np.ndarray, length: float, width: float
+) -> np.ndarray:
+    """Minimum-image branch vectors x_j − x_i [m], ndarray [p, 3], for x [n, 3] and pairs
+    pi, pj [p]; the array version of _kernels.neighbours.pair_branch (same shift rule)."""
+    b = x[pj] - x[pi]
+    for axis, period in ((0, length), (2, width)):
+        d = b[:, axis]
+        b[:, axis] = np.where(
+            d >= 0.5 * period, d - period, np.where(d < -0.5 * period, d + period, d)
+        )
+    return b
+
+
 def shear_and_normal(sigma: np.ndarray) -> tuple[float, float]:
     """(τ, σ_yy) = (−σ_xy, σ_yy) of a compression-positive stress tensor [Pa]."""
     return float(-sigma[0, 1]), float(sigma[1, 1])

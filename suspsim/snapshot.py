@@ -50,6 +50,7 @@ import meshio
 import numpy as np
 
 from .io import atomic_file
+from .observables import branch_vectors
 
 KIND_CODES = {"contact": 0, "lubrication": 1}
 NORMAL_FORCE_SIGN = (
@@ -175,20 +176,6 @@ def write_snapshot(
     network = meshio.Mesh(points, [("line", lines)], cell_data=cell_data)
     _write_vtu_atomic(network, network_path, cell_size)
     return particles_path, network_path
-
-
-def branch_vectors(
-    x: np.ndarray, pi: np.ndarray, pj: np.ndarray, length: float, width: float
-) -> np.ndarray:
-    """Minimum-image branch vectors x_j − x_i [m], ndarray [p, 3], for x [n, 3] and pairs
-    pi, pj [p]; the array version of _kernels.neighbours.pair_branch (same shift rule)."""
-    b = x[pj] - x[pi]
-    for axis, period in ((0, length), (2, width)):
-        d = b[:, axis]
-        b[:, axis] = np.where(
-            d >= 0.5 * period, d - period, np.where(d < -0.5 * period, d + period, d)
-        )
-    return b
 
 
 def _network_arrays(

@@ -7,6 +7,7 @@ import pytest
 
 from suspsim import microstructure as micro
 from suspsim._kernels.stress import pair_stress
+from suspsim.observables import branch_vectors
 from suspsim.state import State
 
 ROW = {name: k for k, name in enumerate(micro.SUMS)}
@@ -35,7 +36,7 @@ def hand_made(rate=2.0):
 def test_counts_signs_and_periodic_pair():
     s, a = hand_made()
     pi, pj = np.array([0, 0, 3]), np.array([1, 2, 0])
-    l = micro.branches(s, pi, pj)
+    l = branch_vectors(s.x, pi, pj, s.length, s.width)
     assert np.allclose(np.linalg.norm(l, axis=1), [2.2 * a, 1.8 * a, 2.1 * a])  # not the box
     # repulsive contact force on i of the overlapping pair only: −F n
     n02 = l[1] / np.linalg.norm(l[1])

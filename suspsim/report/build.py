@@ -334,13 +334,6 @@ def _plan_network(steady, infos, out_dir: Path):
 
 
 # -- rendering -------------------------------------------------------------------------
-def _write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """Call write(temporary path beside `path`), then rename it to `path` (io.atomic_file:
-    readers never see a partial file, and it gets normal permissions)."""
-    with io.atomic_file(path) as tmp:
-        write(tmp)
-
-
 def _render(name: str, plan: Plan, report_dir: Path, formats: Sequence[str]) -> list[Path]:
     ncols = min(plan.ncols or plan.panels, plan.panels)
     nrows = -(-plan.panels // ncols)
@@ -354,7 +347,8 @@ def _render(name: str, plan: Plan, report_dir: Path, formats: Sequence[str]) -> 
     files = []
     for fmt in formats:
         path = report_dir / f"{name}.{fmt}"
-        _write_atomic(path, lambda tmp, fmt=fmt: fig.savefig(tmp, format=fmt, dpi=150))
+        with io.atomic_file(path) as tmp:
+            fig.savefig(tmp, format=fmt, dpi=150)
         files.append(path)
     return files
 
@@ -488,5 +482,6 @@ def build_report(out_dir: Path, figures: Sequence[str] | None = None,
         outcomes.append(outcome)
     path = report_dir / "report.md"
     text = _markdown(steady, outcomes, infos, formats)
-    _write_atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    with io.atomic_file(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
     return path
