@@ -1,0 +1,59 @@
+"""The stored regression reference (tests/reference/): same packing, same configuration,
+same numbers. Relative agreement to 1e-12 of the largest value of each quantity; with
+SUSPSIM_EXACT_REGRESSION=1 (on the machine that generated the reference) bit for bit."""
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent / "reference"))
+import regression_cases as rc  # noqa: E402
+
+DATA = json.loads(rc.REFERENCE.read_text())
+EXACT = os.environ.get("SUSPSIM_EXACT_REGRESSION") == "1"
+RTOL = 1e-12
+
+
+def assert_close(actual, expected, what):
+    actual, expected = np.asarray(actual, float), np.asarray(expected, float)
+    if EXACT:
+        np.testing.assert_array_equal(actual, expected, err_msg=what)
+        return
+    scale = np.abs(expected).max() if expected.size else 0.0
+    worst = np.abs(actual - expected).max() if expected.size else 0.0
+    assert worst <= RTOL * max(scale, 1e-300), f"{what}: off by {worst:.3g} of {scale:.3g}"
+
+
+@pytest.fixture(scope="module")
+def start():
+    packing = rc.load_packing(DATA)
+    return packing, np.array(DATA["initial"]["v"]), np.array(DATA["initial"]["omega"])
+
+
+@pytest.mark.parametrize("name", sorted(DATA["cases"]))
+def test_trajectory_matches_the_reference(name, start):
+    ref = DATA["cases"][name]
+    got = rc.trajectory(ref["config"], *start)
+    for k, values in ref["samples"].items():
+        for step, a, b in zip(DATA["record_at"], got["samples"][k], values):
+            assert_close(a, b, f"{name}: {k} at step {step}")
+    for k, values in ref["final"].items():
+        assert_close(got["final"][k], values, f"{name}: final {k}")
+
+
+def test_reference_cases_exercise_every_term():
+    """The reference is only worth something if each case has the forces it is meant to
+    check, and its trajectory re-meshes and rebuilds the neighbour list."""
+    cases = DATA["cases"]
+    last = {name: {k: v[-1] for k, v in c["samples"].items()} for name, c in cases.items()}
+    assert last["dry"]["tau_lub_normal"] == 0.0 and abs(last["dry"]["tau_contact"]) > 0
+    for name in ("lubrication_threshold", "lubrication_offset_cutoff", "pore_pressure"):
+        assert abs(last[name]["tau_lub_normal"]) > 1 and abs(last[name]["tau_lub_shear"]) > 1
+    assert abs(last["pore_pressure"]["pore_pressure"]) > 0
+    assert abs(last["pore_pressure"]["tau_fluid"]) > 0
+    # the time step changes at re-meshes / rebuilds within the trajectory
+    assert len(set(cases["lubrication_threshold"]["samples"]["dt"])) > 1
