@@ -189,6 +189,11 @@ class Simulation:
     def compute_forces(self) -> None:
         """Forces and torques at the current positions; stress sums and contact counts."""
         s, law = self.state, self.law
+        # re-meshes first: they may change dt, and every force of a step must use the dt
+        # the step is advanced with (a spring increment k_s u dt with another dt than the
+        # position update would not match the displacement)
+        for term in self.terms:
+            term.prepare(self)
         self.force.fill(0.0)
         self.torque.fill(0.0)
         self.plate_stress.fill(0.0)
@@ -206,7 +211,6 @@ class Simulation:
             self.plate_stress, self.n_contacts, self.plate_force,
         )
         for term in self.terms:
-            term.prepare(self)
             term.add_forces(self)
 
     def contact_stress_sum(self) -> np.ndarray:
