@@ -110,7 +110,8 @@ class Simulation:
         self._set_plate_velocities()
         self.terms = terms
         self.dt = 0.0
-        self.rebuild(update_dt=False)
+        self.dt_stale = False  # set when a pair list or mesh changed: dt is re-estimated
+        self.rebuild()
         for term in terms:
             term.attach(self)
         self.update_dt()
@@ -146,8 +147,9 @@ class Simulation:
         self._set_plate_velocities()
 
     # -- neighbour list and time step -------------------------------------------------
-    def rebuild(self, update_dt: bool = True) -> None:
-        """New pair list (tangential history carried over by pair ids) and time step."""
+    def rebuild(self) -> None:
+        """New pair list (tangential history carried over by pair ids); dt is re-estimated
+        before the next forces."""
         s = self.state
         margin = self.law.reach * s.radius.max() + self.skin
         pi, pj = kn.build_pairs(s.x, s.radius, s.group, s.length, s.width, margin)
@@ -156,11 +158,11 @@ class Simulation:
         self.fc = np.zeros((len(pi), 3))
         self.x_ref[:] = s.x
         self.n_rebuilds += 1
-        if update_dt:
-            self.update_dt()
+        self.dt_stale = True
 
     def update_dt(self) -> None:
         self.dt = self.critical_dt() * self.dt_factor
+        self.dt_stale = False
 
     def critical_dt(self) -> float:
         """min over free spheres of √(m/Σk), √(J/Σ k_s λ²), m/Σc and J/Σ(c λ²) [s]
@@ -189,11 +191,16 @@ class Simulation:
     def compute_forces(self) -> None:
         """Forces and torques at the current positions; stress sums and contact counts."""
         s, law = self.state, self.law
-        # re-meshes first: they may change dt, and every force of a step must use the dt
+        # pair lists and meshes first, then dt once: every force of a step must use the dt
         # the step is advanced with (a spring increment k_s u dt with another dt than the
-        # position update would not match the displacement)
+        # position update would not match the displacement), and dt is estimated once from
+        # the final pair lists, not once per list that changed
+        if kn.max_displacement_sq(s.x, self.x_ref, s.length, s.width) > (0.5 * self.skin) ** 2:
+            self.rebuild()
         for term in self.terms:
             term.prepare(self)
+        if self.dt_stale:
+            self.update_dt()
         self.force.fill(0.0)
         self.torque.fill(0.0)
         self.plate_stress.fill(0.0)
@@ -239,16 +246,14 @@ class Simulation:
             self.velocity = p.shear_rate * s.height
         self.plate_accel[:] = ((self.velocity - v_old) / (2 * dt), (s.plate_vy - vy_old) / dt, 0)
         self._set_plate_velocities()
-        worst = ki.leapfrog(
+        ki.leapfrog(
             s.x, s.v, s.omega, self.force, self.torque, s.mass, s.inertia, s.group, dt,
-            s.length, s.width, self.v_bottom, self.v_top, self.damping, self.x_ref,
+            s.length, s.width, self.v_bottom, self.v_top, self.damping,
         )
         rate = self.velocity / s.height
         s.time += dt
         s.strain += rate * dt
         self.n_steps += 1
-        if worst > (0.5 * self.skin) ** 2:
-            self.rebuild()
 
     def step(self) -> None:
         self.compute_forces()

@@ -3,7 +3,6 @@
 import numpy as np
 from numba import njit
 
-from .neighbours import displacement_sq
 
 
 @njit(cache=True)
@@ -21,7 +20,7 @@ def group_force(force, group, g):
 @njit(cache=True)
 def leapfrog(
     x, v, omega, force, torque, mass, inertia, group, dt, length, width, v_bottom, v_top,
-    damping, x_ref,
+    damping,
 ):
     """Advance velocities (at half steps) and positions by dt [s].
 
@@ -30,10 +29,7 @@ def leapfrog(
     only during compaction. Glued spheres take their plate's velocity v_bottom / v_top [3]
     and do not rotate. Positions are wrapped into [0, length) × [0, width) in x and z.
     x, v, omega, force, torque: [n, 3]; mass, inertia: [n]; group: [n] int8.
-    Returns the largest squared displacement [m²] since x_ref [n, 3] (the positions at the
-    last neighbour-list build), which decides when the list is rebuilt.
     """
-    worst = 0.0
     for k in range(x.shape[0]):
         g = group[k]
         if g == 0:
@@ -60,5 +56,3 @@ def leapfrog(
             x[k, 2] -= width
         elif x[k, 2] < 0.0:
             x[k, 2] += width
-        worst = max(worst, displacement_sq(x, x_ref, k, length, width))
-    return worst

@@ -99,8 +99,7 @@ class Lubrication:
         self.x_ref[:] = s.x
         self._steps_since = 0
         self.n_remesh += 1
-        if sim.dt > 0:
-            sim.update_dt()
+        sim.dt_stale = True
 
     def select_pairs(self, s, step: int = -1) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (i < j) sorted by (i, j), without pairs glued to the same plate."""

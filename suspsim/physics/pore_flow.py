@@ -82,8 +82,7 @@ class PoreFlow:
         self._build(s, sim.n_steps)
         self._steps_since = 0
         self.n_remesh += 1
-        if sim.dt > 0:
-            sim.update_dt()
+        sim.dt_stale = True
 
     def _build(self, s, step: int | None) -> None:
         """Mesh, geometry, factorisation and the factors of E and G from x_ref and
