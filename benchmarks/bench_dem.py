@@ -17,13 +17,11 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
 
-from suspsim import setup  # noqa: E402
-from suspsim.config import RunConfig  # noqa: E402
-from suspsim.engine import PlateControl, Simulation  # noqa: E402
-from suspsim.physics.contact import ContactLaw  # noqa: E402
-from suspsim.state import TOP  # noqa: E402
+from suspsim import setup
+from suspsim.config import RunConfig
+from suspsim.engine import Simulation
+from suspsim.model import build_simulation, resolve
 
 CACHE = "results/bench/packings"
 
@@ -33,18 +31,12 @@ def simulation(n: int, inertial_number: float) -> tuple[RunConfig, Simulation]:
         {"geometry": {"n_particles": n}, "loading": {"inertial_number": inertial_number}}
     )
     t0 = time.perf_counter()
-    packing = setup.prepare(cfg, CACHE)
+    spec = resolve(cfg)
+    packing = setup.prepare(spec, CACHE)
     dt_prep = time.perf_counter() - t0
     if dt_prep > 1:
         print(f"  (prepared N = {n} in {dt_prep:.0f} s, cached)")
-    state = packing.state(cfg.material.density)
-    plates = PlateControl(
-        pressure=cfg.rates().pressure, shear_rate=cfg.shear_rate(),
-        plate_mass=float(state.mass[state.group == TOP].sum()),
-    )
-    sim = Simulation(state, ContactLaw.from_material(cfg.material), plates,
-                     dt_factor=cfg.numerics.dt_factor, skin=cfg.numerics.skin * 0.025)
-    return cfg, sim
+    return cfg, build_simulation(spec, packing.state(spec.density))
 
 
 def measure(n: int, steps: int, inertial_number: float) -> dict:
@@ -52,7 +44,7 @@ def measure(n: int, steps: int, inertial_number: float) -> dict:
     for _ in range(300):  # leave the start-up, compile everything
         sim.step()
     t_force = t_adv = 0.0
-    rebuilds0 = sim.n_rebuilds
+    rebuilds0 = sim.contacts.n_rebuilds
     t0 = time.perf_counter()
     for _ in range(steps):
         a = time.perf_counter()
@@ -73,9 +65,9 @@ def measure(n: int, steps: int, inertial_number: float) -> dict:
     return {
         "n": n, "steps": steps, "wall": wall, "psteps": n * steps / wall,
         "force_share": t_force / wall, "advance_share": t_adv / wall,
-        "rebuild_every": steps / max(1, sim.n_rebuilds - rebuilds0),
-        "pairs_per_sphere": len(sim.pi) / n,
-        "coordination": float(np.mean(sim.n_contacts[sim.state.group == 0])),
+        "rebuild_every": steps / max(1, sim.contacts.n_rebuilds - rebuilds0),
+        "pairs_per_sphere": len(sim.contacts.pi) / n,
+        "coordination": sim.contacts.sample(sim)["coordination"],
         "dt": sim.dt, "per_strain": per_strain,
     }
 

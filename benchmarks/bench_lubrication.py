@@ -17,11 +17,12 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-from suspsim import runner, setup  # noqa: E402
+from dataclasses import replace  # noqa: E402
+
+from suspsim import setup  # noqa: E402
 from suspsim.config import RunConfig  # noqa: E402
-from suspsim.engine import PlateControl, Simulation  # noqa: E402
-from suspsim.physics.contact import ContactLaw  # noqa: E402
-from suspsim.state import TOP  # noqa: E402
+from suspsim.engine import Simulation  # noqa: E402
+from suspsim.model import build_simulation, resolve  # noqa: E402
 
 CACHE = "results/bench/packings"
 
@@ -47,15 +48,11 @@ def build(n: int, pairs: str, wet: bool) -> Simulation:
         "loading": {"viscous_number": 0.2},
         "hydrodynamics": {"pairs": pairs, "rolling": False, "twist": False},
     })
-    packing = setup.prepare(cfg, CACHE)
-    state = packing.state(cfg.material.density)
-    rates = cfg.rates()
-    law = ContactLaw.from_material(cfg.material)
-    plates = PlateControl(pressure=rates.pressure, shear_rate=rates.shear_rate,
-                          plate_mass=float(state.mass[state.group == TOP].sum()))
-    terms = runner.force_terms(cfg, law) if wet else ()
-    return Simulation(state, law, plates, dt_factor=cfg.numerics.dt_factor,
-                      skin=cfg.numerics.skin * cfg.material.radius_mean, terms=terms)
+    spec = resolve(cfg)
+    packing = setup.prepare(spec, CACHE)
+    if not wet:  # the same packing and loading without the fluid
+        spec = replace(spec, lubrication=None)
+    return build_simulation(spec, packing.state(spec.density))
 
 
 def measure(n: int, steps: int, pairs: str, wet: bool) -> dict:
@@ -63,15 +60,15 @@ def measure(n: int, steps: int, pairs: str, wet: bool) -> dict:
     for _ in range(200):
         sim.step()
     totals: dict[str, float] = {}
-    for term in sim.terms:
+    for term in sim.terms[1:]:
         Timed(term, "add_forces", totals, "lubrication")
-        Timed(term, "remesh", totals, "re-mesh + dt")
-    Timed(sim, "rebuild", totals, "neighbour list + dt")
+        Timed(term, "on_remesh", totals, "re-mesh + dt")
+    Timed(sim.contacts, "rebuild", totals, "neighbour list + dt")
     t0 = time.perf_counter()
     for _ in range(steps):
         sim.step()
     wall = time.perf_counter() - t0
-    pairs_n = len(sim.terms[0].li) if wet else 0
+    pairs_n = len(sim.terms[1].li) if wet else 0
     return {"n": n, "wet": wet, "per_step": wall / steps, "totals": totals, "wall": wall,
             "pairs": pairs_n, "dt": sim.dt}
 

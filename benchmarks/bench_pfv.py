@@ -17,9 +17,10 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-from suspsim import runner, setup  # noqa: E402
-from suspsim.config import RunConfig  # noqa: E402
-from suspsim.physics.pore_flow import PoreFlow  # noqa: E402
+from suspsim import runner, setup
+from suspsim.config import RunConfig
+from suspsim.model import resolve
+from suspsim.physics.pore_flow import PoreFlow
 
 CACHE = "results/bench/packings"
 
@@ -31,7 +32,8 @@ def shear_run(n: int, coupled: bool, remesh: int = 100) -> runner.ShearRun:
         "hydrodynamics": {"rolling": False, "twist": False, "pore_pressure": coupled,
                           "permeability_factor": 100.0, "remesh_interval": remesh},
     })
-    return runner.ShearRun(cfg, setup.prepare(cfg, CACHE))
+    spec = resolve(cfg)
+    return runner.ShearRun(spec, setup.prepare(spec, CACHE))
 
 
 def per_step(sim, steps: int) -> float:
@@ -62,7 +64,7 @@ def main() -> None:
         sim = shear_run(n, coupled=True, remesh=remesh).sim
         pfv = next(t for t in sim.terms if isinstance(t, PoreFlow))
         t0 = time.perf_counter()
-        pfv.remesh(sim)  # includes the time-step update and its drag-rate estimate
+        pfv.on_remesh(sim, sim.remesh.remesh(sim.state))  # includes the time-step update and its drag-rate estimate
         t_mesh = time.perf_counter() - t0
         t0 = time.perf_counter()
         for _ in range(20):

@@ -37,8 +37,9 @@ def packing(n):
         if len(pk.radius) == n:
             return pk.x, pk.radius, (pk.length, pk.width, pk.height), path
     from suspsim.config import RunConfig
+    from suspsim.model import resolve
     from suspsim.setup import make_packing
-    pk = make_packing(RunConfig.model_validate({"geometry": {"n_particles": n}}))
+    pk = make_packing(resolve(RunConfig.model_validate({"geometry": {"n_particles": n}})))
     return pk.x, pk.radius, (pk.length, pk.width, pk.height), "generated"
 
 

@@ -18,13 +18,13 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
-from bench_pfv import shear_run  # noqa: E402
+import numpy as np
+from bench_pfv import shear_run
 
-from suspsim.physics.pfv import solver as ps  # noqa: E402
-from suspsim.physics.pfv.geometry import conductances, pore_geometry  # noqa: E402
-from suspsim.physics.pfv.triangulation import triangulate  # noqa: E402
-from suspsim.physics.pore_flow import PoreFlow  # noqa: E402
+from suspsim.physics.pfv import solver as ps
+from suspsim.physics.pfv.geometry import conductances, pore_geometry
+from suspsim.physics.pfv.triangulation import triangulate
+from suspsim.physics.pore_flow import PoreFlow
 
 
 def cpu(f, repeat: int, inner: int = 1):
@@ -46,7 +46,7 @@ def phases(n: int, repeat: int) -> dict[str, float]:
     s = sim.state
     out = {}
     out["re-mesh: triangulate (Qhull, shared)"], tri = cpu(
-        lambda: triangulate(pfv.x_ref, s.radius, s.length, s.width, pfv.mesh_height), repeat)
+        lambda: triangulate(sim.remesh.x_ref, s.radius, s.length, s.width, sim.remesh.mesh_height), repeat)
 
     def geometry():
         tri._cache.clear()  # the power centres are part of the geometry's cost
@@ -67,14 +67,16 @@ def phases(n: int, repeat: int) -> dict[str, float]:
         centres = tri.vertex_positions().mean(axis=1)[solver.free]
         out["  of which ordering (geometric)"], _ = cpu(
             lambda: ps.nested_dissection(coo.row[off], coo.col[off], centres), repeat)
-    pfv.remesh(sim)
+    mesh = sim.remesh.current(s)
+    pfv.on_remesh(sim, mesh)
 
     def drag():
         pfv._lambda = None
         return pfv.drag_rate(sim)
 
     out["re-mesh: drag rate (20 power iterations)"], _ = cpu(drag, repeat)
-    out["re-mesh: PoreFlow.remesh, mesh cached"], _ = cpu(lambda: pfv.remesh(sim), repeat)
+    out["re-mesh: PoreFlow.on_remesh, mesh cached"], _ = cpu(
+        lambda: pfv.on_remesh(sim, mesh), repeat)
     inner = 50
     xdot = np.zeros((len(pfv.tri.plate), 3))
     xdot[: s.n] = s.v

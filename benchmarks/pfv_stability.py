@@ -32,11 +32,12 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from suspsim import runner, setup  # noqa: E402
-from suspsim.config import RunConfig  # noqa: E402
-from suspsim.physics.pore_flow import PoreFlow  # noqa: E402
+from suspsim import runner, setup
+from suspsim.config import RunConfig
+from suspsim.model import resolve
+from suspsim.physics.pore_flow import PoreFlow
 
 CACHE = "results/bench/packings"
 
@@ -48,7 +49,8 @@ def shear_run(n: int, alpha: float) -> runner.ShearRun:
         "hydrodynamics": {"rolling": False, "twist": False, "pore_pressure": True,
                           "permeability_factor": alpha},
     })
-    return runner.ShearRun(cfg, setup.prepare(cfg, CACHE))
+    spec = resolve(cfg)
+    return runner.ShearRun(spec, setup.prepare(spec, CACHE))
 
 
 def plate_drag_rate(sim, pfv: PoreFlow) -> float:
@@ -86,7 +88,7 @@ def run_one(n: int, alpha: float, guard: bool, steps: int, plate_factor: float =
                 break
             done = k + 1
             speed = float(np.sqrt(np.max(np.sum(s.v[free] ** 2, axis=1))))
-            v_max = max(v_max, speed / sim.velocity)
+            v_max = max(v_max, speed / sim.state.plate_speed)
             p_max = max(p_max, float(np.max(np.abs(pfv.pressure))) / sim.plates.pressure)
             dh_max = max(dh_max, abs(s.height - h0) / h0)
             if not (np.isfinite(speed) and np.isfinite(p_max) and np.isfinite(s.height)):

@@ -1,5 +1,5 @@
 """Campaign execution: expand into runs, skip finished ones, run the rest in order, in a
-process pool or on a Dask cluster; status of each run; collection into one dataset.
+process pool or on a Dask cluster; status of each run (collection: collect.py).
 
 Runs never share mutable files: each writes its own dataset, checkpoint and status file
 (atomic renames), so any number of processes (a pool, job-array tasks, Dask workers) can
@@ -17,19 +17,17 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import xarray as xr
 
-from . import io
-from . import microstructure as micro
 from .config import Campaign, RunConfig
-from .runner import (
-    Interrupted, RunFailed, checkpoint_path, execute, run_directory_paths, status_path,
-    warm_up,
-)
+from .layout import RunPaths
+from .model import RunSpec, resolve
+from .runner import Interrupted, RunFailed, execute
+from .warmup import warm_up
 
 STALE_AFTER = 120.0  # s: a status file older than this belongs to a run that was stopped
 
@@ -48,8 +46,16 @@ class RunEntry:
         return self.config.run_id
 
     @property
+    def paths(self) -> RunPaths:
+        return RunPaths(self.out_dir, self.run_id)
+
+    @property
     def path(self) -> Path:
-        return run_directory_paths(self.out_dir, self.run_id)[0]
+        return self.paths.dataset
+
+    @cached_property
+    def spec(self) -> RunSpec:
+        return resolve(self.config)
 
 
 @dataclass
@@ -86,11 +92,11 @@ def status(entry: RunEntry) -> tuple[str, str]:
     if entry.path.exists():
         with xr.open_dataset(entry.path, engine="netcdf4") as ds:
             return str(ds.attrs.get("status", "failed")), str(ds.attrs.get("error", ""))
-    live = status_path(entry.out_dir, entry.run_id)
+    live = entry.paths.status
     if live.exists() and time.time() - live.stat().st_mtime < STALE_AFTER:
         info = json.loads(live.read_text())
         return "running", f"strain {info['strain']:.3f}/{info['target']:g}"
-    if checkpoint_path(entry.out_dir, entry.run_id).exists():
+    if entry.paths.checkpoint.exists():
         return "interrupted", "resumes from its checkpoint"
     return "todo", ""
 
@@ -106,7 +112,7 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
         return Outcome(entry.task, "interrupted", message="not started: the campaign stops")
     try:
         _, steady = execute(
-            entry.config, entry.out_dir, campaign=campaign, labels=entry.labels,
+            entry.spec, entry.out_dir, campaign=campaign, labels=entry.labels,
             task=entry.task, log=_stderr,
             progress_label=f"[{entry.task}] {entry.run_id}" if show_progress else None,
             checkpoint_every=checkpoint_every,
@@ -300,87 +306,3 @@ class CampaignDisplay:
         if self.active and self.width:
             self.stream.write("\r" + " " * self.width + "\r")
             self.stream.flush()
-
-
-# -- collection ------------------------------------------------------------------------
-COORDINATES = ("I_v", "pressure", "viscosity", "shear_rate", "roughness", "variant",
-               "series", "seed", "run_id", "task")
-
-
-def collect(out_dir: Path) -> xr.Dataset:
-    """Merge the finished runs' steady-state results into one dataset on dimension `run`,
-    with coordinates for what the campaign varies (I_v: the nominal value; the measured
-    one is I_v_measured), written to DIR/steady.nc atomically."""
-    out_dir = Path(out_dir)
-    rows = []
-    for path in sorted((out_dir / "runs").glob("*.nc")):
-        ds = io.read_run(path)
-        if ds.attrs.get("status") != "done":
-            continue
-        rows.append(ds)
-    if not rows:
-        raise FileNotFoundError(f"no finished run in {out_dir / 'runs'}")
-    rows.sort(key=lambda ds: int(ds.attrs.get("task", 0)))
-    coords: dict[str, list] = {k: [] for k in COORDINATES}
-    data: dict[str, list] = {}
-    names = sorted({v[: -len("_steady")] for ds in rows for v in ds.data_vars
-                    if v.endswith("_steady")})
-    for ds in rows:
-        labels = json.loads(ds.attrs.get("labels", "{}"))
-        cfg = RunConfig.model_validate_json(ds.attrs["config"])
-        rates = cfg.rates()
-        values = {
-            "I_v": labels.get("I_v", rates.viscous_number), "pressure": rates.pressure,
-            "viscosity": rates.viscosity, "shear_rate": rates.shear_rate,
-            "roughness": cfg.material.roughness, "variant": labels.get("variant", ""),
-            "series": labels.get("series", ""), "seed": cfg.seed, "run_id": ds.attrs["run_id"],
-            "task": int(ds.attrs.get("task", -1)),
-        }
-        for k in COORDINATES:
-            coords[k].append(values[k])
-        for name in names:
-            # the coordinate I_v is the campaign's nominal value; the measured one is a
-            # variable of its own
-            out_name = f"{name}_measured" if name in COORDINATES else name
-            for suffix in ("", "_err"):
-                var = f"{name}_steady{suffix}"
-                data.setdefault(out_name + suffix, []).append(
-                    float(ds[var]) if var in ds else np.nan)
-        data.setdefault("steady_strain_start", []).append(float(ds.get("steady_strain_start", np.nan)))
-    out = xr.Dataset(
-        {k: ("run", np.asarray(v), {"units": _unit(rows[0], k)}) for k, v in data.items()},
-        coords={k: ("run", np.asarray(v)) for k, v in coords.items()},
-    )
-    out = out.merge(_microstructure(rows))
-    out.attrs.update(campaign=str(rows[0].attrs.get("campaign", "")),
-                     stress_sign_convention=str(rows[0].attrs["stress_sign_convention"]),
-                     suspsim_version=io.suspsim_version(), n_runs=len(rows))
-    io.write_atomic(out, out_dir / "steady.nc")
-    return out
-
-
-def _microstructure(rows: list[xr.Dataset]) -> xr.Dataset:
-    """The runs' microstructure profiles on (run, theta); NaN rows for runs without them
-    (too short for a steady window). Empty when no run has them or the bins differ."""
-    with_theta = [ds for ds in rows if "theta" in ds.dims]
-    if not with_theta or any(ds.sizes["theta"] != with_theta[0].sizes["theta"]
-                             for ds in with_theta):
-        return xr.Dataset()
-    theta = with_theta[0]["theta"]
-    out = {}
-    for name in micro.PROFILES:
-        if name not in with_theta[0]:
-            continue
-        values = np.full((len(rows), theta.size), np.nan)
-        for k, ds in enumerate(rows):
-            if name in ds:
-                values[k] = ds[name].values
-        out[name] = (("run", "theta"), values, dict(with_theta[0][name].attrs))
-    return xr.Dataset(out, coords={"theta": theta})
-
-
-def _unit(ds: xr.Dataset, name: str) -> str:
-    base = name[:-4] if name.endswith("_err") else name
-    base = base.removesuffix("_measured")
-    var = ds.get(f"{base}_steady")
-    return str(var.attrs.get("units", "1")) if var is not None else "1"

@@ -5,11 +5,12 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
 from . import campaign as camp
+from .collect import collect as collect_runs
 from .config import ConfigError, load_campaign
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -21,7 +22,7 @@ ARRAY_TASK_VARIABLES = ("SLURM_ARRAY_TASK_ID", "PBS_ARRAYID", "PBS_ARRAY_INDEX",
 
 CampaignArg = Annotated[Path, typer.Argument(help="campaign TOML file")]
 OutOpt = Annotated[
-    Optional[Path], typer.Option("--out", help="output folder (default results/<campaign>/)")
+    Path | None, typer.Option("--out", help="output folder (default results/<campaign>/)")
 ]
 
 
@@ -57,13 +58,13 @@ def run(
     out: OutOpt = None,
     workers: Annotated[int, typer.Option("--workers", min=1, help="processes")] = 1,
     task: Annotated[
-        Optional[int],
+        int | None,
         typer.Option("--task", help="run only this task index (job arrays); default: "
                      "$SLURM_ARRAY_TASK_ID (or PBS, SGE, LSF equivalents) when set"),
     ] = None,
     executor: Annotated[str, typer.Option("--executor", help="local or dask")] = "local",
     scheduler: Annotated[
-        Optional[str], typer.Option("--scheduler", help="Dask scheduler address")
+        str | None, typer.Option("--scheduler", help="Dask scheduler address")
     ] = None,
     checkpoint_every: Annotated[
         float, typer.Option("--checkpoint-every", min=1.0,
@@ -124,7 +125,7 @@ def validate(campaign_file: CampaignArg) -> None:
     cols = camp.label_columns(items)
     rows = [["task", "run_id", *cols, "P [Pa]", "eta [Pa s]", "shear rate [1/s]"]]
     for e in items:
-        r = e.config.rates()
+        r = e.spec
         rows.append([str(e.task), e.run_id, *_label_cells(e, cols), f"{r.pressure:.4g}",
                      f"{r.viscosity:.4g}", f"{r.shear_rate:.4g}"])
     typer.echo(_table(rows))
@@ -148,7 +149,7 @@ def list_runs(campaign_file: CampaignArg, out: OutOpt = None) -> None:
 def collect(out_dir: Annotated[Path, typer.Argument(help="campaign output folder")]) -> None:
     """Merge the finished runs' datasets into DIR/steady.nc."""
     try:
-        ds = camp.collect(out_dir)
+        ds = collect_runs(out_dir)
     except FileNotFoundError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -171,7 +172,7 @@ def _csv_option(option: str, text: str, allowed: tuple[str, ...]) -> list[str]:
 def report(
     out_dir: Annotated[Path, typer.Argument(help="campaign output folder")],
     figures: Annotated[
-        Optional[str], typer.Option("--figures", help="comma-separated figures to draw "
+        str | None, typer.Option("--figures", help="comma-separated figures to draw "
                                     "(default all): fig7, ..., fig13, network")
     ] = None,
     formats: Annotated[

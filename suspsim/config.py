@@ -17,7 +17,6 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-
 # Part of every packing id: bump it when setup.py changes the packing it makes for the same
 # configuration, so that stale cached packings are not reused.
 PACKING_ALGORITHM = 1

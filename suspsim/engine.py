@@ -1,53 +1,24 @@
-"""Simulation: a State, its force terms, the leapfrog integrator and the plate kinematics.
+"""Simulation: a State, its force terms, the re-mesh schedule, the leapfrog integrator and the
+plate kinematics.
 
-One step: forces at the current positions (contacts between spheres, free spheres on the
-plates, then each extra force term such as lubrication), then the top plate (rigid body
-with its glued spheres, under −P S plus the load of the sample; or, during compaction, a
-velocity servo), then the spheres.
+One step: every term prepares (the contacts rebuild their Verlet list if needed), the
+re-mesh schedule re-meshes the terms that follow it, dt is re-estimated if a pair list or
+mesh changed, then the forces (contacts first, then the other terms in order), then the
+top plate (a rigid body with its glued spheres under −P S plus the load of the sample;
+or, during compaction, a velocity servo), then the spheres.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
-from ._kernels import contact as kc
 from ._kernels import integrate as ki
-from ._kernels import neighbours as kn
-from ._kernels.stress import pair_stress
-from .physics.contact import ContactLaw
+from .physics.contact import Contacts
+from .physics.remesh import RemeshPolicy, RemeshSchedule
+from .physics.term import ForceTerm, PairForces
 from .state import FREE, TOP, State
-
-
-class ForceTerm(Protocol):
-    """An extra force term (lubrication, fluid coupling) plugged into a Simulation."""
-
-    def attach(self, sim: Simulation) -> None:
-        """Allocate for sim's state (called once, before the first time step estimate)."""
-
-    def prepare(self, sim: Simulation) -> None:
-        """Update pair lists / meshes if needed (called before each force evaluation)."""
-
-    def add_forces(self, sim: Simulation) -> None:
-        """Accumulate forces and torques into sim.force, sim.torque."""
-
-    def stress(self, sim: Simulation) -> dict[str, np.ndarray]:
-        """Love–Weber sums Σ f ⊗ l [3, 3] [N m] of the last forces, by share name (e.g.
-        'lub_normal'); called only when a sample is recorded."""
-
-    def snapshot(self) -> dict[str, np.ndarray]:
-        """Everything needed to continue bit for bit (histories, pair lists, counters)."""
-
-    def restore(self, snap: dict[str, np.ndarray]) -> None:
-        """Inverse of snapshot."""
-
-    def add_limits(
-        self, sim: Simulation, k_trans: np.ndarray, c_trans: np.ndarray, c_rot: np.ndarray
-    ) -> None:
-        """Add per-sphere stiffness [N/m], viscous [N s/m] and rotational viscous [N m s]
-        coefficients for the critical time step."""
 
 
 @dataclass
@@ -66,169 +37,151 @@ class PlateControl:
     plate_mass: float = 1.0
     servo_speed: float | None = None
 
+    @property
+    def rigid_body(self) -> bool:
+        """True when the top plate's y velocity is integrated (not imposed by the servo)."""
+        return self.servo_speed is None
+
 
 class Simulation:
-    """DEM shear cell: contacts plus extra force terms. Arrays are owned by the State and
-    updated in place."""
+    """DEM shear cell: a contact term plus other force terms. Arrays are owned by the State
+    and the terms, and updated in place."""
 
     def __init__(
         self,
         state: State,
-        law: ContactLaw,
+        contacts: Contacts,
         plates: PlateControl,
-        dt_factor: float = 0.2,
-        skin: float = 0.005,
-        damping: float = 0.0,
         terms: tuple[ForceTerm, ...] = (),
+        remesh: RemeshPolicy | None = None,
+        dt_factor: float = 0.2,
+        damping: float = 0.0,
     ):
-        """skin: Verlet skin [m]; damping: Cundall local damping (compaction only);
-        terms: extra force terms evaluated after the contacts."""
+        """contacts: the contact term; terms: the other force terms, evaluated after the
+        contacts in this order; remesh: the re-mesh policy of the terms that follow one
+        (default RemeshPolicy()); dt_factor: c_dt, the fraction of the critical step;
+        damping: Cundall local damping (compaction only)."""
         self.state = state
-        self.law = law
+        self.contacts = contacts
         self.plates = plates
+        self.terms: tuple[ForceTerm, ...] = (contacts, *terms)
         self.dt_factor = dt_factor
-        self.skin = skin
         self.damping = damping
         n = state.n
         self.force = np.zeros((n, 3))
         self.torque = np.zeros((n, 3))
-        self.plate_stress = np.zeros((3, 3))  # Σ f ⊗ l of this step's plate contacts [N m]
-        self.n_contacts = np.zeros(n, np.int64)
-        self.plate_force = np.zeros((2, 3))  # force on bottom / top plate from free spheres
-        self.fs_plate = np.zeros((n, 2, 3))
-        self.pi = np.zeros(0, np.int64)
-        self.pj = np.zeros(0, np.int64)
-        self.fs = np.zeros((0, 3))  # tangential spring force on pi of each pair [N]
-        self.fc = np.zeros((0, 3))  # contact force on pi of each pair, this step [N]
-        self.x_ref = state.x.copy()
-        self.v_bottom = np.zeros(3)
+        self.v_bottom = np.zeros(3)  # plate velocities [m/s], from the state's plate speed
         self.v_top = np.zeros(3)
-        self.plate_accel = np.zeros(3)  # last acceleration of the top plate [m/s²]
-        self.n_rebuilds = 0
         self.n_steps = 0
-        self.velocity = plates.shear_rate * state.height  # V, relative plate speed [m/s]
-        self._set_plate_velocities()
-        self.terms = terms
         self.dt = 0.0
-        self.dt_stale = False  # set when a pair list or mesh changed: dt is re-estimated
-        self.rebuild()
-        for term in terms:
-            term.attach(self)
+        self.dt_stale = False  # a pair list or mesh changed: dt is re-estimated
+        state.plate_speed = plates.shear_rate * state.height
+        self._set_plate_velocities()
+        meshed = [t for t in self.terms if t.uses_remesh]
+        self.remesh = RemeshSchedule(remesh or RemeshPolicy()) if meshed else None
+        mesh = self.remesh.start(state) if meshed else None
+        for term in self.terms:
+            term.attach(self, mesh if term.uses_remesh else None)
+        self.update_dt()
+
+    def add_term(self, term: ForceTerm, remesh: RemeshPolicy | None = None) -> None:
+        """Add a force term to a running simulation (e.g. the fluid after a dry settling);
+        remesh: the policy of the schedule if this is its first re-meshing term."""
+        self.terms = (*self.terms, term)
+        mesh = None
+        if term.uses_remesh:
+            if self.remesh is None:
+                self.remesh = RemeshSchedule(remesh or RemeshPolicy())
+                mesh = self.remesh.start(self.state)
+            else:
+                mesh = self.remesh.current(self.state)
+        term.attach(self, mesh)
         self.update_dt()
 
     # -- checkpoints ----------------------------------------------------------------------
-    _SNAPSHOT = ("pi", "pj", "fs", "fs_plate", "x_ref", "plate_accel", "velocity", "dt",
-                 "n_steps", "n_rebuilds")
-
-    def snapshot(self) -> dict[str, np.ndarray]:
-        """All state needed to continue bit for bit: the State, pair lists and histories,
-        counters, and each term's snapshot (keys prefixed 'state/', 'sim/', 'term<k>/').
-        Arrays are copies: the simulation goes on updating its own in place."""
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        """All state needed to continue bit for bit: the State, the step counter and dt,
+        the re-mesh schedule and each term's own (keys prefixed 'state/', 'sim/',
+        'remesh/', 'term/<name>/'). Arrays are copies."""
         out = {f"state/{k}": np.array(v) for k, v in vars(self.state).items()}
-        out.update({f"sim/{k}": np.array(getattr(self, k)) for k in self._SNAPSHOT})
-        for k, term in enumerate(self.terms):
-            out.update({f"term{k}/{name}": v for name, v in term.snapshot().items()})
+        out["sim/dt"] = np.array(self.dt)
+        out["sim/n_steps"] = np.array(self.n_steps)
+        if self.remesh is not None:
+            out.update({f"remesh/{k}": v for k, v in self.remesh.checkpoint().items()})
+        for term in self.terms:
+            out.update({f"term/{term.name}/{k}": v for k, v in term.checkpoint().items()})
         return out
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
-        """Continue from a snapshot of a Simulation built with the same configuration."""
-        for key, value in snap.items():
-            owner, name = key.split("/", 1)
-            value = value[()] if value.ndim == 0 else value.copy()
-            if owner == "state":
-                setattr(self.state, name, value)
-            elif owner == "sim":
-                setattr(self, name, value)
-        self.fc = np.zeros((len(self.pi), 3))
-        for k, term in enumerate(self.terms):
-            prefix = f"term{k}/"
-            term.restore({key[len(prefix):]: v for key, v in snap.items()
-                          if key.startswith(prefix)})
+        """Continue from a checkpoint of a Simulation built with the same configuration."""
+
+        def part(prefix: str) -> dict[str, np.ndarray]:
+            return {k[len(prefix):]: v for k, v in snap.items() if k.startswith(prefix)}
+
+        for name, value in part("state/").items():
+            setattr(self.state, name, value[()] if value.ndim == 0 else value.copy())
+        self.dt = float(snap["sim/dt"])
+        self.n_steps = int(snap["sim/n_steps"])
+        if self.remesh is not None:
+            self.remesh.restore(part("remesh/"))
+        for term in self.terms:
+            term.restore(part(f"term/{term.name}/"))
         self._set_plate_velocities()
 
-    # -- neighbour list and time step -------------------------------------------------
-    def rebuild(self) -> None:
-        """New pair list (tangential history carried over by pair ids); dt is re-estimated
-        before the next forces."""
-        s = self.state
-        margin = self.law.reach * s.radius.max() + self.skin
-        pi, pj = kn.build_pairs(s.x, s.radius, s.group, s.length, s.width, margin)
-        self.fs = kn.carry_history(self.pi, self.pj, self.fs, pi, pj, s.n)
-        self.pi, self.pj = pi, pj
-        self.fc = np.zeros((len(pi), 3))
-        self.x_ref[:] = s.x
-        self.n_rebuilds += 1
-        self.dt_stale = True
-
+    # -- time step ------------------------------------------------------------------------
     def update_dt(self) -> None:
         self.dt = self.critical_dt() * self.dt_factor
         self.dt_stale = False
 
     def critical_dt(self) -> float:
         """min over free spheres of √(m/Σk), √(J/Σ k_s λ²), m/Σc and J/Σ(c λ²) [s]
-        (MODEL.md §2), from the contacts and the extra terms."""
-        s, law = self.state, self.law
-        kt, kr = kc.contact_stiffness(
-            s.x, s.radius, s.group, self.pi, self.pj, s.length, s.width, s.height,
-            law.stiffness, law.stiffness_ratio, law.roughness, law.offset_mode,
-        )
-        c_trans = np.zeros(s.n)
-        c_rot = np.zeros(s.n)
+        (MODEL.md §2), from every term's contributions."""
+        s = self.state
+        k_trans, k_rot = np.zeros(s.n), np.zeros(s.n)
+        c_trans, c_rot = np.zeros(s.n), np.zeros(s.n)
         for term in self.terms:
-            term.add_limits(self, kt, c_trans, c_rot)
+            term.add_limits(self, k_trans, k_rot, c_trans, c_rot)
         free = s.group == FREE
         if not free.any():
             free = np.ones(s.n, bool)
         m, j = s.mass[free], s.inertia[free]
         with np.errstate(divide="ignore"):
             limits = (
-                np.sqrt(m / kt[free]).min(), np.sqrt(j / kr[free]).min(),
+                np.sqrt(m / k_trans[free]).min(), np.sqrt(j / k_rot[free]).min(),
                 (m / c_trans[free]).min(), (j / c_rot[free]).min(),
             )
         return float(min(limits))
 
     # -- one step ----------------------------------------------------------------------
     def compute_forces(self) -> None:
-        """Forces and torques at the current positions; stress sums and contact counts."""
-        s, law = self.state, self.law
-        # pair lists and meshes first, then dt once: every force of a step must use the dt
-        # the step is advanced with (a spring increment k_s u dt with another dt than the
-        # position update would not match the displacement), and dt is estimated once from
-        # the final pair lists, not once per list that changed
-        if kn.max_displacement_sq(s.x, self.x_ref, s.length, s.width) > (0.5 * self.skin) ** 2:
-            self.rebuild()
+        """Forces and torques at the current positions.
+
+        Pair lists and meshes are updated first, then dt once: every force of a step must
+        use the dt the step is advanced with (a spring increment k_s u dt with another dt
+        than the position update would not match the displacement)."""
+        s = self.state
         for term in self.terms:
             term.prepare(self)
+        if self.remesh is not None and self.remesh.due(s):
+            mesh = self.remesh.remesh(s)
+            for term in self.terms:
+                if term.uses_remesh:
+                    term.on_remesh(self, mesh)
         if self.dt_stale:
             self.update_dt()
         self.force.fill(0.0)
         self.torque.fill(0.0)
-        self.plate_stress.fill(0.0)
-        self.n_contacts.fill(0)
-        self.plate_force.fill(0.0)
-        kc.pair_contacts(
-            s.x, s.v, s.omega, s.radius, s.mass, self.pi, self.pj, self.fs, self.fc, s.length,
-            s.width, law.stiffness, law.stiffness_ratio, law.friction, law.roughness,
-            law.offset_mode, law.restitution, self.dt, self.force, self.torque, self.n_contacts,
-        )
-        kc.plate_contacts(
-            s.x, s.v, s.omega, s.radius, s.mass, s.group, self.fs_plate, s.height,
-            self.v_bottom, self.v_top, law.stiffness, law.stiffness_ratio, law.friction,
-            law.roughness, law.offset_mode, law.restitution, self.dt, self.force, self.torque,
-            self.plate_stress, self.n_contacts, self.plate_force,
-        )
         for term in self.terms:
             term.add_forces(self)
 
-    def contact_stress_sum(self) -> np.ndarray:
-        """Σ f ⊗ l [3, 3] [N m] of the contacts of the last force evaluation (sphere pairs and
-        free spheres on the plates; the glued spheres' constraint forces are not included)."""
-        s = self.state
-        return pair_stress(s.x, self.pi, self.pj, s.length, s.width, self.fc) + self.plate_stress
-
     def top_load(self) -> np.ndarray:
         """Force [3] [N] the sample exerts on the top plate and its glued spheres."""
-        return ki.group_force(self.force, self.state.group, TOP) + self.plate_force[1]
+        plates = np.zeros((2, 3))
+        for term in self.terms:
+            load = term.plate_load()
+            if load is not None:
+                plates += load
+        return ki.group_force(self.force, self.state.group, TOP) + plates[1]
 
     def advance(self) -> None:
         """Move the top plate, then the spheres, by one step (forces must be current)."""
@@ -241,18 +194,17 @@ class Simulation:
         else:
             s.plate_vy += (load_y - p.pressure * s.area) / p.plate_mass * dt
         s.height += s.plate_vy * dt
-        v_old = self.velocity
+        v_old = s.plate_speed
         if not p.constant_velocity:
-            self.velocity = p.shear_rate * s.height
-        self.plate_accel[:] = ((self.velocity - v_old) / (2 * dt), (s.plate_vy - vy_old) / dt, 0)
+            s.plate_speed = p.shear_rate * s.height
+        s.plate_accel[:] = ((s.plate_speed - v_old) / (2 * dt), (s.plate_vy - vy_old) / dt, 0)
         self._set_plate_velocities()
         ki.leapfrog(
             s.x, s.v, s.omega, self.force, self.torque, s.mass, s.inertia, s.group, dt,
             s.length, s.width, self.v_bottom, self.v_top, self.damping,
         )
-        rate = self.velocity / s.height
         s.time += dt
-        s.strain += rate * dt
+        s.strain += self.shear_rate * dt
         self.n_steps += 1
 
     def step(self) -> None:
@@ -261,11 +213,27 @@ class Simulation:
 
     def _set_plate_velocities(self) -> None:
         s = self.state
-        s.plate_vx = 0.5 * self.velocity
-        self.v_bottom[:] = (-0.5 * self.velocity, 0.0, 0.0)
-        self.v_top[:] = (0.5 * self.velocity, s.plate_vy, 0.0)
+        self.v_bottom[:] = (-0.5 * s.plate_speed, 0.0, 0.0)
+        self.v_top[:] = (0.5 * s.plate_speed, s.plate_vy, 0.0)
 
+    # -- what the recorder and the writers read ------------------------------------------
     @property
     def shear_rate(self) -> float:
         """Measured γ̇ = V/H [1/s]."""
-        return self.velocity / self.state.height
+        return self.state.plate_speed / self.state.height
+
+    def pair_forces(self) -> dict[str, PairForces]:
+        """The pairs of every term that has pairs, by term name."""
+        out = {}
+        for term in self.terms:
+            pairs = term.pairs(self)
+            if pairs is not None:
+                out[term.name] = pairs
+        return out
+
+    def statistics(self) -> dict[str, float | int]:
+        """Counters of the run for the dataset attributes."""
+        out: dict[str, float | int] = {"steps": self.n_steps}
+        for term in self.terms:
+            out.update(term.statistics())
+        return out

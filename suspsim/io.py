@@ -1,4 +1,5 @@
-"""Run dataset schema (INTERFACE.md), atomic netCDF writes, reading."""
+"""Run dataset assembly (names and units from schema.py), atomic writes of netCDF, JSON and
+checkpoint files, reading."""
 
 from __future__ import annotations
 
@@ -14,29 +15,14 @@ import numpy as np
 import xarray as xr
 
 from . import microstructure as micro
-from .observables import STRESS_SIGN_CONVENTION
-from .steady import SteadyWindow
-
-UNITS = {
-    "time": "s", "strain": "1", "shear_rate": "1/s", "height": "m", "T_x": "Pa", "T_y": "Pa",
-    "mu": "1", "phi": "1", "phi_contact": "1", "phi_bulk": "1", "I": "1", "I_v": "1",
-    "pore_pressure": "Pa", "coordination": "1", "dt": "s",
-}
-LONG_NAMES = {
-    "T_x": "shear stress on the top plate", "T_y": "normal stress on the top plate",
-    "mu": "stress ratio T_x / T_y", "phi": "solid fraction (smooth radii, whole cell)",
-    "phi_contact": "solid fraction with contact radii a (1 + eps_r / 2)",
-    "phi_bulk": "solid fraction of the central band", "I": "inertial number",
-    "I_v": "viscous number", "pore_pressure": "mean pore pressure",
-    "coordination": "contacts per free sphere", "dt": "time step",
-    "sigma_contact": "contact stress tensor (Love-Weber, compression-positive)",
-    "sigma_inertial": "inertial (streaming) stress tensor, compression-positive",
-    "sigma_lub_normal": "normal lubrication stress tensor, compression-positive",
-    "sigma_lub_shear": "shear lubrication stress tensor, compression-positive",
-}
-STEADY_FIELDS = (
-    "mu", "phi", "phi_bulk", "phi_contact", "T_x", "T_y", "I_v", "I", "coordination",
+from .schema import (
+    LONG_NAMES,
+    MICRO_LONG_NAMES,
+    MICRO_UNITS,
+    STRESS_SIGN_CONVENTION,
+    unit,
 )
+from .steady import SteadyWindow
 
 
 def suspsim_version() -> str:
@@ -61,14 +47,14 @@ def run_dataset(
     for name, values in samples.items():
         if name == "time":
             continue
-        unit = "Pa" if name.startswith(("tau_", "sigma_")) else UNITS.get(name, "1")
         dims = ("time", "row", "col") if np.ndim(values) == 3 else "time"
-        data[name] = (dims, values, {"units": unit, "long_name": LONG_NAMES.get(name, name)})
+        data[name] = (dims, values, {"units": unit(name),
+                                     "long_name": LONG_NAMES.get(name, name)})
     for name, (mean, err) in steady.items():
-        unit = data[name][2]["units"] if name in data else "1"
-        data[f"{name}_steady"] = ((), mean, {"units": unit})
+        units = data[name][2]["units"] if name in data else "1"
+        data[f"{name}_steady"] = ((), mean, {"units": units})
         data[f"{name}_steady_err"] = (
-            (), err, {"units": unit, "long_name": f"standard error of {name}_steady"}
+            (), err, {"units": units, "long_name": f"standard error of {name}_steady"}
         )
     if window is not None:
         data["steady_strain_start"] = ((), window.strain_start)
@@ -79,8 +65,8 @@ def run_dataset(
         coords["theta"] = ("theta", micro.bin_centres(bins), {
             "units": "rad", "long_name": "angle of the pair direction in the xy-plane, from x"})
         for name, values in microstructure.items():
-            data[name] = ("theta", values, {"units": micro.UNITS.get(name, "1"),
-                                             "long_name": micro.LONG_NAMES[name]})
+            data[name] = ("theta", values, {"units": MICRO_UNITS.get(name, "1"),
+                                             "long_name": MICRO_LONG_NAMES[name]})
     if any(np.ndim(v) == 3 for v in samples.values()):
         coords.update(row=["x", "y", "z"], col=["x", "y", "z"])
     ds = xr.Dataset(data, coords=coords)

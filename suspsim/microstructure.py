@@ -28,26 +28,9 @@ import math
 import numpy as np
 
 from .observables import branch_vectors
+from .physics.term import PairForces
+from .schema import MICRO_SUMS
 from .state import State
-
-# per-bin sums of one sample, in this order (the row of a sample is [len(SUMS), bins])
-SUMS = ("n_contact", "n_pairs", "gap", "vn", "vs", "tau_lub_normal", "tau_lub_shear",
-        "tau_contact")
-PROFILES = ("contact_density", "gap_mean", "vn_mean", "vs_mean", "tau_lub_density",
-            "tau_lub_normal_density", "tau_lub_shear_density", "tau_contact_density")
-UNITS = {"contact_density": "1/rad", "tau_lub_density": "1/rad",
-         "tau_lub_normal_density": "1/rad", "tau_lub_shear_density": "1/rad",
-         "tau_contact_density": "1/rad"}
-LONG_NAMES = {
-    "contact_density": "contacts per sphere and per radian, N_c / (dtheta N_s)",
-    "gap_mean": "mean gap h / (a_i + a_j) of the interactions",
-    "vn_mean": "mean normal relative velocity / ((a_i + a_j) shear rate), > 0 separating",
-    "vs_mean": "mean in-plane shear velocity of the surfaces / ((a_i + a_j) shear rate)",
-    "tau_lub_density": "lubrication (normal + shear) share of tau per radian / P",
-    "tau_lub_normal_density": "normal lubrication share of tau per radian / P",
-    "tau_lub_shear_density": "shear lubrication share of tau per radian / P",
-    "tau_contact_density": "contact share of tau per radian / P (sphere pairs)",
-}
 
 
 def bin_centres(bins: int) -> np.ndarray:
@@ -62,35 +45,34 @@ def angle_bins(l: np.ndarray, bins: int) -> np.ndarray:
 
 
 def sample_bins(
-    state: State, shear_rate: float, bins: int,
-    contacts: tuple[np.ndarray, np.ndarray, np.ndarray],
-    contact_reach: np.ndarray,
-    lubrication: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    state: State, shear_rate: float, bins: int, contacts: PairForces,
+    lubrication: PairForces | None = None,
 ) -> np.ndarray:
-    """Per-bin sums [len(SUMS), bins] of one configuration.
+    """Per-bin sums [len(MICRO_SUMS), bins] of one configuration.
 
-    contacts: (pi, pj, fc) of the contact pair list, fc [p, 3] the contact force on pi [N];
-    contact_reach: [p] centre distance [m] below which a pair of that list is in contact;
-    lubrication: (li, lj, f_pair) with f_pair [q, 2, 3] the normal and shear lubrication
-    force on li [N], or None without lubrication (then the interactions are the contacts).
+    contacts: the contact term's pairs (part 'contact': the contact force on i [N];
+    in_contact: the pairs within the contact reach); lubrication: the lubrication pairs
+    (parts 'lub_normal', 'lub_shear': the force on i [N]), or None without lubrication
+    (then the interactions are the contacts).
     """
     s = state
-    out = np.zeros((len(SUMS), bins))
-    row = {name: k for k, name in enumerate(SUMS)}
-    pi, pj, fc = contacts
+    out = np.zeros((len(MICRO_SUMS), bins))
+    row = {name: k for k, name in enumerate(MICRO_SUMS)}
+    pi, pj, fc = contacts.i, contacts.j, contacts.parts["contact"]
     l = branch_vectors(s.x, pi, pj, s.length, s.width)
-    touching = np.einsum("ij,ij->i", l, l) < contact_reach**2
+    touching = contacts.in_contact
     b = angle_bins(l[touching], bins)
     out[row["n_contact"]] = np.bincount(b, minlength=bins)
     out[row["tau_contact"]] = np.bincount(
         b, weights=fc[touching, 0] * l[touching, 1], minlength=bins) / s.volume
     if lubrication is not None:
-        ii, jj, f_pair = lubrication
+        ii, jj = lubrication.i, lubrication.j
         lub = branch_vectors(s.x, ii, jj, s.length, s.width)
         b_lub = angle_bins(lub, bins)
-        for k, name in enumerate(("tau_lub_normal", "tau_lub_shear")):
+        for name in ("tau_lub_normal", "tau_lub_shear"):
+            f = lubrication.parts[name[4:]]
             out[row[name]] = np.bincount(
-                b_lub, weights=f_pair[:, k, 0] * lub[:, 1], minlength=bins) / s.volume
+                b_lub, weights=f[:, 0] * lub[:, 1], minlength=bins) / s.volume
     else:
         ii, jj, lub, b_lub = pi[touching], pj[touching], l[touching], b
     d = np.linalg.norm(lub, axis=1)
@@ -112,9 +94,9 @@ def sample_bins(
 
 def steady_profiles(sums: np.ndarray, n_spheres: int, pressure: float
                     ) -> dict[str, np.ndarray]:
-    """The PROFILES [bins] from the per-sample sums [samples, len(SUMS), bins] of the
+    """The MICRO_PROFILES [bins] from the per-sample sums [samples, len(MICRO_SUMS), bins] of the
     steady window; n_spheres: N_s; pressure: P [Pa] that normalises the stress densities."""
-    row = {name: k for k, name in enumerate(SUMS)}
+    row = {name: k for k, name in enumerate(MICRO_SUMS)}
     bins = sums.shape[2]
     width = math.pi / bins
     mean = sums.mean(axis=0)

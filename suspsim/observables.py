@@ -15,12 +15,6 @@ import numpy as np
 
 from .state import BOTTOM, FREE, TOP, State
 
-STRESS_SIGN_CONVENTION = (
-    "compression-positive Love-Weber sums (= -Cauchy): sigma_yy_* > 0 in compression, "
-    "tau_* = -sigma_xy > 0 resisting the imposed shear; T_x = -F_x/S, T_y = F_y/S with F "
-    "the load of the sample on the top plate"
-)
-
 
 def solid_volume_in_band(y: np.ndarray, radius: np.ndarray, y0: float, y1: float) -> float:
     """Volume [m³] of the parts of spheres (centres y [n], radii [n]) with y0 ≤ y ≤ y1."""

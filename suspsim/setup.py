@@ -11,16 +11,16 @@ import math
 import os
 import socket
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from . import io
 from ._kernels.packing import random_sequential_addition
-from .config import RunConfig
 from .engine import PlateControl, Simulation
-from .physics.contact import ContactLaw
+from .model import RunSpec
+from .physics.contact import Contacts
 from .state import BOTTOM, FREE, TOP, State
 
 
@@ -68,8 +68,9 @@ class Packing:
             )
 
 
-def draw_radii(cfg: RunConfig, rng: np.random.Generator) -> np.ndarray:
+def draw_radii(spec: RunSpec, rng: np.random.Generator) -> np.ndarray:
     """Radii [n] uniform in [a − w, a + w] [m]."""
+    cfg = spec.config
     m = cfg.material
     return rng.uniform(
         m.radius_mean - m.radius_halfwidth, m.radius_mean + m.radius_halfwidth,
@@ -77,24 +78,24 @@ def draw_radii(cfg: RunConfig, rng: np.random.Generator) -> np.ndarray:
     )
 
 
-def cell_size(cfg: RunConfig, radius: np.ndarray) -> tuple[float, float]:
+def cell_size(spec: RunSpec, radius: np.ndarray) -> tuple[float, float]:
     """L and W [m] such that the compacted packing is height_ratio · a high (MODEL.md §7)."""
-    g = cfg.geometry
+    g = spec.config.geometry
     solid = 4.0 / 3.0 * math.pi * float(np.sum(radius**3))
-    height = g.height_ratio * cfg.material.radius_mean
+    height = g.height_ratio * spec.radius_mean
     area = solid / (g.phi_estimate * height)
     width = math.sqrt(area / g.aspect_ratio)
     return g.aspect_ratio * width, width
 
 
-def prepare(cfg: RunConfig, cache_dir: Path | None = None, log=None) -> Packing:
-    """The packing of cfg: loaded from cache_dir/<packing_id>.npz, or made and cached.
+def prepare(spec: RunSpec, cache_dir: Path | None = None, log=None) -> Packing:
+    """The packing of a run: loaded from cache_dir/<packing_id>.npz, or made and cached.
 
     Processes sharing the cache (a pool, job-array tasks) make each packing once: the
     maker holds cache_dir/<packing_id>.lock, the others wait for the file."""
     if cache_dir is None:
-        return make_packing(cfg, log)
-    path = Path(cache_dir) / f"{cfg.packing_id}.npz"
+        return make_packing(spec, log)
+    path = Path(cache_dir) / f"{spec.config.packing_id}.npz"
     lock = path.with_suffix(".lock")
     path.parent.mkdir(parents=True, exist_ok=True)
     while not path.exists():
@@ -110,7 +111,7 @@ def prepare(cfg: RunConfig, cache_dir: Path | None = None, log=None) -> Packing:
             os.write(fd, f"{socket.gethostname()} {os.getpid()}".encode())
             os.close(fd)
             if not path.exists():  # made by another process meanwhile
-                make_packing(cfg, log).save(path)
+                make_packing(spec, log).save(path)
         finally:
             lock.unlink(missing_ok=True)
     return Packing.load(path)
@@ -133,11 +134,12 @@ def _stale(lock: Path, max_age: float = 3600.0) -> bool:
     return age > max_age
 
 
-def make_packing(cfg: RunConfig, log=None) -> Packing:
+def make_packing(spec: RunSpec, log=None) -> Packing:
     """Random gas, compaction to P at reduced friction (Cundall damping), then gluing."""
+    cfg = spec.config
     rng = np.random.default_rng(cfg.seed)
-    radius = np.sort(draw_radii(cfg, rng))[::-1].copy()  # large first: RSA packs better
-    length, width = cell_size(cfg, radius)
+    radius = np.sort(draw_radii(spec, rng))[::-1].copy()  # large first: RSA packs better
+    length, width = cell_size(spec, radius)
     if min(length, width) < 3.0 * (2.0 * radius.max()):
         raise PreparationError(
             f"cell {length:.3g} m x {width:.3g} m is too small for the largest sphere: "
@@ -156,14 +158,13 @@ def make_packing(cfg: RunConfig, log=None) -> Packing:
     # then close in memory, and shear keeps layers together (2x faster kernels at N = 8000)
     d = 2.0 * radius.max()
     order = np.lexsort((x[:, 0], np.floor(x[:, 2] / d), np.floor(x[:, 1] / d)))
-    state = State.from_spheres(x[order], radius[order], cfg.material.density, length, width,
-                               height)
-    steps = compact(state, cfg, log)
+    state = State.from_spheres(x[order], radius[order], spec.density, length, width, height)
+    steps = compact(state, spec, log)
     glue(state, cfg.material.roughness)
     return Packing(state.x, state.radius, state.group, length, width, state.height, steps)
 
 
-def compact(state: State, cfg: RunConfig, log=None, check_every: int = 200) -> int:
+def compact(state: State, spec: RunSpec, log=None, check_every: int = 200) -> int:
     """Push the top plate down by a velocity servo until T_y = P in a balanced packing.
 
     The servo speed is compaction.plate_speed · a √(κ a / m) (impact overlaps ≈ that
@@ -171,17 +172,15 @@ def compact(state: State, cfg: RunConfig, log=None, check_every: int = 200) -> i
     the unbalanced force (mean |net force| on spheres over P d̄²) are both below
     compaction.tolerance. Returns the number of steps.
     """
-    c, m = cfg.compaction, cfg.material
-    law = ContactLaw.from_material(m, friction_angle=c.friction_angle)
-    a = m.radius_mean
-    mass = m.density * 4.0 / 3.0 * math.pi * a**3
-    speed = c.plate_speed * a * math.sqrt(m.stiffness * a / mass)
-    p = cfg.rates().pressure
+    c = spec.config.compaction
+    law = replace(spec.law, friction=math.tan(math.radians(c.friction_angle)))
+    a = spec.radius_mean
+    mass = spec.density * 4.0 / 3.0 * math.pi * a**3
+    speed = c.plate_speed * a * math.sqrt(law.stiffness * a / mass)
+    p = spec.pressure
     plates = PlateControl(pressure=p, servo_speed=speed)
-    sim = Simulation(
-        state, law, plates, dt_factor=cfg.numerics.dt_factor,
-        skin=cfg.numerics.skin * a, damping=c.damping,
-    )
+    sim = Simulation(state, Contacts(law, spec.skin), plates, dt_factor=spec.dt_factor,
+                     damping=c.damping)
     force_scale = p * (2 * a) ** 2
     ok_checks = 0
     while sim.n_steps < c.max_steps:

@@ -1,8 +1,8 @@
-"""State of a shear cell: plain numpy arrays for the spheres and scalars for the plates."""
+"""State of a shear cell: plain numpy arrays for the spheres, the plates' kinematics."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -16,8 +16,9 @@ class State:
     x, v, omega: ndarray [n, 3] positions [m], velocities [m/s], angular velocities [rad/s];
     radius, mass, inertia: [n] [m], [kg], [kg m²]; group: [n] int8 (FREE, BOTTOM, TOP).
     length, width: periodic lengths in x and z [m]; height: top plate position [m];
-    plate_vy: top plate velocity [m/s]; plate_vx: top plate x velocity [m/s] (the bottom
-    plate moves at −plate_vx); time [s], strain.
+    plate_vy: top plate y velocity [m/s]; plate_speed: V, the relative x speed of the plates
+    [m/s] (top at +V/2, bottom at −V/2); plate_accel: [3] last acceleration of the top plate
+    [m/s²] (x: half the rate of change of V); time [s], strain.
     """
 
     x: np.ndarray
@@ -31,7 +32,8 @@ class State:
     width: float
     height: float
     plate_vy: float = 0.0
-    plate_vx: float = 0.0
+    plate_speed: float = 0.0
+    plate_accel: np.ndarray = field(default_factory=lambda: np.zeros(3))
     time: float = 0.0
     strain: float = 0.0
 
@@ -73,13 +75,13 @@ class State:
         return self.length * self.width * self.height
 
 
-def snapshot_attributes(obj, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+def checkpoint_attributes(obj, names: tuple[str, ...]) -> dict[str, np.ndarray]:
     """Copies of the named attributes of obj, as arrays (for checkpoints)."""
     return {k: np.array(getattr(obj, k)) for k in names}
 
 
 def restore_attributes(obj, snap: dict[str, np.ndarray], names: tuple[str, ...]) -> None:
-    """Inverse of snapshot_attributes (0-d arrays come back as scalars)."""
+    """Inverse of checkpoint_attributes (0-d arrays come back as scalars)."""
     for k in names:
         value = snap[k]
         setattr(obj, k, value[()] if value.ndim == 0 else value.copy())

@@ -6,7 +6,7 @@ import numpy as np
 
 from .config import RunConfig
 from .engine import PlateControl, Simulation
-from .physics.contact import ContactLaw
+from .physics.contact import ContactLaw, Contacts
 from .state import State
 
 
@@ -41,7 +41,7 @@ def simulation(state: State, law: ContactLaw | None = None, pressure: float = 75
                skin: float = 0.005) -> Simulation:
     """A Simulation of `state` with the default contact law, both plates held at rest."""
     law = law or ContactLaw.from_material(RunConfig().material)
-    return Simulation(state, law, PlateControl(pressure=pressure, servo_speed=0.0), skin=skin)
+    return Simulation(state, Contacts(law, skin), PlateControl(pressure=pressure, servo_speed=0.0))
 
 
 def small_run_config(

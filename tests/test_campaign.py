@@ -41,14 +41,9 @@ loading = { inertial_number = 0.1 }
 """
 
 
-def write(tmp_path, text, name="c.toml"):
-    path = tmp_path / name
-    path.write_text(text)
-    return path
 
-
-def test_expansion_product_and_labels(tmp_path):
-    c = load_campaign(write(tmp_path, STUDY))
+def test_expansion_product_and_labels(tmp_path, write_toml):
+    c = load_campaign(write_toml(STUDY))
     runs = c.expand()
     # (3 series points for 'normal' + 1 for 'dry') x 2 seeds
     assert len(runs) == 8
@@ -65,12 +60,12 @@ def test_expansion_product_and_labels(tmp_path):
     assert {r.config.seed for r in runs} == {1, 2}
 
 
-def test_run_ids_are_stable_and_sensitive(tmp_path):
-    a = [r.run_id for r in load_campaign(write(tmp_path, STUDY)).runs()]
-    b = [r.run_id for r in load_campaign(write(tmp_path, STUDY, "again.toml")).runs()]
+def test_run_ids_are_stable_and_sensitive(tmp_path, write_toml):
+    a = [r.run_id for r in load_campaign(write_toml(STUDY)).runs()]
+    b = [r.run_id for r in load_campaign(write_toml(STUDY, "again.toml")).runs()]
     assert a == b and len(set(a)) == len(a)
     changed = STUDY.replace("viscous_number = [0.1, 0.2]", "viscous_number = [0.1, 0.25]")
-    c = [r.run_id for r in load_campaign(write(tmp_path, changed, "c2.toml")).runs()]
+    c = [r.run_id for r in load_campaign(write_toml(changed, "c2.toml")).runs()]
     assert sum(x != y for x, y in zip(a, c)) == 2  # the two runs at I_v = 0.2 (two seeds)
 
 
@@ -82,8 +77,8 @@ def test_run_ids_are_stable_and_sensitive(tmp_path):
     ('[[variants]]\nname = "x"\nhydrodynamics = { normall = true }\n', "hydrodynamics.normall"),
     ("bogus = 3\n", "bogus"),
 ])
-def test_bad_campaign_files_exit_2_naming_the_field(tmp_path, body, words):
-    path = write(tmp_path, 'name = "bad"\n' + body)
+def test_bad_campaign_files_exit_2_naming_the_field(tmp_path, body, words, write_toml):
+    path = write_toml('name = "bad"\n' + body)
     result = cli.invoke(app, ["validate", str(path)])
     assert result.exit_code == 2, result.output
     assert words in result.output
@@ -91,8 +86,8 @@ def test_bad_campaign_files_exit_2_naming_the_field(tmp_path, body, words):
         load_campaign(path)
 
 
-def test_validate_prints_the_expanded_table(tmp_path):
-    result = cli.invoke(app, ["validate", str(write(tmp_path, STUDY))])
+def test_validate_prints_the_expanded_table(tmp_path, write_toml):
+    result = cli.invoke(app, ["validate", str(write_toml(STUDY))])
     assert result.exit_code == 0
     assert "8 runs" in result.output and "by_rate" in result.output and "dry" in result.output
 
@@ -114,9 +109,9 @@ values = [0.05, 0.1]
 """
 
 
-def test_worker_pool_runs_all_and_collect(tmp_path):
+def test_worker_pool_runs_all_and_collect(tmp_path, write_toml):
     out = tmp_path / "out"
-    result = cli.invoke(app, ["run", str(write(tmp_path, SMALL)), "--out", str(out),
+    result = cli.invoke(app, ["run", str(write_toml(SMALL)), "--out", str(out),
                               "--workers", "2"])
     assert result.exit_code == 0, result.output
     assert len(list((out / "runs").glob("*.nc"))) == 2
@@ -136,12 +131,12 @@ def test_worker_pool_runs_all_and_collect(tmp_path):
         assert ds.sizes["theta"] == 18 and np.isfinite(ds.contact_density).all()
 
 
-def test_dask_executor_on_a_local_cluster(tmp_path):
+def test_dask_executor_on_a_local_cluster(tmp_path, write_toml):
     distributed = pytest.importorskip("distributed")
     out = tmp_path / "out"
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
-        result = cli.invoke(app, ["run", str(write(tmp_path, SMALL)), "--out", str(out),
+        result = cli.invoke(app, ["run", str(write_toml(SMALL)), "--out", str(out),
                                   "--executor", "dask", "--scheduler", cluster.scheduler_address])
     assert result.exit_code == 0, result.output
     assert len(list((out / "runs").glob("*.nc"))) == 2

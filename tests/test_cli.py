@@ -13,14 +13,9 @@ ROOT = Path(__file__).resolve().parents[1]
 cli = CliRunner()
 
 
-def write(tmp_path, text, name="c.toml"):
-    path = tmp_path / name
-    path.write_text(text)
-    return path
 
-
-def test_malformed_toml_names_the_line(tmp_path):
-    path = write(tmp_path, 'name = "x"\n[base.loading]\npressure = = 3\n')
+def test_malformed_toml_names_the_line(tmp_path, write_toml):
+    path = write_toml('name = "x"\n[base.loading]\npressure = = 3\n')
     result = cli.invoke(app, ["validate", str(path)])
     assert result.exit_code == 2
     assert "line 3" in result.output and str(path) in result.output
@@ -36,16 +31,16 @@ def test_malformed_toml_names_the_line(tmp_path):
         ('[sweep]\nfield = "loading.nothing"\nvalues = [1]\n', "loading.nothing"),
     ],
 )
-def test_bad_values_name_the_field(tmp_path, body, field):
-    path = write(tmp_path, 'name = "x"\n' + body)
+def test_bad_values_name_the_field(tmp_path, body, field, write_toml):
+    path = write_toml('name = "x"\n' + body)
     for command in ("validate", "run"):
         result = cli.invoke(app, [command, str(path), *(["--out", str(tmp_path)] * (command == "run"))])
         assert result.exit_code == 2, result.output
         assert field in result.output
 
 
-def test_message_states_the_allowed_range_and_the_value(tmp_path):
-    path = write(tmp_path, 'name = "x"\n[base.material]\nroughness = 0.9\n')
+def test_message_states_the_allowed_range_and_the_value(tmp_path, write_toml):
+    path = write_toml('name = "x"\n[base.material]\nroughness = 0.9\n')
     result = cli.invoke(app, ["validate", str(path)])
     assert result.exit_code == 2
     assert "base.material.roughness" in result.output

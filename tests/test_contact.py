@@ -100,10 +100,10 @@ def test_spring_resets_when_contact_opens():
     s.v[1] = (0, 0.01, 0)
     sim = simulation(s)
     sim.compute_forces()
-    assert np.abs(sim.fs).max() > 0
+    assert np.abs(sim.contacts.fs).max() > 0
     s.x[1, 0] += 2 * EPS
     sim.compute_forces()
-    assert np.all(sim.fs == 0)
+    assert np.all(sim.contacts.fs == 0)
     s.x[1, 0] -= 2 * EPS
     s.v[1] = 0
     sim.compute_forces()
@@ -123,7 +123,7 @@ def test_plate_contact_hand_value():
     fn = kn * 0.8 * 0.035 * a
     ft = 0.5 * kn * 0.01 * sim.dt
     np.testing.assert_allclose(sim.force[0], [-ft, fn, 0], rtol=1e-10)
-    np.testing.assert_allclose(sim.plate_force[0], [ft, -fn, 0], rtol=1e-10)
+    np.testing.assert_allclose(sim.contacts.plate_force[0], [ft, -fn, 0], rtol=1e-10)
     # torque a n × f with n = -y: (0,-1,0) × (-ft,0,0) = (0,0,-ft)
     np.testing.assert_allclose(sim.torque[0], [0, 0, -a * ft], rtol=1e-10)
 
@@ -137,7 +137,7 @@ def test_action_reaction_and_angular_momentum(seed):
         sim.compute_forces()
         s.x += s.v * sim.dt
     sim.compute_forces()
-    assert sim.n_contacts.sum() > 100
+    assert sim.contacts.n_contacts.sum() > 100
     total = sim.force.sum(axis=0)
     scale = np.abs(sim.force).sum()
     assert np.abs(total).max() < 1e-12 * scale
@@ -173,7 +173,7 @@ def test_head_on_collision_restitution(restitution):
     approach = s.v[1, 0] - s.v[0, 0]
     for _ in range(20000):
         sim.step()
-        if sim.n_contacts.sum() == 0 and s.v[1, 0] - s.v[0, 0] > 0:
+        if sim.contacts.n_contacts.sum() == 0 and s.v[1, 0] - s.v[0, 0] > 0:
             break
     e = (s.v[1, 0] - s.v[0, 0]) / -approach
     expected = 1.0 if restitution is None else clipped_dashpot_restitution(restitution)

@@ -9,12 +9,14 @@ import pytest
 from suspsim._kernels import lubrication as kl
 from suspsim.config import Material
 from suspsim.engine import PlateControl, Simulation
-from suspsim.physics.contact import ContactLaw
+from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.lubrication import Lubrication, LubricationParams
+from suspsim.physics.term import TermBase
 from suspsim.testing import two_spheres
 
 ETA = 100.0
 LAW = ContactLaw.from_material(Material(roughness=0.01))
+SKIN = 0.005  # Verlet skin [m]
 
 
 def lubrication(params=None, **kw):
@@ -37,33 +39,23 @@ def kernel_call(s, li, lj, f_normal, dt, params: LubricationParams, law=LAW):
     return force, torque, f_pair
 
 
-class ConstantForce:
+class ConstantForce(TermBase):
     """Test force term: a fixed external force on each sphere."""
+
+    name = "constant"
 
     def __init__(self, forces):
         self.forces = np.asarray(forces, float)
 
-    def attach(self, sim):
-        pass
-
-    def prepare(self, sim):
-        pass
-
     def add_forces(self, sim):
         sim.force += self.forces
-
-    def stress(self, sim):
-        return {}
-
-    def add_limits(self, sim, k_trans, c_trans, c_rot):
-        pass
 
 
 def test_v1_squeeze_film_equal_spheres():
     a, h0, push = 0.025, 0.2 * 0.025, 1.0
     s = two_spheres(a, a, gap=h0)
     lub = lubrication(shear=False, rolling=False, twist=False)
-    sim = Simulation(s, LAW, PlateControl(pressure=1.0, servo_speed=0.0),
+    sim = Simulation(s, Contacts(LAW, SKIN), PlateControl(pressure=1.0, servo_speed=0.0),
                      terms=(lub, ConstantForce([[push, 0, 0], [-push, 0, 0]])))
     tau = 1.5 * math.pi * ETA * a**2 / push
     sim.dt = min(sim.dt, tau / 4000)
@@ -163,11 +155,12 @@ def test_maxwell_history_survives_reselection():
 
     s = random_cluster(80, 3, spread=0.12)
     lub = lubrication()
-    sim = Simulation(s, LAW, PlateControl(pressure=1.0, servo_speed=0.0), terms=(lub,))
+    sim = Simulation(s, Contacts(LAW, SKIN), PlateControl(pressure=1.0, servo_speed=0.0),
+                     terms=(lub,))
     sim.compute_forces()
     before = dict(zip(zip(lub.li.tolist(), lub.lj.tolist()), lub.f_normal.tolist()))
     assert np.count_nonzero(lub.f_normal) > 10
     s.x += rng.normal(size=s.x.shape) * 1e-6  # tiny motion: the same pairs are selected
-    lub.remesh(sim)
+    lub.on_remesh(sim, sim.remesh.remesh(s))
     after = dict(zip(zip(lub.li.tolist(), lub.lj.tolist()), lub.f_normal.tolist()))
     assert before == after

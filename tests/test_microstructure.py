@@ -7,10 +7,13 @@ import pytest
 
 from suspsim import microstructure as micro
 from suspsim._kernels.stress import pair_stress
+from suspsim.model import resolve
 from suspsim.observables import branch_vectors
+from suspsim.physics.term import PairForces
+from suspsim.schema import MICRO_PROFILES, MICRO_SUMS
 from suspsim.state import State
 
-ROW = {name: k for k, name in enumerate(micro.SUMS)}
+ROW = {name: k for k, name in enumerate(MICRO_SUMS)}
 BINS = 4  # [0, π/4), [π/4, π/2), [π/2, 3π/4), [3π/4, π)
 
 
@@ -21,7 +24,7 @@ def hand_made(rate=2.0):
     Velocities follow the mean shear u_x = γ̇ y, spins the mean vorticity −γ̇/2."""
     a = 0.05
     x0 = np.array([0.05, 0.5, 0.5])
-    u = lambda t: np.array([math.cos(t), math.sin(t), 0.0])  # noqa: E731
+    u = lambda t: np.array([math.cos(t), math.sin(t), 0.0])
     x1 = x0 + (2 * a + 0.2 * a) * u(math.pi / 4 + 0.1)
     x2 = x0 + (2 * a - 0.2 * a) * u(3 * math.pi / 4 + 0.1)
     x3 = x0 - (2 * a + 0.1 * a) * u(0.1)  # at x < 0: wrapped to near x = 1
@@ -42,8 +45,10 @@ def test_counts_signs_and_periodic_pair():
     n02 = l[1] / np.linalg.norm(l[1])
     fc = np.zeros((3, 3))
     fc[1] = -3.0 * n02
-    reach = np.full(3, 2 * a)  # offset mode: contact while h < 0
-    out = micro.sample_bins(s, 2.0, BINS, (pi, pj, fc), reach)
+    # offset mode: contact while h < 0
+    touching = np.linalg.norm(l, axis=1) < 2 * a
+    contacts = PairForces(pi, pj, {"contact": fc}, touching)
+    out = micro.sample_bins(s, 2.0, BINS, contacts)
     # without lubrication the interactions are the contacts: one, on the compression side
     assert out[ROW["n_contact"]].tolist() == [0, 0, 0, 1]
     assert out[ROW["n_pairs"]].tolist() == [0, 0, 0, 1]
@@ -59,7 +64,8 @@ def test_counts_signs_and_periodic_pair():
     # with lubrication pairs = all three: bins, signs of the normal velocity by side
     f_pair = np.zeros((3, 2, 3))
     f_pair[0, 0] = 1.0 * l[0] / np.linalg.norm(l[0])  # attractive (separating) on i
-    lub = micro.sample_bins(s, 2.0, BINS, (pi, pj, fc), reach, (pi, pj, f_pair))
+    lub = micro.sample_bins(s, 2.0, BINS, contacts, PairForces(
+        pi, pj, {"lub_normal": f_pair[:, 0], "lub_shear": f_pair[:, 1]}))
     assert lub[ROW["n_pairs"]].tolist() == [1, 1, 0, 1]
     assert lub[ROW["vn"], 0] > 0 and lub[ROW["vn"], 1] > 0 and lub[ROW["vn"], 3] < 0
     # vn / (2a γ̇) of a pair in the mean shear: (d / 2a) cos θ sin θ
@@ -77,7 +83,7 @@ def test_counts_signs_and_periodic_pair():
 def test_steady_profiles_are_normalised_densities():
     rng = np.random.default_rng(3)
     bins = 6
-    sums = rng.uniform(0, 5, (10, len(micro.SUMS), bins))
+    sums = rng.uniform(0, 5, (10, len(MICRO_SUMS), bins))
     sums[:, ROW["n_pairs"]] += 1
     n_spheres, pressure = 50, 750.0
     prof = micro.steady_profiles(sums, n_spheres, pressure)
@@ -93,7 +99,7 @@ def test_steady_profiles_are_normalised_densities():
     # means are per interaction, pooled over the samples
     total = sums.sum(axis=0)
     assert np.allclose(prof["gap_mean"], total[ROW["gap"]] / total[ROW["n_pairs"]])
-    assert set(prof) == set(micro.PROFILES)
+    assert set(prof) == set(MICRO_PROFILES)
 
 
 def test_bins_cover_the_half_circle():
@@ -106,27 +112,28 @@ def test_bins_cover_the_half_circle():
 def test_a_run_writes_vtk_snapshots_of_its_network(tmp_path):
     """execute() writes a snapshot every snapshot_interval and the final state; the network
     holds the contacts and lubrication pairs with the forces of the dataset's last sample."""
-    from suspsim import runner, snapshot
+    from suspsim import runner, vtk
+    from suspsim.layout import RunPaths
     from suspsim.testing import small_run_config
 
     cfg = small_run_config(n_particles=200, strain=0.1, viscous_number=0.2,
                            hydrodynamics={"rolling": False, "twist": False})
     cfg = cfg.model_copy(update={"output": cfg.output.model_copy(
         update={"snapshot_interval": 0.04, "steady_min_strain": 0.0})})
-    path, _ = runner.execute(cfg, tmp_path, progress_label=None)
-    folder = runner.snapshot_directory(tmp_path, cfg.run_id)
+    path, _ = runner.execute(resolve(cfg), tmp_path, progress_label=None)
+    folder = RunPaths(tmp_path, cfg.run_id).vtk
     # strains 0, 0.04, 0.08 on the way, then the final state at 0.1
     assert sorted(p.name for p in folder.glob("network_*.vtu")) == [
         f"network_{k:04d}.vtu" for k in range(4)]
-    net = snapshot.read_network(folder / "network_0003.vtu")
-    parts = snapshot.read_particles(folder / "particles_0003.vtu")
+    net = vtk.read_network(folder / "network_0003.vtu")
+    parts = vtk.read_particles(folder / "particles_0003.vtu")
     assert len(parts.radius) == 200 and set(np.unique(parts.group)) == {0, 1, 2}
-    kinds = {name: int((net.kind == code).sum()) for name, code in snapshot.KIND_CODES.items()}
+    kinds = {name: int((net.kind == code).sum()) for name, code in vtk.KIND_CODES.items()}
     assert kinds["contact"] > 50 and kinds["lubrication"] > kinds["contact"]
     # the network's contact forces give the recorded contact share of τ up to the plate and
     # glued-layer contributions, which the network does not hold
     ds = __import__("suspsim.io", fromlist=["read_run"]).read_run(path)
-    contact = net.kind == snapshot.KIND_CODES["contact"]
+    contact = net.kind == vtk.KIND_CODES["contact"]
     l = net.segments[contact, 1] - net.segments[contact, 0]
     tau = -(net.force[contact, 0] * l[:, 1]).sum() / (parts.length * parts.width * parts.height)
     assert 0.5 < tau / float(ds.tau_contact[-1]) < 1.5

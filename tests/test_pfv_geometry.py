@@ -43,8 +43,9 @@ def rsa_sample(seed=0, n=300, cell=CELL, a_min=0.015, a_max=0.035):
 def compacted_sample(n=300):
     """A compacted packing (φ ≈ 0.57) of n spheres: (x, radius, (L, W, H)), made once."""
     from suspsim.config import RunConfig
+    from suspsim.model import resolve
     from suspsim.setup import make_packing
-    pk = make_packing(RunConfig.model_validate({"geometry": {"n_particles": n}}))
+    pk = make_packing(resolve(RunConfig.model_validate({"geometry": {"n_particles": n}})))
     return pk.x, pk.radius, (pk.length, pk.width, pk.height)
 
 

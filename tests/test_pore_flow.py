@@ -6,8 +6,10 @@ import pytest
 
 from suspsim import runner, setup
 from suspsim.engine import PlateControl, Simulation
-from suspsim.physics.contact import ContactLaw
+from suspsim.model import resolve
+from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.pore_flow import PoreFlow, PoreFlowParams
+from suspsim.schema import STRESS_TERMS
 from suspsim.testing import small_run_config
 
 COUPLED = {"rolling": False, "twist": False, "pore_pressure": True,
@@ -15,15 +17,15 @@ COUPLED = {"rolling": False, "twist": False, "pore_pressure": True,
 
 
 @pytest.fixture(scope="module")
-def packing(tmp_path_factory):
+def packing(packings):
     cfg = small_run_config(n_particles=200, viscous_number=0.2, hydrodynamics=COUPLED)
-    return cfg, setup.prepare(cfg, tmp_path_factory.mktemp("packings"))
+    return cfg, setup.prepare(resolve(cfg), packings)
 
 
 def still_simulation(cfg, packing):
     state = packing.state(cfg.material.density)
     term = PoreFlow(PoreFlowParams(viscosity=100.0, alpha=1.0))
-    sim = Simulation(state, ContactLaw.from_material(cfg.material),
+    sim = Simulation(state, Contacts(ContactLaw.from_material(cfg.material), 0.005),
                      PlateControl(pressure=750.0, servo_speed=0.0), terms=(term,))
     return sim, term
 
@@ -46,10 +48,10 @@ def test_dilation_sucks_fluid_in_and_pulls_the_plate(packing):
     s.v[:, 1] = rate * s.x[:, 1]
     s.plate_vy = sim.v_top[1] = rate * s.height
     sim.compute_forces()
-    assert term.mean_pressure() < 0
+    assert term.sample(sim)["pore_pressure"] < 0
     assert (term.pressure <= 1e-9).mean() > 0.99  # suction nearly everywhere
-    assert sim.plate_force[1, 1] < 0  # the fluid holds the top plate back
-    sig = term.stress(sim)["fluid"]
+    assert term.plate_load()[1, 1] < 0  # the fluid holds the top plate back
+    sig = term.stress_parts(sim)["fluid"]
     assert sig[1, 1] < 0  # suction: a tensile (negative) compression-positive share
 
 
@@ -57,13 +59,13 @@ def test_coupled_shear_start_negative_pressure_and_stress_balance(packing):
     cfg, pk = packing
     cfg = small_run_config(n_particles=200, strain=0.25, viscous_number=0.2,
                            hydrodynamics=COUPLED)
-    samples, sim = runner.shear(cfg, pk)
+    samples, sim = runner.shear(resolve(cfg), pk)
     late = samples["strain"] > 0.05
     assert samples["pore_pressure"][late].max() < 0  # dilation sucks fluid in
     # the fluid share of sigma_yy is the mean pore pressure (the drag adds little)
     np.testing.assert_allclose(samples["sigma_yy_fluid"][late], samples["pore_pressure"][late],
                                rtol=0.05)
-    total = sum(samples[f"tau_{t}"][late] for t in runner.STRESS_TERMS)
+    total = sum(samples[f"tau_{t}"][late] for t in STRESS_TERMS)
     assert abs(total.mean() / samples["T_x"][late].mean() - 1) < 0.06
     # the peak shear stress of the coupled start is far above the uncoupled steady value
     assert samples["T_x"].max() > 3 * 1.6 * cfg.rates().pressure
@@ -73,13 +75,13 @@ def test_resume_with_pore_pressure_is_bit_exact(packing):
     cfg, pk = packing
     cfg = small_run_config(n_particles=200, strain=0.03, viscous_number=0.2,
                            hydrodynamics=COUPLED)
-    whole = runner.ShearRun(cfg, pk)
+    whole = runner.ShearRun(resolve(cfg), pk)
     whole.run()
-    first = runner.ShearRun(cfg, pk)
+    first = runner.ShearRun(resolve(cfg), pk)
     snaps = []
-    first.run(checkpoint=lambda r: snaps.append(r.snapshot()), checkpoint_every=0.0)
+    first.run(checkpoint=lambda r: snaps.append(r.checkpoint()), checkpoint_every=0.0)
     assert len(snaps) > 2
-    resumed = runner.ShearRun(cfg, pk)
+    resumed = runner.ShearRun(resolve(cfg), pk)
     resumed.restore(snaps[len(snaps) // 2])
     resumed.run()
     for name in ("T_x", "T_y", "pore_pressure", "phi"):
@@ -122,7 +124,7 @@ def test_drag_limit_covers_a_light_top_plate(packing):
     hydro = dict(COUPLED, permeability_factor=0.01)
     cfg = small_run_config(n_particles=200, viscous_number=0.2, hydrodynamics=hydro,
                            plate_mass=0.01 * glued)
-    run = runner.ShearRun(cfg, pk)
+    run = runner.ShearRun(resolve(cfg), pk)
     sim = run.sim
     term = next(t for t in sim.terms if isinstance(t, PoreFlow))
     # the plate mode alone: unit y velocity of the plate body, all else at rest
@@ -130,7 +132,7 @@ def test_drag_limit_covers_a_light_top_plate(packing):
                                        1.0)
     assert term._lambda > 0.9 * plate_rate > 0  # the estimate sees the plate's mode
     assert sim.dt * plate_rate < 0.5  # well inside the explicit limit dt λ < 2
-    scale = sim.velocity
+    scale = sim.state.plate_speed
     for _ in range(60):
         sim.step()
     assert np.isfinite(sim.state.v).all()

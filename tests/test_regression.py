@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent / "reference"))
-import regression_cases as rc  # noqa: E402
+import regression_cases as rc
 
 DATA = json.loads(rc.REFERENCE.read_text())
 EXACT = os.environ.get("SUSPSIM_EXACT_REGRESSION") == "1"

@@ -341,7 +341,7 @@ def test_build_report_rejects_unknown_names(synthetic_dir):
 
 
 def test_network_hook_draws_the_last_snapshot_of_the_wettest_run(synthetic_dir, monkeypatch):
-    from suspsim import snapshot
+    from suspsim import vtk
     from suspsim.report import network
 
     for run_id in ("run000", "run001"):
@@ -350,7 +350,7 @@ def test_network_hook_draws_the_last_snapshot_of_the_wettest_run(synthetic_dir, 
         for k in (2, 10):  # 10 is the last one, though it sorts first as text
             (folder / f"network_{k}.vtu").write_text("")
     read, drawn = [], []
-    monkeypatch.setattr(snapshot, "read_network", lambda path: read.append(path) or "net")
+    monkeypatch.setattr(vtk, "read_network", lambda path: read.append(path) or "net")
     monkeypatch.setattr(network, "force_network",
                         lambda ax, net, **kw: drawn.append(net) or ax.plot([0, 1], [0, 1]))
     build.build_report(synthetic_dir, figures=["network"], formats=("png",))
@@ -459,3 +459,16 @@ def test_fig7_pairs_the_coupled_run_with_the_same_lubrication_terms():
     elsewhere = info("all at 0.1", 0.1)
     assert build.fig7_partner(coupled, [normal, elsewhere, everything]) is everything
     assert build.fig7_partner(coupled, [normal, elsewhere]) is normal  # I_v first
+
+
+def test_report_imports_neither_the_engine_nor_numba():
+    """Drawing figures from results must not need the simulator (nor compile anything)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, suspsim.report.build, suspsim.collect; "
+            "print(sorted(m for m in sys.modules if m in ('numba', 'suspsim.engine', "
+            "'suspsim.runner', 'suspsim.campaign')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "[]"

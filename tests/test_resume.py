@@ -11,7 +11,8 @@ import numpy as np
 import xarray as xr
 
 from suspsim.config import load_campaign
-from suspsim.runner import checkpoint_path
+from suspsim.layout import RunPaths
+from suspsim.model import resolve
 
 CAMPAIGN = """
 name = "resume"
@@ -32,11 +33,6 @@ def suspsim(*args, **kw):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
-def write(tmp_path, text=CAMPAIGN, name="c.toml"):
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
 
 def wait_for(path: Path, proc, timeout=120.0):
     t0 = time.monotonic()
@@ -54,14 +50,14 @@ def assert_same_samples(a: Path, b: Path):
         assert float(da.mu_steady) == float(db.mu_steady)
 
 
-def test_sigkill_then_resume_gives_the_uninterrupted_result(tmp_path):
-    toml = write(tmp_path)
+def test_sigkill_then_resume_gives_the_uninterrupted_result(tmp_path, write_toml):
+    toml = write_toml(CAMPAIGN)
     entry_id = load_campaign(toml).runs()[0].run_id
     ref = suspsim("run", str(toml), "--out", str(tmp_path / "ref"))
     assert ref.wait() == 0, ref.communicate()
     out = tmp_path / "killed"
     proc = suspsim("run", str(toml), "--out", str(out), "--checkpoint-every", "1")
-    ckpt = checkpoint_path(out, entry_id)
+    ckpt = RunPaths(out, entry_id).checkpoint
     wait_for(ckpt, proc)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
@@ -74,28 +70,28 @@ def test_sigkill_then_resume_gives_the_uninterrupted_result(tmp_path):
     assert_same_samples(out / "runs" / f"{entry_id}.nc", tmp_path / "ref" / "runs" / f"{entry_id}.nc")
 
 
-def test_sigterm_writes_a_checkpoint_and_exits_cleanly(tmp_path):
-    toml = write(tmp_path)
+def test_sigterm_writes_a_checkpoint_and_exits_cleanly(tmp_path, write_toml):
+    toml = write_toml(CAMPAIGN)
     entry_id = load_campaign(toml).runs()[0].run_id
     out = tmp_path / "out"
     proc = suspsim("run", str(toml), "--out", str(out), "--checkpoint-every", "1")
-    wait_for(checkpoint_path(out, entry_id), proc)  # the shear phase has started
+    wait_for(RunPaths(out, entry_id).checkpoint, proc)  # the shear phase has started
     live = subprocess.run([sys.executable, "-m", "suspsim.cli", "list", str(toml), "--out",
                            str(out)], capture_output=True, text=True)
     assert "running" in live.stdout and "strain" in live.stdout
-    os.remove(checkpoint_path(out, entry_id))
+    os.remove(RunPaths(out, entry_id).checkpoint)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 75, stderr
     assert "Traceback" not in stderr and "resume" in stderr
-    assert checkpoint_path(out, entry_id).exists()  # written on the signal
+    assert RunPaths(out, entry_id).checkpoint.exists()  # written on the signal
     listing = subprocess.run([sys.executable, "-m", "suspsim.cli", "list", str(toml), "--out",
                               str(out)], capture_output=True, text=True)
     assert "interrupted" in listing.stdout
 
 
-def test_two_tasks_in_parallel_on_one_folder(tmp_path):
-    toml = write(tmp_path, CAMPAIGN.replace("strain = 1.0", "strain = 0.3")
+def test_two_tasks_in_parallel_on_one_folder(tmp_path, write_toml):
+    toml = write_toml(CAMPAIGN.replace("strain = 1.0", "strain = 0.3")
                  + '[sweep]\nfield = "loading.inertial_number"\nvalues = [0.01, 0.02]\n')
     out = tmp_path / "out"
     procs = [suspsim("run", str(toml), "--out", str(out), "--task", str(k)) for k in (0, 1)]
@@ -107,8 +103,8 @@ def test_two_tasks_in_parallel_on_one_folder(tmp_path):
     assert not list(out.rglob("*.tmp"))  # no leftovers of the atomic writes
 
 
-def test_a_diverging_run_fails_alone(tmp_path):
-    toml = write(tmp_path, CAMPAIGN.replace("strain = 1.0", "strain = 0.2")
+def test_a_diverging_run_fails_alone(tmp_path, write_toml):
+    toml = write_toml(CAMPAIGN.replace("strain = 1.0", "strain = 0.2")
                  + '[sweep]\nfield = "numerics.max_overlap"\nvalues = [0.3, 1e-6]\n')
     out = tmp_path / "out"
     proc = suspsim("run", str(toml), "--out", str(out))
@@ -139,7 +135,7 @@ def test_packing_made_once_under_a_lock(tmp_path):
     setup.make_packing = counting
     try:
         with ThreadPoolExecutor(2) as pool:
-            packings = list(pool.map(lambda _: setup.prepare(cfg, tmp_path), range(2)))
+            packings = list(pool.map(lambda _: setup.prepare(resolve(cfg), tmp_path), range(2)))
     finally:
         setup.make_packing = real
     assert len(calls) == 1
@@ -147,8 +143,8 @@ def test_packing_made_once_under_a_lock(tmp_path):
     assert not list(tmp_path.glob("*.lock"))
 
 
-def test_sigterm_to_a_worker_pool_stops_everything_resumably(tmp_path):
-    toml = write(tmp_path, CAMPAIGN.replace("strain = 1.0", "strain = 2.0")
+def test_sigterm_to_a_worker_pool_stops_everything_resumably(tmp_path, write_toml):
+    toml = write_toml(CAMPAIGN.replace("strain = 1.0", "strain = 2.0")
                  + '[sweep]\nfield = "loading.inertial_number"\nvalues = [0.01, 0.011, 0.012]\n')
     out = tmp_path / "out"
     runs = load_campaign(toml).runs()

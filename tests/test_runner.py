@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from suspsim.observables import solid_fraction, solid_volume_in_band
-from suspsim.runner import Progress
+from suspsim.progress import Progress
 from suspsim.state import State
 
 

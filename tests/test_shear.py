@@ -4,21 +4,23 @@ import numpy as np
 import pytest
 
 from suspsim import runner, setup
+from suspsim.model import resolve
+from suspsim.schema import MICRO_FIELD, STRESS_TERMS
 from suspsim.testing import small_run_config
 
 
 @pytest.fixture(scope="module")
-def sheared(tmp_path_factory):
+def sheared(packings):
     cfg = small_run_config(n_particles=250, strain=5.0, inertial_number=0.05)
-    packing = setup.prepare(cfg, tmp_path_factory.mktemp("packings"))
-    samples, sim = runner.shear(cfg, packing)
-    window, steady = runner.steady_state(cfg, samples)
+    packing = setup.prepare(resolve(cfg), packings)
+    samples, sim = runner.shear(resolve(cfg), packing)
+    window, steady = runner.steady_state(resolve(cfg), samples)
     return cfg, samples, window, steady
 
 
 def test_packing_is_compacted_and_glued(sheared):
     cfg, samples, window, steady = sheared
-    packing = setup.prepare(cfg, None)
+    packing = setup.prepare(resolve(cfg), None)
     assert 0.5 < samples["phi"][0] < 0.66
     assert (packing.group == 1).sum() > 5 and (packing.group == 2).sum() > 5
     h_over_a = packing.height / cfg.material.radius_mean
@@ -36,8 +38,8 @@ def test_normal_stress_holds_imposed_pressure(sheared):
 def test_bulk_stress_matches_boundary_stress(sheared):
     cfg, samples, window, steady = sheared
     sl = slice(window.start, window.stop)
-    tau = sum(samples[f"tau_{t}"][sl] for t in runner.STRESS_TERMS).mean()
-    syy = sum(samples[f"sigma_yy_{t}"][sl] for t in runner.STRESS_TERMS).mean()
+    tau = sum(samples[f"tau_{t}"][sl] for t in STRESS_TERMS).mean()
+    syy = sum(samples[f"sigma_yy_{t}"][sl] for t in STRESS_TERMS).mean()
     assert abs(tau / samples["T_x"][sl].mean() - 1) < 0.05
     assert abs(syy / samples["T_y"][sl].mean() - 1) < 0.05
     assert 0.2 < steady["mu"][0] < 0.6  # dry friction at small I, not a broken cell
@@ -55,23 +57,23 @@ def test_same_seed_same_result(tmp_path):
     cfg = small_run_config(n_particles=200, strain=0.2, inertial_number=0.1)
     runs = []
     for k in range(2):
-        packing = setup.make_packing(cfg)
-        samples, _ = runner.shear(cfg, packing)
+        packing = setup.make_packing(resolve(cfg))
+        samples, _ = runner.shear(resolve(cfg), packing)
         runs.append((packing, samples))
     (p1, s1), (p2, s2) = runs
     np.testing.assert_array_equal(p1.x, p2.x)
     for name in ("T_x", "T_y", "phi", "tau_contact"):
         np.testing.assert_array_equal(s1[name], s2[name])
-    other = setup.make_packing(cfg.model_copy(update={"seed": cfg.seed + 1}))
+    other = setup.make_packing(resolve(cfg.model_copy(update={"seed": cfg.seed + 1})))
     assert not np.array_equal(other.x, p1.x)
 
 
 @pytest.fixture(scope="module")
-def sheared_wet(tmp_path_factory):
+def sheared_wet(packings):
     cfg = small_run_config(n_particles=200, strain=3.0, viscous_number=0.2,
                            hydrodynamics={"rolling": False, "twist": False})
-    packing = setup.prepare(cfg, tmp_path_factory.mktemp("packings"))
-    samples, sim = runner.shear(cfg, packing)
+    packing = setup.prepare(resolve(cfg), packings)
+    samples, sim = runner.shear(resolve(cfg), packing)
     return cfg, samples, sim
 
 
@@ -79,15 +81,15 @@ def test_v7_wet_bulk_stress_matches_boundary_stress(sheared_wet):
     """V7 with normal + shear lubrication on the triangulation's pairs (small, fast)."""
     cfg, samples, sim = sheared_wet
     sl = samples["strain"] >= 1.0
-    tau = sum(samples[f"tau_{t}"][sl] for t in runner.STRESS_TERMS).mean()
-    syy = sum(samples[f"sigma_yy_{t}"][sl] for t in runner.STRESS_TERMS).mean()
+    tau = sum(samples[f"tau_{t}"][sl] for t in STRESS_TERMS).mean()
+    syy = sum(samples[f"sigma_yy_{t}"][sl] for t in STRESS_TERMS).mean()
     assert abs(tau / samples["T_x"][sl].mean() - 1) < 0.05
     assert abs(syy / samples["T_y"][sl].mean() - 1) < 0.05
     # lubrication carries a real share of the shear stress at I_v = 0.2
     assert samples["tau_lub_normal"][sl].mean() > 0.1 * samples["T_x"][sl].mean()
     assert samples["tau_lub_shear"][sl].mean() > 0.05 * samples["T_x"][sl].mean()
     np.testing.assert_allclose(samples["I_v"][sl].mean(), 0.2, rtol=0.05)
-    assert sim.terms[0].n_remesh > 10
+    assert sim.remesh.n_remesh > 10
 
 
 def test_microstructure_of_a_sheared_wet_packing(sheared_wet):
@@ -98,7 +100,7 @@ def test_microstructure_of_a_sheared_wet_packing(sheared_wet):
     cfg, samples, sim = sheared_wet
     sl = samples["strain"] >= 1.0
     bins = cfg.output.microstructure_bins
-    prof = micro.steady_profiles(samples[runner.MICRO_FIELD][sl], sim.state.n,
+    prof = micro.steady_profiles(samples[MICRO_FIELD][sl], sim.state.n,
                                  cfg.rates().pressure)
     theta = micro.bin_centres(bins)
     ext, comp = theta < np.pi / 2, theta > np.pi / 2

@@ -12,11 +12,13 @@ import pytest
 
 from suspsim import setup
 from suspsim.engine import PlateControl, Simulation
-from suspsim.physics.contact import ContactLaw
+from suspsim.model import resolve
+from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.pfv.geometry import conductances, pore_geometry
 from suspsim.physics.pfv.solver import PressureSolver
 from suspsim.physics.pfv.triangulation import triangulate
 from suspsim.physics.pore_flow import PoreFlow, PoreFlowParams
+from suspsim.physics.remesh import RemeshPolicy
 from suspsim.state import TOP
 from suspsim.testing import small_run_config
 
@@ -33,7 +35,7 @@ def settled(cfg, packing, law):
     """The packing at rest under P (dry, damped), ready for a load step."""
     state = packing.state(cfg.material.density)
     plates = PlateControl(pressure=P, plate_mass=float(state.mass[state.group == TOP].sum()))
-    sim = Simulation(state, law, plates, damping=0.3)
+    sim = Simulation(state, Contacts(law, 0.005), plates, damping=0.3)
     for _ in range(3000):
         sim.step()
     return sim
@@ -42,7 +44,7 @@ def settled(cfg, packing, law):
 def consolidation(n_particles: int, tv_end: float, tmp_path) -> tuple[np.ndarray, np.ndarray]:
     """(T_v [k], U [k]) of a consolidation run, with U from the dry final settlement."""
     cfg = small_run_config(n_particles=n_particles)
-    packing = setup.prepare(cfg, tmp_path)
+    packing = setup.prepare(resolve(cfg), tmp_path)
     law = ContactLaw.from_material(cfg.material)
     dry = settled(cfg, packing, law)
     h0 = dry.state.height
@@ -65,10 +67,7 @@ def consolidation(n_particles: int, tv_end: float, tmp_path) -> tuple[np.ndarray
     eta = k_perm * e_oed / cv
     sim = settled(cfg, packing, law)
     sim.damping = 0.0
-    term = PoreFlow(PoreFlowParams(viscosity=eta, alpha=1.0, remesh_interval=2000))
-    sim.terms = (term,)
-    term.attach(sim)
-    sim.update_dt()
+    sim.add_term(PoreFlow(PoreFlowParams(viscosity=eta, alpha=1.0)), RemeshPolicy(interval=2000))
     h_start, t_start = sim.state.height, sim.state.time
     sim.plates.pressure = P + LOAD
     final = LOAD * h_start / e_oed

@@ -14,6 +14,22 @@ from .neighbours import add_pair_force, add_pair_torque, pair_branch, pair_gap
 
 
 @njit(cache=True, inline="always")
+def contact_reach(big_a, eps_r, offset_mode):
+    """Centre distance [m] below which two spheres whose radii sum to big_a [m] are in
+    contact: big_a in offset mode; big_a (1 + ε_r/2) in threshold mode, the contact
+    forming at h < ε with ε = ε_r times their mean radius. Works on arrays too."""
+    return big_a if offset_mode else big_a * (1.0 + 0.5 * eps_r)
+
+
+@njit(cache=True, inline="always")
+def plate_reach(a, eps_r, offset_mode):
+    """Distance [m] from the centre of a sphere of radius a [m] to a plate below which they
+    are in contact: a (offset), a (1 + ε_r) (threshold: a plate is the limit of a sphere
+    of infinite radius, its roughness that of the sphere, ε = ε_r a)."""
+    return a if offset_mode else a * (1.0 + eps_r)
+
+
+@njit(cache=True, inline="always")
 def _shear_update(f0, f1, f2, n0, n1, n2, u0, u1, u2, spin_n, ks, dt, fn, tan_phi):
     """Advance one tangential spring force (f0, f1, f2) [N]; returns the new, capped force.
 
@@ -89,7 +105,7 @@ def pair_contacts(
         aj = radius[j]
         big_a = ai + aj
         eps = eps_r * 0.5 * big_a
-        reach = big_a if offset_mode else big_a + eps
+        reach = contact_reach(big_a, eps_r, offset_mode)
         d2 = dx * dx + dy * dy + dz * dz
         if d2 >= reach * reach:
             fs[p, 0] = 0.0
@@ -124,8 +140,7 @@ def pair_contacts(
         if restitution < 1.0:
             m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
             fn -= _damping_coefficient(restitution, m_eff, kn) * vn
-            if fn < 0.0:
-                fn = 0.0
+            fn = max(fn, 0.0)
         spin_n = 0.5 * (
             (omega[i, 0] + omega[j, 0]) * n0
             + (omega[i, 1] + omega[j, 1]) * n1
@@ -176,18 +191,20 @@ def plate_contacts(
             continue
         a = radius[k]
         eps = eps_r * a
+        reach = plate_reach(a, eps_r, offset_mode)
         for side in range(2):
             if side == 0:  # n from the sphere to the plate
-                h = x[k, 1] - a
+                dist = x[k, 1]
                 n1 = -1.0
                 vp = v_bottom
                 foot_y = 0.0
             else:
-                h = height - x[k, 1] - a
+                dist = height - x[k, 1]
                 n1 = 1.0
                 vp = v_top
                 foot_y = height
-            if (h >= 0.0) if offset_mode else (h >= eps):
+            h = dist - a
+            if dist >= reach:
                 fs_plate[k, side, 0] = 0.0
                 fs_plate[k, side, 1] = 0.0
                 fs_plate[k, side, 2] = 0.0
@@ -201,8 +218,7 @@ def plate_contacts(
             fn = kn * delta
             if restitution < 1.0:
                 fn -= _damping_coefficient(restitution, mass[k], kn) * vn
-                if fn < 0.0:
-                    fn = 0.0
+                fn = max(fn, 0.0)
             t0, t1, t2 = _shear_update(
                 fs_plate[k, side, 0], fs_plate[k, side, 1], fs_plate[k, side, 2],
                 0.0, n1, 0.0, u0, 0.0, u2, 0.5 * omega[k, 1] * n1, ks_ratio * kn, dt, fn,
@@ -253,8 +269,8 @@ def contact_stiffness(
         i = pi[p]
         j = pj[p]
         dx, dy, dz = pair_branch(x, i, j, length, width)
+        reach = contact_reach(radius[i] + radius[j], eps_r, offset_mode)
         big_a = radius[i] + radius[j]
-        reach = big_a if offset_mode else big_a * (1.0 + 0.5 * eps_r)
         if dx * dx + dy * dy + dz * dz >= reach * reach:
             continue
         kn = kappa * 2.0 * radius[i] * radius[j] / big_a
@@ -266,7 +282,7 @@ def contact_stiffness(
         if group[k] != 0:
             continue
         a = radius[k]
-        reach = a if offset_mode else a * (1.0 + eps_r)
+        reach = plate_reach(a, eps_r, offset_mode)
         kn = 2.0 * kappa * a
         if x[k, 1] < reach:
             st[k] += kn * (1.0 + ks_ratio)
@@ -275,10 +291,8 @@ def contact_stiffness(
             st[k] += kn * (1.0 + ks_ratio)
             sr[k] += ks_ratio * kn * a * a
     for k in range(nsph):
-        if st[k] > kt[k]:
-            kt[k] = st[k]
-        if sr[k] > kr[k]:
-            kr[k] = sr[k]
+        kt[k] = max(kt[k], st[k])
+        kr[k] = max(kr[k], sr[k])
     return kt, kr
 
 
@@ -291,6 +305,5 @@ def max_overlap_ratio(x, radius, pi, pj, length, width):
         j = pj[p]
         h = pair_gap(x, radius, i, j, length, width)[4]
         ratio = -h / min(radius[i], radius[j])
-        if ratio > worst:
-            worst = ratio
+        worst = max(worst, ratio)
     return worst

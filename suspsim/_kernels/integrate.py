@@ -4,7 +4,6 @@ import numpy as np
 from numba import njit
 
 
-
 @njit(cache=True)
 def group_force(force, group, g):
     """Sum [3] of the forces [N] on the spheres of one group (1 bottom, 2 top glued)."""

@@ -1,7 +1,7 @@
 """Love–Weber stress sums of pair forces (MODEL.md §6)."""
 
-from numba import njit
 import numpy as np
+from numba import njit
 
 from .neighbours import pair_branch
 

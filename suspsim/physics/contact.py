@@ -1,9 +1,25 @@
-"""Contact law parameters (MODEL.md §3); the kernels are in _kernels/contact.py."""
+"""Soft frictional contacts (MODEL.md §3) as a force term: the contact law's parameters, the
+Verlet pair list with its tangential springs, and the free spheres' contacts with the
+plates. The kernels are in _kernels/contact.py.
+
+The pair list holds every pair within the contact reach plus a skin; it is rebuilt (the
+springs carried over by pair ids) once a sphere has moved half the skin since the last
+build, which no contact can then have been missed.
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+import numpy as np
+
+from .._kernels import contact as kc
+from .._kernels import neighbours as kn
+from .._kernels.stress import pair_stress
+from ..observables import branch_vectors
+from ..state import FREE, checkpoint_attributes, restore_attributes
+from .term import PairForces, TermBase
 
 
 @dataclass(frozen=True)
@@ -18,11 +34,13 @@ class ContactLaw:
     restitution: float = 1.0  # 1: no normal damping
 
     @classmethod
-    def from_material(cls, material, friction_angle: float | None = None) -> ContactLaw:
-        """From config.Material; friction_angle [deg] overrides the material's (compaction)."""
+    def from_material(cls, material, friction_angle: float | None = None,
+                      stiffness: float | None = None) -> ContactLaw:
+        """From config.Material; friction_angle [deg] overrides the material's (compaction);
+        stiffness: κ [Pa] when resolved elsewhere (e.g. relative to the pressure)."""
         angle = material.friction_angle if friction_angle is None else friction_angle
         return cls(
-            stiffness=material.stiffness,
+            stiffness=material.stiffness if stiffness is None else stiffness,
             stiffness_ratio=material.stiffness_ratio,
             friction=math.tan(math.radians(angle)),
             roughness=material.roughness,
@@ -34,3 +52,113 @@ class ContactLaw:
     def reach(self) -> float:
         """Largest contact reach beyond touching, relative to the larger radius."""
         return 0.0 if self.offset_mode else self.roughness
+
+    def contact_radius(self, radius: np.ndarray) -> np.ndarray:
+        """Radius [m] at which equal spheres of radius [n] [m] touch: a in offset mode,
+        a (1 + ε_r/2) in threshold mode (half of kc.contact_reach for a pair)."""
+        return 0.5 * kc.contact_reach(2.0 * radius, self.roughness, self.offset_mode)
+
+
+class Contacts(TermBase):
+    """The contact force term of a Simulation (see physics.term.ForceTerm)."""
+
+    name = "contact"
+    uses_remesh = False
+
+    def __init__(self, law: ContactLaw, skin: float):
+        """skin: Verlet skin [m]."""
+        self.law = law
+        self.skin = skin
+        self.n_rebuilds = 0
+
+    def attach(self, sim, mesh=None) -> None:
+        n = sim.state.n
+        self.pi = np.zeros(0, np.int64)
+        self.pj = np.zeros(0, np.int64)
+        self.fs = np.zeros((0, 3))  # tangential spring force on pi of each pair [N]
+        self.fc = np.zeros((0, 3))  # contact force on pi of each pair, last evaluation [N]
+        self.fs_plate = np.zeros((n, 2, 3))  # springs of the free spheres on the plates [N]
+        self.plate_stress = np.zeros((3, 3))  # Σ f ⊗ l of the plate contacts [N m]
+        self.plate_force = np.zeros((2, 3))  # force on the bottom / top plate [N]
+        self.n_contacts = np.zeros(n, np.int64)
+        self.x_ref = sim.state.x.copy()
+        self.rebuild(sim.state)
+
+    def rebuild(self, s) -> None:
+        """New pair list, tangential history carried over by pair ids."""
+        margin = self.law.reach * s.radius.max() + self.skin
+        pi, pj = kn.build_pairs(s.x, s.radius, s.group, s.length, s.width, margin)
+        self.fs = kn.carry_history(self.pi, self.pj, self.fs, pi, pj, s.n)
+        self.pi, self.pj = pi, pj
+        self.fc = np.zeros((len(pi), 3))
+        self.x_ref[:] = s.x
+        self.n_rebuilds += 1
+
+    def prepare(self, sim) -> None:
+        s = sim.state
+        if kn.max_displacement_sq(s.x, self.x_ref, s.length, s.width) > (0.5 * self.skin) ** 2:
+            self.rebuild(s)
+            sim.dt_stale = True
+
+    def add_forces(self, sim) -> None:
+        s, law = sim.state, self.law
+        self.plate_stress.fill(0.0)
+        self.n_contacts.fill(0)
+        self.plate_force.fill(0.0)
+        kc.pair_contacts(
+            s.x, s.v, s.omega, s.radius, s.mass, self.pi, self.pj, self.fs, self.fc, s.length,
+            s.width, law.stiffness, law.stiffness_ratio, law.friction, law.roughness,
+            law.offset_mode, law.restitution, sim.dt, sim.force, sim.torque, self.n_contacts,
+        )
+        kc.plate_contacts(
+            s.x, s.v, s.omega, s.radius, s.mass, s.group, self.fs_plate, s.height,
+            sim.v_bottom, sim.v_top, law.stiffness, law.stiffness_ratio, law.friction,
+            law.roughness, law.offset_mode, law.restitution, sim.dt, sim.force, sim.torque,
+            self.plate_stress, self.n_contacts, self.plate_force,
+        )
+
+    def plate_load(self) -> np.ndarray:
+        return self.plate_force
+
+    def stress_parts(self, sim) -> dict[str, np.ndarray]:
+        """Σ f ⊗ l [3, 3] [N m] of the sphere pairs and the free spheres on the plates (the
+        glued spheres' constraint forces are the recorder's business)."""
+        s = sim.state
+        return {"contact": pair_stress(s.x, self.pi, self.pj, s.length, s.width, self.fc)
+                + self.plate_stress}
+
+    def sample(self, sim) -> dict[str, float]:
+        """coordination: contacts (spheres and plates) per free sphere."""
+        free = sim.state.group == FREE
+        return {"coordination": float(self.n_contacts[free].mean()) if free.any() else 0.0}
+
+    def pairs(self, sim) -> PairForces:
+        return PairForces(self.pi, self.pj, {"contact": self.fc}, self.in_contact(sim.state))
+
+    def in_contact(self, s) -> np.ndarray:
+        """[p] bool: the pairs of the list within the contact reach."""
+        l = branch_vectors(s.x, self.pi, self.pj, s.length, s.width)
+        reach = kc.contact_reach(s.radius[self.pi] + s.radius[self.pj], self.law.roughness,
+                                 self.law.offset_mode)
+        return np.einsum("ij,ij->i", l, l) < reach**2
+
+    def statistics(self) -> dict[str, float | int]:
+        return {"neighbour_rebuilds": self.n_rebuilds}
+
+    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot) -> None:
+        s, law = sim.state, self.law
+        kt, kr = kc.contact_stiffness(
+            s.x, s.radius, s.group, self.pi, self.pj, s.length, s.width, s.height,
+            law.stiffness, law.stiffness_ratio, law.roughness, law.offset_mode,
+        )
+        k_trans += kt
+        k_rot += kr
+
+    _CHECKPOINT = ("pi", "pj", "fs", "fs_plate", "x_ref", "n_rebuilds")
+
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        return checkpoint_attributes(self, self._CHECKPOINT)
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        restore_attributes(self, snap, self._CHECKPOINT)
+        self.fc = np.zeros((len(self.pi), 3))

@@ -1,10 +1,10 @@
 """Lubrication between sphere pairs (MODEL.md §4): parameters, pair selection, history.
 
 Pairs are the sphere–sphere edges of the periodic regular triangulation (`delaunay`,
-default) or all pairs with h < h_cut (`cutoff`). They are re-selected every
-`remesh_interval` steps, or earlier once a sphere has moved `remesh_displacement` radii;
-the Maxwell normal force follows its pair of ids across re-selections. Pairs of spheres
-glued to the same plate are skipped (they move rigidly together).
+default) or all pairs with h < h_cut (`cutoff`). They are re-selected at every re-mesh of
+the Simulation's schedule (physics/remesh.py); the Maxwell normal force follows its pair
+of ids across re-selections. Pairs of spheres glued to the same plate are skipped (they
+move rigidly together).
 """
 
 from __future__ import annotations
@@ -17,13 +17,15 @@ import numpy as np
 from .._kernels import lubrication as kl
 from .._kernels import neighbours as kn
 from .._kernels.stress import pair_stress
-from ..state import restore_attributes, snapshot_attributes
+from ..state import checkpoint_attributes, restore_attributes
 from .contact import ContactLaw
+from .term import PairForces, TermBase
 
 
 @dataclass(frozen=True)
 class LubricationParams:
-    """Kernel parameters: η [Pa s], switches, models and the pair policy."""
+    """Kernel parameters: η [Pa s], switches, models and the pair selection (the cut-off
+    margin allows for the displacement that triggers a re-mesh, remesh_displacement)."""
 
     viscosity: float
     normal: bool = True
@@ -36,7 +38,6 @@ class LubricationParams:
     deflected_gap: bool = False
     pairs: str = "delaunay"
     cutoff: float = 1.0
-    remesh_interval: int = 100
     remesh_displacement: float = 0.3
 
     @classmethod
@@ -47,20 +48,19 @@ class LubricationParams:
             rolling=hydro.rolling, twist=hydro.twist, shear_model=hydro.shear_model,
             rolling_coefficient=hydro.rolling_coefficient, min_gap=hydro.min_gap,
             deflected_gap=hydro.maxwell_gap == "deflected", pairs=hydro.pairs,
-            cutoff=hydro.cutoff, remesh_interval=hydro.remesh_interval,
-            remesh_displacement=hydro.remesh_displacement,
+            cutoff=hydro.cutoff, remesh_displacement=hydro.remesh_displacement,
         )
 
 
-class Lubrication:
-    """The lubrication force term of a Simulation (see engine.ForceTerm)."""
+class Lubrication(TermBase):
+    """The lubrication force term of a Simulation (see physics.term.ForceTerm)."""
 
-    def __init__(self, params: LubricationParams, law: ContactLaw, mesh=None):
-        """mesh: a pfv.triangulation.SharedMesh to share the triangulation with other
-        terms (None: this term triangulates on its own)."""
+    name = "lubrication"
+    uses_remesh = True
+
+    def __init__(self, params: LubricationParams, law: ContactLaw):
         self.p = params
         self.law = law
-        self.mesh = mesh
         self.li = np.zeros(0, np.int64)
         self.lj = np.zeros(0, np.int64)
         self.f_normal = np.zeros(0)
@@ -68,40 +68,26 @@ class Lubrication:
         self.n_remesh = 0
         self.floor_hits = 0  # pair-steps whose gap was floored at h_min
         self.pair_steps = 0
-        self._steps_since = 0
         self._shear_model = (
             kl.JEFFREY_ONISHI if params.shear_model == "jeffrey_onishi" else kl.FRANKEL_ACRIVOS
         )
         self._h_cut = params.cutoff if params.pairs == "cutoff" else math.inf
 
     # -- pairs ------------------------------------------------------------------------
-    def attach(self, sim) -> None:
-        self.x_ref = sim.state.x.copy()
-        self.remesh(sim)
+    def attach(self, sim, mesh) -> None:
+        self.on_remesh(sim, mesh)
 
-    def prepare(self, sim) -> None:
+    def on_remesh(self, sim, mesh) -> None:
+        """Re-select the pairs, carry the Maxwell forces over by pair ids."""
         s = sim.state
-        self._steps_since += 1
-        if self._steps_since >= self.p.remesh_interval:
-            self.remesh(sim)
-            return
-        limit = self.p.remesh_displacement * s.radius.min()
-        if kn.max_displacement_sq(s.x, self.x_ref, s.length, s.width) > limit * limit:
-            self.remesh(sim)
-
-    def remesh(self, sim) -> None:
-        """Re-select the pairs, carry the Maxwell forces over by pair ids, update dt."""
-        s = sim.state
-        li, lj = self.select_pairs(s, sim.n_steps)
+        li, lj = self.select_pairs(s, mesh)
         hist = kn.carry_history(self.li, self.lj, self.f_normal[:, None], li, lj, s.n)
         self.li, self.lj, self.f_normal = li, lj, hist[:, 0].copy()
         self.f_pair = np.zeros((len(li), 2, 3))
-        self.x_ref[:] = s.x
-        self._steps_since = 0
         self.n_remesh += 1
         sim.dt_stale = True
 
-    def select_pairs(self, s, step: int = -1) -> tuple[np.ndarray, np.ndarray]:
+    def select_pairs(self, s, mesh) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (i < j) sorted by (i, j), without pairs glued to the same plate."""
         if self.p.pairs == "cutoff":
             # margin: the cutoff gap plus twice the displacement that forces a re-selection
@@ -109,23 +95,18 @@ class Lubrication:
                 s.radius.min()
             )
             return kn.build_pairs(s.x, s.radius, s.group, s.length, s.width, margin)
-        from .pfv.triangulation import SharedMesh
-
-        mesh = self.mesh or SharedMesh()
-        tri = mesh.get(step, s.x, s.radius, s.length, s.width, s.height)
-        li, lj = tri.sphere_pairs()
+        li, lj = mesh.triangulation.sphere_pairs()
         keep = (s.group[li] == 0) | (s.group[li] != s.group[lj])
         return np.ascontiguousarray(li[keep]), np.ascontiguousarray(lj[keep])
 
     # -- checkpoints ------------------------------------------------------------------
-    _SNAPSHOT = ("li", "lj", "f_normal", "x_ref", "n_remesh", "floor_hits", "pair_steps",
-                 "_steps_since")
+    _CHECKPOINT = ("li", "lj", "f_normal", "n_remesh", "floor_hits", "pair_steps")
 
-    def snapshot(self) -> dict[str, np.ndarray]:
-        return snapshot_attributes(self, self._SNAPSHOT)
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        return checkpoint_attributes(self, self._CHECKPOINT)
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
-        restore_attributes(self, snap, self._SNAPSHOT)
+        restore_attributes(self, snap, self._CHECKPOINT)
         self.f_pair = np.zeros((len(self.li), 2, 3))
 
     # -- forces -----------------------------------------------------------------------
@@ -140,7 +121,7 @@ class Lubrication:
         )
         self.pair_steps += len(self.li)
 
-    def stress(self, sim) -> dict[str, np.ndarray]:
+    def stress_parts(self, sim) -> dict[str, np.ndarray]:
         """Love–Weber sums [3, 3] [N m] of the last forces, by share name."""
         s = sim.state
         return {
@@ -148,7 +129,15 @@ class Lubrication:
             for k, name in enumerate(("lub_normal", "lub_shear"))
         }
 
-    def add_limits(self, sim, k_trans, c_trans, c_rot) -> None:
+    def pairs(self, sim) -> PairForces:
+        return PairForces(self.li, self.lj, {"lub_normal": self.f_pair[:, 0],
+                                             "lub_shear": self.f_pair[:, 1]})
+
+    def statistics(self) -> dict[str, float | int]:
+        return {"lubrication_remeshes": self.n_remesh, "lubrication_pairs_last": len(self.li),
+                "lubrication_floor_fraction": self.floor_hits / max(1, self.pair_steps)}
+
+    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot) -> None:
         s, p, law = sim.state, self.p, self.law
         kl.lubrication_limits(
             s.x, s.radius, self.li, self.lj, s.length, s.width, law.stiffness, p.viscosity,

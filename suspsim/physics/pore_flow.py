@@ -28,70 +28,53 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._kernels import neighbours as kn
 from .._kernels import pfv as kp
-from ..state import FREE, TOP, restore_attributes, snapshot_attributes
+from ..state import FREE, TOP, checkpoint_attributes, restore_attributes
 from .pfv.coupling import force_weights, mean_pressure, plate_forces
 from .pfv.geometry import conductances, pore_geometry, volume_gradients
 from .pfv.solver import PressureSolver
-from .pfv.triangulation import TOP_PLATE, SharedMesh, triangulate
+from .pfv.triangulation import TOP_PLATE
+from .term import TermBase
 
 
 @dataclass(frozen=True)
 class PoreFlowParams:
-    """η [Pa s], permeability factor α, re-mesh policy (as for lubrication)."""
+    """η [Pa s] and the permeability factor α of the conductances."""
 
     viscosity: float
     alpha: float = 1.0
-    remesh_interval: int = 100
-    remesh_displacement: float = 0.3
 
 
-class PoreFlow:
-    """The pore-pressure force term of a Simulation (see engine.ForceTerm)."""
+class PoreFlow(TermBase):
+    """The pore-pressure force term of a Simulation (see physics.term.ForceTerm)."""
 
-    def __init__(self, params: PoreFlowParams, mesh=None):
-        """mesh: a SharedMesh, to triangulate once per re-mesh with the lubrication."""
+    name = "pore_flow"
+    uses_remesh = True
+
+    def __init__(self, params: PoreFlowParams):
         self.p = params
-        self.mesh = mesh or SharedMesh()
         self.n_remesh = 0
-        self._steps_since = 0
         self.pressure = np.zeros(0)  # pore pressures of the last step [Pa]
         self.forces = np.zeros((0, 3))  # fluid force on every vertex, last step [N]
+        self.plate_force = np.zeros((2, 3))  # fluid force on the bottom / top plate [N]
         self._stale = False
 
-    def attach(self, sim) -> None:
-        self.x_ref = sim.state.x.copy()
-        self.remesh(sim)
+    def attach(self, sim, mesh) -> None:
+        self.on_remesh(sim, mesh)
 
     def prepare(self, sim) -> None:
-        s = sim.state
         if self._stale:  # restored from a checkpoint: the same mesh as before, rebuilt
-            self._build(s, step=None)
+            self._build(sim, sim.remesh.current(sim.state))
             self._stale = False
-        self._steps_since += 1
-        limit = self.p.remesh_displacement * s.radius.min()
-        if (self._steps_since >= self.p.remesh_interval
-                or kn.max_displacement_sq(s.x, self.x_ref, s.length, s.width) > limit**2):
-            self.remesh(sim)
 
-    def remesh(self, sim) -> None:
-        s = sim.state
-        self.x_ref[:] = s.x
-        self.mesh_height = s.height
-        self._build(s, sim.n_steps)
-        self._steps_since = 0
+    def on_remesh(self, sim, mesh) -> None:
+        self._build(sim, mesh)
         self.n_remesh += 1
         sim.dt_stale = True
 
-    def _build(self, s, step: int | None) -> None:
-        """Mesh, geometry, factorisation and the factors of E and G from x_ref and
-        mesh_height (the shared mesh of this step when step is given)."""
-        if step is None:
-            tri = triangulate(self.x_ref, s.radius, s.length, s.width, self.mesh_height)
-        else:
-            tri = self.mesh.get(step, self.x_ref, s.radius, s.length, s.width,
-                                self.mesh_height)
+    def _build(self, sim, mesh) -> None:
+        """Geometry, factorisation and the factors of E and G of the mesh."""
+        tri = mesh.triangulation
         geom = pore_geometry(tri)
         k = conductances(geom, self.p.viscosity, self.p.alpha)
         self.tri, self.geom = tri, geom
@@ -101,7 +84,7 @@ class PoreFlow:
         # V̇ = E ẋ and forces = G p, applied by kernels from their entries (no matrices)
         self._grad = volume_gradients(tri)
         self._weights, self._load = force_weights(geom)
-        n = s.n
+        n = sim.state.n
         self._top_points = n + np.flatnonzero(tri.plate[n:] == TOP_PLATE)
         self._lambda = None  # drag rate of this mesh, estimated when the time step needs it
 
@@ -130,15 +113,20 @@ class PoreFlow:
         self.pressure = self.solver.solve(self.volume_rates(xdot))
         self.forces = self.vertex_forces(self.pressure)
         sim.force += self.forces[:n]
-        bottom, top = plate_forces(self.forces, self.tri)
-        sim.plate_force[0] += bottom
-        sim.plate_force[1] += top
+        self.plate_force[:] = plate_forces(self.forces, self.tri)
 
-    def mean_pressure(self) -> float:
-        """Fluid-volume-weighted mean pore pressure of the last step [Pa]."""
-        return mean_pressure(self.pressure, self.geom) if len(self.pressure) else 0.0
+    def plate_load(self) -> np.ndarray:
+        return self.plate_force
 
-    def stress(self, sim) -> dict[str, np.ndarray]:
+    def sample(self, sim) -> dict[str, float]:
+        """pore_pressure: fluid-volume-weighted mean pore pressure of the last step [Pa]."""
+        return {"pore_pressure": mean_pressure(self.pressure, self.geom)
+                if len(self.pressure) else 0.0}
+
+    def statistics(self) -> dict[str, float | int]:
+        return {"pore_flow_remeshes": self.n_remesh}
+
+    def stress_parts(self, sim) -> dict[str, np.ndarray]:
         s = sim.state
         y = np.empty(len(self.tri.plate))
         y[: s.n] = s.x[:, 1]
@@ -155,7 +143,7 @@ class PoreFlow:
         the plate is servo-driven (its velocity is then imposed, not integrated)."""
         s, n = sim.state, sim.state.n
         free = s.group == FREE
-        dynamic = sim.plates.servo_speed is None
+        dynamic = sim.plates.rigid_body
         body = np.r_[np.flatnonzero(s.group == TOP), self._top_points]
         xdot = np.zeros((len(self.tri.plate), 3))
         xdot[:n][free] = v_free
@@ -178,7 +166,7 @@ class PoreFlow:
         free = sim.state.group == FREE
         mass = sim.state.mass[free, None]
         plate_mass = sim.plates.plate_mass
-        dynamic = sim.plates.servo_speed is None
+        dynamic = sim.plates.rigid_body
         rng = np.random.default_rng(0)
         v = rng.normal(size=(int(free.sum()), 3))
         u = float(rng.normal()) if dynamic else 0.0
@@ -191,7 +179,7 @@ class PoreFlow:
             v, u = w / max(lam, 1e-300), wu / max(lam, 1e-300)
         return lam
 
-    def add_limits(self, sim, k_trans, c_trans, c_rot) -> None:
+    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot) -> None:
         """The drag limit enters as a viscous coefficient m λ on every free sphere, so that
         m/Σc ≤ 1/λ (non-local, so it is estimated once per mesh)."""
         if self._lambda is None:
@@ -199,11 +187,11 @@ class PoreFlow:
         free = sim.state.group == FREE
         c_trans[free] += sim.state.mass[free] * self._lambda
 
-    _SNAPSHOT = ("x_ref", "mesh_height", "n_remesh", "_steps_since")
+    _CHECKPOINT = ("n_remesh",)
 
-    def snapshot(self) -> dict[str, np.ndarray]:
-        return snapshot_attributes(self, self._SNAPSHOT)
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        return checkpoint_attributes(self, self._CHECKPOINT)
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
-        restore_attributes(self, snap, self._SNAPSHOT)
-        self._stale = True  # rebuilt from x_ref and mesh_height at the next step
+        restore_attributes(self, snap, self._CHECKPOINT)
+        self._stale = True  # rebuilt from the schedule's last mesh at the next step

@@ -23,7 +23,8 @@ import xarray as xr
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .. import campaign, io, snapshot
+from .. import collect, io, vtk
+from ..layout import RunPaths, runs_dir, steady_path
 from . import figures as F
 from . import network
 from .boyer import I0, MU1, MU2, PHI_M, boyer_mu, boyer_phi
@@ -83,6 +84,11 @@ class RunInfo:
         return self.viscosity * float(self.attrs.get("imposed_shear_rate", 0.0)) / p if p else 0.0
 
     @property
+    def wet(self) -> bool:
+        """A fluid acts in the run (lubrication or pore pressure)."""
+        return bool(int(self.attrs.get("wet", self.viscosity > 0)))
+
+    @property
     def coupled(self) -> bool:
         return bool(self.hydrodynamics.get("pore_pressure", False))
 
@@ -97,7 +103,7 @@ class RunInfo:
 def run_infos(out_dir: Path) -> list[RunInfo]:
     """Attributes of every dataset in DIR/runs, in task order."""
     infos = []
-    for path in sorted((Path(out_dir) / "runs").glob("*.nc")):
+    for path in sorted(runs_dir(out_dir).glob("*.nc")):
         with xr.open_dataset(path, engine="netcdf4") as ds:
             infos.append(RunInfo(path, dict(ds.attrs)))
     return sorted(infos, key=lambda r: int(r.attrs.get("task", 0)))
@@ -108,13 +114,14 @@ def load_steady(out_dir: Path, infos: list[RunInfo] | None = None) -> xr.Dataset
     report of stale numbers would mislead). Raises FileNotFoundError without results."""
     out_dir = Path(out_dir)
     infos = run_infos(out_dir) if infos is None else infos
-    path = out_dir / "steady.nc"
+    path = steady_path(out_dir)
     finished = [r.path.stat().st_mtime for r in infos if r.done]
     if finished and (not path.exists() or path.stat().st_mtime < max(finished)):
-        campaign.collect(out_dir)
+        collect.collect(out_dir)
     if not path.exists():
         raise FileNotFoundError(
-            f"no results in {out_dir}: neither steady.nc nor a finished run in {out_dir / 'runs'}")
+            f"no results in {out_dir}: neither steady.nc nor a finished run in "
+            f"{runs_dir(out_dir)}")
     with xr.open_dataset(path, engine="netcdf4") as ds:
         return ds.load()
 
@@ -199,7 +206,7 @@ def fig7_partner(coupled: RunInfo, uncoupled: Sequence[RunInfo]) -> RunInfo:
 def _plan_fig7(steady, infos):
     done = [r for r in infos if r.done]
     coupled = [r for r in done if r.coupled]
-    uncoupled = [r for r in done if not r.coupled and r.viscosity > 0]
+    uncoupled = [r for r in done if not r.coupled and r.wet]
     if not coupled:
         return Skip("no finished run with the pore-pressure coupling "
                     "(hydrodynamics.pore_pressure = true)")
@@ -219,7 +226,7 @@ def _plan_fig8(steady, infos):
     done = [r for r in infos if r.done]
     if not done:
         return Skip("no finished run")
-    wet = [r for r in done if r.viscosity > 0] or done
+    wet = [r for r in done if r.wet] or done
     # nearest to the paper's I_v; among equals the coupled run, which has every share
     run = min(wet, key=lambda r: (abs(r.viscous_number - TARGET_IV), not r.coupled))
     ds = run.load()
@@ -260,7 +267,8 @@ def _plan_fig10(steady, infos):
 def _plan_fig11(steady, infos):
     if not any(n.startswith("tau_") for n in steady.data_vars):
         return Skip("steady.nc has no stress shares tau_*")
-    wet = steady.isel(run=np.flatnonzero(steady["viscosity"].values > 0))
+    flags = steady["wet"].values if "wet" in steady else steady["viscosity"].values > 0
+    wet = steady.isel(run=np.flatnonzero(flags))
     if wet.sizes["run"] == 0:
         return Skip("no lubricated run (I_v > 0): the decomposition is all contacts")
     variants = _distinct(wet, "variant")
@@ -313,18 +321,18 @@ def _network_files(out_dir: Path, run_id: str) -> list[Path]:
     def key(p: Path):
         return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)]
 
-    return sorted((out_dir / "snapshots" / run_id).glob("network_*.vtu"), key=key)
+    return sorted(RunPaths(out_dir, run_id).vtk.glob("network_*.vtu"), key=key)
 
 
 def _plan_network(steady, infos, out_dir: Path):
     with_files = [r for r in infos if r.done and _network_files(out_dir, r.run_id)]
     if not with_files:
         return Skip("no force-network snapshot (DIR/snapshots/<run_id>/network_*.vtu)")
-    candidates = [r for r in with_files if r.viscosity > 0] or with_files
+    candidates = [r for r in with_files if r.wet] or with_files
     run = max(candidates, key=lambda r: r.viscous_number)
     path = _network_files(out_dir, run.run_id)[-1]
     try:  # another module's reader on a file of another module's writer
-        net = snapshot.read_network(path)
+        net = vtk.read_network(path)
     except Exception as exc:  # noqa: BLE001 - one unreadable snapshot must not stop the report
         return Skip(f"{path.relative_to(out_dir)} could not be read ({type(exc).__name__}: {exc})")
     return Plan(1, lambda axes: network.force_network(axes[0], net, slab=NETWORK_SLAB),

@@ -7,7 +7,7 @@ from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
 from matplotlib.lines import Line2D
 
-from ..snapshot import KIND_CODES, Network
+from ..vtk import KIND_CODES, Network
 
 
 def force_network(

@@ -24,6 +24,7 @@ import numpy as np
 
 from suspsim import setup
 from suspsim.config import RunConfig
+from suspsim.model import resolve
 from suspsim.runner import ShearRun
 
 HERE = Path(__file__).parent
@@ -106,17 +107,12 @@ def initial_velocities(packing: setup.Packing, shear_rate: float, seed: int = 11
 
 
 def make_packing() -> setup.Packing:
-    return setup.make_packing(RunConfig.model_validate(_base()))
+    return setup.make_packing(resolve(RunConfig.model_validate(_base())))
 
 
-def trajectory(config: dict, packing: setup.Packing, v0: np.ndarray, w0: np.ndarray,
-               build=ShearRun) -> dict:
-    """Observables at RECORD_AT and the final FINAL arrays of one case.
-
-    build(cfg, packing) -> an object with .sim (the Simulation) and .recorder (whose
-    sample(sim) appends to .data): today's ShearRun; a test may pass its successor."""
-    cfg = RunConfig.model_validate(config)
-    run = build(cfg, packing)
+def trajectory(config: dict, packing: setup.Packing, v0: np.ndarray, w0: np.ndarray) -> dict:
+    """Observables at RECORD_AT and the final FINAL arrays of one case."""
+    run = ShearRun(resolve(RunConfig.model_validate(config)), packing)
     sim, rec = run.sim, run.recorder
     sim.state.v[:] = v0
     sim.state.omega[:] = w0

@@ -491,19 +491,3 @@ def _cross(a, b) -> np.ndarray:
     out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
     out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
     return out
-
-
-class SharedMesh:
-    """The triangulation of one step, shared by the force terms that re-mesh on the same
-    schedule (lubrication pairs and the pore-pressure coupling): one Qhull call each."""
-
-    def __init__(self):
-        self._step = None
-        self._tri = None
-
-    def get(self, step: int, x, radius, length, width, height) -> Triangulation:
-        """Triangulation of the given state at simulation step `step` (cached)."""
-        if self._step != step:
-            self._tri = triangulate(x, radius, length, width, height)
-            self._step = step
-        return self._tri

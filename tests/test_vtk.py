@@ -10,10 +10,10 @@ import pytest
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from suspsim import snapshot
+from suspsim import vtk
 from suspsim._kernels.neighbours import pair_branch
 from suspsim.report.network import force_network
-from suspsim.snapshot import branch_vectors, read_network, read_particles, write_snapshot
+from suspsim.vtk import branch_vectors, read_network, read_particles, write_snapshot
 
 LENGTH, WIDTH, HEIGHT = 1.0, 0.8, 0.6  # [m]
 
@@ -163,7 +163,7 @@ def test_failed_write_keeps_the_previous_file(tmp_path, monkeypatch):
             fh.write("partial")
         raise OSError("disk full")
 
-    monkeypatch.setattr(snapshot.meshio, "write", broken)
+    monkeypatch.setattr(vtk.meshio, "write", broken)
     with pytest.raises(OSError, match="disk full"):
         write(tmp_path)
     assert path.read_bytes() == before

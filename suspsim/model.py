@@ -1,0 +1,135 @@
+"""The run configuration resolved once into a frozen RunSpec, and the Simulation it builds.
+
+`resolve(cfg)` decides everything a run's physics and numerics need: the loading (P, γ̇, η
+from whichever of them the configuration gives), the contact law, the lubrication and
+pore-flow parameters (None when the term is off), the plate control, the re-mesh policy,
+the time-step factor and the Verlet skin in metres. Everything downstream of the
+configuration (the preparation, the Simulation, the recorder, the dataset attributes)
+reads RunSpec fields and never the configuration's sections again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .config import Output, RunConfig
+from .engine import PlateControl, Simulation
+from .physics.contact import ContactLaw, Contacts
+from .physics.lubrication import Lubrication, LubricationParams
+from .physics.pore_flow import PoreFlow, PoreFlowParams
+from .physics.remesh import RemeshPolicy
+from .state import TOP, State
+
+
+class ModelError(ValueError):
+    """The configuration cannot be turned into a simulation (e.g. no glued top layer)."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything a run's physics and numerics are made of, resolved from a RunConfig.
+
+    pressure P [Pa], shear_rate γ̇ [1/s], viscosity η [Pa s] (0: dry); density ρ [kg/m³],
+    radius_mean ā [m]; law: the contact law; lubrication, pore_flow: the parameters of
+    those terms, or None when off; remesh: their re-mesh policy; constant_velocity: hold V
+    fixed instead of γ̇; plate_mass: top plate mass [kg] (None: the mass of its glued
+    layer); dt_factor c_dt; skin: Verlet skin [m]; max_overlap: the divergence threshold
+    (overlap over the smaller radius); strain: total shear strain; output: what to record.
+    config: the source configuration (for identity and the preparation's own settings).
+    """
+
+    config: RunConfig
+    pressure: float
+    shear_rate: float
+    viscosity: float
+    density: float
+    radius_mean: float
+    law: ContactLaw
+    lubrication: LubricationParams | None
+    pore_flow: PoreFlowParams | None
+    remesh: RemeshPolicy
+    constant_velocity: bool
+    plate_mass: float | None
+    dt_factor: float
+    skin: float
+    max_overlap: float
+    strain: float
+    output: Output
+
+    @property
+    def run_id(self) -> str:
+        return self.config.run_id
+
+    @property
+    def wet(self) -> bool:
+        """True when a fluid acts (lubrication or pore pressure)."""
+        return self.lubrication is not None or self.pore_flow is not None
+
+    @property
+    def viscous_number(self) -> float:
+        """Imposed I_v = η γ̇ / P."""
+        return self.viscosity * self.shear_rate / self.pressure
+
+    @property
+    def mean_diameter(self) -> float:
+        return 2.0 * self.radius_mean
+
+    def hydrodynamic_terms(self) -> str:
+        """Which hydrodynamic terms are on, in words (dataset attribute)."""
+        if not self.wet:
+            return "none (dry)"
+        lub = self.lubrication
+        on = [t for t in ("normal", "shear", "rolling", "twist") if lub and getattr(lub, t)]
+        text = ", ".join(on) + f" lubrication; pairs: {lub.pairs}" if on else "no lubrication"
+        if self.pore_flow is not None:
+            text += f"; pore pressure (DEM-PFV, alpha = {self.pore_flow.alpha:g})"
+        return text
+
+
+def resolve(cfg: RunConfig) -> RunSpec:
+    """The RunSpec of a configuration."""
+    rates = cfg.rates()
+    m, hydro, num = cfg.material, cfg.hydrodynamics, cfg.numerics
+    eta = rates.viscosity
+    law = ContactLaw.from_material(m)
+    lubrication = None
+    if eta > 0 and (hydro.normal or hydro.shear or hydro.rolling or hydro.twist):
+        lubrication = LubricationParams.from_config(hydro, eta)
+    pore_flow = None
+    if eta > 0 and hydro.pore_pressure:
+        pore_flow = PoreFlowParams(viscosity=eta, alpha=hydro.permeability_factor)
+    return RunSpec(
+        config=cfg, pressure=rates.pressure, shear_rate=rates.shear_rate, viscosity=eta,
+        density=m.density, radius_mean=m.radius_mean, law=law, lubrication=lubrication,
+        pore_flow=pore_flow,
+        remesh=RemeshPolicy(hydro.remesh_interval, hydro.remesh_displacement),
+        constant_velocity=cfg.loading.velocity_control == "constant_velocity",
+        plate_mass=cfg.loading.plate_mass, dt_factor=num.dt_factor,
+        skin=num.skin * m.radius_mean, max_overlap=num.max_overlap,
+        strain=cfg.loading.strain, output=cfg.output,
+    )
+
+
+def force_terms(spec: RunSpec) -> tuple:
+    """The force terms after the contacts: lubrication, then the pore-pressure coupling."""
+    terms = []
+    if spec.lubrication is not None:
+        terms.append(Lubrication(spec.lubrication, spec.law))
+    if spec.pore_flow is not None:
+        terms.append(PoreFlow(spec.pore_flow))
+    return tuple(terms)
+
+
+def build_simulation(spec: RunSpec, state: State) -> Simulation:
+    """The shear Simulation of a prepared state (glued layers set, spheres at rest)."""
+    plate_mass = spec.plate_mass or float(state.mass[state.group == TOP].sum())
+    if plate_mass <= 0:
+        raise ModelError("no sphere is glued to the top plate")
+    plates = PlateControl(
+        pressure=spec.pressure, shear_rate=spec.shear_rate,
+        constant_velocity=spec.constant_velocity, plate_mass=plate_mass,
+    )
+    return Simulation(
+        state, Contacts(spec.law, spec.skin), plates, terms=force_terms(spec),
+        remesh=spec.remesh, dt_factor=spec.dt_factor,
+    )

@@ -1,0 +1,133 @@
+"""What a force term is: the protocol every term of a Simulation follows, and the pair data
+terms hand to the recorder (microstructure) and the VTK writer.
+
+A term owns everything of its physics: its pairs, their history, its share of the stress,
+its counters and its contribution to the time-step limits. The Simulation only calls these
+methods, in this order within a step: prepare (every term), on_remesh (the terms with
+`uses_remesh`, when the re-mesh schedule says so), then add_forces (every term, with the
+step's final dt).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..engine import Simulation
+    from .remesh import Mesh
+
+
+@dataclass(frozen=True)
+class PairForces:
+    """The pairs of a term with their forces of the last evaluation.
+
+    i, j: [p] sphere indices (i < j); parts: share name -> [p, 3] force on i of each pair
+    [N] (e.g. 'lub_normal', 'lub_shear'); in_contact: [p] bool, the pairs that are
+    contacts of the contact law (None for terms that are not contacts)."""
+
+    i: np.ndarray
+    j: np.ndarray
+    parts: dict[str, np.ndarray] = field(default_factory=dict)
+    in_contact: np.ndarray | None = None
+
+    @property
+    def total(self) -> np.ndarray:
+        """[p, 3] sum of the parts [N]."""
+        parts = list(self.parts.values())
+        out = parts[0].copy()
+        for p in parts[1:]:
+            out += p
+        return out
+
+
+class ForceTerm(Protocol):
+    """A force term of a Simulation (contacts, lubrication, pore-pressure coupling)."""
+
+    name: str  # short name: 'contact', 'lubrication', 'pore_flow'
+    uses_remesh: bool  # re-selected on the Simulation's re-mesh schedule
+
+    def attach(self, sim: Simulation, mesh: Mesh | None) -> None:
+        """Allocate for sim's state and select the first pairs (mesh: the first mesh when
+        uses_remesh, else None); called once, before the first time-step estimate."""
+
+    def prepare(self, sim: Simulation) -> None:
+        """Before each force evaluation: own updates that do not follow the re-mesh
+        schedule (the contacts' Verlet list). Set sim.dt_stale when dt must be re-estimated."""
+
+    def on_remesh(self, sim: Simulation, mesh: Mesh) -> None:
+        """Re-select pairs / rebuild the pore geometry from the new mesh."""
+
+    def add_forces(self, sim: Simulation) -> None:
+        """Accumulate forces and torques into sim.force, sim.torque."""
+
+    def plate_load(self) -> np.ndarray | None:
+        """[2, 3] force [N] of the last evaluation on the bottom and top plates themselves
+        (not on their glued spheres), or None."""
+
+    def stress_parts(self, sim: Simulation) -> dict[str, np.ndarray]:
+        """Love–Weber sums Σ f ⊗ l [3, 3] [N m] of the last forces, by share name (e.g.
+        'lub_normal'); called only when a sample is recorded."""
+
+    def sample(self, sim: Simulation) -> dict[str, float]:
+        """Scalar observables of the last evaluation for the recorder (e.g. mean pore
+        pressure)."""
+
+    def pairs(self, sim: Simulation) -> PairForces | None:
+        """The term's pairs and their forces (None for terms without pairs)."""
+
+    def statistics(self) -> dict[str, float | int]:
+        """Counters for the run dataset's attributes."""
+
+    def add_limits(self, sim: Simulation, k_trans: np.ndarray, k_rot: np.ndarray,
+                   c_trans: np.ndarray, c_rot: np.ndarray) -> None:
+        """Add per-sphere stiffness [N/m], rotational stiffness [N m], viscous [N s/m] and
+        rotational viscous [N m s] coefficients for the critical time step."""
+
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        """Everything needed to continue bit for bit (histories, pair lists, counters)."""
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        """Inverse of checkpoint."""
+
+
+class TermBase:
+    """The optional parts of ForceTerm as no-ops: a term inherits them and overrides what it
+    has (every term still defines `name` and `add_forces`)."""
+
+    uses_remesh = False
+
+    def attach(self, sim, mesh) -> None:
+        pass
+
+    def prepare(self, sim) -> None:
+        pass
+
+    def on_remesh(self, sim, mesh) -> None:
+        pass
+
+    def plate_load(self) -> np.ndarray | None:
+        return None
+
+    def stress_parts(self, sim) -> dict[str, np.ndarray]:
+        return {}
+
+    def sample(self, sim) -> dict[str, float]:
+        return {}
+
+    def pairs(self, sim) -> PairForces | None:
+        return None
+
+    def statistics(self) -> dict[str, float | int]:
+        return {}
+
+    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot) -> None:
+        pass
+
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        return {}
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        pass
