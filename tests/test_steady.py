@@ -7,11 +7,18 @@ import pytest
 from scipy.signal import lfilter
 
 from suspsim.steady import (
+    DRIFT_LEVEL,
+    MIN_N_EFF,
     SteadyWindow,
+    assess,
     batch_means,
     detect_window,
+    equilibration_start,
     mser_truncation,
+    series_stats,
+    statistical_inefficiency,
     steady_stats,
+    trend_test,
 )
 
 PHI = 0.9
@@ -228,3 +235,205 @@ def test_detect_window_only_looks_beyond_min_strain():
     window = detect_window(strain, {"mu": y}, min_strain=6.0)
     assert 6.8 <= window.strain_start <= 8.0
     assert 3.0 * np.exp(-(window.strain_start - 6.0) / 0.3) < 0.15
+
+
+# 6. statistical inefficiency ------------------------------------------------------------------
+
+
+def ar1_phi(rng: np.random.Generator, phi: float, shape: tuple[int, ...]) -> np.ndarray:
+    """Stationary AR(1) of unit variance along the last axis; g = (1 + phi) / (1 - phi)."""
+    e = rng.standard_normal(shape) * np.sqrt(1.0 - phi**2)
+    y, _ = lfilter([1.0], [1.0, -phi], e, axis=-1, zi=phi * rng.standard_normal(shape[:-1] + (1,)))
+    return y
+
+
+def test_statistical_inefficiency_of_ar1():
+    rng = np.random.default_rng(31)
+    for phi in (0.0, 0.5, 0.9):
+        g_true = (1 + phi) / (1 - phi)
+        g = [statistical_inefficiency(y) for y in ar1_phi(rng, phi, (20, 20000))]
+        assert np.mean(g) == pytest.approx(g_true, rel=0.08)
+    assert statistical_inefficiency(np.full(100, 2.5)) == 1.0
+    assert statistical_inefficiency(np.array([1.0])) == 1.0
+
+
+def test_mean_removal_correction_reduces_the_bias_of_short_series():
+    """n/g ~ 8: without the correction the effective samples come out ~5 too many."""
+    rng = np.random.default_rng(32)
+    phi, n = 0.95, 300
+    g_true = (1 + phi) / (1 - phi)
+    y = ar1_phi(rng, phi, (400, n))
+    raw = np.mean([statistical_inefficiency(r, fitted=0) for r in y])
+    corrected = np.mean([statistical_inefficiency(r) for r in y])
+    assert raw < 0.8 * g_true  # the bias the correction is for
+    assert abs(corrected - g_true) < 0.6 * abs(raw - g_true)
+
+
+def test_error_acf_matches_spread_of_independent_means():
+    rng = np.random.default_rng(33)
+    phi, n = 0.9, 2000
+    y = ar1_phi(rng, phi, (300, n))
+    empirical = y.mean(axis=1).std(ddof=1)
+    theory = np.sqrt((1 + phi) / (1 - phi) / n)
+    assert empirical == pytest.approx(theory, rel=0.12)
+    st = [series_stats(r) for r in y]
+    assert np.sqrt(np.mean([s.error_acf**2 for s in st])) == pytest.approx(theory, rel=0.1)
+    assert all(s.error == s.error_acf for s in st)  # the reported error
+    assert np.median([s.n_eff for s in st]) == pytest.approx(n * (1 - phi) / (1 + phi), rel=0.15)
+
+
+# 7. Chodera's equilibration detection -----------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_equilibration_start_cuts_an_exponential_transient(seed):
+    rng = np.random.default_rng(40 + seed)
+    sigma, tau = 0.1, 0.3
+    strain = np.linspace(0.0, 10.0, 2001)
+    y = 2.0 + 3.0 * np.exp(-strain / tau) + sigma * rng.standard_normal(strain.size)
+    t0, g, n_eff = equilibration_start(y)
+    assert 0.8 <= strain[t0] <= 4.0
+    assert 3.0 * np.exp(-strain[t0] / tau) < 1.5 * sigma
+    assert g == pytest.approx(1.0, abs=0.3)  # white noise after the transient
+    assert n_eff == pytest.approx((y.size - t0) / g)
+    window = detect_window(strain, {"mu": y}, 0.0, method="chodera")
+    assert window.start == t0 and "Chodera" in window.method
+
+
+def test_equilibration_start_agrees_with_pymbar():
+    timeseries = pytest.importorskip("pymbar.timeseries")
+    rng = np.random.default_rng(41)
+    same = 0
+    for _ in range(10):
+        y = ar1_phi(rng, 0.9, (300,)) + 3.0 * np.exp(-np.arange(300) / 30)
+        for t0 in (0, 60, 150):
+            assert statistical_inefficiency(y[t0:], fitted=0, estimator="first-zero") == (
+                pytest.approx(timeseries.statistical_inefficiency(y[t0:], fast=False), rel=1e-12))
+        own = equilibration_start(y, estimator="first-zero", max_candidates=300, min_tail=2)[0]
+        theirs = int(timeseries.detect_equilibration(y, fast=False)[0])
+        # pymbar counts n_eff as (n - t0 + 1) / g, one sample more: the argmax may move by one
+        assert abs(own - theirs) <= 1
+        same += own == theirs
+    assert same >= 8
+
+
+# 8. trend test --------------------------------------------------------------------------------
+
+
+def test_trend_test_false_alarms_on_stationary_correlated_series():
+    """At DRIFT_LEVEL the measured rate is 2–5 % on AR(1) with n/g >= 10; ignoring the
+    correlation (g = 1) would reject ~60 % of these series."""
+    rng = np.random.default_rng(50)
+    y = ar1_phi(rng, 0.9, (300, 700))  # n/g ~ 37
+    p = np.array([trend_test(r)[2] for r in y])
+    assert np.mean(p < DRIFT_LEVEL) < 0.06
+    assert np.mean(p < 0.5) > 0.35  # p is not stuck near 1 (a test that never rejects)
+
+
+def test_trend_test_detects_a_drift_and_measures_it():
+    rng = np.random.default_rng(51)
+    n, phi = 700, 0.9
+    se = np.sqrt((1 + phi) / (1 - phi) / n)  # error of the window mean
+    line = np.linspace(0.5, -0.5, n)
+    y = ar1_phi(rng, phi, (200, n)) + 12 * se * line  # falls by 12 standard errors
+    out = np.array([trend_test(r) for r in y])
+    assert np.mean(out[:, 2] < DRIFT_LEVEL) > 0.8  # measured ~0.9
+    assert np.mean(out[:, 0]) == pytest.approx(-12 * se, rel=0.1)
+    assert np.all(out[:, 1] < 2.0)  # t has the sign of the fall
+    change, t, p, _ = trend_test(np.full(50, 1.0))
+    assert (change, t, p) == (0.0, 0.0, 1.0)
+
+
+# 9. assess: window, statistics, and the reasons for "not steady" ----------------------------------
+
+
+def test_assess_a_steady_run():
+    """A typical steady run. (Two tested series each have a ~3–5 % chance of a false drift
+    alarm, measured in test_trend_test_false_alarms_...; this seed is not one of them.)"""
+    rng = np.random.default_rng(61)  # seed 60 is such a false alarm (mu, p = 0.006)
+    strain = np.linspace(0.0, 10.0, 1001)
+    mu = 0.4 + 0.3 * np.exp(-strain / 0.3) + 0.02 * ar1_phi(rng, 0.8, (1001,))
+    phi = 0.58 - 0.02 * np.exp(-strain / 0.3) + 0.002 * ar1_phi(rng, 0.8, (1001,))
+    other = np.full(1001, np.nan)
+    res = assess(strain, {"mu": mu, "phi": phi, "T_x": 2 * mu, "undefined": other}, 1.0,
+                 tested=("mu", "phi"))
+    assert res.steady and res.reason == "" and res.tested == ("mu", "phi")
+    window = detect_window(strain, {"mu": mu, "phi": phi}, 1.0)
+    assert res.window == window  # MSER over the tested series only
+    values = res.values()
+    assert list(values) == ["mu", "phi", "T_x", "undefined"]
+    assert values["mu"][0] == pytest.approx(0.4, abs=3 * values["mu"][1])
+    assert values["T_x"][0] == pytest.approx(2 * values["mu"][0])
+    assert all(np.isnan(values["undefined"]))
+    s = res.stats["mu"]
+    assert s.n == window.stop - window.start and s.n_eff == pytest.approx(s.n / s.g)
+    assert 4 < s.g < 14  # AR(1) with phi = 0.8: g = 9
+    assert s.error_batch > 0 and s.error == s.error_acf
+
+
+def test_assess_too_short_a_run():
+    strain = np.linspace(0.0, 1.06, 107)  # 7 samples at strain >= 1
+    res = assess(strain, {"mu": np.ones(107), "phi": np.ones(107)}, 1.0)
+    assert not res.steady and res.window is None
+    assert "only 7 samples after strain 1 (need 10)" in res.reason
+    assert all(np.isnan(v).all() for v in res.values().values())
+    assert set(res.values()) == {"mu", "phi"}
+
+
+def test_assess_too_few_effective_samples_names_the_series():
+    """mu decorrelates quickly; phi only once per ~200 samples: 500 samples are ~2.5 of it."""
+    rng = np.random.default_rng(61)
+    strain = np.linspace(1.0, 6.0, 500)
+    mu = 0.4 + 0.02 * rng.standard_normal(500)
+    phi = 0.58 + 0.01 * ar1_phi(rng, 0.99, (500,))
+    res = assess(strain, {"mu": mu, "phi": phi}, 1.0)
+    assert not res.steady
+    assert res.reason.startswith("phi has only ") and "effective samples" in res.reason
+    assert "mu" not in res.reason
+    assert res.stats["phi"].n_eff < MIN_N_EFF <= res.stats["mu"].n_eff
+
+
+def test_assess_reports_a_drift_like_the_reported_one():
+    """mu falls from 3.17 to 2.71 over the window, noise 0.05 (g = 19): not steady, and the
+    reason is the drift (the drift also makes n_eff about the mean small, which must not
+    hide it). Measured: 100 % flagged, 93 % with the drift as the reason."""
+    n = 700
+    strain = np.linspace(8.0, 15.0, n)
+    line = np.linspace(3.17, 2.71, n)
+    rng = np.random.default_rng(62)
+    results = [assess(strain, {"mu": line + 0.05 * ar1_phi(rng, 0.9, (n,))}, 8.0)
+               for _ in range(20)]
+    assert not any(r.steady for r in results)
+    drifts = [r for r in results if r.reason.startswith("mu still drifts: it changes by -0.")]
+    assert len(drifts) >= 16
+    assert all("standard errors of that change" in r.reason for r in drifts)
+    s = drifts[0].stats["mu"]
+    assert s.drift_p < DRIFT_LEVEL and s.drift < -0.2 and s.drift_n_eff >= MIN_N_EFF
+    # the same noise without the drift is steady
+    flat = [assess(strain, {"mu": 2.99 + 0.05 * ar1_phi(rng, 0.9, (n,))}, 8.0)
+            for _ in range(20)]
+    assert sum(r.steady for r in flat) >= 16  # ~4 % false alarms expected
+
+
+def test_assess_methods_and_errors():
+    rng = np.random.default_rng(63)
+    strain = np.linspace(0.0, 10.0, 2001)
+    y = 2.0 + 3.0 * np.exp(-strain / 0.3) + 0.1 * rng.standard_normal(strain.size)
+    chod = assess(strain, {"mu": y}, 0.0, method="chodera")
+    assert chod.window.start == equilibration_start(y)[0] and chod.steady
+    assert assess(strain, {"mu": y}, 0.0).window == detect_window(strain, {"mu": y}, 0.0)
+    with pytest.raises(ValueError, match="method"):
+        assess(strain, {"mu": y}, 0.0, method="other")
+    with pytest.raises(ValueError, match="tested"):
+        assess(strain, {"mu": y}, 0.0, tested=("phi",))
+    with pytest.raises(ValueError, match="shape"):
+        assess(strain, {"mu": y[:-1]}, 0.0)
+    with pytest.raises(ValueError):
+        assess(strain, {})
+
+
+def test_assess_a_tested_series_without_finite_samples():
+    strain = np.linspace(0.0, 5.0, 501)
+    res = assess(strain, {"mu": np.ones(501), "phi": np.full(501, np.nan)}, 1.0)
+    assert not res.steady and "phi has no finite sample in the window" in res.reason
+    assert res.stats["mu"].mean == 1.0 and res.stats["mu"].error == 0.0
