@@ -26,17 +26,17 @@ least-squares slope over the window against its standard error from the residual
 two-sided at ``DRIFT_LEVEL`` = 0.03.
 
 Measured on stationary AR(1) of 300–1500 samples with g = 1–99, 400 series each
-(benchmarks/steady_methods.py): the trend test rejects 1.5–5.5 % of the series whose
+(benchmarks/steady_methods.py): the trend test rejects 1.5–6 % of the series whose
 estimated n_eff >= 10 (at a nominal 0.05 it would be 4–7 %, because g is estimated).
-assess() calls 1.5–5.8 % of the series with a true n_eff >= 30 unsteady, and 7–15 % of
-those with a true n_eff of 15–18, mostly because their estimated n_eff scatters below 10
-(rates per tested series: two independent series double them). Detection of a linear
-drift by k standard errors of the window mean: k = 4: 12–26 %, k = 6: 30–42 %, k = 8:
-51–56 %, k = 12: 85–90 % — a drift below ~8 standard errors is not reliably seen by any
-test of this level. The reported case
-(μ from 3.17 to 2.71 over a 700-sample window, μ = 2.99 ± 0.10 by batch means, i.e. noise
-with a stationary error of the mean ≈ 0.08, g = 39) is flagged in 34 % of realisations
-(47 % if that error is 0.06; 68 % if g = 99, then mostly for too few effective samples).
+assess() calls 2–5 % of the series with a true n_eff >= 30 unsteady, and 9–15 % of those
+with a true n_eff of 15–18, mostly because their estimated n_eff scatters below 10 (rates
+per tested series: two independent series double them). Detection of a linear drift by k
+standard errors of the window mean: k = 4: 15–23 %, k = 6: 34–39 %, k = 8: 49–57 %,
+k = 12: 85–88 % — a drift below ~8 standard errors is not reliably seen by any test of
+this level. The reported case (μ from 3.17 to 2.71 over a 700-sample window, μ = 2.99 ±
+0.10 by batch means, i.e. noise with a stationary error of the mean ≈ 0.08, g = 39) is
+flagged in 30 % of realisations (40 % if that error is 0.06; 65 % if g = 99, then mostly
+for too few effective samples).
 
 Window: MSER-5 (the default) or Chodera's maximum n_eff. Chodera (2016; pymbar's
 ``timeseries.detect_equilibration``) is reimplemented in :func:`equilibration_start`
@@ -49,32 +49,33 @@ seeds; window: mean ± spread of its length in samples; cov: fraction of seeds w
 =====================  =======  ========  =====  =====  ====  ======
 case (n, τ, g)         method   window    bias   rmse   cov   steady
 =====================  =======  ========  =====  =====  ====  ======
-A 900, τ 50, g 19      MSER     832±62    .027   .163   .62   .95
-                       Chodera  778±149   .006   .200   .54   .94
-B 900, τ 50, g 99      MSER     785±121   -.029  .385   .49   .67
-                       Chodera  590±318   -.002  .548   .33   .92
-C 900, τ 200, g 19     MSER     748±80    .346   .410   .23   .66
-                       Chodera  635±151   .220   .328   .32   .89
-D 1400, τ 200, g 99    MSER     1177±172  .128   .374   .51   .81
-                       Chodera  947±406   .094   .435   .40   .95
+A 900, τ 50, g 19      MSER     839±45    .035   .154   .67   .94
+                       Chodera  803±103   .019   .170   .62   .96
+B 900, τ 50, g 99      MSER     797±111   .066   .382   .51   .68
+                       Chodera  604±314   .076   .545   .33   .88
+C 900, τ 200, g 19     MSER     732±84    .294   .362   .28   .70
+                       Chodera  617±160   .179   .312   .34   .93
+D 1400, τ 200, g 99    MSER     1181±180  .130   .372   .48   .76
+                       Chodera  918±412   .100   .473   .34   .92
 =====================  =======  ========  =====  =====  ====  ======
 
 (pymbar's own detect_equilibration gives the Chodera rows within the seed scatter.)
-Chodera's start has less bias, but when the correlation is long (B, D: g ≈ 1 strain at
-100 samples per strain, the case of φ in sheared packings) it jumps to late starts where a
-short tail happens to look uncorrelated: windows 20–25 % shorter and erratic (spread
-±318 instead of ±121 samples), a 16–42 % larger rmse, errors that cover the truth in a
-third of the seeds, and it hides drifts: by cutting into them it flags the reported case
-in 11 % of realisations instead of 34 %.
+Chodera's start has less bias after a slow transient (C), but when the correlation is
+long (B, D: g ≈ 1 strain at 100 samples per strain, the case of φ in sheared packings) it
+jumps to late starts where a short tail happens to look uncorrelated: windows 22–24 %
+shorter and erratic (spread ±314 instead of ±111 samples), a 27–43 % larger rmse, errors
+that cover the truth in a third of the seeds, and it hides drifts: by cutting into them
+it flags the reported case in 8 % of realisations instead of 30 %.
 MSER (at most half cut) keeps the longer window, so it is the default. Neither removes a
-slow transient (C) reliably; the trend test flags a third of the MSER windows there (a
-Geweke-type early-against-late comparison flagged more, but also 6–9 % of stationary
-series).
+slow transient (C) reliably; the trend test flags 30 % of the MSER windows there (in a
+side experiment a Geweke-type early-against-late comparison flagged more, but also 6–10 %
+of stationary series).
 
 Errors (:class:`SeriesStats`): ``error`` is sqrt(var·g/n) (``error_acf``); the batch-means
 error is kept as ``error_batch``. With the few effective samples of these windows, batch
-means has few batches and comes out 7–20 % smaller than sqrt(var·g/n), which is itself
-still small: coverage 0.62/0.49/0.51 (A/B/D, MSER) against 0.58/0.43/0.45 by batch means.
+means has few batches and comes out 8–18 % smaller than sqrt(var·g/n), which is itself
+still small when n_eff is: coverage 0.67/0.51/0.48 (A/B/D, MSER windows) against
+0.61/0.42/0.41 by batch means.
 """
 
 from collections.abc import Mapping, Sequence
@@ -457,7 +458,7 @@ uncertain below this, and the error of the mean with it)."""
 DRIFT_LEVEL = 0.03
 """Two-sided significance level of the trend test. Its g is estimated, so the test rejects
 stationary series a little more often than the nominal level: 0.03 keeps the measured
-false-alarm rate at 1.5–5.5 % (see the module docstring)."""
+false-alarm rate at 1.5–6 % (see the module docstring)."""
 
 
 @dataclass(frozen=True)
