@@ -58,9 +58,13 @@ class RunEntry:
         return resolve(self.config)
 
 
+FINISHED = ("done", "unsteady")  # statuses of runs that are not run again
+
+
 @dataclass
 class Outcome:
-    """What became of one run: 'done', 'failed' or 'interrupted'."""
+    """What became of one run: 'done', 'unsteady' (finished without a steady state),
+    'failed' or 'interrupted'."""
 
     task: int
     status: str
@@ -111,7 +115,7 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
     if _STOP is not None and _STOP.is_set():
         return Outcome(entry.task, "interrupted", message="not started: the campaign stops")
     try:
-        _, steady = execute(
+        result = execute(
             entry.spec, entry.out_dir, campaign=campaign, labels=entry.labels,
             task=entry.task, log=_stderr,
             progress_label=f"[{entry.task}] {entry.run_id}" if show_progress else None,
@@ -123,7 +127,7 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
         return Outcome(entry.task, "failed", message=str(exc))
     except Exception as exc:  # noqa: BLE001 - one bad run must not stop the campaign
         return Outcome(entry.task, "failed", message=f"{type(exc).__name__}: {exc}")
-    return Outcome(entry.task, "done", steady=steady)
+    return Outcome(entry.task, result.status, steady=result.steady, message=result.reason)
 
 
 def _stderr(msg: str) -> None:
@@ -161,18 +165,20 @@ def run_campaign(
         items = [items[task]]
     todo = []
     for e in items:
-        if status(e)[0] == "done":
-            log(f"task {e.task} ({e.run_id}): done already, skipped")
+        st = status(e)[0]
+        if st in FINISHED:
+            log(f"task {e.task} ({e.run_id}): {st} already, skipped")
         else:
             todo.append(e)
     by_task = {e.task: e for e in todo}
 
     def report(outcome: Outcome) -> None:
         e = by_task[outcome.task]
-        if outcome.status == "done":
+        if outcome.status in FINISHED:
             mu, phi = outcome.steady["mu"], outcome.steady["phi"]
-            log(f"task {e.task} ({e.run_id}): done, mu = {mu[0]:.4g} ± {mu[1]:.2g}, "
-                f"phi = {phi[0]:.4g} ± {phi[1]:.2g}")
+            log(f"task {e.task} ({e.run_id}): {outcome.status}, mu = {mu[0]:.4g} ± "
+                f"{mu[1]:.2g}, phi = {phi[0]:.4g} ± {phi[1]:.2g}"
+                + (f" ({outcome.message})" if outcome.message else ""))
         else:
             log(f"task {e.task} ({e.run_id}): {outcome.status.upper()}: {outcome.message}")
         if on_outcome:

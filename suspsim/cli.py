@@ -92,19 +92,25 @@ def run(
         outcomes = camp.run_campaign(
             campaign, out_dir, task=task, workers=workers, executor=executor,
             scheduler=scheduler, checkpoint_every=checkpoint_every, log=_log,
-            on_outcome=lambda e, o: done_rows.append((e, o)) if o.status == "done" else None,
+            on_outcome=lambda e, o: done_rows.append((e, o)) if o.status in camp.FINISHED
+            else None,
         )
     except (IndexError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     if done_rows:
         cols = camp.label_columns([e for e, _ in done_rows])
-        rows = [["task", "run_id", *cols, "mu", "phi", "I", "I_v", "T_y [Pa]"]]
+        rows = [["task", "run_id", *cols, "mu", "phi", "I", "I_v", "T_y [Pa]", "status"]]
         for e, o in sorted(done_rows, key=lambda r: r[0].task):
             st = o.steady
             rows.append([str(e.task), e.run_id, *_label_cells(e, cols), _fmt(st["mu"]),
-                         _fmt(st["phi"]), _fmt(st["I"]), _fmt(st["I_v"]), _fmt(st["T_y"])])
+                         _fmt(st["phi"]), _fmt(st["I"]), _fmt(st["I_v"]), _fmt(st["T_y"]),
+                         o.status])
         typer.echo(_table(rows))
+        unsteady = [(e, o) for e, o in done_rows if o.status == "unsteady"]
+        for e, o in unsteady:
+            typer.echo(f"warning: task {e.task} ({e.run_id}) has no steady state: "
+                       f"{o.message}", err=True)
     typer.echo(f"results in {out_dir}/runs/")
     if any(o.status == "interrupted" for o in outcomes):
         typer.echo("interrupted: checkpoints written; run the same command to resume", err=True)

@@ -18,18 +18,21 @@ from .layout import runs_dir, steady_path
 from .schema import MICRO_PROFILES
 
 COORDINATES = ("I_v", "pressure", "viscosity", "shear_rate", "roughness", "variant",
-               "series", "seed", "run_id", "task", "wet")
+               "series", "seed", "run_id", "task", "wet", "status")
+FINISHED = ("done", "unsteady")  # runs that ended with samples to average
 
 
 def collect(out_dir: Path) -> xr.Dataset:
     """Merge the finished runs' steady-state results into one dataset on dimension `run`,
     with coordinates for what the campaign varies (I_v: the nominal value; the measured
-    one is I_v_measured), written to DIR/steady.nc atomically."""
+    one is I_v_measured) and each run's status ('unsteady' runs are kept, marked: their
+    averages are over a window that is too short or still drifting), written to
+    DIR/steady.nc atomically."""
     out_dir = Path(out_dir)
     rows = []
     for path in sorted(runs_dir(out_dir).glob("*.nc")):
         ds = io.read_run(path)
-        if ds.attrs.get("status") != "done":
+        if ds.attrs.get("status") not in FINISHED:
             continue
         rows.append(ds)
     if not rows:
@@ -51,6 +54,7 @@ def collect(out_dir: Path) -> xr.Dataset:
             "roughness": cfg.material.roughness, "variant": labels.get("variant", ""),
             "series": labels.get("series", ""), "seed": cfg.seed, "run_id": a["run_id"],
             "task": int(a.get("task", -1)), "wet": int(a.get("wet", eta > 0)),
+            "status": str(a["status"]),
         }
         for k in COORDINATES:
             coords[k].append(values[k])
@@ -58,7 +62,7 @@ def collect(out_dir: Path) -> xr.Dataset:
             # the coordinate I_v is the campaign's nominal value; the measured one is a
             # variable of its own
             out_name = f"{name}_measured" if name in COORDINATES else name
-            for suffix in ("", "_err"):
+            for suffix in ("", "_err", "_n_eff"):
                 var = f"{name}_steady{suffix}"
                 data.setdefault(out_name + suffix, []).append(
                     float(ds[var]) if var in ds else np.nan)

@@ -396,6 +396,11 @@ class Campaign(_Model):
                                     f"run {len(planned)} ({where or 'base'}): "
                                     + _format_errors(exc, prefix="")
                                 ) from None
+                            short = _too_short_for_a_window(cfg)
+                            if short:
+                                where = ", ".join(f"{k} = {v}" for k, v in labels.items())
+                                raise ValueError(f"run {len(planned)} ({where or 'base'}): "
+                                                 + short)
                             if cfg.run_id in seen:
                                 raise ValueError(
                                     f"runs {seen[cfg.run_id]} and {len(planned)} have the same "
@@ -413,6 +418,23 @@ class Campaign(_Model):
     def _expandable(self) -> Campaign:
         self.expand()
         return self
+
+
+# fewest samples after output.steady_min_strain for a steady window (steady.MIN_SAMPLES)
+MIN_STEADY_SAMPLES = 10
+
+
+def _too_short_for_a_window(cfg: RunConfig) -> str:
+    """Why the run's strain leaves no steady window to average over, or ''."""
+    load, out = cfg.loading, cfg.output
+    samples = math.floor((load.strain - out.steady_min_strain) / out.record_interval + 1e-9) + 1
+    if samples >= MIN_STEADY_SAMPLES:
+        return ""
+    return (f"loading.strain = {load.strain:g} leaves {max(samples, 0)} samples after "
+            f"output.steady_min_strain = {out.steady_min_strain:g} at output.record_interval"
+            f" = {out.record_interval:g} (need {MIN_STEADY_SAMPLES}): raise loading.strain to "
+            f"at least {out.steady_min_strain + (MIN_STEADY_SAMPLES - 1) * out.record_interval:g}"
+            " or lower output.steady_min_strain")
 
 
 def _set_path(data: dict, path: str, value: Any) -> None:

@@ -22,7 +22,7 @@ from .schema import (
     STRESS_SIGN_CONVENTION,
     unit,
 )
-from .steady import SteadyWindow
+from .steady import SeriesStats, SteadyWindow
 
 
 def suspsim_version() -> str:
@@ -34,7 +34,7 @@ def suspsim_version() -> str:
 
 def run_dataset(
     samples: dict[str, np.ndarray],
-    steady: dict[str, tuple[float, float]],
+    steady: dict[str, SeriesStats],
     window: SteadyWindow | None,
     attrs: dict[str, str | int | float],
     microstructure: dict[str, np.ndarray] | None = None,
@@ -50,15 +50,23 @@ def run_dataset(
         dims = ("time", "row", "col") if np.ndim(values) == 3 else "time"
         data[name] = (dims, values, {"units": unit(name),
                                      "long_name": LONG_NAMES.get(name, name)})
-    for name, (mean, err) in steady.items():
+    for name, st in steady.items():
         units = data[name][2]["units"] if name in data else "1"
-        data[f"{name}_steady"] = ((), mean, {"units": units})
-        data[f"{name}_steady_err"] = (
-            (), err, {"units": units, "long_name": f"standard error of {name}_steady"}
-        )
+        data[f"{name}_steady"] = ((), st.mean, {
+            "units": units, "long_name": f"steady-state mean of {name}"})
+        data[f"{name}_steady_err"] = ((), st.error, {
+            "units": units, "long_name": f"standard error of {name}_steady, sqrt(var g / n)"})
+        data[f"{name}_steady_n_eff"] = ((), st.n_eff, {
+            "units": "1", "long_name": f"effective number of independent samples of {name} "
+            "in the steady window, n / g"})
+        data[f"{name}_steady_inefficiency"] = ((), st.g, {
+            "units": "1", "long_name": f"statistical inefficiency g of {name} (samples per "
+            "independent sample)"})
     if window is not None:
-        data["steady_strain_start"] = ((), window.strain_start)
-        data["steady_strain_end"] = ((), window.strain_end)
+        data["steady_strain_start"] = ((), window.strain_start, {
+            "units": "1", "long_name": "strain at the start of the steady window"})
+        data["steady_strain_end"] = ((), window.strain_end, {
+            "units": "1", "long_name": "strain at the end of the steady window"})
     coords = {"time": ("time", samples["time"], {"units": "s"})}
     if microstructure:
         bins = len(next(iter(microstructure.values())))
@@ -75,7 +83,8 @@ def run_dataset(
             "suspsim_version": suspsim_version(),
             "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "stress_sign_convention": STRESS_SIGN_CONVENTION,
-            "steady_method": "" if window is None else window.method + "; batch-means errors",
+            "steady_method": "" if window is None else window.method
+            + "; errors sqrt(var g / n), g the statistical inefficiency",
             **attrs,
         }
     )

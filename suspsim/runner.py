@@ -25,7 +25,7 @@ from .progress import Progress
 from .recorder import Recorder
 from .schema import MICRO_FIELD, STEADY_FIELDS
 from .state import BOTTOM, FREE, TOP
-from .steady import detect_window, steady_stats
+from .steady import SteadyResult, assess
 
 
 class DivergenceError(RuntimeError):
@@ -39,6 +39,17 @@ class Interrupted(Exception):
 
 class RunFailed(RuntimeError):
     """A run stopped with an error; its dataset (status 'failed') records why."""
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """How a run ended: status 'done' or 'unsteady' (finished without a steady state:
+    reason says why), its dataset, and the steady means and errors {name: (mean, err)}."""
+
+    path: Path
+    status: str
+    reason: str
+    steady: dict[str, tuple[float, float]]
 
 
 @dataclass
@@ -165,18 +176,13 @@ def check_sanity(sim: Simulation, max_overlap: float) -> None:
         )
 
 
-def steady_state(spec: RunSpec, samples: dict[str, np.ndarray]):
-    """(window, {name: (mean, err)}) over the steady window of mu and phi; (None, NaNs)
-    when the run is too short for a window."""
+def steady_state(spec: RunSpec, samples: dict[str, np.ndarray]) -> SteadyResult:
+    """The steady window of mu and phi after output.steady_min_strain, the means, errors
+    and effective sample counts of every steady field and stress share over it, and
+    whether the run reached a steady state (steady.assess says why not)."""
     names = [*STEADY_FIELDS, *(k for k in samples if k.startswith(("tau_", "sigma_yy_")))]
-    try:
-        window = detect_window(
-            samples["strain"], {"mu": samples["mu"], "phi": samples["phi"]},
-            min_strain=spec.output.steady_min_strain,
-        )
-    except ValueError:
-        return None, {k: (math.nan, math.nan) for k in names}
-    return window, steady_stats({k: samples[k] for k in names}, window)
+    return assess(samples["strain"], {k: samples[k] for k in names},
+                  spec.output.steady_min_strain, tested=("mu", "phi"))
 
 
 @contextmanager
@@ -204,7 +210,7 @@ def execute(
     spec: RunSpec, out_dir: Path, campaign: str = "", log: Callable[[str], None] | None = None,
     progress_label: str | None = "", checkpoint_every: float = 300.0,
     labels: dict | None = None, task: int = -1,
-) -> tuple[Path, dict[str, tuple[float, float]]]:
+) -> RunResult:
     """Prepare (or reuse) the packing, shear (from the run's checkpoint if there is one),
     and write the run dataset atomically (file layout: layout.RunPaths).
 
@@ -213,12 +219,13 @@ def execute(
     written. While it shears, the run's status file tells its strain. progress_label None:
     no progress line; labels, task: campaign labels for the dataset. A diverging run writes
     a dataset with status 'failed' and the samples up to the failure, then raises
-    RunFailed. Returns the dataset path and the steady-state means and errors."""
+    RunFailed. A run without a steady state (too short, still drifting, too few effective
+    samples) ends with status 'unsteady' and the reason."""
     paths = RunPaths(Path(out_dir), spec.run_id)
     flag = StopFlag()
-    error = None
-    # a signal during the preparation is honoured as soon as the shear starts (at
-    # strain 0, with a checkpoint), so that a stopped campaign never runs on
+    # signals are caught from the preparation to the final write: one during the
+    # preparation is honoured as soon as the shear starts (at strain 0, with a checkpoint);
+    # one after the shear lets the dataset be written, then stops the campaign
     with stop_on_signals(flag):
         t0 = time.monotonic()
         packing = setup.prepare(spec, paths.packings, log=log)
@@ -233,6 +240,7 @@ def execute(
                     f"{run.sim.state.strain:.4g}")
         progress = Progress(spec.strain, label=progress_label or "", live=paths.status,
                             show=progress_label is not None)
+        error = None
         try:
             run.run(progress, stop=flag, checkpoint_every=checkpoint_every,
                     checkpoint=lambda r: io.write_checkpoint(r.checkpoint(), paths.checkpoint))
@@ -240,13 +248,28 @@ def execute(
             error = str(exc)
         finally:
             progress.close()
-    t2 = time.monotonic()
+        wall = {"wall_time_preparation": t1 - t0, "wall_time_shear": time.monotonic() - t1}
+        result = _write_dataset(spec, run, packing, paths, error, wall, campaign, labels, task)
+    if error is not None:
+        raise RunFailed(f"{spec.run_id}: {error}")
+    if flag.requested:
+        raise Interrupted(f"stopped on request after {spec.run_id} was written")
+    return result
+
+
+def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: RunPaths,
+                   error: str | None, wall: dict, campaign: str, labels: dict | None,
+                   task: int) -> RunResult:
+    """The final VTK snapshot, the steady state and the run dataset; then the checkpoint
+    goes (it is kept until the dataset is written, so a failed write loses nothing)."""
     if (error is None and run.vtk_dir is not None
             and run.last_snapshot_strain < run.sim.state.strain):
         run.write_snapshot()  # the final state, which the report pictures
     samples, sim = run.recorder.arrays(), run.sim
     sums = samples.pop(MICRO_FIELD, None)
-    window, steady = steady_state(spec, samples) if error is None else (None, {})
+    result = steady_state(spec, samples) if error is None else None
+    window = result.window if result else None
+    status = "failed" if error else ("done" if result.steady else "unsteady")
     profiles = None
     if window is not None and sums is not None:
         profiles = micro.steady_profiles(sums[window.start:window.stop], sim.state.n,
@@ -256,21 +279,21 @@ def execute(
     attrs = {
         "run_id": spec.run_id, "campaign": campaign, "config": cfg.model_dump_json(),
         "labels": json.dumps(labels or {}), "task": task,
-        "seed": cfg.seed, "status": "done" if error is None else "failed",
-        "error": error or "", "packing_id": cfg.packing_id,
+        "seed": cfg.seed, "status": status, "error": error or "",
+        "steady_reason": result.reason if result else "", "packing_id": cfg.packing_id,
         "n_particles": sim.state.n,
         "n_glued_bottom": int((sim.state.group == BOTTOM).sum()),
         "n_glued_top": int((sim.state.group == TOP).sum()), "cell_length": sim.state.length,
         "cell_width": sim.state.width, "steps": int(stats.pop("steps")),
         "neighbour_rebuilds": int(stats.pop("neighbour_rebuilds")),
-        "compaction_steps": packing.compaction_steps,
-        "wall_time_preparation": t1 - t0, "wall_time_shear": t2 - t1,
+        "compaction_steps": packing.compaction_steps, **wall,
         "hydrodynamic_terms": spec.hydrodynamic_terms(), "wet": int(spec.wet),
         "viscosity": spec.viscosity, "pressure": spec.pressure,
         "imposed_shear_rate": spec.shear_rate, "n_snapshots": run.n_snapshots, **stats,
     }
+    steady = result.stats if result else {}
     io.write_atomic(io.run_dataset(samples, steady, window, attrs, profiles), paths.dataset)
     paths.checkpoint.unlink(missing_ok=True)
-    if error is not None:
-        raise RunFailed(f"{spec.run_id}: {error}")
-    return paths.dataset, steady
+    if result is None:
+        return RunResult(paths.dataset, status, error or "", {})
+    return RunResult(paths.dataset, status, result.reason, result.values())

@@ -22,7 +22,9 @@ seed = 1
 [base.geometry]
 n_particles = 200
 [base.loading]
-strain = 0.05
+strain = 0.1
+[base.output]
+steady_min_strain = 0.0
 [[series]]
 control = "viscosity"
 viscous_number = [0.1, 0.2]
@@ -76,6 +78,8 @@ def test_run_ids_are_stable_and_sensitive(tmp_path, write_toml):
     ('[[series]]\ncontrol = "shear_rate"\nviscous_number = [0.1]\n', "viscosity > 0"),
     ('[[variants]]\nname = "x"\nhydrodynamics = { normall = true }\n', "hydrodynamics.normall"),
     ("bogus = 3\n", "bogus"),
+    # the default steady_min_strain = 1 leaves a single sample: no steady window
+    ("[base.loading]\nstrain = 1.0\n", "loading.strain = 1 leaves 1 samples"),
 ])
 def test_bad_campaign_files_exit_2_naming_the_field(tmp_path, body, words, write_toml):
     path = write_toml('name = "bad"\n' + body)
@@ -141,7 +145,7 @@ def test_dask_executor_on_a_local_cluster(tmp_path, write_toml):
     assert result.exit_code == 0, result.output
     assert len(list((out / "runs").glob("*.nc"))) == 2
     for entry in camp.entries(load_campaign(tmp_path / "c.toml"), out):
-        assert camp.status(entry)[0] == "done"
+        assert camp.status(entry)[0] in camp.FINISHED  # tiny runs: often "unsteady"
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "campaigns").glob("*.toml")), ids=lambda p: p.stem)

@@ -74,7 +74,7 @@ def test_quickstart_end_to_end(tmp_path):
         for attr in ("run_id", "campaign", "config", "suspsim_version", "created", "seed",
                      "stress_sign_convention", "status"):
             assert attr in ds.attrs, attr
-        assert ds.attrs["status"] == "done"
+        assert ds.attrs["status"] in ("done", "unsteady")  # finished (unsteady: too short)
         assert RunConfig.model_validate_json(ds.attrs["config"]).run_id == ds.attrs["run_id"]
     # a second invocation finds every run done and runs nothing
     again = cli.invoke(app, ["run", str(ROOT / "campaigns" / "quickstart.toml"),
@@ -82,4 +82,5 @@ def test_quickstart_end_to_end(tmp_path):
     assert again.exit_code == 0 and "skipped" in again.output
     listing = cli.invoke(app, ["list", str(ROOT / "campaigns" / "quickstart.toml"),
                                "--out", str(tmp_path)])
-    assert listing.output.count("done") == len(campaign.runs())
+    finished = listing.output.count("done") + listing.output.count("unsteady")
+    assert finished == len(campaign.runs())

@@ -120,7 +120,7 @@ def test_a_run_writes_vtk_snapshots_of_its_network(tmp_path):
                            hydrodynamics={"rolling": False, "twist": False})
     cfg = cfg.model_copy(update={"output": cfg.output.model_copy(
         update={"snapshot_interval": 0.04, "steady_min_strain": 0.0})})
-    path, _ = runner.execute(resolve(cfg), tmp_path, progress_label=None)
+    path = runner.execute(resolve(cfg), tmp_path, progress_label=None).path
     folder = RunPaths(tmp_path, cfg.run_id).vtk
     # strains 0, 0.04, 0.08 on the way, then the final state at 0.1
     assert sorted(p.name for p in folder.glob("network_*.vtu")) == [

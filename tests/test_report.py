@@ -390,13 +390,14 @@ loading = { inertial_number = 0.1 }
 @pytest.fixture(scope="module")
 def tiny_campaign(tmp_path_factory):
     """Three runs of 200 spheres to strain 0.2 (a few seconds): two control series of
-    one wet variant, and a dry run."""
+    one wet variant, and a dry run. Far too short for a steady state, they end 'unsteady'
+    and are still collected and reported (marked)."""
     root = tmp_path_factory.mktemp("tiny")
     path = root / "tiny.toml"
     path.write_text(TINY)
     out = root / "out"
     outcomes = camp.run_campaign(load_campaign(path), out)
-    assert [o.status for o in outcomes] == ["done"] * 3
+    assert [o.status for o in outcomes] == ["unsteady"] * 3  # finished, far too short
     return out
 
 

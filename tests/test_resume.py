@@ -71,7 +71,8 @@ def test_sigkill_then_resume_gives_the_uninterrupted_result(tmp_path, write_toml
 
 
 def test_sigterm_writes_a_checkpoint_and_exits_cleanly(tmp_path, write_toml):
-    toml = write_toml(CAMPAIGN)
+    # long enough that the signal (after a `list` call) comes during the shear
+    toml = write_toml(CAMPAIGN.replace("strain = 1.0", "strain = 20.0"))
     entry_id = load_campaign(toml).runs()[0].run_id
     out = tmp_path / "out"
     proc = suspsim("run", str(toml), "--out", str(out), "--checkpoint-every", "1")
@@ -104,7 +105,7 @@ def test_two_tasks_in_parallel_on_one_folder(tmp_path, write_toml):
 
 
 def test_a_diverging_run_fails_alone(tmp_path, write_toml):
-    toml = write_toml(CAMPAIGN.replace("strain = 1.0", "strain = 0.2")
+    toml = write_toml(CAMPAIGN.replace("strain = 1.0", "strain = 0.3")
                  + '[sweep]\nfield = "numerics.max_overlap"\nvalues = [0.3, 1e-6]\n')
     out = tmp_path / "out"
     proc = suspsim("run", str(toml), "--out", str(out))
@@ -113,7 +114,7 @@ def test_a_diverging_run_fails_alone(tmp_path, write_toml):
     assert "FAILED" in stderr and "overlap" in stderr
     runs = load_campaign(toml).runs()
     with xr.open_dataset(out / "runs" / f"{runs[0].run_id}.nc") as ok:
-        assert ok.attrs["status"] == "done"
+        assert ok.attrs["status"] in ("done", "unsteady")  # finished (a short run)
     with xr.open_dataset(out / "runs" / f"{runs[1].run_id}.nc") as bad:
         assert bad.attrs["status"] == "failed" and "overlap" in bad.attrs["error"]
 

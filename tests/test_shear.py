@@ -14,7 +14,8 @@ def sheared(packings):
     cfg = small_run_config(n_particles=250, strain=5.0, inertial_number=0.05)
     packing = setup.prepare(resolve(cfg), packings)
     samples, sim = runner.shear(resolve(cfg), packing)
-    window, steady = runner.steady_state(resolve(cfg), samples)
+    result = runner.steady_state(resolve(cfg), samples)
+    window, steady = result.window, result.values()
     return cfg, samples, window, steady
 
 

@@ -437,3 +437,10 @@ def test_assess_a_tested_series_without_finite_samples():
     res = assess(strain, {"mu": np.ones(501), "phi": np.full(501, np.nan)}, 1.0)
     assert not res.steady and "phi has no finite sample in the window" in res.reason
     assert res.stats["mu"].mean == 1.0 and res.stats["mu"].error == 0.0
+
+
+def test_campaign_check_and_assess_agree_on_the_fewest_samples():
+    from suspsim.config import MIN_STEADY_SAMPLES
+    from suspsim.steady import MIN_SAMPLES
+
+    assert MIN_STEADY_SAMPLES == MIN_SAMPLES

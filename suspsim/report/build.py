@@ -60,7 +60,7 @@ class RunInfo:
 
     @property
     def done(self) -> bool:
-        return self.attrs.get("status") == "done"
+        return self.attrs.get("status") in collect.FINISHED
 
     @property
     def labels(self) -> dict:
@@ -389,7 +389,7 @@ def steady_table(steady: xr.Dataset) -> str:
     phi_b = boyer_phi(np.where(np.isfinite(iv) & (iv >= 0), iv, 0.0))
     header = ["task", "run_id", "series", "variant", "eps_r", "I_v (nominal)", "I_v",
               "mu", "phi", "phi_bulk", "mu Boyer", "phi Boyer", "Δmu [%]", "Δphi [%]",
-              "Δphi_bulk [%]"]
+              "Δphi_bulk [%]", "status"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
 
     def coord(name, i, default=""):
@@ -404,7 +404,8 @@ def steady_table(steady: xr.Dataset) -> str:
                _fmt(mu_b[i]) if valid else "n/a", _fmt(phi_b[i]) if valid else "n/a",
                _deviation(mu[i], mu_b[i]) if valid else "n/a",
                _deviation(phi[i], phi_b[i]) if valid else "n/a",
-               _deviation(bulk[i], phi_b[i]) if valid else "n/a"]
+               _deviation(bulk[i], phi_b[i]) if valid else "n/a",
+               str(coord("status", i, "done"))]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
