@@ -51,23 +51,30 @@ def inertial_stress(state: State, bins: int) -> np.ndarray:
     return np.einsum("k,ki,kj->ij", m, dv, dv) / state.volume
 
 
-def glued_constraint_stress(
-    state: State, force: np.ndarray, plate_accel: np.ndarray
-) -> np.ndarray:
-    """Σ C ⊗ l [3, 3] [N m] of the forces C = m a − F that hold the glued spheres to their
-    plate, l from the foot on the plate to the centre (MODEL.md §6).
+def glued_moment(state: State, force: np.ndarray) -> np.ndarray:
+    """Σ f_k ⊗ l_k [3, 3] [N m] over the spheres glued to a plate, l_k from the sphere's
+    foot on its plate to its centre (along y: only the y column is non-zero).
 
-    force: [n, 3] interaction forces on each sphere [N]; plate_accel: [3] acceleration of the
-    top plate [m/s²] (x: half the rate of change of V; the bottom plate has −x, no y).
+    force: [n, 3] forces [N] (the rows of free spheres are ignored). With f = m a − F, the
+    force that holds a glued sphere to its plate (MODEL.md §6), this is the glued layers'
+    share of the Love–Weber sum; split F by the terms it comes from, it splits the share.
     """
     out = np.zeros((3, 3))
-    for group, sign, foot in ((BOTTOM, -1.0, 0.0), (TOP, 1.0, state.height)):
+    for group, foot in ((BOTTOM, 0.0), (TOP, state.height)):
         sel = state.group == group
-        if not sel.any():
-            continue
-        accel = np.array([sign * plate_accel[0], plate_accel[1] if group == TOP else 0.0, 0.0])
-        c = state.mass[sel, None] * accel[None, :] - force[sel]
-        out[:, 1] += c.T @ (state.x[sel, 1] - foot)
+        if sel.any():
+            out[:, 1] += force[sel].T @ (state.x[sel, 1] - foot)
+    return out
+
+
+def glued_inertia(state: State) -> np.ndarray:
+    """m a [n, 3] [N] of every sphere moving with a plate (zero rows for free spheres): the
+    top plate accelerates at state.plate_accel, the bottom one at minus its x part."""
+    out = np.zeros((state.n, 3))
+    a = state.plate_accel
+    top, bottom = state.group == TOP, state.group == BOTTOM
+    out[top] = state.mass[top, None] * np.array([a[0], a[1], 0.0])
+    out[bottom] = state.mass[bottom, None] * np.array([-a[0], 0.0, 0.0])
     return out
 
 

@@ -41,18 +41,22 @@ class Recorder:
         sums = {t: np.zeros((3, 3)) for t in STRESS_TERMS}  # Σ f ⊗ l [N m]
         scalars: dict[str, float] = {"pore_pressure": 0.0}
         for term in sim.terms:
-            sums.update(term.stress_parts(sim))
+            for share, sig in term.stress_parts(sim).items():
+                sums[share] = sums[share] + sig
+            # the glued layers: each share of the force holding a glued sphere to its
+            # plate (m a − F) goes to the term that exerts it, so the shares stay exact
+            for share, f in term.glued_forces(sim).items():
+                sums[share] = sums[share] - obs.glued_moment(s, f)
             scalars.update(term.sample(sim))
-        sums["contact"] = sums["contact"] + obs.glued_constraint_stress(
-            s, sim.force, s.plate_accel)
+        sums["inertial"] = sums["inertial"] + obs.glued_moment(s, obs.glued_inertia(s))
         sigma = {t: sig / s.volume for t, sig in sums.items()}
-        sigma["inertial"] = obs.inertial_stress(s, self.bins)
+        sigma["inertial"] = sigma["inertial"] + obs.inertial_stress(s, self.bins)
         law = sim.contacts.law
         row = {
             "time": s.time, "strain": s.strain, "shear_rate": rate, "height": s.height,
             "T_x": t_x, "T_y": t_y, "mu": t_x / t_y if t_y > 0 else math.nan,
             "phi": obs.solid_fraction(s),
-            "phi_contact": obs.solid_fraction(s, radius=s.radius * (1.0 + 0.5 * law.roughness)),
+            "phi_contact": obs.solid_fraction(s, radius=law.contact_radius(s.radius)),
             "phi_bulk": obs.solid_fraction(s, band=self.band),
             "I": rate * self.mean_diameter * math.sqrt(self.density / t_y) if t_y > 0 else math.nan,
             "I_v": self.viscosity * rate / t_y if t_y > 0 else math.nan,

@@ -37,7 +37,8 @@ UNITS = {
 LONG_NAMES = {
     "T_x": "shear stress on the top plate", "T_y": "normal stress on the top plate",
     "mu": "stress ratio T_x / T_y", "phi": "solid fraction (smooth radii, whole cell)",
-    "phi_contact": "solid fraction with contact radii a (1 + eps_r / 2)",
+    "phi_contact": "solid fraction with the contact radii: a (1 + eps_r / 2) in threshold "
+    "mode, a in offset mode",
     "phi_bulk": "solid fraction of the central band", "I": "inertial number",
     "I_v": "viscous number", "pore_pressure": "mean pore pressure",
     "coordination": "contacts per free sphere", "dt": "time step",

@@ -112,7 +112,12 @@ def test_microstructure_of_a_sheared_wet_packing(sheared_wet):
     width = np.pi / bins
     pressure = cfg.rates().pressure
     for term in ("contact", "lub_normal", "lub_shear"):
-        # the contact share of the dataset also holds the plate contacts and glued layers
-        tol = 0.35 if term == "contact" else 1e-9
+        # the densities bin the sphere pairs only; the dataset's shares also hold each
+        # term's part of the glued layers' constraint (and, for contacts, the free spheres
+        # on the plates): ~8 % of T_x at I_v = 0.2, resisting the shear
         share = samples[f"tau_{term}"][sl].mean() / pressure
-        assert prof[f"tau_{term}_density"].sum() * width == pytest.approx(share, rel=tol)
+        pairs = prof[f"tau_{term}_density"].sum() * width
+        if term == "contact":
+            assert pairs == pytest.approx(share, rel=0.35)
+        else:
+            assert pairs < share < 1.2 * pairs

@@ -126,6 +126,9 @@ class PoreFlow(TermBase):
     def statistics(self) -> dict[str, float | int]:
         return {"pore_flow_remeshes": self.n_remesh}
 
+    def glued_forces(self, sim) -> dict[str, np.ndarray]:
+        return {"fluid": self.forces[: sim.state.n]}
+
     def stress_parts(self, sim) -> dict[str, np.ndarray]:
         s = sim.state
         y = np.empty(len(self.tri.plate))

@@ -78,6 +78,10 @@ class ForceTerm(Protocol):
     def pairs(self, sim: Simulation) -> PairForces | None:
         """The term's pairs and their forces (None for terms without pairs)."""
 
+    def glued_forces(self, sim: Simulation) -> dict[str, np.ndarray]:
+        """Force [n, 3] [N] of each share of the term on the spheres glued to a plate (the
+        rows of free spheres may hold anything), for the glued layers' stress shares."""
+
     def statistics(self) -> dict[str, float | int]:
         """Counters for the run dataset's attributes."""
 
@@ -91,6 +95,15 @@ class ForceTerm(Protocol):
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
         """Inverse of checkpoint."""
+
+
+def pair_sums(i: np.ndarray, j: np.ndarray, force_on_i: np.ndarray, n: int) -> np.ndarray:
+    """Net force [n, 3] [N] on each of n spheres of pair forces [p, 3] on i (−f on j)."""
+    out = np.empty((n, 3))
+    for c in range(3):
+        out[:, c] = (np.bincount(i, weights=force_on_i[:, c], minlength=n)
+                     - np.bincount(j, weights=force_on_i[:, c], minlength=n))
+    return out
 
 
 class TermBase:
@@ -119,6 +132,14 @@ class TermBase:
 
     def pairs(self, sim) -> PairForces | None:
         return None
+
+    def glued_forces(self, sim) -> dict[str, np.ndarray]:
+        """From pairs(): each pair's force on i, and its opposite on j."""
+        pairs = self.pairs(sim)
+        if pairs is None:
+            return {}
+        return {share: pair_sums(pairs.i, pairs.j, f, sim.state.n)
+                for share, f in pairs.parts.items()}
 
     def statistics(self) -> dict[str, float | int]:
         return {}

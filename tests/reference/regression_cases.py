@@ -35,6 +35,7 @@ RECORD_AT = (0, 1, 10, 40, STEPS)
 SCALARS = ("T_x", "T_y", "phi", "dt", "height", "strain", "pore_pressure",
            "tau_contact", "tau_lub_normal", "tau_lub_shear", "tau_fluid", "tau_inertial",
            "sigma_yy_contact", "sigma_yy_lub_normal", "sigma_yy_lub_shear", "sigma_yy_fluid",
+           "sigma_yy_inertial", "phi_contact",
            "coordination")
 FINAL = ("x", "v", "omega")
 
