@@ -129,13 +129,18 @@ def validate(campaign_file: CampaignArg) -> None:
     campaign = _load(campaign_file)
     items = camp.entries(campaign, Path("."))
     cols = camp.label_columns(items)
-    rows = [["task", "run_id", *cols, "P [Pa]", "eta [Pa s]", "shear rate [1/s]"]]
+    rows = [["task", "run_id", *cols, "P [Pa]", "eta [Pa s]", "shear rate [1/s]",
+             "kappa [Pa]"]]
+    warnings = []
     for e in items:
         r = e.spec
         rows.append([str(e.task), e.run_id, *_label_cells(e, cols), f"{r.pressure:.4g}",
-                     f"{r.viscosity:.4g}", f"{r.shear_rate:.4g}"])
+                     f"{r.viscosity:.4g}", f"{r.shear_rate:.4g}", f"{r.law.stiffness:.4g}"])
+        warnings += [f"warning: task {e.task} ({e.run_id}): {w}" for w in r.warnings()]
     typer.echo(_table(rows))
     typer.echo(f"{len(items)} runs")
+    for w in warnings:
+        typer.echo(w, err=True)
 
 
 @app.command("list")

@@ -23,6 +23,10 @@ PACKING_ALGORITHM = 1
 
 
 DEFAULT_PRESSURE = 750.0  # P of the reference set-up [Pa] (MODEL.md §7)
+DEFAULT_STIFFNESS = 5e5  # κ of the reference set-up [Pa] (κ/P = 667 at P = 750 Pa)
+# threshold mode: below this κ ε_r / P a large share of contacts deflect through the
+# roughness onto the gap floor (mean δ/ε ≈ 0.5 at κ/P = 667, 0.9 at κ/P = 167)
+MIN_STIFFNESS_MARGIN = 25.0
 
 
 class ConfigError(Exception):
@@ -41,7 +45,13 @@ class Material(_Model):
     radius_halfwidth: float = Field(
         0.01, ge=0, description="radii uniform in [a − w, a + w] [m]"
     )
-    stiffness: float = Field(5e5, gt=0, description="κ = k_n / a [Pa]")
+    stiffness: float | None = Field(
+        None, gt=0, description="κ = k_n / a [Pa] (None: 5e5 Pa, or stiffness_per_pressure "
+        "times P when that is set)")
+    stiffness_per_pressure: float | None = Field(
+        None, gt=0, description="κ/P: contact stiffness relative to the normal stress (the "
+        "reference 5e5 Pa at 750 Pa is 667), so that a series varying P keeps the grains "
+        "equally rigid")
     stiffness_ratio: float = Field(0.5, gt=0, le=1, description="k_s / k_n")
     friction_angle: float = Field(30.0, ge=0, lt=90, description="contact friction angle [deg]")
     roughness: float = Field(0.035, ge=0, le=0.5, description="ε_r: roughness ε = ε_r a")
@@ -49,6 +59,19 @@ class Material(_Model):
     restitution: float | None = Field(
         None, gt=0, le=1, description="normal restitution coefficient (None: no contact damping)"
     )
+
+    def kappa(self, pressure: float) -> float:
+        """κ [Pa] at the normal stress P [Pa]."""
+        if self.stiffness_per_pressure is not None:
+            return self.stiffness_per_pressure * pressure
+        return DEFAULT_STIFFNESS if self.stiffness is None else self.stiffness
+
+    @model_validator(mode="after")
+    def _one_stiffness(self) -> Material:
+        if self.stiffness is not None and self.stiffness_per_pressure is not None:
+            raise ValueError("give material.stiffness (κ [Pa]) or "
+                             "material.stiffness_per_pressure (κ/P), not both")
+        return self
 
     @model_validator(mode="after")
     def _radii_positive(self) -> Material:
@@ -112,8 +135,8 @@ class Hydrodynamics(_Model):
     twist: bool = Field(True, description="twisting lubrication torque")
     shear_model: Literal["frankel_acrivos", "jeffrey_onishi"] = "frankel_acrivos"
     rolling_coefficient: float = Field(
-        1.5, gt=0, le=10, description="leading coefficient of c_r (3/20 YADE, 3/5 J-O)"
-    )
+        0.6, gt=0, le=10, description="leading coefficient of c_r: 3/5 (default, Jeffrey & "
+        "Onishi's exact pure-rolling value), 3/2 (the paper's printed formula), 3/20 (YADE)")
     min_gap: float = Field(0.01, gt=0, le=1, description="h_min / ε (threshold mode)")
     maxwell_gap: Literal["geometric", "deflected"] = Field(
         "geometric", description="gap of ν_n: h, or h − F/k_n as in YADE"

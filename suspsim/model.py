@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import Output, RunConfig
+from .config import MIN_STIFFNESS_MARGIN, Output, RunConfig
 from .engine import PlateControl, Simulation
 from .physics.contact import ContactLaw, Contacts
 from .physics.lubrication import Lubrication, LubricationParams
@@ -74,6 +74,17 @@ class RunSpec:
     def mean_diameter(self) -> float:
         return 2.0 * self.radius_mean
 
+    def warnings(self) -> list[str]:
+        """What in this run's set-up is likely to spoil its results (validate prints it)."""
+        out = []
+        margin = self.law.stiffness * self.law.roughness / self.pressure
+        if not self.law.offset_mode and margin < MIN_STIFFNESS_MARGIN:
+            out.append(
+                f"κ ε_r / P = {margin:.3g} < {MIN_STIFFNESS_MARGIN:g} in threshold mode: "
+                "contacts deflect through the roughness layer onto the gap floor; raise "
+                "material.stiffness or set material.stiffness_per_pressure (κ/P)")
+        return out
+
     def hydrodynamic_terms(self) -> str:
         """Which hydrodynamic terms are on, in words (dataset attribute)."""
         if not self.wet:
@@ -91,7 +102,7 @@ def resolve(cfg: RunConfig) -> RunSpec:
     rates = cfg.rates()
     m, hydro, num = cfg.material, cfg.hydrodynamics, cfg.numerics
     eta = rates.viscosity
-    law = ContactLaw.from_material(m)
+    law = ContactLaw.from_material(m, rates.pressure)
     lubrication = None
     if eta > 0 and (hydro.normal or hydro.shear or hydro.rolling or hydro.twist):
         lubrication = LubricationParams.from_config(hydro, eta)

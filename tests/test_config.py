@@ -61,3 +61,31 @@ def test_each_control_realises_the_viscous_number(control, extra):
 def test_inconsistent_loading_is_refused(sections, words):
     with pytest.raises(ValidationError, match=words):
         cfg(**sections)
+
+
+def test_stiffness_relative_to_the_pressure():
+    from suspsim.model import resolve
+
+    cfg = RunConfig.model_validate({"material": {"stiffness_per_pressure": 400.0},
+                                    "loading": {"pressure": 3000.0}})
+    assert resolve(cfg).law.stiffness == pytest.approx(1.2e6)
+    assert resolve(RunConfig()).law.stiffness == 5e5  # the reference κ by default
+    with pytest.raises(ValidationError, match="not both"):
+        RunConfig.model_validate({"material": {"stiffness": 1e6,
+                                               "stiffness_per_pressure": 400.0}})
+
+
+def test_validate_warns_of_soft_contacts_in_threshold_mode(tmp_path):
+    from typer.testing import CliRunner
+
+    from suspsim.cli import app
+
+    path = tmp_path / "soft.toml"
+    # κ ε_r / P = 5e5 · 0.035 / 3000 = 5.8 < 25
+    path.write_text('name = "soft"\n[base.material]\nroughness_mode = "threshold"\n'
+                    "[base.loading]\npressure = 3000.0\n")
+    result = CliRunner().invoke(app, ["validate", str(path)])
+    assert result.exit_code == 0 and "κ ε_r / P = 5.83" in result.output
+    path.write_text('name = "rigid"\n[base.material]\nroughness_mode = "threshold"\n'
+                    "stiffness_per_pressure = 1000.0\n[base.loading]\npressure = 3000.0\n")
+    assert "warning" not in CliRunner().invoke(app, ["validate", str(path)]).output

@@ -164,3 +164,19 @@ def test_maxwell_history_survives_reselection():
     lub.on_remesh(sim, sim.remesh.remesh(s))
     after = dict(zip(zip(lub.li.tolist(), lub.lj.tolist()), lub.f_normal.tolist()))
     assert before == after
+
+
+def test_default_rolling_lead_is_three_fifths():
+    """Decision: the rolling coefficient's lead defaults to 3/5 (Jeffrey & Onishi's exact
+    pure-rolling value); 3/2 (the paper's print) and 3/20 (YADE) stay selectable."""
+    from suspsim.config import RunConfig
+    from suspsim.model import resolve
+
+    cfg = RunConfig.model_validate({"loading": {"viscous_number": 0.2}})
+    params = resolve(cfg).lubrication
+    assert params.rolling_coefficient == 0.6 == LubricationParams(viscosity=1.0).rolling_coefficient
+    a, h = 0.025, 0.001
+    lg = math.log(a / h)
+    for lead in (0.6, 1.5, 0.15):
+        expected = math.pi * ETA * a**3 * (lead * lg + 63 / 500 * (h / a) * lg)
+        assert kl.rolling_coefficient(ETA, a, h, lead) == pytest.approx(expected, rel=1e-14)

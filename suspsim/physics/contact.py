@@ -34,15 +34,12 @@ class ContactLaw:
     restitution: float = 1.0  # 1: no normal damping
 
     @classmethod
-    def from_material(cls, material, friction_angle: float | None = None,
-                      stiffness: float | None = None) -> ContactLaw:
-        """From config.Material; friction_angle [deg] overrides the material's (compaction);
-        stiffness: κ [Pa] when resolved elsewhere (e.g. relative to the pressure)."""
-        angle = material.friction_angle if friction_angle is None else friction_angle
+    def from_material(cls, material, pressure: float = 750.0) -> ContactLaw:
+        """From config.Material at the normal stress P [Pa] (κ may be given relative to P)."""
         return cls(
-            stiffness=material.stiffness if stiffness is None else stiffness,
+            stiffness=material.kappa(pressure),
             stiffness_ratio=material.stiffness_ratio,
-            friction=math.tan(math.radians(angle)),
+            friction=math.tan(math.radians(material.friction_angle)),
             roughness=material.roughness,
             offset_mode=material.roughness_mode == "offset",
             restitution=1.0 if material.restitution is None else material.restitution,

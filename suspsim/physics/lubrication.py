@@ -33,7 +33,7 @@ class LubricationParams:
     rolling: bool = True
     twist: bool = True
     shear_model: str = "frankel_acrivos"
-    rolling_coefficient: float = 1.5
+    rolling_coefficient: float = 0.6
     min_gap: float = 0.01
     deflected_gap: bool = False
     pairs: str = "delaunay"
