@@ -177,6 +177,13 @@ class Numerics(_Model):
     max_overlap: float = Field(
         0.3, gt=0, le=2, description="a run stops as diverged beyond this overlap / radius"
     )
+    lubrication_integration: Literal["implicit", "implicit_block", "explicit"] = Field(
+        "implicit", description="time integration of the lubrication dashpots (shear force "
+        "and its torques, rolling, twist): implicit (backward Euler solved by conjugate "
+        "gradients: stable at the elastic time step whatever the viscosity, dissipative and "
+        "momentum-conserving), implicit_block (per-sphere blocks: cheaper, not momentum-"
+        "conserving at large viscosity), explicit (with their viscous time-step limits)"
+    )
 
 
 class Output(_Model):

@@ -173,6 +173,8 @@ class Simulation:
         self.torque.fill(0.0)
         for term in self.terms:
             term.add_forces(self)
+        for term in self.terms:
+            term.after_forces(self)
 
     def top_load(self) -> np.ndarray:
         """Force [3] [N] the sample exerts on the top plate and its glued spheres."""
@@ -187,12 +189,17 @@ class Simulation:
         """Move the top plate, then the spheres, by one step (forces must be current)."""
         s, p, dt = self.state, self.plates, self.dt
         load_y = self.top_load()[1]
+        net_y = load_y - p.pressure * s.area
+        force, torque = self.force, self.torque
+        for term in self.terms:
+            if term.implicit:  # implicit dashpots: the forces that make their increments
+                force, torque, net_y = term.effective_forces()
         vy_old = s.plate_vy
         if p.servo_speed is not None:
             ratio = (p.pressure - load_y / s.area) / p.pressure
             s.plate_vy = -p.servo_speed * min(1.0, max(-1.0, ratio))
         else:
-            s.plate_vy += (load_y - p.pressure * s.area) / p.plate_mass * dt
+            s.plate_vy += net_y / p.plate_mass * dt
         s.height += s.plate_vy * dt
         v_old = s.plate_speed
         if not p.constant_velocity:
@@ -200,7 +207,7 @@ class Simulation:
         s.plate_accel[:] = ((s.plate_speed - v_old) / (2 * dt), (s.plate_vy - vy_old) / dt, 0)
         self._set_plate_velocities()
         ki.leapfrog(
-            s.x, s.v, s.omega, self.force, self.torque, s.mass, s.inertia, s.group, dt,
+            s.x, s.v, s.omega, force, torque, s.mass, s.inertia, s.group, dt,
             s.length, s.width, self.v_bottom, self.v_top, self.damping,
         )
         s.time += dt

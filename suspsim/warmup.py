@@ -18,8 +18,10 @@ def warm_up() -> None:
     law = ContactLaw.from_material(RunConfig().material)
     with warnings.catch_warnings():  # a cluster in a big box: triangulation fallbacks
         warnings.simplefilter("ignore")
-        for pairs in ("cutoff", "delaunay"):
-            lub = Lubrication(LubricationParams(viscosity=1.0, pairs=pairs), law)
+        for pairs, scheme in (("cutoff", "explicit"), ("delaunay", "implicit"),
+                              ("cutoff", "implicit_block")):
+            lub = Lubrication(LubricationParams(viscosity=1.0, pairs=pairs, integration=scheme),
+                              law)
             sim = Simulation(s, Contacts(law, 0.005), PlateControl(pressure=1.0, servo_speed=0.0),
                              terms=(lub,))
             sim.step()

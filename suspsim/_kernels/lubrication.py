@@ -60,7 +60,7 @@ def lubrication(
     x, v, omega, radius, li, lj, f_normal, f_pair, length, width,
     kappa, eta, eps_r, offset_mode, min_gap, h_cut,
     use_normal, use_shear, use_rolling, use_twist, shear_model, roll_lead, deflected_gap,
-    dt, force, torque,
+    dt, force, torque, table=None,
 ):
     """Add the lubrication forces and torques of the pairs (li, lj); update the Maxwell forces.
 
@@ -73,6 +73,8 @@ def lubrication(
     the triangulation's pairs); use_*: switches; shear_model: FRANKEL_ACRIVOS or
     JEFFREY_ONISHI; roll_lead: leading coefficient of c_r; deflected_gap: ν_n at
     h − F/k_n instead of h; dt [s]. Accumulates into force, torque [n, 3].
+    table: optional [p, 7], receives each pair's dashpots (n0, n1, n2, A/d, c_s, c_r, c_t),
+    zeros for a pair beyond h_cut (the implicit update's dashpot matrix, _kernels/implicit.py).
     Returns the number of pairs whose gap was floored at h_min.
     """
     floored = 0
@@ -85,6 +87,8 @@ def lubrication(
         big_a = ai + aj
         a = 0.5 * big_a
         f_pair[p, :, :] = 0.0
+        if table is not None:
+            table[p, :] = 0.0
         if h >= h_cut * a:
             f_normal[p] = 0.0
             continue
@@ -113,8 +117,15 @@ def lubrication(
             f_pair[p, 0, 0] = fn * n0
             f_pair[p, 0, 1] = fn * n1
             f_pair[p, 0, 2] = fn * n2
+        if table is not None:
+            table[p, 0] = n0
+            table[p, 1] = n1
+            table[p, 2] = n2
+            table[p, 3] = big_a / d
         if use_shear:
             cs = shear_coefficient(eta, a, he, shear_model)
+            if table is not None:
+                table[p, 4] = cs
             # objective tangential velocity: A/(A + h) Δv_t − (a_i ω_i + a_j ω_j) × n
             s = big_a / d
             w0 = ai * omega[i, 0] + aj * omega[j, 0]
@@ -139,6 +150,9 @@ def lubrication(
             wn = dw0 * n0 + dw1 * n1 + dw2 * n2
             cr = rolling_coefficient(eta, a, he, roll_lead) if use_rolling else 0.0
             ct = twist_coefficient(eta, a, he) if use_twist else 0.0
+            if table is not None:
+                table[p, 5] = cr
+                table[p, 6] = ct
             # torque on i: −c_r Δω_⊥ − c_t Δω_∥; on j the opposite
             t0 = -cr * (dw0 - wn * n0) - ct * wn * n0
             t1 = -cr * (dw1 - wn * n1) - ct * wn * n1

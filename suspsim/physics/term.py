@@ -63,6 +63,16 @@ class ForceTerm(Protocol):
     def add_forces(self, sim: Simulation) -> None:
         """Accumulate forces and torques into sim.force, sim.torque."""
 
+    def after_forces(self, sim: Simulation) -> None:
+        """Once every term has added its forces (e.g. an implicit solve needs them all)."""
+
+    implicit: bool  # provides effective_forces() for the integrator
+
+    def effective_forces(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """Implicit terms: (force [n, 3], torque [n, 3], top plate net y force [N]) under
+        which the leapfrog makes this step's increments, in place of sim.force, sim.torque
+        and the plate's explicit net force."""
+
     def plate_load(self) -> np.ndarray | None:
         """[2, 3] force [N] of the last evaluation on the bottom and top plates themselves
         (not on their glued spheres), or None."""
@@ -111,8 +121,12 @@ class TermBase:
     has (every term still defines `name` and `add_forces`)."""
 
     uses_remesh = False
+    implicit = False
 
     def attach(self, sim, mesh) -> None:
+        pass
+
+    def after_forces(self, sim) -> None:
         pass
 
     def prepare(self, sim) -> None:

@@ -62,7 +62,8 @@ def _base() -> dict:
         "compaction": {"initial_phi": 0.3, "friction_angle": 5.0, "damping": 0.4,
                        "plate_speed": 0.05, "tolerance": 0.01, "max_steps": 2_000_000},
         # a small skin: the neighbour list is rebuilt within the short trajectory
-        "numerics": {"dt_factor": 0.2, "skin": 0.02, "max_overlap": 0.3},
+        "numerics": {"dt_factor": 0.2, "skin": 0.02, "max_overlap": 0.3,
+                     "lubrication_integration": "explicit"},
         "output": {"record_interval": 0.01, "steady_min_strain": 1.0, "bulk_band": 0.6,
                    "profile_bins": 20, "microstructure_bins": 18, "snapshots": False,
                    "snapshot_interval": None},
