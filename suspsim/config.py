@@ -1,6 +1,6 @@
 """Validated configuration: one run (RunConfig) and a campaign (base run + a sweep).
 
-Every default is the reference set-up of MODEL.md §7. All quantities are SI. Models forbid
+Every default is the reference set-up of docs/model.md §7. All quantities are SI. Models forbid
 unknown keys, so a typo in a campaign file is an error that names the field, not a silently
 ignored setting.
 """
@@ -22,7 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 PACKING_ALGORITHM = 1
 
 
-DEFAULT_PRESSURE = 750.0  # P of the reference set-up [Pa] (MODEL.md §7)
+DEFAULT_PRESSURE = 750.0  # P of the reference set-up [Pa] (docs/model.md §7)
 DEFAULT_STIFFNESS = 5e5  # κ of the reference set-up [Pa] (κ/P = 667 at P = 750 Pa)
 # threshold mode: below this κ ε_r / P a large share of contacts deflect through the
 # roughness onto the gap floor (mean δ/ε ≈ 0.5 at κ/P = 667, 0.9 at κ/P = 167)
@@ -38,26 +38,43 @@ class _Model(BaseModel):
 
 
 class Material(_Model):
-    """Spheres and their contacts (MODEL.md §2, §3)."""
+    """Spheres and their contacts (docs/model.md §2, §3)."""
 
     density: float = Field(2500.0, gt=0, description="grain density ρ [kg/m³]")
-    radius_mean: float = Field(0.025, gt=0, description="mean radius a [m]")
+    radius_mean: float = Field(
+        0.025, gt=0, description="mean sphere radius ā; the radii are drawn uniformly in "
+        "ā ± radius_halfwidth [m]")
     radius_halfwidth: float = Field(
-        0.01, ge=0, description="radii uniform in [a − w, a + w] [m]"
+        0.01, ge=0, description="half-width w of the uniform radius distribution: radii in "
+        "ā − w … ā + w, so w must be smaller than radius_mean (0: monodisperse) [m]"
     )
     stiffness: float | None = Field(
-        None, gt=0, description="κ = k_n / a [Pa] (None: 5e5 Pa, or stiffness_per_pressure "
-        "times P when that is set)")
+        None, gt=0, description="contact stiffness κ = k_n/a, a stress: a pair of radii a_i, "
+        "a_j has the normal spring k_n = 2 κ a_i a_j/(a_i + a_j); unset: 5·10⁵ Pa, or "
+        "stiffness_per_pressure × P when that is given (give at most one of the two) [Pa]")
     stiffness_per_pressure: float | None = Field(
-        None, gt=0, description="κ/P: contact stiffness relative to the normal stress (the "
-        "reference 5e5 Pa at 750 Pa is 667), so that a series varying P keeps the grains "
-        "equally rigid")
-    stiffness_ratio: float = Field(0.5, gt=0, le=1, description="k_s / k_n")
-    friction_angle: float = Field(30.0, ge=0, lt=90, description="contact friction angle [deg]")
-    roughness: float = Field(0.035, ge=0, le=0.5, description="ε_r: roughness ε = ε_r a")
-    roughness_mode: Literal["threshold", "offset"] = "threshold"
+        None, gt=0, description="contact stiffness relative to the imposed normal stress, κ/P, "
+        "so that κ = (κ/P) · P of each run: a series that varies P then keeps the grains "
+        "equally rigid (the reference κ = 5·10⁵ Pa at P = 750 Pa is κ/P ≈ 667); unset: κ from "
+        "stiffness")
+    stiffness_ratio: float = Field(
+        0.5, gt=0, le=1, description="tangential over normal contact stiffness, k_s/k_n")
+    friction_angle: float = Field(
+        30.0, ge=0, lt=90, description="Coulomb friction angle φ_c of the contacts during "
+        "shear: the tangential contact force is capped at tan φ_c times the normal one [deg]")
+    roughness: float = Field(
+        0.035, ge=0, le=0.5, description="asperity height relative to the pair's mean radius, "
+        "ε_r = ε/a; where contacts form and the smallest lubrication gap follow from it (see "
+        "roughness_mode)")
+    roughness_mode: Literal["threshold", "offset"] = Field(
+        "threshold", description="how the asperities enter the contacts and the lubrication: "
+        "'threshold': the radii are the smooth surfaces, a contact forms once the gap h is "
+        "below ε and lubrication sees h itself (floored at hydrodynamics.min_gap · ε); "
+        "'offset': the radii are the asperity tips, a contact forms once the spheres overlap "
+        "and lubrication sees max(h, 0) + 2ε, so touching spheres keep a fluid film of 2ε")
     restitution: float | None = Field(
-        None, gt=0, le=1, description="normal restitution coefficient (None: no contact damping)"
+        None, gt=0, le=1, description="normal coefficient of restitution e of a contact "
+        "dashpot; unset: no contact damping (energy is dissipated by friction and the fluid)"
     )
 
     def kappa(self, pressure: float) -> float:
@@ -84,20 +101,27 @@ class Material(_Model):
 
 
 class Geometry(_Model):
-    """The shear cell: N spheres between plates, periodic in x and z (MODEL.md §1, §7)."""
+    """The shear cell: N spheres between plates, periodic in x and z (docs/model.md §1, §7)."""
 
-    n_particles: int = Field(1000, ge=20, le=200_000)
+    n_particles: int = Field(
+        1000, ge=20, le=200_000, description="number of spheres N, the layers glued to the "
+        "plates included")
     height_ratio: float = Field(
-        18.0, ge=4, le=200, description="target height after compaction, H / a (mean radius)"
+        18.0, ge=4, le=200, description="target gap between the plates after compaction over "
+        "the mean radius, H/ā; the plate area L × W is chosen so that N spheres at "
+        "phi_estimate fill this height"
     )
-    aspect_ratio: float = Field(1.0, gt=0.2, le=5, description="L / W (x length over z width)")
+    aspect_ratio: float = Field(
+        1.0, gt=0.2, le=5, description="plate aspect ratio L/W: length along the flow (x) "
+        "over width along the vorticity (z)")
     phi_estimate: float = Field(
-        0.6, gt=0.3, lt=0.74, description="solid fraction expected after compaction, sizes L, W"
+        0.6, gt=0.3, lt=0.74, description="solid fraction expected after compaction; it only "
+        "sizes the plates (L × W), so the compacted height is close to height_ratio · ā"
     )
 
 
 class Loading(_Model):
-    """Normal stress, shear rate and viscous number (MODEL.md §1, §7).
+    """Normal stress, shear rate and viscous number (docs/model.md §1, §7).
 
     With `viscous_number` set, `iv_control` says which quantity realises it:
     'viscosity' (P and γ̇ as given, η = I_v P / γ̇), 'shear_rate' (P and η given,
@@ -106,111 +130,195 @@ class Loading(_Model):
     """
 
     pressure: float | None = Field(
-        None, gt=0, description="imposed normal stress P [Pa] (None: 750 Pa, or derived "
-        "from viscous_number when iv_control = 'pressure')"
+        None, gt=0, description="normal stress P imposed on the top plate; unset: 750 Pa, or "
+        "derived from viscous_number when iv_control = 'pressure' [Pa]"
     )
     inertial_number: float | None = Field(
-        None, gt=0, le=1, description="I = γ̇ d̄ √(ρ/P) setting γ̇ (None: 0.14, lowered to "
-        "5 I_v below I_v = 0.028, and 0.005 when dry)"
+        None, gt=0, le=1, description="target inertial number I = γ̇ d̄ √(ρ/P) (d̄ = 2ā) that "
+        "sets the shear rate γ̇; unset: 0.14, lowered to 5 I_v when I_v < 0.028 so that "
+        "I/I_v ≤ 5, and 0.005 in a dry run"
     )
-    shear_rate: float | None = Field(None, gt=0, description="γ̇ [1/s]; overrides inertial_number")
-    viscous_number: float | None = Field(None, gt=0, le=10, description="I_v = η γ̇ / P")
-    iv_control: Literal["viscosity", "shear_rate", "pressure"] = "viscosity"
-    velocity_control: Literal["constant_shear_rate", "constant_velocity"] = "constant_shear_rate"
-    strain: float = Field(5.0, gt=0, le=1000, description="total shear strain to run")
+    shear_rate: float | None = Field(
+        None, gt=0, description="imposed shear rate γ̇; overrides inertial_number; unset: "
+        "from inertial_number, or derived from viscous_number when iv_control = 'shear_rate' "
+        "[1/s]")
+    viscous_number: float | None = Field(
+        None, gt=0, le=10, description="target viscous number I_v = η γ̇/P, realised by the "
+        "quantity that iv_control names (a series sets it run by run); unset: η, γ̇ and P "
+        "as given")
+    iv_control: Literal["viscosity", "shear_rate", "pressure"] = Field(
+        "viscosity", description="which quantity is derived from viscous_number: 'viscosity': "
+        "P and γ̇ as given, η = I_v P/γ̇ (leave hydrodynamics.viscosity unset); 'shear_rate': "
+        "P and η given, γ̇ = I_v P/η (leave shear_rate and inertial_number unset); "
+        "'pressure': η and shear_rate given, P = η γ̇/I_v (leave pressure unset; keep the "
+        "grains equally rigid with material.stiffness_per_pressure); no effect without "
+        "viscous_number")
+    velocity_control: Literal["constant_shear_rate", "constant_velocity"] = Field(
+        "constant_shear_rate", description="what the plates hold fixed while the sample "
+        "dilates or compacts: 'constant_shear_rate': the plate velocity follows the height, "
+        "V = γ̇ H(t), so γ̇ and I_v stay at their targets; 'constant_velocity': V stays at "
+        "its initial value γ̇ H(0), so the shear rate drifts with the height")
+    strain: float = Field(
+        5.0, gt=0, le=1000, description="total shear strain γ of the shear phase; it must "
+        "leave enough samples after output.steady_min_strain for a steady-state window")
     plate_mass: float | None = Field(
-        None, gt=0, description="top plate mass [kg] (None: the mass of its glued layer)"
+        None, gt=0, description="mass m_p of the top plate, a rigid body with its glued "
+        "spheres that moves under P and the force of the sample; unset: the mass of its "
+        "glued layer [kg]"
     )
 
 
 class Hydrodynamics(_Model):
-    """Interstitial fluid and the lubrication terms (MODEL.md §4); η = 0 is a dry run."""
+    """Interstitial fluid and the lubrication terms (docs/model.md §4, §5); η = 0 is a dry run."""
 
     viscosity: float | None = Field(
-        None, ge=0, description="η [Pa s] (None: derived from loading.viscous_number, or dry)"
+        None, ge=0, description="viscosity η of the interstitial fluid (0: a dry run); unset: "
+        "derived from loading.viscous_number when iv_control = 'viscosity', otherwise a dry "
+        "run [Pa s]"
     )
-    normal: bool = Field(True, description="normal lubrication (visco-elastic, Maxwell)")
-    shear: bool = Field(True, description="shear lubrication force and its torques")
-    rolling: bool = Field(True, description="rolling lubrication torque")
-    twist: bool = Field(True, description="twisting lubrication torque")
-    shear_model: Literal["frankel_acrivos", "jeffrey_onishi"] = "frankel_acrivos"
+    normal: bool = Field(
+        True, description="normal lubrication: the squeeze-film force of two approaching or "
+        "separating surfaces, a dashpot in series with a spring of the contact stiffness "
+        "(a visco-elastic Maxwell element)")
+    shear: bool = Field(
+        True, description="shear lubrication: the force resisting the tangential sliding of "
+        "two surfaces past each other, and its torques")
+    rolling: bool = Field(
+        True, description="rolling lubrication: the torque resisting the relative rolling of "
+        "a pair")
+    twist: bool = Field(
+        True, description="twisting lubrication: the torque resisting the relative spin of a "
+        "pair about its line of centres")
+    shear_model: Literal["frankel_acrivos", "jeffrey_onishi"] = Field(
+        "frankel_acrivos", description="the coefficient c_s of the shear lubrication force "
+        "at gap h: 'frankel_acrivos': c_s = (π η/2)[(2a + h) ln((2a + h)/h) − 2a], positive at "
+        "every gap; 'jeffrey_onishi': c_s = π η a ln(a/h), the leading small-gap term, zero "
+        "from h = a on")
     rolling_coefficient: float = Field(
-        0.6, gt=0, le=10, description="leading coefficient of c_r: 3/5 (default, Jeffrey & "
-        "Onishi's exact pure-rolling value), 3/2 (the paper's printed formula), 3/20 (YADE)")
-    min_gap: float = Field(0.01, gt=0, le=1, description="h_min / ε (threshold mode)")
+        0.6, gt=0, le=10, description="leading coefficient λ_r of the rolling resistance "
+        "c_r = π η a³ (λ_r ln(a/h) + …): 3/5 is Jeffrey & Onishi's exact value for pure "
+        "rolling, 3/2 the paper's printed formula, 3/20 YADE's")
+    min_gap: float = Field(
+        0.01, gt=0, le=1, description="in threshold mode, the smallest gap the lubrication "
+        "coefficients see, relative to the roughness, h_min/ε, which keeps them finite at "
+        "contact; unused in offset mode, where the gap is at least 2ε")
     maxwell_gap: Literal["geometric", "deflected"] = Field(
-        "geometric", description="gap of ν_n: h, or h − F/k_n as in YADE"
+        "geometric", description="the gap at which the normal lubrication dashpot is "
+        "evaluated: 'geometric': the surface gap (regularised as roughness_mode says); "
+        "'deflected': that gap less the elastic deflection of the Maxwell spring, h − F/k_n, "
+        "as YADE does"
     )
-    pore_pressure: bool = Field(False, description="DEM-PFV pore-pressure coupling")
+    pore_pressure: bool = Field(
+        False, description="couple the pore-scale flow of the fluid (DEM-PFV): the fluid "
+        "squeezed in and out of the pores sets a pressure in each pore, which pushes on the "
+        "spheres and the plates; no effect in a dry run")
     permeability_factor: float = Field(
-        1.0, gt=0, le=1e4, description="α: conductances K = α S R_h² / (2 η l)"
+        1.0, gt=0, le=1e4, description="factor α on the conductances of the pore throats, "
+        "K = α S R_h²/(2 η l): 1 estimates the permeability of bead packings; larger values "
+        "shorten the pore-pressure transient, whose duration scales like 1/α"
     )
-    pairs: Literal["delaunay", "cutoff"] = "delaunay"
-    cutoff: float = Field(1.0, gt=0, le=10, description="h_cut / a for pairs = 'cutoff'")
-    remesh_interval: int = Field(100, ge=1, le=100_000, description="steps between meshes")
+    pairs: Literal["delaunay", "cutoff"] = Field(
+        "delaunay", description="which sphere pairs are lubricated: 'delaunay': the "
+        "neighbours in the regular triangulation of the packing (the pore network), whatever "
+        "their gap; 'cutoff': every pair whose gap is below cutoff × the pair's mean radius, "
+        "for runs without pore pressure (no triangulation needed)")
+    cutoff: float = Field(
+        1.0, gt=0, le=10, description="largest gap of a lubricated pair over the pair's mean "
+        "radius, h_cut/a, when pairs = 'cutoff'")
+    remesh_interval: int = Field(
+        100, ge=1, le=100_000, description="time steps between two rebuilds of the "
+        "triangulation, which gives the lubrication pairs (pairs = 'delaunay') and the pore "
+        "network (pore_pressure)")
     remesh_displacement: float = Field(
-        0.3, gt=0, le=5, description="re-mesh early once a sphere moved this fraction of a"
+        0.3, gt=0, le=5, description="rebuild the triangulation earlier once a sphere has "
+        "moved this multiple of the smallest radius since the last rebuild"
     )
 
 
 class Compaction(_Model):
     """Preparation: random loose packing compacted to P, dry, at reduced friction."""
 
-    initial_phi: float = Field(0.3, gt=0.05, le=0.4, description="solid fraction of the gas")
-    friction_angle: float = Field(5.0, ge=0, lt=90, description="friction during compaction [deg]")
-    damping: float = Field(0.4, ge=0, lt=1, description="Cundall local damping during compaction")
+    initial_phi: float = Field(
+        0.3, gt=0.05, le=0.4, description="solid fraction of the random loose packing (no "
+        "overlaps) that is compacted")
+    friction_angle: float = Field(
+        5.0, ge=0, lt=90, description="friction angle of the contacts during compaction, "
+        "low so that the packing gets dense [deg]")
+    damping: float = Field(
+        0.4, ge=0, lt=1, description="Cundall's local (non-viscous) damping coefficient "
+        "during compaction (0: none)")
     plate_speed: float = Field(
-        0.05, gt=0, description="largest top plate speed during compaction, in units of "
-        "a·√(κ a / m) (keeps impact overlaps near 1 % of a)"
+        0.05, gt=0, description="largest speed of the top plate during compaction, in units "
+        "of ā √(κ ā/m̄), m̄ the mass of a sphere of radius ā (0.05 keeps the impact overlaps "
+        "near 1 % of ā)"
     )
-    tolerance: float = Field(0.01, gt=0, lt=0.5, description="|T_y − P| / P and unbalanced force")
-    max_steps: int = Field(2_000_000, ge=1000)
+    tolerance: float = Field(
+        0.01, gt=0, lt=0.5, description="compaction ends once |T_y − P|/P and the mean "
+        "unbalanced force over P d̄² are both below this")
+    max_steps: int = Field(
+        2_000_000, ge=1000, description="most time steps of the compaction; the run fails if "
+        "the packing has not settled by then")
 
 
 class Numerics(_Model):
-    """Time step and neighbour search (MODEL.md §2)."""
+    """Time step and neighbour search (docs/model.md §2)."""
 
-    dt_factor: float = Field(0.2, gt=0, le=1, description="c_dt, fraction of the critical step")
+    dt_factor: float = Field(
+        0.2, gt=0, le=1, description="time step as a fraction c_dt of the smallest critical "
+        "time (elastic and viscous) of the free spheres")
     skin: float = Field(
-        0.4, gt=0, le=2, description="Verlet skin in units of the mean radius"
+        0.4, gt=0, le=2, description="Verlet-list skin as a multiple of the mean radius ā; "
+        "the list is rebuilt once a sphere has moved half of it"
     )
     max_overlap: float = Field(
-        0.3, gt=0, le=2, description="a run stops as diverged beyond this overlap / radius"
+        0.3, gt=0, le=2, description="a run stops as diverged (status failed) once two "
+        "spheres overlap by more than this multiple of the smaller radius"
     )
 
 
 class Output(_Model):
     """What is recorded and how the steady state is averaged."""
 
-    record_interval: float = Field(0.01, gt=0, le=1, description="strain between samples")
+    record_interval: float = Field(
+        0.01, gt=0, le=1, description="shear strain between two recorded samples")
     steady_min_strain: float = Field(
-        1.0, ge=0, description="the steady window starts at the earliest at this strain"
+        1.0, ge=0, description="earliest strain of the steady-state window; the window starts "
+        "where the transient is detected to end, not before this strain, and runs to the end"
     )
-    bulk_band: float = Field(0.6, gt=0, le=1, description="φ_bulk: central fraction of H")
-    profile_bins: int = Field(20, ge=2, le=1000, description="height bins for the mean flow")
+    bulk_band: float = Field(
+        0.6, gt=0, le=1, description="central fraction of the height H over which the bulk "
+        "solid fraction φ_bulk is measured, away from the layering at the plates")
+    profile_bins: int = Field(
+        20, ge=2, le=1000, description="height bins of the mean velocity profile, from which "
+        "the velocity fluctuations of the inertial stress are measured")
     microstructure_bins: int = Field(
-        18, ge=2, le=360, description="angle bins on [0, π) of the xy-plane microstructure"
+        18, ge=2, le=360, description="angle bins on 0 ≤ θ < π of the angular microstructure "
+        "(contacts, gaps, stresses) in the flow–gradient (xy) plane"
     )
     snapshots: bool = Field(
         True, description="write VTK snapshots (spheres and interaction network) of the "
         "final state, and every snapshot_interval of strain if that is set"
     )
     snapshot_interval: float | None = Field(
-        None, gt=0, description="strain between VTK snapshots (None: the final state only)"
+        None, gt=0, description="strain between VTK snapshots; unset: the final state only"
     )
 
 
 class RunConfig(_Model):
     """Everything that determines one run; its hash is the run id."""
 
-    seed: int = Field(0, ge=0, lt=2**32)
-    material: Material = Material()
-    geometry: Geometry = Geometry()
-    loading: Loading = Loading()
-    hydrodynamics: Hydrodynamics = Hydrodynamics()
-    compaction: Compaction = Compaction()
-    numerics: Numerics = Numerics()
-    output: Output = Output()
+    seed: int = Field(
+        0, ge=0, lt=2**32, description="seed of the random packing (radii and positions): "
+        "runs that differ only in the seed are independent samples of the same material")
+    material: Material = Field(Material(), description="spheres and their contacts")
+    geometry: Geometry = Field(Geometry(), description="the shear cell")
+    loading: Loading = Field(Loading(), description="normal stress, shear rate and viscous "
+                             "number")
+    hydrodynamics: Hydrodynamics = Field(
+        Hydrodynamics(), description="interstitial fluid, lubrication and pore pressure")
+    compaction: Compaction = Field(Compaction(), description="preparation of the packing")
+    numerics: Numerics = Field(Numerics(), description="time step and neighbour search")
+    output: Output = Field(Output(), description="recording and steady-state averaging")
 
     @property
     def run_id(self) -> str:
@@ -316,14 +424,17 @@ class _Overrides(_Model):
     """Partial run configuration: any fields of the RunConfig sections (checked when the
     campaign is expanded, where an unknown or bad field is reported with its path)."""
 
-    seed: int | None = None
-    material: dict[str, Any] = {}
-    geometry: dict[str, Any] = {}
-    loading: dict[str, Any] = {}
-    hydrodynamics: dict[str, Any] = {}
-    compaction: dict[str, Any] = {}
-    numerics: dict[str, Any] = {}
-    output: dict[str, Any] = {}
+    seed: int | None = Field(None, description="packing seed of these runs; unset: the "
+                             "base's")
+    material: dict[str, Any] = Field({}, description="fields of material to override, e.g. "
+                                     "{ friction_angle = 20.0 }")
+    geometry: dict[str, Any] = Field({}, description="fields of geometry to override")
+    loading: dict[str, Any] = Field({}, description="fields of loading to override")
+    hydrodynamics: dict[str, Any] = Field({}, description="fields of hydrodynamics to "
+                                          "override, e.g. { shear = false }")
+    compaction: dict[str, Any] = Field({}, description="fields of compaction to override")
+    numerics: dict[str, Any] = Field({}, description="fields of numerics to override")
+    output: dict[str, Any] = Field({}, description="fields of output to override")
 
     def apply(self, data: dict) -> None:
         if self.seed is not None:
@@ -333,11 +444,18 @@ class _Overrides(_Model):
 
 
 class Series(_Overrides):
-    """A series of viscous numbers realised by one control quantity (MODEL.md §7)."""
+    """A series of viscous numbers realised by one control quantity (docs/model.md §7)."""
 
-    name: str = Field("", description="label (default: the control)")
-    control: Literal["viscosity", "shear_rate", "pressure"] = "viscosity"
-    viscous_number: list[float] = Field(min_length=1, description="I_v values")
+    name: str = Field("", description="label of the series in tables and figures; empty: "
+                      "the control")
+    control: Literal["viscosity", "shear_rate", "pressure"] = Field(
+        "viscosity", description="the quantity that realises each viscous number, set as "
+        "loading.iv_control of its runs: 'viscosity' (η follows), 'shear_rate' (γ̇ follows, "
+        "give hydrodynamics.viscosity) or 'pressure' (P follows, give "
+        "hydrodynamics.viscosity and loading.shear_rate)")
+    viscous_number: list[float] = Field(
+        min_length=1, description="viscous numbers I_v, one run each (set as "
+        "loading.viscous_number)")
 
     @property
     def label(self) -> str:
@@ -347,17 +465,19 @@ class Series(_Overrides):
 class Variant(_Overrides):
     """Named overrides of the base (e.g. which hydrodynamic terms are on)."""
 
-    name: str = Field(min_length=1)
+    name: str = Field(min_length=1, description="label of the variant in tables and figures")
     cross_series: bool = Field(
-        True, description="crossed with every series value; False: one run (e.g. dry)"
+        True, description="true: the variant is applied to every series value; false: it "
+        "makes a single run without a series (e.g. the dry reference)"
     )
 
 
 class Sweep(_Model):
     """One parameter varied over a list of values (dotted path into RunConfig)."""
 
-    field: str = Field(description="dotted path, e.g. 'loading.inertial_number'")
-    values: list[Any] = Field(min_length=1)
+    field: str = Field(description="dotted path of the varied field in the run "
+                       "configuration, e.g. 'loading.inertial_number'")
+    values: list[Any] = Field(min_length=1, description="its values, one run each")
 
 
 @dataclass(frozen=True)
@@ -372,14 +492,23 @@ class Campaign(_Model):
     """A named set of runs: the product of variants × series values × roughness values ×
     seeds × sweep values, each applied to the base configuration in that order."""
 
-    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
-    description: str = ""
-    base: RunConfig = RunConfig()
-    series: list[Series] = []
-    variants: list[Variant] = []
-    roughness: list[float] = Field([], description="values of material.roughness (ε_r)")
-    seeds: list[int] = []
-    sweep: Sweep | None = None
+    name: str = Field(
+        pattern=r"^[A-Za-z0-9_.-]+$", description="campaign name, also its output folder "
+        "results/<name>/; in a file it defaults to the file name without .toml")
+    description: str = Field("", description="what the campaign is for, in words")
+    base: RunConfig = Field(RunConfig(), description="the run configuration every run starts "
+                            "from; the fields it does not give take their defaults")
+    series: list[Series] = Field([], description="series of viscous numbers, each realised "
+                                 "by one control quantity ([[series]] tables)")
+    variants: list[Variant] = Field([], description="named sets of overrides of the base, "
+                                    "e.g. which lubrication terms are on ([[variants]] tables)")
+    roughness: list[float] = Field(
+        [], description="values of material.roughness ε_r, one run each (each checked like "
+        "material.roughness)")
+    seeds: list[int] = Field([], description="packing seeds, one run each; they replace the "
+                             "seed of the base, series and variants")
+    sweep: Sweep | None = Field(None, description="one more field varied over a list of "
+                                "values ([sweep] table); unset: no sweep")
 
     def expand(self) -> list[PlannedRun]:
         """All runs, in task order; raises ValueError naming the run and the field."""
