@@ -203,6 +203,32 @@ def report(
     typer.echo(f"report in {path}")
 
 
+@app.command("config")
+def config_reference(
+    defaults: Annotated[
+        bool, typer.Option("--defaults", help="print a complete campaign file (TOML) with "
+                           "every default written out")
+    ] = False,
+    schema: Annotated[
+        bool, typer.Option("--schema", help="print the JSON schema of campaign files, for "
+                           "editors")
+    ] = False,
+) -> None:
+    """Print every configuration field: type, default, unit, allowed range and meaning."""
+    from . import reference
+
+    if defaults and schema:
+        typer.echo("error: give --defaults or --schema, not both", err=True)
+        raise typer.Exit(2)
+    if defaults:
+        text = reference.defaults_toml()
+    elif schema:
+        text = reference.schema_json()
+    else:
+        text = reference.text_reference()
+    typer.echo(text, nl=False)
+
+
 def main() -> None:  # pragma: no cover
     sys.exit(app())
 
