@@ -276,11 +276,11 @@ class Numerics(_Model):
     )
     lubrication_integration: Literal["implicit", "implicit_block", "explicit"] = Field(
         "implicit", description="time integration of the lubrication dashpots (shear force "
-        "and its torques, rolling, twist): implicit (backward Euler solved by conjugate "
-        "gradients: stable at the elastic time step whatever the viscosity, dissipative and "
-        "momentum-conserving), implicit_block (per-sphere blocks: cheaper, not momentum-"
-        "conserving at large viscosity), explicit (with their viscous time-step limits)"
-    )
+        "and its torques, rolling, twist): 'implicit': backward Euler solved by conjugate "
+        "gradients, stable at the elastic time step whatever the viscosity, dissipative and "
+        "momentum-conserving; 'implicit_block': per-sphere 6x6 blocks, cheaper, but not "
+        "momentum-conserving at large viscosity; 'explicit': with the rest of the forces, "
+        "under the dashpots' viscous time-step limits")
 
 
 class Output(_Model):
