@@ -67,7 +67,7 @@ class Material(_Model):
         "ε_r = ε/a; where contacts form and the smallest lubrication gap follow from it (see "
         "roughness_mode)")
     roughness_mode: Literal["threshold", "offset"] = Field(
-        "threshold", description="how the asperities enter the contacts and the lubrication: "
+        "offset", description="how the asperities enter the contacts and the lubrication: "
         "'threshold': the radii are the smooth surfaces, a contact forms once the gap h is "
         "below ε and lubrication sees h itself (floored at hydrodynamics.min_gap · ε); "
         "'offset': the radii are the asperity tips, a contact forms once the spheres overlap "
@@ -271,8 +271,11 @@ class Numerics(_Model):
         "the list is rebuilt once a sphere has moved half of it"
     )
     max_overlap: float = Field(
-        0.3, gt=0, le=2, description="a run stops as diverged (status failed) once two "
-        "spheres overlap by more than this multiple of the smaller radius"
+        0.5, gt=0, le=2, description="a run stops as diverged (status failed) once two "
+        "spheres overlap by more than this multiple of the smaller radius; the default lets "
+        "through the physical start-up transient of offset-mode runs at large I_v (force "
+        "chains reach 0.3 of the smaller radius at I_v = 0.2, κ/P = 667), and the recorded "
+        "overlap_max shows it"
     )
     lubrication_integration: Literal["implicit", "implicit_block", "explicit"] = Field(
         "implicit", description="time integration of the lubrication dashpots (shear force "

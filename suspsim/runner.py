@@ -17,7 +17,6 @@ import numpy as np
 
 from . import io, setup, vtk
 from . import microstructure as micro
-from ._kernels.contact import max_overlap_ratio
 from .engine import Simulation
 from .layout import RunPaths
 from .model import RunSpec, build_simulation
@@ -166,8 +165,7 @@ def check_sanity(sim: Simulation, max_overlap: float) -> None:
     y = s.x[free, 1]
     if free.any() and (y.min() < 0.0 or y.max() > s.height):
         raise DivergenceError(f"a sphere left the cell through a plate at strain {s.strain:.4g}")
-    c = sim.contacts
-    worst = max_overlap_ratio(s.x, s.radius, c.pi, c.pj, s.length, s.width)
+    worst = sim.contacts.max_overlap(s)
     if worst > max_overlap:
         raise DivergenceError(
             f"overlap of {worst:.3g} times the smaller radius at strain {s.strain:.4g} "

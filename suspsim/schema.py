@@ -11,7 +11,7 @@ SAMPLE_FIELDS = (
     "time", "strain", "shear_rate", "height", "T_x", "T_y", "mu", "phi", "phi_contact",
     "phi_bulk", "I", "I_v", "pore_pressure",
     *(f"tau_{t}" for t in STRESS_TERMS), *(f"sigma_yy_{t}" for t in STRESS_TERMS),
-    "coordination", "dt",
+    "coordination", "overlap_max", "dt",
 )
 # full tensors recorded as sigma_<term> [time, 3, 3]
 TENSOR_TERMS = ("contact", "lub_normal", "lub_shear", "inertial")
@@ -32,7 +32,7 @@ STRESS_SIGN_CONVENTION = (
 UNITS = {
     "time": "s", "strain": "1", "shear_rate": "1/s", "height": "m", "T_x": "Pa", "T_y": "Pa",
     "mu": "1", "phi": "1", "phi_contact": "1", "phi_bulk": "1", "I": "1", "I_v": "1",
-    "pore_pressure": "Pa", "coordination": "1", "dt": "s",
+    "pore_pressure": "Pa", "coordination": "1", "overlap_max": "1", "dt": "s",
 }
 LONG_NAMES = {
     "T_x": "shear stress on the top plate", "T_y": "normal stress on the top plate",
@@ -42,6 +42,7 @@ LONG_NAMES = {
     "phi_bulk": "solid fraction of the central band", "I": "inertial number",
     "I_v": "viscous number", "pore_pressure": "mean pore pressure",
     "coordination": "contacts per free sphere", "dt": "time step",
+    "overlap_max": "largest overlap of two spheres over the smaller radius",
     "sigma_contact": "contact stress tensor (Love-Weber, compression-positive)",
     "sigma_inertial": "inertial (streaming) stress tensor, compression-positive",
     "sigma_lub_normal": "normal lubrication stress tensor, compression-positive",

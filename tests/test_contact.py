@@ -7,7 +7,8 @@ import pytest
 
 from suspsim.config import Material
 from suspsim.physics.contact import ContactLaw
-from suspsim.testing import random_cluster, simulation, two_spheres
+from suspsim import testing
+from suspsim.testing import random_cluster, two_spheres
 
 A1, A2 = 0.02, 0.03
 KAPPA = 5e5
@@ -15,8 +16,14 @@ KN = KAPPA * 2 * A1 * A2 / (A1 + A2)  # 12000 N/m
 EPS = 0.035 * 0.5 * (A1 + A2)
 
 
-def law(**kw):
-    return ContactLaw.from_material(Material(**kw))
+def make_law(**kw):
+    """The contact law of a Material; threshold mode unless the test says otherwise (the
+    hand values below are threshold-mode values)."""
+    return ContactLaw.from_material(Material(**{"roughness_mode": "threshold", **kw}))
+
+
+def simulation(s, law=None):
+    return testing.simulation(s, law or make_law())
 
 
 def test_normal_force_hand_value():
@@ -39,10 +46,10 @@ def test_roughness_threshold_contact_begins_at_eps():
 
 
 def test_offset_mode_contact_begins_at_touching():
-    sim = simulation(two_spheres(A1, A2, gap=0.5 * EPS), law=law(roughness_mode="offset"))
+    sim = simulation(two_spheres(A1, A2, gap=0.5 * EPS), law=make_law(roughness_mode="offset"))
     sim.compute_forces()
     assert np.all(sim.force == 0)
-    sim = simulation(two_spheres(A1, A2, gap=-0.1 * EPS), law=law(roughness_mode="offset"))
+    sim = simulation(two_spheres(A1, A2, gap=-0.1 * EPS), law=make_law(roughness_mode="offset"))
     sim.compute_forces()
     np.testing.assert_allclose(sim.force[1, 0], KN * 0.1 * EPS, rtol=1e-9)
 
@@ -169,7 +176,7 @@ def test_head_on_collision_restitution(restitution):
     s = two_spheres(A1, A2, gap=EPS + 2e-4)  # just out of contact
     s.v[0] = (0.05, 0, 0)
     s.v[1] = (-0.05, 0, 0)
-    sim = simulation(s, law=law(restitution=restitution))
+    sim = simulation(s, law=make_law(restitution=restitution))
     approach = s.v[1, 0] - s.v[0, 0]
     for _ in range(20000):
         sim.step()

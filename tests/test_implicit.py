@@ -19,7 +19,7 @@ from suspsim.physics.term import TermBase
 from suspsim.state import State
 from suspsim.testing import random_cluster, two_spheres
 
-LAW = ContactLaw.from_material(Material(roughness=0.01))
+LAW = ContactLaw.from_material(Material(roughness=0.01, roughness_mode="threshold"))
 ETA = 98.0  # η of the reference set-up at I_v = 0.2 [Pa s]
 SKIN = 0.005  # Verlet skin [m]
 SCHEMES = ("implicit", "implicit_block")

@@ -15,7 +15,7 @@ from suspsim.physics.term import TermBase
 from suspsim.testing import two_spheres
 
 ETA = 100.0
-LAW = ContactLaw.from_material(Material(roughness=0.01))
+LAW = ContactLaw.from_material(Material(roughness=0.01, roughness_mode="threshold"))
 SKIN = 0.005  # Verlet skin [m]
 
 

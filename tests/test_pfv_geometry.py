@@ -45,7 +45,10 @@ def compacted_sample(n=300):
     from suspsim.config import RunConfig
     from suspsim.model import resolve
     from suspsim.setup import make_packing
-    pk = make_packing(resolve(RunConfig.model_validate({"geometry": {"n_particles": n}})))
+    # threshold mode: the compacted spheres stay inside the slab (offset-mode contacts with
+    # the plates overlap them slightly), which the exact volume checks below need
+    pk = make_packing(resolve(RunConfig.model_validate(
+        {"geometry": {"n_particles": n}, "material": {"roughness_mode": "threshold"}})))
     return pk.x, pk.radius, (pk.length, pk.width, pk.height)
 
 

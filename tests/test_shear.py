@@ -121,3 +121,39 @@ def test_microstructure_of_a_sheared_wet_packing(sheared_wet):
             assert pairs == pytest.approx(share, rel=0.35)
         else:
             assert pairs < share < 1.2 * pairs
+
+
+def test_divergence_guard_lets_physical_overlaps_through():
+    """Offset mode at I_v = 0.2 has a physical start-up transient in which force chains
+    deflect contacts to 0.3 of the smaller radius (no energy created, independent of dt);
+    the guard, meant for numerical divergence, stopped those runs at 0.3. It now stops at
+    half the smaller radius, and overlap_max records the transient."""
+    from suspsim.config import Numerics
+    from suspsim.physics.contact import ContactLaw, Contacts
+    from suspsim.testing import simulation, two_spheres
+
+    a = 0.02
+    for overlap, diverged in ((0.35, False), (0.55, True)):
+        s = two_spheres(a, 1.5 * a, gap=-overlap * a)
+        sim = simulation(s)
+        sim.compute_forces()
+        assert sim.contacts.sample(sim)["overlap_max"] == pytest.approx(overlap)
+        if diverged:
+            with pytest.raises(runner.DivergenceError, match="overlap of 0.55"):
+                runner.check_sanity(sim, Numerics().max_overlap)
+        else:
+            runner.check_sanity(sim, Numerics().max_overlap)
+
+
+@pytest.mark.validation
+def test_offset_mode_runs_through_its_start_up_transient_at_iv_0_2(packings):
+    """The reported case: N = 1000, seed 1, offset mode, normal + shear lubrication,
+    I_v = 0.2; it stopped at strain 0.2-0.29 with an overlap of 0.30."""
+    cfg = small_run_config(n_particles=1000, strain=0.6, viscous_number=0.2,
+                           hydrodynamics={"rolling": False, "twist": False})
+    cfg = cfg.model_copy(update={"seed": 1})
+    spec = resolve(cfg)
+    assert spec.law.offset_mode
+    samples, _ = runner.shear(spec, setup.prepare(spec, packings))
+    assert samples["strain"][-1] >= 0.6 - 1e-9
+    assert 0.2 < samples["overlap_max"].max() < 0.5

@@ -125,9 +125,16 @@ class Contacts(TermBase):
                 + self.plate_stress}
 
     def sample(self, sim) -> dict[str, float]:
-        """coordination: contacts (spheres and plates) per free sphere."""
-        free = sim.state.group == FREE
-        return {"coordination": float(self.n_contacts[free].mean()) if free.any() else 0.0}
+        """coordination: contacts (spheres and plates) per free sphere; overlap_max: the
+        largest overlap −h of two spheres over the smaller radius."""
+        s = sim.state
+        free = s.group == FREE
+        return {"coordination": float(self.n_contacts[free].mean()) if free.any() else 0.0,
+                "overlap_max": self.max_overlap(s)}
+
+    def max_overlap(self, s) -> float:
+        """Largest overlap of the smooth surfaces of a pair over its smaller radius."""
+        return float(kc.max_overlap_ratio(s.x, s.radius, self.pi, self.pj, s.length, s.width))
 
     def pairs(self, sim) -> PairForces:
         return PairForces(self.pi, self.pj, {"contact": self.fc}, self.in_contact(sim.state))
