@@ -105,7 +105,7 @@ def resolve(cfg: RunConfig) -> RunSpec:
     law = ContactLaw.from_material(m, rates.pressure)
     lubrication = None
     if eta > 0 and (hydro.normal or hydro.shear or hydro.rolling or hydro.twist):
-        lubrication = LubricationParams.from_config(hydro, eta, num.lubrication_integration)
+        lubrication = LubricationParams.from_config(hydro, eta, num)
     pore_flow = None
     if eta > 0 and hydro.pore_pressure:
         pore_flow = PoreFlowParams(viscosity=eta, alpha=hydro.permeability_factor)

@@ -26,8 +26,11 @@ SCHEMES = ("implicit", "implicit_block")
 
 
 def params(eta=ETA, scheme="implicit", **kw):
+    # the scheme's properties are checked with the solve run tight (1e-8); the default
+    # tolerance (1e-4) only bounds the force error, which one test checks separately
     kw = {"normal": True, "shear": True, "rolling": True, "twist": True,
-          "rolling_coefficient": 0.6, "pairs": "cutoff", "cutoff": 1.0, **kw}
+          "rolling_coefficient": 0.6, "pairs": "cutoff", "cutoff": 1.0, "tolerance": 1e-8,
+          **kw}
     return LubricationParams(viscosity=eta, integration=scheme, **kw)
 
 
@@ -434,7 +437,7 @@ def test_backward_euler_dissipates_and_conserves_momentum(eta):
             steps += 1
         assert steps > 50 and lub.solver_unconverged == 0
         p1 = (s.mass[:, None] * s.v).sum(axis=0)
-        assert np.abs(p1 - p0).max() < 10 * lub.tolerance * exchanged
+        assert np.abs(p1 - p0).max() < 10 * lub.p.tolerance * exchanged
 
 
 class UniformAcceleration(TermBase):
@@ -592,3 +595,24 @@ def test_resume_is_identical(scheme):
         b.step()
     np.testing.assert_array_equal(a.state.x, b.state.x)
     np.testing.assert_array_equal(a.state.omega, b.state.omega)
+
+
+def test_default_tolerance_bounds_the_force_error():
+    """With the default tolerance the effective forces of a step are within 1e-3 (relative,
+    largest component) of the tight solve's: the tolerance is a relative force error."""
+    from suspsim.config import Numerics
+
+    tol = Numerics().implicit_tolerance
+    forces = []
+    for t in (tol, 1e-10):
+        s = glued_cluster(5)
+        s.v[:] = np.random.default_rng(1).normal(0, 0.05, s.v.shape)
+        lub = Lubrication(params(100 * ETA, "implicit", tolerance=t), LAW)
+        sim = Simulation(s, Contacts(LAW, SKIN),
+                         PlateControl(pressure=1.0, plate_mass=s.mass[s.group == 2].sum()),
+                         terms=(lub,))
+        sim.compute_forces()
+        forces.append(lub.effective_forces()[0][s.group == 0])
+    scale = np.abs(forces[1]).max()
+    assert scale > 0
+    assert np.abs(forces[0] - forces[1]).max() < 1e-3 * scale

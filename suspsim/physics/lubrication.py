@@ -50,22 +50,24 @@ class LubricationParams:
     remesh_displacement: float = 0.3
     # dashpots: 'implicit' (backward Euler), 'implicit_block' (block update) or 'explicit'
     integration: str = "implicit"
+    tolerance: float = 1e-4  # relative residual of the backward-Euler solve
 
     @property
     def implicit(self) -> bool:
         return self.integration != "explicit"
 
     @classmethod
-    def from_config(cls, hydro, viscosity: float, integration: str) -> LubricationParams:
-        """From config.Hydrodynamics, the resolved η [Pa s] and how the dashpots are
-        integrated (config.Numerics.lubrication_integration)."""
+    def from_config(cls, hydro, viscosity: float, numerics) -> LubricationParams:
+        """From config.Hydrodynamics, the resolved η [Pa s] and config.Numerics (how the
+        dashpots are integrated)."""
         return cls(
             viscosity=viscosity, normal=hydro.normal, shear=hydro.shear,
             rolling=hydro.rolling, twist=hydro.twist, shear_model=hydro.shear_model,
             rolling_coefficient=hydro.rolling_coefficient, min_gap=hydro.min_gap,
             deflected_gap=hydro.maxwell_gap == "deflected", pairs=hydro.pairs,
             cutoff=hydro.cutoff, remesh_displacement=hydro.remesh_displacement,
-            integration=integration,
+            integration=numerics.lubrication_integration,
+            tolerance=numerics.implicit_tolerance,
         )
 
 
@@ -77,7 +79,6 @@ class Lubrication(TermBase):
     uses_remesh = True
     theta = ki.THETA  # θ of the block update's added-mass weights
     weighting = ki.MOBILITY  # how a pair's block is shared by its two spheres
-    tolerance = 1e-6  # backward Euler: relative residual of the conjugate gradients
     max_iterations = 200
     precondition_interval = 20  # steps between rebuilds of the conjugate gradients' blocks
 
@@ -246,12 +247,12 @@ class Lubrication(TermBase):
         du = self._du_guess.copy() if len(self._du_guess) == s.n else np.zeros((s.n, 6))
         dup, its, residual = ki.solve_backward_euler(
             self.table, self.li, self.lj, s.radius, s.group, s.mass, s.inertia, mass, moving,
-            factors, plate_pre, dt, rhs, plate_net * dt, du, self.tolerance,
+            factors, plate_pre, dt, rhs, plate_net * dt, du, self.p.tolerance,
             self.max_iterations,
         )
         self.solver_iterations += its
         self.solver_calls += 1
-        self.solver_unconverged += residual > self.tolerance
+        self.solver_unconverged += residual > self.p.tolerance
         self._du_guess = du.copy()
         f_eff = s.mass[:, None] * du[:, :3] / dt
         t_eff = s.inertia[:, None] * du[:, 3:] / dt
