@@ -184,23 +184,30 @@ def report(
     out_dir: Annotated[Path, typer.Argument(help="campaign output folder")],
     figures: Annotated[
         str | None, typer.Option("--figures", help="comma-separated figures to draw "
-                                    "(default all): fig7, ..., fig13, network")
+                                    "(default all): fig7, ..., fig13, fig13polar, profiles, "
+                                    "network")
     ] = None,
     formats: Annotated[
         str, typer.Option("--format", help="comma-separated image formats: png, pdf, svg")
     ] = "png,pdf",
+    log_iv: Annotated[
+        bool, typer.Option("--log-iv", help="logarithmic I_v axes (Fig. 9 to 12)")
+    ] = False,
 ) -> None:
-    """Render the figures the results support and a summary page into DIR/report/."""
+    """Render the figures the results support and a summary page into DIR/report/
+    (report.md and report.html). report.md describes the figures of this invocation;
+    figure files of earlier ones are kept and listed apart with their dates."""
     from .report import build  # matplotlib is loaded only for a report
 
     names = None if figures is None else _csv_option("--figures", figures, build.FIGURES)
     kinds = _csv_option("--format", formats, build.FORMATS)
     try:
-        path = build.build_report(out_dir, figures=names, formats=kinds, log=_log)
+        path = build.build_report(out_dir, figures=names, formats=kinds, log_iv=log_iv,
+                                  log=_log)
     except FileNotFoundError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
-    typer.echo(f"report in {path}")
+    typer.echo(f"report in {path} and {path.with_suffix('.html').name}")
 
 
 def main() -> None:  # pragma: no cover

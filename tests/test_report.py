@@ -1,9 +1,12 @@
 """Report: the figure functions on small synthetic datasets (lines, error bars, points,
-labels, missing optional variables), build_report on a synthetic campaign folder, and
-`suspsim report` on a tiny real campaign."""
+labels, legends clear of the data, log I_v axes, the dry reference, roses, gap profiles,
+missing optional variables), build_report on a synthetic campaign folder (report.md and
+report.html, figures of earlier invocations kept and listed apart), and `suspsim report`
+on a tiny real campaign."""
 
 import json
 import os
+import re
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -11,6 +14,7 @@ import numpy as np
 import pytest
 import xarray as xr
 from matplotlib.container import ErrorbarContainer
+from matplotlib.legend import Legend
 from typer.testing import CliRunner
 
 from suspsim import campaign as camp
@@ -110,6 +114,34 @@ def assert_labelled(*axes):
         assert ax.get_xlabel() and ax.get_ylabel()
 
 
+def legend_of(ax) -> Legend:
+    """The legend that holds the entries of ax: the figure's (one legend below the panels)
+    or the Axes' own."""
+    legends = [*ax.figure.legends, *(a.get_legend() for a in ax.figure.axes if a.get_legend())]
+    assert len(legends) == 1, legends
+    return legends[0]
+
+
+def legend_texts(ax) -> list[str]:
+    return [t.get_text() for t in legend_of(ax).get_texts()]
+
+
+def assert_legend_outside(ax):
+    """After a draw, the legend's box meets no Axes' area (the data area of every panel)."""
+    fig = ax.figure
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    box = legend_of(ax).get_window_extent(renderer)
+    assert box.width > 0 and box.height > 0
+    for a in fig.axes:
+        area = a.get_window_extent(renderer)
+        assert not box.overlaps(area), (box, area)
+
+
+def dry_lines(ax) -> list:
+    return [line for line in ax.lines if line.get_label().startswith("dry")]
+
+
 # -- Boyer law -------------------------------------------------------------------------
 def test_boyer_law_limits_and_formula():
     assert boyer.boyer_mu(0.0) == pytest.approx(boyer.MU1)
@@ -133,7 +165,11 @@ def test_fig7_transient_three_panels_one_line_per_run():
         assert len(ax.lines) == 2 and all(len(line.get_xdata()) == 40 for line in ax.lines)
     assert_labelled(*axes)
     assert "[Pa]" in axes[0].get_ylabel() and axes[0].get_xlabel() == r"$\gamma$"
-    assert [t.get_text() for t in axes[0].get_legend().get_texts()] == ["coupled", "uncoupled"]
+    assert legend_texts(axes[0]) == ["coupled", "uncoupled"]
+    # one colour per run in every panel
+    assert [line.get_color() for line in axes[1].lines] == [
+        line.get_color() for line in axes[2].lines]
+    assert_legend_outside(axes[0])
 
 
 def test_fig7_skips_a_missing_variable():
@@ -168,8 +204,10 @@ def test_fig9_one_errorbar_series_per_control_and_the_boyer_line():
     assert_labelled(ax_mu, ax_phi)
     assert ax_mu.get_xlabel() == r"$I_v$" and r"\mu" in ax_mu.get_ylabel()
     assert r"\phi" in ax_phi.get_ylabel()
-    legend = [t.get_text() for t in ax_mu.get_legend().get_texts()]
+    legend = legend_texts(ax_mu)
     assert len(legend) == 4 and r"$\eta$ varied" in legend
+    assert_legend_outside(ax_mu)
+    assert ax_mu.get_xscale() == "linear"
     # the plotted x values are the measured I_v, sorted
     x = containers(ax_mu)[0].lines[0].get_xdata()
     assert np.allclose(x, np.array([0.05, 0.1, 0.2, 0.3]) * 1.01)
@@ -182,19 +220,77 @@ def test_fig9_without_errors_or_measured_iv():
     assert np.allclose(containers(ax_mu)[0].lines[0].get_xdata(), [0.05, 0.1, 0.2, 0.3])
 
 
-def test_fig10_one_series_per_variant_with_the_dry_point():
+def test_fig10_one_series_per_variant_and_the_dry_run_as_reference():
     rows = [{"I_v": 0.0, "variant": "dry"}] + [
         {"I_v": iv, "series": "viscosity", "variant": v}
         for v in ("normal", "normal+shear", "all") for iv in (0.01, 0.1, 0.3)]
-    _, axes = plt.subplots(1, 2)
-    returned = F.fig10_lubrication_terms(steady_dataset(rows), ax=axes)
+    ds = steady_dataset(rows)
+    _, axes = plt.subplots(1, 2)  # no constrained layout: the legend goes beside
+    returned = F.fig10_lubrication_terms(ds, ax=axes)
     assert list(returned) == list(axes)
+    # the dry run is no point of a hydrodynamic-term series (nor at I_v = 0)
     counts = [n_points(c) for c in containers(axes[0])]
-    assert counts == [1, 3, 3, 3]
-    assert len(containers(axes[1])) == 4 and len(plain_lines(axes[1])) == 1
+    assert counts == [3, 3, 3]
+    for ax, name in zip(axes, ("mu", "phi")):
+        x = np.concatenate([c.lines[0].get_xdata() for c in containers(ax)])
+        assert np.all(x > 0)
+        (dry,) = dry_lines(ax)
+        assert dry not in [c.lines[0] for c in containers(ax)]
+        np.testing.assert_allclose(dry.get_ydata(), float(ds[name][0]))  # horizontal
+        assert dry.get_xdata()[0] == 0 and dry.get_xdata()[-1] == 1  # across the axes
+        (band,) = ax.patches  # ± the standard error
+        err = float(ds[f"{name}_err"][0])
+        assert band.get_y() == pytest.approx(float(ds[name][0]) - err)
+        assert band.get_height() == pytest.approx(2 * err)
+        assert [t.get_text() for t in ax.texts] == ["dry"]
+        assert len(plain_lines(ax)) == 2  # the Boyer law and the dry reference
+    legend = legend_texts(axes[0])
+    assert sorted(legend) == sorted(["normal", "normal+shear", "all", r"dry ($I_v \to 0$)",
+                                     "Boyer et al. 2011"])
+    assert_legend_outside(axes[0])
     assert_labelled(*axes)
     with pytest.raises(ValueError, match="2 panels"):
         F.fig10_lubrication_terms(steady_dataset(rows), ax=axes[0])
+
+
+def test_the_dry_reference_is_the_dry_run_nearest_the_quasi_static_limit():
+    rows = [{"I_v": 0.0, "variant": "dry"}, {"I_v": 0.0, "variant": "dry"},
+            {"I_v": 0.1, "variant": "all"}]
+    ds = steady_dataset(rows)
+    ds["I"] = ("run", [0.02, 0.005, 0.14])
+    ds["mu"][:2] = [0.40, 0.35]
+    assert F.dry_reference(ds) == 1
+    ax_mu, _ = F.fig10_lubrication_terms(ds)
+    (dry,) = dry_lines(ax_mu)
+    np.testing.assert_allclose(dry.get_ydata(), 0.35)
+    assert "$I$ = 0.005" in dry.get_label()
+    # a dataset of dry runs only has no I_v series to draw
+    with pytest.raises(F.NotEnoughData, match="fluid"):
+        F.fig10_lubrication_terms(ds.isel(run=[0, 1]))
+    # the wet coordinate, when collected, says which runs are dry
+    ds = steady_dataset([{"I_v": 0.0, "variant": "dry"}, {"I_v": 0.1, "variant": "all"}])
+    ds = ds.assign_coords(wet=("run", [1, 1]))
+    assert F.dry_reference(ds) is None
+
+
+@pytest.mark.parametrize("figure", [F.fig9_iv_scaling, F.fig10_lubrication_terms,
+                                    F.fig11_mu_decomposition, F.fig12_roughness])
+def test_log_iv_axes(figure):
+    ds = steady_dataset([{"I_v": 0.0, "variant": "dry"}, *iv_rows(ivs=(0.005, 0.05, 0.3))])
+    axes = figure(ds, log_iv=True)
+    axes = [axes] if not isinstance(axes, tuple) else list(axes)
+    for ax in axes:
+        assert ax.get_xscale() == "log" and ax.get_xlabel() == r"$I_v$"
+        x = np.concatenate([c.lines[0].get_xdata() for c in containers(ax)])
+        assert x.size and np.all(x > 0)
+        boyer_lines = [line for line in plain_lines(ax) if line not in dry_lines(ax)]
+        assert boyer_lines and all(np.min(line.get_xdata()) > 0 for line in boyer_lines)
+        assert np.min(boyer_lines[0].get_xdata()) < 0.005 * 1.01  # reaches the data
+        assert len(dry_lines(ax)) == 1
+    assert_legend_outside(axes[0])
+    linear = figure(ds)
+    linear = [linear] if not isinstance(linear, tuple) else list(linear)
+    assert all(ax.get_xscale() == "linear" for ax in linear)
 
 
 def test_fig10_leaves_out_runs_without_a_steady_state():
@@ -215,6 +311,7 @@ def test_fig11_mu_and_its_shares_with_the_boyer_law_and_contact_part():
     assert all(n_points(c) == 4 for c in cs)
     assert len(plain_lines(ax)) == 2  # Boyer mu and mu_c
     assert_labelled(ax)
+    assert_legend_outside(ax)
     # the contact share is tau_contact / T_y
     contact = cs[1].lines[0].get_ydata()
     assert np.allclose(contact, (ds.tau_contact / ds.T_y).values)
@@ -232,8 +329,8 @@ def test_fig12_one_series_per_roughness():
     for ax in (ax_mu, ax_phi):
         assert [n_points(c) for c in containers(ax)] == [3, 3, 3]
     assert_labelled(ax_mu, ax_phi)
-    legend = [t.get_text() for t in ax_mu.get_legend().get_texts()]
-    assert r"$\varepsilon_r$ = 0.035" in legend
+    assert r"$\varepsilon_r$ = 0.035" in legend_texts(ax_mu)
+    assert_legend_outside(ax_mu)
 
 
 def test_fig13_one_panel_per_variable_one_line_per_run():
@@ -245,6 +342,8 @@ def test_fig13_one_panel_per_variable_one_line_per_run():
         assert ax.get_xlabel() == r"$\theta$ [rad]" and ax.get_ylabel()
         assert ax.get_xlim() == (0.0, np.pi)
     assert "[1/rad]" in axes[0].get_ylabel()
+    assert len(legend_texts(axes[0])) == 3
+    assert_legend_outside(axes[0])
     axes = F.fig13_microstructure(ds, runs=["run002", 0])
     assert all(len(ax.lines) == 2 for ax in axes)
 
@@ -261,10 +360,103 @@ def test_fig13_skips_missing_variables_and_nan_runs():
         F.fig13_microstructure(steady_dataset(iv_rows()))
 
 
+def test_fig13_polar_roses_mirrored_over_the_full_circle():
+    ds = steady_dataset(iv_rows(("viscosity",), (0.025, 0.2)), n_theta=18)
+    ds["contact_density"] = np.abs(ds["contact_density"]) + 0.1  # a fabric is >= 0
+    ds["tau_lub_shear_density"][0] = 0.0  # e.g. a run without shear lubrication
+    names = F.polar_variables(ds)
+    # the sum tau_lub_density is left out next to its two parts
+    assert names == ["contact_density", "tau_contact_density", "tau_lub_normal_density",
+                     "tau_lub_shear_density"]
+    axes = F.fig13_polar(ds)
+    assert len(axes) == 4 and all(a.name == "polar" for a in axes)
+    theta = F.theta_centres(ds)
+    for a, name in zip(axes, names):
+        runs = [line for line in a.lines if not line.get_label().startswith("$r = 0$")]
+        assert len(runs) == (1 if name == "tau_lub_shear_density" else 2)
+        t, r = runs[-1].get_xdata(), runs[-1].get_ydata()
+        assert len(t) == 2 * 18 + 1
+        np.testing.assert_allclose(t[:18], theta)
+        np.testing.assert_allclose(t[18:36], theta + np.pi)  # θ + π: the same direction
+        assert t[-1] == pytest.approx(t[0] + 2 * np.pi)  # closed
+        np.testing.assert_allclose(r[:18], ds[name].values[1])
+        np.testing.assert_allclose(r[18:36], r[:18])
+        assert r[-1] == r[0]
+        assert a.get_title()
+    # the fabric is positive: radial axis from 0, no zero circle; the signed stress
+    # densities start below zero with r = 0 drawn as a circle
+    assert axes[0].get_rmin() == 0 and len(axes[0].lines) == 2
+    for a in axes[1:]:
+        assert a.get_rmin() < 0
+        (zero,) = [line for line in a.lines if line.get_label().startswith("$r = 0$")]
+        assert np.all(zero.get_ydata() == 0) and np.ptp(zero.get_xdata()) == pytest.approx(
+            2 * np.pi)
+    assert len(legend_texts(axes[0])) == 3  # two runs and the zero circle
+    assert_legend_outside(axes[0])
+    _, flat = plt.subplots(1, 4)
+    with pytest.raises(ValueError, match="polar"):
+        F.fig13_polar(ds, ax=flat)
+    with pytest.raises(F.NotEnoughData):
+        F.fig13_polar(steady_dataset(iv_rows()))
+
+
+def profile_run(iv: float, n: int = 10, lubricated: bool = True, pressure=750.0,
+                missing=()) -> xr.Dataset:
+    """A per-run dataset with gap profiles on dimension y (bin centres, y/H)."""
+    y = (np.arange(n) + 0.5) / n
+    lub = 1.0 if lubricated else 0.0
+    data = {"profile_velocity_scaled": (y - 0.5) * (1 - iv),
+            "profile_phi": 0.55 - 0.1 * iv - 0.05 * np.abs(y - 0.5),
+            "profile_tau_contact": 150.0 + 10 * y,
+            "profile_tau_lub_normal": lub * (80.0 + 0 * y),
+            "profile_tau_lub_shear": lub * (40.0 + 5 * y)}
+    ds = xr.Dataset({k: ("y", v) for k, v in data.items() if k not in missing},
+                    coords={"y": y})
+    if pressure is not None:
+        ds.attrs["pressure"] = pressure
+    return ds
+
+
+def test_profiles_one_line_per_run_across_the_gap():
+    runs = [("I_v = 0.05", profile_run(0.05)), ("I_v = 0.2", profile_run(0.2, pressure=500.0)),
+            ("dry", profile_run(0.0, lubricated=False))]
+    axes = F.profiles(runs)
+    assert len(axes) == 5
+    y = (np.arange(10) + 0.5) / 10
+    for ax, name in zip(axes, F.PROFILES):
+        data = [line for line in ax.lines if not line.get_label().startswith("affine")]
+        # the dry run has no lubrication shares: no line rather than zeros
+        assert len(data) == (2 if "lub" in name else 3), name
+        for line in data:
+            np.testing.assert_allclose(line.get_ydata(), y)  # y/H on the vertical axis
+        assert ax.get_ylabel() == "$y / H$" and ax.get_ylim() == (0.0, 1.0)
+    (affine,) = [line for line in axes[0].lines if line.get_label().startswith("affine")]
+    np.testing.assert_allclose(affine.get_xdata(), [-0.5, 0.5])
+    np.testing.assert_allclose(axes[0].lines[1].get_xdata(), (y - 0.5) * 0.8)
+    # stresses over each run's own pressure
+    np.testing.assert_allclose(axes[2].lines[1].get_xdata(), (150.0 + 10 * y) / 500.0)
+    assert axes[2].get_xlabel().endswith("/ $P$")
+    assert legend_texts(axes[0]) == ["I_v = 0.05", "I_v = 0.2", "dry",
+                                     r"affine shear $y/H - 1/2$"]
+    assert_legend_outside(axes[0])
+    # without the pressure of every run the stresses stay in Pa
+    axes = F.profiles([("a", profile_run(0.1, pressure=None, missing=("profile_phi",)))])
+    assert len(axes) == 4 and axes[1].get_xlabel().endswith("[Pa]")
+
+
+def test_profiles_need_the_profile_variables():
+    with pytest.raises(F.NotEnoughData, match="profile_velocity_scaled"):
+        F.profiles([("a", run_dataset())])
+    with pytest.raises(F.NotEnoughData):
+        F.profiles([])
+
+
 # -- build_report on a synthetic campaign folder ----------------------------------------
 def write_run(out: Path, run_id: str, task: int, labels: dict, pore: bool,
-              viscosity: float = 10.0) -> Path:
+              viscosity: float = 10.0, profiles: bool = False) -> Path:
     ds = run_dataset(20, pore=pore, zero=() if pore else ("fluid",))
+    if profiles:
+        ds = ds.merge(profile_run(labels.get("I_v", 0.0), lubricated=viscosity > 0))
     ds.attrs.update(run_id=run_id, status="done", task=task, labels=json.dumps(labels),
                     config=json.dumps({"hydrodynamics": {"pore_pressure": pore}}),
                     viscosity=viscosity, pressure=750.0,
@@ -295,19 +487,48 @@ def runs_state(out: Path) -> dict:
     return {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()}
 
 
+def images(markdown: str) -> list[str]:
+    return re.findall(r"!\[[^\]]*\]\(([^)]+)\)", markdown)
+
+
+def section(markdown: str, title: str) -> str:
+    """The text of the '## title' section ('' when absent)."""
+    parts = markdown.split(f"\n## {title}\n")
+    return parts[1].split("\n## ")[0] if len(parts) > 1 else ""
+
+
+def assert_html_matches(md_path: Path):
+    """report.html beside report.md shows the same figures (inline <img>), links, headings
+    and table rows."""
+    text = md_path.read_text()
+    page = md_path.with_suffix(".html").read_text()
+    assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
+    assert re.findall(r'<img src="([^"]+)"', page) == images(text)
+    md_links = re.findall(r"(?<!!)\[[^\]]+\]\(([^)]+)\)", text)
+    assert re.findall(r'<a href="([^"]+)"', page) == md_links
+    assert len(re.findall(r"<h[1-3]>", page)) == len(re.findall(r"^#{1,3} ", text, re.MULTILINE))
+    assert page.count("<tr>") == text.count("\n| ")  # header and rows; the |---| rule is none
+    for name in images(text):
+        assert (md_path.parent / name).exists()
+
+
 def test_build_report_renders_what_the_data_supports(synthetic_dir):
     out = synthetic_dir
     before = runs_state(out)
     messages = []
     path = build.build_report(out, formats=("png", "svg"), log=messages.append)
     assert path == out / "report" / "report.md"
-    for name in ("fig7", "fig8", "fig11", "fig12", "fig13"):
+    drawn = ("fig7", "fig8", "fig11", "fig12", "fig13", "fig13polar")
+    for name in drawn:
         for fmt in ("png", "svg"):
             assert (out / "report" / f"{name}.{fmt}").stat().st_size > 0
     text = path.read_text()
-    assert "![" in text and "(fig12.png)" in text
+    assert images(text) == [f"{name}.png" for name in drawn]
     assert "Fig. 9 skipped: the campaign has only one control series (viscosity)" in text
     assert "Fig. 10 skipped:" in text and "Force network skipped:" in text
+    assert "Profiles across the gap skipped: no run dataset has gap profiles" in text
+    assert "## Other figures in this folder" not in text  # nothing from earlier
+    assert_html_matches(path)
     for i in range(6):
         assert f"run{i:03d}" in text
     assert "run000 (coupled) and run001 (uncoupled)" in text
@@ -329,8 +550,68 @@ def test_steady_table_compares_with_boyer():
     assert f"{boyer.boyer_mu(0.101):.4g}" in row and "±" in row
     dev = 100 * (1.05 * boyer.boyer_mu(0.1) / boyer.boyer_mu(0.101) - 1)  # at measured I_v
     assert f"{dev:+.1f}" in row
-    dry = table[3]  # the synthetic mu is 5 % above the law, phi 2 % below, phi_bulk 1 %
-    assert "| 0.32 | 0.585 | +5.0 | -2.0 | -1.0 |" in dry
+    dry = table[3].split(" | ")
+    # a dry run has no I_v: it is not compared with the law at I_v = 0
+    assert dry[5:7] == ["dry", "dry"] and dry[10:15] == ["dry", "dry", "n/a", "n/a", "n/a"]
+    assert dry[7].startswith(f"{1.05 * boyer.MU1:.4g} ±")  # its own mu is reported
+    assert "0.585" not in table[3] and "+5.0" not in table[3]
+    assert "mu1 = 0.32 and phi_m = 0.585" in build.DRY_TABLE_NOTE
+
+
+def test_figures_option_deletes_nothing_and_lists_earlier_figures_apart(synthetic_dir):
+    out = synthetic_dir
+    report = out / "report"
+    build.build_report(out, formats=("png",))
+    first = sorted(p.name for p in report.glob("*.png"))
+    assert first == sorted(f"{n}.png" for n in ("fig7", "fig8", "fig11", "fig12", "fig13",
+                                                 "fig13polar"))
+    old = 1_500_000_000  # 2017-07-14 02:40 UTC
+    os.utime(report / "fig12.png", (old, old))
+    (report / "notes.png").write_text("the user's own file")
+    messages = []
+    path = build.build_report(out, figures=["fig8", "fig9"], formats=("svg", "png"),
+                              log=messages.append)
+    text = path.read_text()
+    # nothing removed, the user's file untouched and not listed
+    assert sorted(p.name for p in report.glob("*.png")) == sorted([*first, "notes.png"])
+    assert (report / "notes.png").read_text() == "the user's own file"
+    assert "notes.png" not in text
+    # the figures of this invocation: fig8 (fig9 is skipped), inline as PNG
+    assert images(text) == ["fig8.png"]
+    figures = section(text, "Figures")
+    assert "[SVG](fig8.svg), [PNG](fig8.png)" in figures and "fig12" not in figures
+    assert "Fig. 9 skipped" in section(text, "Skipped figures")
+    others = section(text, "Other figures in this folder")
+    assert re.findall(r"^- \[([^\]]+)\]", others, re.MULTILINE) == [
+        "fig7.png", "fig11.png", "fig12.png", "fig13.png", "fig13polar.png"]
+    assert "- [fig12.png](fig12.png) (Fig. 12), 2017-07-14 02:40 UTC" in others
+    assert_html_matches(path)
+    assert not [m for m in messages if "remov" in m]
+
+
+def test_build_report_profiles_of_one_model_and_the_dry_run(tmp_path):
+    out = tmp_path / "out"
+    task = 0
+    for variant in ("normal", "all"):
+        for iv in (0.3, 0.02, 0.1):
+            write_run(out, f"{variant}{iv}", task, {"variant": variant, "I_v": iv,
+                                                    "series": "viscosity"}, False,
+                      profiles=True)
+            task += 1
+    write_run(out, "dry", task, {"variant": "dry"}, False, viscosity=0.0, profiles=True)
+    write_run(out, "old", task + 1, {"variant": "all", "I_v": 0.2}, False)  # no profiles
+    for p in (out / "runs").glob("*.nc"):  # steady.nc is newer: not collected again
+        os.utime(p, (1_000_000_000, 1_000_000_000))
+    io.write_atomic(steady_dataset(iv_rows(("viscosity",))), out / "steady.nc")
+    path = build.build_report(out, figures=["profiles"], formats=("png",))
+    text = path.read_text()
+    assert images(text) == ["profiles.png"]
+    caption = section(text, "Figures").split("profiles.png)")[1]
+    # the model with every term, in order of I_v, then the dry run as reference
+    assert ("runs all0.02 (I_v = 0.02), all0.1 (I_v = 0.1), all0.3 (I_v = 0.3), dry (dry) "
+            "(variant = all)") in caption
+    assert "normal0.1" not in caption and "old" not in caption
+    assert_html_matches(path)
 
 
 def test_build_report_rejects_unknown_names(synthetic_dir):
@@ -417,11 +698,21 @@ def test_report_command_on_a_tiny_campaign(tiny_campaign):
     for run_id in run_ids:
         assert f"| {run_id} |" in text
     assert "Fig. 7 skipped:" in text and "Fig. 12 skipped:" in text
+    fig10 = section(text, "Figures").split("(fig10.png)")[1].split("###")[0]
+    assert "is the I_v → 0 reference" in fig10 and "mu1 = 0.32 and phi_m = 0.585" in fig10
     assert runs_state(out) == before
-    # a subset in one format
-    result = cli.invoke(app, ["report", str(out), "--figures", "fig9", "--format", "svg"])
+    assert_html_matches(out / "report" / "report.md")
+    assert "report.html" in result.output
+    # a subset in one format, log I_v axes: the earlier files stay, listed apart
+    result = cli.invoke(app, ["report", str(out), "--figures", "fig9", "--format", "svg",
+                              "--log-iv"])
     assert result.exit_code == 0, result.output
-    assert (out / "report" / "fig9.svg").exists()
+    assert (out / "report" / "fig9.svg").exists() and (out / "report" / "fig9.png").exists()
+    text = (out / "report" / "report.md").read_text()
+    assert images(text) == ["fig9.svg"] and "I_v axes are logarithmic" in text
+    others = section(text, "Other figures in this folder")
+    assert "[fig9.png](fig9.png)" in others and "[fig10.pdf](fig10.pdf)" in others
+    assert "fig9.svg" not in others
 
 
 @pytest.mark.parametrize("args,words", [

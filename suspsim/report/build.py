@@ -1,12 +1,18 @@
-"""DIR/report/: the paper's figures (MODEL.md §8) from a campaign's results, and a summary
-page report.md (figures, the table of steady values against the Boyer law, and the reason
-for every figure the data cannot support).
+"""DIR/report/: the paper's figures (docs/model.md §7) from a campaign's results, and a
+summary page report.md with its HTML twin report.html (figures, the table of steady values
+against the Boyer law, and the reason for every figure the data cannot support).
 
 Reads DIR/steady.nc (collected first when it is missing or older than a finished run) and
 DIR/runs/*.nc; writes only under DIR/report/, each file to a temporary name first and then
 renamed, so that a reader never sees half a picture. Figures are drawn on matplotlib
 Figure objects with the Agg canvas, not through pyplot: nothing changes the caller's
 backend and no figure stays registered after it is saved.
+
+What report.md describes: the figures written by this invocation (a figure that cannot be
+drawn is listed with the reason). Nothing is deleted: figure files of earlier invocations
+(another --figures or --format selection, or a figure the data no longer supports) stay
+on disk and are listed apart, under "Other figures in this folder", with their dates, so
+that the page never presents an old picture as a result of the current data.
 """
 
 from __future__ import annotations
@@ -26,10 +32,11 @@ from matplotlib.figure import Figure
 from .. import collect, io, vtk
 from ..layout import RunPaths, runs_dir, steady_path
 from . import figures as F
-from . import network
+from . import html, network
 from .boyer import I0, MU1, MU2, PHI_M, boyer_mu, boyer_phi
 
-FIGURES = ("fig7", "fig8", "fig9", "fig10", "fig11", "fig12", "fig13", "network")
+FIGURES = ("fig7", "fig8", "fig9", "fig10", "fig11", "fig12", "fig13", "fig13polar",
+           "profiles", "network")
 FORMATS = ("png", "pdf", "svg")
 TITLES = {
     "fig7": "Fig. 7: start of shear with and without the pore-pressure coupling",
@@ -39,9 +46,11 @@ TITLES = {
     "fig11": "Fig. 11: decomposition of mu versus I_v",
     "fig12": "Fig. 12: mu and phi versus I_v per roughness",
     "fig13": "Fig. 13: angular microstructure",
+    "fig13polar": "Fig. 13 as roses: contact fabric and stress densities",
+    "profiles": "Profiles across the gap: velocity, solid fraction, stress shares",
     "network": "Force network",
 }
-TARGET_IV = 0.21  # MODEL.md §8: the paper's stress partition and transient are at I_v ≈ 0.2
+TARGET_IV = 0.21  # the paper's stress partition and transient are at I_v ≈ 0.2
 NETWORK_SLAB = 0.25  # fraction of the z period drawn in the force-network picture
 MAX_MICRO_RUNS = 5  # lines per microstructure panel before they become unreadable
 PANEL_SIZE = (4.2, 3.4)  # inches per panel
@@ -135,6 +144,7 @@ class Plan:
     draw: Callable[[list], object]
     caption: str
     ncols: int | None = None
+    projection: str | None = None  # e.g. "polar"
 
 
 @dataclass
@@ -234,7 +244,33 @@ def _plan_fig8(steady, infos):
                 f"run {run.run_id} ({run.name()}, I_v = {run.viscous_number:.3g})")
 
 
-def _plan_fig9(steady, infos):
+def _with_dry(steady: xr.Dataset, subset: xr.Dataset) -> xr.Dataset:
+    """subset plus the dry runs of steady that it lacks, of the roughness values it holds:
+    the I_v figures draw them as the I_v → 0 reference."""
+    dry = F.dry_runs(steady)
+    if "roughness" in steady.coords and "roughness" in subset.coords:
+        dry &= np.isin(steady["roughness"].values, subset["roughness"].values)
+    if "run_id" in steady.coords and "run_id" in subset.coords:
+        dry &= ~np.isin(steady["run_id"].values, subset["run_id"].values)
+    if not dry.any():
+        return subset
+    return xr.concat([subset, steady.isel(run=np.flatnonzero(dry))], dim="run",
+                     data_vars="all", coords="different", compat="equals", join="outer")
+
+
+def _with_dry_note(caption: str, subset: xr.Dataset) -> str:
+    """The caption and, when the figure has a dry reference, a sentence on it."""
+    i = F.dry_reference(subset, "mu")
+    if i is None:
+        return caption
+    run_id = subset["run_id"].values[i] if "run_id" in subset.coords else i
+    return (f"{caption}. The dry run {run_id} is the I_v → 0 reference (dotted line; grey "
+            "band: ± its standard error), not a point at I_v = 0: the Boyer law's I_v → 0 "
+            f"limit is mu1 = {MU1} and phi_m = {PHI_M}, which a dry run approaches only as "
+            "its inertial number I → 0")
+
+
+def _plan_fig9(steady, infos, log_iv=False):
     series = _distinct(steady, "series")
     if len(series) < 2:
         return Skip("the campaign has " + ("no control series" if not series else
@@ -249,26 +285,26 @@ def _plan_fig9(steady, infos):
     else:
         note = ""
     subset, note_eps = _fix(subset, "roughness")
-    return Plan(2, lambda axes: F.fig9_iv_scaling(subset, ax=axes),
-                _caption(subset, [note, note_eps]))
+    subset = _with_dry(steady, subset)
+    return Plan(2, lambda axes: F.fig9_iv_scaling(subset, ax=axes, log_iv=log_iv),
+                _with_dry_note(_caption(subset, [note, note_eps]), subset))
 
 
-def _plan_fig10(steady, infos):
+def _plan_fig10(steady, infos, log_iv=False):
     variants = _distinct(steady, "variant")
     if len(variants) < 2:
         return Skip("the campaign has " + ("no variants" if not variants else
                     f"only one combination of hydrodynamic terms ({variants[0]})"))
     subset, note_series = _fix(steady, "series", keep_empty=True)
     subset, note_eps = _fix(subset, "roughness")
-    return Plan(2, lambda axes: F.fig10_lubrication_terms(subset, ax=axes),
-                _caption(subset, [note_series, note_eps]))
+    return Plan(2, lambda axes: F.fig10_lubrication_terms(subset, ax=axes, log_iv=log_iv),
+                _with_dry_note(_caption(subset, [note_series, note_eps]), subset))
 
 
-def _plan_fig11(steady, infos):
+def _plan_fig11(steady, infos, log_iv=False):
     if not any(n.startswith("tau_") for n in steady.data_vars):
         return Skip("steady.nc has no stress shares tau_*")
-    flags = steady["wet"].values if "wet" in steady else steady["viscosity"].values > 0
-    wet = steady.isel(run=np.flatnonzero(flags))
+    wet = steady.isel(run=np.flatnonzero(~F.dry_runs(steady)))
     if wet.sizes["run"] == 0:
         return Skip("no lubricated run (I_v > 0): the decomposition is all contacts")
     variants = _distinct(wet, "variant")
@@ -281,19 +317,35 @@ def _plan_fig11(steady, infos):
         note = f"variant = {best}"
     wet, note_series = _fix(wet, "series")
     wet, note_eps = _fix(wet, "roughness")
-    return Plan(1, lambda axes: F.fig11_mu_decomposition(wet, ax=axes[0]),
-                _caption(wet, [note, note_series, note_eps]))
+    subset = _with_dry(steady, wet)
+    return Plan(1, lambda axes: F.fig11_mu_decomposition(subset, ax=axes[0], log_iv=log_iv),
+                _with_dry_note(_caption(subset, [note, note_series, note_eps]), subset))
 
 
-def _plan_fig12(steady, infos):
+def _plan_fig12(steady, infos, log_iv=False):
     eps = _distinct(steady, "roughness")
     if len(eps) < 2:
         return Skip("the campaign has only one roughness value"
                     + (f" (eps_r = {eps[0]:g})" if eps else ""))
     subset, note_var = _fix(steady, "variant")
     subset, note_series = _fix(subset, "series", keep_empty=True)
-    return Plan(2, lambda axes: F.fig12_roughness(subset, ax=axes),
-                _caption(subset, [note_var, note_series]))
+    subset = _with_dry(steady, subset)
+    return Plan(2, lambda axes: F.fig12_roughness(subset, ax=axes, log_iv=log_iv),
+                _with_dry_note(_caption(subset, [note_var, note_series]), subset))
+
+
+def _micro_runs(steady: xr.Dataset, names: Sequence[str]) -> list[int]:
+    """Runs with finite microstructure data, in order of I_v, at most MAX_MICRO_RUNS evenly
+    spread over the I_v range."""
+    has_data = [i for i in range(steady.sizes["run"])
+                if any(np.any(np.isfinite(steady[n].transpose("run", "theta").values[i]))
+                       for n in names)]
+    iv = steady["I_v"].values
+    runs = sorted(has_data, key=lambda i: iv[i])
+    if len(runs) > MAX_MICRO_RUNS:  # evenly spread over the I_v range
+        keep = np.unique(np.round(np.linspace(0, len(runs) - 1, MAX_MICRO_RUNS)).astype(int))
+        runs = [runs[k] for k in keep]
+    return runs
 
 
 def _plan_fig13(steady, infos):
@@ -301,19 +353,79 @@ def _plan_fig13(steady, infos):
     if not names:
         return Skip("steady.nc has no microstructure variables ("
                     + ", ".join(F.MICROSTRUCTURE) + " on dimensions run, theta)")
-    has_data = [i for i in range(steady.sizes["run"])
-                if any(np.any(np.isfinite(steady[n].transpose("run", "theta").values[i]))
-                       for n in names)]
-    if not has_data:
+    runs = _micro_runs(steady, names)
+    if not runs:
         return Skip("the microstructure variables are NaN in every run")
-    iv = steady["I_v"].values
-    runs = sorted(has_data, key=lambda i: iv[i])
-    if len(runs) > MAX_MICRO_RUNS:  # evenly spread over the I_v range
-        keep = np.unique(np.round(np.linspace(0, len(runs) - 1, MAX_MICRO_RUNS)).astype(int))
-        runs = [runs[k] for k in keep]
     ids = ", ".join(str(steady["run_id"].values[i]) for i in runs)
     return Plan(len(names), lambda axes: F.fig13_microstructure(steady, runs=runs, ax=axes),
                 f"runs {ids}", ncols=4)
+
+
+def _plan_fig13polar(steady, infos):
+    names = [n for n in F.POLAR if n in steady and "theta" in steady[n].dims]
+    if not names:
+        return Skip("steady.nc has no contact or stress densities ("
+                    + ", ".join(F.POLAR) + " on dimensions run, theta)")
+    runs = _micro_runs(steady, names)
+    names = F.polar_variables(steady, runs)
+    if not runs or not names:
+        return Skip("the contact and stress densities are NaN or zero in every run")
+    ids = ", ".join(str(steady["run_id"].values[i]) for i in runs)
+    return Plan(len(names), lambda axes: F.fig13_polar(steady, runs=runs, ax=axes),
+                f"runs {ids}; theta from the flow direction x, counter-clockwise; the bins "
+                "on [0, π) mirrored onto [π, 2π) (a pair direction and its reverse are the "
+                "same); for a signed stress density the dashed circle is zero and the curve "
+                "lies inside it where the density is negative", ncols=2, projection="polar")
+
+
+def _most_common(values: Sequence) -> object:
+    values = list(values)
+    return max(dict.fromkeys(values), key=values.count)
+
+
+def _has_profiles(info: RunInfo) -> bool:
+    with xr.open_dataset(info.path, engine="netcdf4") as ds:
+        return any(n in ds and "y" in ds[n].dims for n in F.PROFILES)
+
+
+def _plan_profiles(steady, infos):
+    with_profiles = [r for r in infos if r.done and _has_profiles(r)]
+    if not with_profiles:
+        return Skip("no run dataset has gap profiles (" + ", ".join(F.PROFILES)
+                    + " on dimension y)")
+    wet = [r for r in with_profiles if r.wet]
+    notes = []
+    chosen = wet
+    # one cell and one model, as the I_v figures: the variant with every term on, else the
+    # most common one; the most common series and roughness
+    for key in ("variant", "series", "roughness"):
+        values = [r.labels.get(key, "") for r in chosen]
+        if len(set(map(str, values))) > 1:
+            best = ("all" if key == "variant" and "all" in values else _most_common(values))
+            chosen = [r for r in chosen if r.labels.get(key, "") == best]
+            notes.append(f"{key} = {best}")
+    chosen.sort(key=lambda r: r.viscous_number)
+    if len(chosen) > MAX_MICRO_RUNS:
+        keep = np.unique(np.round(np.linspace(0, len(chosen) - 1, MAX_MICRO_RUNS)).astype(int))
+        chosen = [chosen[k] for k in keep]
+    runs = [(rf"$I_v$ = {r.viscous_number:.3g}", r) for r in chosen]
+    dry = [r for r in with_profiles if not r.wet]
+    if dry:  # the dry run of the smallest steady inertial number, as a reference profile
+        inertial = dict(zip(steady["run_id"].values.tolist(),
+                            np.asarray(steady["I"].values, dtype=float).tolist())
+                        ) if "I" in steady and "run_id" in steady.coords else {}
+        ref = min(dry, key=lambda r: np.nan_to_num(inertial.get(r.run_id, np.inf), nan=np.inf))
+        runs.append(("dry", ref))
+    loaded = [(label, r.load()) for label, r in runs]
+    names = F.profile_variables(loaded)
+    if not names:
+        return Skip("the gap profiles are NaN (or zero) in every run")
+    ids = ", ".join(f"{r.run_id} ({'dry' if not r.wet else f'I_v = {r.viscous_number:.3g}'})"
+                    for _, r in runs)
+    caption = (f"runs {ids}" + (f" ({'; '.join(notes)})" if notes else "")
+               + "; averages over each run's steady window in bins of y/H from the bottom "
+               "plate (y = 0) to the top plate (y = H); stresses over the imposed pressure P")
+    return Plan(len(names), lambda axes: F.profiles(loaded, ax=axes), caption, ncols=3)
 
 
 def _network_files(out_dir: Path, run_id: str) -> list[Path]:
@@ -347,11 +459,19 @@ def _render(name: str, plan: Plan, report_dir: Path, formats: Sequence[str]) -> 
     nrows = -(-plan.panels // ncols)
     fig = Figure(figsize=(PANEL_SIZE[0] * ncols, PANEL_SIZE[1] * nrows), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = list(fig.subplots(nrows, ncols, squeeze=False).ravel())
+    kw = {"projection": plan.projection} if plan.projection else None
+    axes = list(fig.subplots(nrows, ncols, squeeze=False, subplot_kw=kw).ravel())
     for extra in axes[plan.panels:]:
         fig.delaxes(extra)
     plan.draw(axes[: plan.panels])
     fig.suptitle(TITLES[name], fontsize="medium")
+    # a legend below the panels takes its height from the figure: add it, so that the
+    # panels keep PANEL_SIZE however many entries the legend has
+    fig.draw_without_rendering()
+    renderer = fig.canvas.get_renderer()
+    extra = sum(leg.get_window_extent(renderer).height for leg in fig.legends) / fig.dpi
+    if extra:
+        fig.set_size_inches(fig.get_figwidth(), fig.get_figheight() + extra)
     files = []
     for fmt in formats:
         path = report_dir / f"{name}.{fmt}"
@@ -375,16 +495,24 @@ def _deviation(value: float, reference: float) -> str:
     return f"{100.0 * (value - reference) / reference:+.1f}"
 
 
+DRY_TABLE_NOTE = (
+    f"Dry runs have no viscous number and are not compared with the law at I_v = 0 (their "
+    f"Boyer columns read 'dry'): the law's I_v → 0 limit, mu1 = {MU1} and phi_m = {PHI_M}, "
+    "is the quasi-static one, which a dry run approaches only as its inertial number I → 0.")
+
+
 def steady_table(steady: xr.Dataset) -> str:
     """Markdown table, one row per run: labels, I_v, mu and phi with standard errors, the
-    Boyer law at the run's I_v and the deviations from it in %. phi is the whole cell's,
-    with its loose layers at the plates; phi_bulk, of the central band, is the fairer
-    comparison with a law for unbounded flow."""
+    Boyer law at the run's I_v and the deviations from it in % (not for dry runs, which
+    have no I_v: see DRY_TABLE_NOTE). phi is the whole cell's, with its loose layers at the
+    plates; phi_bulk, of the central band, is the fairer comparison with a law for
+    unbounded flow."""
     iv, iv_err = F.viscous_number(steady)
     mu, mu_err = F._values(steady, "mu")
     phi, phi_err = F._values(steady, "phi")
     bulk, bulk_err = (F._values(steady, "phi_bulk") if "phi_bulk" in steady
                       else (np.full_like(phi, np.nan), np.full_like(phi, np.nan)))
+    dry = F.dry_runs(steady)
     mu_b = boyer_mu(np.where(np.isfinite(iv) & (iv >= 0), iv, 0.0))
     phi_b = boyer_phi(np.where(np.isfinite(iv) & (iv >= 0), iv, 0.0))
     header = ["task", "run_id", "series", "variant", "eps_r", "I_v (nominal)", "I_v",
@@ -396,38 +524,57 @@ def steady_table(steady: xr.Dataset) -> str:
         return steady[name].values[i] if name in steady.coords else default
 
     for i in range(steady.sizes["run"]):
-        valid = np.isfinite(iv[i])
         row = [str(coord("task", i)), str(coord("run_id", i)), str(coord("series", i)),
-               str(coord("variant", i)), f"{float(coord('roughness', i, np.nan)):g}",
-               f"{float(coord('I_v', i, np.nan)):.4g}", _fmt(iv[i], iv_err[i]),
-               _fmt(mu[i], mu_err[i]), _fmt(phi[i], phi_err[i]), _fmt(bulk[i], bulk_err[i]),
-               _fmt(mu_b[i]) if valid else "n/a", _fmt(phi_b[i]) if valid else "n/a",
-               _deviation(mu[i], mu_b[i]) if valid else "n/a",
-               _deviation(phi[i], phi_b[i]) if valid else "n/a",
-               _deviation(bulk[i], phi_b[i]) if valid else "n/a",
-               str(coord("status", i, "done"))]
+               str(coord("variant", i)), f"{float(coord('roughness', i, np.nan)):g}"]
+        if dry[i]:
+            row += ["dry", "dry", _fmt(mu[i], mu_err[i]), _fmt(phi[i], phi_err[i]),
+                    _fmt(bulk[i], bulk_err[i]), "dry", "dry", "n/a", "n/a", "n/a"]
+        else:
+            valid = np.isfinite(iv[i])
+            row += [f"{float(coord('I_v', i, np.nan)):.4g}", _fmt(iv[i], iv_err[i]),
+                    _fmt(mu[i], mu_err[i]), _fmt(phi[i], phi_err[i]),
+                    _fmt(bulk[i], bulk_err[i]),
+                    _fmt(mu_b[i]) if valid else "n/a", _fmt(phi_b[i]) if valid else "n/a",
+                    _deviation(mu[i], mu_b[i]) if valid else "n/a",
+                    _deviation(phi[i], phi_b[i]) if valid else "n/a",
+                    _deviation(bulk[i], phi_b[i]) if valid else "n/a"]
+        row.append(str(coord("status", i, "done")))
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
 
+def figure_files(report_dir: Path) -> list[Path]:
+    """The files of DIR/report that are figures of this module (<name>.<format> with a
+    name of FIGURES and a format of FORMATS), in the order of FIGURES then FORMATS."""
+    return [p for name in FIGURES for fmt in FORMATS
+            if (p := Path(report_dir) / f"{name}.{fmt}").is_file()]
+
+
+def _date(path: Path) -> str:
+    stamp = _dt.datetime.fromtimestamp(path.stat().st_mtime, _dt.UTC)
+    return stamp.strftime("%Y-%m-%d %H:%M UTC")
+
+
 def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
-              formats: Sequence[str]) -> str:
+              formats: Sequence[str], others: Sequence[Path], log_iv: bool) -> str:
     title = steady.attrs.get("campaign", "") or "campaign"
     not_done = [r for r in infos if not r.done]
     written = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     intro = (f"{steady.sizes['run']} finished runs from `steady.nc`; suspsim "
              f"{io.suspsim_version()}, written {written}. What the paper found is summarised "
-             "in MODEL.md §8; the black lines are the Boyer et al. (2011) law "
-             f"(mu1 = {MU1}, mu2 = {MU2}, I0 = {I0}, phi_m = {PHI_M}).")
+             "in the repository's docs/model.md (section 7, the targets); the black lines are "
+             f"the Boyer et al. (2011) law (mu1 = {MU1}, mu2 = {MU2}, I0 = {I0}, "
+             f"phi_m = {PHI_M}). I_v axes are {'logarithmic' if log_iv else 'linear'}.")
     out = [f"# Report: {title}", "", intro, ""]
     if not_done:
         out += [f"{len(not_done)} run(s) in `runs/` did not finish and are not shown: "
                 + ", ".join(f"{r.run_id} ({r.attrs.get('status', '?')})" for r in not_done), ""]
+    drawn = [o for o in outcomes if o.files]
     out += ["## Figures", ""]
+    out += ["The figures written by this invocation of `suspsim report`"
+            + ("." if drawn else ": none."), ""]
     image = next((f for f in ("png", "svg") if f in formats), None)
-    for o in outcomes:
-        if not o.files:
-            continue
+    for o in drawn:
         out += [f"### {TITLES[o.name]}", ""]
         if image:
             out += [f"![{TITLES[o.name]}]({o.name}.{image})", ""]
@@ -438,8 +585,17 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
         out += ["## Skipped figures", ""]
         out += [f"- {TITLES[o.name].split(':')[0]} skipped: {o.reason}" for o in skipped]
         out += [""]
+    if others:
+        out += ["## Other figures in this folder", "",
+                ("Written by earlier invocations, not by this one (another selection of "
+                 "figures or formats, or data that no longer supports them): they may show "
+                 "older results. Nothing is deleted; remove them by hand if they mislead."), ""]
+        out += [f"- [{p.name}]({p.name}) ({TITLES[p.stem].split(':')[0]}), {_date(p)}"
+                for p in others]
+        out += [""]
     note = ("Standard errors from block averaging; I_v is the measured steady value (the "
-            "nominal one where there is none); the Boyer law is evaluated at it.")
+            "nominal one where there is none); the Boyer law is evaluated at it. "
+            + DRY_TABLE_NOTE)
     out += ["## Steady state", "", note, "", steady_table(steady), ""]
     return "\n".join(out)
 
@@ -455,13 +611,16 @@ def _check(values: Sequence[str], allowed: Sequence[str], what: str) -> list[str
 
 
 def build_report(out_dir: Path, figures: Sequence[str] | None = None,
-                 formats: Sequence[str] = ("png", "pdf"),
+                 formats: Sequence[str] = ("png", "pdf"), log_iv: bool = False,
                  log: Callable[[str], None] | None = None) -> Path:
     """Render the figures the results support into DIR/report/<name>.<format> and write
-    DIR/report/report.md; returns the path of report.md.
+    DIR/report/report.md and report.html (the same page, figures inline); returns the
+    path of report.md.
 
-    figures: names from FIGURES (default all); formats: from FORMATS. Raises
-    FileNotFoundError when DIR holds no results and ValueError for an unknown name."""
+    figures: names from FIGURES (default all); formats: from FORMATS; log_iv: logarithmic
+    I_v axes (figures 9 to 12). Deletes nothing: figure files of earlier invocations are
+    listed on the page apart from this invocation's. Raises FileNotFoundError when DIR
+    holds no results and ValueError for an unknown name."""
     out_dir = Path(out_dir)
     names = _check(FIGURES if figures is None else figures, FIGURES, "figures")
     formats = _check(formats, FORMATS, "formats")
@@ -470,9 +629,13 @@ def build_report(out_dir: Path, figures: Sequence[str] | None = None,
     steady = load_steady(out_dir, infos)
     report_dir = out_dir / "report"
     report_dir.mkdir(parents=True, exist_ok=True)
-    planners = {"fig7": _plan_fig7, "fig8": _plan_fig8, "fig9": _plan_fig9,
-                "fig10": _plan_fig10, "fig11": _plan_fig11, "fig12": _plan_fig12,
-                "fig13": _plan_fig13,
+    planners = {"fig7": _plan_fig7, "fig8": _plan_fig8,
+                "fig9": lambda s, i: _plan_fig9(s, i, log_iv),
+                "fig10": lambda s, i: _plan_fig10(s, i, log_iv),
+                "fig11": lambda s, i: _plan_fig11(s, i, log_iv),
+                "fig12": lambda s, i: _plan_fig12(s, i, log_iv),
+                "fig13": _plan_fig13, "fig13polar": _plan_fig13polar,
+                "profiles": _plan_profiles,
                 "network": lambda s, i: _plan_network(s, i, out_dir)}
     outcomes = []
     for name in names:
@@ -484,13 +647,16 @@ def build_report(out_dir: Path, figures: Sequence[str] | None = None,
             log(f"{name}: {', '.join(p.name for p in outcome.files)}")
         except F.NotEnoughData as exc:
             outcome = Outcome(name, reason=str(exc))
-            # a picture left from an earlier report would contradict this one
-            for fmt in FORMATS:
-                (report_dir / f"{name}.{fmt}").unlink(missing_ok=True)
             log(f"{name} skipped: {exc}")
         outcomes.append(outcome)
+    written = {p for o in outcomes for p in o.files}
+    others = [p for p in figure_files(report_dir) if p not in written]
+    text = _markdown(steady, outcomes, infos, formats, others, log_iv)
     path = report_dir / "report.md"
-    text = _markdown(steady, outcomes, infos, formats)
     with io.atomic_file(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
+    with io.atomic_file(report_dir / "report.html") as tmp:
+        tmp.write_text(html.markdown_to_html(text, title=f"Report: "
+                                             f"{steady.attrs.get('campaign', '') or 'campaign'}"),
+                       encoding="utf-8")
     return path
