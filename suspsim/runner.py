@@ -78,8 +78,10 @@ class ShearRun:
         self.last_snapshot_strain = -math.inf
 
     def write_snapshot(self) -> None:
-        """VTK files of the spheres and the interaction network (contacts, lubrication)
-        with the forces of the current positions, numbered n_snapshots."""
+        """VTK files of the spheres, the interaction network (contacts, lubrication) with
+        the forces of the current positions and the cell box with its plates, numbered
+        n_snapshots; vtk.write_snapshot then lists 0..n_snapshots in the folder's .pvd
+        collections (so a resumed run drops the snapshots after its checkpoint)."""
         sim, s = self.sim, self.sim.state
         pairs = {name: (p.i, p.j, p.total) for name, p in sim.pair_forces().items()}
         vtk.write_snapshot(

@@ -1,8 +1,8 @@
-"""Particle snapshots and the interaction network as VTK XML unstructured grids (.vtu).
+"""Particle snapshots, the interaction network and the cell as VTK XML files (.vtu, .pvd).
 
-`write_snapshot(folder, index, ...)` writes two files per snapshot, each atomically
-(temporary file in the same folder, then os.replace: a reader, e.g. ParaView refreshing,
-never sees a partial file):
+`write_snapshot(folder, index, ...)` writes three files per snapshot, then rewrites three
+collection files, each atomically (temporary file in the same folder, then os.replace: a
+reader, e.g. ParaView refreshing, never sees a partial file):
 
 - ``particles_{index:04d}.vtu``: one vertex cell per sphere, its point at the centre x;
   point data radius [m], velocity [m/s], angular_velocity [rad/s], force [N] and torque
@@ -15,15 +15,26 @@ never sees a partial file):
   kind (KIND_CODES: 0 contact, 1 lubrication), force [N] (on j from i), force_magnitude
   [N], normal_force [N] (NORMAL_FORCE_SIGN), tangential_force [N] (magnitude), gap
   |l| − a_i − a_j [m] (negative = overlap), i, j (sphere ids).
+- ``box_{index:04d}.vtu``: the cell at this snapshot, 8 corner points of [0, length] ×
+  [0, height] × [0, width]: 12 line cells (its edges) and 2 quad cells (the bottom plate
+  y = 0 and the top plate y = height, whose height changes as the sample dilates); cell
+  data part (0 edge, 1 bottom plate, 2 top plate, the codes of `group`). A few kB.
 
-Both files carry the cell size as field data: length (x period), width (z period), height
+All three carry the cell size as field data: length (x period), width (z period), height
 (top plate position) [m], and TimeValue [s] when `time` is given.
+
+- ``particles.pvd``, ``network.pvd``, ``box.pvd``: ParaView collection files, one DataSet
+  per numbered file up to `index` with its TimeValue as timestep (the index when no time
+  was written), in increasing order. They are rebuilt from the numbered files on disk
+  after every snapshot, so they always list exactly what is there; numbered files beyond
+  `index` (left by a run that crashed after its last checkpoint and resumed from it) are
+  not listed, and are overwritten as the resumed run reaches them.
 
 ParaView
 --------
-File > Open on the folder lists ``particles_..vtu`` and ``network_..vtu`` as two groups;
-each opens as a time series, one step per file in the order of the number (with TimeValue,
-the time axis is the simulated time in s).
+File > Open ``particles.pvd``, ``network.pvd`` and ``box.pvd`` (or the folder's grouped
+``particles_..vtu`` series): each is one time series, the time axis the simulated time in
+s. The box: Representation Surface With Edges, Opacity about 0.3; colour by part.
 
 - Spheres: select particles, Filters > Glyph; Glyph Type Sphere, Orientation Array No
   orientation, Scale Array radius, Scale Factor 2 (the glyph sphere has radius 0.5), Glyph
@@ -42,6 +53,7 @@ element is inserted into the written XML here, and it cannot read a grid without
 
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -112,10 +124,26 @@ class Network:
         return np.linalg.norm(self.force, axis=1)
 
 
+SERIES = ("particles", "network", "box")  # numbered files <series>_NNNN.vtu per snapshot
+PLATE_PARTS = {"edge": 0, "bottom_plate": 1, "top_plate": 2}  # cell data `part` of a box
+
+
 def snapshot_paths(folder: Path, index: int) -> tuple[Path, Path]:
     """(particles, network) file paths of snapshot `index`."""
     folder = Path(folder)
     return folder / f"particles_{index:04d}.vtu", folder / f"network_{index:04d}.vtu"
+
+
+def box_path(folder: Path, index: int) -> Path:
+    """The cell geometry file of snapshot `index`."""
+    return Path(folder) / f"box_{index:04d}.vtu"
+
+
+def collection_path(folder: Path, series: str) -> Path:
+    """The ParaView collection file <series>.pvd of a SERIES."""
+    if series not in SERIES:
+        raise ValueError(f"unknown series {series!r}; expected one of {list(SERIES)}")
+    return Path(folder) / f"{series}.pvd"
 
 
 def write_snapshot(
@@ -135,7 +163,9 @@ def write_snapshot(
     pairs: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
     time: float | None = None,
 ) -> tuple[Path, Path]:
-    """Write particles_{index:04d}.vtu and network_{index:04d}.vtu into `folder`.
+    """Write particles_{index:04d}.vtu, network_{index:04d}.vtu and box_{index:04d}.vtu
+    into `folder`, then rewrite particles.pvd, network.pvd and box.pvd to list snapshots
+    0 to `index` (see the module docstring).
 
     x, v, omega: ndarray [n, 3] positions [m], velocities [m/s], angular velocities [rad/s];
     radius: [n] [m]; group: [n] int (0 free, 1 glued to the bottom plate, 2 to the top);
@@ -144,7 +174,7 @@ def write_snapshot(
     pairs: kind name ("contact", "lubrication") -> (pi [p] int, pj [p] int, force_on_i
     [p, 3] N, the force of that kind on i from j); pairs whose force is exactly zero are
     skipped; time: simulated time [s], written as TimeValue for ParaView's time axis.
-    Returns the two paths. The folder is created if needed.
+    Returns the particles and network paths. The folder is created if needed.
     """
     x = _array(x, "x", (-1, 3))
     n = len(x)
@@ -175,7 +205,78 @@ def write_snapshot(
     )
     network = meshio.Mesh(points, [("line", lines)], cell_data=cell_data)
     _write_vtu_atomic(network, network_path, cell_size)
+    _write_vtu_atomic(box_mesh(float(length), float(width), float(height)),
+                      box_path(folder, index), cell_size)
+    for series in SERIES:  # after the numbered files, so that a listed file exists
+        write_collection(folder, series, last=index)
     return particles_path, network_path
+
+
+def box_mesh(length: float, width: float, height: float) -> meshio.Mesh:
+    """The cell [0, length] × [0, height] × [0, width] [m] (x, y, z): 8 corners, 12 edges
+    as lines, the bottom (y = 0) and top (y = height) plates as quads (corners
+    counter-clockwise seen from outside the cell: the normals point out of it); cell data
+    part (PLATE_PARTS)."""
+    corners = np.array([[x, y, z] for y in (0.0, height)
+                        for x, z in ((0.0, 0.0), (length, 0.0), (length, width), (0.0, width))])
+    ring = [(0, 1), (1, 2), (2, 3), (3, 0)]
+    edges = np.array([*ring, *((a + 4, b + 4) for a, b in ring),
+                      *((k, k + 4) for k in range(4))], dtype=np.int64)
+    quads = np.array([[0, 1, 2, 3], [4, 7, 6, 5]], dtype=np.int64)  # normals -y and +y
+    part = [np.full(len(edges), PLATE_PARTS["edge"], np.int32),
+            np.array([PLATE_PARTS["bottom_plate"], PLATE_PARTS["top_plate"]], np.int32)]
+    return meshio.Mesh(corners, [("line", edges), ("quad", quads)], cell_data={"part": part})
+
+
+def _numbered(folder: Path, series: str) -> list[tuple[int, Path]]:
+    """(index, path) of the files <series>_NNNN.vtu in folder, by index."""
+    pattern = re.compile(rf"{series}_(\d+)\.vtu")
+    found = [(int(m.group(1)), p) for p in Path(folder).iterdir()
+             if (m := pattern.fullmatch(p.name))]
+    return sorted(found)
+
+
+def time_value(path: Path) -> float | None:
+    """The TimeValue field data [s] of a .vtu file written here (None without one), read
+    from the file's start only (the field data comes before the grid)."""
+    with open(path, "rb") as fh:  # closed even though the parse stops early
+        for event, element in ET.iterparse(fh, events=("start", "end")):
+            if event == "start" and element.tag == "Piece":
+                return None
+            if (event == "end" and element.tag == "DataArray"
+                    and element.get("Name") == "TimeValue"):
+                return float(element.text)
+    return None
+
+
+def write_collection(folder: Path, series: str, last: int | None = None) -> Path:
+    """Rewrite <series>.pvd atomically: one DataSet per file <series>_NNNN.vtu in folder
+    with NNNN ≤ last (None: all), timestep its TimeValue (else NNNN), file its name
+    (relative to the folder, so the folder can move). Returns the path."""
+    entries = []
+    for index, path in _numbered(folder, series):
+        if last is not None and index > last:
+            continue
+        time = time_value(path)
+        entries.append((float(index if time is None else time), path.name))
+    rows = "".join(f'    <DataSet timestep="{t!r}" group="" part="0" file="{name}"/>\n'
+                   for t, name in entries)
+    text = ('<?xml version="1.0"?>\n'
+            '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
+            f"  <Collection>\n{rows}  </Collection>\n</VTKFile>\n")
+    path = collection_path(folder, series)
+    with atomic_file(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return path
+
+
+def read_collection(path: Path) -> list[tuple[float, Path]]:
+    """(timestep, file path) of each DataSet of a .pvd file, in file order."""
+    root = ET.parse(path).getroot()
+    if root.get("type") != "Collection":
+        raise ValueError(f"{path}: not a VTK collection file")
+    return [(float(d.get("timestep")), Path(path).parent / d.get("file"))
+            for d in root.iterfind("Collection/DataSet")]
 
 
 def _network_arrays(
