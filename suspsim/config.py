@@ -192,11 +192,16 @@ class Output(_Model):
         18, ge=2, le=360, description="angle bins on [0, π) of the xy-plane microstructure"
     )
     snapshots: bool = Field(
-        True, description="write VTK snapshots (spheres and interaction network) of the "
-        "final state, and every snapshot_interval of strain if that is set"
+        True, description="write VTK snapshots (spheres, interaction network, cell box and "
+        "plates, with ParaView .pvd collections) every snapshot_interval of strain from "
+        "strain 0, and of the final state"
     )
     snapshot_interval: float | None = Field(
-        None, gt=0, description="strain between VTK snapshots (None: the final state only)"
+        0.5, gt=0, description="strain between VTK snapshots: 0.5 gives a time series of "
+        "about 2 snapshots per unit strain (13 for a shear to strain 6), each about 1 MB at "
+        "N = 1000 with lubrication (0.16 MB spheres, 0.8 MB network, a few kB box); a value "
+        "above loading.strain keeps the first and final states only (None, from Python: the "
+        "final state only)"
     )
 
 
