@@ -398,6 +398,11 @@ def test_fig13_polar_roses_mirrored_over_the_full_circle():
         F.fig13_polar(ds, ax=flat)
     with pytest.raises(F.NotEnoughData):
         F.fig13_polar(steady_dataset(iv_rows()))
+    # only normal lubrication: the sum would repeat the normal part; with no part, the sum
+    zero = {"tau_lub_shear_density": 0.0 * ds["tau_lub_shear_density"]}
+    assert "tau_lub_density" not in F.polar_variables(ds.assign(zero))
+    assert F.polar_variables(ds.drop_vars(["tau_lub_normal_density",
+                                           "tau_lub_shear_density"]))[-1] == "tau_lub_density"
 
 
 def profile_run(iv: float, n: int = 10, lubricated: bool = True, pressure=750.0,
@@ -698,8 +703,10 @@ def test_report_command_on_a_tiny_campaign(tiny_campaign):
     for run_id in run_ids:
         assert f"| {run_id} |" in text
     assert "Fig. 7 skipped:" in text and "Fig. 12 skipped:" in text
-    fig10 = section(text, "Figures").split("(fig10.png)")[1].split("###")[0]
-    assert "is the I_v → 0 reference" in fig10 and "mu1 = 0.32 and phi_m = 0.585" in fig10
+    for name in ("fig9", "fig10", "fig11"):  # the dry run, outside any series, is added
+        caption = section(text, "Figures").split(f"({name}.png)")[1].split("###")[0]
+        assert "is the I_v → 0 reference" in caption, name
+        assert "mu1 = 0.32 and phi_m = 0.585" in caption
     assert runs_state(out) == before
     assert_html_matches(out / "report" / "report.md")
     assert "report.html" in result.output

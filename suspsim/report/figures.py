@@ -71,7 +71,7 @@ MICROSTRUCTURE = {
     "tau_contact_density": r"$\tau_c(\theta) / P$",
 }
 # the roses of fig13_polar: the contact fabric and the stress densities (tau_lub_density,
-# their sum, only when its two parts are absent)
+# the sum of the lubrication parts, only when both parts are absent)
 POLAR = ("contact_density", "tau_contact_density", "tau_lub_normal_density",
          "tau_lub_shear_density", "tau_lub_density")
 # gap profiles of a run dataset on dimension `y` (bin centres, y/H); the stresses [Pa] are
@@ -498,12 +498,12 @@ def fig13_microstructure(steady: xr.Dataset, runs: Sequence[int | str] | None = 
 
 def polar_variables(steady: xr.Dataset, runs: Sequence[int | str] | None = None) -> list[str]:
     """The variables of POLAR on dimension `theta` with a finite non-zero value in one of
-    the selected runs, in the order of the roses of fig13_polar (tau_lub_density only
-    when its normal and shear parts are not there)."""
+    the selected runs, in the order of the roses of fig13_polar (tau_lub_density, their
+    sum, only when neither its normal nor its shear part is there)."""
     selected = _select(steady, runs)
     names = [n for n in POLAR if n in steady and "theta" in steady[n].dims
              and _nonzero(steady[n].transpose("run", "theta").values[selected])]
-    if {"tau_lub_normal_density", "tau_lub_shear_density"} <= set(names):
+    if {"tau_lub_normal_density", "tau_lub_shear_density"} & set(names):
         names = [n for n in names if n != "tau_lub_density"]
     return names
 
