@@ -1,11 +1,17 @@
-"""Run dataset assembly (names and units from schema.py), atomic writes of netCDF, JSON and
-checkpoint files, reading."""
+"""Run dataset assembly (names, units and long names from schema.py), provenance and CF
+attributes, atomic writes of netCDF, JSON and checkpoint files, reading."""
 
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import json
 import os
+import platform
+import shlex
+import socket
+import subprocess
+import sys
 import tempfile
 from contextlib import contextmanager
 from importlib.metadata import PackageNotFoundError, version
@@ -15,21 +21,121 @@ import numpy as np
 import xarray as xr
 
 from . import microstructure as micro
+from . import observables as obs
+from . import schema
 from .schema import (
-    LONG_NAMES,
-    MICRO_LONG_NAMES,
-    MICRO_UNITS,
+    CONVENTIONS,
+    LABEL_COORDS,
+    MICRO_PROFILES,
+    PROFILES,
+    REFERENCES,
     STRESS_SIGN_CONVENTION,
-    unit,
+    steady_names,
 )
 from .steady import SeriesStats, SteadyWindow
 
+_NAN_STATS = {"mean": np.nan, "error": np.nan, "n_eff": np.nan, "g": np.nan}
+
 
 def suspsim_version() -> str:
+    return _version("suspsim")
+
+
+def _version(package: str) -> str:
     try:
-        return version("suspsim")
+        return version(package)
     except PackageNotFoundError:
         return "unknown"
+
+
+def now() -> str:
+    """The current time, UTC, ISO 8601 to the second."""
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+@functools.cache
+def git_state(package: Path | None = None) -> tuple[str, int]:
+    """(commit, dirty) of the git checkout that holds the package folder `package` (default:
+    the one suspsim was imported from): the full hash and 1 / 0 for uncommitted changes to
+    tracked files under it; ("", -1) when it is not in a git checkout (an installed wheel,
+    no git): never an error. A checkout that merely contains the folder somewhere deeper
+    (a virtual environment inside some repository) does not count: the folder must sit at
+    the checkout's top level."""
+    package = (package or Path(__file__).parent).resolve()
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(package), *args], capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()
+
+    try:
+        top = Path(git("rev-parse", "--show-toplevel")).resolve()
+        if top / package.name != package:
+            return "", -1
+        commit = git("rev-parse", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no", "--", ".")
+    except (OSError, subprocess.SubprocessError):
+        return "", -1
+    return commit, int(bool(dirty))
+
+
+def provenance() -> dict[str, str | int]:
+    """Attributes saying what wrote a file: package and library versions, git commit,
+    host, command line and time (schema.PROVENANCE_ATTRIBUTES). No module is imported for
+    its version: the collection must not load numba."""
+    commit, dirty = git_state()
+    return {
+        "suspsim_version": suspsim_version(), "git_commit": commit, "git_dirty": dirty,
+        "python_version": platform.python_version(),
+        **{f"{p.lower()}_version": _version(p)
+           for p in ("numpy", "numba", "scipy", "xarray", "netCDF4")},
+        "host": socket.gethostname(), "command_line": command_line(), "created": now(),
+    }
+
+
+def command_line() -> str:
+    """The command line of this process (a pool worker inherits its parent's)."""
+    return shlex.join([Path(sys.argv[0]).name if sys.argv else "python", *sys.argv[1:]])
+
+
+def cf_attributes(title: str, prov: dict) -> dict[str, str]:
+    """The CF global attributes Conventions, title, history, source, references."""
+    return {"Conventions": CONVENTIONS, "title": title,
+            "history": f"{prov['created']}: {prov['command_line']}",
+            "source": f"suspsim {prov['suspsim_version']}", "references": REFERENCES}
+
+
+def _var(name: str, dims, values) -> tuple:
+    return (dims, values, schema.variable(name).attrs)
+
+
+def label_coords(labels: dict, attrs: dict) -> dict[str, tuple]:
+    """Scalar coordinates of a run: run (the run id), campaign, task, status, and the
+    campaign labels (schema.LABEL_COORDS, with the run's own values where the campaign
+    gives none, so that every run of a campaign has the same coordinates; any other label,
+    a sweep, under its field path)."""
+    pressure = float(attrs.get("pressure", np.nan))
+    nominal_iv = (float(attrs.get("viscosity", np.nan))
+                  * float(attrs.get("imposed_shear_rate", np.nan)) / pressure)
+    values = {
+        "run": str(attrs.get("run_id", "")), "campaign": str(attrs.get("campaign", "")),
+        "task": int(attrs.get("task", -1)), "status": str(attrs.get("status", "")),
+        "series": str(labels.get("series", "")), "variant": str(labels.get("variant", "")),
+        "I_v_nominal": float(labels.get("I_v", nominal_iv)),
+        "roughness": float(labels.get("roughness", attrs.get("roughness", np.nan))),
+        "seed": int(labels.get("seed", attrs.get("seed", -1))),
+    }
+    coords = {name: _var(name, (), value) for name, value in values.items()}
+    for key, value in labels.items():
+        if key not in LABEL_COORDS:
+            coords[key] = ((), _netcdf_value(value), schema.label_variable(key).attrs)
+    return coords
+
+
+def _netcdf_value(value):
+    """A label value netCDF can store (no booleans, no None)."""
+    if isinstance(value, bool):
+        return int(value)
+    return "" if value is None else value
 
 
 def run_dataset(
@@ -38,50 +144,72 @@ def run_dataset(
     window: SteadyWindow | None,
     attrs: dict[str, str | int | float],
     microstructure: dict[str, np.ndarray] | None = None,
+    profiles: dict[str, np.ndarray] | None = None,
+    *,
+    labels: dict | None = None,
+    record_interval: float | None = None,
+    micro_bins: int | None = None,
+    profile_bins: int | None = None,
 ) -> xr.Dataset:
-    """The per-run dataset: time series on dimension `time`, steady means and errors as
-    scalars `<name>_steady`, `<name>_steady_err`, the steady-window microstructure
-    profiles (microstructure.PROFILES [bins]) on dimension `theta` (bin centres [rad]),
-    and the attributes of INTERFACE.md."""
+    """The per-run dataset (every name, unit and long name from schema.run_variables()).
+
+    Time series on dimension `strain`, whose coordinate is the sample mark k ×
+    record_interval (the strain at which sample k was due: the same numbers in every run
+    of a campaign, so that runs align when concatenated; the strain actually reached is
+    `strain_measured`, at most one step later; without record_interval the coordinate is
+    the measured strain). Steady means and errors as scalars `<name>_steady`,
+    `<name>_steady_err`, ... for every schema.steady_names series (NaN where `steady` has
+    none: a failed run keeps the same variables as a finished one), the steady-window
+    microstructure on dimension `theta` (microstructure.bin_centres) and gap profiles
+    on dimension `y` (bin centres y/H), NaN-filled with micro_bins / profile_bins bins
+    when not given; scalar coordinates from the labels (label_coords); the attributes
+    `attrs` with the CF and provenance attributes."""
     data = {}
+    strain = np.asarray(samples["strain"], dtype=float)
     for name, values in samples.items():
-        if name == "time":
+        if name == "strain":
+            data["strain_measured"] = _var("strain_measured", "strain", strain)
             continue
-        dims = ("time", "row", "col") if np.ndim(values) == 3 else "time"
-        data[name] = (dims, values, {"units": unit(name),
-                                     "long_name": LONG_NAMES.get(name, name)})
-    for name, st in steady.items():
-        units = data[name][2]["units"] if name in data else "1"
-        data[f"{name}_steady"] = ((), st.mean, {
-            "units": units, "long_name": f"steady-state mean of {name}"})
-        data[f"{name}_steady_err"] = ((), st.error, {
-            "units": units, "long_name": f"standard error of {name}_steady, sqrt(var g / n)"})
-        data[f"{name}_steady_n_eff"] = ((), st.n_eff, {
-            "units": "1", "long_name": f"effective number of independent samples of {name} "
-            "in the steady window, n / g"})
-        data[f"{name}_steady_inefficiency"] = ((), st.g, {
-            "units": "1", "long_name": f"statistical inefficiency g of {name} (samples per "
-            "independent sample)"})
-    if window is not None:
-        data["steady_strain_start"] = ((), window.strain_start, {
-            "units": "1", "long_name": "strain at the start of the steady window"})
-        data["steady_strain_end"] = ((), window.strain_end, {
-            "units": "1", "long_name": "strain at the end of the steady window"})
-    coords = {"time": ("time", samples["time"], {"units": "s"})}
-    if microstructure:
-        bins = len(next(iter(microstructure.values())))
-        coords["theta"] = ("theta", micro.bin_centres(bins), {
-            "units": "rad", "long_name": "angle of the pair direction in the xy-plane, from x"})
-        for name, values in microstructure.items():
-            data[name] = ("theta", values, {"units": MICRO_UNITS.get(name, "1"),
-                                             "long_name": MICRO_LONG_NAMES[name]})
+        dims = ("strain", "row", "col") if np.ndim(values) == 3 else "strain"
+        data[name] = _var(name, dims, values)
+    for name in steady_names(samples):
+        st = steady.get(name)
+        stats = _NAN_STATS if st is None else {"mean": st.mean, "error": st.error,
+                                               "n_eff": st.n_eff, "g": st.g}
+        for suffix, key in (("", "mean"), ("_err", "error"), ("_n_eff", "n_eff"),
+                            ("_inefficiency", "g")):
+            data[f"{name}_steady{suffix}"] = _var(f"{name}_steady{suffix}", (), stats[key])
+    data["steady_strain_start"] = _var("steady_strain_start", (),
+                                       np.nan if window is None else window.strain_start)
+    data["steady_strain_end"] = _var("steady_strain_end", (),
+                                     np.nan if window is None else window.strain_end)
+    if record_interval is not None:
+        marks = np.round(np.arange(strain.size) * record_interval, 12)
+    else:
+        marks = strain
+    coords = {"strain": _var("strain", "strain", marks)}
+    for dim, names, values, bins, centres in (
+            ("theta", MICRO_PROFILES, microstructure, micro_bins, micro.bin_centres),
+            ("y", PROFILES, profiles, profile_bins, obs.profile_centres)):
+        if values:
+            bins = len(next(iter(values.values())))
+        if bins is None:
+            continue
+        coords[dim] = _var(dim, dim, centres(bins))
+        for name in names:
+            data[name] = _var(name, dim, values[name] if values else np.full(bins, np.nan))
     if any(np.ndim(v) == 3 for v in samples.values()):
-        coords.update(row=["x", "y", "z"], col=["x", "y", "z"])
+        coords["row"] = _var("row", "row", ["x", "y", "z"])
+        coords["col"] = _var("col", "col", ["x", "y", "z"])
+    coords.update(label_coords(labels or {}, attrs))
     ds = xr.Dataset(data, coords=coords)
+    prov = provenance()
+    run_id, campaign = attrs.get("run_id", ""), attrs.get("campaign", "")
+    title = (f"suspsim run {run_id}" + (f" of campaign {campaign}" if campaign else "")
+             + (f" (task {attrs['task']})" if int(attrs.get("task", -1)) >= 0 else ""))
     ds.attrs.update(
         {
-            "suspsim_version": suspsim_version(),
-            "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            **cf_attributes(title, prov), **prov,
             "stress_sign_convention": STRESS_SIGN_CONVENTION,
             "steady_method": "" if window is None else window.method
             + "; errors sqrt(var g / n), g the statistical inefficiency",
@@ -89,6 +217,21 @@ def run_dataset(
         }
     )
     return ds
+
+
+def open_runs(paths) -> xr.Dataset:
+    """Run datasets concatenated along a new dimension `run` (indexed by the run ids),
+    loaded into memory, without dask: the time series aligned on the sample marks of
+    `strain` (NaN past the end of the shorter runs), the labels as coordinates along
+    `run` (all of them, even those equal in every run). The same as
+    xr.open_mfdataset(paths, combine="nested", concat_dim="run", join="outer",
+    data_vars="all", coords="all", compat="equals") without dask; the attributes are the
+    first run's."""
+    runs = [read_run(Path(p)) for p in paths]
+    if not runs:
+        raise FileNotFoundError("no run dataset given")
+    return xr.concat(runs, dim="run", join="outer", data_vars="all", coords="all",
+                     compat="equals", combine_attrs="override")
 
 
 @contextmanager

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from .schema import PROFILE_SUMS, PROFILE_TAU_SHARES
 from .state import BOTTOM, FREE, TOP, State
 
 
@@ -101,3 +102,76 @@ def coordination(state: State, n_contacts: np.ndarray) -> float:
     """Mean number of contacts (spheres and plates) per free sphere."""
     free = state.group == FREE
     return float(n_contacts[free].mean()) if free.any() else 0.0
+
+
+# -- gap profiles ----------------------------------------------------------------------
+def profile_centres(bins: int) -> np.ndarray:
+    """Centres y/H [bins] of `bins` equal height bins on [0, 1]."""
+    return (np.arange(bins) + 0.5) / bins
+
+
+def height_bin(y: np.ndarray, height: float, bins: int) -> np.ndarray:
+    """Index [n] of the equal height bin of [0, H] that each height y [n] [m] is in (points
+    outside [0, H] go to the first or last bin)."""
+    return np.clip((y / height * bins).astype(np.int64), 0, bins - 1)
+
+
+def profile_sums(state: State, shear_rate: float, bins: int, pairs: dict) -> np.ndarray:
+    """Height profiles of one configuration: [len(PROFILE_SUMS), bins], rows in the order
+    of schema.PROFILE_SUMS.
+
+    mass [kg], momentum_x [kg m/s] and momentum_x_scaled (m v_x / (shear_rate H)) [kg]:
+    sums over every sphere (glued ones too: they carry the plate velocity into the first
+    and last bins) whose centre is in the bin; phi: solid volume of the sphere slices
+    within the bin (smooth radii, exact) over the bin volume L W H / bins; tau_<share> [Pa]:
+    (1/V_bin) Σ f_x l_y over the pairs whose midpoint height is in the bin, f the force on
+    i, l = x_j − x_i (minimum image): the pair part of the compression-positive share
+    τ = −σ_xy, so that the mean over the bins is (1/V) Σ f_x l_y over all pairs.
+
+    pairs: term name -> PairForces (Simulation.pair_forces()); their parts named in
+    schema.PROFILE_TAU_SHARES are binned, other parts are ignored.
+    """
+    s = state
+    out = np.zeros((len(PROFILE_SUMS), bins))
+    row = {name: k for k, name in enumerate(PROFILE_SUMS)}
+    y = s.x[:, 1]
+    b = height_bin(y, s.height, bins)
+    vx = s.v[:, 0]
+    out[row["mass"]] = np.bincount(b, weights=s.mass, minlength=bins)
+    out[row["momentum_x"]] = np.bincount(b, weights=s.mass * vx, minlength=bins)
+    scale = shear_rate * s.height
+    if scale > 0:
+        out[row["momentum_x_scaled"]] = out[row["momentum_x"]] / scale
+    else:  # no shear (compaction): the scaled velocity is undefined
+        out[row["momentum_x_scaled"]] = np.nan
+    edges = np.linspace(0.0, s.height, bins + 1)
+    band_volume = s.area * s.height / bins
+    out[row["phi"]] = [solid_volume_in_band(y, s.radius, edges[k], edges[k + 1])
+                       for k in range(bins)]
+    out[row["phi"]] /= band_volume
+    for p in pairs.values():
+        shares = [t for t in PROFILE_TAU_SHARES if t in p.parts]
+        if not shares or len(p.i) == 0:
+            continue
+        l = branch_vectors(s.x, p.i, p.j, s.length, s.width)
+        mid = height_bin(y[p.i] + 0.5 * l[:, 1], s.height, bins)
+        for t in shares:
+            out[row[f"tau_{t}"]] += np.bincount(
+                mid, weights=p.parts[t][:, 0] * l[:, 1], minlength=bins) / band_volume
+    return out
+
+
+def steady_profiles(sums: np.ndarray) -> dict[str, np.ndarray]:
+    """The schema.PROFILES [bins] from the per-sample rows [samples, len(PROFILE_SUMS),
+    bins] of the steady window: velocities mass-weighted over the window (Σ m v / Σ m;
+    NaN in a bin no sphere centre visited), phi and the tau shares the window means."""
+    row = {name: k for k, name in enumerate(PROFILE_SUMS)}
+    total = sums.sum(axis=0)
+    mass = np.where(total[row["mass"]] > 0, total[row["mass"]], np.nan)
+    mean = sums.mean(axis=0)
+    return {
+        "profile_velocity": total[row["momentum_x"]] / mass,
+        "profile_velocity_scaled": total[row["momentum_x_scaled"]] / mass,
+        "profile_phi": mean[row["phi"]],
+        **{f"profile_tau_{t}": mean[row[f"tau_{t}"]] for t in PROFILE_TAU_SHARES},
+    }

@@ -1,5 +1,6 @@
 """Samples of a shear run: boundary stress, decomposed bulk stress, solid fractions, rates,
-each term's scalar observables and the angular microstructure, one row per sample."""
+each term's scalar observables, the angular microstructure and the gap profiles, one row
+per sample."""
 
 from __future__ import annotations
 
@@ -11,18 +12,19 @@ import numpy as np
 from . import microstructure as micro
 from . import observables as obs
 from .engine import Simulation
-from .schema import MICRO_FIELD, SAMPLE_FIELDS, STRESS_TERMS, TENSOR_TERMS
+from .schema import MICRO_FIELD, PROFILE_FIELD, SAMPLE_FIELDS, STRESS_TERMS, TENSOR_TERMS
 
 
 @dataclass
 class Recorder:
     """Samples of the observables: one list per SAMPLE_FIELDS name, the stress tensors
-    [3, 3] [Pa] of TENSOR_TERMS (compression-positive), and the angular sums of the
-    microstructure (MICRO_FIELD, micro_bins bins).
+    [3, 3] [Pa] of TENSOR_TERMS (compression-positive), the angular sums of the
+    microstructure (MICRO_FIELD, micro_bins bins) and the height profiles (PROFILE_FIELD:
+    observables.profile_sums, `bins` bins).
 
     viscosity η [Pa s], density ρ [kg/m³], mean_diameter d̄ [m] (for I and I_v); band:
-    central fraction of H for φ_bulk; bins: height bins of the mean flow (inertial stress);
-    micro_bins: angle bins of the microstructure."""
+    central fraction of H for φ_bulk; bins: height bins of the mean flow (inertial stress)
+    and of the gap profiles; micro_bins: angle bins of the microstructure."""
 
     viscosity: float
     density: float
@@ -68,11 +70,15 @@ class Recorder:
             self.data.setdefault(name, []).append(float(row[name]))
         for term in TENSOR_TERMS:
             self.data.setdefault(f"sigma_{term}", []).append(sigma[term])
-        self.data.setdefault(MICRO_FIELD, []).append(self.microstructure(sim))
-
-    def microstructure(self, sim: Simulation) -> np.ndarray:
-        """Angular sums [len(micro.SUMS), micro_bins] of the current configuration."""
         pairs = sim.pair_forces()
+        self.data.setdefault(MICRO_FIELD, []).append(self.microstructure(sim, pairs))
+        self.data.setdefault(PROFILE_FIELD, []).append(
+            obs.profile_sums(s, rate, self.bins, pairs))
+
+    def microstructure(self, sim: Simulation, pairs: dict | None = None) -> np.ndarray:
+        """Angular sums [len(micro.SUMS), micro_bins] of the current configuration (pairs:
+        sim.pair_forces(), if already at hand)."""
+        pairs = sim.pair_forces() if pairs is None else pairs
         return micro.sample_bins(sim.state, sim.shear_rate, self.micro_bins, pairs["contact"],
                                  pairs.get("lubrication"))
 

@@ -17,13 +17,14 @@ import numpy as np
 
 from . import io, setup, vtk
 from . import microstructure as micro
+from . import observables as obs
 from ._kernels.contact import max_overlap_ratio
 from .engine import Simulation
 from .layout import RunPaths
 from .model import RunSpec, build_simulation
 from .progress import Progress
 from .recorder import Recorder
-from .schema import MICRO_FIELD, STEADY_FIELDS
+from .schema import MICRO_FIELD, PROFILE_FIELD, steady_names
 from .state import BOTTOM, FREE, TOP
 from .steady import SteadyResult, assess
 
@@ -180,8 +181,7 @@ def steady_state(spec: RunSpec, samples: dict[str, np.ndarray]) -> SteadyResult:
     """The steady window of mu and phi after output.steady_min_strain, the means, errors
     and effective sample counts of every steady field and stress share over it, and
     whether the run reached a steady state (steady.assess says why not)."""
-    names = [*STEADY_FIELDS, *(k for k in samples if k.startswith(("tau_", "sigma_yy_")))]
-    return assess(samples["strain"], {k: samples[k] for k in names},
+    return assess(samples["strain"], {k: samples[k] for k in steady_names(samples)},
                   spec.output.steady_min_strain, tested=("mu", "phi"))
 
 
@@ -228,13 +228,17 @@ def execute(
     # one after the shear lets the dataset be written, then stops the campaign
     with stop_on_signals(flag):
         t0 = time.monotonic()
+        started = io.now()
         packing = setup.prepare(spec, paths.packings, log=log)
         t1 = time.monotonic()
         run = ShearRun(spec, packing)
         if spec.output.snapshots:
             run.vtk_dir = paths.vtk
         if paths.checkpoint.exists():
-            run.restore(io.read_checkpoint(paths.checkpoint))
+            snap = io.read_checkpoint(paths.checkpoint)
+            run.restore(snap)
+            # the run started when its first part did, not when it was resumed
+            started = str(snap.get(START_KEY, started))
             if log:
                 log(f"{spec.run_id}: resumed from its checkpoint at strain "
                     f"{run.sim.state.strain:.4g}")
@@ -243,13 +247,16 @@ def execute(
         error = None
         try:
             run.run(progress, stop=flag, checkpoint_every=checkpoint_every,
-                    checkpoint=lambda r: io.write_checkpoint(r.checkpoint(), paths.checkpoint))
+                    checkpoint=lambda r: io.write_checkpoint(
+                        {**r.checkpoint(), START_KEY: np.asarray(started)}, paths.checkpoint))
         except DivergenceError as exc:
             error = str(exc)
         finally:
             progress.close()
-        wall = {"wall_time_preparation": t1 - t0, "wall_time_shear": time.monotonic() - t1}
-        result = _write_dataset(spec, run, packing, paths, error, wall, campaign, labels, task)
+        timing = {"wall_time_preparation": t1 - t0, "wall_time_shear": time.monotonic() - t1,
+                  "start_time": started}
+        result = _write_dataset(spec, run, packing, paths, error, timing, campaign, labels,
+                                task)
     if error is not None:
         raise RunFailed(f"{spec.run_id}: {error}")
     if flag.requested:
@@ -257,8 +264,11 @@ def execute(
     return result
 
 
+START_KEY = "run/start_time"  # checkpoint entry: when the run's first part started
+
+
 def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: RunPaths,
-                   error: str | None, wall: dict, campaign: str, labels: dict | None,
+                   error: str | None, timing: dict, campaign: str, labels: dict | None,
                    task: int) -> RunResult:
     """The final VTK snapshot, the steady state and the run dataset; then the checkpoint
     goes (it is kept until the dataset is written, so a failed write loses nothing)."""
@@ -267,6 +277,7 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: 
         run.write_snapshot()  # the final state, which the report pictures
     samples, sim = run.recorder.arrays(), run.sim
     sums = samples.pop(MICRO_FIELD, None)
+    heights = samples.pop(PROFILE_FIELD, None)
     result = steady_state(spec, samples) if error is None else None
     window = result.window if result else None
     status = "failed" if error else ("done" if result.steady else "unsteady")
@@ -274,6 +285,11 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: 
     if window is not None and sums is not None:
         profiles = micro.steady_profiles(sums[window.start:window.stop], sim.state.n,
                                          spec.pressure)
+    gap_profiles = None
+    # a checkpoint written before the profiles were recorded has fewer rows: no profiles
+    if (window is not None and heights is not None
+            and len(heights) == len(samples["strain"])):
+        gap_profiles = obs.steady_profiles(heights[window.start:window.stop])
     cfg = spec.config
     stats = sim.statistics()
     attrs = {
@@ -286,13 +302,18 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: 
         "n_glued_top": int((sim.state.group == TOP).sum()), "cell_length": sim.state.length,
         "cell_width": sim.state.width, "steps": int(stats.pop("steps")),
         "neighbour_rebuilds": int(stats.pop("neighbour_rebuilds")),
-        "compaction_steps": packing.compaction_steps, **wall,
+        "compaction_steps": packing.compaction_steps, **timing,
         "hydrodynamic_terms": spec.hydrodynamic_terms(), "wet": int(spec.wet),
         "viscosity": spec.viscosity, "pressure": spec.pressure,
-        "imposed_shear_rate": spec.shear_rate, "n_snapshots": run.n_snapshots, **stats,
+        "imposed_shear_rate": spec.shear_rate, "roughness": cfg.material.roughness,
+        "n_snapshots": run.n_snapshots, **stats, "end_time": io.now(),
     }
     steady = result.stats if result else {}
-    io.write_atomic(io.run_dataset(samples, steady, window, attrs, profiles), paths.dataset)
+    out = spec.output
+    ds = io.run_dataset(samples, steady, window, attrs, profiles, gap_profiles,
+                        labels=labels, record_interval=out.record_interval,
+                        micro_bins=out.microstructure_bins, profile_bins=out.profile_bins)
+    io.write_atomic(ds, paths.dataset)
     paths.checkpoint.unlink(missing_ok=True)
     if result is None:
         return RunResult(paths.dataset, status, error or "", {})

@@ -73,14 +73,15 @@ def steady_dataset(rows: list[dict], n_theta: int = 0, micro=tuple(F.MICROSTRUCT
 
 
 def run_dataset(n: int = 50, pore: bool = True, zero=("fluid",), missing=()) -> xr.Dataset:
-    """A per-run dataset: time series on dimension time and the steady window."""
+    """A per-run dataset: time series on dimension strain and the steady window."""
     strain = np.linspace(0.0, 2.0, n)
-    data = {"strain": strain, "T_x": 300 + 50 * np.exp(-strain), "phi": 0.57 - 0.01 * strain,
+    data = {"time": strain / 2.0, "T_x": 300 + 50 * np.exp(-strain),
+            "phi": 0.57 - 0.01 * strain,
             "pore_pressure": (-20 * np.exp(-3 * strain)) if pore else 0 * strain}
     for k, s in enumerate(SHARES):
         data[f"tau_{s}"] = 0 * strain if s in zero else (k + 1) * 10 + strain
-    ds = xr.Dataset({k: ("time", v) for k, v in data.items() if k not in missing},
-                    coords={"time": strain / 2.0})
+    ds = xr.Dataset({k: ("strain", v) for k, v in data.items() if k not in missing},
+                    coords={"strain": strain})
     ds["steady_strain_start"] = 1.0
     ds["steady_strain_end"] = 2.0
     return ds

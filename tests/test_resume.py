@@ -44,8 +44,9 @@ def wait_for(path: Path, proc, timeout=120.0):
 
 def assert_same_samples(a: Path, b: Path):
     with xr.open_dataset(a) as da, xr.open_dataset(b) as db:
-        assert da.sizes["time"] == db.sizes["time"]
-        for name in ("strain", "T_x", "T_y", "phi", "tau_contact", "height"):
+        assert da.sizes["strain"] == db.sizes["strain"]
+        for name in ("strain_measured", "T_x", "T_y", "phi", "tau_contact", "height",
+                     "profile_phi", "profile_tau_contact"):
             np.testing.assert_array_equal(da[name].values, db[name].values, err_msg=name)
         assert float(da.mu_steady) == float(db.mu_steady)
 

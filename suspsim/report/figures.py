@@ -4,7 +4,7 @@ Each function takes its data and an optional `ax`: one Axes, or a sequence of Ax
 figures with several panels; without it a new pyplot figure is made. Nothing is read or
 written here (build.py does that). The steady-state figures take the collected dataset
 DIR/steady.nc (dimension `run`); the strain figures take per-run datasets
-DIR/runs/<run_id>.nc (dimension `time`). Missing data (an optional variable, a stress
+DIR/runs/<run_id>.nc (dimension `strain`). Missing data (an optional variable, a stress
 share that is identically zero because its term is not in the model) leaves out its line
 or panel; a figure left with nothing to draw raises NotEnoughData.
 
