@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from . import campaign as camp
+from .collect import CollectWarning
 from .collect import collect as collect_runs
 from .config import ConfigError, load_campaign
 
@@ -157,13 +159,50 @@ def list_runs(campaign_file: CampaignArg, out: OutOpt = None) -> None:
 
 
 @app.command()
-def collect(out_dir: Annotated[Path, typer.Argument(help="campaign output folder")]) -> None:
-    """Merge the finished runs' datasets into DIR/steady.nc."""
-    try:
-        ds = collect_runs(out_dir)
-    except FileNotFoundError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+def collect(
+    source: Annotated[Path, typer.Argument(
+        help="campaign output folder, or a campaign TOML file (then exactly its runs)")],
+    campaign_name: Annotated[
+        str | None, typer.Option("--campaign", help="with a folder: collect only the runs "
+                                 "of this campaign (dataset attribute campaign)")
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="with a campaign file: its output folder "
+                                  "(default results/<campaign>/)")
+    ] = None,
+) -> None:
+    """Merge finished runs into DIR/steady.nc: all runs of the folder DIR (warns when it
+    holds several campaigns or runs of none), those of --campaign NAME, or exactly the
+    runs of a campaign file (warns about those it does not find)."""
+    if source.is_file():
+        if campaign_name is not None:
+            typer.echo("error: --campaign goes with an output folder; a campaign file "
+                       "names its campaign itself", err=True)
+            raise typer.Exit(2)
+        selection = _load(source)
+        out_dir = out or camp.default_out_dir(selection)
+    elif source.is_dir():
+        if out is not None:
+            typer.echo("error: --out goes with a campaign file; for a folder give the "
+                       "folder itself", err=True)
+            raise typer.Exit(2)
+        selection, out_dir = campaign_name, source
+    else:
+        typer.echo(f"error: {source}: no such output folder or campaign file", err=True)
+        raise typer.Exit(2)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", CollectWarning)
+        try:
+            ds = collect_runs(out_dir, selection)
+        except FileNotFoundError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+        finally:
+            for w in caught:
+                if issubclass(w.category, CollectWarning):
+                    typer.echo(f"warning: {w.message}", err=True)
+                else:
+                    warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     typer.echo(f"{ds.sizes['run']} runs collected into {out_dir / 'steady.nc'}")
 
 

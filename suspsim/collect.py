@@ -1,5 +1,12 @@
 """Collection of a campaign's finished runs into one dataset on dimension `run`.
 
+Which runs: `collect(DIR)` takes every finished run in DIR/runs (and warns when they come
+from several campaigns, or some from none); `collect(DIR, "NAME")` only those whose
+dataset attribute `campaign` is NAME; `collect(DIR, campaign)` with a loaded Campaign
+exactly the runs of its expansion (by run id; warns about those it does not find or that
+have not finished, and about the runs in DIR it does not expand to). Warnings go through
+the `warnings` module as CollectWarning (the command line prints them).
+
 Kept apart from the simulator: importing it (as the report does) imports neither the
 engine nor numba.
 """
@@ -7,100 +14,192 @@ engine nor numba.
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
-from . import io
-from .config import RunConfig
+from . import io, schema
+from .config import Campaign, RunConfig
 from .layout import runs_dir, steady_path
-from .schema import MICRO_PROFILES
+from .schema import MICRO_PROFILES, PROFILES, STRESS_SIGN_CONVENTION
 
-COORDINATES = ("I_v", "pressure", "viscosity", "shear_rate", "roughness", "variant",
-               "series", "seed", "run_id", "task", "wet", "status")
+COORDINATES = tuple(c.name for c in schema.STEADY_COORDS)
 FINISHED = ("done", "unsteady")  # runs that ended with samples to average
 
 
-def collect(out_dir: Path) -> xr.Dataset:
-    """Merge the finished runs' steady-state results into one dataset on dimension `run`,
-    with coordinates for what the campaign varies (I_v: the nominal value; the measured
-    one is I_v_measured) and each run's status ('unsteady' runs are kept, marked: their
-    averages are over a window that is too short or still drifting), written to
-    DIR/steady.nc atomically."""
+class CollectWarning(UserWarning):
+    """Runs were left out, missing or mixed from several campaigns."""
+
+
+def _warn(message: str) -> None:
+    warnings.warn(message, CollectWarning, stacklevel=3)
+
+
+def _short(ids: list[str], limit: int = 8) -> str:
+    shown = ", ".join(ids[:limit])
+    return shown + (f" and {len(ids) - limit} more" if len(ids) > limit else "")
+
+
+def _read_all(out_dir: Path) -> list[xr.Dataset]:
+    return [io.read_run(path) for path in sorted(runs_dir(out_dir).glob("*.nc"))]
+
+
+def select_runs(out_dir: Path, campaign: str | Campaign | None = None
+                ) -> list[tuple[xr.Dataset, dict, int]]:
+    """The finished runs to collect, as (dataset, labels, task), in task order (by
+    campaign, then task, when several campaigns are merged); warns as the module says.
+    Raises FileNotFoundError when none is left."""
     out_dir = Path(out_dir)
-    rows = []
-    for path in sorted(runs_dir(out_dir).glob("*.nc")):
-        ds = io.read_run(path)
-        if ds.attrs.get("status") not in FINISHED:
-            continue
-        rows.append(ds)
-    if not rows:
-        raise FileNotFoundError(f"no finished run in {runs_dir(out_dir)}")
-    rows.sort(key=lambda ds: int(ds.attrs.get("task", 0)))
+    runs = _read_all(out_dir)
+    where = runs_dir(out_dir)
+    if isinstance(campaign, Campaign):
+        planned = {p.config.run_id: (task, p.labels) for task, p in
+                   enumerate(campaign.expand())}
+        found = {str(ds.attrs.get("run_id")): ds for ds in runs}
+        missing = [rid for rid in planned if rid not in found]
+        unfinished = [rid for rid in planned if rid in found
+                      and found[rid].attrs.get("status") not in FINISHED]
+        orphans = [rid for rid in found if rid not in planned]
+        if missing:
+            tasks = ", ".join(str(planned[r][0]) for r in missing[:8])
+            _warn(f"{len(missing)} of the {len(planned)} runs of campaign {campaign.name} "
+                  f"are not in {where} (tasks {tasks}{' ...' if len(missing) > 8 else ''}; "
+                  f"run ids {_short(missing)})")
+        if unfinished:
+            _warn(f"{len(unfinished)} runs of campaign {campaign.name} have not finished "
+                  f"(failed): {_short(unfinished)}; left out")
+        if orphans:
+            _warn(f"{len(orphans)} runs in {where} are not runs of the campaign file "
+                  f"{campaign.name} (another campaign, or an edited file): "
+                  f"{_short(orphans)}; left out")
+        rows = [(found[rid], labels, task) for rid, (task, labels) in planned.items()
+                if rid in found and found[rid].attrs.get("status") in FINISHED]
+        if not rows:
+            raise FileNotFoundError(f"no finished run of campaign {campaign.name} in {where}")
+        return rows
+    finished = [ds for ds in runs if ds.attrs.get("status") in FINISHED]
+    if isinstance(campaign, str):
+        finished = [ds for ds in finished if str(ds.attrs.get("campaign", "")) == campaign]
+        if not finished:
+            names = sorted({str(ds.attrs.get("campaign", "")) for ds in runs} - {""})
+            raise FileNotFoundError(
+                f"no finished run of campaign {campaign} in {where} (campaigns there: "
+                f"{', '.join(names) or 'none'})")
+    elif finished:
+        names = sorted({str(ds.attrs.get("campaign", "")) for ds in finished})
+        named = [n for n in names if n]
+        orphans = [str(ds.attrs.get("run_id")) for ds in finished
+                   if not ds.attrs.get("campaign")]
+        if len(named) > 1:
+            _warn(f"{where} holds runs of {len(named)} campaigns ({', '.join(named)}): "
+                  "collected together, with a coordinate campaign; give --campaign NAME or "
+                  "the campaign file to collect one")
+        if orphans:
+            _warn(f"{len(orphans)} runs in {where} belong to no campaign: "
+                  f"{_short(orphans)}")
+    if not finished:
+        raise FileNotFoundError(f"no finished run in {where}")
+    rows = [(ds, json.loads(ds.attrs.get("labels", "{}") or "{}"),
+             int(ds.attrs.get("task", -1))) for ds in finished]
+    rows.sort(key=lambda r: (str(r[0].attrs.get("campaign", "")), r[2]))
+    return rows
+
+
+def collect(out_dir: Path, campaign: str | Campaign | None = None) -> xr.Dataset:
+    """Merge the finished runs' steady-state results into one dataset on dimension `run`
+    (indexed by the run ids; which runs: see the module docstring), with coordinates for
+    what the campaign varies (I_v: the nominal value; the measured one is I_v_measured;
+    any sweep label under its field path; campaign when several are merged) and each
+    run's status ('unsteady' runs are kept, marked: their averages are over a window that
+    is too short or still drifting), the steady-window microstructure on (run, theta) and
+    gap profiles on (run, y); written to DIR/steady.nc atomically."""
+    out_dir = Path(out_dir)
+    rows = select_runs(out_dir, campaign)
     coords: dict[str, list] = {k: [] for k in COORDINATES}
+    extra: dict[str, list] = {}  # sweep labels
+    campaigns: list[str] = []
     data: dict[str, list] = {}
-    names = sorted({v[: -len("_steady")] for ds in rows for v in ds.data_vars
+    names = sorted({v[: -len("_steady")] for ds, _, _ in rows for v in ds.data_vars
                     if v.endswith("_steady")})
-    for ds in rows:
+    for k, (ds, labels, task) in enumerate(rows):
         a = ds.attrs
-        labels = json.loads(a.get("labels", "{}"))
         cfg = RunConfig.model_validate_json(a["config"])
         pressure, eta = float(a["pressure"]), float(a["viscosity"])
         rate = float(a["imposed_shear_rate"])
         values = {
-            "I_v": labels.get("I_v", eta * rate / pressure), "pressure": pressure,
-            "viscosity": eta, "shear_rate": rate,
-            "roughness": cfg.material.roughness, "variant": labels.get("variant", ""),
-            "series": labels.get("series", ""), "seed": cfg.seed, "run_id": a["run_id"],
-            "task": int(a.get("task", -1)), "wet": int(a.get("wet", eta > 0)),
-            "status": str(a["status"]),
+            "run": str(a["run_id"]), "run_id": str(a["run_id"]), "task": task,
+            "status": str(a["status"]), "I_v": float(labels.get("I_v", eta * rate / pressure)),
+            "pressure": pressure, "viscosity": eta, "shear_rate": rate,
+            "roughness": cfg.material.roughness, "variant": str(labels.get("variant", "")),
+            "series": str(labels.get("series", "")), "seed": cfg.seed,
+            "wet": int(a.get("wet", eta > 0)),
         }
-        for k in COORDINATES:
-            coords[k].append(values[k])
+        for key in COORDINATES:
+            coords[key].append(values[key])
+        for key, value in labels.items():
+            if key not in schema.LABEL_COORDS:
+                extra.setdefault(key, [None] * len(rows))[k] = io._netcdf_value(value)
+        campaigns.append(str(a.get("campaign", "")))
         for name in names:
-            # the coordinate I_v is the campaign's nominal value; the measured one is a
-            # variable of its own
-            out_name = f"{name}_measured" if name in COORDINATES else name
+            out_name = schema.steady_out_name(name)
             for suffix in ("", "_err", "_n_eff"):
                 var = f"{name}_steady{suffix}"
                 data.setdefault(out_name + suffix, []).append(
                     float(ds[var]) if var in ds else np.nan)
-        data.setdefault("steady_strain_start", []).append(float(ds.get("steady_strain_start", np.nan)))
+        for var in ("steady_strain_start", "steady_strain_end"):
+            data.setdefault(var, []).append(float(ds[var]) if var in ds else np.nan)
     out = xr.Dataset(
-        {k: ("run", np.asarray(v), {"units": _unit(rows[0], k)}) for k, v in data.items()},
-        coords={k: ("run", np.asarray(v)) for k, v in coords.items()},
+        {k: ("run", np.asarray(v), _steady_attrs(k)) for k, v in data.items()},
+        coords={k: ("run", np.asarray(v), schema.steady_variable(k).attrs)
+                for k, v in coords.items()},
     )
-    out = out.merge(_microstructure(rows))
-    out.attrs.update(campaign=str(rows[0].attrs.get("campaign", "")),
-                     stress_sign_convention=str(rows[0].attrs["stress_sign_convention"]),
-                     suspsim_version=io.suspsim_version(), n_runs=len(rows))
+    for key, values in extra.items():
+        values = [np.nan if v is None else v for v in values]
+        out = out.assign_coords({key: ("run", np.asarray(values),
+                                       schema.label_variable(key, ("run",)).attrs)})
+    names_seen = sorted(set(campaigns))
+    if len(names_seen) > 1:
+        out = out.assign_coords(campaign=("run", np.asarray(campaigns),
+                                          schema.CAMPAIGN_COORD.attrs))
+    datasets = [ds for ds, _, _ in rows]
+    out = out.merge(_binned(datasets, "theta", MICRO_PROFILES))
+    out = out.merge(_binned(datasets, "y", PROFILES))
+    prov = io.provenance()
+    label = ", ".join(n for n in names_seen if n) or "(no campaign)"
+    out.attrs.update(io.cf_attributes(f"suspsim steady states of campaign {label}", prov))
+    out.attrs.update(prov)
+    out.attrs.update(campaign=", ".join(n for n in names_seen if n),
+                     stress_sign_convention=str(datasets[0].attrs.get(
+                         "stress_sign_convention", STRESS_SIGN_CONVENTION)),
+                     n_runs=len(rows))
     io.write_atomic(out, steady_path(out_dir))
     return out
 
 
-def _microstructure(rows: list[xr.Dataset]) -> xr.Dataset:
-    """The runs' microstructure profiles on (run, theta); NaN rows for runs without them
-    (too short for a steady window). Empty when no run has them or the bins differ."""
-    with_theta = [ds for ds in rows if "theta" in ds.dims]
-    if not with_theta or any(ds.sizes["theta"] != with_theta[0].sizes["theta"]
-                             for ds in with_theta):
+def _steady_attrs(name: str) -> dict[str, str]:
+    try:
+        return schema.steady_variable(name).attrs
+    except KeyError:  # a series of a newer or older recorder: still collected, unit-less
+        return {"units": "1", "long_name": name}
+
+
+def _binned(rows: list[xr.Dataset], dim: str, names: tuple[str, ...]) -> xr.Dataset:
+    """The runs' steady-window variables on dimension `dim` (theta: microstructure, y:
+    gap profiles) as (run, dim); NaN rows for runs without them. Empty when no run has
+    them or the bins differ between runs."""
+    with_dim = [ds for ds in rows if dim in ds.dims]
+    if not with_dim or any(ds.sizes[dim] != with_dim[0].sizes[dim] for ds in with_dim):
         return xr.Dataset()
-    theta = with_theta[0]["theta"]
+    centres = with_dim[0][dim]
     out = {}
-    for name in MICRO_PROFILES:
-        if name not in with_theta[0]:
+    for name in names:
+        if name not in with_dim[0]:
             continue
-        values = np.full((len(rows), theta.size), np.nan)
+        values = np.full((len(rows), centres.size), np.nan)
         for k, ds in enumerate(rows):
             if name in ds:
                 values[k] = ds[name].values
-        out[name] = (("run", "theta"), values, dict(with_theta[0][name].attrs))
-    return xr.Dataset(out, coords={"theta": theta})
-
-
-def _unit(ds: xr.Dataset, name: str) -> str:
-    base = name.removesuffix("_err")
-    base = base.removesuffix("_measured")
-    var = ds.get(f"{base}_steady")
-    return str(var.attrs.get("units", "1")) if var is not None else "1"
+        out[name] = (("run", dim), values, schema.steady_variable(name).attrs)
+    return xr.Dataset(out, coords={dim: (dim, centres.values, schema.steady_variable(dim).attrs)})
