@@ -369,7 +369,8 @@ RUN_ATTRIBUTES = {
     "n_glued_top": "spheres glued to the top plate",
     "cell_length": "cell length L in x [m]", "cell_width": "cell width W in z [m]",
     "steps": "time steps of the shear", "neighbour_rebuilds": "Verlet list rebuilds",
-    "compaction_steps": "time steps of the compaction (0 for a cached packing)",
+    "compaction_steps": "time steps the compaction of the packing took (also for a packing "
+                        "reused from the cache)",
     "wall_time_preparation": "wall time of the packing preparation [s]",
     "wall_time_shear": "wall time of the shear [s] (this invocation's part for a resumed "
                        "run)",
@@ -383,6 +384,8 @@ RUN_ATTRIBUTES = {
     "lubrication_pairs_last": "lubrication pairs at the end (wet runs)",
     "lubrication_floor_fraction": "fraction of lubrication pair-steps at the gap floor "
                                   "h_min (wet runs)",
+    "pore_flow_remeshes": "re-triangulations of the pore network (runs with the pore "
+                          "pressure)",
 }
 STEADY_ATTRIBUTES = {
     **CF_ATTRIBUTES, **PROVENANCE_ATTRIBUTES,

@@ -509,7 +509,7 @@ def test_doc_tables_are_generated_from_the_schema():
 
 def test_doc_names_every_variable_coordinate_and_attribute(tiny):
     _, _, paths, steady = tiny
-    prose = re.sub(r"```.*?```", "", DOC.read_text(), flags=re.S)  # code blocks out
+    prose = re.sub(r"```.*?```", "", DOC.read_text(), flags=re.DOTALL)  # code blocks out
     documented = set(re.findall(r"`([^`\n]+)`", prose))
     for path in [*paths.values(), steady]:
         with xr.open_dataset(path) as ds:
