@@ -42,6 +42,10 @@ def _short(ids: list[str], limit: int = 8) -> str:
     return shown + (f" and {len(ids) - limit} more" if len(ids) > limit else "")
 
 
+def _runs(n: int) -> str:
+    return f"{n} run" + ("" if n == 1 else "s")
+
+
 def _read_all(out_dir: Path) -> list[xr.Dataset]:
     return [io.read_run(path) for path in sorted(runs_dir(out_dir).glob("*.nc"))]
 
@@ -68,11 +72,11 @@ def select_runs(out_dir: Path, campaign: str | Campaign | None = None
                   f"are not in {where} (tasks {tasks}{' ...' if len(missing) > 8 else ''}; "
                   f"run ids {_short(missing)})")
         if unfinished:
-            _warn(f"{len(unfinished)} runs of campaign {campaign.name} have not finished "
+            _warn(f"{_runs(len(unfinished))} of campaign {campaign.name} did not finish "
                   f"(failed): {_short(unfinished)}; left out")
         if orphans:
-            _warn(f"{len(orphans)} runs in {where} are not runs of the campaign file "
-                  f"{campaign.name} (another campaign, or an edited file): "
+            _warn(f"{_runs(len(orphans))} in {where} outside the expansion of the campaign "
+                  f"file {campaign.name} (another campaign, or an edited file): "
                   f"{_short(orphans)}; left out")
         rows = [(found[rid], labels, task) for rid, (task, labels) in planned.items()
                 if rid in found and found[rid].attrs.get("status") in FINISHED]
@@ -97,8 +101,8 @@ def select_runs(out_dir: Path, campaign: str | Campaign | None = None
                   "collected together, with a coordinate campaign; give --campaign NAME or "
                   "the campaign file to collect one")
         if orphans:
-            _warn(f"{len(orphans)} runs in {where} belong to no campaign: "
-                  f"{_short(orphans)}")
+            _warn(f"{_runs(len(orphans))} in {where} of no campaign (attribute campaign "
+                  f"empty): {_short(orphans)}")
     if not finished:
         raise FileNotFoundError(f"no finished run in {where}")
     rows = [(ds, json.loads(ds.attrs.get("labels", "{}") or "{}"),

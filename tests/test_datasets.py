@@ -443,7 +443,7 @@ def test_collect_a_folder_of_several_campaigns_warns_and_adds_the_coordinate(mix
     assert ds.attrs["campaign"] == "other, tiny"
     assert len(warned) == 2
     assert "2 campaigns (other, tiny)" in warned[0] and "--campaign" in warned[0]
-    assert "1 runs" in warned[1] and "no campaign" in warned[1] and "orphan00001" in warned[1]
+    assert "1 run in" in warned[1] and "of no campaign" in warned[1] and "orphan00001" in warned[1]
     with xr.open_dataset(folder / "steady.nc") as on_disk:
         assert on_disk.sizes["run"] == 5 and "campaign" in on_disk.coords
 
@@ -464,8 +464,8 @@ def test_collect_a_campaign_file_takes_exactly_its_runs(mixed):
     ids = [r.run_id for r in campaign.runs()]
     ds, warned = _collect(folder, campaign)
     assert ds.run.values.tolist() == ids[:2]
-    assert any("not finished" in w and ids[2] in w for w in warned)
-    assert any("3 runs" in w and "not runs of the campaign file" in w for w in warned)
+    assert any("did not finish" in w and ids[2] in w for w in warned)
+    assert any("3 runs" in w and "outside the expansion" in w for w in warned)
     # a run of the file that is not there
     (folder / "runs" / f"{ids[1]}.nc").unlink()
     ds, warned = _collect(folder, campaign)
@@ -485,7 +485,7 @@ def test_collect_command_line(mixed, tmp_path):
     assert "2 runs collected" in result.output
     result = cli.invoke(app, ["collect", str(toml), "--out", str(folder)])
     assert result.exit_code == 0 and "2 runs collected" in result.output
-    assert "warning:" in result.output and "not runs of the campaign file" in result.output
+    assert "warning:" in result.output and "outside the expansion" in result.output
     for args, words in (
             ([str(folder), "--campaign", "nope"], "no finished run of campaign nope"),
             ([str(toml), "--campaign", "tiny"], "--campaign goes with an output folder"),
