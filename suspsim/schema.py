@@ -387,6 +387,10 @@ RUN_ATTRIBUTES = {
                                   "h_min (wet runs)",
     "pore_flow_remeshes": "re-triangulations of the pore network (runs with the pore "
                           "pressure)",
+    "solver_iterations_per_step": "mean conjugate-gradient iterations of the implicit "
+                                  "lubrication dashpots per step (implicit runs)",
+    "solver_unconverged": "steps whose implicit solve stopped at its iteration limit above "
+                          "numerics.implicit_tolerance (implicit runs)",
 }
 STEADY_ATTRIBUTES = {
     **CF_ATTRIBUTES, **PROVENANCE_ATTRIBUTES,

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from suspsim import testing
 from suspsim.config import Material
 from suspsim.physics.contact import ContactLaw
-from suspsim import testing
 from suspsim.testing import random_cluster, two_spheres
 
 A1, A2 = 0.02, 0.03

@@ -129,7 +129,6 @@ def test_divergence_guard_lets_physical_overlaps_through():
     the guard, meant for numerical divergence, stopped those runs at 0.3. It now stops at
     half the smaller radius, and overlap_max records the transient."""
     from suspsim.config import Numerics
-    from suspsim.physics.contact import ContactLaw, Contacts
     from suspsim.testing import simulation, two_spheres
 
     a = 0.02
