@@ -271,11 +271,13 @@ def read_run(path: Path) -> xr.Dataset:
         return ds.load()
 
 
-def write_checkpoint(arrays: dict[str, np.ndarray], path: Path) -> None:
-    """Write a run's snapshot as .npz atomically (see atomic_file), flushed to disk: a kill
-    during the write leaves the previous checkpoint intact."""
+def write_checkpoint(arrays: dict[str, np.ndarray], path: Path, compressed: bool = False,
+                     ) -> None:
+    """Write a run's checkpoint as .npz atomically (see atomic_file), flushed to disk: a
+    kill during the write leaves the previous checkpoint intact. compressed: zlib (for
+    the final states kept on disk)."""
     with atomic_file(path) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)
+        (np.savez_compressed if compressed else np.savez)(fh, **arrays)
         fh.flush()
         os.fsync(fh.fileno())
 

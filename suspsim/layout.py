@@ -2,6 +2,7 @@
 
     DIR/runs/<run_id>.nc            the run dataset (its presence means the run ended)
     DIR/checkpoints/<run_id>.npz    checkpoint of a shear in progress
+    DIR/final/<run_id>.npz          final state of a finished run (compressed; it extends)
     DIR/status/<run_id>.json        strain of a shearing run, refreshed every few seconds
     DIR/snapshots/<run_id>/         VTK files of the spheres and the interaction network
     DIR/packings/<packing_id>.npz   prepared packings, shared by the runs that can use them
@@ -34,6 +35,12 @@ class RunPaths:
         """Small JSON file a shearing run refreshes with its strain (read by `suspsim list`
         and the campaign display); removed when the run ends."""
         return Path(self.out_dir) / "status" / f"{self.run_id}.json"
+
+    @property
+    def final_state(self) -> Path:
+        """Compressed checkpoint of a finished run before its last sample, from which a run
+        of the same id to a longer strain continues."""
+        return Path(self.out_dir) / "final" / f"{self.run_id}.npz"
 
     @property
     def vtk(self) -> Path:

@@ -72,6 +72,7 @@ class ShearRun:
             band=out.bulk_band, bins=out.profile_bins, micro_bins=out.microstructure_bins,
         )
         self.next_mark = 0.0
+        self.final_state: dict[str, np.ndarray] | None = None  # checkpoint before the end
         self.vtk_dir: Path | None = None  # VTK snapshots go here when set
         self.n_snapshots = 0
         self.next_snapshot = 0.0
@@ -115,6 +116,10 @@ class ShearRun:
                 if stop.requested:
                     raise Interrupted(f"stopped at strain {state.strain:.4g}")
                 due = False
+            if (state.strain >= target - 1e-12 and state.strain >= self.next_mark - 1e-12):
+                # the state before the last sample: what a run to a longer strain is in
+                # here, so that extending this run continues it bit for bit
+                self.final_state = self.checkpoint()
             sim.compute_forces()
             if state.strain >= self.next_mark - 1e-12:
                 rec.sample(sim)
@@ -313,6 +318,8 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: 
     ds = io.run_dataset(samples, steady, window, attrs, profiles, gap_profiles,
                         labels=labels, record_interval=out.record_interval,
                         micro_bins=out.microstructure_bins, profile_bins=out.profile_bins)
+    if run.final_state is not None:
+        io.write_checkpoint(run.final_state, paths.final_state, compressed=True)
     io.write_atomic(ds, paths.dataset)
     paths.checkpoint.unlink(missing_ok=True)
     if result is None:
