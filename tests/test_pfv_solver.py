@@ -1,6 +1,7 @@
-"""DEM-PFV pressure system (MODEL.md §5, VALIDATION.md V3): mass balance, linearity,
-rigid motions, refused singular systems, mean gradient across the periodic faces, the
-factorisations, and the permeability of lattices and random packings."""
+"""DEM-PFV pressure system: mass balance, linearity, rigid motions, refused singular
+systems, mean gradient across the periodic faces, the factorisations, conjugate gradients
+(force accuracy, warm starts, boundary conditions, preconditioners), and the permeability
+of lattices and random packings."""
 
 from __future__ import annotations
 
@@ -9,12 +10,20 @@ import math
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from suspsim._kernels import pfv as kp
+from suspsim.physics.pfv import solver as ps
+from suspsim.physics.pfv.coupling import fluid_force_matrix
 from suspsim.physics.pfv.geometry import conductances, pore_geometry, volume_rate_matrix
 from suspsim.physics.pfv.solver import (
+    ConjugateGradients,
+    ConvergenceError,
     PressureSolver,
+    amg_available,
     cholmod_available,
+    extrapolate,
     metis_available,
     metis_ordering,
     nested_dissection,
@@ -320,14 +329,251 @@ def test_cholmod_and_splu_agree():
     assert np.allclose(a.solve(vdot), b.solve(vdot), rtol=1e-9, atol=0)
 
 
-def test_auto_method():
+def test_auto_method(monkeypatch):
     s = solver()
+    assert len(s.free) < ps.AUTO_CG_PORES
     assert s.method == ("cholmod" if cholmod_available() else "splu")
+    assert s.preconditioner is None and s.ordering is not None
+    assert solver(method="direct").method == s.method
     with pytest.raises(ValueError):
         solver(method="umfpack")
+    # from AUTO_CG_PORES free pores on, "auto" is CG with the automatic preconditioner
+    monkeypatch.setattr(ps, "AUTO_CG_PORES", len(s.free))
+    c = solver()
+    assert c.method == "cg" and c.ordering is None
+    assert c.preconditioner == (ps.AUTO_PRECONDITIONER if amg_available() else "ic0")
+    with pytest.raises(ValueError):
+        solver(method="cg", preconditioner="ilu")
+    with pytest.raises(ValueError):
+        solver(method="cg", rtol=0.0)
 
 
-# -- 6. V3: permeability ---------------------------------------------------------------------
+# -- 6. conjugate gradients ------------------------------------------------------------------
+
+PRECONDITIONERS = [pytest.param("amg", marks=pytest.mark.skipif(
+    not amg_available(), reason="pyamg not importable")), "ic0", "jacobi"]
+FORCE_ACCURACY = 1e-6  # relative error of the fluid forces G p the default rtol must give
+
+
+def sheared_velocities(tri, rng, noise=0.3):
+    """Vertex velocities [n + m, 3] of a simple shear v_x = γ̇ (y − H/2) (plates at ∓V/2)
+    plus random sphere velocities of `noise` V: the right-hand side of a sheared state."""
+    n = tri.n_spheres
+    v = np.zeros((len(tri.points), 3))
+    v[:, 0] = tri.points[:, 1] / tri.height - 0.5  # V = 1 m/s
+    v[:n] += noise * rng.normal(size=(n, 3))
+    return v
+
+
+def force_error(g, p, p_ref):
+    """‖G (p − p_ref)‖₂ / ‖G p_ref‖₂ over all vertices (spheres and plate points)."""
+    return float(np.linalg.norm(g @ (p - p_ref)) / np.linalg.norm(g @ p_ref))
+
+
+@pytest.mark.parametrize("pre", PRECONDITIONERS)
+def test_cg_agrees_with_the_direct_solve_to_the_force_accuracy(pre):
+    tri, geom, _ = triangulated("compacted")
+    direct = solver()
+    cg = solver(method="cg", preconditioner=pre)
+    assert cg.method == "cg" and cg.preconditioner == pre and cg.setup_seconds >= 0
+    g = fluid_force_matrix(tri, geom)
+    e = volume_rate_matrix(tri)
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        vdot = e @ sheared_velocities(tri, rng).ravel()
+        p_ref, p = direct.solve(vdot), cg.solve(vdot)
+        assert 0 < cg.last_iterations and cg.last_error <= ps.DEFAULT_RTOL[pre]
+        err = force_error(g, p, p_ref)
+        print(f"{pre}: {cg.last_iterations} iterations, force error {err:.2e}")
+        assert err < FORCE_ACCURACY
+        # the balance holds to the tolerance (the direct one to round-off)
+        scale = np.abs(vdot).max()
+        assert np.abs(balance_residual(cg, p, vdot)).max() < 1e-5 * scale
+    # the tolerance is what gives the accuracy: a loose one does not
+    loose = solver(method="cg", preconditioner=pre, rtol=1e-2)
+    assert force_error(g, loose.solve(vdot), p_ref) > 10 * FORCE_ACCURACY
+    # a per-call tolerance overrides the solver's
+    p_tight = cg.solve(vdot, rtol=1e-11)
+    assert cg.last_error <= 1e-11
+    assert force_error(g, p_tight, p_ref) < 1e-9
+
+
+def smooth_sequence(tri, steps=8, dt=0.02, seed=3):
+    """Volume rates [steps, t] of velocities that drift smoothly in time (a sheared state
+    plus a quadratic drift and a little noise, like successive DEM steps)."""
+    rng = np.random.default_rng(seed)
+    e = volume_rate_matrix(tri)
+    v0, v1, v2 = (sheared_velocities(tri, rng) for _ in range(3))
+    out = []
+    for k in range(steps):
+        t = k * dt
+        v = v0 + t * v1 + t * t * v2 + 1e-6 * rng.normal(size=v0.shape)
+        out.append(e @ v.ravel())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("pre", PRECONDITIONERS)
+def test_warm_start_reduces_iterations(pre):
+    tri, geom, _ = triangulated("compacted")
+    direct, cg = solver(), solver(method="cg", preconditioner=pre)
+    g = fluid_force_matrix(tri, geom)
+    rates = smooth_sequence(tri)
+    history = np.zeros((0, geom.n_pores))
+    its = {"zero": [], "last": [], "extrapolated": []}
+    for k, vdot in enumerate(rates):
+        cg.solve(vdot)
+        its["zero"].append(cg.last_iterations)
+        if k:
+            cg.solve(vdot, guess=history[-1])
+            its["last"].append(cg.last_iterations)
+        p = cg.solve(vdot, guess=extrapolate(history))
+        its["extrapolated"].append(cg.last_iterations)
+        assert force_error(g, p, direct.solve(vdot)) < FORCE_ACCURACY
+        history = np.concatenate([history[-2:], p[None]])
+    print(pre, its)
+    zero, last, ext = (np.array(its[k]) for k in ("zero", "last", "extrapolated"))
+    # extrapolate: nothing → zero, one → the last solution; then better and better guesses
+    assert ext[0] == zero[0] and ext[1] == last[0]
+    assert np.all(last < zero[1:])
+    assert np.all(ext[3:] < last[2:])
+    # (measured: 0.4 of the iterations from zero with amg, 0.5 with ic0 and jacobi, whose
+    # slow smooth modes are most of what the extrapolation leaves)
+    assert ext[3:].mean() < 0.6 * zero[3:].mean()
+    # the exact solution as the guess: no iteration at all
+    cg.solve(rates[-1], guess=direct.solve(rates[-1]))
+    assert cg.last_iterations == 0
+
+
+def test_extrapolate():
+    t = np.arange(4.0)
+    h = np.stack([1.0 + 2 * t + 0.5 * t**2, -t**2]).T  # two "pores", quadratic in time
+    assert extrapolate(np.zeros((0, 2))) is None
+    assert np.array_equal(extrapolate(h[:1]), h[0])
+    assert np.allclose(extrapolate(h[:2]), 2 * h[1] - h[0])
+    assert np.allclose(extrapolate(h[:3]), h[3])  # exact for a quadratic
+    # four solutions: the last three are used
+    assert np.allclose(extrapolate(h), [1.0 + 2 * 4 + 0.5 * 16, -16.0])
+    with pytest.raises(ValueError):
+        extrapolate(np.zeros(3))
+
+
+BOUNDARIES = [
+    {"top": ("pressure", 3.0), "bottom": ("no_flux", None)},
+    {"top": ("pressure", 1.0), "bottom": ("pressure", 0.0)},
+    {"top": ("dirichlet", 0.0), "bottom": ("pressure", -2.0)},
+    {"top": ("pressure", 0.0), "mean_gradient": (0.5, -2.0)},
+    {"top": ("pressure", 0.0), "bottom": ("pressure", 0.0), "mean_gradient": (-1.0, 0.0)},
+    {"mean_gradient": (-2.0, 0.5), "reference": 5.0},
+]
+
+
+@pytest.mark.parametrize("boundary", BOUNDARIES, ids=range(len(BOUNDARIES)))
+def test_cg_boundary_conditions_agree_with_the_direct_solve(boundary):
+    """The same boundary terms on the CG path: the default tolerance gives the force
+    accuracy, a tight one the direct solve's pressures and fluxes."""
+    tri, geom, _ = triangulated("compacted")
+    direct = solver(boundary=boundary)
+    cg = solver(boundary=boundary, method="cg")
+    tight = solver(boundary=boundary, method="cg", rtol=1e-11)
+    g = fluid_force_matrix(tri, geom)
+    rng = np.random.default_rng(1)
+    vdot = volume_rate_matrix(tri) @ sheared_velocities(tri, rng).ravel()
+    if "reference" in boundary:
+        vdot -= vdot.mean()  # a closed cell
+    p_ref = direct.solve(vdot)
+    assert force_error(g, cg.solve(vdot), p_ref) < FORCE_ACCURACY
+    q_scale = np.abs(direct.fluxes(p_ref)).max()  # also for the flow of the plates alone
+    for rates in (vdot, np.zeros(geom.n_pores)):  # with flow, then imposed pressures alone
+        p_ref, p = direct.solve(rates), tight.solve(rates)
+        assert np.abs(p - p_ref).max() < 1e-8 * np.abs(p_ref).max()
+        if "reference" not in boundary:  # (else the gauge pore, shifted to the reference)
+            assert np.array_equal(p[cg.dirichlet], p_ref[cg.dirichlet])
+        assert np.allclose(tight.fluxes(p), direct.fluxes(p_ref), rtol=0, atol=1e-8 * q_scale)
+        assert np.allclose(tight.periodic_flux(p), direct.periodic_flux(p_ref), rtol=1e-8,
+                           atol=1e-8 * q_scale)
+        if "reference" in boundary:
+            assert np.dot(geom.volume, p) / geom.volume.sum() == pytest.approx(5.0, rel=1e-12)
+        else:
+            for plate in ("top", "bottom"):
+                f_ref = direct.plate_flux(p_ref, plate, rates)
+                assert tight.plate_flux(p, plate, rates) == pytest.approx(
+                    f_ref, rel=1e-8, abs=1e-8 * q_scale)
+        # a warm start from the answer (in the caller's frame, any reference level) is done
+        tight.solve(rates, guess=p)
+        assert tight.last_iterations == 0
+
+
+def test_cg_singular_systems_raise_clear_errors():
+    with pytest.raises(ValueError, match="singular"):
+        solver(boundary={"top": ("no_flux", None), "bottom": ("no_flux", None)}, method="cg")
+    with pytest.raises(ValueError, match="singular"):
+        solver(boundary={"mean_gradient": (1.0, 0.0)}, method="cg")
+    s = solver(boundary={"reference": 0.0}, method="cg")
+    with pytest.raises(ValueError, match="sum to 0"):
+        s.solve(np.ones(s.geom.n_pores))
+    # zero conductances cutting a group of pores off the drained plate
+    tri, geom, _ = triangulated("compacted")
+    k = conductances(geom, ETA)
+    kb = pore_geometry(tri).boundary_conductance_factor() / ETA
+    cen = tri.vertex_positions().mean(axis=1)
+    low = cen[:, 1] < 0.3 * tri.height
+    cut = low[geom.throat_i] != low[geom.throat_j]
+    k_cut = np.where(cut, 0.0, k)
+    boundary = {"top": ("pressure", 0.0), "bottom": ("no_flux", None)}
+    with pytest.raises(ValueError, match="singular.*connected to no imposed pressure"):
+        PressureSolver(tri, geom, k_cut, boundary, method="cg", K_boundary=kb)
+    # with a pressure on the bottom plate too, both groups are anchored: fine
+    both = {"top": ("pressure", 0.0), "bottom": ("pressure", 1.0)}
+    s = PressureSolver(tri, geom, k_cut, both, method="cg", K_boundary=kb)
+    p = s.solve(np.zeros(geom.n_pores))
+    assert np.allclose(p[low], 1.0) and np.allclose(p[~low], 0.0)
+    # a tolerance out of reach within maxiter: ConvergenceError, not a silent answer
+    s = solver(method="cg", preconditioner="jacobi", maxiter=3)
+    with pytest.raises(ConvergenceError, match="did not converge in 3"):
+        s.solve(np.random.default_rng(0).normal(size=s.geom.n_pores))
+
+
+@pytest.mark.parametrize("pre", PRECONDITIONERS)
+def test_preconditioners_are_symmetric_positive_definite(pre):
+    """CG needs an SPD preconditioner: uᵀ M v = vᵀ M u and uᵀ M u > 0."""
+    s = solver(method="cg", preconditioner=pre)
+    cg = s._cg
+    rng = np.random.default_rng(2)
+    u, v = rng.normal(size=(2, cg.a.shape[0]))
+    mu, mv = np.empty_like(u), np.empty_like(v)
+    cg._apply(u, mu)
+    cg._apply(v, mv)
+    assert abs(u @ mv - v @ mu) <= 1e-10 * np.sqrt((u @ mu) * (v @ mv))
+    assert u @ mu > 0 and v @ mv > 0
+
+
+def test_incomplete_cholesky():
+    """IC(0): L Lᵀ equals A on A's pattern; with no fill possible (a tridiagonal matrix)
+    it is the exact Cholesky factor, and CG converges in one iteration."""
+    s = solver(method="cg", preconditioner="ic0")
+    a = s._cg.a
+    lp, li, lv = kp.ic0_factor(a.indptr.astype(np.int64), a.indices.astype(np.int64), a.data)
+    assert lp[0] == 0
+    low = sp.csr_matrix((lv, li, lp), shape=a.shape)
+    llt = (low @ low.T).tocsr()
+    pattern = a.copy()
+    pattern.data[:] = 1.0
+    diff = (llt - a).multiply(pattern)
+    assert np.abs(diff.data).max() <= 1e-12 * np.abs(a.data).max()
+    assert np.allclose(np.sort(low.indices[low.indptr[1:] - 1]), np.arange(a.shape[0]))
+    n = 50
+    tri = sp.diags([-np.ones(n - 1), 2.5 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1]).tocsr()
+    cg = ConjugateGradients(tri, "ic0", rtol=1e-12)
+    b = np.random.default_rng(0).normal(size=n)
+    x = cg.solve(b)
+    assert cg.last_iterations == 1
+    assert np.allclose(tri @ x, b, atol=1e-10 * np.abs(b).max())
+    # not positive definite (an anchored but indefinite matrix): refused
+    with pytest.raises(ValueError, match="incomplete Cholesky"):
+        ConjugateGradients(sp.csr_matrix(np.array([[1.0, -3.0], [-3.0, 4.0]])), "ic0")
+
+
+# -- 7. V3: permeability ---------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("jitter", [0.0, 1e-4])
@@ -375,3 +621,44 @@ def test_v3_permeability_cached_packings(path):
     assert 1 / 1.5 < r["y"] < 1.5
     assert 1 / 2 < r["x"] < 2 and 1 / 2 < r["z"] < 2
     assert 0.75 < r["bulk_ratio"] < 1.33
+
+
+# -- 8. the coupled simulation on the CG path ----------------------------------------------
+
+
+def test_coupled_run_on_cg_matches_direct_and_resumes_bit_exact(monkeypatch, tmp_path):
+    """PoreFlow with CG (method "auto" made to choose it): its forces agree with the direct
+    path's on the same state, and a resumed run (the warm-start history is checkpointed)
+    repeats the uninterrupted one bit for bit."""
+    from suspsim import runner, setup
+    from suspsim.physics.pore_flow import PoreFlow
+    from suspsim.testing import small_run_config
+
+    hydro = {"rolling": False, "twist": False, "pore_pressure": True,
+             "permeability_factor": 100.0}
+    cfg = small_run_config(n_particles=200, strain=0.03, viscous_number=0.2,
+                           hydrodynamics=hydro)
+    pk = setup.prepare(cfg, tmp_path)
+    direct = runner.ShearRun(cfg, pk)
+    monkeypatch.setattr(ps, "AUTO_CG_PORES", 0)
+    cg = runner.ShearRun(cfg, pk)
+    pd = next(t for t in direct.sim.terms if isinstance(t, PoreFlow))
+    pc = next(t for t in cg.sim.terms if isinstance(t, PoreFlow))
+    assert pd.solver.method != "cg" and pc.solver.method == "cg"
+    for run in (direct, cg):  # same state, same mesh: the first steps agree closely
+        for _ in range(5):
+            run.sim.step()
+    assert np.linalg.norm(pc.forces - pd.forces) < FORCE_ACCURACY * np.linalg.norm(pd.forces)
+    assert len(pc._history) == 3 and pc.solver.last_iterations < 20
+    whole = runner.ShearRun(cfg, pk)
+    whole.run()
+    first = runner.ShearRun(cfg, pk)
+    snaps = []
+    first.run(checkpoint=lambda r: snaps.append(r.snapshot()), checkpoint_every=0.0)
+    assert len(snaps) > 2
+    resumed = runner.ShearRun(cfg, pk)
+    resumed.restore(snaps[len(snaps) // 2])
+    resumed.run()
+    for name in ("T_x", "T_y", "pore_pressure", "phi"):
+        np.testing.assert_array_equal(resumed.recorder.arrays()[name],
+                                      whole.recorder.arrays()[name], err_msg=name)

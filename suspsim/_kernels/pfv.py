@@ -61,3 +61,127 @@ def solid_angles(a, b, c, unsigned, out):
         den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc
                + (ax * cx + ay * cy + az * cz) * lb + (bx * cx + by * cy + bz * cz) * la)
         out[k] = 2.0 * np.arctan2(det, den)
+
+
+# -- conjugate gradients (PressureSolver's iterative path) -----------------------------------
+# Vector operations as kernels, not numpy's `@`: numpy's dot products go through OpenBLAS,
+# whose threads made each one ~50x slower on the shared 2-core machine (0.3 ms instead of
+# 6 µs for 54 000 pores); these loops are single-threaded and predictable.
+
+
+@njit(cache=True)
+def csr_matvec(indptr, indices, data, x, out):
+    """out = A x for A [k, k] in CSR form (indptr [k + 1], indices, data [nnz])."""
+    for i in range(indptr.shape[0] - 1):
+        s = 0.0
+        for q in range(indptr[i], indptr[i + 1]):
+            s += data[q] * x[indices[q]]
+        out[i] = s
+
+
+@njit(cache=True)
+def dot(a, b):
+    """Σ a_i b_i."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
+@njit(cache=True)
+def cg_update(x, r, p, q, alpha):
+    """x += α p, r −= α q; returns r·r (the CG step and its residual norm², one pass)."""
+    s = 0.0
+    for i in range(x.shape[0]):
+        x[i] += alpha * p[i]
+        r[i] -= alpha * q[i]
+        s += r[i] * r[i]
+    return s
+
+
+@njit(cache=True)
+def cg_direction(p, z, beta):
+    """p = z + β p."""
+    for i in range(p.shape[0]):
+        p[i] = z[i] + beta * p[i]
+
+
+@njit(cache=True)
+def ic0_factor(indptr, indices, data):
+    """Zero-fill incomplete Cholesky factor of a symmetric matrix A [k, k] (CSR, both
+    triangles): L with the sparsity of A's lower triangle and (L Lᵀ)_ij = A_ij on it.
+    Returns L in CSR form (lp [k + 1], li, lv), each row's columns ascending, its diagonal
+    last. For an M-matrix (positive diagonal, non-positive off-diagonal, diagonally
+    dominant: a pore Laplacian) the pivots stay positive (Meijerink & van der Vorst
+    1977); a non-positive pivot (not an M-matrix) returns lp[0] = -1."""
+    k = indptr.shape[0] - 1
+    lp = np.zeros(k + 1, np.int64)
+    for i in range(k):
+        c = 0
+        for q in range(indptr[i], indptr[i + 1]):
+            if indices[q] <= i:
+                c += 1
+        lp[i + 1] = lp[i] + c
+    li = np.empty(lp[k], np.int64)
+    lv = np.empty(lp[k])
+    for i in range(k):
+        pos = lp[i]
+        for q in range(indptr[i], indptr[i + 1]):
+            if indices[q] <= i:
+                li[pos] = indices[q]
+                lv[pos] = data[q]
+                pos += 1
+        # insertion sort of the row by column (a few entries)
+        for a in range(lp[i] + 1, lp[i + 1]):
+            cj, cv = li[a], lv[a]
+            b = a - 1
+            while b >= lp[i] and li[b] > cj:
+                li[b + 1] = li[b]
+                lv[b + 1] = lv[b]
+                b -= 1
+            li[b + 1] = cj
+            lv[b + 1] = cv
+    for i in range(k):
+        s, e = lp[i], lp[i + 1]
+        if e == s or li[e - 1] != i:
+            lp[0] = -1  # no diagonal entry
+            return lp, li, lv
+        for a in range(s, e - 1):
+            j = li[a]
+            # l_ij = (a_ij − Σ_{m<j} l_im l_jm) / l_jj over the common columns m < j
+            acc = lv[a]
+            pa, pb, eb = s, lp[j], lp[j + 1] - 1
+            while pa < a and pb < eb:
+                if li[pa] == li[pb]:
+                    acc -= lv[pa] * lv[pb]
+                    pa += 1
+                    pb += 1
+                elif li[pa] < li[pb]:
+                    pa += 1
+                else:
+                    pb += 1
+            lv[a] = acc / lv[lp[j + 1] - 1]
+        d = lv[e - 1]
+        for a in range(s, e - 1):
+            d -= lv[a] * lv[a]
+        if not d > 0.0:
+            lp[0] = -1
+            return lp, li, lv
+        lv[e - 1] = np.sqrt(d)
+    return lp, li, lv
+
+
+@njit(cache=True)
+def ic0_solve(lp, li, lv, r, out):
+    """out = (L Lᵀ)⁻¹ r for the factor of ic0_factor (a forward and a backward sweep)."""
+    k = r.shape[0]
+    for i in range(k):
+        acc = r[i]
+        for a in range(lp[i], lp[i + 1] - 1):
+            acc -= lv[a] * out[li[a]]
+        out[i] = acc / lv[lp[i + 1] - 1]
+    for i in range(k - 1, -1, -1):
+        xi = out[i] / lv[lp[i + 1] - 1]
+        out[i] = xi
+        for a in range(lp[i], lp[i + 1] - 1):
+            out[li[a]] -= lv[a] * xi

@@ -33,7 +33,7 @@ from .._kernels import pfv as kp
 from ..state import FREE, TOP, restore_attributes, snapshot_attributes
 from .pfv.coupling import force_weights, mean_pressure, plate_forces
 from .pfv.geometry import conductances, pore_geometry, volume_gradients
-from .pfv.solver import PressureSolver
+from .pfv.solver import PressureSolver, extrapolate
 from .pfv.triangulation import TOP_PLATE, SharedMesh, triangulate
 
 
@@ -45,6 +45,7 @@ class PoreFlowParams:
     alpha: float = 1.0
     remesh_interval: int = 100
     remesh_displacement: float = 0.3
+    solver: str = "auto"  # PressureSolver method: "auto" (by size), "direct" or "cg"
 
 
 class PoreFlow:
@@ -80,6 +81,7 @@ class PoreFlow:
         self.x_ref[:] = s.x
         self.mesh_height = s.height
         self._build(s, sim.n_steps)
+        self._history = np.zeros((0, self.geom.n_pores))  # this mesh's last pressures (CG)
         self._steps_since = 0
         self.n_remesh += 1
         if sim.dt > 0:
@@ -97,7 +99,8 @@ class PoreFlow:
         k = conductances(geom, self.p.viscosity, self.p.alpha)
         self.tri, self.geom = tri, geom
         self.solver = PressureSolver(
-            tri, geom, k, {"top": ("pressure", 0.0), "bottom": ("no_flux", None)}
+            tri, geom, k, {"top": ("pressure", 0.0), "bottom": ("no_flux", None)},
+            method=self.p.solver,
         )
         # V̇ = E ẋ and forces = G p, applied by kernels from their entries (no matrices)
         self._grad = volume_gradients(tri)
@@ -128,7 +131,10 @@ class PoreFlow:
         # glued layer are one rigid body, whose tangential motion changes no pore volume
         xdot[n:] = sim.v_bottom
         xdot[self._top_points] = sim.v_top
-        self.pressure = self.solver.solve(self.volume_rates(xdot))
+        # CG starts from the extrapolated last pressures of this mesh (the direct path ignores it)
+        self.pressure = self.solver.solve(self.volume_rates(xdot),
+                                          guess=extrapolate(self._history))
+        self._history = np.concatenate([self._history[-2:], self.pressure[None]])
         self.forces = self.vertex_forces(self.pressure)
         sim.force += self.forces[:n]
         bottom, top = plate_forces(self.forces, self.tri)
@@ -200,7 +206,7 @@ class PoreFlow:
         free = sim.state.group == FREE
         c_trans[free] += sim.state.mass[free] * self._lambda
 
-    _SNAPSHOT = ("x_ref", "mesh_height", "n_remesh", "_steps_since")
+    _SNAPSHOT = ("x_ref", "mesh_height", "n_remesh", "_steps_since", "_history")
 
     def snapshot(self) -> dict[str, np.ndarray]:
         return snapshot_attributes(self, self._SNAPSHOT)

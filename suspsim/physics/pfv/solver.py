@@ -3,8 +3,26 @@
 Mass balance of every pore i: V̇_i = Σ_j K_ij (p_j − p_i) + Σ_b K_b (p_b − p_i), the second
 sum over its boundary facets on plates with an imposed pressure. Hence L p = −V̇ + b with
 L_ii = Σ_j K_ij + Σ_b K_b, L_ij = −K_ij, b_i = Σ_b K_b p_b (+ the mean-gradient terms).
-L depends only on the geometry: it is factorised once per triangulation and every
-solve reuses the factorisation.
+L depends only on the geometry, so everything costly is done once per triangulation:
+either a sparse Cholesky/LU factorisation reused by every solve (the direct path), or a
+preconditioner for conjugate gradients (the iterative path, `method="cg"`), which skips the
+factorisation and starts each solve from the caller's guess (see `extrapolate`).
+
+Accuracy of the iterative path. The fluid forces are G p: on every facet the pressure
+difference across it times an area, so a force error is a pressure-difference error, which
+the energy norm ‖e‖_L = (Σ_throats K Δe² + Σ_reservoirs K_b e²)^½ (twice the dissipation
+of the error flow) weighs alike. CG therefore stops on the estimated relative energy-norm
+error of the free pores, √(rᵀ M⁻¹ r) ≤ rtol √(pᵀ b) (r = b − L p the residual, M⁻¹ the
+preconditioner: rᵀ L⁻¹ r = ‖e‖²_L, and pᵀ b → ‖p‖²_L), criterion "energy". Measured on the
+test packing and on sheared packings (benchmarks/bench_pfv_solver.py, against the direct
+solve): with "amg" the estimate is within 20 % of the true energy error, and the relative
+force error ‖G δp‖₂ / ‖G p‖₂ over all vertices is 1-1.5x the energy error in shear, up to
+7x with large imposed pressure differences; so rtol = 1e-7 keeps it below 1e-6 (3e-7 at
+worst, ~1e-7 in shear). With "ic0" and "jacobi" the estimate is optimistic (by up to 5x:
+M⁻¹ is far from L⁻¹ on smooth errors) and their force errors were up to 30x rtol, hence
+their default rtol = 1e-8 (DEFAULT_RTOL).
+The usual rule ‖r‖₂ ≤ rtol ‖b‖₂ (criterion "residual") is blind to smooth errors, whose
+residual is small: at the same rtol its force errors were 1-100x rtol.
 
 Boundary conditions (`boundary` dict):
 - "top", "bottom": ("pressure", p) — **decision** (MODEL.md §5 leaves it open): each
@@ -34,7 +52,9 @@ import time
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.sparse import csgraph
 
+from ..._kernels import pfv as kp
 from .geometry import FACES, PoreGeometry
 from .triangulation import BOTTOM_PLATE, TOP_PLATE, Triangulation
 
@@ -43,13 +63,40 @@ try:  # optional: scikit-sparse's CHOLMOD, used if importable (not a dependency)
 except (ImportError, OSError):  # pragma: no cover - depends on the environment
     _cholmod_cholesky = None
 
+try:  # pyamg's algebraic multigrid, the CG preconditioner "amg" (optional)
+    import pyamg as _pyamg
+except ImportError:  # pragma: no cover - depends on the environment
+    _pyamg = None
+
 try:  # METIS's nested dissection (a dependency; the geometric ordering if it is missing)
     import pymetis as _pymetis
 except ImportError:  # pragma: no cover - depends on the environment
     _pymetis = None
 
-METHODS = ("auto", "splu", "cholmod")
+METHODS = ("auto", "direct", "splu", "cholmod", "cg")
 ORDERINGS = ("auto", "metis", "geometric")
+PRECONDITIONERS = ("auto", "amg", "ic0", "jacobi")
+# CG tolerance per preconditioner (rtol=None): on the estimated relative energy-norm error of
+# the pressure, for a relative force error below 1e-6 (module docstring); ic0's and jacobi's
+# estimates are optimistic, hence their tighter tolerance
+DEFAULT_RTOL = {"amg": 1e-7, "ic0": 1e-8, "jacobi": 1e-8}
+CRITERIA = ("energy", "residual")
+DEFAULT_MAXITER = 10_000
+# method "auto": direct below this many free pores, CG from it on (measured, see
+# benchmarks/bench_pfv_solver.py: ~6.8 pores per sphere)
+AUTO_CG_PORES = 1_000_000
+# pyamg's Ruge-Stüben set-up for "amg". The second coarsening pass (every strong F-F pair
+# shares a C point) makes the interpolation good enough on these pore networks, whose
+# conductances span six decades: CG needs 11 instead of 76 iterations (N = 8000, rtol 1e-7,
+# from zero). θ = 0.5 (strong: ≥ half the largest coupling of the row) keeps the operator
+# complexity at 3.3 instead of 4.7 for the same count; one forward Gauss-Seidel sweep before
+# and one backward after (a symmetric V-cycle, as CG needs) costs 8.6 instead of 14 ms per
+# cycle (two symmetric sweeps) for 12 instead of 11 iterations.
+AMG_OPTIONS = {"CF": ("RS", {"second_pass": True}), "strength": ("classical", {"theta": 0.5}),
+               "presmoother": ("gauss_seidel", {"sweep": "forward"}),
+               "postsmoother": ("gauss_seidel", {"sweep": "backward"})}
+# preconditioner "auto" (measured, see there); "ic0" if pyamg is not importable
+AUTO_PRECONDITIONER = "amg"
 _PLATES = {"bottom": BOTTOM_PLATE, "top": TOP_PLATE}
 # relative tolerance of the compatibility check Σ rhs = 0 of a closed cell
 CLOSED_TOLERANCE = 1e-9
@@ -63,24 +110,46 @@ def metis_available() -> bool:
     return _pymetis is not None
 
 
+def amg_available() -> bool:
+    return _pyamg is not None
+
+
+class ConvergenceError(RuntimeError):
+    """Conjugate gradients did not reach the tolerance within maxiter iterations."""
+
+
 class PressureSolver:
     """L p = rhs with L_ii = Σ_j K_ij (+ reservoir conductances), L_ij = −K_ij, Dirichlet
-    pores (imposed pressure) eliminated; factorised once, reused by every `solve`.
+    pores (imposed pressure) eliminated; factorised (or preconditioned) once, reused by
+    every `solve`.
 
     tri, geom: the triangulation and its pore geometry; K [f]: throat conductances
-    (geometry.conductances); boundary: see the module docstring; method: "splu"
-    (SuperLU with a geometric nested-dissection ordering and diagonal pivots), "cholmod"
-    (scikit-sparse's supernodal Cholesky, if importable) or "auto" (CHOLMOD if
-    importable, else SuperLU); ordering (SuperLU's fill-reducing ordering): "metis"
-    (METIS's nested dissection, pymetis), "geometric" (`nested_dissection`) or "auto"
-    (METIS if importable);
+    (geometry.conductances); boundary: see the module docstring;
+    method: "direct" (CHOLMOD if importable, else SuperLU), "splu" (SuperLU with a
+    nested-dissection ordering and diagonal pivots), "cholmod" (scikit-sparse's
+    supernodal Cholesky, if importable), "cg" (preconditioned conjugate gradients, no
+    factorisation) or "auto" (direct below AUTO_CG_PORES free pores, else CG);
+    ordering (SuperLU's fill-reducing ordering): "metis" (METIS's nested dissection,
+    pymetis), "geometric" (`nested_dissection`) or "auto" (METIS if importable);
+    preconditioner (CG only): "amg" (pyamg's classical Ruge-Stüben multigrid, one V-cycle),
+    "ic0" (zero-fill incomplete Cholesky), "jacobi" (the diagonal) or "auto" (AUTO_PRECONDITIONER);
+    rtol, maxiter (CG only): the tolerance on the estimated relative energy-norm error of
+    the pressure (None: DEFAULT_RTOL of the preconditioner, module docstring) and the
+    iteration limit (ConvergenceError beyond it);
     K_boundary [b]: reservoir conductances of the boundary facets; by default derived from
     K with the same α/η (K must then be proportional to geom.conductance_factor(), as
     geometry.conductances gives).
+
+    Attributes after construction: method, ordering (None for CG), preconditioner (None
+    for the direct path), setup_seconds (ordering + factorisation, or preconditioner set-up;
+    also as factor_seconds); after each CG solve: last_iterations, last_residual (relative
+    residual), last_error (estimated relative energy-norm error).
     """
 
     def __init__(self, tri: Triangulation, geom: PoreGeometry, K, boundary: dict,
-                 method: str = "auto", K_boundary=None, ordering: str = "auto"):
+                 method: str = "auto", K_boundary=None, ordering: str = "auto",
+                 preconditioner: str = "auto", rtol: float | None = None,
+                 maxiter: int = DEFAULT_MAXITER):
         t, f = geom.n_pores, geom.n_throats
         if tri.n_tets != t:
             raise ValueError(f"geometry has {t} pores, the triangulation {tri.n_tets}")
@@ -98,6 +167,13 @@ class PressureSolver:
         if method == "cholmod" and _cholmod_cholesky is None:
             raise ValueError("method 'cholmod' needs scikit-sparse (sksparse.cholmod), "
                              "which is not importable")
+        if preconditioner not in PRECONDITIONERS:
+            raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got "
+                             f"{preconditioner!r}")
+        if preconditioner == "amg" and _pyamg is None:
+            raise ValueError("preconditioner 'amg' needs pyamg, which is not importable")
+        if (rtol is not None and not 0 < rtol < 1) or maxiter < 1:
+            raise ValueError(f"rtol must be in (0, 1) and maxiter ≥ 1, got {rtol}, {maxiter}")
         unknown = set(boundary) - {"top", "bottom", "mean_gradient", "reference"}
         if unknown:
             raise ValueError(f"unknown boundary keys {sorted(unknown)}")
@@ -189,19 +265,36 @@ class PressureSolver:
         self._b_free = b[self.free] - lap[self.free][:, self.dirichlet] @ p_fixed[
             self.dirichlet]
         a = lap[self.free][:, self.free].tocsc()
-        self.method = ("cholmod" if _cholmod_cholesky is not None else "splu") if (
-            method == "auto") else method
+        if method == "auto":
+            method = "cg" if len(self.free) >= AUTO_CG_PORES else "direct"
+        if method == "direct":
+            method = "cholmod" if _cholmod_cholesky is not None else "splu"
+        self.method = method
         t0 = time.perf_counter()
-        self.ordering = ("metis" if _pymetis is not None else "geometric") if (
-            ordering == "auto") else ordering
-        self._solve = _factorise(a, self.method, centroids[self.free], self.ordering)
-        self.factor_seconds = time.perf_counter() - t0
+        if method == "cg":
+            self.ordering = None
+            self.preconditioner = (AUTO_PRECONDITIONER if _pyamg is not None else "ic0") if (
+                preconditioner == "auto") else preconditioner
+            self._cg = ConjugateGradients(a.tocsr(), self.preconditioner, rtol, maxiter)
+            self._solve = None
+        else:
+            self.preconditioner = None
+            self.ordering = ("metis" if _pymetis is not None else "geometric") if (
+                ordering == "auto") else ordering
+            self._solve = _factorise(a, self.method, centroids[self.free], self.ordering)
+        self.setup_seconds = self.factor_seconds = time.perf_counter() - t0
+        self.last_iterations = 0
+        self.last_residual = self.last_error = 0.0
 
     # -- public ---------------------------------------------------------------------------
 
-    def solve(self, volume_rate) -> np.ndarray:
+    def solve(self, volume_rate, guess=None, rtol: float | None = None) -> np.ndarray:
         """Pressures p [t] [Pa] given the pore volume rates V̇ [t] [m³/s] (= E ẋ):
-        Σ_j K_ij (p_j − p_i) (+ reservoir inflow) = V̇_i in every free pore."""
+        Σ_j K_ij (p_j − p_i) (+ reservoir inflow) = V̇_i in every free pore.
+
+        guess [t] [Pa] (CG only; ignored by the direct path): the starting pressure, e.g.
+        the previous step's on this mesh or `extrapolate` of the last ones; None starts
+        from zero. rtol (CG only): this solve's tolerance instead of the solver's."""
         vr = np.asarray(volume_rate, dtype=np.float64)
         if vr.shape != (self.geom.n_pores,):
             raise ValueError(f"volume_rate must have one value per pore "
@@ -214,7 +307,22 @@ class PressureSolver:
                                  f"rates must sum to 0 (incompressible fluid), got "
                                  f"Σ V̇ = {float(np.sum(vr)):.6g} m³/s")
         p = self._p_fixed.copy()
-        p[self.free] = self._solve(self._b_free - vr[self.free])
+        rhs = self._b_free - vr[self.free]
+        if self._solve is not None:
+            p[self.free] = self._solve(rhs)
+        else:
+            x0 = None
+            if guess is not None:
+                g = np.asarray(guess, dtype=np.float64)
+                if g.shape != (self.geom.n_pores,):
+                    raise ValueError(f"guess must have one value per pore "
+                                     f"({self.geom.n_pores}), got {g.shape}")
+                # with a reference the unknowns are the pressures less the gauge pore's
+                x0 = g[self.free] - (g[0] if self.reference is not None else 0.0)
+            p[self.free] = self._cg.solve(rhs, x0, self._cg.rtol if rtol is None else rtol)
+            self.last_iterations = self._cg.last_iterations
+            self.last_residual = self._cg.last_residual
+            self.last_error = self._cg.last_error
         if self.reference is not None:
             v = self.geom.volume
             p += self.reference - float(np.dot(v, p) / v.sum())
@@ -291,6 +399,173 @@ class PressureSolver:
         pb = pos[g.boundary_facet_pore[:, None], FACES[g.boundary_facet_face]]
         cen = pb.mean(axis=1)
         return gx * cen[:, 0] + gz * cen[:, 2]
+
+
+def extrapolate(history) -> np.ndarray | None:
+    """Starting pressure [t] for the next CG solve on the same mesh from the solutions of
+    the last steps, history [k, t] (oldest first, k ≥ 0): None (start from zero) if k = 0,
+    the last one if k = 1, linear extrapolation if k = 2, quadratic if k ≥ 3 (its last 3).
+
+    Why: between re-meshes L is fixed and V̇ = E ẋ drifts smoothly with the velocities, so
+    successive solutions lie nearly on a polynomial in time. On sheared packings (N = 1000,
+    8000) the relative residual of the start is 5e-3 from the last solution, 6e-5 from the
+    linear and 2e-6 from the quadratic extrapolation (a floor: the non-smooth part of the
+    contact forces; projecting on more past solutions does no better)."""
+    h = np.asarray(history, dtype=np.float64)
+    if h.ndim != 2:
+        raise ValueError(f"history must be [k, t], got shape {h.shape}")
+    k = len(h)
+    if k == 0:
+        return None
+    if k == 1:
+        return h[-1].copy()
+    if k == 2:
+        return 2.0 * h[-1] - h[-2]
+    return 3.0 * h[-1] - 3.0 * h[-2] + h[-3]
+
+
+class ConjugateGradients:
+    """Preconditioned conjugate gradients for the SPD matrix a [k, k] (CSR) of the free
+    pores, the preconditioner built once (per mesh).
+
+    preconditioner: "amg" (pyamg's classical Ruge-Stüben hierarchy with AMG_OPTIONS, one
+    V-cycle: forward Gauss-Seidel down, backward up, R = Pᵀ, so the preconditioner is SPD), "ic0"
+    (zero-fill incomplete Cholesky, _kernels.pfv.ic0_factor: it exists for the pore
+    Laplacian, an M-matrix) or "jacobi" (the inverse diagonal). criterion: "energy" stops
+    when rᵀ M⁻¹ r ≤ rtol² xᵀ b (estimated relative energy-norm error, module docstring),
+    "residual" when ‖r‖₂ ≤ rtol ‖b‖₂ (r the recursively updated residual b − a x).
+    After each solve: last_iterations, last_residual (‖r‖₂/‖b‖₂), last_error (the
+    estimate √(rᵀ M⁻¹ r / xᵀ b), nan for "residual").
+
+    Raises ValueError at construction if a is singular (a group of pores connected to no
+    imposed pressure, e.g. through zero conductances), and ConvergenceError if a solve
+    does not converge in maxiter iterations.
+    """
+
+    def __init__(self, a, preconditioner: str, rtol: float | None = None,
+                 maxiter: int = DEFAULT_MAXITER, criterion: str = "energy"):
+        if criterion not in CRITERIA:
+            raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+        self.criterion = criterion
+        a = sp.csr_matrix(a, dtype=np.float64)
+        a.sum_duplicates()
+        a.sort_indices()
+        if preconditioner not in DEFAULT_RTOL:
+            raise ValueError(f"preconditioner must be one of {tuple(DEFAULT_RTOL)}, got "
+                             f"{preconditioner!r}")
+        rtol = DEFAULT_RTOL[preconditioner] if rtol is None else float(rtol)
+        self.a, self.rtol, self.maxiter = a, rtol, int(maxiter)
+        self.kind = preconditioner
+        self.last_iterations, self.last_residual, self.last_error = 0, 0.0, 0.0
+        k = a.shape[0]
+        self._indptr = a.indptr.astype(np.int64)
+        self._indices = a.indices.astype(np.int64)
+        if k:
+            _check_anchored(a)
+        if preconditioner == "jacobi":
+            inv = 1.0 / a.diagonal()
+            self._apply = lambda r, out: np.multiply(inv, r, out=out)
+        elif preconditioner == "ic0":
+            lp, li, lv = kp.ic0_factor(self._indptr, self._indices, a.data)
+            if k and lp[0] < 0:
+                raise ValueError("incomplete Cholesky broke down: the matrix is not a "
+                                 "positive-definite M-matrix")
+            self._apply = lambda r, out: kp.ic0_solve(lp, li, lv, r, out)
+        elif preconditioner == "amg":
+            if _pyamg is None:
+                raise ValueError("preconditioner 'amg' needs pyamg, which is not importable")
+            ml = _pyamg.ruge_stuben_solver(a, **AMG_OPTIONS) if k > 1 else None
+            self.hierarchy = ml
+            if ml is None:
+                self._apply = lambda r, out: np.divide(r, a.diagonal(), out=out)
+            else:
+                m = ml.aspreconditioner(cycle="V")
+                self._apply = lambda r, out: out.__setitem__(slice(None), m.matvec(r))
+        else:
+            raise ValueError(f"preconditioner must be one of {PRECONDITIONERS[1:]}, got "
+                             f"{preconditioner!r}")
+
+    def solve(self, b, x0=None, rtol: float | None = None) -> np.ndarray:
+        """x [k] with a x = b [k] to the tolerance, starting from x0 [k] (zero if None)."""
+        rtol = self.rtol if rtol is None else float(rtol)
+        energy = self.criterion == "energy"
+        b = np.ascontiguousarray(b, dtype=np.float64)
+        k = len(b)
+        bb = kp.dot(b, b)
+        self.last_iterations = 0
+        if bb == 0.0:  # a is non-singular: the solution is zero
+            self.last_residual = self.last_error = 0.0
+            return np.zeros(k)
+        x = np.zeros(k) if x0 is None else np.array(x0, dtype=np.float64)
+        ip, ix, data = self._indptr, self._indices, self.a.data
+        q = np.empty(k)
+        kp.csr_matvec(ip, ix, data, x, q)
+        r = b - q
+        rr = kp.dot(r, r)
+        z = np.empty(k)
+        p = None
+        it, rz, tol2 = 0, 0.0, rtol * rtol
+        while True:
+            if not energy and rr <= tol2 * bb:
+                break
+            self._apply(r, z)
+            rz_new = kp.dot(r, z)
+            if rz_new < 0.0:
+                raise ValueError("the preconditioner is not positive definite")
+            # relative energy-norm error: ‖e‖²_a = rᵀ a⁻¹ r ≈ rᵀ M⁻¹ r, ‖x‖²_a ≈ xᵀ b
+            if energy and rz_new <= tol2 * kp.dot(x, b):
+                break
+            if it >= self.maxiter:
+                self._record(it, rr, bb, rz_new, x, b)
+                raise ConvergenceError(
+                    f"conjugate gradients ({self.kind}) did not converge in {it} iterations "
+                    f"(relative residual {self.last_residual:.3g}, estimated relative "
+                    f"error {self.last_error:.3g}, tolerance {rtol:.3g})")
+            if p is None:
+                p = z.copy()
+            else:
+                kp.cg_direction(p, z, rz_new / rz)
+            rz = rz_new
+            kp.csr_matvec(ip, ix, data, p, q)
+            pq = kp.dot(p, q)
+            if not pq > 0.0:
+                raise ValueError("conjugate gradients broke down (pᵀ L p ≤ 0): the "
+                                 "pressure system is singular or not positive definite")
+            rr = kp.cg_update(x, r, p, q, rz / pq)
+            it += 1
+        self._record(it, rr, bb, rz_new if energy else float("nan"), x, b)
+        return x
+
+    def _record(self, it, rr, bb, rz, x, b):
+        self.last_iterations = it
+        self.last_residual = float(np.sqrt(rr / bb))
+        xb = kp.dot(x, b)
+        self.last_error = float(np.sqrt(rz / xb)) if xb > 0 else float("inf")
+
+
+def _check_anchored(a) -> None:
+    """ValueError unless every connected group of free pores exchanges fluid with an
+    imposed pressure: a row whose diagonal exceeds the sum of its off-diagonal magnitudes
+    (a reservoir or a held neighbour) anchors its group; a group without one makes the
+    matrix singular (pressure defined up to a constant there)."""
+    k = a.shape[0]
+    diag = a.diagonal()
+    if np.any(~(diag > 0)):
+        raise ValueError("singular pressure system: a free pore has no conductance at all "
+                         "(zero diagonal)")
+    absrow = np.abs(a) @ np.ones(k)
+    # the Laplacian's row sums cancel to round-off unless the row is anchored
+    anchored = (2.0 * diag - absrow) > 1e-12 * diag
+    graph = a.copy()
+    graph.eliminate_zeros()  # a zero conductance joins nothing
+    n_groups, label = csgraph.connected_components(graph, directed=False)
+    ok = np.zeros(n_groups, bool)
+    ok[label[anchored]] = True
+    if not np.all(ok):
+        bad = int(np.sum(~ok[label]))
+        raise ValueError(f"singular pressure system: {int(np.sum(~ok))} group(s) of "
+                         f"{bad} pore(s) connected to no imposed pressure (their pressure "
+                         "is defined only up to a constant)")
 
 
 def _factorise(a, method, coords, ordering="geometric"):
