@@ -185,3 +185,33 @@ def ic0_solve(lp, li, lv, r, out):
         out[i] = xi
         for a in range(lp[i], lp[i + 1] - 1):
             out[li[a]] -= lv[a] * xi
+
+
+@njit(cache=True)
+def face_keys(tets, shifts, faces, n, key, first_shift):
+    """Translation-independent keys of the 4 faces of every tetrahedron (geometry's facet
+    matching): the face's 3 vertices ordered by code = id · 9 + (s_x + 1) · 3 + (s_z + 1)
+    (s their periodic shifts), key = ((id_0 n + id_1) n + id_2) · 625 + rc_1 · 25 + rc_2
+    with rc_k = (s_k,x − s_0,x + 2) · 5 + (s_k,z − s_0,z + 2) the shifts relative to the
+    first vertex. tets [t, 4], shifts [t, 4, 2] (int), faces [4, 3] slots; n the number of
+    points; out: key [4t] (int64) and first_shift [4t, 2] the first vertex's shift."""
+    for i in range(tets.shape[0]):
+        for f in range(4):
+            row = 4 * i + f
+            a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+            ca = tets[i, a] * 9 + (shifts[i, a, 0] + 1) * 3 + (shifts[i, a, 1] + 1)
+            cb = tets[i, b] * 9 + (shifts[i, b, 0] + 1) * 3 + (shifts[i, b, 1] + 1)
+            cc = tets[i, c] * 9 + (shifts[i, c, 0] + 1) * 3 + (shifts[i, c, 1] + 1)
+            # sort the three slots by code (distinct: three distinct points)
+            if ca > cb:
+                a, b, ca, cb = b, a, cb, ca
+            if cb > cc:
+                b, c, cb, cc = c, b, cc, cb
+            if ca > cb:
+                a, b, ca, cb = b, a, cb, ca
+            s0x, s0z = shifts[i, a, 0], shifts[i, a, 1]
+            r1 = (shifts[i, b, 0] - s0x + 2) * 5 + (shifts[i, b, 1] - s0z + 2)
+            r2 = (shifts[i, c, 0] - s0x + 2) * 5 + (shifts[i, c, 1] - s0z + 2)
+            key[row] = ((tets[i, a] * n + tets[i, b]) * n + tets[i, c]) * 625 + r1 * 25 + r2
+            first_shift[row, 0] = s0x
+            first_shift[row, 1] = s0z

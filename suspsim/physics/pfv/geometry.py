@@ -345,15 +345,13 @@ def _match_faces(tri: Triangulation):
     if float(n) ** 3 * 625 >= 2.0**63:
         raise ValueError(f"too many points ({n}) for the int64 facet keys")
     ids = tri.tets[:, FACES].reshape(-1, 3)  # [4t, 3]
-    sh = tri.shifts[:, FACES].reshape(-1, 3, 2).astype(np.int64)
-    # order the three vertices by (id, shift): the order is the same in every image
-    code = ids * 9 + (sh[..., 0] + 1) * 3 + (sh[..., 1] + 1)
-    order = np.argsort(code, axis=1)
-    sid = np.take_along_axis(ids, order, axis=1)
-    ssh = np.take_along_axis(sh, order[..., None], axis=1)
-    rel = ssh[:, 1:] - ssh[:, :1]  # in −2..2
-    rc = (rel[..., 0] + 2) * 5 + (rel[..., 1] + 2)
-    key = ((sid[:, 0] * n + sid[:, 1]) * n + sid[:, 2]) * 625 + rc[:, 0] * 25 + rc[:, 1]
+    # order the three vertices by (id, shift): the order is the same in every image; the key
+    # is the ordered ids and the shifts relative to the first (a kernel: numpy's argsort and
+    # take_along_axis over [4t, 3] were ~1/3 of this function)
+    key = np.empty(len(ids), np.int64)
+    first_shift = np.empty((len(ids), 2), np.int64)
+    kp.face_keys(tri.tets.astype(np.int64), tri.shifts.astype(np.int64), FACES, n, key,
+                 first_shift)
     srt = np.argsort(key, kind="stable")
     ks = key[srt]
     starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
@@ -371,7 +369,7 @@ def _match_faces(tri: Triangulation):
         raise ValueError(f"non-conforming triangulation: {int(np.sum(~on_plate))} facets "
                          "off the plates belong to a single tetrahedron")
     # the same vertex (first in the canonical order) in both frames gives the shift
-    tshift = (ssh[first, 0] - ssh[second, 0]).astype(np.int8)
+    tshift = (first_shift[first] - first_shift[second]).astype(np.int8)
     return first, second, tshift, single
 
 

@@ -86,8 +86,13 @@ class Triangulation:
         return len(self.tets)
 
     def vertex_positions(self) -> np.ndarray:
-        """Actual (shifted) vertex positions [t, 4, 3] [m]."""
-        return _shifted(self.points[self.tets], self.shifts, self.length, self.width)
+        """Actual (shifted) vertex positions [t, 4, 3] [m]. Cached, read-only (the pore
+        geometry, the volumes and the power centres each need them)."""
+        if "positions" not in self._cache:
+            pos = _shifted(self.points[self.tets], self.shifts, self.length, self.width)
+            pos.setflags(write=False)
+            self._cache["positions"] = pos
+        return self._cache["positions"]
 
     def volumes(self) -> np.ndarray:
         """Signed tetrahedron volumes [t] [m³] (≥ 0: tetrahedra are positively oriented)."""
