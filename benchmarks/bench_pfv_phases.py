@@ -8,6 +8,9 @@ median of --repeat calls) of each phase of a re-mesh (Qhull triangulation, pore
 geometry, pressure solver with its ordering and factorisation, drag-rate estimate) and
 of a coupled step (V̇ = E ẋ, solve, G p). The re-mesh's Qhull call is shared with the
 lubrication pairs, so the uncoupled step pays it too. Compare ratios within one run.
+The rows "(CG + AMG)" are the iterative path's: the preconditioner's set-up instead of the
+ordering and factorisation, and the drag rate with it (its warm-started per-step solves:
+benchmarks/bench_pfv_solver.py).
 """
 
 from __future__ import annotations
@@ -67,6 +70,8 @@ def phases(n: int, repeat: int) -> dict[str, float]:
         centres = tri.vertex_positions().mean(axis=1)[solver.free]
         out["  of which ordering (geometric)"], _ = cpu(
             lambda: ps.nested_dissection(coo.row[off], coo.col[off], centres), repeat)
+    out["re-mesh: PressureSolver (CG + AMG set-up)"], cg = cpu(
+        lambda: ps.PressureSolver(tri, geom, k, bc, method="cg", preconditioner="amg"), repeat)
     pfv.remesh(sim)
 
     def drag():
@@ -75,6 +80,11 @@ def phases(n: int, repeat: int) -> dict[str, float]:
 
     out["re-mesh: drag rate (20 power iterations)"], _ = cpu(drag, repeat)
     out["re-mesh: PoreFlow.remesh, mesh cached"], _ = cpu(lambda: pfv.remesh(sim), repeat)
+    direct, cg = pfv.solver, ps.PressureSolver(pfv.tri, pfv.geom, pfv.solver.K, bc,
+                                               method="cg", preconditioner="amg")
+    pfv.solver = cg
+    out["re-mesh: drag rate (CG + AMG)"], _ = cpu(drag, repeat)
+    pfv.solver = direct
     inner = 50
     xdot = np.zeros((len(pfv.tri.plate), 3))
     xdot[: s.n] = s.v
