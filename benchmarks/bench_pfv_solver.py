@@ -1,8 +1,8 @@
 """Direct against iterative pore-pressure solves on sheared packings (run by hand).
 
     python benchmarks/bench_pfv_solver.py [--sizes 1000 8000 64000] [--warmup 300]
-        [--steps 30] [--methods direct amg ic0 jacobi] [--rtol R] [--drag-rtol 1e-3]
-        [--direct-max N] [--drag-methods direct amg] [--json FILE]
+        [--steps 30] [--methods direct amg ic0 jacobi] [--rtol R] [--direct-max N]
+        [--drag-methods direct amg] [--json FILE]
 
 Set-up of bench_pfv.py (I_v = 0.2, α = 100, normal + shear lubrication, re-mesh every 100
 steps), packings from suspsim.setup.prepare (cached in results/bench/packings). Per N:
@@ -15,7 +15,8 @@ steps), packings from suspsim.setup.prepare (cached in results/bench/packings). 
 3. for each method: the set-up (factorisation, or the CG preconditioner) and the solves of
    the recorded sequence, each CG solve started from `extrapolate` of its own previous
    solutions (as PoreFlow does), the first one from zero (as after a re-mesh); the drag
-   rate of the time step (20 solves from zero, PoreFlow.drag_rate) with the solvers of
+   rate of the time step (20 solves from zero, PoreFlow.drag_rate, on the CG path at
+   pore_flow.DRAG_RTOL, also timed at the forces' tolerance) with the solvers of
    --drag-methods (for the others it is about 20 first solves);
 4. the fluid forces G p of every solve against the direct solve's: relative error
    ‖G (p − p_direct)‖₂ / ‖G p_direct‖₂ over all vertices (the "force error"), the worst
@@ -101,13 +102,17 @@ def run_sequence(solver, rates):
 
 
 def drag_rate_cost(sim, pfv, solver, rtol=None):
-    """CPU s of PoreFlow.drag_rate (20 solves from zero) with `solver` (its solves at
-    `rtol` if given), and λ [1/s]."""
+    """CPU s of PoreFlow.drag_rate (20 solves from zero, at pore_flow.DRAG_RTOL on the CG
+    path) with `solver` (its solves at `rtol` instead if given), and λ [1/s]."""
     kept = pfv.solver
     pfv.solver = solver
     if rtol is not None:
         solve = solver.solve
-        solver.solve = lambda vr, guess=None, rtol_=rtol: solve(vr, guess, rtol_)
+
+        def forced(volume_rate, guess=None, **_):
+            return solve(volume_rate, guess, rtol)
+
+        solver.solve = forced
     try:
         t0 = time.process_time()
         lam = pfv.drag_rate(sim)
@@ -151,18 +156,17 @@ def bench(n: int, args) -> list[dict]:
             drag_s, lam = drag_rate_cost(sim, pfv, solver)
         else:  # 20 solves from zero: about 20 first solves
             drag_s, lam = 20 * times[0], float("nan")
-        if method != "direct" and args.drag_rtol and method in args.drag_methods:
-            # what a looser tolerance for the drag-rate solves alone would save
-            loose_s, loose_lam = drag_rate_cost(sim, pfv, solver, args.drag_rtol)
+        if method != "direct" and method in args.drag_methods:
+            # the same at the forces' tolerance: what DRAG_RTOL saves
+            full_s, full_lam = drag_rate_cost(sim, pfv, solver, solver._cg.rtol)
         row = {"N": n, "pores": t, "method": method, "setup_s": setup,
                "first_ms": 1e3 * times[0], "first_its": int(its[0]),
                "solve_ms": 1e3 * float(np.mean(times[3:])),
                "its": float(np.mean(its[3:])), "its_max": int(its[3:].max()),
                "drag_rate_s": drag_s, "lambda": lam,
                "rtol": getattr(getattr(solver, "_cg", None), "rtol", None)}
-        if method != "direct" and args.drag_rtol and method in args.drag_methods:
-            row.update(drag_loose_s=loose_s, lambda_loose=loose_lam,
-                       drag_rtol=args.drag_rtol)
+        if method != "direct" and method in args.drag_methods:
+            row.update(drag_full_s=full_s, lambda_full=full_lam)
         if method == "direct":
             reference = p
             row["factor_nnz"] = int(solver._solve.factor.L.nnz + solver._solve.factor.U.nnz
@@ -192,9 +196,9 @@ def table(rows) -> None:
         first = (f"{r['first_ms']:.1f}" if r["method"] == "direct"
                  else f"{r['first_ms']:.0f} ({r['first_its']})")
         drag = f"{r['drag_rate_s']:.2f}"
-        if "drag_loose_s" in r:
-            drag += (f" ({r['drag_loose_s']:.2f} at {r['drag_rtol']:.0e}, λ "
-                     f"{r['lambda_loose'] / r['lambda'] - 1:+.1e})")
+        if "drag_full_s" in r:  # at the forces' tolerance instead of DRAG_RTOL
+            drag += (f" ({r['drag_full_s']:.2f} at rtol, λ "
+                     f"{r['lambda'] / r['lambda_full'] - 1:+.1e})")
         print(f"| {r['N']} | {r['pores']} | {r['method']} | {r['setup_s']:.3f} | "
               f"{r['solve_ms']:.2f} | {its} | {first} | {drag} | "
               f"{r['per_step_ms']:.1f} | {errs} |")
@@ -222,8 +226,6 @@ def main() -> None:
     parser.add_argument("--drag-methods", nargs="*", default=["direct", "amg"],
                         help="methods whose drag-rate estimate is timed (else 20 x the "
                         "first solve)")
-    parser.add_argument("--drag-rtol", type=float, default=1e-3,
-                        help="also time the drag rate with CG solves at this tolerance")
     parser.add_argument("--json", help="append the rows to this file (JSON lines)")
     args = parser.parse_args()
     compile_kernels()

@@ -627,8 +627,8 @@ def test_v3_permeability_cached_packings(path):
 
 
 def test_coupled_run_on_cg_matches_direct_and_resumes_bit_exact(monkeypatch, tmp_path):
-    """PoreFlow with CG (method "auto" made to choose it): its forces agree with the direct
-    path's on the same state, and a resumed run (the warm-start history is checkpointed)
+    """PoreFlow with CG (method "auto" made to choose it): its drag rate and forces agree
+    with the direct path's on the same state, and a resumed run (the warm-start history is checkpointed)
     repeats the uninterrupted one bit for bit."""
     from suspsim import runner, setup
     from suspsim.physics.pore_flow import PoreFlow
@@ -645,6 +645,8 @@ def test_coupled_run_on_cg_matches_direct_and_resumes_bit_exact(monkeypatch, tmp
     pd = next(t for t in direct.sim.terms if isinstance(t, PoreFlow))
     pc = next(t for t in cg.sim.terms if isinstance(t, PoreFlow))
     assert pd.solver.method != "cg" and pc.solver.method == "cg"
+    # the drag rate of the time step, from CG solves at the loose DRAG_RTOL
+    assert pc._lambda == pytest.approx(pd._lambda, rel=1e-4)
     for run in (direct, cg):  # same state, same mesh: the first steps agree closely
         for _ in range(5):
             run.sim.step()
