@@ -37,7 +37,8 @@ from .pfv.solver import PressureSolver, extrapolate
 from .pfv.triangulation import TOP_PLATE, SharedMesh, triangulate
 
 
-# CG tolerance of the drag-rate solves: λ moves by ~1e-5 relative, at half the cost
+# CG tolerance of the drag-rate solves: λ moves by 5e-6 to 7e-4 relative (N = 1000 to
+# 64 000), at half the cost
 DRAG_RTOL = 1e-3
 
 

@@ -13,16 +13,17 @@ difference across it times an area, so a force error is a pressure-difference er
 the energy norm ‖e‖_L = (Σ_throats K Δe² + Σ_reservoirs K_b e²)^½ (twice the dissipation
 of the error flow) weighs alike. CG therefore stops on the estimated relative energy-norm
 error of the free pores, √(rᵀ M⁻¹ r) ≤ rtol √(pᵀ b) (r = b − L p the residual, M⁻¹ the
-preconditioner: rᵀ L⁻¹ r = ‖e‖²_L, and pᵀ b → ‖p‖²_L), criterion "energy". Measured on the
-test packing and on sheared packings (benchmarks/bench_pfv_solver.py, against the direct
-solve): with "amg" the estimate is within 20 % of the true energy error, and the relative
-force error ‖G δp‖₂ / ‖G p‖₂ over all vertices is 1-1.5x the energy error in shear, up to
-7x with large imposed pressure differences; so rtol = 1e-7 keeps it below 1e-6 (3e-7 at
-worst, ~1e-7 in shear). With "ic0" and "jacobi" the estimate is optimistic (by up to 5x:
-M⁻¹ is far from L⁻¹ on smooth errors) and their force errors were up to 30x rtol, hence
-their default rtol = 1e-8 (DEFAULT_RTOL).
-The usual rule ‖r‖₂ ≤ rtol ‖b‖₂ (criterion "residual") is blind to smooth errors, whose
-residual is small: at the same rtol its force errors were 1-100x rtol.
+preconditioner: rᵀ L⁻¹ r = ‖e‖²_L, and pᵀ b → ‖p‖²_L), criterion "energy". Measured
+against the direct solve on the test packing and on sheared packings of 1000, 8000 and
+64 000 spheres (benchmarks/bench_pfv_solver.py): with "amg" the estimate is within ~20 %
+of the true energy error, and the relative force error ‖G δp‖₂ / ‖G p‖₂ over all vertices
+is 1-1.6x the energy error in shear (1.2-1.6e-7 at rtol = 1e-7, warm-started), up to 7x
+with large imposed pressure differences; so rtol = 1e-7 keeps it below 1e-6. (The worst
+single sphere's error, over the rms sphere force, is 6-50x larger, growing with N: pores
+with tiny conductances.) With "ic0" and "jacobi" the estimate is optimistic (M⁻¹ is far from L⁻¹ on
+smooth errors): their force errors were 20-70x rtol, hence their default rtol = 1e-8
+(DEFAULT_RTOL). The usual rule ‖r‖₂ ≤ rtol ‖b‖₂ (criterion "residual") is blind to smooth
+errors, whose residual is small: at the same rtol its force errors were 1-100x rtol.
 
 Boundary conditions (`boundary` dict):
 - "top", "bottom": ("pressure", p) — **decision** (MODEL.md §5 leaves it open): each
@@ -82,9 +83,13 @@ PRECONDITIONERS = ("auto", "amg", "ic0", "jacobi")
 DEFAULT_RTOL = {"amg": 1e-7, "ic0": 1e-8, "jacobi": 1e-8}
 CRITERIA = ("energy", "residual")
 DEFAULT_MAXITER = 10_000
-# method "auto": direct below this many free pores, CG from it on (measured, see
-# benchmarks/bench_pfv_solver.py: ~6.8 pores per sphere)
-AUTO_CG_PORES = 1_000_000
+# method "auto": direct below this many free pores, CG (+ AMG) from it on. Measured with a
+# re-mesh every 100 steps (benchmarks/bench_pfv_solver.py; CPU time per step, set-up and
+# drag-rate estimate amortised): direct 57 against CG 71 ms at N = 8000 (54 500 pores),
+# 776 against 609 ms at N = 64 000 (437 000 pores; the factorisation alone takes 43 s and
+# 3 GB there); the crossover is near N = 20 000, ~6.8 pores per sphere. With rarer re-meshes
+# the direct path gains (its per-step solve is 1.5-2x cheaper).
+AUTO_CG_PORES = 150_000
 # pyamg's Ruge-Stüben set-up for "amg". The second coarsening pass (every strong F-F pair
 # shares a C point) makes the interpolation good enough on these pore networks, whose
 # conductances span six decades: CG needs 11 instead of 76 iterations (N = 8000, rtol 1e-7,
