@@ -23,9 +23,9 @@ steps), packings from suspsim.setup.prepare (cached in results/bench/packings). 
    sphere's |δF| over the rms sphere force, the top plate's y force, and the relative
    energy-norm error of the pressure √(δpᵀ L δp / pᵀ L p).
 
-Times are CPU seconds (process_time: the machine is shared), one thread for numba and
-OpenBLAS (set below unless already set; OpenBLAS's threads made each BLAS-1 call ~50x
-slower on the loaded 2-core machine and slow SuperLU's triangular solves too).
+Times are CPU seconds (process_time: the machine is shared), one numba thread; OpenBLAS
+keeps its default threads, as in a run (the CG path avoids numpy's BLAS calls: their
+threads made each ~50x slower on the loaded 2-core machine).
 """
 
 from __future__ import annotations
@@ -36,7 +36,6 @@ import os
 import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 from bench_pfv import shear_run  # noqa: E402

@@ -484,8 +484,7 @@ class ConjugateGradients:
             if ml is None:
                 self._apply = lambda r, out: np.divide(r, a.diagonal(), out=out)
             else:
-                m = ml.aspreconditioner(cycle="V")
-                self._apply = lambda r, out: out.__setitem__(slice(None), m.matvec(r))
+                self._apply = _v_cycle(ml)
         else:
             raise ValueError(f"preconditioner must be one of {PRECONDITIONERS[1:]}, got "
                              f"{preconditioner!r}")
@@ -546,6 +545,30 @@ class ConjugateGradients:
         self.last_residual = float(np.sqrt(rr / bb))
         xb = kp.dot(x, b)
         self.last_error = float(np.sqrt(rz / xb)) if xb > 0 else float("inf")
+
+
+def _v_cycle(ml):
+    """apply(r, out): out = one V-cycle of pyamg's hierarchy ml on r from zero, the same
+    operations as ml.aspreconditioner(cycle="V") without its residual norms, whose numpy
+    dot products (OpenBLAS, threaded) made a cycle ~3x slower on the shared machine."""
+    levels, coarse = ml.levels, ml.coarse_solver
+
+    def apply(r, out):
+        rhs, xs = [r], []
+        for lvl in levels[:-1]:
+            b = rhs[-1]
+            x = np.zeros_like(b)
+            lvl.presmoother(lvl.A, x, b)
+            xs.append(x)
+            rhs.append(lvl.R @ (b - lvl.A @ x))
+        xc = coarse(levels[-1].A, rhs[-1])
+        for lvl, x, b in zip(levels[-2::-1], xs[::-1], rhs[-2::-1]):
+            x += lvl.P @ xc
+            lvl.postsmoother(lvl.A, x, b)
+            xc = x
+        out[:] = xc
+
+    return apply
 
 
 def _check_anchored(a) -> None:
