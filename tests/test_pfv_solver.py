@@ -545,6 +545,9 @@ def test_preconditioners_are_symmetric_positive_definite(pre):
     cg._apply(v, mv)
     assert abs(u @ mv - v @ mu) <= 1e-10 * np.sqrt((u @ mu) * (v @ mv))
     assert u @ mu > 0 and v @ mv > 0
+    if pre == "amg":  # the own V-cycle is pyamg's, operation for operation
+        assert len(cg.hierarchy.levels) > 2
+        assert np.array_equal(mu, cg.hierarchy.aspreconditioner(cycle="V").matvec(u))
 
 
 def test_incomplete_cholesky():
