@@ -85,11 +85,12 @@ CRITERIA = ("energy", "residual")
 DEFAULT_MAXITER = 10_000
 # method "auto": direct below this many free pores, CG (+ AMG) from it on. Measured with a
 # re-mesh every 100 steps (benchmarks/bench_pfv_solver.py; CPU time per step, set-up and
-# drag-rate estimate amortised): direct 57 against CG 71 ms at N = 8000 (54 500 pores),
-# 776 against 609 ms at N = 64 000 (437 000 pores; the factorisation alone takes 43 s and
-# 3 GB there); the crossover is near N = 20 000, ~6.8 pores per sphere. With rarer re-meshes
-# the direct path gains (its per-step solve is 1.5-2x cheaper).
-AUTO_CG_PORES = 150_000
+# drag-rate estimate amortised): direct 49 against CG 66 ms at N = 8000 (54 500 pores),
+# 669 against 408 ms at N = 64 000 (437 000 pores; there the factorisation alone takes 40 s
+# and its 138 million nonzeros ~1.7 GB); the crossover is near N = 17 000, ~6.8 pores per
+# sphere. With rarer re-meshes the direct path gains (its per-step solve is cheaper:
+# 23 against 39 ms at N = 8000, 230 against 273 ms at N = 64 000).
+AUTO_CG_PORES = 120_000
 # pyamg's Ruge-Stüben set-up for "amg". The second coarsening pass (every strong F-F pair
 # shares a C point) makes the interpolation good enough on these pore networks, whose
 # conductances span six decades: CG needs 11 instead of 76 iterations (N = 8000, rtol 1e-7,
