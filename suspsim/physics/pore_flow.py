@@ -32,9 +32,13 @@ from .._kernels import pfv as kp
 from ..state import FREE, TOP, checkpoint_attributes, restore_attributes
 from .pfv.coupling import force_weights, mean_pressure, plate_forces
 from .pfv.geometry import conductances, pore_geometry, volume_gradients
-from .pfv.solver import PressureSolver
+from .pfv.solver import PressureSolver, extrapolate
 from .pfv.triangulation import TOP_PLATE
 from .term import TermBase
+
+# CG tolerance of the drag-rate solves: λ moves by 5e-6 to 7e-4 relative (N = 1000 to
+# 64 000), at half the cost
+DRAG_RTOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -43,6 +47,7 @@ class PoreFlowParams:
 
     viscosity: float
     alpha: float = 1.0
+    solver: str = "auto"  # PressureSolver method: "auto" (by size), "direct" or "cg"
 
 
 class PoreFlow(TermBase):
@@ -69,6 +74,7 @@ class PoreFlow(TermBase):
 
     def on_remesh(self, sim, mesh) -> None:
         self._build(sim, mesh)
+        self._history = np.zeros((0, self.geom.n_pores))  # this mesh's last pressures (CG)
         self.n_remesh += 1
         sim.dt_stale = True
 
@@ -79,7 +85,8 @@ class PoreFlow(TermBase):
         k = conductances(geom, self.p.viscosity, self.p.alpha)
         self.tri, self.geom = tri, geom
         self.solver = PressureSolver(
-            tri, geom, k, {"top": ("pressure", 0.0), "bottom": ("no_flux", None)}
+            tri, geom, k, {"top": ("pressure", 0.0), "bottom": ("no_flux", None)},
+            method=self.p.solver,
         )
         # V̇ = E ẋ and forces = G p, applied by kernels from their entries (no matrices)
         self._grad = volume_gradients(tri)
@@ -110,7 +117,10 @@ class PoreFlow(TermBase):
         # glued layer are one rigid body, whose tangential motion changes no pore volume
         xdot[n:] = sim.v_bottom
         xdot[self._top_points] = sim.v_top
-        self.pressure = self.solver.solve(self.volume_rates(xdot))
+        # CG starts from the extrapolated last pressures of this mesh (the direct path ignores it)
+        self.pressure = self.solver.solve(self.volume_rates(xdot),
+                                          guess=extrapolate(self._history))
+        self._history = np.concatenate([self._history[-2:], self.pressure[None]])
         self.forces = self.vertex_forces(self.pressure)
         sim.force += self.forces[:n]
         self.plate_force[:] = plate_forces(self.forces, self.tri)
@@ -152,7 +162,8 @@ class PoreFlow(TermBase):
         xdot[:n][free] = v_free
         if dynamic:
             xdot[body, 1] = plate_vy
-        force = self.vertex_forces(self.solver.solve(self.volume_rates(xdot)))
+        # CG: the estimate needs far less than the forces' accuracy (ignored by the direct path)
+        force = self.vertex_forces(self.solver.solve(self.volume_rates(xdot), rtol=DRAG_RTOL))
         accel_plate = -force[body, 1].sum() / sim.plates.plate_mass if dynamic else 0.0
         return -force[:n][free] / s.mass[free, None], float(accel_plate)
 
@@ -190,7 +201,7 @@ class PoreFlow(TermBase):
         free = sim.state.group == FREE
         c_trans[free] += sim.state.mass[free] * self._lambda
 
-    _CHECKPOINT = ("n_remesh",)
+    _CHECKPOINT = ("n_remesh", "_history")
 
     def checkpoint(self) -> dict[str, np.ndarray]:
         return checkpoint_attributes(self, self._CHECKPOINT)
