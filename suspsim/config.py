@@ -217,6 +217,12 @@ class Hydrodynamics(_Model):
         "K = α S R_h²/(2 η l): 1 estimates the permeability of bead packings; larger values "
         "shorten the pore-pressure transient, whose duration scales like 1/α"
     )
+    pressure_solver: Literal["auto", "direct", "cg"] = Field(
+        "auto", description="solve of the pore-pressure system at every step: 'direct': "
+        "sparse Cholesky-type factorisation once per mesh, then two triangular solves a "
+        "step (fastest to about N = 17 000); 'cg': conjugate gradients with algebraic "
+        "multigrid, warm-started from the last pressures (memory and time linear in N); "
+        "'auto': direct below 120 000 free pores, else cg")
     pairs: Literal["delaunay", "cutoff"] = Field(
         "delaunay", description="which sphere pairs are lubricated: 'delaunay': the "
         "neighbours in the regular triangulation of the packing (the pore network), whatever "

@@ -108,7 +108,8 @@ def resolve(cfg: RunConfig) -> RunSpec:
         lubrication = LubricationParams.from_config(hydro, eta, num)
     pore_flow = None
     if eta > 0 and hydro.pore_pressure:
-        pore_flow = PoreFlowParams(viscosity=eta, alpha=hydro.permeability_factor)
+        pore_flow = PoreFlowParams(viscosity=eta, alpha=hydro.permeability_factor,
+                                   solver=hydro.pressure_solver)
     return RunSpec(
         config=cfg, pressure=rates.pressure, shear_rate=rates.shear_rate, viscosity=eta,
         density=m.density, radius_mean=m.radius_mean, law=law, lubrication=lubrication,
