@@ -347,8 +347,18 @@ class RunConfig(_Model):
 
     @property
     def run_id(self) -> str:
-        """Stable id: hash of the canonical JSON (sorted keys) of the configuration."""
-        return _hash(self.model_dump(mode="json"))
+        """Stable id: hash of the canonical JSON (sorted keys) of the configuration, less
+        the settings of how long it runs and what it writes besides its samples
+        (NOT_IDENTITY): a longer strain continues a finished run, another VTK interval or
+        steady-window start re-analyses it, neither makes it another run."""
+        return _hash(self.identity())
+
+    def identity(self) -> dict[str, Any]:
+        """The configuration (JSON form) that determines the run's trajectory and samples."""
+        data = self.model_dump(mode="json")
+        for section, key in NOT_IDENTITY:
+            del data[section][key]
+        return data
 
     @property
     def packing_id(self) -> str:
@@ -443,6 +453,9 @@ class Rates:
 
 SECTIONS = ("material", "geometry", "loading", "hydrodynamics", "compaction", "numerics",
             "output")
+# fields left out of the run id: they change neither the trajectory nor the samples
+NOT_IDENTITY = (("loading", "strain"), ("output", "steady_min_strain"),
+                ("output", "snapshots"), ("output", "snapshot_interval"))
 
 
 class _Overrides(_Model):
@@ -581,7 +594,9 @@ class Campaign(_Model):
                             if cfg.run_id in seen:
                                 raise ValueError(
                                     f"runs {seen[cfg.run_id]} and {len(planned)} have the same "
-                                    f"configuration ({labels}): remove the duplicate"
+                                    f"configuration ({labels}): remove the duplicate (runs "
+                                    "that differ only in loading.strain, the steady window "
+                                    "start or the VTK settings are one run)"
                                 )
                             seen[cfg.run_id] = len(planned)
                             planned.append(PlannedRun(cfg, labels))

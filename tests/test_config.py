@@ -89,3 +89,17 @@ def test_validate_warns_of_soft_contacts_in_threshold_mode(tmp_path):
     path.write_text('name = "rigid"\n[base.material]\nroughness_mode = "threshold"\n'
                     "stiffness_per_pressure = 1000.0\n[base.loading]\npressure = 3000.0\n")
     assert "warning" not in CliRunner().invoke(app, ["validate", str(path)]).output
+
+
+def test_run_id_leaves_out_how_long_and_what_to_write():
+    """A longer strain continues the same run, and the VTK or steady-window settings only
+    change its files: none of them makes another run; what shapes the trajectory does."""
+    base = RunConfig()
+    same = [{"loading": {"strain": 12.0}}, {"output": {"snapshot_interval": 0.1}},
+            {"output": {"snapshots": False}}, {"output": {"steady_min_strain": 3.0}}]
+    for change in same:
+        assert RunConfig.model_validate(change).run_id == base.run_id, change
+    other = [{"loading": {"pressure": 700.0}}, {"output": {"record_interval": 0.02}},
+             {"numerics": {"dt_factor": 0.1}}, {"seed": 3}]
+    for change in other:
+        assert RunConfig.model_validate(change).run_id != base.run_id, change
