@@ -2,7 +2,9 @@
 
 Every default is the reference set-up of MODEL.md §7. All quantities are SI. Models forbid
 unknown keys, so a typo in a campaign file is an error that names the field, not a silently
-ignored setting.
+ignored setting. Types are strict: a number must be a TOML number (an integer is accepted
+where a float is expected, a boolean or a string is not), a flag a TOML boolean, and no
+value anywhere may be inf or nan.
 """
 
 from __future__ import annotations
@@ -34,7 +36,11 @@ class ConfigError(Exception):
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    # strict: `pressure = true` must not become 1 Pa nor `"2"` the number 2 (pydantic's
+    # strict float still takes an int); allow_inf_nan: an infinite or undefined value is
+    # never a setting, and it would surface much later as a cryptic numerical failure
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, strict=True,
+                              allow_inf_nan=False)
 
 
 class Material(_Model):
@@ -121,6 +127,13 @@ class Loading(_Model):
     plate_mass: float | None = Field(
         None, gt=0, description="top plate mass [kg] (None: the mass of its glued layer)"
     )
+
+    @model_validator(mode="after")
+    def _one_rate(self) -> Loading:
+        # the shear rate would win and the inertial number be silently ignored
+        if self.shear_rate is not None and self.inertial_number is not None:
+            raise ValueError("give loading.shear_rate or loading.inertial_number, not both")
+        return self
 
 
 class Hydrodynamics(_Model):
@@ -238,7 +251,18 @@ class RunConfig(_Model):
 
     @model_validator(mode="after")
     def _rates_consistent(self) -> RunConfig:
-        self.rates()  # raises ValueError naming the fields in conflict
+        try:
+            rates = self.rates()  # raises ValueError naming the fields in conflict
+        except ArithmeticError as exc:  # finite inputs whose combination overflows
+            raise ValueError(f"the loading cannot be resolved: {exc}") from None
+        bad = [f"{name} = {value!r}" for name, value in
+               (("P [Pa]", rates.pressure), ("shear rate [1/s]", rates.shear_rate),
+                ("viscosity [Pa s]", rates.viscosity),
+                ("kappa [Pa]", self.material.kappa(rates.pressure)))
+               if not math.isfinite(value) or (value <= 0 and not name.startswith("visc"))]
+        if bad:
+            raise ValueError("the loading resolves to " + ", ".join(bad)
+                             + ": the values given are too large or too small to combine")
         return self
 
     def rates(self) -> Rates:
@@ -442,6 +466,15 @@ class Campaign(_Model):
         self.expand()
         return self
 
+    @model_validator(mode="after")
+    def _name_is_a_folder_name(self) -> Campaign:
+        # the name is the output folder results/<name>: "." and ".." would write into
+        # results/ itself or beside it (a slash is already refused by the pattern)
+        if self.name in (".", ".."):
+            raise ValueError(f"name = {self.name!r} is not a folder name: use letters, digits, "
+                             "'_', '-' or '.', not only dots")
+        return self
+
 
 # fewest samples after output.steady_min_strain for a steady window (steady.MIN_SAMPLES)
 MIN_STEADY_SAMPLES = 10
@@ -488,20 +521,51 @@ def _format_errors(exc: ValidationError, prefix: str) -> str:
     return "; ".join(lines)
 
 
+# the keys that make no runs: a file with nothing else is refused rather than run as the
+# defaults (an empty or truncated file is far more often a mistake than a request for the
+# 1000-sphere reference run; `[base]` alone asks for the defaults explicitly)
+NO_RUN_KEYS = ("name", "description")
+
+
 def load_campaign(path: str | Path) -> Campaign:
     """Read and validate a campaign TOML file; raise ConfigError naming line or field."""
     path = Path(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the file ({exc.strerror})") from None
+        raise ConfigError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
+    text = _decode(path, raw)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         # tomllib's message already carries "(at line L, column C)".
         raise ConfigError(f"{path}: TOML syntax error: {exc}") from None
+    if set(data) <= set(NO_RUN_KEYS):
+        raise ConfigError(
+            f"{path}: no runs: give a [base] table (an empty one runs the defaults) or "
+            "[[series]], [[variants]], roughness, seeds or [sweep]")
     data.setdefault("name", path.stem)
     try:
         return Campaign.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(f"{path}: invalid configuration: {_format_errors(exc, '')}") from None
+
+
+def _decode(path: Path, raw: bytes) -> str:
+    """The text of a campaign file: UTF-8 (TOML's only encoding), with or without the byte
+    order mark some editors put first; anything else is a ConfigError saying what it is."""
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ConfigError(f"{path}: the file is UTF-16 text; TOML files are UTF-8: save it "
+                          "as UTF-8")
+    if b"\x00" in raw:
+        raise ConfigError(f"{path}: not a text file (it contains NUL bytes): give the "
+                          "campaign's TOML file")
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        column = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise ConfigError(
+            f"{path}: not UTF-8 text: byte 0x{raw[exc.start]:02x} at line {line}, column "
+            f"{column} (a Latin-1 or Windows-1252 file?); TOML files are UTF-8: save it as "
+            "UTF-8") from None
