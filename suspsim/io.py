@@ -1,12 +1,19 @@
 """Run dataset assembly (names and units from schema.py), atomic writes of netCDF, JSON and
-checkpoint files, reading."""
+checkpoint files, reading.
+
+Every failure to write raises WriteError and every unreadable file CorruptFile, both naming
+the file, so that a full disk or a truncated file is reported as such and never as a
+traceback from the netCDF or zip layers; quarantine() moves an unreadable file aside.
+"""
 
 from __future__ import annotations
 
 import datetime as _dt
+import errno
 import json
 import os
 import tempfile
+import zipfile
 from contextlib import contextmanager
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -23,6 +30,57 @@ from .schema import (
     unit,
 )
 from .steady import SeriesStats, SteadyWindow
+
+
+class WriteError(OSError):
+    """A file could not be written (full disk, read-only folder, ...): the message names
+    the file and the reason; errno is the system's when there is one."""
+
+    def __init__(self, path: Path, cause: BaseException):
+        reason = getattr(cause, "strerror", None) or str(cause) or type(cause).__name__
+        code = getattr(cause, "errno", None)
+        if not isinstance(cause, OSError) and _nearly_full(Path(path).parent):
+            # the netCDF / HDF5 layers say "HDF error" for a full disk
+            reason, code = f"{reason}: {os.strerror(errno.ENOSPC)}", errno.ENOSPC
+        super().__init__(code, f"cannot write {path}: {reason}")
+        self.path = Path(path)
+
+    def __str__(self) -> str:
+        return self.strerror
+
+
+class CorruptFile(Exception):
+    """A result, checkpoint or packing file that cannot be read back (truncated, empty, not
+    the right format): the message names it."""
+
+    def __init__(self, path: Path, cause: BaseException | str):
+        reason = cause if isinstance(cause, str) else (
+            getattr(cause, "strerror", None) or str(cause) or type(cause).__name__)
+        super().__init__(f"{path} is unreadable ({reason})")
+        self.path = Path(path)
+
+
+def _nearly_full(folder: Path, margin: int = 1 << 20) -> bool:
+    """Whether the file system of `folder` has less than `margin` bytes left for us."""
+    try:
+        st = os.statvfs(folder)
+    except (OSError, AttributeError):
+        return False
+    return st.f_bavail * st.f_frsize < margin
+
+
+def quarantine(path: Path) -> Path:
+    """Move an unreadable file aside to <name>.corrupt (replacing an older one), so that
+    it is recomputed and can still be inspected; returns the new path."""
+    path = Path(path)
+    target = corrupt_path(path)
+    os.replace(path, target)
+    return target
+
+
+def corrupt_path(path: Path) -> Path:
+    """Where quarantine() puts `path`."""
+    return Path(path).with_name(Path(path).name + ".corrupt")
 
 
 def suspsim_version() -> str:
@@ -96,17 +154,24 @@ def atomic_file(path: Path):
     """Yield a temporary path beside `path`; on success make it readable like a normal new
     file (mkstemp creates mode 0600, which would hide results from the other users of a
     shared machine) and rename it to `path`; on any error remove it. Readers never see a
-    partial file and a crash never corrupts an existing one."""
+    partial file and a crash never corrupts an existing one. Any failure of the write
+    (of the block's body too: the netCDF and zip layers report a full disk in their own
+    words) is raised as WriteError naming `path`."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.close(fd)
+    except OSError as exc:
+        raise WriteError(path, exc) from exc
     try:
         yield Path(tmp)
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, Exception) and not isinstance(exc, WriteError):
+            raise WriteError(path, exc) from exc
         raise
 
 
@@ -123,9 +188,26 @@ def write_atomic(ds: xr.Dataset, path: Path) -> None:
 
 
 def read_run(path: Path) -> xr.Dataset:
-    """Open a run dataset fully into memory (the file is closed on return)."""
-    with xr.open_dataset(path, engine="netcdf4") as ds:
-        return ds.load()
+    """Open a run dataset fully into memory (the file is closed on return); CorruptFile if
+    it cannot be read."""
+    try:
+        with xr.open_dataset(path, engine="netcdf4") as ds:
+            return ds.load()
+    except FileNotFoundError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - netCDF4 and HDF5 raise OSError, RuntimeError, ...
+        raise CorruptFile(path, exc) from None
+
+
+def read_attrs(path: Path) -> dict:
+    """The attributes of a run dataset, without its data; CorruptFile if it cannot be read."""
+    try:
+        with xr.open_dataset(path, engine="netcdf4") as ds:
+            return dict(ds.attrs)
+    except FileNotFoundError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - as read_run
+        raise CorruptFile(path, exc) from None
 
 
 def write_checkpoint(arrays: dict[str, np.ndarray], path: Path) -> None:
@@ -138,8 +220,28 @@ def write_checkpoint(arrays: dict[str, np.ndarray], path: Path) -> None:
 
 
 def read_checkpoint(path: Path) -> dict[str, np.ndarray]:
-    with np.load(path) as f:
-        return {k: f[k] for k in f.files}
+    """All arrays of a checkpoint (or any .npz); CorruptFile if it cannot be read whole."""
+    try:
+        with np.load(path) as f:
+            return {k: f[k] for k in f.files}
+    except FileNotFoundError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - zipfile, zlib and numpy's own errors
+        raise CorruptFile(path, exc) from None
+
+
+def check_npz(path: Path) -> None:
+    """Cheap check that an .npz is a complete zip archive (its directory, at the end of the
+    file, is there: a truncated file fails); CorruptFile if not. read_checkpoint checks
+    everything."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            if not z.namelist():
+                raise CorruptFile(path, "no arrays")
+    except FileNotFoundError:
+        raise
+    except (OSError, zipfile.BadZipFile, ValueError, EOFError) as exc:
+        raise CorruptFile(path, exc) from None
 
 
 def write_json_atomic(data: dict, path: Path) -> None:
