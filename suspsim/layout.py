@@ -5,13 +5,24 @@
     DIR/status/<run_id>.json        strain of a shearing run, refreshed every few seconds
     DIR/snapshots/<run_id>/         VTK files of the spheres and the interaction network
     DIR/packings/<packing_id>.npz   prepared packings, shared by the runs that can use them
+    DIR/packings/<packing_id>.lock  claim on making that packing (lease.Lease; kept)
+    DIR/leases/<run_id>.lock        claim on the run by the process computing it (kept)
+    DIR/leases/<run_id>.json        who holds that claim: host, PID, heartbeat
     DIR/steady.nc                   the collected steady states
+
+An unreadable result, checkpoint or packing is moved aside to <its name>.corrupt and
+recomputed.
 """
 
 from __future__ import annotations
 
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+
+# the folders a run writes into (snapshots/ holds one folder per run, made when needed)
+WRITTEN = ("runs", "checkpoints", "status", "packings", "leases", "snapshots")
 
 
 @dataclass(frozen=True)
@@ -41,6 +52,11 @@ class RunPaths:
         return Path(self.out_dir) / "snapshots" / self.run_id
 
     @property
+    def lease(self) -> Path:
+        """Lock file of the run's claim (lease.Lease; its holder record is beside it)."""
+        return Path(self.out_dir) / "leases" / f"{self.run_id}.lock"
+
+    @property
     def packings(self) -> Path:
         """Folder of the prepared packings (shared by the campaign's runs)."""
         return packings_dir(self.out_dir)
@@ -56,3 +72,20 @@ def runs_dir(out_dir: Path) -> Path:
 
 def steady_path(out_dir: Path) -> Path:
     return Path(out_dir) / "steady.nc"
+
+
+def check_writable(out_dir: Path) -> None:
+    """Make the output folder and those a run writes into, and write and remove a file in
+    each; raise OSError naming the first folder that cannot be written (a file in the way,
+    a read-only folder or file system, no permission) before any work starts."""
+    for folder in (Path(out_dir), *(Path(out_dir) / name for name in WRITTEN)):
+        if folder.exists() and not folder.is_dir():
+            raise OSError(f"cannot write into {folder}: it is a file, not a folder")
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            # os.access says yes to root even on a read-only file system: really write
+            fd, probe = tempfile.mkstemp(dir=folder, prefix=".write-probe-")
+            os.close(fd)
+            os.unlink(probe)
+        except OSError as exc:
+            raise OSError(f"cannot write into {folder}: {exc.strerror or exc}") from None
