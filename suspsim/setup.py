@@ -3,14 +3,16 @@
 The prepared packing depends only on RunConfig.packing_id (seed, geometry, material,
 pressure, compaction settings), so it is cached on disk under that id and a series of
 runs that differ in shear rate, friction or fluid reuses it.
+
+The preparation stops within a time step when asked to (a `stop` callable, set by the
+run's SIGTERM / SIGINT handler): nothing is saved and the next attempt starts again.
 """
 
 from __future__ import annotations
 
 import math
-import os
-import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -19,13 +21,24 @@ import numpy as np
 from . import io
 from ._kernels.packing import random_sequential_addition
 from .engine import PlateControl, Simulation
+from .lease import Lease
 from .model import RunSpec
 from .physics.contact import Contacts
 from .state import BOTTOM, FREE, TOP, State
 
+WAIT_POLL = 0.5  # s between looks while another process makes a packing
+
 
 class PreparationError(RuntimeError):
     """The packing could not be prepared with the given settings."""
+
+
+class Stopped(Exception):
+    """The preparation was asked to stop (a signal); nothing was saved."""
+
+
+def _never() -> bool:
+    return False
 
 
 @dataclass
@@ -60,12 +73,18 @@ class Packing:
 
     @classmethod
     def load(cls, path: Path) -> Packing:
-        with np.load(path) as f:
+        """Read a saved packing; io.CorruptFile if it is unreadable or incomplete."""
+        f = io.read_checkpoint(path)
+        try:
             length, width, height = f["cell"]
-            return cls(
-                f["x"], f["radius"], f["group"], float(length), float(width), float(height),
-                int(f["compaction_steps"]),
-            )
+            packing = cls(f["x"], f["radius"], f["group"], float(length), float(width),
+                          float(height), int(f["compaction_steps"]))
+        except (KeyError, ValueError, TypeError) as exc:
+            raise io.CorruptFile(path, f"not a packing: {exc}") from None
+        n = len(packing.radius)
+        if packing.x.shape != (n, 3) or packing.group.shape != (n,):
+            raise io.CorruptFile(path, "arrays of inconsistent sizes")
+        return packing
 
 
 def draw_radii(spec: RunSpec, rng: np.random.Generator) -> np.ndarray:
@@ -88,63 +107,89 @@ def cell_size(spec: RunSpec, radius: np.ndarray) -> tuple[float, float]:
     return g.aspect_ratio * width, width
 
 
-def prepare(spec: RunSpec, cache_dir: Path | None = None, log=None) -> Packing:
+def cell_problem(spec: RunSpec) -> str:
+    """Why the cell of this run cannot be built, or '': the check make_packing does, on the
+    same radii (drawn with the run's seed), so that `validate` and the run agree."""
+    # sorted as make_packing sorts them: the sums below then round alike
+    radius = np.sort(draw_radii(spec, np.random.default_rng(spec.config.seed)))[::-1]
+    return _cell_problem(spec, radius, *cell_size(spec, radius))
+
+
+def _cell_problem(spec: RunSpec, radius: np.ndarray, length: float, width: float) -> str:
+    g = spec.config.geometry
+    if not (math.isfinite(length) and math.isfinite(width)) or min(length, width) <= 0:
+        return (f"the cell size ({length:.3g} m x {width:.3g} m) is not a finite positive "
+                "length: check material.radius_mean and geometry")
+    need = 3.0 * (2.0 * radius.max())  # the cell spans at least 3 largest diameters
+    short = min(length, width)
+    if short >= need:
+        return ""
+    # L, W ∝ sqrt(N / height_ratio): what would fit, at the same radii
+    n_min = math.ceil(g.n_particles * (need / short) ** 2)
+    h_max = g.height_ratio * (short / need) ** 2
+    return (f"geometry.n_particles = {g.n_particles} gives a cell of {length:.3g} m x "
+            f"{width:.3g} m, narrower than 3 diameters of the largest sphere ({need:.3g} m) "
+            f"at geometry.height_ratio = {g.height_ratio:g}: use about {n_min} particles or "
+            f"more, or geometry.height_ratio {h_max:.3g} or less")
+
+
+def prepare(spec: RunSpec, cache_dir: Path | None = None, log=None,
+            stop: Callable[[], bool] | None = None) -> Packing:
     """The packing of a run: loaded from cache_dir/<packing_id>.npz, or made and cached.
 
-    Processes sharing the cache (a pool, job-array tasks) make each packing once: the
-    maker holds cache_dir/<packing_id>.lock, the others wait for the file."""
+    Processes sharing the cache (a pool, job-array tasks, other hosts) make each packing
+    once: the maker holds a lease.Lease on cache_dir/<packing_id>.lock, the others wait for
+    the file, looking every WAIT_POLL s whether they should stop (raise Stopped) or take
+    the claim over from a dead maker. An unreadable cached packing is moved aside
+    (<name>.corrupt) and made again."""
+    stop = stop or _never
     if cache_dir is None:
-        return make_packing(spec, log)
+        return make_packing(spec, log, stop=stop)
     path = Path(cache_dir) / f"{spec.config.packing_id}.npz"
-    lock = path.with_suffix(".lock")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    while not path.exists():
-        try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            if _stale(lock):
-                lock.unlink(missing_ok=True)
-            else:
-                time.sleep(0.5)
-            continue
-        try:
-            os.write(fd, f"{socket.gethostname()} {os.getpid()}".encode())
-            os.close(fd)
-            if not path.exists():  # made by another process meanwhile
-                make_packing(spec, log).save(path)
-        finally:
-            lock.unlink(missing_ok=True)
-    return Packing.load(path)
+    lease = Lease(path.with_suffix(".lock"))
+    waiting = False
+    while True:
+        if path.exists():
+            try:
+                return Packing.load(path)
+            except io.CorruptFile:
+                pass  # moved aside below, under the claim: it may be being replaced
+        holder = lease.try_acquire()
+        if holder is None:
+            try:
+                if lease.took_over is not None and log:
+                    log(f"packing {path.name}: taking over from "
+                        f"{lease.took_over.describe()}, which stopped")
+                if path.exists():
+                    try:
+                        return Packing.load(path)  # made meanwhile
+                    except io.CorruptFile as exc:
+                        moved = io.quarantine(path)
+                        if log:
+                            log(f"{exc}: moved aside to {moved.name}; making it again")
+                make_packing(spec, log, stop=stop).save(path)
+            finally:
+                lease.release()
+            continue  # loaded like every other user of the cache
+        if not waiting and log:
+            log(f"packing {path.name} is being made by {holder.describe()}: waiting")
+        waiting = True
+        if stop():
+            raise Stopped(f"stopped while waiting for packing {path.name}")
+        time.sleep(WAIT_POLL)
 
 
-def _stale(lock: Path, max_age: float = 3600.0) -> bool:
-    """A lock is stale if its maker (same host) is dead, or if it is older than max_age s."""
-    try:
-        host, pid = lock.read_text().split()
-        age = time.time() - lock.stat().st_mtime
-    except (OSError, ValueError):
-        return False  # being written, or gone: look again
-    if host == socket.gethostname():
-        try:
-            os.kill(int(pid), 0)
-        except ProcessLookupError:
-            return True
-        except PermissionError:
-            pass
-    return age > max_age
-
-
-def make_packing(spec: RunSpec, log=None) -> Packing:
-    """Random gas, compaction to P at reduced friction (Cundall damping), then gluing."""
+def make_packing(spec: RunSpec, log=None, stop: Callable[[], bool] | None = None) -> Packing:
+    """Random gas, compaction to P at reduced friction (Cundall damping), then gluing;
+    raises Stopped as soon as stop() says so."""
+    stop = stop or _never
     cfg = spec.config
     rng = np.random.default_rng(cfg.seed)
     radius = np.sort(draw_radii(spec, rng))[::-1].copy()  # large first: RSA packs better
     length, width = cell_size(spec, radius)
-    if min(length, width) < 3.0 * (2.0 * radius.max()):
-        raise PreparationError(
-            f"cell {length:.3g} m x {width:.3g} m is too small for the largest sphere: "
-            "use more particles (geometry.n_particles) or a lower geometry.height_ratio"
-        )
+    problem = _cell_problem(spec, radius, length, width)
+    if problem:
+        raise PreparationError(problem)
     solid = 4.0 / 3.0 * math.pi * float(np.sum(radius**3))
     height = solid / (length * width * cfg.compaction.initial_phi)
     seed = int(rng.integers(2**31))
@@ -159,19 +204,25 @@ def make_packing(spec: RunSpec, log=None) -> Packing:
     d = 2.0 * radius.max()
     order = np.lexsort((x[:, 0], np.floor(x[:, 2] / d), np.floor(x[:, 1] / d)))
     state = State.from_spheres(x[order], radius[order], spec.density, length, width, height)
-    steps = compact(state, spec, log)
+    if stop():
+        raise Stopped("stopped before the compaction")
+    steps = compact(state, spec, log, stop=stop)
     glue(state, cfg.material.roughness)
     return Packing(state.x, state.radius, state.group, length, width, state.height, steps)
 
 
-def compact(state: State, spec: RunSpec, log=None, check_every: int = 200) -> int:
+def compact(state: State, spec: RunSpec, log=None, check_every: int = 200,
+            stop: Callable[[], bool] | None = None) -> int:
     """Push the top plate down by a velocity servo until T_y = P in a balanced packing.
 
     The servo speed is compaction.plate_speed · a √(κ a / m) (impact overlaps ≈ that
     fraction of a). Converged when, averaged over `check_every` steps, |T_y − P| / P and
     the unbalanced force (mean |net force| on spheres over P d̄²) are both below
-    compaction.tolerance. Returns the number of steps.
+    compaction.tolerance. Returns the number of steps. Raises Stopped, within one step,
+    when stop() is true (the compaction can take hours at large N: a batch system's
+    grace period after SIGTERM is far shorter).
     """
+    stop = stop or _never
     c = spec.config.compaction
     law = replace(spec.law, friction=math.tan(math.radians(c.friction_angle)))
     a = spec.radius_mean
@@ -188,6 +239,8 @@ def compact(state: State, spec: RunSpec, log=None, check_every: int = 200) -> in
         for _ in range(check_every):
             sim.step()
             load += sim.top_load()[1]
+            if stop():  # one attribute read per step: nothing next to a step
+                raise Stopped(f"compaction stopped at step {sim.n_steps}")
         stress = load / check_every / state.area
         unbalanced = float(np.mean(np.linalg.norm(sim.force[state.group == FREE], axis=1)))
         unbalanced /= force_scale

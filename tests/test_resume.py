@@ -129,9 +129,9 @@ def test_packing_made_once_under_a_lock(tmp_path):
     calls = []
     real = setup.make_packing
 
-    def counting(c, log=None):
+    def counting(c, log=None, **kw):
         calls.append(1)
-        return real(c, log)
+        return real(c, log, **kw)
 
     setup.make_packing = counting
     try:
@@ -141,7 +141,7 @@ def test_packing_made_once_under_a_lock(tmp_path):
         setup.make_packing = real
     assert len(calls) == 1
     np.testing.assert_array_equal(packings[0].x, packings[1].x)
-    assert not list(tmp_path.glob("*.lock"))
+    assert not list(tmp_path.glob("*.json"))  # the maker's holder record is gone
 
 
 def test_sigterm_to_a_worker_pool_stops_everything_resumably(tmp_path, write_toml):
