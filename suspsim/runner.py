@@ -38,7 +38,12 @@ class Interrupted(Exception):
 
 
 class RunFailed(RuntimeError):
-    """A run stopped with an error; its dataset (status 'failed') records why."""
+    """A run stopped with an error; its dataset (status 'failed') records why when
+    `recorded` is true (it is false when the dataset itself could not be written)."""
+
+    def __init__(self, message: str, recorded: bool = True):
+        super().__init__(message)
+        self.recorded = recorded
 
 
 @dataclass(frozen=True)
@@ -76,6 +81,8 @@ class ShearRun:
         self.n_snapshots = 0
         self.next_snapshot = 0.0
         self.last_snapshot_strain = -math.inf
+        self.finished = False  # the shear reached spec.strain (kept in checkpoints)
+        self.needs_forces = False  # restored at its end: forces not evaluated since
 
     def write_snapshot(self) -> None:
         """VTK files of the spheres and the interaction network (contacts, lubrication)
@@ -96,7 +103,10 @@ class ShearRun:
     ) -> None:
         """Shear to spec.strain. Every `checkpoint_every` s of wall time, and when `stop` is
         requested, calls `checkpoint(self)`; on a stop request then raises Interrupted.
-        Raises DivergenceError when a sample fails the sanity checks."""
+        Raises DivergenceError when a sample fails the sanity checks. Returns at once when
+        the shear has finished (restored from the final checkpoint)."""
+        if self.finished:
+            return
         sim, state, rec = self.sim, self.sim.state, self.recorder
         interval, target = self.spec.output.record_interval, self.spec.strain
         every = self.spec.output.snapshot_interval
@@ -125,6 +135,7 @@ class ShearRun:
                 if progress is not None:
                     progress.update(state.strain, sim.n_steps)
                 if state.strain >= target - 1e-12:
+                    self.finished = True
                     return
                 due = time.monotonic() - last_checkpoint > checkpoint_every
             sim.advance()
@@ -134,6 +145,8 @@ class ShearRun:
         snap["run/next_mark"] = np.asarray(self.next_mark)
         snap["run/n_snapshots"] = np.asarray(self.n_snapshots)
         snap["run/next_snapshot"] = np.asarray(self.next_snapshot)
+        snap["run/last_snapshot_strain"] = np.asarray(self.last_snapshot_strain)
+        snap["run/finished"] = np.asarray(self.finished)
         for name, values in self.recorder.data.items():
             snap[f"rec/{name}"] = np.asarray(values)
         return snap
@@ -143,6 +156,9 @@ class ShearRun:
         self.next_mark = float(snap["run/next_mark"])
         self.n_snapshots = int(snap.get("run/n_snapshots", 0))
         self.next_snapshot = float(snap.get("run/next_snapshot", 0.0))
+        self.last_snapshot_strain = float(snap.get("run/last_snapshot_strain", -math.inf))
+        self.finished = bool(snap.get("run/finished", False))
+        self.needs_forces = self.finished
         self.recorder.data = {
             k[4:]: list(v) for k, v in snap.items() if k.startswith("rec/")
         }
@@ -214,30 +230,40 @@ def execute(
     """Prepare (or reuse) the packing, shear (from the run's checkpoint if there is one),
     and write the run dataset atomically (file layout: layout.RunPaths).
 
-    Checkpoints are written every `checkpoint_every` s of wall time and on SIGTERM /
-    SIGINT (then Interrupted is raised); the checkpoint is removed once the dataset is
-    written. While it shears, the run's status file tells its strain. progress_label None:
-    no progress line; labels, task: campaign labels for the dataset. A diverging run writes
-    a dataset with status 'failed' and the samples up to the failure, then raises
-    RunFailed. A run without a steady state (too short, still drifting, too few effective
-    samples) ends with status 'unsteady' and the reason."""
+    Checkpoints are written every `checkpoint_every` s of wall time, on SIGTERM / SIGINT
+    (then Interrupted is raised) and at the end of the shear; the checkpoint is removed
+    once the dataset of a finished run is written, so a failed final write loses nothing
+    (the next attempt resumes from the final checkpoint and only writes). A signal during
+    the preparation stops it within a time step (Interrupted; it is redone next time).
+    While it shears, the run's status file tells its strain. progress_label None: no
+    progress line; labels, task: campaign labels for the dataset. A run that fails, in the
+    preparation or in the shear (a divergence, a full disk, ...), writes a dataset with
+    status 'failed', the reason and the samples up to the failure, keeps its last
+    checkpoint for the retry, and raises RunFailed. An unreadable checkpoint is moved aside
+    (.corrupt) and the shear starts again. A run without a steady state (too short, still
+    drifting, too few effective samples) ends with status 'unsteady' and the reason."""
+    log = log or (lambda msg: None)
     paths = RunPaths(Path(out_dir), spec.run_id)
     flag = StopFlag()
+    meta = {"campaign": campaign, "labels": labels, "task": task}
     # signals are caught from the preparation to the final write: one during the
-    # preparation is honoured as soon as the shear starts (at strain 0, with a checkpoint);
-    # one after the shear lets the dataset be written, then stops the campaign
+    # preparation stops it; one during the shear checkpoints and stops; one after the
+    # shear lets the dataset be written, then stops the campaign
     with stop_on_signals(flag):
         t0 = time.monotonic()
-        packing = setup.prepare(spec, paths.packings, log=log)
+        try:
+            packing = setup.prepare(spec, paths.packings, log=log,
+                                    stop=lambda: flag.requested)
+            run = _start(spec, packing, paths, log)
+        except setup.Stopped as exc:
+            raise Interrupted(f"{spec.run_id}: {exc} during the preparation, which is redone "
+                              "next time") from None
+        except Exception as exc:  # noqa: BLE001 - every failure is recorded, not raised raw
+            error = f"preparation failed: {_reason(exc)}"
+            wall = {"wall_time_preparation": time.monotonic() - t0, "wall_time_shear": 0.0}
+            recorded = _write_failure(spec, paths, error, wall, meta, log)
+            raise RunFailed(f"{spec.run_id}: {error}", recorded) from None
         t1 = time.monotonic()
-        run = ShearRun(spec, packing)
-        if spec.output.snapshots:
-            run.vtk_dir = paths.vtk
-        if paths.checkpoint.exists():
-            run.restore(io.read_checkpoint(paths.checkpoint))
-            if log:
-                log(f"{spec.run_id}: resumed from its checkpoint at strain "
-                    f"{run.sim.state.strain:.4g}")
         progress = Progress(spec.strain, label=progress_label or "", live=paths.status,
                             show=progress_label is not None)
         error = None
@@ -246,10 +272,23 @@ def execute(
                     checkpoint=lambda r: io.write_checkpoint(r.checkpoint(), paths.checkpoint))
         except DivergenceError as exc:
             error = str(exc)
+        except Interrupted:
+            raise  # checkpointed: not a failure
+        except Exception as exc:  # noqa: BLE001 - a full disk, a solver failure, ...
+            error = f"shear failed at strain {run.sim.state.strain:.4g}: {_reason(exc)}"
         finally:
             progress.close()
         wall = {"wall_time_preparation": t1 - t0, "wall_time_shear": time.monotonic() - t1}
-        result = _write_dataset(spec, run, packing, paths, error, wall, campaign, labels, task)
+        if error is None:
+            _finish(run, paths, log)
+        try:
+            result = _write_dataset(spec, run, packing, paths, error, wall, campaign, labels,
+                                    task)
+        except io.WriteError as exc:
+            kept = (f"; its checkpoint {paths.checkpoint} is kept: run again to "
+                    + ("write the dataset" if error is None else "retry")
+                    if paths.checkpoint.exists() else "")
+            raise RunFailed(f"{spec.run_id}: {exc}{kept}", recorded=False) from None
     if error is not None:
         raise RunFailed(f"{spec.run_id}: {error}")
     if flag.requested:
@@ -257,14 +296,84 @@ def execute(
     return result
 
 
+def _reason(exc: BaseException) -> str:
+    """An exception in one line: its message, prefixed by its type unless it is one of the
+    run's own (whose messages are written to be read as they are)."""
+    if isinstance(exc, (io.WriteError, io.CorruptFile, setup.PreparationError)):
+        return str(exc)
+    return f"{type(exc).__name__}: {exc}"
+
+
+def _start(spec: RunSpec, packing: setup.Packing, paths: RunPaths, log) -> ShearRun:
+    """The run's ShearRun, restored from its checkpoint when there is a readable one; an
+    unreadable one is moved aside (.corrupt) and the shear starts from the packing."""
+    run = ShearRun(spec, packing)
+    if spec.output.snapshots:
+        run.vtk_dir = paths.vtk
+    if not paths.checkpoint.exists():
+        return run
+    try:
+        run.restore(io.read_checkpoint(paths.checkpoint))
+    except Exception as exc:  # noqa: BLE001 - unreadable, or not a checkpoint of this run
+        reason = str(exc) if isinstance(exc, io.CorruptFile) else (
+            f"{paths.checkpoint} does not fit this run ({type(exc).__name__}: {exc})")
+        moved = io.quarantine(paths.checkpoint)
+        log(f"{spec.run_id}: {reason}: moved aside to {moved}; the shear starts again")
+        run = ShearRun(spec, packing)  # a half-restored run is no start
+        if spec.output.snapshots:
+            run.vtk_dir = paths.vtk
+        return run
+    log(f"{spec.run_id}: resumed from its checkpoint at strain {run.sim.state.strain:.4g}"
+        + (" (shear finished: writing its dataset)" if run.finished else ""))
+    return run
+
+
+def _finish(run: ShearRun, paths: RunPaths, log) -> None:
+    """After the shear: the final VTK snapshot (the final state, which the report
+    pictures), then the final checkpoint, which stays until the dataset is written. Either
+    failing is logged, not fatal: the dataset matters most."""
+    if run.vtk_dir is not None and run.last_snapshot_strain < run.sim.state.strain:
+        try:
+            if run.needs_forces:
+                run.sim.compute_forces()  # restored from a final checkpoint: no forces yet
+            run.write_snapshot()
+        except Exception as exc:  # noqa: BLE001
+            log(f"{run.spec.run_id}: warning: final VTK snapshot not written: {_reason(exc)}")
+    try:
+        io.write_checkpoint(run.checkpoint(), paths.checkpoint)
+    except io.WriteError as exc:
+        log(f"{run.spec.run_id}: warning: final checkpoint not written: {exc}")
+
+
+def _write_failure(spec: RunSpec, paths: RunPaths, error: str, wall: dict, meta: dict,
+                   log) -> bool:
+    """The dataset of a run that failed before its shear: status 'failed', the reason, no
+    samples. Returns whether it could be written (the failure may be the disk's)."""
+    cfg = spec.config
+    # the attributes of _write_dataset that exist without a simulation
+    attrs = {
+        "run_id": spec.run_id, "campaign": meta["campaign"], "config": cfg.model_dump_json(),
+        "labels": json.dumps(meta["labels"] or {}), "task": meta["task"],
+        "seed": cfg.seed, "status": "failed", "error": error, "steady_reason": "",
+        "packing_id": cfg.packing_id, "n_particles": cfg.geometry.n_particles, **wall,
+        "hydrodynamic_terms": spec.hydrodynamic_terms(), "wet": int(spec.wet),
+        "viscosity": spec.viscosity, "pressure": spec.pressure,
+        "imposed_shear_rate": spec.shear_rate, "n_snapshots": 0,
+    }
+    try:
+        io.write_atomic(io.run_dataset({"time": np.zeros(0)}, {}, None, attrs), paths.dataset)
+    except io.WriteError as exc:
+        log(f"{spec.run_id}: {exc}")
+        return False
+    return True
+
+
 def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: RunPaths,
                    error: str | None, wall: dict, campaign: str, labels: dict | None,
                    task: int) -> RunResult:
-    """The final VTK snapshot, the steady state and the run dataset; then the checkpoint
-    goes (it is kept until the dataset is written, so a failed write loses nothing)."""
-    if (error is None and run.vtk_dir is not None
-            and run.last_snapshot_strain < run.sim.state.strain):
-        run.write_snapshot()  # the final state, which the report pictures
+    """The steady state and the run dataset (raises io.WriteError naming the file); then
+    the checkpoint of a finished run goes (it is kept until the dataset is written, so a
+    failed write loses nothing; a failed run keeps it, so that a retry resumes)."""
     samples, sim = run.recorder.arrays(), run.sim
     sums = samples.pop(MICRO_FIELD, None)
     result = steady_state(spec, samples) if error is None else None
@@ -293,7 +402,8 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: 
     }
     steady = result.stats if result else {}
     io.write_atomic(io.run_dataset(samples, steady, window, attrs, profiles), paths.dataset)
-    paths.checkpoint.unlink(missing_ok=True)
+    if error is None:
+        paths.checkpoint.unlink(missing_ok=True)
     if result is None:
         return RunResult(paths.dataset, status, error or "", {})
     return RunResult(paths.dataset, status, result.reason, result.values())
