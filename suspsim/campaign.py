@@ -3,7 +3,10 @@ process pool or on a Dask cluster; status of each run (collection: collect.py).
 
 Runs never share mutable files: each writes its own dataset, checkpoint and status file
 (atomic renames), so any number of processes (a pool, job-array tasks, Dask workers) can
-work on one output folder.
+work on one output folder. A process claims a run before computing it (lease.Lease on
+DIR/leases/<run_id>.lock): another process skips a run a live process holds, and takes
+over the claim of a dead one. An unreadable dataset or checkpoint is moved aside
+(<name>.corrupt), reported, and the run recomputed; it never stops the campaign.
 """
 
 from __future__ import annotations
@@ -21,15 +24,25 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-import xarray as xr
-
+from . import io, setup
 from .config import Campaign, RunConfig
-from .layout import RunPaths
+from .layout import RunPaths, check_writable, runs_dir
+from .lease import Lease, live_holder
 from .model import RunSpec, resolve
 from .runner import Interrupted, RunFailed, execute
 from .warmup import warm_up
 
-STALE_AFTER = 120.0  # s: a status file older than this belongs to a run that was stopped
+
+class CampaignError(ValueError):
+    """The campaign cannot start: nothing was run."""
+
+
+class InfeasibleRuns(CampaignError):
+    """Runs of the campaign cannot be built (the message lists them, with the fields)."""
+
+
+class OutputNotWritable(CampaignError):
+    """The output folder cannot be written (the message names the folder)."""
 
 
 @dataclass(frozen=True)
@@ -64,12 +77,14 @@ FINISHED = ("done", "unsteady")  # statuses of runs that are not run again
 @dataclass
 class Outcome:
     """What became of one run: 'done', 'unsteady' (finished without a steady state),
-    'failed' or 'interrupted'."""
+    'failed' (recorded: its dataset says why), 'interrupted', or 'skipped' (another live
+    process holds it, or finished it meanwhile)."""
 
     task: int
     status: str
     steady: dict = field(default_factory=dict)
     message: str = ""
+    recorded: bool = True
 
 
 def default_out_dir(campaign: Campaign) -> Path:
@@ -89,20 +104,108 @@ def label_columns(items: list[RunEntry]) -> list[str]:
     return cols
 
 
+def infeasible(items: list[RunEntry]) -> list[str]:
+    """Why runs cannot be built, one line each naming the task and the fields: the cell
+    check of the preparation itself (setup.cell_problem), so that it fails here, before
+    anything runs, and not after the other runs."""
+    problems, seen = [], {}
+    for e in items:
+        pid = e.config.packing_id
+        if pid not in seen:  # runs sharing a packing share its cell
+            seen[pid] = setup.cell_problem(e.spec)
+        if seen[pid]:
+            where = ", ".join(f"{k} = {v}" for k, v in e.labels.items())
+            problems.append(f"task {e.task} ({e.run_id}{', ' + where if where else ''}): "
+                            f"{seen[pid]}")
+    return problems
+
+
 def status(entry: RunEntry) -> tuple[str, str]:
-    """(status, detail): 'done' or 'failed' from the run's dataset; 'running' while its
-    status file is fresh (detail: the strain reached); 'interrupted' when only a checkpoint
-    is left; 'todo' otherwise."""
-    if entry.path.exists():
-        with xr.open_dataset(entry.path, engine="netcdf4") as ds:
-            return str(ds.attrs.get("status", "failed")), str(ds.attrs.get("error", ""))
-    live = entry.paths.status
-    if live.exists() and time.time() - live.stat().st_mtime < STALE_AFTER:
-        info = json.loads(live.read_text())
-        return "running", f"strain {info['strain']:.3f}/{info['target']:g}"
-    if entry.paths.checkpoint.exists():
-        return "interrupted", "resumes from its checkpoint"
-    return "todo", ""
+    """(status, detail) of a run, from its files: 'done' or 'unsteady' from its dataset;
+    'running' while a live process holds its claim (detail: the holder, and the strain
+    reached or 'preparing'); 'failed' from its dataset (`run` retries it); 'corrupt' when
+    its dataset or checkpoint cannot be read (`run` moves it aside and recomputes);
+    'interrupted' when a checkpoint is left; 'todo' otherwise. Details name the files of
+    the run that were moved aside as unreadable."""
+    paths = entry.paths
+    failed = None
+    if paths.dataset.exists():
+        try:
+            attrs = io.read_attrs(paths.dataset)
+        except io.CorruptFile as exc:
+            return "corrupt", f"{exc}: `run` moves it aside and recomputes the run"
+        st = str(attrs.get("status", "failed"))
+        if st in FINISHED:
+            return st, str(attrs.get("error", ""))
+        failed = str(attrs.get("error", ""))
+    holder = live_holder(paths.lease)
+    if holder is not None:
+        return "running", f"{holder.describe()}: {_progress(paths, holder.pid)}"
+    if failed is not None:
+        return "failed", failed
+    notes = [f"{io.corrupt_path(p)} set aside as unreadable"
+             for p in (paths.dataset, paths.checkpoint) if io.corrupt_path(p).exists()]
+    if paths.checkpoint.exists():
+        try:
+            io.check_npz(paths.checkpoint)
+        except io.CorruptFile as exc:
+            return "corrupt", f"{exc}: `run` moves it aside and starts the shear again"
+        return "interrupted", "; ".join(["resumes from its checkpoint", *notes])
+    return "todo", "; ".join(notes)
+
+
+def _progress(paths: RunPaths, pid: int) -> str:
+    """The strain a running run reached, from its status file (if it is the holder's)."""
+    try:
+        info = json.loads(paths.status.read_text())
+        if int(info.get("pid", pid)) == pid:
+            return f"strain {info['strain']:.3f}/{info['target']:g}"
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    return "preparing"
+
+
+def set_aside_unreadable(out_dir: Path, log: Callable[[str], None] | None = None,
+                         ) -> list[Path]:
+    """Move every unreadable dataset in DIR/runs aside (<name>.corrupt), each under its
+    run's claim (a run being written is left alone), so that collect and report see the
+    readable ones and `run` recomputes the others; returns the files moved."""
+    log = log or (lambda msg: None)
+    moved = []
+    for path in sorted(runs_dir(out_dir).glob("*.nc")):
+        try:
+            io.read_attrs(path)
+            continue
+        except FileNotFoundError:
+            continue
+        except io.CorruptFile as exc:
+            reason = str(exc)
+        claim = Lease(RunPaths(Path(out_dir), path.stem).lease)
+        try:
+            if claim.try_acquire() is not None:
+                log(f"warning: {reason}; its run is being computed: left in place, skipped")
+                continue
+            target = _set_aside(path)
+        except OSError as exc:
+            log(f"warning: {reason}; cannot move it aside ({exc}): skipped")
+            continue
+        finally:
+            claim.release()
+        if target is not None:
+            log(f"warning: {reason}: moved aside to {target}; `suspsim run` recomputes it")
+            moved.append(target)
+    return moved
+
+
+def _set_aside(path: Path) -> Path | None:
+    """Quarantine `path` if it is (still) unreadable, under a claim held by the caller."""
+    try:
+        io.read_attrs(path)
+        return None  # replaced by a good one meanwhile
+    except FileNotFoundError:
+        return None
+    except io.CorruptFile:
+        return io.quarantine(path)
 
 
 # -- running ---------------------------------------------------------------------------
@@ -111,10 +214,32 @@ _STOP = None  # in pool workers: the campaign's stop event (set by _worker_init)
 
 def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
               show_progress: bool) -> Outcome:
-    """Run one entry; failures are returned, not raised (for pools and Dask)."""
+    """Claim and run one entry; failures are returned, not raised (for pools and Dask).
+    A run another live process holds is skipped; so is one that was finished meanwhile."""
     if _STOP is not None and _STOP.is_set():
         return Outcome(entry.task, "interrupted", message="not started: the campaign stops")
+    claim = Lease(entry.paths.lease)
     try:
+        holder = claim.try_acquire()
+    except OSError as exc:
+        return Outcome(entry.task, "failed", message=f"cannot claim the run: {exc}",
+                       recorded=False)
+    if holder is not None:
+        return Outcome(entry.task, "skipped", message=f"held by {holder.describe()}")
+    try:
+        if claim.took_over is not None:
+            _stderr(f"task {entry.task} ({entry.run_id}): taking over from "
+                    f"{claim.took_over.describe()}, which stopped")
+        if entry.paths.dataset.exists():
+            try:
+                st = str(io.read_attrs(entry.paths.dataset).get("status", "failed"))
+            except io.CorruptFile as exc:
+                moved = io.quarantine(entry.paths.dataset)
+                _stderr(f"task {entry.task} ({entry.run_id}): {exc}: moved aside to {moved}; "
+                        "computing the run again")
+            else:
+                if st in FINISHED:  # by another process, since the campaign looked
+                    return Outcome(entry.task, "skipped", message=f"{st} by another process")
         result = execute(
             entry.spec, entry.out_dir, campaign=campaign, labels=entry.labels,
             task=entry.task, log=_stderr,
@@ -124,9 +249,12 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
     except Interrupted as exc:
         return Outcome(entry.task, "interrupted", message=str(exc))
     except RunFailed as exc:
-        return Outcome(entry.task, "failed", message=str(exc))
+        return Outcome(entry.task, "failed", message=str(exc), recorded=exc.recorded)
     except Exception as exc:  # noqa: BLE001 - one bad run must not stop the campaign
-        return Outcome(entry.task, "failed", message=f"{type(exc).__name__}: {exc}")
+        return Outcome(entry.task, "failed", message=f"{type(exc).__name__}: {exc}",
+                       recorded=entry.paths.dataset.exists())
+    finally:
+        claim.release()
     return Outcome(entry.task, result.status, steady=result.steady, message=result.reason)
 
 
@@ -156,12 +284,22 @@ def run_campaign(
 ) -> list[Outcome]:
     """Run every run that is not done (or only `task`). Runs go one after the other,
     over `workers` processes, or to the Dask scheduler at `scheduler`
-    (executor = 'dask'). Returns the outcomes of the runs that were started."""
+    (executor = 'dask'). Returns the outcomes of the runs that were started or skipped
+    because another process holds them. Raises CampaignError, before anything runs, when a
+    run's cell cannot be built (InfeasibleRuns) or out_dir cannot be written
+    (OutputNotWritable)."""
     log = log or (lambda msg: None)
     items = entries(campaign, out_dir)
+    if task is not None and not 0 <= task < len(items):
+        raise IndexError(f"task {task} out of range: the campaign has {len(items)} runs")
+    problems = infeasible(items)
+    if problems:
+        raise InfeasibleRuns("cannot build " + "; ".join(problems))
+    try:
+        check_writable(out_dir)
+    except OSError as exc:
+        raise OutputNotWritable(f"output folder: {exc}") from None
     if task is not None:
-        if not 0 <= task < len(items):
-            raise IndexError(f"task {task} out of range: the campaign has {len(items)} runs")
         items = [items[task]]
     todo = []
     for e in items:
@@ -174,7 +312,9 @@ def run_campaign(
 
     def report(outcome: Outcome) -> None:
         e = by_task[outcome.task]
-        if outcome.status in FINISHED:
+        if outcome.status == "skipped":
+            log(f"task {e.task} ({e.run_id}): skipped: {outcome.message}")
+        elif outcome.status in FINISHED:
             mu, phi = outcome.steady["mu"], outcome.steady["phi"]
             log(f"task {e.task} ({e.run_id}): {outcome.status}, mu = {mu[0]:.4g} ± "
                 f"{mu[1]:.2g}, phi = {phi[0]:.4g} ± {phi[1]:.2g}"
@@ -295,13 +435,15 @@ class CampaignDisplay:
             return
         finished = {o.task for o in outcomes}
         failed = sum(o.status == "failed" for o in outcomes)
+        skipped = sum(o.status == "skipped" for o in outcomes)
         running = []
         for e in self.todo:
             if e.task not in finished:
                 st, detail = status(e)
                 if st == "running":
                     running.append(f"[{e.task}] {detail}")
-        line = (f"runs: {len(outcomes) - failed} done, {len(running)} running, {failed} failed,"
+        line = (f"runs: {len(outcomes) - failed - skipped} done, {len(running)} running, "
+                f"{failed} failed, {skipped} skipped,"
                 f" {len(self.todo) - len(outcomes) - len(running)} waiting  "
                 + "  ".join(running))
         self.width = max(self.width, len(line))

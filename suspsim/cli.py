@@ -95,6 +95,9 @@ def run(
             on_outcome=lambda e, o: done_rows.append((e, o)) if o.status in camp.FINISHED
             else None,
         )
+    except camp.InfeasibleRuns as exc:
+        typer.echo(f"error: {campaign_file}: {exc}", err=True)
+        raise typer.Exit(2) from None
     except (IndexError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -112,14 +115,27 @@ def run(
             typer.echo(f"warning: task {e.task} ({e.run_id}) has no steady state: "
                        f"{o.message}", err=True)
     typer.echo(f"results in {out_dir}/runs/")
+    held = [o for o in outcomes if o.status == "skipped" and o.message.startswith("held")]
+    if held:
+        typer.echo(f"note: {len(held)} run(s) held by other live processes, skipped: tasks "
+                   + ", ".join(str(o.task) for o in held) + " (`suspsim list` shows them)",
+                   err=True)
     if any(o.status == "interrupted" for o in outcomes):
         typer.echo("interrupted: checkpoints written; run the same command to resume", err=True)
         raise typer.Exit(EXIT_INTERRUPTED)
     failed = [o for o in outcomes if o.status == "failed"]
     if failed:
+        lost = [str(o.task) for o in failed if not o.recorded]
+        if not lost:
+            where = "their datasets say why"
+        elif len(lost) == len(failed):
+            where = "no dataset could be written: see the messages above"
+        else:
+            where = (f"no dataset for task{'s' * (len(lost) > 1)} {', '.join(lost)}: see the "
+                     "messages above; the others' datasets say why")
         typer.echo(f"error: {len(failed)} run(s) failed: tasks "
                    + ", ".join(str(o.task) for o in failed)
-                   + " (their datasets say why; retry one with --task)", err=True)
+                   + f" ({where}; retry one with --task)", err=True)
         raise typer.Exit(1)
 
 
@@ -128,6 +144,10 @@ def validate(campaign_file: CampaignArg) -> None:
     """Check the campaign file and print the expanded runs; run nothing."""
     campaign = _load(campaign_file)
     items = camp.entries(campaign, Path("."))
+    problems = camp.infeasible(items)
+    if problems:
+        typer.echo(f"error: {campaign_file}: cannot build " + "; ".join(problems), err=True)
+        raise typer.Exit(2)
     cols = camp.label_columns(items)
     rows = [["task", "run_id", *cols, "P [Pa]", "eta [Pa s]", "shear rate [1/s]",
              "kappa [Pa]"]]
@@ -158,7 +178,9 @@ def list_runs(campaign_file: CampaignArg, out: OutOpt = None) -> None:
 
 @app.command()
 def collect(out_dir: Annotated[Path, typer.Argument(help="campaign output folder")]) -> None:
-    """Merge the finished runs' datasets into DIR/steady.nc."""
+    """Merge the finished runs' datasets into DIR/steady.nc (unreadable ones are moved
+    aside as <name>.corrupt, for `run` to recompute)."""
+    camp.set_aside_unreadable(out_dir, log=_log)
     try:
         ds = collect_runs(out_dir)
     except FileNotFoundError as exc:
@@ -195,6 +217,7 @@ def report(
 
     names = None if figures is None else _csv_option("--figures", figures, build.FIGURES)
     kinds = _csv_option("--format", formats, build.FORMATS)
+    camp.set_aside_unreadable(out_dir, log=_log)  # as collect: the readable runs only
     try:
         path = build.build_report(out_dir, figures=names, formats=kinds, log=_log)
     except FileNotFoundError as exc:
