@@ -145,6 +145,12 @@ def status(entry: RunEntry) -> tuple[str, str]:
         return "failed", failed
     notes = [f"{io.corrupt_path(p)} set aside as unreadable"
              for p in (paths.dataset, paths.checkpoint) if io.corrupt_path(p).exists()]
+    packing = paths.packings / f"{entry.config.packing_id}.npz"
+    if packing.exists():
+        try:
+            io.check_npz(packing)
+        except io.CorruptFile as exc:
+            notes.append(f"its packing {exc}: `run` moves it aside and makes it again")
     if paths.checkpoint.exists():
         try:
             io.check_npz(paths.checkpoint)
