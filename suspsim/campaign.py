@@ -96,6 +96,40 @@ def entries(campaign: Campaign, out_dir: Path) -> list[RunEntry]:
             for task, p in enumerate(campaign.expand())]
 
 
+def adopt_renamed(items: list[RunEntry], log: Callable[[str], None] | None = None) -> int:
+    """Give the results that an earlier version of suspsim stored under another run id
+    (its hash covered the strain and the VTK settings, config.NOT_IDENTITY now leaves them
+    out) the id their configuration has now, when that is a run of `items` without a
+    dataset: the dataset, final state and VTK folder are renamed, nothing is recomputed.
+    Returns how many runs were adopted."""
+    if not items:
+        return 0
+    wanted = {e.run_id: e for e in items}
+    folder = items[0].paths.dataset.parent
+    adopted = 0
+    for path in sorted(folder.glob("*.nc")) if folder.is_dir() else []:
+        if path.stem in wanted:
+            continue
+        try:
+            run_id = RunConfig.model_validate_json(io.read_attrs(path)["config"]).run_id
+        except (io.CorruptFile, KeyError, ValueError):
+            continue  # unreadable, or a configuration this version no longer reads
+        entry = wanted.get(run_id)
+        if entry is None or entry.paths.dataset.exists():
+            continue
+        old = RunPaths(entry.out_dir, path.stem)
+        for a, b in ((old.final_state, entry.paths.final_state), (old.vtk, entry.paths.vtk),
+                     (old.dataset, entry.paths.dataset)):  # the dataset last: it marks done
+            if a.exists() and not b.exists():
+                b.parent.mkdir(parents=True, exist_ok=True)
+                a.rename(b)
+        adopted += 1
+        if log:
+            log(f"task {entry.task}: results of run {path.stem} (an earlier id of the same "
+                f"configuration) adopted as {entry.run_id}")
+    return adopted
+
+
 def label_columns(items: list[RunEntry]) -> list[str]:
     """Label names in order of first appearance."""
     cols: list[str] = []
@@ -135,9 +169,11 @@ def status(entry: RunEntry) -> tuple[str, str]:
         except io.CorruptFile as exc:
             return "corrupt", f"{exc}: `run` moves it aside and recomputes the run"
         st = str(attrs.get("status", "failed"))
-        if st in FINISHED:
+        more = _still_to_do(entry, attrs) if st in FINISHED else ""
+        if st in FINISHED and not more:
             return st, str(attrs.get("error", ""))
-        failed = str(attrs.get("error", ""))
+        if st not in FINISHED:
+            failed = str(attrs.get("error", ""))
     holder = live_holder(paths.lease)
     if holder is not None:
         return "running", f"{holder.describe()}: {_progress(paths, holder.pid)}"
@@ -157,7 +193,29 @@ def status(entry: RunEntry) -> tuple[str, str]:
         except io.CorruptFile as exc:
             return "corrupt", f"{exc}: `run` moves it aside and starts the shear again"
         return "interrupted", "; ".join(["resumes from its checkpoint", *notes])
+    if paths.dataset.exists() and failed is None:  # finished, to be continued
+        return "todo", "; ".join([more, *notes])
     return "todo", "; ".join(notes)
+
+
+def _still_to_do(entry: RunEntry, attrs: dict) -> str:
+    """What a finished run lacks for the requested configuration ('' if nothing): a longer
+    strain, or another steady-window start (the two settings of config.NOT_IDENTITY that
+    change its dataset). `run` continues it from its final state."""
+    try:
+        stored = RunConfig.model_validate_json(attrs["config"])
+    except (KeyError, ValueError):
+        return ""  # a dataset of another version: it stands as it is
+    want, have = entry.config, stored
+    start = "from its final state" if entry.paths.final_state.exists() else (
+        "from the start (no final state kept)")
+    if want.loading.strain > have.loading.strain + 1e-9:
+        return (f"extends from strain {have.loading.strain:g} to {want.loading.strain:g}, "
+                f"{start}")
+    if want.output.steady_min_strain != have.output.steady_min_strain:
+        return (f"re-analysed with output.steady_min_strain = "
+                f"{want.output.steady_min_strain:g}, {start}")
+    return ""
 
 
 def _progress(paths: RunPaths, pid: int) -> str:
@@ -244,7 +302,7 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
                 _stderr(f"task {entry.task} ({entry.run_id}): {exc}: moved aside to {moved}; "
                         "computing the run again")
             else:
-                if st in FINISHED:  # by another process, since the campaign looked
+                if status(entry)[0] in FINISHED:  # by another process, since we looked
                     return Outcome(entry.task, "skipped", message=f"{st} by another process")
         result = execute(
             entry.spec, entry.out_dir, campaign=campaign, labels=entry.labels,
@@ -305,6 +363,7 @@ def run_campaign(
         check_writable(out_dir)
     except OSError as exc:
         raise OutputNotWritable(f"output folder: {exc}") from None
+    adopt_renamed(items, log)
     if task is not None:
         items = [items[task]]
     todo = []

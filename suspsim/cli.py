@@ -170,6 +170,7 @@ def list_runs(campaign_file: CampaignArg, out: OutOpt = None) -> None:
     """One line per run: task, run id, what varies, status."""
     campaign = _load(campaign_file)
     items = camp.entries(campaign, out or camp.default_out_dir(campaign))
+    camp.adopt_renamed(items, _log)
     cols = camp.label_columns(items)
     rows = [["task", "run_id", *cols, "status", "detail"]]
     for e in items:

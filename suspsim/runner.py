@@ -71,6 +71,7 @@ class ShearRun:
     def __init__(self, spec: RunSpec, packing: setup.Packing):
         out = spec.output
         self.spec = spec
+        self.packing = packing
         self.sim = build_simulation(spec, packing.state(spec.density))
         self.recorder = Recorder(
             viscosity=spec.viscosity, density=spec.density, mean_diameter=spec.mean_diameter,
@@ -325,7 +326,7 @@ def _start(spec: RunSpec, packing: setup.Packing, paths: RunPaths, log, started:
     if spec.output.snapshots:
         run.vtk_dir = paths.vtk
     if not paths.checkpoint.exists():
-        return run, started
+        return _continued(run, paths, log), started
     try:
         snap = io.read_checkpoint(paths.checkpoint)
         run.restore(snap)
@@ -342,6 +343,26 @@ def _start(spec: RunSpec, packing: setup.Packing, paths: RunPaths, log, started:
     log(f"{spec.run_id}: resumed from its checkpoint at strain {run.sim.state.strain:.4g}"
         + (" (shear finished: writing its dataset)" if run.finished else ""))
     return run, started
+
+
+def _continued(run: ShearRun, paths: RunPaths, log) -> ShearRun:
+    """A run whose earlier, shorter version finished: continued from that one's final
+    state (the state before its last sample), which gives the samples of a run made
+    straight to the longer strain, bit for bit; unchanged when there is none."""
+    if not (paths.final_state.exists() and paths.dataset.exists()):
+        return run
+    try:
+        run.restore(io.read_checkpoint(paths.final_state))
+    except Exception as exc:  # noqa: BLE001 - unreadable, or from another version
+        moved = io.quarantine(paths.final_state)
+        log(f"{run.spec.run_id}: its final state cannot be used ({_reason(exc)}): moved "
+            f"aside to {moved}; the shear starts again")
+        fresh = ShearRun(run.spec, run.packing)
+        fresh.vtk_dir = run.vtk_dir
+        return fresh
+    log(f"{run.spec.run_id}: continues from its final state at strain "
+        f"{run.sim.state.strain:.4g}")
+    return run
 
 
 def _finish(run: ShearRun, paths: RunPaths, log, started: str) -> None:

@@ -181,3 +181,70 @@ def test_atomic_files_are_readable_like_normal_files(tmp_path):
     os.umask(mask)
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask
     assert list(tmp_path.iterdir()) == [path]  # no temporary left behind
+
+
+EXTEND = """
+name = "extend"
+[base]
+seed = 4
+[base.geometry]
+n_particles = 200
+[base.loading]
+viscous_number = 0.2
+strain = {strain}
+[base.hydrodynamics]
+rolling = false
+twist = false
+[base.output]
+steady_min_strain = {start}
+snapshots = false
+"""
+
+
+def test_a_longer_strain_continues_a_finished_run_bit_for_bit(tmp_path, write_toml, packings,
+                                                            capfd):
+    """Raising loading.strain keeps the run id and continues the finished run from its
+    final state: the samples equal those of a run made straight to the longer strain. A new
+    steady-window start re-analyses it the same way; results stored under an earlier id of
+    the same configuration are adopted, not recomputed."""
+    from suspsim import campaign as camp
+
+    def run(text, out, name):
+        c = load_campaign(write_toml(text, name))
+        (out / "packings").mkdir(parents=True, exist_ok=True)
+        for p in packings.glob("*.npz"):  # share the session's packings
+            target = out / "packings" / p.name
+            if not target.exists():
+                target.symlink_to(p)
+        logs = []
+        outcomes = camp.run_campaign(c, out, log=logs.append)
+        return c, outcomes, logs
+
+    short = EXTEND.format(strain=0.3, start=0.05)
+    long = EXTEND.format(strain=0.5, start=0.05)
+    c_short, _, _ = run(short, tmp_path / "ext", "short.toml")
+    entry = camp.entries(c_short, tmp_path / "ext")[0]
+    assert entry.paths.final_state.exists()
+    capfd.readouterr()
+    c_long, _, _ = run(long, tmp_path / "ext", "long.toml")
+    assert "continues from its final state at strain 0.3" in capfd.readouterr().err
+    assert c_long.runs()[0].run_id == c_short.runs()[0].run_id
+    run(long, tmp_path / "straight", "straight.toml")
+    assert_same_samples(tmp_path / "ext" / "runs" / f"{entry.run_id}.nc",
+                        tmp_path / "straight" / "runs" / f"{entry.run_id}.nc")
+    with xr.open_dataset(tmp_path / "ext" / "runs" / f"{entry.run_id}.nc") as ds:
+        assert float(ds.strain_measured[-1]) >= 0.5 - 1e-9
+    # a finished run is not rerun; a new window start re-analyses it without new samples
+    _, outcomes, _ = run(long, tmp_path / "ext", "again.toml")
+    assert outcomes == []
+    later = EXTEND.format(strain=0.5, start=0.2)
+    _, outcomes, _ = run(later, tmp_path / "ext", "later.toml")
+    assert len(outcomes) == 1
+    with xr.open_dataset(tmp_path / "ext" / "runs" / f"{entry.run_id}.nc") as ds:
+        assert float(ds.steady_strain_start) >= 0.2 - 1e-9
+    # an earlier id of the same configuration: adopted
+    moved = tmp_path / "ext" / "runs" / "0123456789ab.nc"
+    (tmp_path / "ext" / "runs" / f"{entry.run_id}.nc").rename(moved)
+    _, outcomes, logs = run(later, tmp_path / "ext", "adopt.toml")
+    assert outcomes == [] and any("adopted" in line for line in logs)
+    assert not moved.exists()
