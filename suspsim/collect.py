@@ -23,6 +23,7 @@ import xarray as xr
 from . import io, schema
 from .config import Campaign, RunConfig
 from .layout import runs_dir, steady_path
+from .report.fit import fit_attributes, fit_campaign
 from .schema import MICRO_PROFILES, PROFILES, STRESS_SIGN_CONVENTION
 
 COORDINATES = tuple(c.name for c in schema.STEADY_COORDS)
@@ -178,6 +179,8 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None) -> xr.Dataset
                      stress_sign_convention=str(datasets[0].attrs.get(
                          "stress_sign_convention", STRESS_SIGN_CONVENTION)),
                      n_runs=len(rows))
+    # the constitutive law fitted to the campaign, per model (variant), beside Boyer's
+    out.attrs.update(fit_attributes(fit_campaign(out)))
     io.write_atomic(out, steady_path(out_dir))
     return out
 

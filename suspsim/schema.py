@@ -398,6 +398,16 @@ STEADY_ATTRIBUTES = {
                 "coordinate campaign)",
     "stress_sign_convention": "the sign convention of the stresses",
     "n_runs": "number of runs collected",
+    # Boyer et al.'s law fitted to the campaign (suspsim.report.fit): for a campaign with
+    # several variants each fit's names carry the variant, fit_<variant>_mu1, ...
+    "fit_reduced_chi2": "reduced chi-square of the fit of Boyer et al.'s law (per variant: "
+                        "fit_<variant>_reduced_chi2, likewise for every fit_ attribute)",
+    "fit_n_points": "runs in the fit of Boyer et al.'s law (dry runs as I_v = 0)",
+    **{f"fit_{k}{suffix}": f"{what} of {k} in Boyer et al.'s law fitted to the campaign"
+       for k in ("mu1", "mu2", "I0", "phi_m")
+       for suffix, what in (("", "fitted value"), ("_err", "standard error"),
+                            ("_ci95_low", "lower end of the 95 % interval"),
+                            ("_ci95_high", "upper end of the 95 % interval"))},
 }
 
 

@@ -48,3 +48,29 @@ def test_boyer_values_are_not_what_the_fit_returns_for_other_data():
 def test_too_few_points_are_refused():
     with pytest.raises(ValueError, match="3 distinct"):
         fit_boyer([0.1, 0.2], [1.2, 1.5], [0.02, 0.02], [0.44, 0.40], [0.003, 0.003])
+
+
+def test_campaign_fits_per_variant_with_the_dry_runs():
+    import xarray as xr
+
+    from suspsim.report.fit import fit_attributes, fit_campaign
+
+    iv, mu, mu_err, phi, phi_err = synthetic(3)
+    wet = iv > 0
+    n = int(wet.sum())
+    # two variants with the same law, and the dry run (I_v = 0) shared by both fits
+    ds = xr.Dataset(
+        {"mu": ("run", np.r_[mu[wet], mu[wet] + 0.5, mu[~wet]]),
+         "mu_err": ("run", np.r_[mu_err[wet], mu_err[wet], mu_err[~wet]]),
+         "phi": ("run", np.r_[phi[wet], phi[wet], phi[~wet]]),
+         "phi_err": ("run", np.r_[phi_err[wet], phi_err[wet], phi_err[~wet]]),
+         "I_v_measured": ("run", np.r_[iv[wet], iv[wet], [0.0]])},
+        coords={"variant": ("run", ["all"] * n + ["shifted"] * n + ["dry"]),
+                "wet": ("run", [1] * (2 * n) + [0])})
+    fits = fit_campaign(ds)
+    assert set(fits) == {"all", "shifted"} and fits["all"].n_points == n + 1
+    lo, hi = fits["all"].intervals["phi_m"]
+    assert lo <= TRUE["phi_m"] <= hi
+    assert fits["shifted"].values["mu1"] > fits["all"].values["mu1"] + 0.1
+    attrs = fit_attributes(fits)
+    assert "fit_all_mu1" in attrs and "fit_shifted_phi_m_ci95_low" in attrs

@@ -34,6 +34,7 @@ from ..layout import RunPaths, runs_dir, steady_path
 from . import figures as F
 from . import html, network
 from .boyer import I0, MU1, MU2, PHI_M, boyer_mu, boyer_phi
+from .fit import fit_campaign, fit_table
 
 FIGURES = ("fig7", "fig8", "fig9", "fig10", "fig11", "fig12", "fig13", "fig13polar",
            "profiles", "network")
@@ -597,6 +598,17 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
             "nominal one where there is none); the Boyer law is evaluated at it. "
             + DRY_TABLE_NOTE)
     out += ["## Steady state", "", note, "", steady_table(steady), ""]
+    fits = fit_campaign(steady)
+    if fits:
+        out += ["## The constitutive law fitted to this campaign", "",
+                ("Boyer et al.'s forms mu(I_v) = mu1 + (mu2 − mu1)/(1 + I0/I_v) + I_v + "
+                 "(5/2) phi_m I_v^½ and phi(I_v) = phi_m/(1 + I_v^½), fitted together by "
+                 "least squares weighted by the runs' standard errors (phi: phi_contact); dry "
+                 "runs enter as I_v = 0. Also in steady.nc's attributes (fit_*)."), ""]
+        for variant, fit in fits.items():
+            if variant:
+                out += [f"### {variant}", ""]
+            out += [fit_table(fit), ""]
     return "\n".join(out)
 
 

@@ -107,3 +107,45 @@ def fit_table(fit: BoyerFit) -> str:
     lines.append(f"\n{fit.n_points} runs; reduced χ² = {fit.reduced_chi2:.3g} (intervals "
                  "widened by it when it exceeds 1).")
     return "\n".join(lines)
+
+
+def fit_campaign(steady) -> dict[str, BoyerFit]:
+    """The law fitted to each variant of a collected campaign (xarray Dataset on `run`
+    with I_v_measured (or I_v), mu, phi_contact (or phi) and their _err), dry runs (wet
+    = 0, or viscosity 0) taking part in every fit as its I_v = 0 point. Keys: the variant
+    labels ('' for a campaign without variants); variants with too few points are left
+    out."""
+    n = steady.sizes["run"]
+
+    def col(name, default=np.nan):
+        return np.asarray(steady[name].values, dtype=float) if name in steady else np.full(
+            n, default)
+
+    iv = col("I_v_measured") if "I_v_measured" in steady else col("I_v")
+    phi_name = "phi_contact" if "phi_contact" in steady else "phi"
+    mu, mu_err, phi, phi_err = col("mu"), col("mu_err"), col(phi_name), col(f"{phi_name}_err")
+    wet = (col("wet", 1.0) > 0) if "wet" in steady else col("viscosity", 1.0) > 0
+    variant = (np.asarray(steady["variant"].values).astype(str) if "variant" in steady
+               else np.full(n, ""))
+    dry = ~wet
+    fits = {}
+    for name in dict.fromkeys(variant[wet]):
+        sel = (wet & (variant == name)) | dry
+        x = np.where(dry, 0.0, iv)[sel]
+        try:
+            fits[name] = fit_boyer(x, mu[sel], mu_err[sel], phi[sel], phi_err[sel])
+        except ValueError:
+            continue
+    return fits
+
+
+def fit_attributes(fits: dict[str, BoyerFit]) -> dict[str, float]:
+    """netCDF attributes of fit_campaign's fits: fit_<name>... for a single unnamed model,
+    fit_<variant>_<name>... per variant (characters other than letters, digits and _
+    replaced by _)."""
+    out = {}
+    for variant, fit in fits.items():
+        prefix = "fit_" + "".join(c if c.isalnum() else "_" for c in variant) + "_" if (
+            variant) else "fit_"
+        out.update({prefix + k[4:]: v for k, v in fit.attributes().items()})
+    return out
