@@ -71,6 +71,6 @@ def test_campaign_fits_per_variant_with_the_dry_runs():
     assert set(fits) == {"all", "shifted"} and fits["all"].n_points == n + 1
     lo, hi = fits["all"].intervals["phi_m"]
     assert lo <= TRUE["phi_m"] <= hi
-    assert fits["shifted"].values["mu1"] > fits["all"].values["mu1"] + 0.1
+    assert fits["shifted"].values["mu2"] > fits["all"].values["mu2"] + 0.3  # its own data
     attrs = fit_attributes(fits)
     assert "fit_all_mu1" in attrs and "fit_shifted_phi_m_ci95_low" in attrs
