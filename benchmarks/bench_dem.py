@@ -4,7 +4,7 @@
 
 For each N: particle-steps per second of full shear steps at the given I (contacts, plates, integration,
 neighbour rebuilds) on one core, the split of the time between force evaluation,
-integration and rebuilds, and the wall time per unit strain of the MODEL.md §7 set-up
+integration and rebuilds, and the wall time per unit strain of the docs/model.md §7 set-up
 (dry, at I = 0.14 and at the dry reference I = 0.005). Packings are prepared once and
 cached in results/bench/packings/.
 """

@@ -2,7 +2,7 @@
 
     python benchmarks/bench_lubrication.py [--sizes 1000 8000] [--steps 1000] [--pairs delaunay]
 
-Set-up of MODEL.md §7 at I_v = 0.2 (η from I = 0.14), rolling and twist off, pairs from
+Set-up of docs/model.md §7 at I_v = 0.2 (η from I = 0.14), rolling and twist off, pairs from
 the periodic regular triangulation rebuilt every 100 steps (the default) or by cutoff.
 Prints seconds per step and where the time goes (contact forces, lubrication forces,
 re-meshing including the time-step update, integration and the rest), and the same for

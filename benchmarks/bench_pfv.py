@@ -2,7 +2,7 @@
 
     python benchmarks/bench_pfv.py [--sizes 1000 8000] [--steps 400] [--remesh 100 1000]
 
-Set-up of MODEL.md §7 at I_v = 0.2, α = 100, normal + shear lubrication, re-mesh every
+Set-up of docs/model.md §7 at I_v = 0.2, α = 100, normal + shear lubrication, re-mesh every
 100 steps. For each N: the cost of one re-mesh of the coupled model (triangulation,
 geometry, factorisation, force matrix, drag-rate estimate) and of one coupled step
 (right-hand side, solve, forces), and ms per full step with and without the coupling,

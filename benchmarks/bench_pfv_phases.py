@@ -2,7 +2,7 @@
 
     python benchmarks/bench_pfv_phases.py [--sizes 1000 8000] [--repeat 5]
 
-Set-up of bench_pfv.py (MODEL.md §7, I_v = 0.2, α = 100, normal + shear lubrication,
+Set-up of bench_pfv.py (docs/model.md §7, I_v = 0.2, α = 100, normal + shear lubrication,
 re-mesh every 100 steps). Per N, the CPU time (process_time: the machine may be shared;
 median of --repeat calls) of each phase of a re-mesh (Qhull triangulation, pore
 geometry, pressure solver with its ordering and factorisation, drag-rate estimate) and

@@ -13,7 +13,7 @@ power-sphere check widened it).
 
 Packings:
 - rsa: random sequential addition at φ ≈ 0.35 in a cell of height 18 ā, L = W (radii
-  uniform in [0.015, 0.035] m, MODEL.md §7);
+  uniform in [0.015, 0.035] m, docs/model.md §7);
 - compacted: the compacted shear packings (φ ≈ 0.58) that benchmarks/bench_dem.py caches in
   results/bench/packings (read only; skipped if absent); N = 30000 is the N = 8000 one
   repeated 2 x 2 in x and z (32000 spheres).

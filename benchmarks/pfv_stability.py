@@ -2,7 +2,7 @@
 
     python benchmarks/pfv_stability.py [--n 300] [--steps 3000] [--alphas 100 1 0.1 0.01]
 
-Short shear runs of the set-up of MODEL.md §7 at I_v = 0.2 (normal + shear lubrication,
+Short shear runs of the set-up of docs/model.md §7 at I_v = 0.2 (normal + shear lubrication,
 pore pressure, re-mesh every 100 steps), for each α with the engine's drag-rate time-step
 guard as it is and with it disabled (PoreFlow.add_limits replaced by a no-op in this
 script only). Per run: dt, the drag rate λ the guard estimates (power iteration over the

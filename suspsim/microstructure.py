@@ -1,4 +1,4 @@
-"""Angular microstructure of the interactions in the xy-plane (MODEL.md §8, Fig. 13).
+"""Angular microstructure of the interactions in the xy-plane (docs/model.md §7, Fig. 13).
 
 Each interaction (pair i < j) is binned by the angle θ ∈ [0, π) of its branch vector
 l = x_j − x_i (minimum image) projected on the xy-plane, measured from x: θ = atan2(l_y,
@@ -6,7 +6,7 @@ l_x) mod π (a pair and its reverse are the same direction). Under the imposed s
 (u_x = γ̇ y) the extensional axis is at π/4 and the compressional one at 3π/4.
 
 One sample (`sample_bins`) gives per-bin sums; `steady_profiles` averages the samples of
-the steady window into the dataset variables of INTERFACE.md (dimension `theta`):
+the steady window into the dataset variables of docs/datasets.md (dimension `theta`):
 
 - contact_density: P(θ) = N_c(θ) / (dθ N_s) [1/rad], contacts (the contact law's h < ε, or
   h < 0 in offset mode) between spheres, N_s the number of spheres; ∫ P dθ = contacts per

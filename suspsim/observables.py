@@ -1,10 +1,10 @@
 """Observables of one step: boundary stress, decomposed bulk stress, solid fractions, rates.
 
-Stress sign convention (MODEL.md §6): the Love–Weber sums (1/V) Σ f ⊗ l are
+Stress sign convention (docs/model.md §6): the Love–Weber sums (1/V) Σ f ⊗ l are
 compression-positive (they equal −Cauchy), so T_y ≈ σ_yy and the resisting shear stress is
 τ = −σ_xy. Boundary stress: T_x = −F_x/S, T_y = +F_y/S with F the load of the sample on
 the top plate and its glued spheres (both positive in a compressed sample resisting the
-imposed shear; MODEL.md §1 writes T = −F/S, which would make T_y negative in compression).
+imposed shear; docs/model.md §1 writes T = −F/S, which would make T_y negative in compression).
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ def glued_moment(state: State, force: np.ndarray) -> np.ndarray:
     foot on its plate to its centre (along y: only the y column is non-zero).
 
     force: [n, 3] forces [N] (the rows of free spheres are ignored). With f = m a − F, the
-    force that holds a glued sphere to its plate (MODEL.md §6), this is the glued layers'
+    force that holds a glued sphere to its plate (docs/model.md §6), this is the glued layers'
     share of the Love–Weber sum; split F by the terms it comes from, it splits the share.
     """
     out = np.zeros((3, 3))

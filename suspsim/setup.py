@@ -98,7 +98,7 @@ def draw_radii(spec: RunSpec, rng: np.random.Generator) -> np.ndarray:
 
 
 def cell_size(spec: RunSpec, radius: np.ndarray) -> tuple[float, float]:
-    """L and W [m] such that the compacted packing is height_ratio · a high (MODEL.md §7)."""
+    """L and W [m] such that the compacted packing is height_ratio · a high (docs/model.md §7)."""
     g = spec.config.geometry
     solid = 4.0 / 3.0 * math.pi * float(np.sum(radius**3))
     height = g.height_ratio * spec.radius_mean
@@ -261,7 +261,7 @@ def compact(state: State, spec: RunSpec, log=None, check_every: int = 200,
 
 
 def glue(state: State, roughness: float) -> None:
-    """Glue to each plate the spheres whose gap to it is below ε = ε_r a (MODEL.md §1)."""
+    """Glue to each plate the spheres whose gap to it is below ε = ε_r a (docs/model.md §1)."""
     gap_bottom = state.x[:, 1] - state.radius
     gap_top = state.height - state.x[:, 1] - state.radius
     eps = roughness * state.radius

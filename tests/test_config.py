@@ -1,4 +1,4 @@
-"""Resolution of P, γ̇ and η from the viscous number (MODEL.md §7) and its errors."""
+"""Resolution of P, γ̇ and η from the viscous number (docs/model.md §7) and its errors."""
 
 import math
 

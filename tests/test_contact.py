@@ -1,4 +1,4 @@
-"""Contact law of MODEL.md §3 against hand values; action-reaction over a random cluster."""
+"""Contact law of docs/model.md §3 against hand values; action-reaction over a random cluster."""
 
 import math
 

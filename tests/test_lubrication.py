@@ -1,4 +1,4 @@
-"""Lubrication (MODEL.md §4): V1 squeeze film and Maxwell relaxation, V2 frame invariance,
+"""Lubrication (docs/model.md §4): V1 squeeze film and Maxwell relaxation, V2 frame invariance,
 dissipation and momentum balance, history across re-selection of pairs."""
 
 import math

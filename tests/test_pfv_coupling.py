@@ -1,4 +1,4 @@
-"""DEM-PFV fluid forces on spheres and plates (MODEL.md §5, last bullets): uniform pressure,
+"""DEM-PFV fluid forces on spheres and plates (docs/model.md §5, last bullets): uniform pressure,
 momentum balance under a mean gradient and under a pressure drop between the plates,
 action-reaction for any pressure field, and a facet-by-facet reference of the formula."""
 

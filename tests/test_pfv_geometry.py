@@ -1,4 +1,4 @@
-"""DEM-PFV pore geometry (MODEL.md §5): volumes and sphere sectors, solid angles, facets
+"""DEM-PFV pore geometry (docs/model.md §5): volumes and sphere sectors, solid angles, facets
 across periodic images, throat sections, bi-pyramids, plate areas, lengths, and the
 volume-rate matrix E against finite differences and exact kinematics."""
 

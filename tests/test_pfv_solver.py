@@ -604,7 +604,7 @@ def test_simple_cubic_lattice_permeability(jitter):
 
 
 def test_v3_permeability_compacted_packing():
-    """VALIDATION.md V3 on the small compacted packing (N = 300, φ ≈ 0.57)."""
+    """docs/validation.md V3 on the small compacted packing (N = 300, φ ≈ 0.57)."""
     r = permeabilities(*compacted_sample())
     print("V3 N=300: " + ", ".join(f"{k} {v:.3f}" for k, v in r.items()))
     assert 1 / 1.5 < r["y"] < 1.5

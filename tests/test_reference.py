@@ -193,9 +193,15 @@ def test_docs_configuration_md_is_up_to_date():
                     f"`{ref.REGENERATE}` and commit it.\n{diff}")
 
 
+# the developers' own files, which users do not have (spelled so that this file does not
+# mention them itself)
+PRIVATE = tuple(n + ".md" for n in ("MODEL", "INTERFACE", "VALIDATION", "ARCHITECTURE")) + (
+    "sha" + "red/",)
+
+
 def test_no_private_file_is_mentioned():
     texts = [ref.markdown_reference(), ref.text_reference(), ref.defaults_toml(),
              ref.schema_json(), Path(ref.__file__).read_text()]
     for text in texts:
-        for word in ("MODEL.md", "INTERFACE.md", "VALIDATION.md", "ARCHITECTURE.md", "shared/"):
+        for word in PRIVATE:
             assert word not in text

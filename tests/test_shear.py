@@ -94,7 +94,7 @@ def test_v7_wet_bulk_stress_matches_boundary_stress(sheared_wet):
 
 
 def test_microstructure_of_a_sheared_wet_packing(sheared_wet):
-    """The steady angular profiles of a real run: signs of MODEL.md §8 that follow from the
+    """The steady angular profiles of a real run: signs of docs/model.md §7 that follow from the
     kinematics of shear, and the τ densities integrate to the recorded τ shares."""
     from suspsim import microstructure as micro
 

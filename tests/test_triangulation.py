@@ -1,4 +1,4 @@
-"""Periodic regular triangulation (MODEL.md §5): against Delaunay, empty power spheres,
+"""Periodic regular triangulation (docs/model.md §5): against Delaunay, empty power spheres,
 exact tiling, periodic edges and faces, degenerate lattices, invariance, band."""
 
 import warnings

@@ -1,4 +1,4 @@
-"""DEM-PFV per-step products (MODEL.md §5) without sparse matrices: the pore volume rates
+"""DEM-PFV per-step products (docs/model.md §5) without sparse matrices: the pore volume rates
 V̇ = E ẋ and the fluid forces G p, from the per-mesh factors that define E and G.
 
 They replace the sparse products: E has 12 entries per pore and G 18 per throat, so a

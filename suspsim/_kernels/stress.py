@@ -1,4 +1,4 @@
-"""Love–Weber stress sums of pair forces (MODEL.md §6)."""
+"""Love–Weber stress sums of pair forces (docs/model.md §6)."""
 
 import numpy as np
 from numba import njit

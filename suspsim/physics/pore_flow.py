@@ -1,4 +1,4 @@
-"""DEM-PFV pore-pressure coupling as an engine force term (MODEL.md §5).
+"""DEM-PFV pore-pressure coupling as an engine force term (docs/model.md §5).
 
 At every re-mesh: the periodic regular triangulation, the pore geometry, the conductances
 K = α S R_h²/(2 η l), the entries of the volume-rate matrix E, the factorised pressure
@@ -8,11 +8,11 @@ given to their plate points, p from L p = −V̇ + b (drained top plate p = 0, n
 through the bottom), then the fluid forces G p on the spheres and on the plates (their
 load enters T).
 
-**Decision** (MODEL.md §5 says only a plate's normal velocity enters): the plate points
+**Decision** (docs/model.md §5 says only a plate's normal velocity enters): the plate points
 take their plate's full velocity, tangential part included. The glued layer slides with
 its plate at ±V/2; with the plate points held still, the wall pores spanned by glued
 spheres and plate points would be sheared and exchange fluid (spurious pressure dipoles
-at every plate), while the plate and its glued layer are one rigid body (MODEL.md §1),
+at every plate), while the plate and its glued layer are one rigid body (docs/model.md §1),
 whose motion changes no pore volume when its points move with it.
 
 Fluid stress share (compression-positive, like the Love–Weber sums): the fluid forces on
@@ -168,7 +168,7 @@ class PoreFlow(TermBase):
         return -force[:n][free] / s.mass[free, None], float(accel_plate)
 
     def drag_rate(self, sim, iterations: int = 20) -> float:
-        """Spectral radius of M⁻¹ D [1/s] by power iteration (MODEL.md §2): the explicit
+        """Spectral radius of M⁻¹ D [1/s] by power iteration (docs/model.md §2): the explicit
         update of the fluid drag is stable for dt < 2/λ (real dominant eigenvalue). D is not
         symmetric (the force formula's drag share is not exactly the adjoint of E), so the
         estimate is the growth ratio of the iterate in the mass norm.

@@ -1,4 +1,4 @@
-"""The Boyer, Guazzelli & Pouliquen (2011) rheology of dense suspensions (MODEL.md §8):
+"""The Boyer, Guazzelli & Pouliquen (2011) rheology of dense suspensions (docs/model.md §7):
 the reference curves of every I_v figure and of the report's table, in one place."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""DEM-PFV pore-pressure coupling (MODEL.md §5): triangulation, pore geometry, flow."""
+"""DEM-PFV pore-pressure coupling (docs/model.md §5): triangulation, pore geometry, flow."""
 
 from .triangulation import Triangulation, triangulate
 

@@ -1,4 +1,4 @@
-"""Fluid forces of the DEM-PFV method on the spheres and the plates (MODEL.md §5, last bullets).
+"""Fluid forces of the DEM-PFV method on the spheres and the plates (docs/model.md §5, last bullets).
 
 Force on vertex k (sphere or plate point) from the pore pressures, over the **unique**
 facets f containing k (each physical throat i → j once, in pore i's frame):

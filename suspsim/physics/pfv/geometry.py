@@ -1,10 +1,10 @@
-"""Pore geometry of the DEM-PFV method on a periodic regular triangulation (MODEL.md §5).
+"""Pore geometry of the DEM-PFV method on a periodic regular triangulation (docs/model.md §5).
 
 Every tetrahedron of the `Triangulation` is a pore; two pores sharing a facet exchange
 fluid through it (a throat). Everything is vectorised numpy, but for the solid angles
 (a numba kernel: numpy's temporaries made them ~40 % of the time).
 
-Conventions and decisions (see also MODEL.md §5):
+Conventions and decisions (see also docs/model.md §5):
 
 - Facets are matched across periodic images by a translation-independent key (the
   facet's base vertex ids and their shifts relative to one of them), so each physical
@@ -157,7 +157,7 @@ class PoreGeometry:
 
 
 def pore_geometry(tri: Triangulation, plate_drag: bool = True) -> PoreGeometry:
-    """Pore volumes, sphere sectors, throats and their hydraulic properties (MODEL.md §5).
+    """Pore volumes, sphere sectors, throats and their hydraulic properties (docs/model.md §5).
 
     plate_drag: count the plates' wetted area in the hydraulic radii of the throats along
     them (module docstring); False leaves the plates without any solid surface.

@@ -1,4 +1,4 @@
-"""Pore-pressure system of the DEM-PFV method (MODEL.md §5): L p = −V̇ + b.
+"""Pore-pressure system of the DEM-PFV method (docs/model.md §5): L p = −V̇ + b.
 
 Mass balance of every pore i: V̇_i = Σ_j K_ij (p_j − p_i) + Σ_b K_b (p_b − p_i), the second
 sum over its boundary facets on plates with an imposed pressure. Hence L p = −V̇ + b with
@@ -26,7 +26,7 @@ smooth errors): their force errors were 20-70x rtol, hence their default rtol = 
 errors, whose residual is small: at the same rtol its force errors were 1-100x rtol.
 
 Boundary conditions (`boundary` dict):
-- "top", "bottom": ("pressure", p) — **decision** (MODEL.md §5 leaves it open): each
+- "top", "bottom": ("pressure", p) — **decision** (docs/model.md §5 leaves it open): each
   boundary facet on that plate is a throat from its pore to a reservoir at p behind the
   plate, with conductance K_b = α S_b R_b² / (2 η l_b) (geometry.boundary_conductances:
   R_b the pore's hydraulic radius, l_b the distance from its centroid to the plate).

@@ -1,6 +1,6 @@
 """Periodic regular (weighted Delaunay) triangulation of sphere centres between two plates.
 
-MODEL.md §5, first bullet. The spheres (centres x, radii a) live in a cell periodic in x
+docs/model.md §5, first bullet. The spheres (centres x, radii a) live in a cell periodic in x
 (length L) and z (width W), between plates at y = 0 and y = H. The regular triangulation
 with weights a² (power distance |p − c|² − a²) is the lower convex hull of the points
 lifted to (x, y, z, |x|² − a²), computed by Qhull (scipy.spatial.ConvexHull in 4-D).
