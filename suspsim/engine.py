@@ -19,6 +19,7 @@ from .physics.contact import Contacts
 from .physics.remesh import RemeshPolicy, RemeshSchedule
 from .physics.term import ForceTerm, PairForces
 from .state import FREE, TOP, State
+from .threads import call
 
 
 @dataclass
@@ -206,7 +207,8 @@ class Simulation:
             s.plate_speed = p.shear_rate * s.height
         s.plate_accel[:] = ((s.plate_speed - v_old) / (2 * dt), (s.plate_vy - vy_old) / dt, 0)
         self._set_plate_velocities()
-        ki.leapfrog(
+        call(
+            ki.leapfrog, ki.leapfrog_threaded,
             s.x, s.v, s.omega, force, torque, s.mass, s.inertia, s.group, dt,
             s.length, s.width, self.v_bottom, self.v_top, self.damping,
         )

@@ -8,9 +8,17 @@ sample is recorded (_kernels/stress.py); plate contacts accumulate theirs direct
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
-from .neighbours import add_pair_force, add_pair_torque, pair_branch, pair_gap
+from .neighbours import (
+    add_chunks,
+    add_chunks1,
+    add_pair_force,
+    add_pair_torque,
+    chunk_bounds,
+    pair_branch,
+    pair_gap,
+)
 
 
 @njit(cache=True, inline="always")
@@ -96,8 +104,60 @@ def pair_contacts(
     Accumulates into force, torque [n, 3] and n_contacts [n]; writes the contact force on
     pi into fc [p, 3] [N] (zero for open pairs). Returns the number of contacts.
     """
+    return _pair_contacts(
+        x, v, omega, radius, mass, pi, pj, fs, fc, length, width, kappa, ks_ratio, tan_phi,
+        eps_r, offset_mode, restitution, dt, 0, pi.shape[0], force, torque, n_contacts,
+    )
+
+
+@njit(cache=True, parallel=True)
+def pair_contacts_threaded(
+    x, v, omega, radius, mass, pi, pj, fs, fc, length, width,
+    kappa, ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt,
+    force, torque, n_contacts, chunks,
+):
+    """pair_contacts over `chunks` ranges of the pair list, one per thread (the chunking
+    of neighbours.py: deterministic for a given `chunks`, equal to pair_contacts for 1)."""
+    n = x.shape[0]
+    np_ = pi.shape[0]
+    sf = np.empty((chunks - 1, n, 3))
+    st = np.empty((chunks - 1, n, 3))
+    sn = np.empty((chunks - 1, n), np.int64)
+    counts = np.zeros(chunks, np.int64)
+    for c in prange(chunks):
+        lo, hi = chunk_bounds(np_, chunks, c)
+        if c == 0:
+            counts[c] = _pair_contacts(
+                x, v, omega, radius, mass, pi, pj, fs, fc, length, width, kappa, ks_ratio,
+                tan_phi, eps_r, offset_mode, restitution, dt, lo, hi, force, torque, n_contacts,
+            )
+        else:
+            sf[c - 1] = 0.0
+            st[c - 1] = 0.0
+            sn[c - 1] = 0
+            counts[c] = _pair_contacts(
+                x, v, omega, radius, mass, pi, pj, fs, fc, length, width, kappa, ks_ratio,
+                tan_phi, eps_r, offset_mode, restitution, dt, lo, hi, sf[c - 1], st[c - 1],
+                sn[c - 1],
+            )
+    add_chunks(force, sf)
+    add_chunks(torque, st)
+    add_chunks1(n_contacts, sn)
+    total = 0
+    for c in range(chunks):
+        total += counts[c]
+    return total
+
+
+@njit(cache=True)
+def _pair_contacts(
+    x, v, omega, radius, mass, pi, pj, fs, fc, length, width,
+    kappa, ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt, lo, hi,
+    force, torque, n_contacts,
+):
+    """The body of pair_contacts for the pairs lo ≤ p < hi."""
     count = 0
-    for p in range(pi.shape[0]):
+    for p in range(lo, hi):
         i = pi[p]
         j = pj[p]
         dx, dy, dz = pair_branch(x, i, j, length, width)
@@ -185,8 +245,61 @@ def plate_contacts(
     receives the force on each plate [N]. Stress: f ⊗ l with f the force on the sphere and l
     from its foot on the plate to its centre. Other arguments as in pair_contacts.
     """
+    return _plate_contacts(
+        x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top, kappa, ks_ratio,
+        tan_phi, eps_r, offset_mode, restitution, dt, 0, x.shape[0], force, torque, stress,
+        n_contacts, plate_force,
+    )
+
+
+@njit(cache=True, parallel=True)
+def plate_contacts_threaded(
+    x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top,
+    kappa, ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt,
+    force, torque, stress, n_contacts, plate_force, chunks,
+):
+    """plate_contacts over `chunks` ranges of spheres. A sphere's own rows are written by
+    its chunk only; the sums over spheres (stress, plate_force, the count) are kept per
+    chunk, chunk 0 in the outputs, and added in chunk order."""
+    n = x.shape[0]
+    s_stress = np.zeros((chunks, 3, 3))
+    s_plate = np.zeros((chunks, 2, 3))
+    counts = np.zeros(chunks, np.int64)
+    for c in prange(chunks):
+        lo, hi = chunk_bounds(n, chunks, c)
+        if c == 0:
+            counts[c] = _plate_contacts(
+                x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top, kappa,
+                ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt, lo, hi, force, torque,
+                stress, n_contacts, plate_force,
+            )
+        else:
+            counts[c] = _plate_contacts(
+                x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top, kappa,
+                ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt, lo, hi, force, torque,
+                s_stress[c], n_contacts, s_plate[c],
+            )
+    total = counts[0]
+    for c in range(1, chunks):
+        for a in range(3):
+            for b in range(3):
+                stress[a, b] += s_stress[c, a, b]
+        for a in range(2):
+            for b in range(3):
+                plate_force[a, b] += s_plate[c, a, b]
+        total += counts[c]
+    return total
+
+
+@njit(cache=True)
+def _plate_contacts(
+    x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top,
+    kappa, ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt, lo, hi,
+    force, torque, stress, n_contacts, plate_force,
+):
+    """The body of plate_contacts for the spheres lo ≤ k < hi."""
     count = 0
-    for k in range(x.shape[0]):
+    for k in range(lo, hi):
         if group[k] != 0:
             continue
         a = radius[k]
@@ -299,8 +412,26 @@ def contact_stiffness(
 @njit(cache=True)
 def max_overlap_ratio(x, radius, pi, pj, length, width):
     """Largest overlap −h of the smooth surfaces of a pair, over its smaller radius."""
+    return _max_overlap_ratio(x, radius, pi, pj, length, width, 0, pi.shape[0])
+
+
+@njit(cache=True, parallel=True)
+def max_overlap_ratio_threaded(x, radius, pi, pj, length, width, chunks):
+    """max_overlap_ratio over `chunks` ranges of pairs (a maximum: exact in any order)."""
+    part = np.zeros(chunks)
+    for c in prange(chunks):
+        lo, hi = chunk_bounds(pi.shape[0], chunks, c)
+        part[c] = _max_overlap_ratio(x, radius, pi, pj, length, width, lo, hi)
+    worst = part[0]
+    for c in range(1, chunks):
+        worst = max(worst, part[c])
+    return worst
+
+
+@njit(cache=True)
+def _max_overlap_ratio(x, radius, pi, pj, length, width, lo, hi):
     worst = 0.0
-    for p in range(pi.shape[0]):
+    for p in range(lo, hi):
         i = pi[p]
         j = pj[p]
         h = pair_gap(x, radius, i, j, length, width)[4]

@@ -88,7 +88,9 @@ With many degrees of freedom this is checked numerically (tests/test_implicit.py
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
+
+from .neighbours import add_chunks, chunk_bounds
 
 THETA = 1.0  # θ of θ_k = max(0, θ − 1/(dt g_k)) on the weighted blocks; 1: no sign change
 EQUAL, MOBILITY = 0, 1  # weights f of the two spheres of a pair (module docstring)
@@ -211,8 +213,40 @@ def damping_blocks(table, li, lj, radius, mass, inertia, group, weighting, sums)
     one sphere glued to the top plate (group 2).
     """
     sums[:] = 0.0
+    return _damping_blocks(table, li, lj, radius, mass, inertia, group, weighting, 0,
+                           li.shape[0], sums)
+
+
+@njit(cache=True, parallel=True)
+def damping_blocks_threaded(table, li, lj, radius, mass, inertia, group, weighting, sums,
+                            chunks):
+    """damping_blocks over `chunks` ranges of the pairs (the chunking of neighbours.py:
+    deterministic for a given `chunks`, equal to damping_blocks for 1)."""
+    scratch = np.empty((chunks - 1, sums.shape[0], sums.shape[1]))
+    plates = np.zeros(chunks)
+    for c in prange(chunks):
+        lo, hi = chunk_bounds(li.shape[0], chunks, c)
+        if c == 0:
+            sums[:] = 0.0
+            plates[c] = _damping_blocks(table, li, lj, radius, mass, inertia, group,
+                                        weighting, lo, hi, sums)
+        else:
+            scratch[c - 1] = 0.0
+            plates[c] = _damping_blocks(table, li, lj, radius, mass, inertia, group,
+                                        weighting, lo, hi, scratch[c - 1])
+    add_chunks(sums, scratch)
+    plate = plates[0]
+    for c in range(1, chunks):
+        plate += plates[c]
+    return plate
+
+
+@njit(cache=True)
+def _damping_blocks(table, li, lj, radius, mass, inertia, group, weighting, lo, hi, sums):
+    """The body of damping_blocks for the pairs lo ≤ p < hi (sums accumulated, not zeroed);
+    returns their plate damping."""
     plate = 0.0
-    for p in range(li.shape[0]):
+    for p in range(lo, hi):
         cs = table[p, 4]
         cr = table[p, 5]
         ct = table[p, 6]
@@ -282,11 +316,31 @@ def implicit_forces(
     effective force M Δu/dt = F − θ_k B Δu that gives the plain leapfrog this increment
     (the glued spheres' entries are copies of force, torque, which the leapfrog ignores).
     """
+    _implicit_forces(force, torque, mass, inertia, group, blocks, theta, dt, f_out, t_out,
+                     du, weights, 0, force.shape[0])
+
+
+@njit(cache=True, parallel=True)
+def implicit_forces_threaded(
+    force, torque, mass, inertia, group, blocks, theta, dt, f_out, t_out, du, weights, chunks,
+):
+    """implicit_forces over `chunks` ranges of spheres (each sphere's update is its own:
+    the same numbers as implicit_forces whatever `chunks`)."""
+    for c in prange(chunks):
+        lo, hi = chunk_bounds(force.shape[0], chunks, c)
+        _implicit_forces(force, torque, mass, inertia, group, blocks, theta, dt, f_out, t_out,
+                         du, weights, lo, hi)
+
+
+@njit(cache=True)
+def _implicit_forces(
+    force, torque, mass, inertia, group, blocks, theta, dt, f_out, t_out, du, weights, lo, hi,
+):
     a = np.empty((6, 6))
     b = np.empty(6)
     sol = np.empty(6)
     scale = np.empty(6)
-    for k in range(force.shape[0]):
+    for k in range(lo, hi):
         if group[k] != 0:
             for c in range(3):
                 f_out[k, c] = force[k, c]
@@ -336,7 +390,26 @@ def pair_corrections(
     net [p, 3]: C_i + C_j, the part that does not [N]; C_k = −θ_k f_k D_p,kk Δu_k restricted
     to the force rows (zero for a glued sphere).
     """
-    for p in range(li.shape[0]):
+    _pair_corrections(table, li, lj, radius, mass, inertia, group, weighting, du, weights,
+                      balanced, net, 0, li.shape[0])
+
+
+@njit(cache=True, parallel=True)
+def pair_corrections_threaded(
+    table, li, lj, radius, mass, inertia, group, weighting, du, weights, balanced, net, chunks,
+):
+    """pair_corrections over `chunks` ranges of pairs (each pair's rows are its own)."""
+    for c in prange(chunks):
+        lo, hi = chunk_bounds(li.shape[0], chunks, c)
+        _pair_corrections(table, li, lj, radius, mass, inertia, group, weighting, du, weights,
+                          balanced, net, lo, hi)
+
+
+@njit(cache=True)
+def _pair_corrections(
+    table, li, lj, radius, mass, inertia, group, weighting, du, weights, balanced, net, lo, hi,
+):
+    for p in range(lo, hi):
         i = li[p]
         j = lj[p]
         for c in range(3):
@@ -393,8 +466,37 @@ def dashpot_product(table, li, lj, radius, group, u, up, out):
     torque the dashpots exert at these velocities (the lubrication kernel's, normal force
     aside)."""
     out[:] = 0.0
+    return _dashpot_product(table, li, lj, radius, group, u, up, 0, li.shape[0], out)
+
+
+@njit(cache=True, parallel=True)
+def dashpot_product_threaded(table, li, lj, radius, group, u, up, out, chunks, scratch):
+    """dashpot_product over `chunks` ranges of the pairs (the chunking of neighbours.py:
+    deterministic for a given `chunks`, equal to dashpot_product for 1); scratch:
+    [chunks − 1, n, 6] work space."""
+    plates = np.zeros(chunks)
+    for c in prange(chunks):
+        lo, hi = chunk_bounds(li.shape[0], chunks, c)
+        if c == 0:
+            out[:] = 0.0
+            plates[c] = _dashpot_product(table, li, lj, radius, group, u, up, lo, hi, out)
+        else:
+            scratch[c - 1] = 0.0
+            plates[c] = _dashpot_product(table, li, lj, radius, group, u, up, lo, hi,
+                                         scratch[c - 1])
+    add_chunks(out, scratch)
+    plate = plates[0]
+    for c in range(1, chunks):
+        plate += plates[c]
+    return plate
+
+
+@njit(cache=True)
+def _dashpot_product(table, li, lj, radius, group, u, up, lo, hi, out):
+    """The body of dashpot_product for the pairs lo ≤ p < hi (out accumulated, not
+    zeroed); returns their plate row."""
     plate = 0.0
-    for p in range(li.shape[0]):
+    for p in range(lo, hi):
         cs = table[p, 4]
         cr = table[p, 5]
         ct = table[p, 6]
@@ -470,8 +572,21 @@ def factor_blocks(blocks, mass, inertia, group, dt, factors):
     """factors [n, 6, 6]: Cholesky factors (lower) of M_k + dt B_k for the free spheres
     (identity for glued ones), the preconditioner of solve_backward_euler; blocks: [n, NSUM]
     from damping_blocks."""
+    _factor_blocks(blocks, mass, inertia, group, dt, factors, 0, mass.shape[0])
+
+
+@njit(cache=True, parallel=True)
+def factor_blocks_threaded(blocks, mass, inertia, group, dt, factors, chunks):
+    """factor_blocks over `chunks` ranges of spheres (the same numbers whatever `chunks`)."""
+    for c in prange(chunks):
+        lo, hi = chunk_bounds(mass.shape[0], chunks, c)
+        _factor_blocks(blocks, mass, inertia, group, dt, factors, lo, hi)
+
+
+@njit(cache=True)
+def _factor_blocks(blocks, mass, inertia, group, dt, factors, lo, hi):
     a = np.empty((6, 6))
-    for k in range(mass.shape[0]):
+    for k in range(lo, hi):
         _expand(blocks, k, dt if group[k] == 0 else 0.0, a)
         factors[k] = a
         for c in range(3):
@@ -501,20 +616,26 @@ def _cholesky6(a, k):
 def _precondition(factors, group, r, z):
     """z = (M_k + dt B_k)⁻¹ r per free sphere (zero rows for glued ones)."""
     for k in range(r.shape[0]):
-        if group[k] != 0:
-            for c in range(6):
-                z[k, c] = 0.0
-            continue
+        _precondition_one(factors, group, r, z, k)
+
+
+@njit(cache=True, inline="always")
+def _precondition_one(factors, group, r, z, k):
+    """Row k of _precondition."""
+    if group[k] != 0:
         for c in range(6):
-            acc = r[k, c]
-            for m in range(c):
-                acc -= factors[k, c, m] * z[k, m]
-            z[k, c] = acc / factors[k, c, c]
-        for c in range(5, -1, -1):
-            acc = z[k, c]
-            for m in range(c + 1, 6):
-                acc -= factors[k, m, c] * z[k, m]
-            z[k, c] = acc / factors[k, c, c]
+            z[k, c] = 0.0
+        return
+    for c in range(6):
+        acc = r[k, c]
+        for m in range(c):
+            acc -= factors[k, c, m] * z[k, m]
+        z[k, c] = acc / factors[k, c, c]
+    for c in range(5, -1, -1):
+        acc = z[k, c]
+        for m in range(c + 1, 6):
+            acc -= factors[k, m, c] * z[k, m]
+        z[k, c] = acc / factors[k, c, c]
 
 
 @njit(cache=True, inline="always")
@@ -610,11 +731,174 @@ def solve_backward_euler(
 
 
 @njit(cache=True)
+def solve_backward_euler_threaded(
+    table, li, lj, radius, group, mass, inertia, plate_mass, plate_moving, factors,
+    plate_pre, dt, b, bp, x, tol, max_iter, chunks,
+):
+    """solve_backward_euler with every loop split into `chunks` ranges, one per thread: the
+    dashpot product by pairs (dashpot_product_threaded), the per-sphere updates and the
+    preconditioner by spheres, each scalar product as partial sums per range of spheres
+    added in range order, range 0 starting from the plate's term as the serial loop does.
+    Deterministic for a given `chunks`; for chunks = 1 the same operations in the same
+    order as solve_backward_euler, hence the same numbers."""
+    n = b.shape[0]
+    r = np.empty((n, 6))
+    z = np.empty((n, 6))
+    d = np.empty((n, 6))
+    q = np.empty((n, 6))
+    scratch = np.empty((chunks - 1, n, 6))
+    for k in range(n):
+        if group[k] != 0:
+            for c in range(6):
+                x[k, c] = 0.0
+    xp = bp / plate_pre if plate_moving else 0.0
+    yp = _apply_threaded(table, li, lj, radius, group, mass, inertia, plate_mass, dt, x, xp,
+                         q, chunks, scratch)
+    _residual_threaded(b, q, group, r, chunks)
+    rp = bp - yp if plate_moving else 0.0
+    _precondition_threaded(factors, group, r, z, chunks)
+    zp = rp / plate_pre
+    rz = _dot_threaded(r, z, group, False, zp * rp, chunks)
+    d[:] = z
+    dp = zp
+    # reference: the preconditioned norm of the right-hand side
+    _precondition_threaded(factors, group, b, q, chunks)
+    ref = _dot_threaded(b, q, group, True, bp * bp / plate_pre if plate_moving else 0.0,
+                        chunks)
+    if ref <= 0.0:  # no force: no increment, whatever the guess
+        x[:] = 0.0
+        return 0.0, 0, 0.0
+    it = 0
+    while it < max_iter and rz > tol * tol * ref:
+        qp = _apply_threaded(table, li, lj, radius, group, mass, inertia, plate_mass, dt, d,
+                             dp, q, chunks, scratch)
+        if not plate_moving:
+            qp = 0.0
+        dq = _dot_threaded(d, q, group, False, dp * qp, chunks)
+        alpha = rz / dq
+        xp += alpha * dp
+        rp -= alpha * qp
+        zp = rp / plate_pre
+        rz_new = _cg_update(x, r, d, q, z, alpha, factors, group, zp * rp, chunks)
+        beta = rz_new / rz
+        rz = rz_new
+        dp = zp + beta * dp
+        _cg_direction(d, z, beta, chunks)
+        it += 1
+    return xp, it, math.sqrt(max(rz, 0.0) / ref)
+
+
+@njit(cache=True)
+def _apply_threaded(table, li, lj, radius, group, mass, inertia, plate_mass, dt, x, xp, y,
+                    chunks, scratch):
+    """_apply with the threaded dashpot product and per-sphere rows."""
+    yp = dashpot_product_threaded(table, li, lj, radius, group, x, xp, y, chunks, scratch)
+    _mass_rows_threaded(mass, inertia, group, dt, x, y, chunks)
+    return plate_mass * xp + dt * yp
+
+
+@njit(cache=True, parallel=True)
+def _mass_rows_threaded(mass, inertia, group, dt, x, y, chunks):
+    """y = M x + dt y on the free spheres' rows."""
+    for ch in prange(chunks):
+        lo, hi = chunk_bounds(x.shape[0], chunks, ch)
+        for k in range(lo, hi):
+            if group[k] != 0:
+                continue
+            for c in range(3):
+                y[k, c] = mass[k] * x[k, c] + dt * y[k, c]
+                y[k, 3 + c] = inertia[k] * x[k, 3 + c] + dt * y[k, 3 + c]
+
+
+@njit(cache=True, parallel=True)
+def _residual_threaded(b, q, group, r, chunks):
+    """r = b − q on the free spheres' rows, zero on the glued ones."""
+    for ch in prange(chunks):
+        lo, hi = chunk_bounds(b.shape[0], chunks, ch)
+        for k in range(lo, hi):
+            for c in range(6):
+                r[k, c] = b[k, c] - q[k, c] if group[k] == 0 else 0.0
+
+
+@njit(cache=True, parallel=True)
+def _precondition_threaded(factors, group, r, z, chunks):
+    for ch in prange(chunks):
+        lo, hi = chunk_bounds(r.shape[0], chunks, ch)
+        for k in range(lo, hi):
+            _precondition_one(factors, group, r, z, k)
+
+
+@njit(cache=True, parallel=True)
+def _dot_threaded(a, b, group, free_only, start, chunks):
+    """start + Σ a·b over the spheres (the free ones if free_only): partial sums per range,
+    range 0 from start, added in range order."""
+    part = np.empty(chunks)
+    for ch in prange(chunks):
+        lo, hi = chunk_bounds(a.shape[0], chunks, ch)
+        acc = start if ch == 0 else 0.0
+        for k in range(lo, hi):
+            if free_only and group[k] != 0:
+                continue
+            for c in range(6):
+                acc += a[k, c] * b[k, c]
+        part[ch] = acc
+    total = part[0]
+    for ch in range(1, chunks):
+        total += part[ch]
+    return total
+
+
+@njit(cache=True, parallel=True)
+def _cg_update(x, r, d, q, z, alpha, factors, group, start, chunks):
+    """x += α d, r −= α q, z = P⁻¹ r sphere by sphere; returns start + r·z (as _dot_threaded)."""
+    part = np.empty(chunks)
+    for ch in prange(chunks):
+        lo, hi = chunk_bounds(x.shape[0], chunks, ch)
+        for k in range(lo, hi):
+            for c in range(6):
+                x[k, c] += alpha * d[k, c]
+                r[k, c] -= alpha * q[k, c]
+            _precondition_one(factors, group, r, z, k)
+        acc = start if ch == 0 else 0.0
+        for k in range(lo, hi):
+            for c in range(6):
+                acc += r[k, c] * z[k, c]
+        part[ch] = acc
+    total = part[0]
+    for ch in range(1, chunks):
+        total += part[ch]
+    return total
+
+
+@njit(cache=True, parallel=True)
+def _cg_direction(d, z, beta, chunks):
+    """d = z + β d."""
+    for ch in prange(chunks):
+        lo, hi = chunk_bounds(d.shape[0], chunks, ch)
+        for k in range(lo, hi):
+            for c in range(6):
+                d[k, c] = z[k, c] + beta * d[k, c]
+
+
+@njit(cache=True)
 def pair_shear_forces(table, li, lj, radius, group, u, up, out):
     """out [p, 3]: the shear dashpot force c_s v_t [N] on i of each pair at the velocities u
     [n, 6] of the free spheres and up of the top plate (as dashpot_product): with u = Δu of
     the backward Euler step, each pair's exact share of the implicit correction."""
-    for p in range(li.shape[0]):
+    _pair_shear_forces(table, li, lj, radius, group, u, up, out, 0, li.shape[0])
+
+
+@njit(cache=True, parallel=True)
+def pair_shear_forces_threaded(table, li, lj, radius, group, u, up, out, chunks):
+    """pair_shear_forces over `chunks` ranges of pairs (each pair's row is its own)."""
+    for c in prange(chunks):
+        lo, hi = chunk_bounds(li.shape[0], chunks, c)
+        _pair_shear_forces(table, li, lj, radius, group, u, up, out, lo, hi)
+
+
+@njit(cache=True)
+def _pair_shear_forces(table, li, lj, radius, group, u, up, out, lo, hi):
+    for p in range(lo, hi):
         cs = table[p, 4]
         out[p, 0] = 0.0
         out[p, 1] = 0.0

@@ -1,7 +1,9 @@
 """Leapfrog integration of translation and rotation, glued spheres moved with their plate."""
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
+
+from .neighbours import chunk_bounds
 
 
 @njit(cache=True)
@@ -29,7 +31,29 @@ def leapfrog(
     and do not rotate. Positions are wrapped into [0, length) × [0, width) in x and z.
     x, v, omega, force, torque: [n, 3]; mass, inertia: [n]; group: [n] int8.
     """
-    for k in range(x.shape[0]):
+    _leapfrog(x, v, omega, force, torque, mass, inertia, group, dt, length, width, v_bottom,
+              v_top, damping, 0, x.shape[0])
+
+
+@njit(cache=True, parallel=True)
+def leapfrog_threaded(
+    x, v, omega, force, torque, mass, inertia, group, dt, length, width, v_bottom, v_top,
+    damping, chunks,
+):
+    """leapfrog over `chunks` ranges of spheres (each sphere's update is its own: the same
+    numbers as leapfrog whatever `chunks`)."""
+    for c in prange(chunks):
+        lo, hi = chunk_bounds(x.shape[0], chunks, c)
+        _leapfrog(x, v, omega, force, torque, mass, inertia, group, dt, length, width,
+                  v_bottom, v_top, damping, lo, hi)
+
+
+@njit(cache=True)
+def _leapfrog(
+    x, v, omega, force, torque, mass, inertia, group, dt, length, width, v_bottom, v_top,
+    damping, lo, hi,
+):
+    for k in range(lo, hi):
         g = group[k]
         if g == 0:
             for c in range(3):

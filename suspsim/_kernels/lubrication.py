@@ -7,9 +7,10 @@ force on j from i and l = x_j − x_i (compression-positive); the caller divides
 
 import math
 
-from numba import njit
+import numpy as np
+from numba import njit, prange
 
-from .neighbours import add_pair_force, add_pair_torque, pair_gap
+from .neighbours import add_chunks, add_pair_force, add_pair_torque, chunk_bounds, pair_gap
 
 FRANKEL_ACRIVOS = 0
 JEFFREY_ONISHI = 1
@@ -77,8 +78,64 @@ def lubrication(
     zeros for a pair beyond h_cut (the implicit update's dashpot matrix, _kernels/implicit.py).
     Returns the number of pairs whose gap was floored at h_min.
     """
+    return _lubrication(
+        x, v, omega, radius, li, lj, f_normal, f_pair, length, width, kappa, eta, eps_r,
+        offset_mode, min_gap, h_cut, use_normal, use_shear, use_rolling, use_twist,
+        shear_model, roll_lead, deflected_gap, dt, 0, li.shape[0], force, torque, table,
+    )
+
+
+@njit(cache=True, parallel=True)
+def lubrication_threaded(
+    x, v, omega, radius, li, lj, f_normal, f_pair, length, width,
+    kappa, eta, eps_r, offset_mode, min_gap, h_cut,
+    use_normal, use_shear, use_rolling, use_twist, shear_model, roll_lead, deflected_gap,
+    dt, force, torque, table, chunks,
+):
+    """lubrication over `chunks` ranges of the pairs, one per thread (the chunking of
+    neighbours.py: deterministic for a given `chunks`, equal to lubrication for 1); table
+    is an array or None."""
+    n = x.shape[0]
+    npair = li.shape[0]
+    sf = np.empty((chunks - 1, n, 3))
+    st = np.empty((chunks - 1, n, 3))
+    counts = np.zeros(chunks, np.int64)
+    for c in prange(chunks):
+        lo, hi = chunk_bounds(npair, chunks, c)
+        if c == 0:
+            counts[c] = _lubrication(
+                x, v, omega, radius, li, lj, f_normal, f_pair, length, width, kappa, eta,
+                eps_r, offset_mode, min_gap, h_cut, use_normal, use_shear, use_rolling,
+                use_twist, shear_model, roll_lead, deflected_gap, dt, lo, hi, force, torque,
+                table,
+            )
+        else:
+            sf[c - 1] = 0.0
+            st[c - 1] = 0.0
+            counts[c] = _lubrication(
+                x, v, omega, radius, li, lj, f_normal, f_pair, length, width, kappa, eta,
+                eps_r, offset_mode, min_gap, h_cut, use_normal, use_shear, use_rolling,
+                use_twist, shear_model, roll_lead, deflected_gap, dt, lo, hi, sf[c - 1],
+                st[c - 1], table,
+            )
+    add_chunks(force, sf)
+    add_chunks(torque, st)
+    total = 0
+    for c in range(chunks):
+        total += counts[c]
+    return total
+
+
+@njit(cache=True)
+def _lubrication(
+    x, v, omega, radius, li, lj, f_normal, f_pair, length, width,
+    kappa, eta, eps_r, offset_mode, min_gap, h_cut,
+    use_normal, use_shear, use_rolling, use_twist, shear_model, roll_lead, deflected_gap,
+    dt, lo, hi, force, torque, table,
+):
+    """The body of lubrication for the pairs lo ≤ p < hi."""
     floored = 0
-    for p in range(li.shape[0]):
+    for p in range(lo, hi):
         i = li[p]
         j = lj[p]
         dx, dy, dz, d, h = pair_gap(x, radius, i, j, length, width)

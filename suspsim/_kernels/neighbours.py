@@ -1,13 +1,23 @@
-"""Verlet pair list from a cell list, periodic in x and z, bounded in y.
+"""Verlet pair list from a cell list, periodic in x and z, bounded in y; the helpers every
+pair kernel shares, among them the chunking of the threaded kernels.
 
 Group codes (see state.py): 0 free sphere, 1 glued to the bottom plate, 2 glued to the top
 plate. Pairs of two spheres glued to the same plate never interact and are left out.
+
+Threaded pair kernels (the `*_threaded` variants in contact.py, lubrication.py,
+implicit.py) split their pairs into `chunks` contiguous ranges (chunk_bounds), one per
+thread. Chunk 0 accumulates into the output arrays themselves, exactly as the serial
+kernel does; chunk c ≥ 1 into its own zeroed buffer [chunks − 1, n, k], and the buffers are
+added to the output afterwards sphere by sphere in chunk order (add_chunks). Which thread
+runs which chunk does not matter: the result depends only on `chunks`, so that a run is
+bit-identical to itself for a given thread count, and with chunks = 1 the threaded kernel
+computes exactly what the serial one does.
 """
 
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True, inline="always")
@@ -59,6 +69,30 @@ def add_pair_torque(torque, i, j, li, lj, c0, c1, c2):
     torque[j, 0] += lj * c0
     torque[j, 1] += lj * c1
     torque[j, 2] += lj * c2
+
+
+@njit(cache=True, inline="always")
+def chunk_bounds(count, chunks, c):
+    """[lo, hi) of chunk c of `chunks` contiguous, near-equal ranges of range(count)."""
+    return (c * count) // chunks, ((c + 1) * count) // chunks
+
+
+@njit(cache=True, parallel=True)
+def add_chunks(out, scratch):
+    """out [n, k] += scratch[0] + scratch[1] + ... ([chunks − 1, n, k]), in that order for
+    every entry (a fixed order whatever the threads: deterministic)."""
+    for q in prange(out.shape[0]):
+        for b in range(scratch.shape[0]):
+            for c in range(out.shape[1]):
+                out[q, c] += scratch[b, q, c]
+
+
+@njit(cache=True, parallel=True)
+def add_chunks1(out, scratch):
+    """add_chunks for out [n] and scratch [chunks − 1, n]."""
+    for q in prange(out.shape[0]):
+        for b in range(scratch.shape[0]):
+            out[q] += scratch[b, q]
 
 
 @njit(cache=True, inline="always")
@@ -219,7 +253,25 @@ def carry_history(old_i, old_j, old_hist, new_i, new_j, n):
 @njit(cache=True)
 def max_displacement_sq(x, x_ref, length, width):
     """Largest squared displacement [m²] of x [n, 3] since x_ref [n, 3], through wraps."""
+    return _max_displacement_sq(x, x_ref, length, width, 0, x.shape[0])
+
+
+@njit(cache=True)
+def _max_displacement_sq(x, x_ref, length, width, lo, hi):
     worst = 0.0
-    for k in range(x.shape[0]):
+    for k in range(lo, hi):
         worst = max(worst, displacement_sq(x, x_ref, k, length, width))
+    return worst
+
+
+@njit(cache=True, parallel=True)
+def max_displacement_sq_threaded(x, x_ref, length, width, chunks):
+    """max_displacement_sq over `chunks` ranges of spheres (a maximum: exact in any order)."""
+    part = np.zeros(chunks)
+    for c in prange(chunks):
+        lo, hi = chunk_bounds(x.shape[0], chunks, c)
+        part[c] = _max_displacement_sq(x, x_ref, length, width, lo, hi)
+    worst = part[0]
+    for c in range(1, chunks):
+        worst = max(worst, part[c])
     return worst

@@ -19,6 +19,7 @@ from .._kernels import neighbours as kn
 from .._kernels.stress import pair_stress
 from ..observables import branch_vectors
 from ..state import FREE, checkpoint_attributes, restore_attributes
+from ..threads import call
 from .term import PairForces, TermBase
 
 
@@ -93,7 +94,9 @@ class Contacts(TermBase):
 
     def prepare(self, sim) -> None:
         s = sim.state
-        if kn.max_displacement_sq(s.x, self.x_ref, s.length, s.width) > (0.5 * self.skin) ** 2:
+        moved = call(kn.max_displacement_sq, kn.max_displacement_sq_threaded, s.x, self.x_ref,
+                     s.length, s.width)
+        if moved > (0.5 * self.skin) ** 2:
             self.rebuild(s)
             sim.dt_stale = True
 
@@ -102,12 +105,14 @@ class Contacts(TermBase):
         self.plate_stress.fill(0.0)
         self.n_contacts.fill(0)
         self.plate_force.fill(0.0)
-        kc.pair_contacts(
+        call(
+            kc.pair_contacts, kc.pair_contacts_threaded,
             s.x, s.v, s.omega, s.radius, s.mass, self.pi, self.pj, self.fs, self.fc, s.length,
             s.width, law.stiffness, law.stiffness_ratio, law.friction, law.roughness,
             law.offset_mode, law.restitution, sim.dt, sim.force, sim.torque, self.n_contacts,
         )
-        kc.plate_contacts(
+        call(
+            kc.plate_contacts, kc.plate_contacts_threaded,
             s.x, s.v, s.omega, s.radius, s.mass, s.group, self.fs_plate, s.height,
             sim.v_bottom, sim.v_top, law.stiffness, law.stiffness_ratio, law.friction,
             law.roughness, law.offset_mode, law.restitution, sim.dt, sim.force, sim.torque,
@@ -134,7 +139,8 @@ class Contacts(TermBase):
 
     def max_overlap(self, s) -> float:
         """Largest overlap of the smooth surfaces of a pair over its smaller radius."""
-        return float(kc.max_overlap_ratio(s.x, s.radius, self.pi, self.pj, s.length, s.width))
+        return float(call(kc.max_overlap_ratio, kc.max_overlap_ratio_threaded, s.x, s.radius,
+                          self.pi, self.pj, s.length, s.width))
 
     def pairs(self, sim) -> PairForces:
         return PairForces(self.pi, self.pj, {"contact": self.fc}, self.in_contact(sim.state))

@@ -27,6 +27,7 @@ from .._kernels import lubrication as kl
 from .._kernels import neighbours as kn
 from .._kernels.stress import pair_stress
 from ..state import checkpoint_attributes, restore_attributes
+from ..threads import call
 from .contact import ContactLaw
 from .term import PairForces, TermBase, pair_sums
 
@@ -159,13 +160,14 @@ class Lubrication(TermBase):
     # -- forces -----------------------------------------------------------------------
     def add_forces(self, sim) -> None:
         s, p, law = sim.state, self.p, self.law
-        self.floor_hits += kl.lubrication(
+        self.floor_hits += call(
+            kl.lubrication, kl.lubrication_threaded,
             s.x, s.v, s.omega, s.radius, self.li, self.lj, self.f_normal, self.f_pair,
             s.length, s.width,
             law.stiffness, p.viscosity, law.roughness, law.offset_mode, p.min_gap, self._h_cut,
             p.normal, p.shear, p.rolling, p.twist, self._shear_model, p.rolling_coefficient,
             p.deflected_gap, sim.dt, sim.force, sim.torque,
-            *((self.table,) if self.implicit else ()),
+            self.table if self.implicit else None,
         )
         self.pair_steps += len(self.li)
 
@@ -190,11 +192,12 @@ class Lubrication(TermBase):
         correction = np.empty((len(self.li), 3))
         if self.p.integration == "implicit_block":
             unbalanced = np.empty_like(correction)
-            ki.pair_corrections(self.table, self.li, self.lj, s.radius, s.mass, s.inertia,
-                                s.group, self.weighting, du, weights, correction, unbalanced)
+            call(ki.pair_corrections, ki.pair_corrections_threaded, self.table, self.li,
+                 self.lj, s.radius, s.mass, s.inertia, s.group, self.weighting, du, weights,
+                 correction, unbalanced)
         else:
-            ki.pair_shear_forces(self.table, self.li, self.lj, s.radius, s.group, du, dup,
-                                 correction)
+            call(ki.pair_shear_forces, ki.pair_shear_forces_threaded, self.table, self.li,
+                 self.lj, s.radius, s.group, du, dup, correction)
         self.f_pair[:, 1] += correction
         # the glued spheres feel the pair forces as recorded, so that the load on the top
         # plate (T_x, T_y) and the glued layers' stress shares agree with the pair shares;
@@ -214,8 +217,8 @@ class Lubrication(TermBase):
         (_kernels/implicit.damping_blocks)."""
         s = sim.state
         blocks = np.empty((s.n, ki.NSUM))
-        plate = ki.damping_blocks(self.table, self.li, self.lj, s.radius, s.mass, s.inertia,
-                                  s.group, self.weighting, blocks)
+        plate = call(ki.damping_blocks, ki.damping_blocks_threaded, self.table, self.li,
+                     self.lj, s.radius, s.mass, s.inertia, s.group, self.weighting, blocks)
         return blocks, plate
 
     def _block_step(self, sim, plate_net: float, moving: bool) -> tuple:
@@ -224,8 +227,8 @@ class Lubrication(TermBase):
         blocks, plate = self.damping_blocks(sim)
         f_eff, t_eff, du = np.empty((s.n, 3)), np.empty((s.n, 3)), np.empty((s.n, 6))
         weights = np.empty(s.n)
-        ki.implicit_forces(sim.force, sim.torque, s.mass, s.inertia, s.group, blocks,
-                           self.theta, dt, f_eff, t_eff, du, weights)
+        call(ki.implicit_forces, ki.implicit_forces_threaded, sim.force, sim.torque, s.mass,
+             s.inertia, s.group, blocks, self.theta, dt, f_eff, t_eff, du, weights)
         w_plate = ki.added_mass_weight(self.theta, dt * plate / mass)
         dup = plate_net * dt / (mass + w_plate * dt * plate) if moving else 0.0
         return f_eff, t_eff, du, dup, weights
@@ -240,12 +243,14 @@ class Lubrication(TermBase):
                 or len(self._preconditioner[1]) != s.n):
             blocks, plate = self.damping_blocks(sim)
             factors = np.empty((s.n, 6, 6))
-            ki.factor_blocks(blocks, s.mass, s.inertia, s.group, dt, factors)
+            call(ki.factor_blocks, ki.factor_blocks_threaded, blocks, s.mass, s.inertia,
+                 s.group, dt, factors)
             self._preconditioner = (sim.n_steps, factors, mass + dt * plate)
         _, factors, plate_pre = self._preconditioner
         rhs = dt * np.concatenate((sim.force, sim.torque), axis=1)
         du = self._du_guess.copy() if len(self._du_guess) == s.n else np.zeros((s.n, 6))
-        dup, its, residual = ki.solve_backward_euler(
+        dup, its, residual = call(
+            ki.solve_backward_euler, ki.solve_backward_euler_threaded,
             self.table, self.li, self.lj, s.radius, s.group, s.mass, s.inertia, mass, moving,
             factors, plate_pre, dt, rhs, plate_net * dt, du, self.p.tolerance,
             self.max_iterations,

@@ -1,0 +1,59 @@
+"""How many threads the pair kernels of a run use.
+
+The threaded kernels (the `*_threaded` variants in _kernels/) split their loops into as many
+chunks as numba has threads when they are called, and their results depend on that number
+(round-off only; see _kernels/neighbours.py): a run is bit-identical to itself for a given
+thread count, not across thread counts. So threads are opt-in: a thread of Python that has
+not called set_threads runs the serial kernels, whatever numba's own default (all cores),
+and a script's numbers do not depend on the machine it runs on. campaign.py calls
+set_threads for every run (`suspsim run --threads N`, default 1).
+
+numba's thread count is per Python thread (numba.set_num_threads), hence so is this
+setting: a Dask worker's task threads each set their own.
+"""
+
+from __future__ import annotations
+
+import threading
+
+_local = threading.local()
+
+
+def max_threads() -> int:
+    """The most threads numba can use in this process (NUMBA_NUM_THREADS, by default the
+    number of cores available to the process)."""
+    import numba
+
+    return int(numba.config.NUMBA_NUM_THREADS)
+
+
+def set_threads(n: int) -> None:
+    """Run this Python thread's kernels on n numba threads (1: the serial kernels).
+
+    Raises ValueError if n < 1 or n > max_threads() (numba starts its threads once per
+    process and cannot add more)."""
+    import numba
+
+    if n < 1 or n > max_threads():
+        raise ValueError(f"{n} threads: numba can use 1 to {max_threads()} threads in this "
+                         "process (NUMBA_NUM_THREADS, by default the number of cores)")
+    # numba's count also bounds any other parallel numba code of the run
+    numba.set_num_threads(n)
+    _local.enabled = True
+
+
+def kernel_threads() -> int:
+    """Chunks, hence threads, of the threaded kernels at this call: numba's thread count
+    of the calling thread once it called set_threads, else 1 (the serial kernels)."""
+    if not getattr(_local, "enabled", False):
+        return 1
+    import numba
+
+    return numba.get_num_threads()
+
+
+def call(serial, threaded, *args):
+    """serial(*args) when the kernels run on one thread, else threaded(*args, T) with
+    T = kernel_threads() chunks (every `*_threaded` kernel takes its chunk count last)."""
+    t = kernel_threads()
+    return serial(*args) if t == 1 else threaded(*args, t)
