@@ -31,21 +31,24 @@ def set_threads(n: int) -> None:
     """Run this Python thread's kernels on n numba threads (1: the serial kernels).
 
     Raises ValueError if n < 1 or n > max_threads() (numba starts its threads once per
-    process and cannot add more)."""
-    import numba
-
+    process and cannot add more). For n = 1 numba is left alone unless this thread had
+    asked for more before: its threading layer is not started in a process that may fork
+    afterwards (GNU OpenMP's does not survive a fork)."""
     if n < 1 or n > max_threads():
         raise ValueError(f"{n} threads: numba can use 1 to {max_threads()} threads in this "
                          "process (NUMBA_NUM_THREADS, by default the number of cores)")
-    # numba's count also bounds any other parallel numba code of the run
-    numba.set_num_threads(n)
-    _local.enabled = True
+    if n > 1 or getattr(_local, "threads", 1) > 1:
+        import numba
+
+        numba.set_num_threads(n)
+    _local.threads = n
 
 
 def kernel_threads() -> int:
-    """Chunks, hence threads, of the threaded kernels at this call: numba's thread count
-    of the calling thread once it called set_threads, else 1 (the serial kernels)."""
-    if not getattr(_local, "enabled", False):
+    """Chunks, hence threads, of the threaded kernels at this call: 1 (the serial kernels)
+    unless this thread asked for more with set_threads, then numba's thread count of the
+    calling thread."""
+    if getattr(_local, "threads", 1) == 1:
         return 1
     import numba
 

@@ -10,15 +10,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .neighbours import (
-    add_chunks,
-    add_chunks1,
-    add_pair_force,
-    add_pair_torque,
-    chunk_bounds,
-    pair_branch,
-    pair_gap,
-)
+from .neighbours import add_pair_force, add_pair_torque, chunk_bounds, pair_branch, pair_gap
 
 
 @njit(cache=True, inline="always")
@@ -140,9 +132,13 @@ def pair_contacts_threaded(
                 tan_phi, eps_r, offset_mode, restitution, dt, lo, hi, sf[c - 1], st[c - 1],
                 sn[c - 1],
             )
-    add_chunks(force, sf)
-    add_chunks(torque, st)
-    add_chunks1(n_contacts, sn)
+    # the buffers, sphere by sphere in chunk order (neighbours.add_chunks, in one pass)
+    for q in prange(n):
+        for b in range(chunks - 1):
+            for c in range(3):
+                force[q, c] += sf[b, q, c]
+                torque[q, c] += st[b, q, c]
+            n_contacts[q] += sn[b, q]
     total = 0
     for c in range(chunks):
         total += counts[c]

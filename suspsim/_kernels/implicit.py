@@ -469,25 +469,13 @@ def dashpot_product(table, li, lj, radius, group, u, up, out):
     return _dashpot_product(table, li, lj, radius, group, u, up, 0, li.shape[0], out)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def dashpot_product_threaded(table, li, lj, radius, group, u, up, out, chunks, scratch):
     """dashpot_product over `chunks` ranges of the pairs (the chunking of neighbours.py:
     deterministic for a given `chunks`, equal to dashpot_product for 1); scratch:
     [chunks − 1, n, 6] work space."""
-    plates = np.zeros(chunks)
-    for c in prange(chunks):
-        lo, hi = chunk_bounds(li.shape[0], chunks, c)
-        if c == 0:
-            out[:] = 0.0
-            plates[c] = _dashpot_product(table, li, lj, radius, group, u, up, lo, hi, out)
-        else:
-            scratch[c - 1] = 0.0
-            plates[c] = _dashpot_product(table, li, lj, radius, group, u, up, lo, hi,
-                                         scratch[c - 1])
+    plate = _dashpot_pairs(table, li, lj, radius, group, u, up, out, chunks, scratch)
     add_chunks(out, scratch)
-    plate = plates[0]
-    for c in range(1, chunks):
-        plate += plates[c]
     return plate
 
 
@@ -735,12 +723,13 @@ def solve_backward_euler_threaded(
     table, li, lj, radius, group, mass, inertia, plate_mass, plate_moving, factors,
     plate_pre, dt, b, bp, x, tol, max_iter, chunks,
 ):
-    """solve_backward_euler with every loop split into `chunks` ranges, one per thread: the
-    dashpot product by pairs (dashpot_product_threaded), the per-sphere updates and the
-    preconditioner by spheres, each scalar product as partial sums per range of spheres
-    added in range order, range 0 starting from the plate's term as the serial loop does.
-    Deterministic for a given `chunks`; for chunks = 1 the same operations in the same
-    order as solve_backward_euler, hence the same numbers."""
+    """solve_backward_euler with its loops split into `chunks` ranges, one per thread: the
+    dashpot product by pairs (as dashpot_product_threaded), the rest by spheres, each
+    scalar product as partial sums per range of spheres added in range order, range 0
+    starting from the plate's term as the serial loop does. Four parallel regions per
+    iteration (pairs; mass rows and d·q; x, r, z and r·z; d), the per-sphere steps of a
+    region fused. Deterministic for a given `chunks`; for chunks = 1 the same operations
+    in the same order as solve_backward_euler, hence the same numbers."""
     n = b.shape[0]
     r = np.empty((n, 6))
     z = np.empty((n, 6))
@@ -752,29 +741,21 @@ def solve_backward_euler_threaded(
             for c in range(6):
                 x[k, c] = 0.0
     xp = bp / plate_pre if plate_moving else 0.0
-    yp = _apply_threaded(table, li, lj, radius, group, mass, inertia, plate_mass, dt, x, xp,
-                         q, chunks, scratch)
-    _residual_threaded(b, q, group, r, chunks)
+    yp = plate_mass * xp + dt * _dashpot_pairs(table, li, lj, radius, group, x, xp, q,
+                                               chunks, scratch)
     rp = bp - yp if plate_moving else 0.0
-    _precondition_threaded(factors, group, r, z, chunks)
     zp = rp / plate_pre
-    rz = _dot_threaded(r, z, group, False, zp * rp, chunks)
-    d[:] = z
+    rz, ref = _cg_start(mass, inertia, group, dt, factors, b, x, q, r, z, d, scratch,
+                        zp * rp, bp * bp / plate_pre if plate_moving else 0.0, chunks)
     dp = zp
-    # reference: the preconditioned norm of the right-hand side
-    _precondition_threaded(factors, group, b, q, chunks)
-    ref = _dot_threaded(b, q, group, True, bp * bp / plate_pre if plate_moving else 0.0,
-                        chunks)
     if ref <= 0.0:  # no force: no increment, whatever the guess
         x[:] = 0.0
         return 0.0, 0, 0.0
     it = 0
     while it < max_iter and rz > tol * tol * ref:
-        qp = _apply_threaded(table, li, lj, radius, group, mass, inertia, plate_mass, dt, d,
-                             dp, q, chunks, scratch)
-        if not plate_moving:
-            qp = 0.0
-        dq = _dot_threaded(d, q, group, False, dp * qp, chunks)
+        yp = _dashpot_pairs(table, li, lj, radius, group, d, dp, q, chunks, scratch)
+        qp = plate_mass * dp + dt * yp if plate_moving else 0.0
+        dq = _cg_product(mass, inertia, group, dt, d, q, scratch, dp * qp, chunks)
         alpha = rz / dq
         xp += alpha * dp
         rp -= alpha * qp
@@ -788,59 +769,85 @@ def solve_backward_euler_threaded(
     return xp, it, math.sqrt(max(rz, 0.0) / ref)
 
 
-@njit(cache=True)
-def _apply_threaded(table, li, lj, radius, group, mass, inertia, plate_mass, dt, x, xp, y,
-                    chunks, scratch):
-    """_apply with the threaded dashpot product and per-sphere rows."""
-    yp = dashpot_product_threaded(table, li, lj, radius, group, x, xp, y, chunks, scratch)
-    _mass_rows_threaded(mass, inertia, group, dt, x, y, chunks)
-    return plate_mass * xp + dt * yp
+@njit(cache=True, parallel=True)
+def _dashpot_pairs(table, li, lj, radius, group, u, up, out, chunks, scratch):
+    """The pair loop of dashpot_product_threaded: chunk 0 into out (zeroed), chunk c ≥ 1
+    into scratch[c − 1] (zeroed), the buffers left to be added; returns the plate row."""
+    plates = np.zeros(chunks)
+    for c in prange(chunks):
+        lo, hi = chunk_bounds(li.shape[0], chunks, c)
+        if c == 0:
+            out[:] = 0.0
+            plates[c] = _dashpot_product(table, li, lj, radius, group, u, up, lo, hi, out)
+        else:
+            scratch[c - 1] = 0.0
+            plates[c] = _dashpot_product(table, li, lj, radius, group, u, up, lo, hi,
+                                         scratch[c - 1])
+    plate = plates[0]
+    for c in range(1, chunks):
+        plate += plates[c]
+    return plate
+
+
+@njit(cache=True, inline="always")
+def _mass_row(mass, inertia, group, dt, x, y, scratch, k):
+    """Row k of y = M x + dt D x once _dashpot_pairs left D x in y and scratch: the
+    buffers added in chunk order (neighbours.add_chunks), then the mass (free spheres)."""
+    for b in range(scratch.shape[0]):
+        for c in range(6):
+            y[k, c] += scratch[b, k, c]
+    if group[k] == 0:
+        for c in range(3):
+            y[k, c] = mass[k] * x[k, c] + dt * y[k, c]
+            y[k, 3 + c] = inertia[k] * x[k, 3 + c] + dt * y[k, 3 + c]
 
 
 @njit(cache=True, parallel=True)
-def _mass_rows_threaded(mass, inertia, group, dt, x, y, chunks):
-    """y = M x + dt y on the free spheres' rows."""
-    for ch in prange(chunks):
-        lo, hi = chunk_bounds(x.shape[0], chunks, ch)
-        for k in range(lo, hi):
-            if group[k] != 0:
-                continue
-            for c in range(3):
-                y[k, c] = mass[k] * x[k, c] + dt * y[k, c]
-                y[k, 3 + c] = inertia[k] * x[k, 3 + c] + dt * y[k, 3 + c]
-
-
-@njit(cache=True, parallel=True)
-def _residual_threaded(b, q, group, r, chunks):
-    """r = b − q on the free spheres' rows, zero on the glued ones."""
+def _cg_start(mass, inertia, group, dt, factors, b, x, q, r, z, d, scratch, rz_start,
+              ref_start, chunks):
+    """The start of the solve, sphere by sphere: q = (M + dt D) x, r = b − q (zero for glued
+    spheres), z = P⁻¹ r, d = z, then q = P⁻¹ b; returns (rz_start + r·z, ref_start + b·P⁻¹b
+    over the free spheres), partial sums per range added in range order."""
+    part_rz = np.empty(chunks)
+    part_ref = np.empty(chunks)
     for ch in prange(chunks):
         lo, hi = chunk_bounds(b.shape[0], chunks, ch)
+        acc_rz = rz_start if ch == 0 else 0.0
+        acc_ref = ref_start if ch == 0 else 0.0
         for k in range(lo, hi):
+            _mass_row(mass, inertia, group, dt, x, q, scratch, k)
             for c in range(6):
                 r[k, c] = b[k, c] - q[k, c] if group[k] == 0 else 0.0
-
-
-@njit(cache=True, parallel=True)
-def _precondition_threaded(factors, group, r, z, chunks):
-    for ch in prange(chunks):
-        lo, hi = chunk_bounds(r.shape[0], chunks, ch)
-        for k in range(lo, hi):
             _precondition_one(factors, group, r, z, k)
+            for c in range(6):
+                acc_rz += r[k, c] * z[k, c]
+                d[k, c] = z[k, c]
+            _precondition_one(factors, group, b, q, k)
+            if group[k] == 0:
+                for c in range(6):
+                    acc_ref += b[k, c] * q[k, c]
+        part_rz[ch] = acc_rz
+        part_ref[ch] = acc_ref
+    rz = part_rz[0]
+    ref = part_ref[0]
+    for ch in range(1, chunks):
+        rz += part_rz[ch]
+        ref += part_ref[ch]
+    return rz, ref
 
 
 @njit(cache=True, parallel=True)
-def _dot_threaded(a, b, group, free_only, start, chunks):
-    """start + Σ a·b over the spheres (the free ones if free_only): partial sums per range,
-    range 0 from start, added in range order."""
+def _cg_product(mass, inertia, group, dt, d, q, scratch, start, chunks):
+    """q = (M + dt D) d sphere by sphere (after _dashpot_pairs); returns start + d·q,
+    partial sums per range added in range order."""
     part = np.empty(chunks)
     for ch in prange(chunks):
-        lo, hi = chunk_bounds(a.shape[0], chunks, ch)
+        lo, hi = chunk_bounds(d.shape[0], chunks, ch)
         acc = start if ch == 0 else 0.0
         for k in range(lo, hi):
-            if free_only and group[k] != 0:
-                continue
+            _mass_row(mass, inertia, group, dt, d, q, scratch, k)
             for c in range(6):
-                acc += a[k, c] * b[k, c]
+                acc += d[k, c] * q[k, c]
         part[ch] = acc
     total = part[0]
     for ch in range(1, chunks):

@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .neighbours import add_chunks, add_pair_force, add_pair_torque, chunk_bounds, pair_gap
+from .neighbours import add_pair_force, add_pair_torque, chunk_bounds, pair_gap
 
 FRANKEL_ACRIVOS = 0
 JEFFREY_ONISHI = 1
@@ -118,8 +118,12 @@ def lubrication_threaded(
                 use_twist, shear_model, roll_lead, deflected_gap, dt, lo, hi, sf[c - 1],
                 st[c - 1], table,
             )
-    add_chunks(force, sf)
-    add_chunks(torque, st)
+    # the buffers, sphere by sphere in chunk order (neighbours.add_chunks, in one pass)
+    for q in prange(n):
+        for b in range(chunks - 1):
+            for c in range(3):
+                force[q, c] += sf[b, q, c]
+                torque[q, c] += st[b, q, c]
     total = 0
     for c in range(chunks):
         total += counts[c]

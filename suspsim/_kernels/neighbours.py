@@ -87,14 +87,6 @@ def add_chunks(out, scratch):
                 out[q, c] += scratch[b, q, c]
 
 
-@njit(cache=True, parallel=True)
-def add_chunks1(out, scratch):
-    """add_chunks for out [n] and scratch [chunks − 1, n]."""
-    for q in prange(out.shape[0]):
-        for b in range(scratch.shape[0]):
-            out[q] += scratch[b, q]
-
-
 @njit(cache=True, inline="always")
 def displacement_sq(x, x_ref, k, length, width):
     """Squared displacement [m²] of sphere k since x_ref, through periodic wraps."""
@@ -253,25 +245,7 @@ def carry_history(old_i, old_j, old_hist, new_i, new_j, n):
 @njit(cache=True)
 def max_displacement_sq(x, x_ref, length, width):
     """Largest squared displacement [m²] of x [n, 3] since x_ref [n, 3], through wraps."""
-    return _max_displacement_sq(x, x_ref, length, width, 0, x.shape[0])
-
-
-@njit(cache=True)
-def _max_displacement_sq(x, x_ref, length, width, lo, hi):
     worst = 0.0
-    for k in range(lo, hi):
+    for k in range(x.shape[0]):
         worst = max(worst, displacement_sq(x, x_ref, k, length, width))
-    return worst
-
-
-@njit(cache=True, parallel=True)
-def max_displacement_sq_threaded(x, x_ref, length, width, chunks):
-    """max_displacement_sq over `chunks` ranges of spheres (a maximum: exact in any order)."""
-    part = np.zeros(chunks)
-    for c in prange(chunks):
-        lo, hi = chunk_bounds(x.shape[0], chunks, c)
-        part[c] = _max_displacement_sq(x, x_ref, length, width, lo, hi)
-    worst = part[0]
-    for c in range(1, chunks):
-        worst = max(worst, part[c])
     return worst

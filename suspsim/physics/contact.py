@@ -94,9 +94,7 @@ class Contacts(TermBase):
 
     def prepare(self, sim) -> None:
         s = sim.state
-        moved = call(kn.max_displacement_sq, kn.max_displacement_sq_threaded, s.x, self.x_ref,
-                     s.length, s.width)
-        if moved > (0.5 * self.skin) ** 2:
+        if kn.max_displacement_sq(s.x, self.x_ref, s.length, s.width) > (0.5 * self.skin) ** 2:
             self.rebuild(s)
             sim.dt_stale = True
 

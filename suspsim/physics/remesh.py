@@ -14,7 +14,6 @@ import numpy as np
 
 from .._kernels import neighbours as kn
 from ..state import State, checkpoint_attributes, restore_attributes
-from ..threads import call
 from .pfv.triangulation import Triangulation, triangulate
 
 
@@ -63,9 +62,7 @@ class RemeshSchedule:
         if self._steps_since >= self.policy.interval:
             return True
         limit = self.policy.displacement * state.radius.min()
-        moved = call(kn.max_displacement_sq, kn.max_displacement_sq_threaded, state.x,
-                     self.x_ref, state.length, state.width)
-        return moved > limit**2
+        return kn.max_displacement_sq(state.x, self.x_ref, state.length, state.width) > limit**2
 
     def remesh(self, state: State) -> Mesh:
         """A new mesh of the current configuration."""
