@@ -4,6 +4,10 @@ process pool or on a Dask cluster; status of each run (collection: collect.py).
 Runs never share mutable files: each writes its own dataset, checkpoint and status file
 (atomic renames), so any number of processes (a pool, job-array tasks, Dask workers) can
 work on one output folder.
+
+Threads: each run sets its own numba thread count (run_entry, the one place that does it,
+whichever the executor: numba's count is per Python thread, and a Dask worker runs its
+tasks in threads). Results are bit-identical for a given thread count only (threads.py).
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from .config import Campaign, RunConfig
 from .layout import RunPaths
 from .model import RunSpec, resolve
 from .runner import Interrupted, RunFailed, execute
+from .threads import max_threads, set_threads
 from .warmup import warm_up
 
 STALE_AFTER = 120.0  # s: a status file older than this belongs to a run that was stopped
@@ -110,11 +115,15 @@ _STOP = None  # in pool workers: the campaign's stop event (set by _worker_init)
 
 
 def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
-              show_progress: bool) -> Outcome:
-    """Run one entry; failures are returned, not raised (for pools and Dask)."""
+              show_progress: bool, threads: int = 1) -> Outcome:
+    """Run one entry on `threads` numba threads; failures are returned, not raised (for
+    pools and Dask)."""
     if _STOP is not None and _STOP.is_set():
         return Outcome(entry.task, "interrupted", message="not started: the campaign stops")
     try:
+        # here, in the thread that runs the kernels: the serial path, a pool worker or a
+        # Dask task (the count is per Python thread); 1 = the serial kernels
+        set_threads(threads)
         result = execute(
             entry.spec, entry.out_dir, campaign=campaign, labels=entry.labels,
             task=entry.task, log=_stderr,
@@ -137,11 +146,9 @@ def _stderr(msg: str) -> None:
 def _worker_init(stop) -> None:
     global _STOP
     _STOP = stop  # runs queued before a stop request must not start
-    # one numba thread per worker: the workers already fill the cores. (Not through the
-    # NUMBA_NUM_THREADS variable: numba refuses a change of it once its threads exist.)
-    import numba
-
-    numba.set_num_threads(1)
+    # (the worker's numba threads are set by run_entry, as for every run: --threads, 1 by
+    # default since the workers already fill the cores; not through the NUMBA_NUM_THREADS
+    # variable: numba refuses a change of it once its threads exist)
     # idle workers ignore both signals: the parent cancels what has not started and
     # forwards SIGTERM; a worker running a run handles it there (checkpoint, then stop)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -152,12 +159,16 @@ def run_campaign(
     campaign: Campaign, out_dir: Path, task: int | None = None, workers: int = 1,
     executor: str = "local", scheduler: str | None = None, checkpoint_every: float = 300.0,
     log: Callable[[str], None] | None = None,
-    on_outcome: Callable[[RunEntry, Outcome], None] | None = None,
+    on_outcome: Callable[[RunEntry, Outcome], None] | None = None, threads: int = 1,
 ) -> list[Outcome]:
     """Run every run that is not done (or only `task`). Runs go one after the other,
     over `workers` processes, or to the Dask scheduler at `scheduler`
-    (executor = 'dask'). Returns the outcomes of the runs that were started."""
+    (executor = 'dask'), each on `threads` numba threads. Returns the outcomes of the runs
+    that were started. Raises ValueError for a thread count numba cannot give here (local
+    executor; a Dask worker that cannot fails the run)."""
     log = log or (lambda msg: None)
+    if executor != "dask":
+        check_threads(threads, workers, log)
     items = entries(campaign, out_dir)
     if task is not None:
         if not 0 <= task < len(items):
@@ -187,12 +198,13 @@ def run_campaign(
     if not todo:
         return []
     if executor == "dask":
-        return _run_dask(todo, campaign.name, scheduler, checkpoint_every, report)
+        return _run_dask(todo, campaign.name, scheduler, checkpoint_every, report, threads)
     if workers > 1 and len(todo) > 1:
-        return _run_pool(todo, campaign.name, workers, checkpoint_every, report)
+        return _run_pool(todo, campaign.name, workers, checkpoint_every, report, threads)
     outcomes = []
     for e in todo:
-        outcome = run_entry(e, campaign.name, checkpoint_every, show_progress=True)
+        outcome = run_entry(e, campaign.name, checkpoint_every, show_progress=True,
+                            threads=threads)
         outcomes.append(outcome)
         report(outcome)
         if outcome.status == "interrupted":
@@ -200,14 +212,40 @@ def run_campaign(
     return outcomes
 
 
-def _run_pool(todo, name, workers, checkpoint_every, report) -> list[Outcome]:
+def check_threads(threads: int, workers: int, log: Callable[[str], None]) -> None:
+    """ValueError if numba cannot run `threads` threads in this process; a warning through
+    `log` when threads × workers exceeds the cores available to it."""
+    if not 1 <= threads <= max_threads():
+        raise ValueError(f"--threads {threads}: numba can use 1 to {max_threads()} threads "
+                         "here (NUMBA_NUM_THREADS, by default the number of cores)")
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if threads * workers > (cores or 1):
+        log(f"warning: --threads {threads} x --workers {workers} = {threads * workers} "
+            f"threads on {cores} cores: they will compete for them")
+
+
+def _warm_up_threads(threads: int) -> None:
+    """In a child process: compile (or load) the threaded kernels into numba's cache."""
+    set_threads(threads)
+    warm_up()
+
+
+def _run_pool(todo, name, workers, checkpoint_every, report, threads=1) -> list[Outcome]:
     warm_up()  # compile or load every kernel once; forked workers inherit them
     ctx = multiprocessing.get_context("fork" if sys.platform != "win32" else "spawn")
+    if threads > 1:
+        # the threaded kernels are compiled into the cache by a child, which the workers
+        # then load: compiling or running them here would start numba's threading layer
+        # in this process before it forks, which GNU OpenMP does not survive
+        child = ctx.Process(target=_warm_up_threads, args=(threads,))
+        child.start()
+        child.join()
     outcomes = []
     stop = ctx.Event()
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
                              initargs=(stop,)) as pool:
-        futures = [pool.submit(run_entry, e, name, checkpoint_every, False) for e in todo]
+        futures = [pool.submit(run_entry, e, name, checkpoint_every, False, threads)
+                   for e in todo]
         forward = _forward_signals(pool, futures, stop)
         try:
             display = CampaignDisplay(todo)
@@ -232,7 +270,7 @@ def _run_pool(todo, name, workers, checkpoint_every, report) -> list[Outcome]:
     return outcomes
 
 
-def _run_dask(todo, name, scheduler, checkpoint_every, report) -> list[Outcome]:
+def _run_dask(todo, name, scheduler, checkpoint_every, report, threads=1) -> list[Outcome]:
     try:
         from distributed import Client
         from distributed import as_completed as dask_completed
@@ -244,8 +282,8 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report) -> list[Outcome]:
         raise ValueError("--executor dask needs --scheduler ADDRESS of a running scheduler")
     outcomes = []
     with Client(scheduler) as client:
-        futures = [client.submit(run_entry, e, name, checkpoint_every, False, pure=False,
-                                 key=f"suspsim-{e.run_id}") for e in todo]
+        futures = [client.submit(run_entry, e, name, checkpoint_every, False, threads,
+                                 pure=False, key=f"suspsim-{e.run_id}") for e in todo]
         for f in dask_completed(futures):
             outcomes.append(f.result())
             report(outcomes[-1])

@@ -57,6 +57,11 @@ def run(
     campaign_file: CampaignArg,
     out: OutOpt = None,
     workers: Annotated[int, typer.Option("--workers", min=1, help="processes")] = 1,
+    threads: Annotated[
+        int, typer.Option("--threads", min=1,
+                          help="numba threads per run (per worker); results are bit-identical "
+                          "for a given thread count, not across thread counts")
+    ] = 1,
     task: Annotated[
         int | None,
         typer.Option("--task", help="run only this task index (job arrays); default: "
@@ -75,7 +80,9 @@ def run(
 
     A run checkpoints every --checkpoint-every seconds and on SIGTERM / SIGINT (then the
     command exits with code 75); the same command resumes it. A failed run does not stop
-    the others; the command then exits with code 1."""
+    the others; the command then exits with code 1. Each run uses --threads numba threads
+    (pair loops split in fixed chunks, one per thread); a warning is printed when threads x
+    workers exceeds the cores."""
     campaign = _load(campaign_file)
     if executor not in ("local", "dask"):
         typer.echo(f"error: --executor: '{executor}' is not one of local, dask", err=True)
@@ -91,7 +98,7 @@ def run(
     try:
         outcomes = camp.run_campaign(
             campaign, out_dir, task=task, workers=workers, executor=executor,
-            scheduler=scheduler, checkpoint_every=checkpoint_every, log=_log,
+            scheduler=scheduler, checkpoint_every=checkpoint_every, log=_log, threads=threads,
             on_outcome=lambda e, o: done_rows.append((e, o)) if o.status in camp.FINISHED
             else None,
         )
