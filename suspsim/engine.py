@@ -210,7 +210,7 @@ class Simulation:
         call(
             ki.leapfrog, ki.leapfrog_threaded,
             s.x, s.v, s.omega, force, torque, s.mass, s.inertia, s.group, dt,
-            s.length, s.width, self.v_bottom, self.v_top, self.damping,
+            s.length, s.width, self.v_bottom, self.v_top, self.damping, work=s.n,
         )
         s.time += dt
         s.strain += self.shear_rate * dt

@@ -1,9 +1,9 @@
 """How many threads the pair kernels of a run use.
 
 The threaded kernels (the `*_threaded` variants in _kernels/) split their loops into as many
-chunks as numba has threads when they are called, and their results depend on that number
-(round-off only; see _kernels/neighbours.py): a run is bit-identical to itself for a given
-thread count, not across thread counts. So threads are opt-in: a thread of Python that has
+chunks as numba has threads when they are called (fewer for small loops: MIN_CHUNK), and
+their results depend on the chunk count (round-off only; see _kernels/neighbours.py): a
+run is bit-identical to itself for a given thread count, not across thread counts. So threads are opt-in: a thread of Python that has
 not called set_threads runs the serial kernels, whatever numba's own default (all cores),
 and a script's numbers do not depend on the machine it runs on. campaign.py calls
 set_threads for every run (`suspsim run --threads N`, default 1).
@@ -17,6 +17,12 @@ from __future__ import annotations
 import threading
 
 _local = threading.local()
+
+# Items (pairs or spheres) per chunk below which a threaded kernel takes fewer chunks: a
+# parallel region costs ~10 µs on an idle machine (waking the threads, the barrier), far
+# more on a loaded one, and a pair costs ~0.1 µs. A function of the sizes only, so that
+# the chunking, hence the numbers, stay fixed for a given thread count.
+MIN_CHUNK = 2000
 
 
 def max_threads() -> int:
@@ -55,8 +61,15 @@ def kernel_threads() -> int:
     return numba.get_num_threads()
 
 
-def call(serial, threaded, *args):
-    """serial(*args) when the kernels run on one thread, else threaded(*args, T) with
-    T = kernel_threads() chunks (every `*_threaded` kernel takes its chunk count last)."""
+def chunks_for(work: int) -> int:
+    """Chunks of a threaded kernel over `work` items (pairs or spheres): kernel_threads(),
+    fewer when a chunk would get less than MIN_CHUNK items; 1 means the serial kernel."""
     t = kernel_threads()
-    return serial(*args) if t == 1 else threaded(*args, t)
+    return 1 if t == 1 else max(1, min(t, work // MIN_CHUNK))
+
+
+def call(serial, threaded, *args, work: int):
+    """serial(*args) for one chunk, else threaded(*args, chunks) (every `*_threaded` kernel
+    takes its chunk count last), chunks = chunks_for(work)."""
+    chunks = chunks_for(work)
+    return serial(*args) if chunks == 1 else threaded(*args, chunks)

@@ -50,6 +50,13 @@ def serial_afterwards():
     threads.set_threads(1)
 
 
+@pytest.fixture
+def small_chunks(monkeypatch):
+    """Threaded kernels down to chunks of 8 items: the small test systems run threaded (the
+    default MIN_CHUNK keeps loops of a few thousand items serial)."""
+    monkeypatch.setattr(threads, "MIN_CHUNK", 8)
+
+
 # -- systems ------------------------------------------------------------------------------
 def cluster_run(steps=20):
     """A random cluster with contacts and every lubrication term (cut-off pairs, backward
@@ -231,7 +238,7 @@ def cluster_state(steps):
                            sim.torque.ravel(), sim.terms[1].f_pair.ravel()])
 
 
-def test_a_cluster_run_on_two_threads_is_bit_identical_to_itself():
+def test_a_cluster_run_on_two_threads_is_bit_identical_to_itself(small_chunks):
     threads.set_threads(2)
     first, second = cluster_state(40), cluster_state(40)
     np.testing.assert_array_equal(first, second)
@@ -248,7 +255,7 @@ def sheared_trajectory(n_threads, config=None):
                          np.array(DATA["initial"]["omega"]))
 
 
-def test_a_sheared_lubricated_run_on_two_threads_is_bit_identical_to_itself():
+def test_a_sheared_lubricated_run_on_two_threads_is_bit_identical_to_itself(small_chunks):
     """The stored packing sheared with every lubrication term and the default implicit
     dashpots (80 steps, re-meshes and neighbour rebuilds within): every recorded
     observable and the final state, twice on two threads; the first force evaluation
@@ -256,13 +263,14 @@ def test_a_sheared_lubricated_run_on_two_threads_is_bit_identical_to_itself():
     first, second = sheared_trajectory(2), sheared_trajectory(2)
     assert first == second
     serial = sheared_trajectory(1)
+    assert first["final"] != serial["final"]  # the threaded kernels did run
     for k, values in serial["samples"].items():
         scale = max(abs(values[0]), 1e-300)
         assert abs(first["samples"][k][0] - values[0]) <= ROUND_OFF * scale, k
     assert first["samples"]["tau_lub_shear"][0] != 0.0
 
 
-def test_one_thread_after_two_reproduces_the_stored_reference():
+def test_one_thread_after_two_reproduces_the_stored_reference(small_chunks):
     """Back on one thread, the serial kernels: the regression reference (bit for bit with
     SUSPSIM_EXACT_REGRESSION=1, else to 1e-12 of each quantity's largest value)."""
     threads.set_threads(2)
@@ -282,6 +290,21 @@ def test_one_thread_after_two_reproduces_the_stored_reference():
 
 
 # -- the setting ---------------------------------------------------------------------------
+def test_small_loops_take_fewer_chunks_than_threads():
+    """Chunks of at least MIN_CHUNK items, so that a thread's share pays for waking it: a
+    function of the loop's size only (the numbers stay fixed for a thread count)."""
+    m = threads.MIN_CHUNK
+    assert threads.chunks_for(10**9) == 1  # serial until a thread count is set
+    threads.set_threads(2)
+    assert [threads.chunks_for(w) for w in (0, 2 * m - 1, 2 * m, 10**9)] == [1, 1, 2, 2]
+    calls = []
+    threads.call(lambda *a: calls.append(("serial", a)),
+                 lambda *a: calls.append(("threaded", a)), "x", work=2 * m)
+    threads.call(lambda *a: calls.append(("serial", a)),
+                 lambda *a: calls.append(("threaded", a)), "x", work=m)
+    assert calls == [("threaded", ("x", 2)), ("serial", ("x",))]
+
+
 def test_threads_are_opt_in_and_per_python_thread():
     assert threads.kernel_threads() == 1  # numba's own default is every core
     threads.set_threads(2)

@@ -108,13 +108,14 @@ class Contacts(TermBase):
             s.x, s.v, s.omega, s.radius, s.mass, self.pi, self.pj, self.fs, self.fc, s.length,
             s.width, law.stiffness, law.stiffness_ratio, law.friction, law.roughness,
             law.offset_mode, law.restitution, sim.dt, sim.force, sim.torque, self.n_contacts,
+            work=len(self.pi),
         )
         call(
             kc.plate_contacts, kc.plate_contacts_threaded,
             s.x, s.v, s.omega, s.radius, s.mass, s.group, self.fs_plate, s.height,
             sim.v_bottom, sim.v_top, law.stiffness, law.stiffness_ratio, law.friction,
             law.roughness, law.offset_mode, law.restitution, sim.dt, sim.force, sim.torque,
-            self.plate_stress, self.n_contacts, self.plate_force,
+            self.plate_stress, self.n_contacts, self.plate_force, work=s.n,
         )
 
     def plate_load(self) -> np.ndarray:
@@ -138,7 +139,7 @@ class Contacts(TermBase):
     def max_overlap(self, s) -> float:
         """Largest overlap of the smooth surfaces of a pair over its smaller radius."""
         return float(call(kc.max_overlap_ratio, kc.max_overlap_ratio_threaded, s.x, s.radius,
-                          self.pi, self.pj, s.length, s.width))
+                          self.pi, self.pj, s.length, s.width, work=len(self.pi)))
 
     def pairs(self, sim) -> PairForces:
         return PairForces(self.pi, self.pj, {"contact": self.fc}, self.in_contact(sim.state))

@@ -167,7 +167,7 @@ class Lubrication(TermBase):
             law.stiffness, p.viscosity, law.roughness, law.offset_mode, p.min_gap, self._h_cut,
             p.normal, p.shear, p.rolling, p.twist, self._shear_model, p.rolling_coefficient,
             p.deflected_gap, sim.dt, sim.force, sim.torque,
-            self.table if self.implicit else None,
+            self.table if self.implicit else None, work=len(self.li),
         )
         self.pair_steps += len(self.li)
 
@@ -194,10 +194,10 @@ class Lubrication(TermBase):
             unbalanced = np.empty_like(correction)
             call(ki.pair_corrections, ki.pair_corrections_threaded, self.table, self.li,
                  self.lj, s.radius, s.mass, s.inertia, s.group, self.weighting, du, weights,
-                 correction, unbalanced)
+                 correction, unbalanced, work=len(self.li))
         else:
             call(ki.pair_shear_forces, ki.pair_shear_forces_threaded, self.table, self.li,
-                 self.lj, s.radius, s.group, du, dup, correction)
+                 self.lj, s.radius, s.group, du, dup, correction, work=len(self.li))
         self.f_pair[:, 1] += correction
         # the glued spheres feel the pair forces as recorded, so that the load on the top
         # plate (T_x, T_y) and the glued layers' stress shares agree with the pair shares;
@@ -218,7 +218,8 @@ class Lubrication(TermBase):
         s = sim.state
         blocks = np.empty((s.n, ki.NSUM))
         plate = call(ki.damping_blocks, ki.damping_blocks_threaded, self.table, self.li,
-                     self.lj, s.radius, s.mass, s.inertia, s.group, self.weighting, blocks)
+                     self.lj, s.radius, s.mass, s.inertia, s.group, self.weighting, blocks,
+                     work=len(self.li))
         return blocks, plate
 
     def _block_step(self, sim, plate_net: float, moving: bool) -> tuple:
@@ -228,7 +229,7 @@ class Lubrication(TermBase):
         f_eff, t_eff, du = np.empty((s.n, 3)), np.empty((s.n, 3)), np.empty((s.n, 6))
         weights = np.empty(s.n)
         call(ki.implicit_forces, ki.implicit_forces_threaded, sim.force, sim.torque, s.mass,
-             s.inertia, s.group, blocks, self.theta, dt, f_eff, t_eff, du, weights)
+             s.inertia, s.group, blocks, self.theta, dt, f_eff, t_eff, du, weights, work=s.n)
         w_plate = ki.added_mass_weight(self.theta, dt * plate / mass)
         dup = plate_net * dt / (mass + w_plate * dt * plate) if moving else 0.0
         return f_eff, t_eff, du, dup, weights
@@ -244,7 +245,7 @@ class Lubrication(TermBase):
             blocks, plate = self.damping_blocks(sim)
             factors = np.empty((s.n, 6, 6))
             call(ki.factor_blocks, ki.factor_blocks_threaded, blocks, s.mass, s.inertia,
-                 s.group, dt, factors)
+                 s.group, dt, factors, work=s.n)
             self._preconditioner = (sim.n_steps, factors, mass + dt * plate)
         _, factors, plate_pre = self._preconditioner
         rhs = dt * np.concatenate((sim.force, sim.torque), axis=1)
@@ -253,7 +254,7 @@ class Lubrication(TermBase):
             ki.solve_backward_euler, ki.solve_backward_euler_threaded,
             self.table, self.li, self.lj, s.radius, s.group, s.mass, s.inertia, mass, moving,
             factors, plate_pre, dt, rhs, plate_net * dt, du, self.p.tolerance,
-            self.max_iterations,
+            self.max_iterations, work=len(self.li),  # its pair loop is most of the work
         )
         self.solver_iterations += its
         self.solver_calls += 1
