@@ -24,6 +24,14 @@ _local = threading.local()
 # the chunking, hence the numbers, stay fixed for a given thread count.
 MIN_CHUNK = 2000
 
+# numba's threading layer when neither NUMBA_THREADING_LAYER nor numba.config chose one:
+# workqueue, numba's own, always there and fork-safe. numba's default order would take TBB
+# where installed (here a run on 2 threads took 2x as long as on workqueue, and the process
+# spent minutes at exit) and else GNU OpenMP, which does not survive the pool's fork.
+# workqueue does not allow parallel kernels from two Python threads of one process at once:
+# Dask workers running several tasks in threads need --nthreads 1 with --threads > 1.
+LAYER = "workqueue"
+
 
 def max_threads() -> int:
     """The most threads numba can use in this process (NUMBA_NUM_THREADS, by default the
@@ -46,7 +54,9 @@ def set_threads(n: int) -> None:
     if n > 1 or getattr(_local, "threads", 1) > 1:
         import numba
 
-        numba.set_num_threads(n)
+        if numba.config.THREADING_LAYER == "default":  # nobody chose: see LAYER
+            numba.config.THREADING_LAYER = LAYER
+        numba.set_num_threads(n)  # starts the layer (once per process)
     _local.threads = n
 
 
