@@ -236,7 +236,7 @@ def _run_pool(todo, name, workers, checkpoint_every, report, threads=1) -> list[
     if threads > 1:
         # the threaded kernels are compiled into the cache by a child, which the workers
         # then load: compiling or running them here would start numba's threading layer
-        # in this process before it forks, which GNU OpenMP does not survive
+        # in this process before it forks (GNU OpenMP, if chosen, does not survive that)
         child = ctx.Process(target=_warm_up_threads, args=(threads,))
         child.start()
         child.join()

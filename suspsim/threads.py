@@ -28,9 +28,10 @@ MIN_CHUNK = 2000
 # workqueue, numba's own, always there and fork-safe. numba's default order would take TBB
 # where installed (here a run on 2 threads took 2x as long as on workqueue, and the process
 # spent minutes at exit) and else GNU OpenMP, which does not survive the pool's fork.
-# workqueue does not allow parallel kernels from two Python threads of one process at once:
-# Dask workers running several tasks in threads need --nthreads 1 with --threads > 1.
+# workqueue aborts the process when two Python threads launch parallel kernels at once (a
+# Dask worker running tasks in several threads): call() takes _LAUNCH around them.
 LAYER = "workqueue"
+_LAUNCH = threading.Lock()
 
 
 def max_threads() -> int:
@@ -80,6 +81,10 @@ def chunks_for(work: int) -> int:
 
 def call(serial, threaded, *args, work: int):
     """serial(*args) for one chunk, else threaded(*args, chunks) (every `*_threaded` kernel
-    takes its chunk count last), chunks = chunks_for(work)."""
+    takes its chunk count last), chunks = chunks_for(work); threaded kernels one at a time
+    per process (_LAUNCH), whichever Python thread calls them."""
     chunks = chunks_for(work)
-    return serial(*args) if chunks == 1 else threaded(*args, chunks)
+    if chunks == 1:
+        return serial(*args)
+    with _LAUNCH:
+        return threaded(*args, chunks)

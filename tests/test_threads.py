@@ -7,6 +7,7 @@ the thread count is set per Python thread and checked by the campaign."""
 
 import json
 import os
+import subprocess
 import sys
 import threading
 import warnings
@@ -316,6 +317,40 @@ def test_threads_are_opt_in_and_per_python_thread():
     assert seen == [1]  # e.g. a Dask task thread sets its own (campaign.run_entry)
     threads.set_threads(1)
     assert threads.kernel_threads() == 1 == numba.get_num_threads()
+
+
+def test_threaded_kernels_from_several_python_threads_take_turns():
+    """Runs in threads of one process (a Dask worker's tasks) may both use threads: the
+    workqueue layer would abort the process on two parallel kernels at once."""
+    script = """
+import threading
+import numpy as np
+import numba
+from suspsim import threads
+from suspsim._kernels import integrate as ki
+
+def run():
+    threads.set_threads(2)
+    n = 4 * threads.MIN_CHUNK
+    x, v, w, f = (np.random.default_rng(1).random((n, 3)) for _ in range(4))
+    m, g = np.ones(n), np.zeros(n, np.int8)
+    for _ in range(300):
+        threads.call(ki.leapfrog, ki.leapfrog_threaded, x, v, w, f, f, m, m, g, 1e-6, 1.0,
+                     1.0, np.zeros(3), np.zeros(3), 0.0, work=n)
+
+pool = [threading.Thread(target=run) for _ in range(3)]
+for t in pool:
+    t.start()
+for t in pool:
+    t.join()
+print(numba.threading_layer())
+"""
+    env = {**os.environ, "PYTHONPATH": str(Path(threads.__file__).parents[1])}
+    env.pop("NUMBA_THREADING_LAYER", None)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env=env, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == threads.LAYER
 
 
 def test_thread_counts_numba_cannot_give_are_refused_and_oversubscription_warned():
