@@ -226,7 +226,10 @@ def check_threads(threads: int, workers: int, log: Callable[[str], None]) -> Non
 
 def _warm_up_threads(threads: int) -> None:
     """In a child process: compile (or load) the threaded kernels into numba's cache."""
+    from . import threads as thr
+
     set_threads(threads)
+    thr.MIN_CHUNK = 1  # (this process only) the tiny warm-up systems take them too
     warm_up()
 
 

@@ -3,10 +3,11 @@
 The threaded kernels (the `*_threaded` variants in _kernels/) split their loops into as many
 chunks as numba has threads when they are called (fewer for small loops: MIN_CHUNK), and
 their results depend on the chunk count (round-off only; see _kernels/neighbours.py): a
-run is bit-identical to itself for a given thread count, not across thread counts. So threads are opt-in: a thread of Python that has
-not called set_threads runs the serial kernels, whatever numba's own default (all cores),
-and a script's numbers do not depend on the machine it runs on. campaign.py calls
-set_threads for every run (`suspsim run --threads N`, default 1).
+run is bit-identical to itself for a given thread count, not across thread counts. So
+threads are opt-in: a thread of Python that has not called set_threads runs the serial
+kernels, whatever numba's own default (all cores), and a script's numbers do not depend on
+the machine it runs on. campaign.py calls set_threads for every run (`suspsim run
+--threads N`, default 1).
 
 numba's thread count is per Python thread (numba.set_num_threads), hence so is this
 setting: a Dask worker's task threads each set their own.
