@@ -7,6 +7,10 @@ work on one output folder. A process claims a run before computing it (lease.Lea
 DIR/leases/<run_id>.lock): another process skips a run a live process holds, and takes
 over the claim of a dead one. An unreadable dataset or checkpoint is moved aside
 (<name>.corrupt), reported, and the run recomputed; it never stops the campaign.
+
+Threads: each run sets its own numba thread count (run_entry, the one place that does it,
+whichever the executor: numba's count is per Python thread, and a Dask worker runs its
+tasks in threads). Results are bit-identical for a given thread count only (threads.py).
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from .layout import RunPaths, check_writable, runs_dir
 from .lease import Lease, live_holder
 from .model import RunSpec, resolve
 from .runner import Interrupted, RunFailed, execute
+from .threads import max_threads, set_threads
 from .warmup import warm_up
 
 
@@ -277,9 +282,10 @@ _STOP = None  # in pool workers: the campaign's stop event (set by _worker_init)
 
 
 def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
-              show_progress: bool) -> Outcome:
-    """Claim and run one entry; failures are returned, not raised (for pools and Dask).
-    A run another live process holds is skipped; so is one that was finished meanwhile."""
+              show_progress: bool, threads: int = 1) -> Outcome:
+    """Claim and run one entry on `threads` numba threads; failures are returned, not
+    raised (for pools and Dask). A run another live process holds is skipped; so is one
+    that was finished meanwhile."""
     if _STOP is not None and _STOP.is_set():
         return Outcome(entry.task, "interrupted", message="not started: the campaign stops")
     claim = Lease(entry.paths.lease)
@@ -304,6 +310,9 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
             else:
                 if status(entry)[0] in FINISHED:  # by another process, since we looked
                     return Outcome(entry.task, "skipped", message=f"{st} by another process")
+        # here, in the thread that runs the kernels: the serial path, a pool worker or a
+        # Dask task (the count is per Python thread); 1 = the serial kernels
+        set_threads(threads)
         result = execute(
             entry.spec, entry.out_dir, campaign=campaign, labels=entry.labels,
             task=entry.task, log=_stderr,
@@ -329,11 +338,9 @@ def _stderr(msg: str) -> None:
 def _worker_init(stop) -> None:
     global _STOP
     _STOP = stop  # runs queued before a stop request must not start
-    # one numba thread per worker: the workers already fill the cores. (Not through the
-    # NUMBA_NUM_THREADS variable: numba refuses a change of it once its threads exist.)
-    import numba
-
-    numba.set_num_threads(1)
+    # (the worker's numba threads are set by run_entry, as for every run: --threads, 1 by
+    # default since the workers already fill the cores; not through the NUMBA_NUM_THREADS
+    # variable: numba refuses a change of it once its threads exist)
     # idle workers ignore both signals: the parent cancels what has not started and
     # forwards SIGTERM; a worker running a run handles it there (checkpoint, then stop)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -344,15 +351,18 @@ def run_campaign(
     campaign: Campaign, out_dir: Path, task: int | None = None, workers: int = 1,
     executor: str = "local", scheduler: str | None = None, checkpoint_every: float = 300.0,
     log: Callable[[str], None] | None = None,
-    on_outcome: Callable[[RunEntry, Outcome], None] | None = None,
+    on_outcome: Callable[[RunEntry, Outcome], None] | None = None, threads: int = 1,
 ) -> list[Outcome]:
     """Run every run that is not done (or only `task`). Runs go one after the other,
     over `workers` processes, or to the Dask scheduler at `scheduler`
-    (executor = 'dask'). Returns the outcomes of the runs that were started or skipped
-    because another process holds them. Raises CampaignError, before anything runs, when a
-    run's cell cannot be built (InfeasibleRuns) or out_dir cannot be written
-    (OutputNotWritable)."""
+    (executor = 'dask'), each on `threads` numba threads. Returns the outcomes of the runs
+    that were started or skipped because another process holds them. Raises CampaignError,
+    before anything runs, when a run's cell cannot be built (InfeasibleRuns) or out_dir
+    cannot be written (OutputNotWritable), and ValueError for a thread count numba cannot
+    give here (local executor; a Dask worker that cannot fails the run)."""
     log = log or (lambda msg: None)
+    if executor != "dask":
+        check_threads(threads, workers, log)
     items = entries(campaign, out_dir)
     if task is not None and not 0 <= task < len(items):
         raise IndexError(f"task {task} out of range: the campaign has {len(items)} runs")
@@ -392,12 +402,13 @@ def run_campaign(
     if not todo:
         return []
     if executor == "dask":
-        return _run_dask(todo, campaign.name, scheduler, checkpoint_every, report)
+        return _run_dask(todo, campaign.name, scheduler, checkpoint_every, report, threads)
     if workers > 1 and len(todo) > 1:
-        return _run_pool(todo, campaign.name, workers, checkpoint_every, report)
+        return _run_pool(todo, campaign.name, workers, checkpoint_every, report, threads)
     outcomes = []
     for e in todo:
-        outcome = run_entry(e, campaign.name, checkpoint_every, show_progress=True)
+        outcome = run_entry(e, campaign.name, checkpoint_every, show_progress=True,
+                            threads=threads)
         outcomes.append(outcome)
         report(outcome)
         if outcome.status == "interrupted":
@@ -405,14 +416,43 @@ def run_campaign(
     return outcomes
 
 
-def _run_pool(todo, name, workers, checkpoint_every, report) -> list[Outcome]:
+def check_threads(threads: int, workers: int, log: Callable[[str], None]) -> None:
+    """ValueError if numba cannot run `threads` threads in this process; a warning through
+    `log` when threads × workers exceeds the cores available to it."""
+    if not 1 <= threads <= max_threads():
+        raise ValueError(f"--threads {threads}: numba can use 1 to {max_threads()} threads "
+                         "here (NUMBA_NUM_THREADS, by default the number of cores)")
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if threads * workers > (cores or 1):
+        log(f"warning: --threads {threads} x --workers {workers} = {threads * workers} "
+            f"threads on {cores} cores: they will compete for them")
+
+
+def _warm_up_threads(threads: int) -> None:
+    """In a child process: compile (or load) the threaded kernels into numba's cache."""
+    from . import threads as thr
+
+    set_threads(threads)
+    thr.MIN_CHUNK = 1  # (this process only) the tiny warm-up systems take them too
+    warm_up()
+
+
+def _run_pool(todo, name, workers, checkpoint_every, report, threads=1) -> list[Outcome]:
     warm_up()  # compile or load every kernel once; forked workers inherit them
     ctx = multiprocessing.get_context("fork" if sys.platform != "win32" else "spawn")
+    if threads > 1:
+        # the threaded kernels are compiled into the cache by a child, which the workers
+        # then load: compiling or running them here would start numba's threading layer
+        # in this process before it forks (GNU OpenMP, if chosen, does not survive that)
+        child = ctx.Process(target=_warm_up_threads, args=(threads,))
+        child.start()
+        child.join()
     outcomes = []
     stop = ctx.Event()
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
                              initargs=(stop,)) as pool:
-        futures = [pool.submit(run_entry, e, name, checkpoint_every, False) for e in todo]
+        futures = [pool.submit(run_entry, e, name, checkpoint_every, False, threads)
+                   for e in todo]
         forward = _forward_signals(pool, futures, stop)
         try:
             display = CampaignDisplay(todo)
@@ -437,7 +477,7 @@ def _run_pool(todo, name, workers, checkpoint_every, report) -> list[Outcome]:
     return outcomes
 
 
-def _run_dask(todo, name, scheduler, checkpoint_every, report) -> list[Outcome]:
+def _run_dask(todo, name, scheduler, checkpoint_every, report, threads=1) -> list[Outcome]:
     try:
         from distributed import Client
         from distributed import as_completed as dask_completed
@@ -449,8 +489,8 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report) -> list[Outcome]:
         raise ValueError("--executor dask needs --scheduler ADDRESS of a running scheduler")
     outcomes = []
     with Client(scheduler) as client:
-        futures = [client.submit(run_entry, e, name, checkpoint_every, False, pure=False,
-                                 key=f"suspsim-{e.run_id}") for e in todo]
+        futures = [client.submit(run_entry, e, name, checkpoint_every, False, threads,
+                                 pure=False, key=f"suspsim-{e.run_id}") for e in todo]
         for f in dask_completed(futures):
             outcomes.append(f.result())
             report(outcomes[-1])

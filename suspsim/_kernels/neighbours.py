@@ -1,13 +1,23 @@
-"""Verlet pair list from a cell list, periodic in x and z, bounded in y.
+"""Verlet pair list from a cell list, periodic in x and z, bounded in y; the helpers every
+pair kernel shares, among them the chunking of the threaded kernels.
 
 Group codes (see state.py): 0 free sphere, 1 glued to the bottom plate, 2 glued to the top
 plate. Pairs of two spheres glued to the same plate never interact and are left out.
+
+Threaded pair kernels (the `*_threaded` variants in contact.py, lubrication.py,
+implicit.py) split their pairs into `chunks` contiguous ranges (chunk_bounds), one per
+thread. Chunk 0 accumulates into the output arrays themselves, exactly as the serial
+kernel does; chunk c ≥ 1 into its own zeroed buffer [chunks − 1, n, k], and the buffers are
+added to the output afterwards sphere by sphere in chunk order (add_chunks). Which thread
+runs which chunk does not matter: the result depends only on `chunks`, so that a run is
+bit-identical to itself for a given thread count, and with chunks = 1 the threaded kernel
+computes exactly what the serial one does.
 """
 
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True, inline="always")
@@ -59,6 +69,22 @@ def add_pair_torque(torque, i, j, li, lj, c0, c1, c2):
     torque[j, 0] += lj * c0
     torque[j, 1] += lj * c1
     torque[j, 2] += lj * c2
+
+
+@njit(cache=True, inline="always")
+def chunk_bounds(count, chunks, c):
+    """[lo, hi) of chunk c of `chunks` contiguous, near-equal ranges of range(count)."""
+    return (c * count) // chunks, ((c + 1) * count) // chunks
+
+
+@njit(cache=True, parallel=True)
+def add_chunks(out, scratch):
+    """out [n, k] += scratch[0] + scratch[1] + ... ([chunks − 1, n, k]), in that order for
+    every entry (a fixed order whatever the threads: deterministic)."""
+    for q in prange(out.shape[0]):
+        for b in range(scratch.shape[0]):
+            for c in range(out.shape[1]):
+                out[q, c] += scratch[b, q, c]
 
 
 @njit(cache=True, inline="always")
