@@ -136,7 +136,7 @@ class Simulation:
 
     def critical_dt(self) -> float:
         """min over free spheres of √(m/Σk), √(J/Σ k_s λ²), m/Σc and J/Σ(c λ²) [s]
-        (MODEL.md §2), from every term's contributions."""
+        (docs/model.md §2), from every term's contributions."""
         s = self.state
         k_trans, k_rot = np.zeros(s.n), np.zeros(s.n)
         c_trans, c_rot = np.zeros(s.n), np.zeros(s.n)

@@ -1,4 +1,4 @@
-"""Soft frictional contacts (MODEL.md §3): sphere pairs and free spheres on the plates.
+"""Soft frictional contacts (docs/model.md §3): sphere pairs and free spheres on the plates.
 
 Sign conventions: for a pair (i, j), n points from i to j; the force computed is the one
 on i (j gets its opposite). Pair stresses are summed from the stored pair forces when a
@@ -183,7 +183,7 @@ def _pair_contacts(
         dv2 = v[j, 2] - v[i, 2]
         vn = dv0 * n0 + dv1 * n1 + dv2 * n2
         # The spring stores the slip of the material points at the contact point,
-        # (A + h)/A v_t with v_t the objective velocity of MODEL.md §4:
+        # (A + h)/A v_t with v_t the objective velocity of docs/model.md §4:
         # (A + h)/A v_t = Δv_t − (λ_i ω_i + λ_j ω_j) × n, λ = a (A + h)/A.
         g = d / big_a
         w0 = g * (ai * omega[i, 0] + aj * omega[j, 0])
@@ -359,7 +359,7 @@ def _plate_contacts(
 def contact_stiffness(
     x, radius, group, pi, pj, length, width, height, kappa, ks_ratio, eps_r, offset_mode
 ):
-    """Per-sphere sums of contact stiffness for the critical time step (MODEL.md §2).
+    """Per-sphere sums of contact stiffness for the critical time step (docs/model.md §2).
 
     Returns (k_trans [n] = Σ (k_n + k_s) [N/m], k_rot [n] = Σ k_s λ² [N m]) over the current
     contacts, floored at one contact with an equal sphere so that a sphere in free flight

@@ -1,4 +1,4 @@
-"""Pairwise lubrication forces and torques (MODEL.md §4).
+"""Pairwise lubrication forces and torques (docs/model.md §4).
 
 Pair (i, j): n from i to j, Δv = v_j − v_i, forces computed on i (j gets the opposite),
 A = a_i + a_j, a = A/2. Stress accumulators receive the Love–Weber terms f ⊗ l with f the
@@ -234,7 +234,7 @@ def lubrication_limits(
     k_trans, c_trans, c_rot,
 ):
     """Add each pair's contribution to the per-sphere stiffness and viscous sums of the
-    critical time step (MODEL.md §2): the Maxwell spring k_n to k_trans [n] [N/m]; the
+    critical time step (docs/model.md §2): the Maxwell spring k_n to k_trans [n] [N/m]; the
     Maxwell dashpot bounded by k_n dt (in series with the spring) and c_s to c_trans [n]
     [N s/m]; c_s λ² + c_r + c_t to c_rot [n] [N m s]. Coefficients are evaluated at the
     current regularised gap: re-evaluated at every re-mesh, within which gaps change by

@@ -1,4 +1,4 @@
-"""Soft frictional contacts (MODEL.md §3) as a force term: the contact law's parameters, the
+"""Soft frictional contacts (docs/model.md §3) as a force term: the contact law's parameters, the
 Verlet pair list with its tangential springs, and the free spheres' contacts with the
 plates. The kernels are in _kernels/contact.py.
 
@@ -25,7 +25,7 @@ from .term import PairForces, TermBase
 
 @dataclass(frozen=True)
 class ContactLaw:
-    """Parameters of the contact kernel (MODEL.md §3)."""
+    """Parameters of the contact kernel (docs/model.md §3)."""
 
     stiffness: float  # κ = k_n / a [Pa]
     stiffness_ratio: float  # k_s / k_n

@@ -1,4 +1,4 @@
-"""Lubrication between sphere pairs (MODEL.md §4): parameters, pair selection, history.
+"""Lubrication between sphere pairs (docs/model.md §4): parameters, pair selection, history.
 
 Pairs are the sphere–sphere edges of the periodic regular triangulation (`delaunay`,
 default) or all pairs with h < h_cut (`cutoff`). They are re-selected at every re-mesh of
