@@ -630,6 +630,17 @@ class Campaign(_Model):
         """Run configurations in task order."""
         return [p.config for p in self.expand()]
 
+    @model_validator(mode="before")
+    @classmethod
+    def _no_empty_lists(cls, data: Any) -> Any:
+        # an empty list would silently mean "not varied": one run with the base's value
+        if isinstance(data, dict):
+            for key in ("series", "variants", "roughness", "seeds"):
+                if data.get(key) == []:
+                    raise ValueError(f"{key} = []: give at least one value, or leave {key} "
+                                     "out")
+        return data
+
     @model_validator(mode="after")
     def _expandable(self) -> Campaign:
         self.expand()

@@ -190,6 +190,8 @@ BAD_INPUT = [
     ("roughness = [0.03, nan]\n[base]\n", "roughness.1: Input should be a finite number"),
     ('[[series]]\nviscous_number = ["0.1"]\n', "series.0.viscous_number.0"),
     ("seeds = [1, true]\n[base]\n", "seeds.1: Input should be a valid integer"),
+    ("seeds = []\n[base]\n", "seeds = []: give at least one value"),
+    ("roughness = []\n[base]\n", "roughness = []: give at least one value"),
     ("[base.compaction]\ndamping = nan\n", "base.compaction.damping"),
     (('[base.loading]\niv_control = "pressure"\nviscous_number = 0.1\nshear_rate = 1e300\n'
       '[base.hydrodynamics]\nviscosity = 1e300\n'), "P [Pa] = inf"),
