@@ -17,12 +17,12 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-from dataclasses import replace  # noqa: E402
+from dataclasses import replace
 
-from suspsim import setup  # noqa: E402
-from suspsim.config import RunConfig  # noqa: E402
-from suspsim.engine import Simulation  # noqa: E402
-from suspsim.model import build_simulation, resolve  # noqa: E402
+from suspsim import setup
+from suspsim.config import RunConfig
+from suspsim.engine import Simulation
+from suspsim.model import build_simulation, resolve
 
 CACHE = "results/bench/packings"
 

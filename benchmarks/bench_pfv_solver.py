@@ -37,11 +37,11 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
-from bench_pfv import shear_run  # noqa: E402
+import numpy as np
+from bench_pfv import shear_run
 
-from suspsim.physics.pfv import solver as ps  # noqa: E402
-from suspsim.physics.pore_flow import PoreFlow  # noqa: E402
+from suspsim.physics.pfv import solver as ps
+from suspsim.physics.pore_flow import PoreFlow
 
 BOUNDARY = {"top": ("pressure", 0.0), "bottom": ("no_flux", None)}
 

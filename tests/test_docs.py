@@ -6,7 +6,6 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
 from test_reference import PRIVATE
 
 ROOT = Path(__file__).resolve().parents[1]
