@@ -15,6 +15,7 @@ tasks in threads). Results are bit-identical for a given thread count only (thre
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing
 import os
@@ -33,6 +34,7 @@ from .config import Campaign, RunConfig
 from .layout import RunPaths, check_writable, runs_dir
 from .lease import Lease, live_holder
 from .model import RunSpec, resolve
+from .progress import CampaignProgress, NullProgress, RunRow
 from .runner import Interrupted, RunFailed, execute
 from .threads import max_threads, set_threads
 from .warmup import warm_up
@@ -279,13 +281,19 @@ def _set_aside(path: Path) -> Path | None:
 
 # -- running ---------------------------------------------------------------------------
 _STOP = None  # in pool workers: the campaign's stop event (set by _worker_init)
+_MESSAGES = None  # in pool workers: the queue of log messages to the parent (_worker_init)
 
 
-def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
-              show_progress: bool, threads: int = 1) -> Outcome:
+def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float, threads: int = 1,
+              log: Callable[[str], None] | None = None,
+              on_progress: Callable[[dict], None] | None = None) -> Outcome:
     """Claim and run one entry on `threads` numba threads; failures are returned, not
     raised (for pools and Dask). A run another live process holds is skipped; so is one
-    that was finished meanwhile."""
+    that was finished meanwhile. Messages go to `log` (default: the parent's queue in a
+    pool worker, else stderr); `on_progress` receives the run's live figures at every
+    sample (progress.Progress). The run itself writes no progress line: the campaign's
+    parent process shows the runs (progress.CampaignProgress)."""
+    log = log or _stderr
     if _STOP is not None and _STOP.is_set():
         return Outcome(entry.task, "interrupted", message="not started: the campaign stops")
     claim = Lease(entry.paths.lease)
@@ -298,14 +306,14 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
         return Outcome(entry.task, "skipped", message=f"held by {holder.describe()}")
     try:
         if claim.took_over is not None:
-            _stderr(f"task {entry.task} ({entry.run_id}): taking over from "
+            log(f"task {entry.task} ({entry.run_id}): taking over from "
                     f"{claim.took_over.describe()}, which stopped")
         if entry.paths.dataset.exists():
             try:
                 st = str(io.read_attrs(entry.paths.dataset).get("status", "failed"))
             except io.CorruptFile as exc:
                 moved = io.quarantine(entry.paths.dataset)
-                _stderr(f"task {entry.task} ({entry.run_id}): {exc}: moved aside to {moved}; "
+                log(f"task {entry.task} ({entry.run_id}): {exc}: moved aside to {moved}; "
                         "computing the run again")
             else:
                 if status(entry)[0] in FINISHED:  # by another process, since we looked
@@ -315,8 +323,7 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
         set_threads(threads)
         result = execute(
             entry.spec, entry.out_dir, campaign=campaign, labels=entry.labels,
-            task=entry.task, log=_stderr,
-            progress_label=f"[{entry.task}] {entry.run_id}" if show_progress else None,
+            task=entry.task, log=log, progress_label=None, on_progress=on_progress,
             checkpoint_every=checkpoint_every,
         )
     except Interrupted as exc:
@@ -332,12 +339,17 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
 
 
 def _stderr(msg: str) -> None:
+    if _MESSAGES is not None:  # a pool worker: the parent prints it, above its display
+        with contextlib.suppress(Exception):  # a message must never fail a run
+            _MESSAGES.put(msg)
+            return
     print(msg, file=sys.stderr, flush=True)
 
 
-def _worker_init(stop) -> None:
-    global _STOP
+def _worker_init(stop, messages=None) -> None:
+    global _STOP, _MESSAGES
     _STOP = stop  # runs queued before a stop request must not start
+    _MESSAGES = messages
     # (the worker's numba threads are set by run_entry, as for every run: --threads, 1 by
     # default since the workers already fill the cores; not through the NUMBA_NUM_THREADS
     # variable: numba refuses a change of it once its threads exist)
@@ -352,15 +364,19 @@ def run_campaign(
     executor: str = "local", scheduler: str | None = None, checkpoint_every: float = 300.0,
     log: Callable[[str], None] | None = None,
     on_outcome: Callable[[RunEntry, Outcome], None] | None = None, threads: int = 1,
+    progress: CampaignProgress | None = None,
 ) -> list[Outcome]:
     """Run every run that is not done (or only `task`). Runs go one after the other,
     over `workers` processes, or to the Dask scheduler at `scheduler`
-    (executor = 'dask'), each on `threads` numba threads. Returns the outcomes of the runs
+    (executor = 'dask'), each on `threads` numba threads. `progress` (default: none) is
+    told the runs to do, their starts, live figures and outcomes; give its `log` as `log`
+    to have the messages printed above its terminal display. Returns the outcomes of the runs
     that were started or skipped because another process holds them. Raises CampaignError,
     before anything runs, when a run's cell cannot be built (InfeasibleRuns) or out_dir
     cannot be written (OutputNotWritable), and ValueError for a thread count numba cannot
     give here (local executor; a Dask worker that cannot fails the run)."""
     log = log or (lambda msg: None)
+    progress = progress or NullProgress()
     if executor != "dask":
         check_threads(threads, workers, log)
     items = entries(campaign, out_dir)
@@ -387,6 +403,7 @@ def run_campaign(
 
     def report(outcome: Outcome) -> None:
         e = by_task[outcome.task]
+        progress.finished(e.task, outcome.status)
         if outcome.status == "skipped":
             log(f"task {e.task} ({e.run_id}): skipped: {outcome.message}")
         elif outcome.status in FINISHED:
@@ -401,18 +418,28 @@ def run_campaign(
 
     if not todo:
         return []
+    rows = [RunRow(e.task, e.run_id, k + 1, e.paths.status, e.paths.lease)
+            for k, e in enumerate(todo)]
     if executor == "dask":
-        return _run_dask(todo, campaign.name, scheduler, checkpoint_every, report, threads)
+        return _run_dask(todo, campaign.name, scheduler, checkpoint_every, report, threads,
+                         progress, rows)
     if workers > 1 and len(todo) > 1:
-        return _run_pool(todo, campaign.name, workers, checkpoint_every, report, threads)
+        return _run_pool(todo, campaign.name, workers, checkpoint_every, report, threads,
+                         progress, rows, log)
     outcomes = []
-    for e in todo:
-        outcome = run_entry(e, campaign.name, checkpoint_every, show_progress=True,
-                            threads=threads)
-        outcomes.append(outcome)
-        report(outcome)
-        if outcome.status == "interrupted":
-            break
+    progress.begin(rows)
+    try:
+        for e in todo:
+            progress.started(e.task)
+            # the run's figures come straight from its samples, in this thread: no polling
+            outcome = run_entry(e, campaign.name, checkpoint_every, threads=threads, log=log,
+                                on_progress=lambda info, task=e.task: progress.update(task, info))
+            outcomes.append(outcome)
+            report(outcome)
+            if outcome.status == "interrupted":
+                break
+    finally:
+        progress.close()
     return outcomes
 
 
@@ -437,7 +464,8 @@ def _warm_up_threads(threads: int) -> None:
     warm_up()
 
 
-def _run_pool(todo, name, workers, checkpoint_every, report, threads=1) -> list[Outcome]:
+def _run_pool(todo, name, workers, checkpoint_every, report, threads, progress, rows,
+              log) -> list[Outcome]:
     warm_up()  # compile or load every kernel once; forked workers inherit them
     ctx = multiprocessing.get_context("fork" if sys.platform != "win32" else "spawn")
     if threads > 1:
@@ -449,16 +477,25 @@ def _run_pool(todo, name, workers, checkpoint_every, report, threads=1) -> list[
         child.join()
     outcomes = []
     stop = ctx.Event()
+    messages = ctx.SimpleQueue()  # the workers' log messages, printed here
+
+    def drain() -> None:
+        while not messages.empty():
+            log(messages.get())
+
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                             initargs=(stop,)) as pool:
-        futures = [pool.submit(run_entry, e, name, checkpoint_every, False, threads)
-                   for e in todo]
-        forward = _forward_signals(pool, futures, stop)
+                             initargs=(stop, messages)) as pool:
+        futures = {pool.submit(run_entry, e, name, checkpoint_every, threads): e.task
+                   for e in todo}
+        # the display starts after the workers were forked (on the first submit): they
+        # must not inherit its thread nor its hold on stderr
+        forward = _forward_signals(pool, list(futures), stop)
+        progress.begin(rows)
         try:
-            display = CampaignDisplay(todo)
             pending = set(futures)
             while pending:
                 finished = [f for f in pending if f.done()]
+                drain()
                 for f in finished:
                     pending.discard(f)
                     if f.cancelled():
@@ -467,20 +504,21 @@ def _run_pool(todo, name, workers, checkpoint_every, report, threads=1) -> list[
                     if outcome.message.startswith("not started"):
                         continue
                     outcomes.append(outcome)
-                    display.clear()
                     report(outcome)
-                display.show(outcomes)
+                # running(): handed to a worker (or its one-deep queue): their live files
+                progress.poll(futures[f] for f in pending if f.running())
                 time.sleep(0.5)
-            display.clear()
+            drain()
         finally:
             forward.restore()
+            progress.close()
     return outcomes
 
 
-def _run_dask(todo, name, scheduler, checkpoint_every, report, threads=1) -> list[Outcome]:
+def _run_dask(todo, name, scheduler, checkpoint_every, report, threads, progress,
+              rows) -> list[Outcome]:
     try:
         from distributed import Client
-        from distributed import as_completed as dask_completed
     except ImportError:
         raise RuntimeError(
             "--executor dask needs the 'distributed' package: pip install 'suspsim[dask]'"
@@ -489,11 +527,24 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report, threads=1) -> lis
         raise ValueError("--executor dask needs --scheduler ADDRESS of a running scheduler")
     outcomes = []
     with Client(scheduler) as client:
-        futures = [client.submit(run_entry, e, name, checkpoint_every, False, threads,
-                                 pure=False, key=f"suspsim-{e.run_id}") for e in todo]
-        for f in dask_completed(futures):
-            outcomes.append(f.result())
-            report(outcomes[-1])
+        futures = {client.submit(run_entry, e, name, checkpoint_every, threads,
+                                 pure=False, key=f"suspsim-{e.run_id}"): e.task for e in todo}
+        progress.begin(rows)
+        try:
+            # outcomes from the futures; the running runs' figures from their live files
+            # when the workers share the output folder (if not, the display has only the
+            # outcomes)
+            pending = dict(futures)
+            while pending:
+                for f in [f for f in pending if f.done()]:
+                    del pending[f]
+                    outcomes.append(f.result())
+                    report(outcomes[-1])
+                progress.poll(pending.values())
+                if pending:
+                    time.sleep(0.5)
+        finally:
+            progress.close()
     return outcomes
 
 
@@ -523,39 +574,3 @@ class _forward_signals:
     def restore(self) -> None:
         for sig, h in self.previous.items():
             signal.signal(sig, h)
-
-
-class CampaignDisplay:
-    """Campaign progress on a terminal: runs done / running / failed and each running
-    run's strain, read from the runs' status files; silent when not on a terminal."""
-
-    def __init__(self, todo: list[RunEntry], stream=None):
-        self.todo = todo
-        self.stream = stream or sys.stderr
-        self.active = self.stream.isatty()
-        self.width = 0
-
-    def show(self, outcomes: list[Outcome]) -> None:
-        if not self.active:
-            return
-        finished = {o.task for o in outcomes}
-        failed = sum(o.status == "failed" for o in outcomes)
-        skipped = sum(o.status == "skipped" for o in outcomes)
-        running = []
-        for e in self.todo:
-            if e.task not in finished:
-                st, detail = status(e)
-                if st == "running":
-                    running.append(f"[{e.task}] {detail}")
-        line = (f"runs: {len(outcomes) - failed - skipped} done, {len(running)} running, "
-                f"{failed} failed, {skipped} skipped,"
-                f" {len(self.todo) - len(outcomes) - len(running)} waiting  "
-                + "  ".join(running))
-        self.width = max(self.width, len(line))
-        self.stream.write("\r" + line.ljust(self.width))
-        self.stream.flush()
-
-    def clear(self) -> None:
-        if self.active and self.width:
-            self.stream.write("\r" + " " * self.width + "\r")
-            self.stream.flush()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import enum
 import os
 import sys
 import warnings
@@ -11,11 +12,14 @@ from typing import Annotated
 import typer
 
 from . import campaign as camp
+from . import io
 from .collect import CollectWarning
 from .collect import collect as collect_runs
 from .config import ConfigError, load_campaign
+from .progress import CampaignProgress
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  context_settings={"help_option_names": ["-h", "--help"]},
                   help="suspsim: rheology of dense suspensions by DEM(-PFV).")
 
 EXIT_INTERRUPTED = 75  # EX_TEMPFAIL: stopped on request with a checkpoint, run again
@@ -26,6 +30,38 @@ CampaignArg = Annotated[Path, typer.Argument(help="campaign TOML file")]
 OutOpt = Annotated[
     Path | None, typer.Option("--out", help="output folder (default results/<campaign>/)")
 ]
+
+
+class Executor(enum.StrEnum):
+    """Where the runs of `suspsim run` go (shown as choices in the help)."""
+
+    local = "local"
+    dask = "dask"
+
+
+def version_text() -> str:
+    """'suspsim VERSION', with the git commit of the checkout it runs from, if any."""
+    commit, dirty = io.git_state()
+    text = f"suspsim {io.suspsim_version()}"
+    if commit:
+        text += f" (git {commit[:12]}{', modified' if dirty == 1 else ''})"
+    return text
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(version_text())
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_print_version, is_eager=True,
+                           help="print the version (and git commit) and exit")
+    ] = False,
+) -> None:
+    """suspsim: rheology of dense suspensions by DEM(-PFV)."""
 
 
 def _load(path: Path):
@@ -69,7 +105,10 @@ def run(
         typer.Option("--task", help="run only this task index (job arrays); default: "
                      "$SLURM_ARRAY_TASK_ID (or PBS, SGE, LSF equivalents) when set"),
     ] = None,
-    executor: Annotated[str, typer.Option("--executor", help="local or dask")] = "local",
+    executor: Annotated[
+        Executor, typer.Option("--executor", help="local (serial or --workers) or a Dask "
+                               "cluster (--scheduler)")
+    ] = Executor.local,
     scheduler: Annotated[
         str | None, typer.Option("--scheduler", help="Dask scheduler address")
     ] = None,
@@ -77,6 +116,15 @@ def run(
         float, typer.Option("--checkpoint-every", min=1.0,
                             help="seconds of wall time between checkpoints of a run")
     ] = 300.0,
+    log_every: Annotated[
+        float, typer.Option("--log-every", min=0.0,
+                            help="when stderr is not a terminal (batch logs): seconds between "
+                            "the progress lines of the running runs; 0 for none")
+    ] = 60.0,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="no progress and no informational "
+                           "messages: only warnings, errors and the final summary")
+    ] = False,
 ) -> None:
     """Run every run of the campaign that has no finished result yet.
 
@@ -84,25 +132,28 @@ def run(
     command exits with code 75); the same command resumes it. A failed run does not stop
     the others; the command then exits with code 1. Each run uses --threads numba threads
     (pair loops split in fixed chunks, one per thread); a warning is printed when threads x
-    workers exceeds the cores."""
+    workers exceeds the cores.
+
+    Progress goes to stderr: on a terminal, a campaign bar (runs done / running / failed,
+    time left) and a line per running run; otherwise (a batch log) a line per running run
+    every --log-every seconds with its strain, steps/s and time left."""
     campaign = _load(campaign_file)
-    if executor not in ("local", "dask"):
-        typer.echo(f"error: --executor: '{executor}' is not one of local, dask", err=True)
-        raise typer.Exit(2)
+    display = CampaignProgress(stream=sys.stderr, log_every=log_every, quiet=quiet)
+    log = display.log
     out_dir = out or camp.default_out_dir(campaign)
     if task is None:
         for var in ARRAY_TASK_VARIABLES:
             if os.environ.get(var, "").isdigit():
                 task = int(os.environ[var])
-                _log(f"task {task} from ${var}")
+                log(f"task {task} from ${var}")
                 break
     done_rows = []
     try:
         outcomes = camp.run_campaign(
-            campaign, out_dir, task=task, workers=workers, executor=executor,
-            scheduler=scheduler, checkpoint_every=checkpoint_every, log=_log, threads=threads,
+            campaign, out_dir, task=task, workers=workers, executor=executor.value,
+            scheduler=scheduler, checkpoint_every=checkpoint_every, log=log, threads=threads,
             on_outcome=lambda e, o: done_rows.append((e, o)) if o.status in camp.FINISHED
-            else None,
+            else None, progress=display,
         )
     except camp.InfeasibleRuns as exc:
         typer.echo(f"error: {campaign_file}: {exc}", err=True)

@@ -232,6 +232,7 @@ def execute(
     spec: RunSpec, out_dir: Path, campaign: str = "", log: Callable[[str], None] | None = None,
     progress_label: str | None = "", checkpoint_every: float = 300.0,
     labels: dict | None = None, task: int = -1,
+    on_progress: Callable[[dict], None] | None = None,
 ) -> RunResult:
     """Prepare (or reuse) the packing, shear (from the run's checkpoint if there is one),
     and write the run dataset atomically (file layout: layout.RunPaths).
@@ -241,8 +242,9 @@ def execute(
     once the dataset of a finished run is written, so a failed final write loses nothing
     (the next attempt resumes from the final checkpoint and only writes). A signal during
     the preparation stops it within a time step (Interrupted; it is redone next time).
-    While it shears, the run's status file tells its strain. progress_label None: no
-    progress line; labels, task: campaign labels for the dataset. A run that fails, in the
+    While it shears, the run's status file tells its strain, and `on_progress` (if given)
+    receives the same figures at every sample (progress.Progress). progress_label None: no
+    progress line on the terminal; labels, task: campaign labels for the dataset. A run that fails, in the
     preparation or in the shear (a divergence, a full disk, ...), writes a dataset with
     status 'failed', the reason and the samples up to the failure, keeps its last
     checkpoint for the retry, and raises RunFailed. An unreadable checkpoint is moved aside
@@ -273,7 +275,7 @@ def execute(
             raise RunFailed(f"{spec.run_id}: {error}", recorded) from None
         t1 = time.monotonic()
         progress = Progress(spec.strain, label=progress_label or "", live=paths.status,
-                            show=progress_label is not None)
+                            show=progress_label is not None, on_update=on_progress)
         error = None
         try:
             run.run(progress, stop=flag, checkpoint_every=checkpoint_every,
