@@ -115,6 +115,7 @@ class RunRow:
     lease_file: Path | None = None
     state: str = "waiting"
     info: dict | None = None  # the run's latest live figures (Progress.update's dict)
+    writing: bool = False  # its live file is gone: the shear is over, the results follow
     row: object = None  # its line in the rich display
 
     @property
@@ -123,7 +124,7 @@ class RunRow:
 
     def fraction(self) -> float:
         """The share of this run's work of this invocation that is done, 0 to 1."""
-        if self.state not in ("waiting", "running"):
+        if self.state not in ("waiting", "running") or self.writing:
             return 1.0
         info = self.info
         if not info:
@@ -134,6 +135,8 @@ class RunRow:
 
     def detail(self) -> str:
         info = self.info
+        if self.writing:
+            return "writing its results"
         if not info:
             return "preparing"
         eta = info.get("eta_s")
@@ -313,7 +316,9 @@ class CampaignProgress:
                 continue
             info = _read_live(row.status_file, self._wall0)
             if info is not None:
-                row.state, row.info = "running", info
+                row.state, row.info, row.writing = "running", info, False
+            elif row.info is not None and row.status_file is not None:
+                row.writing = not row.status_file.exists()  # (closed after the shear)
             elif (row.state == "waiting" and row.lease_file is not None
                   and live_holder(row.lease_file) is not None):
                 row.state = "running"

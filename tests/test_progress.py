@@ -93,6 +93,11 @@ def test_plain_lines_come_at_the_interval_with_strain_rate_eta_and_position(tmp_
     assert len(new) == 2 and "task 0" not in new[0]
     assert "task 2 (000000000002) strain 0.5/6 412 steps/s ETA --:-- (run 3 of 3)" in new[0]
     assert "1 done, 1 running" in new[1]
+    (tmp_path / "status" / "2.json").unlink()  # the shear is over: the results are written
+    clock.t = 181.0
+    p.poll()
+    assert out.getvalue().splitlines()[4].endswith(
+        "task 2 (000000000002) writing its results (run 3 of 3)")
     p.close()
 
 
@@ -230,3 +235,18 @@ def test_version_help_and_choices():
     result = cli.invoke(app, ["run", "c.toml", "--executor", "slurm"])
     assert result.exit_code == 2
     assert "slurm" in result.output and "'local'" in result.output and "'dask'" in result.output
+
+
+def test_dask_shows_the_campaign_from_the_futures(tmp_path, write_toml):
+    distributed = pytest.importorskip("distributed")
+    out = tmp_path / "out"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        result = _run(["--executor", "dask", "--scheduler", cluster.scheduler_address,
+                       "--log-every", "1e-6"], out, write_toml)
+    assert result.exit_code == 0, result.output
+    assert len(list((out / "runs").glob("*.nc"))) == 2
+    # the first poll, right after the submission: nothing finished yet
+    assert re.search(r"^\[\d\d:\d\d:\d\d\] runs: 0 done, \d running, 0 failed, \d waiting; ETA",
+                     result.output, re.MULTILINE), result.output
+    assert "\r" not in result.output
