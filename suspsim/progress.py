@@ -40,7 +40,9 @@ class Progress:
     """Progress of one run. Every `update` (at each sample of the shear): the live status
     file `live` (if given) is rewritten when it is older than LIVE_EVERY s, `on_update`
     (if given) receives the same figures as a dict, and, when `show` and the stream is a
-    terminal, a self-overwriting line tells strain, steps/s and time left."""
+    terminal, a self-overwriting line tells strain, steps/s and time left. A failure of
+    one of the three (a full disk, a broken callback) turns that one off with a warning;
+    the run goes on."""
 
     LIVE_EVERY = 2.0  # s between rewrites of the live status file
 
@@ -50,23 +52,50 @@ class Progress:
         self.stream = sys.stderr if stream is None else stream
         self.active = show and _isatty(self.stream)
         self.target, self.label, self.every = target, label, every
-        self.live = live
+        self.live = self._live_path = live  # (live: None once its writing failed)
         self.on_update = on_update
         self.t0 = self.t_last = time.monotonic()
         self.t_live = -math.inf
         self.start = None  # (strain, steps) at the first update: a resumed run starts late
-        self.broken = False
+        self.broken = False  # the terminal line failed
 
     def update(self, strain: float, steps: int) -> None:
-        if self.broken:
-            return
         try:
-            self._update(strain, steps)
+            info = self._figures(strain, steps)
         except Exception as exc:  # noqa: BLE001 - progress must never stop a run
-            self.broken = True
+            self.live = self.on_update = None
+            self.active = False
             _warn_once(self.stream, exc)
+            return
+        now = time.monotonic()
+        if self.live is not None and now - self.t_live > self.LIVE_EVERY:
+            self.t_live = now
+            try:
+                io.write_json_atomic(info, self.live)
+            except Exception as exc:  # noqa: BLE001
+                self.live = None  # (the status file is a display, not a result)
+                _warn_once(self.stream, exc)
+        if self.on_update is not None:
+            try:
+                self.on_update(info)
+            except Exception as exc:  # noqa: BLE001
+                self.on_update = None
+                _warn_once(self.stream, exc)
+        if self.active and not self.broken and now - self.t_last >= self.every:
+            self.t_last = now
+            try:
+                self.stream.write(
+                    f"\r{self.label} strain {strain:7.3f}/{self.target:g}  "
+                    f"{info['steps_per_s']:8.0f} steps/s  "
+                    f"{_duration(math.inf if info['eta_s'] is None else info['eta_s'])} left   ")
+                self.stream.flush()
+            except Exception as exc:  # noqa: BLE001
+                self.broken = True
+                _warn_once(self.stream, exc)
 
-    def _update(self, strain: float, steps: int) -> None:
+    def _figures(self, strain: float, steps: int) -> dict:
+        """The live figures: strain, target, steps, steps/s and time left [s] (None while
+        unknown) since the first update, the strain at the first update, the process."""
         now = time.monotonic()
         if self.start is None:
             self.start = (strain, steps)
@@ -74,27 +103,15 @@ class Progress:
         done = strain - self.start[0]
         rate = (steps - self.start[1]) / elapsed if elapsed > 0 else 0.0
         left = elapsed * (self.target - strain) / done if done > 0 else math.inf
-        info = {"strain": float(strain), "target": self.target, "steps": int(steps),
+        return {"strain": float(strain), "target": self.target, "steps": int(steps),
                 "steps_per_s": float(rate), "eta_s": left if math.isfinite(left) else None,
                 "start_strain": float(self.start[0]), "pid": os.getpid()}
-        if self.live is not None and now - self.t_live > self.LIVE_EVERY:
-            self.t_live = now
-            io.write_json_atomic(info, self.live)
-        if self.on_update is not None:
-            self.on_update(info)
-        if not self.active or now - self.t_last < self.every:
-            return
-        self.t_last = now
-        self.stream.write(
-            f"\r{self.label} strain {strain:7.3f}/{self.target:g}  {rate:8.0f} steps/s  "
-            f"{_duration(left)} left   "
-        )
-        self.stream.flush()
 
     def close(self) -> None:
+        if self._live_path is not None:
+            with contextlib.suppress(OSError):  # (a failed write was reported already)
+                self._live_path.unlink(missing_ok=True)
         try:
-            if self.live is not None:
-                self.live.unlink(missing_ok=True)
             if self.active and not self.broken:
                 self.stream.write("\n")
                 self.stream.flush()

@@ -158,6 +158,17 @@ def test_an_error_in_the_display_is_swallowed_with_one_warning(tmp_path):
     assert len(seen) == 1 and seen[0]["strain"] == 0.0 and seen[0]["target"] == 6.0
     assert out.getvalue().count("bad callback") == 1
 
+    # a live file that cannot be written: one warning, the callback still gets the figures
+    (tmp_path / "blocker").write_text("")
+    seen.clear()
+    run = Progress(6.0, stream=out, show=False, live=tmp_path / "blocker" / "x.json",
+                   on_update=seen.append)
+    run.update(0.0, 0)
+    run.update(0.1, 100)
+    run.close()
+    assert [s["strain"] for s in seen] == [0.0, 0.1]
+    assert out.getvalue().count("warning: progress display turned off") == 3
+
 
 def test_run_progress_hands_over_rate_and_time_left():
     seen = []
