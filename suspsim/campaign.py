@@ -369,13 +369,17 @@ def run_campaign(
     """Run every run that is not done (or only `task`). Runs go one after the other,
     over `workers` processes, or to the Dask scheduler at `scheduler`
     (executor = 'dask'), each on `threads` numba threads. `progress` (default: none) is
-    told the runs to do, their starts, live figures and outcomes; give its `log` as `log`
-    to have the messages printed above its terminal display. Returns the outcomes of the runs
+    told the runs to do, their starts, live figures and outcomes, and prints the runs' own
+    messages (without it they go to stderr); give its `log` as `log` to have the
+    campaign's messages printed above its terminal display too. Returns the outcomes of the runs
     that were started or skipped because another process holds them. Raises CampaignError,
     before anything runs, when a run's cell cannot be built (InfeasibleRuns) or out_dir
     cannot be written (OutputNotWritable), and ValueError for a thread count numba cannot
     give here (local executor; a Dask worker that cannot fails the run)."""
     log = log or (lambda msg: None)
+    # the runs' own messages (compaction, resumption, ...): through the display, if any,
+    # else on stderr, from this process and from the pool's workers alike
+    run_log = _stderr if progress is None else progress.log
     progress = progress or NullProgress()
     if executor != "dask":
         check_threads(threads, workers, log)
@@ -425,14 +429,15 @@ def run_campaign(
                          progress, rows)
     if workers > 1 and len(todo) > 1:
         return _run_pool(todo, campaign.name, workers, checkpoint_every, report, threads,
-                         progress, rows, log)
+                         progress, rows, run_log)
     outcomes = []
     progress.begin(rows)
     try:
         for e in todo:
             progress.started(e.task)
             # the run's figures come straight from its samples, in this thread: no polling
-            outcome = run_entry(e, campaign.name, checkpoint_every, threads=threads, log=log,
+            outcome = run_entry(e, campaign.name, checkpoint_every, threads=threads,
+                                log=run_log,
                                 on_progress=lambda info, task=e.task: progress.update(task, info))
             outcomes.append(outcome)
             report(outcome)
