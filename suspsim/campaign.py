@@ -307,14 +307,14 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float, threads: 
     try:
         if claim.took_over is not None:
             log(f"task {entry.task} ({entry.run_id}): taking over from "
-                    f"{claim.took_over.describe()}, which stopped")
+                f"{claim.took_over.describe()}, which stopped")
         if entry.paths.dataset.exists():
             try:
                 st = str(io.read_attrs(entry.paths.dataset).get("status", "failed"))
             except io.CorruptFile as exc:
                 moved = io.quarantine(entry.paths.dataset)
                 log(f"task {entry.task} ({entry.run_id}): {exc}: moved aside to {moved}; "
-                        "computing the run again")
+                    "computing the run again")
             else:
                 if status(entry)[0] in FINISHED:  # by another process, since we looked
                     return Outcome(entry.task, "skipped", message=f"{st} by another process")
