@@ -1,0 +1,199 @@
+"""suspsim on the set-up of benchmarks/yade/wet_shear.py: cost per step and per unit strain.
+
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_vs_yade.py [--sizes 1000 8000]
+        [--models dry lub pfv] [--modes threshold offset] [--remesh 50] [--steps N]
+        [--repeat 2]
+
+Set-up (the one of benchmarks/yade/README.md): N spheres, radii uniform in
+[0.015, 0.035] m, ρ = 2500 kg/m³, κ = 5e5 Pa, k_s/k_n = 0.5, friction 30°, ε_r = 0.035,
+P = 750 Pa, rough plates (glued layers), I = 0.14 (γ̇ ≈ 1.534 1/s); `lub`: I_v = 0.2
+(η ≈ 98 Pa s), normal + shear lubrication on the pairs of the regular triangulation,
+rolling and twist off; `pfv`: the same plus the pore pressure at α = 100; `dry`: the
+same γ̇ without fluid. Every other field keeps its default (implicit lubrication dashpots,
+dt_factor 0.2, the re-mesh interval given here and the re-mesh on displacement).
+
+For each row: a warm-up of 100 steps (numba compilation, first re-mesh), then `--repeat`
+timed windows of at least 3 re-mesh intervals, the lowest kept. Prints wall and CPU
+(process) ms/step, dt, s per unit strain = ms/step / (γ̇ dt) / 1000, the share of the
+time in contacts, lubrication forces, the implicit solve, re-meshing (triangulation, the
+terms' rebuild, the time-step update) and the PFV solve + fluid forces, and the load
+average. One row per (N, model, mode); a driver can call it once per row to alternate
+with YADE (benchmarks/yade/side_by_side.sh).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import time
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+from suspsim import setup  # noqa: E402
+from suspsim.config import RunConfig  # noqa: E402
+from suspsim.engine import Simulation  # noqa: E402
+from suspsim.model import build_simulation, resolve  # noqa: E402
+from suspsim.physics.lubrication import Lubrication  # noqa: E402
+from suspsim.physics.pore_flow import PoreFlow  # noqa: E402
+
+CACHE = "results/bench/packings"
+MODELS = ("dry", "lub", "pfv")
+
+
+def config(n: int, model: str, mode: str, remesh: int) -> RunConfig:
+    hydro = {"rolling": False, "twist": False, "remesh_interval": remesh}
+    loading: dict = {"inertial_number": 0.14}
+    if model != "dry":
+        loading["viscous_number"] = 0.2
+    if model == "pfv":
+        hydro |= {"pore_pressure": True, "permeability_factor": 100.0}
+    return RunConfig.model_validate({
+        "geometry": {"n_particles": n},
+        "material": {"roughness_mode": mode},
+        "loading": loading,
+        "hydrodynamics": hydro,
+    })
+
+
+class Timed:
+    """Wraps a method of an object and adds its wall time and calls to counters."""
+
+    def __init__(self, obj, name, totals, counts, key):
+        self.f = getattr(obj, name)
+        self.totals, self.counts, self.key = totals, counts, key
+        setattr(obj, name, self)
+
+    def __call__(self, *args, **kw):
+        t = time.perf_counter()
+        out = self.f(*args, **kw)
+        self.totals[self.key] = self.totals.get(self.key, 0.0) + time.perf_counter() - t
+        self.counts[self.key] = self.counts.get(self.key, 0) + 1
+        return out
+
+
+def instrument(sim: Simulation) -> tuple[dict, dict]:
+    totals: dict[str, float] = {}
+    counts: dict[str, int] = {}
+    for term in sim.terms:
+        if isinstance(term, Lubrication):
+            Timed(term, "add_forces", totals, counts, "lubrication")
+            Timed(term, "after_forces", totals, counts, "implicit solve")
+            Timed(term, "on_remesh", totals, counts, "re-mesh")
+        elif isinstance(term, PoreFlow):
+            Timed(term, "add_forces", totals, counts, "PFV solve")
+            Timed(term, "on_remesh", totals, counts, "re-mesh")
+        elif term is sim.contacts:
+            Timed(term, "add_forces", totals, counts, "contacts")
+    if sim.remesh is not None:  # the triangulation itself is built lazily, in on_remesh
+        Timed(sim.remesh, "remesh", totals, counts, "triangulation")
+    # the time-step update follows a re-mesh or a new neighbour list; with the pore pressure
+    # it includes the drag-rate estimate
+    Timed(sim, "update_dt", totals, counts, "re-mesh")
+    return totals, counts
+
+
+def measure(n: int, model: str, mode: str, remesh: int, steps: int, repeat: int) -> dict:
+    cfg = config(n, model, mode, remesh)
+    spec = resolve(cfg)
+    t0 = time.perf_counter()
+    packing = setup.prepare(spec, CACHE)
+    t_prep = time.perf_counter() - t0
+    sim = build_simulation(spec, packing.state(spec.density))
+    t0 = time.perf_counter()
+    for _ in range(100):  # numba compilation, first re-mesh, settling of the dashpots
+        sim.step()
+    t_warm = time.perf_counter() - t0
+    totals, counts = instrument(sim)
+    steps = max(steps, 3 * remesh + 1) if model != "dry" else steps
+    best = None
+    for _ in range(repeat):
+        totals.clear()
+        counts.clear()
+        load = os.getloadavg()[0]
+        t0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(steps):
+            sim.step()
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        if best is None or wall < best["wall"]:
+            best = {"wall": wall, "cpu": cpu, "totals": dict(totals), "counts": dict(counts),
+                    "load": load}
+    rate = cfg.rates().shear_rate
+    lub = next((t for t in sim.terms if isinstance(t, Lubrication)), None)
+    return {
+        "n": n, "model": model, "mode": mode, "remesh": remesh if model != "dry" else 0,
+        "steps": steps, "ms": 1e3 * best["wall"] / steps, "cpu_ms": 1e3 * best["cpu"] / steps,
+        "dt": sim.dt, "rate": rate, "totals": best["totals"], "counts": best["counts"],
+        "wall": best["wall"], "load": best["load"], "prep": t_prep, "warm": t_warm,
+        "pairs": len(lub.li) if lub is not None else 0,
+        "terms": spec_terms(model),
+    }
+
+
+def spec_terms(model: str) -> str:
+    return {"dry": "contacts", "lub": "contacts + normal + shear lub.",
+            "pfv": "contacts + normal + shear lub. + PFV α=100"}[model]
+
+
+def commit() -> str:
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        out = subprocess.run(["git", "-C", here, "describe", "--always", "--dirty"],
+                             capture_output=True, text=True, check=True)
+        return out.stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "?"
+
+
+KEYS = ("contacts", "lubrication", "implicit solve", "re-mesh", "triangulation", "PFV solve")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 8000])
+    parser.add_argument("--models", nargs="+", default=list(MODELS), choices=MODELS)
+    parser.add_argument("--modes", nargs="+", default=["threshold", "offset"],
+                        choices=["threshold", "offset"])
+    parser.add_argument("--remesh", type=int, default=50)
+    parser.add_argument("--steps", type=int, default=None,
+                        help="timed steps per window (default 1000 for N ≤ 2000, else 200; "
+                             "at least 3 re-mesh intervals + 1 with a fluid)")
+    parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--no-header", action="store_true")
+    args = parser.parse_args()
+    print(f"# suspsim {commit()}, NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}")
+    if not args.no_header:
+        print("| N | model (terms) | roughness | re-mesh | code | ms/step | CPU ms/step | dt [s] "
+              "| s per unit strain | CPU s per unit strain | contacts | lub. forces "
+              "| implicit solve | re-mesh | PFV solve | re-meshes "
+              "| load |")
+        print("|---" * 17 + "|")
+    for n in args.sizes:
+        for model in args.models:
+            for mode in args.modes:
+                steps = args.steps or (1000 if n <= 2000 else 200)
+                r = measure(n, model, mode, args.remesh, steps, args.repeat)
+                share = {k: r["totals"].get(k, 0.0) / r["wall"] for k in KEYS}
+                per_strain = r["ms"] / (r["rate"] * r["dt"]) / 1e3
+                cpu_per_strain = r["cpu_ms"] / (r["rate"] * r["dt"]) / 1e3
+                print(f"| {n} | {model} ({r['terms']}) | {mode} | {r['remesh'] or '–'} "
+                      f"| suspsim | {r['ms']:.2f} | {r['cpu_ms']:.2f} | {r['dt']:.3g} "
+                      f"| {per_strain:.2f} | {cpu_per_strain:.2f} "
+                      f"| {share['contacts']:.0%} | {share['lubrication']:.0%} "
+                      f"| {share['implicit solve']:.0%} "
+                      f"| {share['re-mesh'] + share['triangulation']:.0%} "
+                      f"| {share['PFV solve']:.0%} "
+                      f"| {r['counts'].get('triangulation', 0)} | {r['load']:.2f} |", flush=True)
+                print(f"RESULT code=suspsim N={n} model={model} mode={mode} "
+                      f"mesh={r['remesh']} steps={r['steps']} ms/step={r['ms']:.3f} "
+                      f"cpu_ms/step={r['cpu_ms']:.3f} dt={r['dt']:.6e} "
+                      f"gamma_dot={r['rate']:.4f} s/strain={per_strain:.2f} "
+                      f"cpu_s/strain={cpu_per_strain:.2f} pairs={r['pairs']} "
+                      f"prep={r['prep']:.1f}s warm={r['warm']:.1f}s load={r['load']:.2f}",
+                      flush=True)
+
+
+if __name__ == "__main__":
+    main()
