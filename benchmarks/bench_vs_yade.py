@@ -32,12 +32,12 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from suspsim import setup  # noqa: E402
-from suspsim.config import RunConfig  # noqa: E402
-from suspsim.engine import Simulation  # noqa: E402
-from suspsim.model import build_simulation, resolve  # noqa: E402
-from suspsim.physics.lubrication import Lubrication  # noqa: E402
-from suspsim.physics.pore_flow import PoreFlow  # noqa: E402
+from suspsim import setup
+from suspsim.config import RunConfig
+from suspsim.engine import Simulation
+from suspsim.model import build_simulation, resolve
+from suspsim.physics.lubrication import Lubrication
+from suspsim.physics.pore_flow import PoreFlow
 
 CACHE = "results/bench/packings"
 MODELS = ("dry", "lub", "pfv")
