@@ -292,8 +292,12 @@ def state_line():
     h = O.bodies[TOP].state.pos[1] - THICK / 2 - ybot
     vmax = max(b.state.vel.norm() for b in free)
     phi = utils.getSpheresVolume() / (S * h)
-    return ("H=%.4f m  phi=%.4f  T_y(contacts on top box)=%.1f Pa  max |v|=%.3g m/s (V=%.3g)  "
-            "strain=%.4f" % (h, phi, top_contact_force() / S, vmax, V, GDOT * O.dt * nshear[0]))
+    out = ("H=%.4f m  phi=%.4f  T_y(contacts on top box)=%.1f Pa  max |v|=%.3g m/s (V=%.3g)  "
+           "strain=%.4f" % (h, phi, top_contact_force() / S, vmax, V, GDOT * O.dt * nshear[0]))
+    if PFV:
+        out += "  mean pore pressure=%.1f Pa" % flow.averagePressure()
+    escaped = sum(1 for b in free if not ybot < b.state.pos[1] < O.bodies[TOP].state.pos[1])
+    return out + ("  SPHERES OUTSIDE THE PLATES: %d" % escaped if escaped else "")
 
 
 nshear = [0]

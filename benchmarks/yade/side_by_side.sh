@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# YADE and suspsim alternately on the same set-up, one core each (see README.md).
+#
+#   bash benchmarks/yade/side_by_side.sh N [OUT]     # from the repository root
+#
+# N: number of spheres (1000, 8000); OUT: folder of the logs (default
+# results/bench/yade/logs). PYTHON: the interpreter with suspsim (default
+# .venv/bin/python), run with PYTHONPATH set to this checkout. MODES: the suspsim
+# roughness modes (default "threshold offset"). Each run times two windows and keeps
+# the lower; `uptime` is written before every run. The RESULT lines of all runs are
+# collected in OUT/results_N.txt.
+set -euo pipefail
+N=${1:?usage: side_by_side.sh N [OUT]}
+ROOT=$(cd "$(dirname "$0")/../.." && pwd)
+OUT=${2:-$ROOT/results/bench/yade/logs}
+PYTHON=${PYTHON:-$ROOT/.venv/bin/python}
+MODES=${MODES:-threshold offset}
+mkdir -p "$OUT"
+export NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
+RES=$OUT/results_$N.txt
+echo "# $(date -u +%FT%TZ) suspsim $(git -C "$ROOT" describe --always --dirty), $(yade --version 2>/dev/null | tail -1)" >> "$RES"
+
+yade_run() {  # name, env assignments...
+    local name=$1; shift
+    echo "uptime: $(uptime)" | tee -a "$RES"
+    (cd "$ROOT/benchmarks/yade" && env N="$N" "$@" yade -j1 -n -x wet_shear.py) \
+        2>&1 | grep -v "Vh==NULL" > "$OUT/yade_${name}_N$N.log"
+    grep RESULT "$OUT/yade_${name}_N$N.log" | tee -a "$RES"
+}
+suspsim_run() {  # name, bench_vs_yade arguments...
+    local name=$1; shift
+    echo "uptime: $(uptime)" | tee -a "$RES"
+    (cd "$ROOT" && PYTHONPATH="$ROOT" "$PYTHON" benchmarks/bench_vs_yade.py --sizes "$N" \
+        --modes $MODES "$@") > "$OUT/suspsim_${name}_N$N.log" 2>&1
+    grep "RESULT\|^| $N" "$OUT/suspsim_${name}_N$N.log" | tee -a "$RES"
+}
+
+yade_run dry LUB=0
+suspsim_run dry --models dry
+yade_run lub LUB=1 MESH=50
+suspsim_run lub --models lub --remesh 50
+yade_run pfv LUB=1 PFV=1 MESH=50
+suspsim_run pfv --models pfv --remesh 50
+yade_run pfv1000 LUB=1 PFV=1 MESH=1000
+suspsim_run lub100 --models lub pfv --remesh 100
