@@ -43,8 +43,11 @@ CACHE = "results/bench/packings"
 MODELS = ("dry", "lub", "pfv")
 
 
-def config(n: int, model: str, mode: str, remesh: int) -> RunConfig:
-    hydro = {"rolling": False, "twist": False, "remesh_interval": remesh}
+def config(n: int, model: str, mode: str, remesh: int,
+           displacement: float | None = None) -> RunConfig:
+    hydro: dict = {"rolling": False, "twist": False, "remesh_interval": remesh}
+    if displacement is not None:
+        hydro["remesh_displacement"] = displacement
     loading: dict = {"inertial_number": 0.14}
     if model != "dry":
         loading["viscous_number"] = 0.2
@@ -95,8 +98,9 @@ def instrument(sim: Simulation) -> tuple[dict, dict]:
     return totals, counts
 
 
-def measure(n: int, model: str, mode: str, remesh: int, steps: int, repeat: int) -> dict:
-    cfg = config(n, model, mode, remesh)
+def measure(n: int, model: str, mode: str, remesh: int, steps: int, repeat: int,
+            displacement: float | None = None) -> dict:
+    cfg = config(n, model, mode, remesh, displacement)
     spec = resolve(cfg)
     t0 = time.perf_counter()
     packing = setup.prepare(spec, CACHE)
@@ -161,6 +165,10 @@ def main() -> None:
                         help="timed steps per window (default 1000 for N ≤ 2000, else 200; "
                              "at least 3 re-mesh intervals + 1 with a fluid)")
     parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--displacement", type=float, default=None,
+                        help="hydrodynamics.remesh_displacement (default: its default, 0.3; "
+                             "the plates move 0.3 a_min in about 130 steps, so a re-mesh "
+                             "interval of 1000 needs about 3)")
     parser.add_argument("--no-header", action="store_true")
     args = parser.parse_args()
     print(f"# suspsim {commit()}, NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}")
@@ -174,7 +182,8 @@ def main() -> None:
         for model in args.models:
             for mode in args.modes:
                 steps = args.steps or (1000 if n <= 2000 else 200)
-                r = measure(n, model, mode, args.remesh, steps, args.repeat)
+                r = measure(n, model, mode, args.remesh, steps, args.repeat,
+                            args.displacement)
                 share = {k: r["totals"].get(k, 0.0) / r["wall"] for k in KEYS}
                 per_strain = r["ms"] / (r["rate"] * r["dt"]) / 1e3
                 cpu_per_strain = r["cpu_ms"] / (r["rate"] * r["dt"]) / 1e3

@@ -25,14 +25,14 @@ yade_run() {  # name, env assignments...
     echo "uptime: $(uptime)" | tee -a "$RES"
     (cd "$ROOT/benchmarks/yade" && env N="$N" "$@" yade -j1 -n -x wet_shear.py) \
         2>&1 | grep -v "Vh==NULL" > "$OUT/yade_${name}_N$N.log"
-    grep RESULT "$OUT/yade_${name}_N$N.log" | tee -a "$RES"
+    grep RESULT "$OUT/yade_${name}_N$N.log" | tee -a "$RES" || echo "yade $name: no result" | tee -a "$RES"
 }
 suspsim_run() {  # name, bench_vs_yade arguments...
     local name=$1; shift
     echo "uptime: $(uptime)" | tee -a "$RES"
     (cd "$ROOT" && PYTHONPATH="$ROOT" "$PYTHON" benchmarks/bench_vs_yade.py --sizes "$N" \
         --modes $MODES "$@") > "$OUT/suspsim_${name}_N$N.log" 2>&1
-    grep "RESULT\|^| $N" "$OUT/suspsim_${name}_N$N.log" | tee -a "$RES"
+    grep "RESULT\|^| $N" "$OUT/suspsim_${name}_N$N.log" | tee -a "$RES" || echo "suspsim $name: no result" | tee -a "$RES"
 }
 
 yade_run dry LUB=0
@@ -41,5 +41,8 @@ yade_run lub LUB=1 MESH=50
 suspsim_run lub --models lub --remesh 50
 yade_run pfv LUB=1 PFV=1 MESH=50
 suspsim_run pfv --models pfv --remesh 50
-yade_run pfv1000 LUB=1 PFV=1 MESH=1000
-suspsim_run lub100 --models lub pfv --remesh 100
+# re-mesh every 1000 steps: one re-mesh per 1001-step window; YADE's run ends at a shear
+# strain of 0.72 (it went unstable near 0.75 in a longer test, see README.md)
+yade_run pfv1000 LUB=1 PFV=1 MESH=1000 STEPS=1001 TSTEPS=0
+suspsim_run pfv1000 --models pfv --remesh 1000 --displacement 5 --steps 1001
+suspsim_run default100 --models lub pfv --remesh 100

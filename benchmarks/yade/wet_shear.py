@@ -295,7 +295,11 @@ def state_line():
     out = ("H=%.4f m  phi=%.4f  T_y(contacts on top box)=%.1f Pa  max |v|=%.3g m/s (V=%.3g)  "
            "strain=%.4f" % (h, phi, top_contact_force() / S, vmax, V, GDOT * O.dt * nshear[0]))
     if PFV:
-        out += "  mean pore pressure=%.1f Pa" % flow.averagePressure()
+        # (flow.averagePressure() returned 0 or nan after a re-triangulation in tests,
+        # while every cell pressure was finite: average the cells here)
+        ps = [flow.getCellPressure(i) for i in range(flow.nCells())]
+        out += "  pore pressure: mean over cells %.1f Pa, min %.1f, max %.1f" % (
+            sum(ps) / len(ps), min(ps), max(ps))
     escaped = sum(1 for b in free if not ybot < b.state.pos[1] < O.bodies[TOP].state.pos[1])
     return out + ("  SPHERES OUTSIDE THE PLATES: %d" % escaped if escaped else "")
 
