@@ -23,7 +23,7 @@ echo "# $(date -u +%FT%TZ) suspsim $(git -C "$ROOT" describe --always --dirty), 
 yade_run() {  # name, env assignments...
     local name=$1; shift
     echo "uptime: $(uptime)" | tee -a "$RES"
-    (cd "$ROOT/benchmarks/yade" && env N="$N" "$@" yade -j1 -n -x wet_shear.py) \
+    (cd "$ROOT/benchmarks/yade" && env N="$N" "$@" timeout "${YADE_TIMEOUT:-1500}" yade -j1 -n -x wet_shear.py) \
         2>&1 | grep -v "Vh==NULL" > "$OUT/yade_${name}_N$N.log"
     grep RESULT "$OUT/yade_${name}_N$N.log" | tee -a "$RES" || echo "yade $name: no result" | tee -a "$RES"
 }
