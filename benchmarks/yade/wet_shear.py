@@ -29,6 +29,9 @@ Environment variables (defaults in brackets):
     DTF         dt = DTF * PWaveTimeStep() during shear              [0.2]
     BODYSTRESS  1: also viscousShearBodyStress/viscousNormalBodyStress
                 (per-body lubrication stresses, as for stress output) [0]
+    VCONTROL    "rate": plate speed V = gamma_dot * H(t), reset every 10 steps
+                (suspsim's default constant_shear_rate); "fixed": V = gamma_dot * H
+                at the start of the shear                            [rate]
     SEED        makeCloud seed                                         [1]
     CACHE       folder of the compacted packings (O.save)
                                                 [../../results/bench/yade]
@@ -41,7 +44,7 @@ Physics (parameters and their suspsim counterparts are listed in README.md):
     y, the layer of spheres within eps_r*a of each box is glued to it; the
     bottom plate moves at -V/2, the top plate (box + its glued spheres, one
     clump) at +V/2 and is free in y under a constant force -P0*S, its mass that
-    of its glued layer; V = gamma_dot * H at the start of the shear, then fixed
+    of its glued layer; V = gamma_dot * H(t) (VCONTROL=rate) or its start value
   * PeriodicFlowEngine: viscosity eta = IV*P0/gamma_dot, eps = eps_r = 0.035
     (lubrication gap max(h,0) + 2 eps a: suspsim's offset mode), stiffness =
     kappa (visco-elastic normal lubrication), normalLubrication, viscousShear
@@ -82,6 +85,9 @@ ALPHA = _arg("ALPHA", 100.0, float)
 DTF = _arg("DTF", 0.2, float)
 BODYSTRESS = bool(_arg("BODYSTRESS", 0, int))
 SEED = _arg("SEED", 1, int)
+VCONTROL = _arg("VCONTROL", "rate", str).lower()
+if VCONTROL not in ("rate", "fixed"):
+    raise ValueError("VCONTROL must be rate or fixed")
 # (under `yade -x`, __file__ is /usr/bin/yade: the default is relative to the working folder)
 _up = "../.." if os.getcwd().rstrip("/").endswith("benchmarks/yade") else "."
 CACHE = _arg("CACHE", os.path.join(_up, "results", "bench", "yade"), str)
@@ -102,8 +108,9 @@ WET = LUB or PFV
 
 print("=" * 70)
 print("wet_shear.py N=%d LUB=%d PFV=%d MESH=%d STEPS=%d REPEAT=%d WARM=%d DTF=%g BODYSTRESS=%d "
-      "SEED=%d  gamma_dot=%.4f 1/s eta=%.3f Pa s alpha=%g"
-      % (N, LUB, PFV, MESH, STEPS, REPEAT, WARM, DTF, BODYSTRESS, SEED, GDOT, ETA, ALPHA))
+      "SEED=%d VCONTROL=%s  gamma_dot=%.4f 1/s eta=%.3f Pa s alpha=%g"
+      % (N, LUB, PFV, MESH, STEPS, REPEAT, WARM, DTF, BODYSTRESS, SEED, VCONTROL, GDOT, ETA,
+         ALPHA))
 print("OMP threads: %s" % os.environ.get("OMP_NUM_THREADS", "?"))
 
 # masks: free spheres 1, bottom glued spheres 1|2 (same mask with the bit of
@@ -279,6 +286,18 @@ O.engines = [
         [Law2_ScGeom_FrictPhys_CundallStrack()], label="iloop"),
 ] + ([flow] if flow else []) + [NewtonIntegrator(damping=0.0, label="newton",
                                                  gravity=Vector3(0, 0, 0))]
+if VCONTROL == "rate":
+    O.engines = O.engines + [PyRunner(command="set_plate_speed()", iterPeriod=10,
+                                      label="speed")]
+
+
+def set_plate_speed():
+    """V = gamma_dot * H(t) on both plates (the top one keeps its y velocity)."""
+    v = GDOT * (O.bodies[TOP].state.pos[1] - THICK / 2 - ybot)
+    for i in bottom:
+        O.bodies[i].state.vel = Vector3(-v / 2, 0, 0)
+    O.bodies[BOT].state.vel = Vector3(-v / 2, 0, 0)
+    plate.state.vel = Vector3(v / 2, plate.state.vel[1], 0)
 
 dt_pw = utils.PWaveTimeStep()
 O.dt = DTF * dt_pw
@@ -292,8 +311,10 @@ def state_line():
     h = O.bodies[TOP].state.pos[1] - THICK / 2 - ybot
     vmax = max(b.state.vel.norm() for b in free)
     phi = utils.getSpheresVolume() / (S * h)
-    out = ("H=%.4f m  phi=%.4f  T_y(contacts on top box)=%.1f Pa  max |v|=%.3g m/s (V=%.3g)  "
-           "strain=%.4f" % (h, phi, top_contact_force() / S, vmax, V, GDOT * O.dt * nshear[0]))
+    vtop = plate.state.vel[0] * 2
+    out = ("H=%.4f m  phi=%.4f  T_y(contacts on top box)=%.1f Pa  max |v|=%.3g m/s (V=%.3g, "
+           "V/H=%.4f 1/s)  nominal strain=%.4f" % (h, phi, top_contact_force() / S, vmax, vtop,
+                                                   vtop / h, GDOT * O.dt * nshear[0]))
     if PFV:
         # (flow.averagePressure() returned 0 or nan after a re-triangulation in tests,
         # while every cell pressure was finite: average the cells here)
