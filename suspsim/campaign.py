@@ -3,7 +3,14 @@ process pool or on a Dask cluster; status of each run (collection: collect.py).
 
 Runs never share mutable files: each writes its own dataset, checkpoint and status file
 (atomic renames), so any number of processes (a pool, job-array tasks, Dask workers) can
-work on one output folder.
+work on one output folder. A process claims a run before computing it (lease.Lease on
+DIR/leases/<run_id>.lock): another process skips a run a live process holds, and takes
+over the claim of a dead one. An unreadable dataset or checkpoint is moved aside
+(<name>.corrupt), reported, and the run recomputed; it never stops the campaign.
+
+Threads: each run sets its own numba thread count (run_entry, the one place that does it,
+whichever the executor: numba's count is per Python thread, and a Dask worker runs its
+tasks in threads). Results are bit-identical for a given thread count only (threads.py).
 """
 
 from __future__ import annotations
@@ -21,15 +28,26 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-import xarray as xr
-
+from . import io, setup
 from .config import Campaign, RunConfig
-from .layout import RunPaths
+from .layout import RunPaths, check_writable, runs_dir
+from .lease import Lease, live_holder
 from .model import RunSpec, resolve
 from .runner import Interrupted, RunFailed, execute
+from .threads import max_threads, set_threads
 from .warmup import warm_up
 
-STALE_AFTER = 120.0  # s: a status file older than this belongs to a run that was stopped
+
+class CampaignError(ValueError):
+    """The campaign cannot start: nothing was run."""
+
+
+class InfeasibleRuns(CampaignError):
+    """Runs of the campaign cannot be built (the message lists them, with the fields)."""
+
+
+class OutputNotWritable(CampaignError):
+    """The output folder cannot be written (the message names the folder)."""
 
 
 @dataclass(frozen=True)
@@ -64,12 +82,14 @@ FINISHED = ("done", "unsteady")  # statuses of runs that are not run again
 @dataclass
 class Outcome:
     """What became of one run: 'done', 'unsteady' (finished without a steady state),
-    'failed' or 'interrupted'."""
+    'failed' (recorded: its dataset says why), 'interrupted', or 'skipped' (another live
+    process holds it, or finished it meanwhile)."""
 
     task: int
     status: str
     steady: dict = field(default_factory=dict)
     message: str = ""
+    recorded: bool = True
 
 
 def default_out_dir(campaign: Campaign) -> Path:
@@ -81,6 +101,40 @@ def entries(campaign: Campaign, out_dir: Path) -> list[RunEntry]:
             for task, p in enumerate(campaign.expand())]
 
 
+def adopt_renamed(items: list[RunEntry], log: Callable[[str], None] | None = None) -> int:
+    """Give the results that an earlier version of suspsim stored under another run id
+    (its hash covered the strain and the VTK settings, config.NOT_IDENTITY now leaves them
+    out) the id their configuration has now, when that is a run of `items` without a
+    dataset: the dataset, final state and VTK folder are renamed, nothing is recomputed.
+    Returns how many runs were adopted."""
+    if not items:
+        return 0
+    wanted = {e.run_id: e for e in items}
+    folder = items[0].paths.dataset.parent
+    adopted = 0
+    for path in sorted(folder.glob("*.nc")) if folder.is_dir() else []:
+        if path.stem in wanted:
+            continue
+        try:
+            run_id = RunConfig.model_validate_json(io.read_attrs(path)["config"]).run_id
+        except (io.CorruptFile, KeyError, ValueError):
+            continue  # unreadable, or a configuration this version no longer reads
+        entry = wanted.get(run_id)
+        if entry is None or entry.paths.dataset.exists():
+            continue
+        old = RunPaths(entry.out_dir, path.stem)
+        for a, b in ((old.final_state, entry.paths.final_state), (old.vtk, entry.paths.vtk),
+                     (old.dataset, entry.paths.dataset)):  # the dataset last: it marks done
+            if a.exists() and not b.exists():
+                b.parent.mkdir(parents=True, exist_ok=True)
+                a.rename(b)
+        adopted += 1
+        if log:
+            log(f"task {entry.task}: results of run {path.stem} (an earlier id of the same "
+                f"configuration) adopted as {entry.run_id}")
+    return adopted
+
+
 def label_columns(items: list[RunEntry]) -> list[str]:
     """Label names in order of first appearance."""
     cols: list[str] = []
@@ -89,20 +143,138 @@ def label_columns(items: list[RunEntry]) -> list[str]:
     return cols
 
 
+def infeasible(items: list[RunEntry]) -> list[str]:
+    """Why runs cannot be built, one line each naming the task and the fields: the cell
+    check of the preparation itself (setup.cell_problem), so that it fails here, before
+    anything runs, and not after the other runs."""
+    problems, seen = [], {}
+    for e in items:
+        pid = e.config.packing_id
+        if pid not in seen:  # runs sharing a packing share its cell
+            seen[pid] = setup.cell_problem(e.spec)
+        if seen[pid]:
+            where = ", ".join(f"{k} = {v}" for k, v in e.labels.items())
+            problems.append(f"task {e.task} ({e.run_id}{', ' + where if where else ''}): "
+                            f"{seen[pid]}")
+    return problems
+
+
 def status(entry: RunEntry) -> tuple[str, str]:
-    """(status, detail): 'done' or 'failed' from the run's dataset; 'running' while its
-    status file is fresh (detail: the strain reached); 'interrupted' when only a checkpoint
-    is left; 'todo' otherwise."""
-    if entry.path.exists():
-        with xr.open_dataset(entry.path, engine="netcdf4") as ds:
-            return str(ds.attrs.get("status", "failed")), str(ds.attrs.get("error", ""))
-    live = entry.paths.status
-    if live.exists() and time.time() - live.stat().st_mtime < STALE_AFTER:
-        info = json.loads(live.read_text())
-        return "running", f"strain {info['strain']:.3f}/{info['target']:g}"
-    if entry.paths.checkpoint.exists():
-        return "interrupted", "resumes from its checkpoint"
-    return "todo", ""
+    """(status, detail) of a run, from its files: 'done' or 'unsteady' from its dataset;
+    'running' while a live process holds its claim (detail: the holder, and the strain
+    reached or 'preparing'); 'failed' from its dataset (`run` retries it); 'corrupt' when
+    its dataset or checkpoint cannot be read (`run` moves it aside and recomputes);
+    'interrupted' when a checkpoint is left; 'todo' otherwise. Details name the files of
+    the run that were moved aside as unreadable."""
+    paths = entry.paths
+    failed = None
+    if paths.dataset.exists():
+        try:
+            attrs = io.read_attrs(paths.dataset)
+        except io.CorruptFile as exc:
+            return "corrupt", f"{exc}: `run` moves it aside and recomputes the run"
+        st = str(attrs.get("status", "failed"))
+        more = _still_to_do(entry, attrs) if st in FINISHED else ""
+        if st in FINISHED and not more:
+            return st, str(attrs.get("error", ""))
+        if st not in FINISHED:
+            failed = str(attrs.get("error", ""))
+    holder = live_holder(paths.lease)
+    if holder is not None:
+        return "running", f"{holder.describe()}: {_progress(paths, holder.pid)}"
+    if failed is not None:
+        return "failed", failed
+    notes = [f"{io.corrupt_path(p)} set aside as unreadable"
+             for p in (paths.dataset, paths.checkpoint) if io.corrupt_path(p).exists()]
+    packing = paths.packings / f"{entry.config.packing_id}.npz"
+    if packing.exists():
+        try:
+            io.check_npz(packing)
+        except io.CorruptFile as exc:
+            notes.append(f"its packing {exc}: `run` moves it aside and makes it again")
+    if paths.checkpoint.exists():
+        try:
+            io.check_npz(paths.checkpoint)
+        except io.CorruptFile as exc:
+            return "corrupt", f"{exc}: `run` moves it aside and starts the shear again"
+        return "interrupted", "; ".join(["resumes from its checkpoint", *notes])
+    if paths.dataset.exists() and failed is None:  # finished, to be continued
+        return "todo", "; ".join([more, *notes])
+    return "todo", "; ".join(notes)
+
+
+def _still_to_do(entry: RunEntry, attrs: dict) -> str:
+    """What a finished run lacks for the requested configuration ('' if nothing): a longer
+    strain, or another steady-window start (the two settings of config.NOT_IDENTITY that
+    change its dataset). `run` continues it from its final state."""
+    try:
+        stored = RunConfig.model_validate_json(attrs["config"])
+    except (KeyError, ValueError):
+        return ""  # a dataset of another version: it stands as it is
+    want, have = entry.config, stored
+    start = "from its final state" if entry.paths.final_state.exists() else (
+        "from the start (no final state kept)")
+    if want.loading.strain > have.loading.strain + 1e-9:
+        return (f"extends from strain {have.loading.strain:g} to {want.loading.strain:g}, "
+                f"{start}")
+    if want.output.steady_min_strain != have.output.steady_min_strain:
+        return (f"re-analysed with output.steady_min_strain = "
+                f"{want.output.steady_min_strain:g}, {start}")
+    return ""
+
+
+def _progress(paths: RunPaths, pid: int) -> str:
+    """The strain a running run reached, from its status file (if it is the holder's)."""
+    try:
+        info = json.loads(paths.status.read_text())
+        if int(info.get("pid", pid)) == pid:
+            return f"strain {info['strain']:.3f}/{info['target']:g}"
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    return "preparing"
+
+
+def set_aside_unreadable(out_dir: Path, log: Callable[[str], None] | None = None,
+                         ) -> list[Path]:
+    """Move every unreadable dataset in DIR/runs aside (<name>.corrupt), each under its
+    run's claim (a run being written is left alone), so that collect and report see the
+    readable ones and `run` recomputes the others; returns the files moved."""
+    log = log or (lambda msg: None)
+    moved = []
+    for path in sorted(runs_dir(out_dir).glob("*.nc")):
+        try:
+            io.read_attrs(path)
+            continue
+        except FileNotFoundError:
+            continue
+        except io.CorruptFile as exc:
+            reason = str(exc)
+        claim = Lease(RunPaths(Path(out_dir), path.stem).lease)
+        try:
+            if claim.try_acquire() is not None:
+                log(f"warning: {reason}; its run is being computed: left in place, skipped")
+                continue
+            target = _set_aside(path)
+        except OSError as exc:
+            log(f"warning: {reason}; cannot move it aside ({exc}): skipped")
+            continue
+        finally:
+            claim.release()
+        if target is not None:
+            log(f"warning: {reason}: moved aside to {target}; `suspsim run` recomputes it")
+            moved.append(target)
+    return moved
+
+
+def _set_aside(path: Path) -> Path | None:
+    """Quarantine `path` if it is (still) unreadable, under a claim held by the caller."""
+    try:
+        io.read_attrs(path)
+        return None  # replaced by a good one meanwhile
+    except FileNotFoundError:
+        return None
+    except io.CorruptFile:
+        return io.quarantine(path)
 
 
 # -- running ---------------------------------------------------------------------------
@@ -110,11 +282,37 @@ _STOP = None  # in pool workers: the campaign's stop event (set by _worker_init)
 
 
 def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
-              show_progress: bool) -> Outcome:
-    """Run one entry; failures are returned, not raised (for pools and Dask)."""
+              show_progress: bool, threads: int = 1) -> Outcome:
+    """Claim and run one entry on `threads` numba threads; failures are returned, not
+    raised (for pools and Dask). A run another live process holds is skipped; so is one
+    that was finished meanwhile."""
     if _STOP is not None and _STOP.is_set():
         return Outcome(entry.task, "interrupted", message="not started: the campaign stops")
+    claim = Lease(entry.paths.lease)
     try:
+        holder = claim.try_acquire()
+    except OSError as exc:
+        return Outcome(entry.task, "failed", message=f"cannot claim the run: {exc}",
+                       recorded=False)
+    if holder is not None:
+        return Outcome(entry.task, "skipped", message=f"held by {holder.describe()}")
+    try:
+        if claim.took_over is not None:
+            _stderr(f"task {entry.task} ({entry.run_id}): taking over from "
+                    f"{claim.took_over.describe()}, which stopped")
+        if entry.paths.dataset.exists():
+            try:
+                st = str(io.read_attrs(entry.paths.dataset).get("status", "failed"))
+            except io.CorruptFile as exc:
+                moved = io.quarantine(entry.paths.dataset)
+                _stderr(f"task {entry.task} ({entry.run_id}): {exc}: moved aside to {moved}; "
+                        "computing the run again")
+            else:
+                if status(entry)[0] in FINISHED:  # by another process, since we looked
+                    return Outcome(entry.task, "skipped", message=f"{st} by another process")
+        # here, in the thread that runs the kernels: the serial path, a pool worker or a
+        # Dask task (the count is per Python thread); 1 = the serial kernels
+        set_threads(threads)
         result = execute(
             entry.spec, entry.out_dir, campaign=campaign, labels=entry.labels,
             task=entry.task, log=_stderr,
@@ -124,9 +322,12 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float,
     except Interrupted as exc:
         return Outcome(entry.task, "interrupted", message=str(exc))
     except RunFailed as exc:
-        return Outcome(entry.task, "failed", message=str(exc))
+        return Outcome(entry.task, "failed", message=str(exc), recorded=exc.recorded)
     except Exception as exc:  # noqa: BLE001 - one bad run must not stop the campaign
-        return Outcome(entry.task, "failed", message=f"{type(exc).__name__}: {exc}")
+        return Outcome(entry.task, "failed", message=f"{type(exc).__name__}: {exc}",
+                       recorded=entry.paths.dataset.exists())
+    finally:
+        claim.release()
     return Outcome(entry.task, result.status, steady=result.steady, message=result.reason)
 
 
@@ -137,11 +338,9 @@ def _stderr(msg: str) -> None:
 def _worker_init(stop) -> None:
     global _STOP
     _STOP = stop  # runs queued before a stop request must not start
-    # one numba thread per worker: the workers already fill the cores. (Not through the
-    # NUMBA_NUM_THREADS variable: numba refuses a change of it once its threads exist.)
-    import numba
-
-    numba.set_num_threads(1)
+    # (the worker's numba threads are set by run_entry, as for every run: --threads, 1 by
+    # default since the workers already fill the cores; not through the NUMBA_NUM_THREADS
+    # variable: numba refuses a change of it once its threads exist)
     # idle workers ignore both signals: the parent cancels what has not started and
     # forwards SIGTERM; a worker running a run handles it there (checkpoint, then stop)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -152,16 +351,30 @@ def run_campaign(
     campaign: Campaign, out_dir: Path, task: int | None = None, workers: int = 1,
     executor: str = "local", scheduler: str | None = None, checkpoint_every: float = 300.0,
     log: Callable[[str], None] | None = None,
-    on_outcome: Callable[[RunEntry, Outcome], None] | None = None,
+    on_outcome: Callable[[RunEntry, Outcome], None] | None = None, threads: int = 1,
 ) -> list[Outcome]:
     """Run every run that is not done (or only `task`). Runs go one after the other,
     over `workers` processes, or to the Dask scheduler at `scheduler`
-    (executor = 'dask'). Returns the outcomes of the runs that were started."""
+    (executor = 'dask'), each on `threads` numba threads. Returns the outcomes of the runs
+    that were started or skipped because another process holds them. Raises CampaignError,
+    before anything runs, when a run's cell cannot be built (InfeasibleRuns) or out_dir
+    cannot be written (OutputNotWritable), and ValueError for a thread count numba cannot
+    give here (local executor; a Dask worker that cannot fails the run)."""
     log = log or (lambda msg: None)
+    if executor != "dask":
+        check_threads(threads, workers, log)
     items = entries(campaign, out_dir)
+    if task is not None and not 0 <= task < len(items):
+        raise IndexError(f"task {task} out of range: the campaign has {len(items)} runs")
+    problems = infeasible(items)
+    if problems:
+        raise InfeasibleRuns("cannot build " + "; ".join(problems))
+    try:
+        check_writable(out_dir)
+    except OSError as exc:
+        raise OutputNotWritable(f"output folder: {exc}") from None
+    adopt_renamed(items, log)
     if task is not None:
-        if not 0 <= task < len(items):
-            raise IndexError(f"task {task} out of range: the campaign has {len(items)} runs")
         items = [items[task]]
     todo = []
     for e in items:
@@ -174,7 +387,9 @@ def run_campaign(
 
     def report(outcome: Outcome) -> None:
         e = by_task[outcome.task]
-        if outcome.status in FINISHED:
+        if outcome.status == "skipped":
+            log(f"task {e.task} ({e.run_id}): skipped: {outcome.message}")
+        elif outcome.status in FINISHED:
             mu, phi = outcome.steady["mu"], outcome.steady["phi"]
             log(f"task {e.task} ({e.run_id}): {outcome.status}, mu = {mu[0]:.4g} ± "
                 f"{mu[1]:.2g}, phi = {phi[0]:.4g} ± {phi[1]:.2g}"
@@ -187,12 +402,13 @@ def run_campaign(
     if not todo:
         return []
     if executor == "dask":
-        return _run_dask(todo, campaign.name, scheduler, checkpoint_every, report)
+        return _run_dask(todo, campaign.name, scheduler, checkpoint_every, report, threads)
     if workers > 1 and len(todo) > 1:
-        return _run_pool(todo, campaign.name, workers, checkpoint_every, report)
+        return _run_pool(todo, campaign.name, workers, checkpoint_every, report, threads)
     outcomes = []
     for e in todo:
-        outcome = run_entry(e, campaign.name, checkpoint_every, show_progress=True)
+        outcome = run_entry(e, campaign.name, checkpoint_every, show_progress=True,
+                            threads=threads)
         outcomes.append(outcome)
         report(outcome)
         if outcome.status == "interrupted":
@@ -200,14 +416,43 @@ def run_campaign(
     return outcomes
 
 
-def _run_pool(todo, name, workers, checkpoint_every, report) -> list[Outcome]:
+def check_threads(threads: int, workers: int, log: Callable[[str], None]) -> None:
+    """ValueError if numba cannot run `threads` threads in this process; a warning through
+    `log` when threads × workers exceeds the cores available to it."""
+    if not 1 <= threads <= max_threads():
+        raise ValueError(f"--threads {threads}: numba can use 1 to {max_threads()} threads "
+                         "here (NUMBA_NUM_THREADS, by default the number of cores)")
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if threads * workers > (cores or 1):
+        log(f"warning: --threads {threads} x --workers {workers} = {threads * workers} "
+            f"threads on {cores} cores: they will compete for them")
+
+
+def _warm_up_threads(threads: int) -> None:
+    """In a child process: compile (or load) the threaded kernels into numba's cache."""
+    from . import threads as thr
+
+    set_threads(threads)
+    thr.MIN_CHUNK = 1  # (this process only) the tiny warm-up systems take them too
+    warm_up()
+
+
+def _run_pool(todo, name, workers, checkpoint_every, report, threads=1) -> list[Outcome]:
     warm_up()  # compile or load every kernel once; forked workers inherit them
     ctx = multiprocessing.get_context("fork" if sys.platform != "win32" else "spawn")
+    if threads > 1:
+        # the threaded kernels are compiled into the cache by a child, which the workers
+        # then load: compiling or running them here would start numba's threading layer
+        # in this process before it forks (GNU OpenMP, if chosen, does not survive that)
+        child = ctx.Process(target=_warm_up_threads, args=(threads,))
+        child.start()
+        child.join()
     outcomes = []
     stop = ctx.Event()
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
                              initargs=(stop,)) as pool:
-        futures = [pool.submit(run_entry, e, name, checkpoint_every, False) for e in todo]
+        futures = [pool.submit(run_entry, e, name, checkpoint_every, False, threads)
+                   for e in todo]
         forward = _forward_signals(pool, futures, stop)
         try:
             display = CampaignDisplay(todo)
@@ -232,7 +477,7 @@ def _run_pool(todo, name, workers, checkpoint_every, report) -> list[Outcome]:
     return outcomes
 
 
-def _run_dask(todo, name, scheduler, checkpoint_every, report) -> list[Outcome]:
+def _run_dask(todo, name, scheduler, checkpoint_every, report, threads=1) -> list[Outcome]:
     try:
         from distributed import Client
         from distributed import as_completed as dask_completed
@@ -244,8 +489,8 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report) -> list[Outcome]:
         raise ValueError("--executor dask needs --scheduler ADDRESS of a running scheduler")
     outcomes = []
     with Client(scheduler) as client:
-        futures = [client.submit(run_entry, e, name, checkpoint_every, False, pure=False,
-                                 key=f"suspsim-{e.run_id}") for e in todo]
+        futures = [client.submit(run_entry, e, name, checkpoint_every, False, threads,
+                                 pure=False, key=f"suspsim-{e.run_id}") for e in todo]
         for f in dask_completed(futures):
             outcomes.append(f.result())
             report(outcomes[-1])
@@ -295,13 +540,15 @@ class CampaignDisplay:
             return
         finished = {o.task for o in outcomes}
         failed = sum(o.status == "failed" for o in outcomes)
+        skipped = sum(o.status == "skipped" for o in outcomes)
         running = []
         for e in self.todo:
             if e.task not in finished:
                 st, detail = status(e)
                 if st == "running":
                     running.append(f"[{e.task}] {detail}")
-        line = (f"runs: {len(outcomes) - failed} done, {len(running)} running, {failed} failed,"
+        line = (f"runs: {len(outcomes) - failed - skipped} done, {len(running)} running, "
+                f"{failed} failed, {skipped} skipped,"
                 f" {len(self.todo) - len(outcomes) - len(running)} waiting  "
                 + "  ".join(running))
         self.width = max(self.width, len(line))

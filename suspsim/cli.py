@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from . import campaign as camp
+from .collect import CollectWarning
 from .collect import collect as collect_runs
 from .config import ConfigError, load_campaign
 
@@ -57,6 +59,11 @@ def run(
     campaign_file: CampaignArg,
     out: OutOpt = None,
     workers: Annotated[int, typer.Option("--workers", min=1, help="processes")] = 1,
+    threads: Annotated[
+        int, typer.Option("--threads", min=1,
+                          help="numba threads per run (per worker); results are bit-identical "
+                          "for a given thread count, not across thread counts")
+    ] = 1,
     task: Annotated[
         int | None,
         typer.Option("--task", help="run only this task index (job arrays); default: "
@@ -75,7 +82,9 @@ def run(
 
     A run checkpoints every --checkpoint-every seconds and on SIGTERM / SIGINT (then the
     command exits with code 75); the same command resumes it. A failed run does not stop
-    the others; the command then exits with code 1."""
+    the others; the command then exits with code 1. Each run uses --threads numba threads
+    (pair loops split in fixed chunks, one per thread); a warning is printed when threads x
+    workers exceeds the cores."""
     campaign = _load(campaign_file)
     if executor not in ("local", "dask"):
         typer.echo(f"error: --executor: '{executor}' is not one of local, dask", err=True)
@@ -91,10 +100,13 @@ def run(
     try:
         outcomes = camp.run_campaign(
             campaign, out_dir, task=task, workers=workers, executor=executor,
-            scheduler=scheduler, checkpoint_every=checkpoint_every, log=_log,
+            scheduler=scheduler, checkpoint_every=checkpoint_every, log=_log, threads=threads,
             on_outcome=lambda e, o: done_rows.append((e, o)) if o.status in camp.FINISHED
             else None,
         )
+    except camp.InfeasibleRuns as exc:
+        typer.echo(f"error: {campaign_file}: {exc}", err=True)
+        raise typer.Exit(2) from None
     except (IndexError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -112,14 +124,27 @@ def run(
             typer.echo(f"warning: task {e.task} ({e.run_id}) has no steady state: "
                        f"{o.message}", err=True)
     typer.echo(f"results in {out_dir}/runs/")
+    held = [o for o in outcomes if o.status == "skipped" and o.message.startswith("held")]
+    if held:
+        typer.echo(f"note: {len(held)} run(s) held by other live processes, skipped: tasks "
+                   + ", ".join(str(o.task) for o in held) + " (`suspsim list` shows them)",
+                   err=True)
     if any(o.status == "interrupted" for o in outcomes):
         typer.echo("interrupted: checkpoints written; run the same command to resume", err=True)
         raise typer.Exit(EXIT_INTERRUPTED)
     failed = [o for o in outcomes if o.status == "failed"]
     if failed:
+        lost = [str(o.task) for o in failed if not o.recorded]
+        if not lost:
+            where = "their datasets say why"
+        elif len(lost) == len(failed):
+            where = "no dataset could be written: see the messages above"
+        else:
+            where = (f"no dataset for task{'s' * (len(lost) > 1)} {', '.join(lost)}: see the "
+                     "messages above; the others' datasets say why")
         typer.echo(f"error: {len(failed)} run(s) failed: tasks "
                    + ", ".join(str(o.task) for o in failed)
-                   + " (their datasets say why; retry one with --task)", err=True)
+                   + f" ({where}; retry one with --task)", err=True)
         raise typer.Exit(1)
 
 
@@ -128,6 +153,10 @@ def validate(campaign_file: CampaignArg) -> None:
     """Check the campaign file and print the expanded runs; run nothing."""
     campaign = _load(campaign_file)
     items = camp.entries(campaign, Path("."))
+    problems = camp.infeasible(items)
+    if problems:
+        typer.echo(f"error: {campaign_file}: cannot build " + "; ".join(problems), err=True)
+        raise typer.Exit(2)
     cols = camp.label_columns(items)
     rows = [["task", "run_id", *cols, "P [Pa]", "eta [Pa s]", "shear rate [1/s]",
              "kappa [Pa]"]]
@@ -148,6 +177,7 @@ def list_runs(campaign_file: CampaignArg, out: OutOpt = None) -> None:
     """One line per run: task, run id, what varies, status."""
     campaign = _load(campaign_file)
     items = camp.entries(campaign, out or camp.default_out_dir(campaign))
+    camp.adopt_renamed(items, _log)
     cols = camp.label_columns(items)
     rows = [["task", "run_id", *cols, "status", "detail"]]
     for e in items:
@@ -157,13 +187,52 @@ def list_runs(campaign_file: CampaignArg, out: OutOpt = None) -> None:
 
 
 @app.command()
-def collect(out_dir: Annotated[Path, typer.Argument(help="campaign output folder")]) -> None:
-    """Merge the finished runs' datasets into DIR/steady.nc."""
-    try:
-        ds = collect_runs(out_dir)
-    except FileNotFoundError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+def collect(
+    source: Annotated[Path, typer.Argument(
+        help="campaign output folder, or a campaign TOML file (then exactly its runs)")],
+    campaign_name: Annotated[
+        str | None, typer.Option("--campaign", help="with a folder: collect only the runs "
+                                 "of this campaign (dataset attribute campaign)")
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="with a campaign file: its output folder "
+                                  "(default results/<campaign>/)")
+    ] = None,
+) -> None:
+    """Merge finished runs into DIR/steady.nc: all runs of the folder DIR (warns when it
+    holds several campaigns or runs of none), those of --campaign NAME, or exactly the
+    runs of a campaign file (warns about those it does not find). Unreadable datasets are
+    moved aside as <name>.corrupt, for `run` to recompute."""
+    if source.is_file():
+        if campaign_name is not None:
+            typer.echo("error: --campaign goes with an output folder; a campaign file "
+                       "names its campaign itself", err=True)
+            raise typer.Exit(2)
+        selection = _load(source)
+        out_dir = out or camp.default_out_dir(selection)
+    elif source.is_dir():
+        if out is not None:
+            typer.echo("error: --out goes with a campaign file; for a folder give the "
+                       "folder itself", err=True)
+            raise typer.Exit(2)
+        selection, out_dir = campaign_name, source
+    else:
+        typer.echo(f"error: {source}: no such output folder or campaign file", err=True)
+        raise typer.Exit(2)
+    camp.set_aside_unreadable(out_dir, log=_log)  # the readable runs only
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", CollectWarning)
+        try:
+            ds = collect_runs(out_dir, selection)
+        except FileNotFoundError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+        finally:
+            for w in caught:
+                if issubclass(w.category, CollectWarning):
+                    typer.echo(f"warning: {w.message}", err=True)
+                else:
+                    warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     typer.echo(f"{ds.sizes['run']} runs collected into {out_dir / 'steady.nc'}")
 
 
@@ -184,23 +253,31 @@ def report(
     out_dir: Annotated[Path, typer.Argument(help="campaign output folder")],
     figures: Annotated[
         str | None, typer.Option("--figures", help="comma-separated figures to draw "
-                                    "(default all): fig7, ..., fig13, network")
+                                    "(default all): fig7, ..., fig13, fig13polar, profiles, "
+                                    "network")
     ] = None,
     formats: Annotated[
         str, typer.Option("--format", help="comma-separated image formats: png, pdf, svg")
     ] = "png,pdf",
+    log_iv: Annotated[
+        bool, typer.Option("--log-iv", help="logarithmic I_v axes (Fig. 9 to 12)")
+    ] = False,
 ) -> None:
-    """Render the figures the results support and a summary page into DIR/report/."""
+    """Render the figures the results support and a summary page into DIR/report/
+    (report.md and report.html). report.md describes the figures of this invocation;
+    figure files of earlier ones are kept and listed apart with their dates."""
     from .report import build  # matplotlib is loaded only for a report
 
     names = None if figures is None else _csv_option("--figures", figures, build.FIGURES)
     kinds = _csv_option("--format", formats, build.FORMATS)
+    camp.set_aside_unreadable(out_dir, log=_log)  # as collect: the readable runs only
     try:
-        path = build.build_report(out_dir, figures=names, formats=kinds, log=_log)
+        path = build.build_report(out_dir, figures=names, formats=kinds, log_iv=log_iv,
+                                  log=_log)
     except FileNotFoundError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
-    typer.echo(f"report in {path}")
+    typer.echo(f"report in {path} and {path.with_suffix('.html').name}")
 
 
 @app.command("config")

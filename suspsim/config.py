@@ -2,7 +2,9 @@
 
 Every default is the reference set-up of docs/model.md §7. All quantities are SI. Models forbid
 unknown keys, so a typo in a campaign file is an error that names the field, not a silently
-ignored setting.
+ignored setting. Types are strict: a number must be a TOML number (an integer is accepted
+where a float is expected, a boolean or a string is not), a flag a TOML boolean, and no
+value anywhere may be inf or nan.
 """
 
 from __future__ import annotations
@@ -34,7 +36,11 @@ class ConfigError(Exception):
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    # strict: `pressure = true` must not become 1 Pa nor `"2"` the number 2 (pydantic's
+    # strict float still takes an int); allow_inf_nan: an infinite or undefined value is
+    # never a setting, and it would surface much later as a cryptic numerical failure
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, strict=True,
+                              allow_inf_nan=False)
 
 
 class Material(_Model):
@@ -67,7 +73,7 @@ class Material(_Model):
         "ε_r = ε/a; where contacts form and the smallest lubrication gap follow from it (see "
         "roughness_mode)")
     roughness_mode: Literal["threshold", "offset"] = Field(
-        "threshold", description="how the asperities enter the contacts and the lubrication: "
+        "offset", description="how the asperities enter the contacts and the lubrication: "
         "'threshold': the radii are the smooth surfaces, a contact forms once the gap h is "
         "below ε and lubrication sees h itself (floored at hydrodynamics.min_gap · ε); "
         "'offset': the radii are the asperity tips, a contact forms once the spheres overlap "
@@ -167,6 +173,13 @@ class Loading(_Model):
         "glued layer [kg]"
     )
 
+    @model_validator(mode="after")
+    def _one_rate(self) -> Loading:
+        # the shear rate would win and the inertial number be silently ignored
+        if self.shear_rate is not None and self.inertial_number is not None:
+            raise ValueError("give loading.shear_rate or loading.inertial_number, not both")
+        return self
+
 
 class Hydrodynamics(_Model):
     """Interstitial fluid and the lubrication terms (docs/model.md §4, §5); η = 0 is a dry run."""
@@ -217,6 +230,12 @@ class Hydrodynamics(_Model):
         "K = α S R_h²/(2 η l): 1 estimates the permeability of bead packings; larger values "
         "shorten the pore-pressure transient, whose duration scales like 1/α"
     )
+    pressure_solver: Literal["auto", "direct", "cg"] = Field(
+        "auto", description="solve of the pore-pressure system at every step: 'direct': "
+        "sparse Cholesky-type factorisation once per mesh, then two triangular solves a "
+        "step (fastest to about N = 17 000); 'cg': conjugate gradients with algebraic "
+        "multigrid, warm-started from the last pressures (memory and time linear in N); "
+        "'auto': direct below 120 000 free pores, else cg")
     pairs: Literal["delaunay", "cutoff"] = Field(
         "delaunay", description="which sphere pairs are lubricated: 'delaunay': the "
         "neighbours in the regular triangulation of the packing (the pore network), whatever "
@@ -271,8 +290,11 @@ class Numerics(_Model):
         "the list is rebuilt once a sphere has moved half of it"
     )
     max_overlap: float = Field(
-        0.3, gt=0, le=2, description="a run stops as diverged (status failed) once two "
-        "spheres overlap by more than this multiple of the smaller radius"
+        0.5, gt=0, le=2, description="a run stops as diverged (status failed) once two "
+        "spheres overlap by more than this multiple of the smaller radius; the default lets "
+        "through the physical start-up transient of offset-mode runs at large I_v (force "
+        "chains reach 0.3 of the smaller radius at I_v = 0.2, κ/P = 667), and the recorded "
+        "overlap_max shows it"
     )
     lubrication_integration: Literal["implicit", "implicit_block", "explicit"] = Field(
         "implicit", description="time integration of the lubrication dashpots (shear force "
@@ -281,6 +303,10 @@ class Numerics(_Model):
         "momentum-conserving; 'implicit_block': per-sphere 6x6 blocks, cheaper, but not "
         "momentum-conserving at large viscosity; 'explicit': with the rest of the forces, "
         "under the dashpots' viscous time-step limits")
+    implicit_tolerance: float = Field(
+        1e-4, gt=0, le=0.1, description="relative residual at which the backward-Euler "
+        "solve of the implicit dashpots stops: the relative error of the step's forces (and "
+        "of momentum conservation); 1e-4 needs about 3 iterations at I_v = 0.2, 1e-6 about 5")
 
 
 class Output(_Model):
@@ -303,11 +329,16 @@ class Output(_Model):
         "(contacts, gaps, stresses) in the flow–gradient (xy) plane"
     )
     snapshots: bool = Field(
-        True, description="write VTK snapshots (spheres and interaction network) of the "
-        "final state, and every snapshot_interval of strain if that is set"
+        True, description="write VTK snapshots (spheres, interaction network, cell box and "
+        "plates, with ParaView .pvd collections) every snapshot_interval of strain from "
+        "strain 0, and of the final state"
     )
     snapshot_interval: float | None = Field(
-        None, gt=0, description="strain between VTK snapshots; unset: the final state only"
+        0.5, gt=0, description="strain between VTK snapshots: 0.5 gives a time series of "
+        "about 2 snapshots per unit strain (13 for a shear to strain 6), each about 1 MB at "
+        "N = 1000 with lubrication (0.16 MB spheres, 0.8 MB network, a few kB box); a value "
+        "above loading.strain keeps the first and final states only; unset: the final "
+        "state only"
     )
 
 
@@ -329,8 +360,18 @@ class RunConfig(_Model):
 
     @property
     def run_id(self) -> str:
-        """Stable id: hash of the canonical JSON (sorted keys) of the configuration."""
-        return _hash(self.model_dump(mode="json"))
+        """Stable id: hash of the canonical JSON (sorted keys) of the configuration, less
+        the settings of how long it runs and what it writes besides its samples
+        (NOT_IDENTITY): a longer strain continues a finished run, another VTK interval or
+        steady-window start re-analyses it, neither makes it another run."""
+        return _hash(self.identity())
+
+    def identity(self) -> dict[str, Any]:
+        """The configuration (JSON form) that determines the run's trajectory and samples."""
+        data = self.model_dump(mode="json")
+        for section, key in NOT_IDENTITY:
+            del data[section][key]
+        return data
 
     @property
     def packing_id(self) -> str:
@@ -353,7 +394,18 @@ class RunConfig(_Model):
 
     @model_validator(mode="after")
     def _rates_consistent(self) -> RunConfig:
-        self.rates()  # raises ValueError naming the fields in conflict
+        try:
+            rates = self.rates()  # raises ValueError naming the fields in conflict
+        except ArithmeticError as exc:  # finite inputs whose combination overflows
+            raise ValueError(f"the loading cannot be resolved: {exc}") from None
+        bad = [f"{name} = {value!r}" for name, value in
+               (("P [Pa]", rates.pressure), ("shear rate [1/s]", rates.shear_rate),
+                ("viscosity [Pa s]", rates.viscosity),
+                ("kappa [Pa]", self.material.kappa(rates.pressure)))
+               if not math.isfinite(value) or (value <= 0 and not name.startswith("visc"))]
+        if bad:
+            raise ValueError("the loading resolves to " + ", ".join(bad)
+                             + ": the values given are too large or too small to combine")
         return self
 
     def rates(self) -> Rates:
@@ -425,6 +477,9 @@ class Rates:
 
 SECTIONS = ("material", "geometry", "loading", "hydrodynamics", "compaction", "numerics",
             "output")
+# fields left out of the run id: they change neither the trajectory nor the samples
+NOT_IDENTITY = (("loading", "strain"), ("output", "steady_min_strain"),
+                ("output", "snapshots"), ("output", "snapshot_interval"))
 
 
 class _Overrides(_Model):
@@ -563,7 +618,9 @@ class Campaign(_Model):
                             if cfg.run_id in seen:
                                 raise ValueError(
                                     f"runs {seen[cfg.run_id]} and {len(planned)} have the same "
-                                    f"configuration ({labels}): remove the duplicate"
+                                    f"configuration ({labels}): remove the duplicate (runs "
+                                    "that differ only in loading.strain, the steady window "
+                                    "start or the VTK settings are one run)"
                                 )
                             seen[cfg.run_id] = len(planned)
                             planned.append(PlannedRun(cfg, labels))
@@ -576,6 +633,15 @@ class Campaign(_Model):
     @model_validator(mode="after")
     def _expandable(self) -> Campaign:
         self.expand()
+        return self
+
+    @model_validator(mode="after")
+    def _name_is_a_folder_name(self) -> Campaign:
+        # the name is the output folder results/<name>: "." and ".." would write into
+        # results/ itself or beside it (a slash is already refused by the pattern)
+        if self.name in (".", ".."):
+            raise ValueError(f"name = {self.name!r} is not a folder name: use letters, digits, "
+                             "'_', '-' or '.', not only dots")
         return self
 
 
@@ -624,20 +690,51 @@ def _format_errors(exc: ValidationError, prefix: str) -> str:
     return "; ".join(lines)
 
 
+# the keys that make no runs: a file with nothing else is refused rather than run as the
+# defaults (an empty or truncated file is far more often a mistake than a request for the
+# 1000-sphere reference run; `[base]` alone asks for the defaults explicitly)
+NO_RUN_KEYS = ("name", "description")
+
+
 def load_campaign(path: str | Path) -> Campaign:
     """Read and validate a campaign TOML file; raise ConfigError naming line or field."""
     path = Path(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the file ({exc.strerror})") from None
+        raise ConfigError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
+    text = _decode(path, raw)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         # tomllib's message already carries "(at line L, column C)".
         raise ConfigError(f"{path}: TOML syntax error: {exc}") from None
+    if set(data) <= set(NO_RUN_KEYS):
+        raise ConfigError(
+            f"{path}: no runs: give a [base] table (an empty one runs the defaults) or "
+            "[[series]], [[variants]], roughness, seeds or [sweep]")
     data.setdefault("name", path.stem)
     try:
         return Campaign.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(f"{path}: invalid configuration: {_format_errors(exc, '')}") from None
+
+
+def _decode(path: Path, raw: bytes) -> str:
+    """The text of a campaign file: UTF-8 (TOML's only encoding), with or without the byte
+    order mark some editors put first; anything else is a ConfigError saying what it is."""
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ConfigError(f"{path}: the file is UTF-16 text; TOML files are UTF-8: save it "
+                          "as UTF-8")
+    if b"\x00" in raw:
+        raise ConfigError(f"{path}: not a text file (it contains NUL bytes): give the "
+                          "campaign's TOML file")
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        column = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise ConfigError(
+            f"{path}: not UTF-8 text: byte 0x{raw[exc.start]:02x} at line {line}, column "
+            f"{column} (a Latin-1 or Windows-1252 file?); TOML files are UTF-8: save it as "
+            "UTF-8") from None

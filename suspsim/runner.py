@@ -17,13 +17,13 @@ import numpy as np
 
 from . import io, setup, vtk
 from . import microstructure as micro
-from ._kernels.contact import max_overlap_ratio
+from . import observables as obs
 from .engine import Simulation
 from .layout import RunPaths
 from .model import RunSpec, build_simulation
 from .progress import Progress
 from .recorder import Recorder
-from .schema import MICRO_FIELD, STEADY_FIELDS
+from .schema import MICRO_FIELD, PROFILE_FIELD, steady_names
 from .state import BOTTOM, FREE, TOP
 from .steady import SteadyResult, assess
 
@@ -38,7 +38,12 @@ class Interrupted(Exception):
 
 
 class RunFailed(RuntimeError):
-    """A run stopped with an error; its dataset (status 'failed') records why."""
+    """A run stopped with an error; its dataset (status 'failed') records why when
+    `recorded` is true (it is false when the dataset itself could not be written)."""
+
+    def __init__(self, message: str, recorded: bool = True):
+        super().__init__(message)
+        self.recorded = recorded
 
 
 @dataclass(frozen=True)
@@ -66,20 +71,26 @@ class ShearRun:
     def __init__(self, spec: RunSpec, packing: setup.Packing):
         out = spec.output
         self.spec = spec
+        self.packing = packing
         self.sim = build_simulation(spec, packing.state(spec.density))
         self.recorder = Recorder(
             viscosity=spec.viscosity, density=spec.density, mean_diameter=spec.mean_diameter,
             band=out.bulk_band, bins=out.profile_bins, micro_bins=out.microstructure_bins,
         )
         self.next_mark = 0.0
+        self.final_state: dict[str, np.ndarray] | None = None  # checkpoint before the end
         self.vtk_dir: Path | None = None  # VTK snapshots go here when set
         self.n_snapshots = 0
         self.next_snapshot = 0.0
         self.last_snapshot_strain = -math.inf
+        self.finished = False  # the shear reached spec.strain (kept in checkpoints)
+        self.needs_forces = False  # restored at its end: forces not evaluated since
 
     def write_snapshot(self) -> None:
-        """VTK files of the spheres and the interaction network (contacts, lubrication)
-        with the forces of the current positions, numbered n_snapshots."""
+        """VTK files of the spheres, the interaction network (contacts, lubrication) with
+        the forces of the current positions and the cell box with its plates, numbered
+        n_snapshots; vtk.write_snapshot then lists 0..n_snapshots in the folder's .pvd
+        collections (so a resumed run drops the snapshots after its checkpoint)."""
         sim, s = self.sim, self.sim.state
         pairs = {name: (p.i, p.j, p.total) for name, p in sim.pair_forces().items()}
         vtk.write_snapshot(
@@ -96,7 +107,10 @@ class ShearRun:
     ) -> None:
         """Shear to spec.strain. Every `checkpoint_every` s of wall time, and when `stop` is
         requested, calls `checkpoint(self)`; on a stop request then raises Interrupted.
-        Raises DivergenceError when a sample fails the sanity checks."""
+        Raises DivergenceError when a sample fails the sanity checks. Returns at once when
+        the shear has finished (restored from the final checkpoint)."""
+        if self.finished:
+            return
         sim, state, rec = self.sim, self.sim.state, self.recorder
         interval, target = self.spec.output.record_interval, self.spec.strain
         every = self.spec.output.snapshot_interval
@@ -113,6 +127,10 @@ class ShearRun:
                 if stop.requested:
                     raise Interrupted(f"stopped at strain {state.strain:.4g}")
                 due = False
+            if (state.strain >= target - 1e-12 and state.strain >= self.next_mark - 1e-12):
+                # the state before the last sample: what a run to a longer strain is in
+                # here, so that extending this run continues it bit for bit
+                self.final_state = self.checkpoint()
             sim.compute_forces()
             if state.strain >= self.next_mark - 1e-12:
                 rec.sample(sim)
@@ -125,6 +143,7 @@ class ShearRun:
                 if progress is not None:
                     progress.update(state.strain, sim.n_steps)
                 if state.strain >= target - 1e-12:
+                    self.finished = True
                     return
                 due = time.monotonic() - last_checkpoint > checkpoint_every
             sim.advance()
@@ -134,6 +153,8 @@ class ShearRun:
         snap["run/next_mark"] = np.asarray(self.next_mark)
         snap["run/n_snapshots"] = np.asarray(self.n_snapshots)
         snap["run/next_snapshot"] = np.asarray(self.next_snapshot)
+        snap["run/last_snapshot_strain"] = np.asarray(self.last_snapshot_strain)
+        snap["run/finished"] = np.asarray(self.finished)
         for name, values in self.recorder.data.items():
             snap[f"rec/{name}"] = np.asarray(values)
         return snap
@@ -143,6 +164,9 @@ class ShearRun:
         self.next_mark = float(snap["run/next_mark"])
         self.n_snapshots = int(snap.get("run/n_snapshots", 0))
         self.next_snapshot = float(snap.get("run/next_snapshot", 0.0))
+        self.last_snapshot_strain = float(snap.get("run/last_snapshot_strain", -math.inf))
+        self.finished = bool(snap.get("run/finished", False))
+        self.needs_forces = self.finished
         self.recorder.data = {
             k[4:]: list(v) for k, v in snap.items() if k.startswith("rec/")
         }
@@ -166,8 +190,7 @@ def check_sanity(sim: Simulation, max_overlap: float) -> None:
     y = s.x[free, 1]
     if free.any() and (y.min() < 0.0 or y.max() > s.height):
         raise DivergenceError(f"a sphere left the cell through a plate at strain {s.strain:.4g}")
-    c = sim.contacts
-    worst = max_overlap_ratio(s.x, s.radius, c.pi, c.pj, s.length, s.width)
+    worst = sim.contacts.max_overlap(s)
     if worst > max_overlap:
         raise DivergenceError(
             f"overlap of {worst:.3g} times the smaller radius at strain {s.strain:.4g} "
@@ -180,8 +203,7 @@ def steady_state(spec: RunSpec, samples: dict[str, np.ndarray]) -> SteadyResult:
     """The steady window of mu and phi after output.steady_min_strain, the means, errors
     and effective sample counts of every steady field and stress share over it, and
     whether the run reached a steady state (steady.assess says why not)."""
-    names = [*STEADY_FIELDS, *(k for k in samples if k.startswith(("tau_", "sigma_yy_")))]
-    return assess(samples["strain"], {k: samples[k] for k in names},
+    return assess(samples["strain"], {k: samples[k] for k in steady_names(samples)},
                   spec.output.steady_min_strain, tested=("mu", "phi"))
 
 
@@ -214,42 +236,69 @@ def execute(
     """Prepare (or reuse) the packing, shear (from the run's checkpoint if there is one),
     and write the run dataset atomically (file layout: layout.RunPaths).
 
-    Checkpoints are written every `checkpoint_every` s of wall time and on SIGTERM /
-    SIGINT (then Interrupted is raised); the checkpoint is removed once the dataset is
-    written. While it shears, the run's status file tells its strain. progress_label None:
-    no progress line; labels, task: campaign labels for the dataset. A diverging run writes
-    a dataset with status 'failed' and the samples up to the failure, then raises
-    RunFailed. A run without a steady state (too short, still drifting, too few effective
-    samples) ends with status 'unsteady' and the reason."""
+    Checkpoints are written every `checkpoint_every` s of wall time, on SIGTERM / SIGINT
+    (then Interrupted is raised) and at the end of the shear; the checkpoint is removed
+    once the dataset of a finished run is written, so a failed final write loses nothing
+    (the next attempt resumes from the final checkpoint and only writes). A signal during
+    the preparation stops it within a time step (Interrupted; it is redone next time).
+    While it shears, the run's status file tells its strain. progress_label None: no
+    progress line; labels, task: campaign labels for the dataset. A run that fails, in the
+    preparation or in the shear (a divergence, a full disk, ...), writes a dataset with
+    status 'failed', the reason and the samples up to the failure, keeps its last
+    checkpoint for the retry, and raises RunFailed. An unreadable checkpoint is moved aside
+    (.corrupt) and the shear starts again. A run without a steady state (too short, still
+    drifting, too few effective samples) ends with status 'unsteady' and the reason."""
+    log = log or (lambda msg: None)
     paths = RunPaths(Path(out_dir), spec.run_id)
     flag = StopFlag()
+    meta = {"campaign": campaign, "labels": labels, "task": task}
     # signals are caught from the preparation to the final write: one during the
-    # preparation is honoured as soon as the shear starts (at strain 0, with a checkpoint);
-    # one after the shear lets the dataset be written, then stops the campaign
+    # preparation stops it; one during the shear checkpoints and stops; one after the
+    # shear lets the dataset be written, then stops the campaign
     with stop_on_signals(flag):
         t0 = time.monotonic()
-        packing = setup.prepare(spec, paths.packings, log=log)
+        started = io.now()
+        try:
+            packing = setup.prepare(spec, paths.packings, log=log,
+                                    stop=lambda: flag.requested)
+            run, started = _start(spec, packing, paths, log, started)
+        except setup.Stopped as exc:
+            raise Interrupted(f"{spec.run_id}: {exc} during the preparation, which is redone "
+                              "next time") from None
+        except Exception as exc:  # noqa: BLE001 - every failure is recorded, not raised raw
+            error = f"preparation failed: {_reason(exc)}"
+            timing = {"wall_time_preparation": time.monotonic() - t0, "wall_time_shear": 0.0,
+                      "start_time": started}
+            recorded = _write_failure(spec, paths, error, timing, meta, log)
+            raise RunFailed(f"{spec.run_id}: {error}", recorded) from None
         t1 = time.monotonic()
-        run = ShearRun(spec, packing)
-        if spec.output.snapshots:
-            run.vtk_dir = paths.vtk
-        if paths.checkpoint.exists():
-            run.restore(io.read_checkpoint(paths.checkpoint))
-            if log:
-                log(f"{spec.run_id}: resumed from its checkpoint at strain "
-                    f"{run.sim.state.strain:.4g}")
         progress = Progress(spec.strain, label=progress_label or "", live=paths.status,
                             show=progress_label is not None)
         error = None
         try:
             run.run(progress, stop=flag, checkpoint_every=checkpoint_every,
-                    checkpoint=lambda r: io.write_checkpoint(r.checkpoint(), paths.checkpoint))
+                    checkpoint=lambda r: io.write_checkpoint(
+                        {**r.checkpoint(), START_KEY: np.asarray(started)}, paths.checkpoint))
         except DivergenceError as exc:
             error = str(exc)
+        except Interrupted:
+            raise  # checkpointed: not a failure
+        except Exception as exc:  # noqa: BLE001 - a full disk, a solver failure, ...
+            error = f"shear failed at strain {run.sim.state.strain:.4g}: {_reason(exc)}"
         finally:
             progress.close()
-        wall = {"wall_time_preparation": t1 - t0, "wall_time_shear": time.monotonic() - t1}
-        result = _write_dataset(spec, run, packing, paths, error, wall, campaign, labels, task)
+        timing = {"wall_time_preparation": t1 - t0, "wall_time_shear": time.monotonic() - t1,
+                  "start_time": started}
+        if error is None:
+            _finish(run, paths, log, started)
+        try:
+            result = _write_dataset(spec, run, packing, paths, error, timing, campaign, labels,
+                                    task)
+        except io.WriteError as exc:
+            kept = (f"; its checkpoint {paths.checkpoint} is kept: run again to "
+                    + ("write the dataset" if error is None else "retry")
+                    if paths.checkpoint.exists() else "")
+            raise RunFailed(f"{spec.run_id}: {exc}{kept}", recorded=False) from None
     if error is not None:
         raise RunFailed(f"{spec.run_id}: {error}")
     if flag.requested:
@@ -257,16 +306,121 @@ def execute(
     return result
 
 
+START_KEY = "run/start_time"  # checkpoint entry: when the run's first part started
+
+
+def _reason(exc: BaseException) -> str:
+    """An exception in one line: its message, prefixed by its type unless it is one of the
+    run's own (whose messages are written to be read as they are)."""
+    if isinstance(exc, (io.WriteError, io.CorruptFile, setup.PreparationError)):
+        return str(exc)
+    return f"{type(exc).__name__}: {exc}"
+
+
+def _start(spec: RunSpec, packing: setup.Packing, paths: RunPaths, log, started: str,
+           ) -> tuple[ShearRun, str]:
+    """The run's ShearRun, restored from its checkpoint when there is a readable one (and
+    the run's first start time: a resumed run started when its first part did); an
+    unreadable one is moved aside (.corrupt) and the shear starts from the packing."""
+    run = ShearRun(spec, packing)
+    if spec.output.snapshots:
+        run.vtk_dir = paths.vtk
+    if not paths.checkpoint.exists():
+        return _continued(run, paths, log), started
+    try:
+        snap = io.read_checkpoint(paths.checkpoint)
+        run.restore(snap)
+        started = str(snap.get(START_KEY, started))
+    except Exception as exc:  # noqa: BLE001 - unreadable, or not a checkpoint of this run
+        reason = str(exc) if isinstance(exc, io.CorruptFile) else (
+            f"{paths.checkpoint} does not fit this run ({type(exc).__name__}: {exc})")
+        moved = io.quarantine(paths.checkpoint)
+        log(f"{spec.run_id}: {reason}: moved aside to {moved}; the shear starts again")
+        run = ShearRun(spec, packing)  # a half-restored run is no start
+        if spec.output.snapshots:
+            run.vtk_dir = paths.vtk
+        return run, started
+    log(f"{spec.run_id}: resumed from its checkpoint at strain {run.sim.state.strain:.4g}"
+        + (" (shear finished: writing its dataset)" if run.finished else ""))
+    return run, started
+
+
+def _continued(run: ShearRun, paths: RunPaths, log) -> ShearRun:
+    """A run whose earlier, shorter version finished: continued from that one's final
+    state (the state before its last sample), which gives the samples of a run made
+    straight to the longer strain, bit for bit; unchanged when there is none."""
+    if not (paths.final_state.exists() and paths.dataset.exists()):
+        return run
+    try:
+        run.restore(io.read_checkpoint(paths.final_state))
+    except Exception as exc:  # noqa: BLE001 - unreadable, or from another version
+        moved = io.quarantine(paths.final_state)
+        log(f"{run.spec.run_id}: its final state cannot be used ({_reason(exc)}): moved "
+            f"aside to {moved}; the shear starts again")
+        fresh = ShearRun(run.spec, run.packing)
+        fresh.vtk_dir = run.vtk_dir
+        return fresh
+    log(f"{run.spec.run_id}: continues from its final state at strain "
+        f"{run.sim.state.strain:.4g}")
+    return run
+
+
+def _finish(run: ShearRun, paths: RunPaths, log, started: str) -> None:
+    """After the shear: the final VTK snapshot (the final state, which the report
+    pictures), then the final checkpoint, which stays until the dataset is written. Either
+    failing is logged, not fatal: the dataset matters most."""
+    if run.vtk_dir is not None and run.last_snapshot_strain < run.sim.state.strain:
+        try:
+            if run.needs_forces:
+                run.sim.compute_forces()  # restored from a final checkpoint: no forces yet
+            run.write_snapshot()
+        except Exception as exc:  # noqa: BLE001
+            log(f"{run.spec.run_id}: warning: final VTK snapshot not written: {_reason(exc)}")
+    try:
+        io.write_checkpoint({**run.checkpoint(), START_KEY: np.asarray(started)},
+                            paths.checkpoint)
+    except io.WriteError as exc:
+        log(f"{run.spec.run_id}: warning: final checkpoint not written: {exc}")
+
+
+def _write_failure(spec: RunSpec, paths: RunPaths, error: str, timing: dict, meta: dict,
+                   log) -> bool:
+    """The dataset of a run that failed before its shear: status 'failed', the reason, no
+    samples. Returns whether it could be written (the failure may be the disk's)."""
+    cfg = spec.config
+    # the attributes of _write_dataset that exist without a simulation
+    attrs = {
+        "run_id": spec.run_id, "campaign": meta["campaign"], "config": cfg.model_dump_json(),
+        "labels": json.dumps(meta["labels"] or {}), "task": meta["task"],
+        "seed": cfg.seed, "status": "failed", "error": error, "steady_reason": "",
+        "packing_id": cfg.packing_id, "n_particles": cfg.geometry.n_particles, **timing,
+        "hydrodynamic_terms": spec.hydrodynamic_terms(), "wet": int(spec.wet),
+        "viscosity": spec.viscosity, "pressure": spec.pressure,
+        "imposed_shear_rate": spec.shear_rate, "roughness": cfg.material.roughness,
+        "n_snapshots": 0, "end_time": io.now(),
+    }
+    out = spec.output
+    empty = {"time": np.zeros(0), "strain": np.zeros(0)}
+    try:
+        io.write_atomic(io.run_dataset(empty, {}, None, attrs, labels=meta["labels"],
+                                       record_interval=out.record_interval,
+                                       micro_bins=out.microstructure_bins,
+                                       profile_bins=out.profile_bins), paths.dataset)
+    except io.WriteError as exc:
+        log(f"{spec.run_id}: {exc}")
+        return False
+    return True
+
+
 def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: RunPaths,
-                   error: str | None, wall: dict, campaign: str, labels: dict | None,
+                   error: str | None, timing: dict, campaign: str, labels: dict | None,
                    task: int) -> RunResult:
-    """The final VTK snapshot, the steady state and the run dataset; then the checkpoint
-    goes (it is kept until the dataset is written, so a failed write loses nothing)."""
-    if (error is None and run.vtk_dir is not None
-            and run.last_snapshot_strain < run.sim.state.strain):
-        run.write_snapshot()  # the final state, which the report pictures
+    """The steady state and the run dataset (raises io.WriteError naming the file); then
+    the checkpoint of a finished run goes (it is kept until the dataset is written, so a
+    failed write loses nothing; a failed run keeps it, so that a retry resumes)."""
     samples, sim = run.recorder.arrays(), run.sim
     sums = samples.pop(MICRO_FIELD, None)
+    heights = samples.pop(PROFILE_FIELD, None)
     result = steady_state(spec, samples) if error is None else None
     window = result.window if result else None
     status = "failed" if error else ("done" if result.steady else "unsteady")
@@ -274,6 +428,11 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: 
     if window is not None and sums is not None:
         profiles = micro.steady_profiles(sums[window.start:window.stop], sim.state.n,
                                          spec.pressure)
+    gap_profiles = None
+    # a checkpoint written before the profiles were recorded has fewer rows: no profiles
+    if (window is not None and heights is not None
+            and len(heights) == len(samples["strain"])):
+        gap_profiles = obs.steady_profiles(heights[window.start:window.stop])
     cfg = spec.config
     stats = sim.statistics()
     attrs = {
@@ -286,14 +445,22 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: 
         "n_glued_top": int((sim.state.group == TOP).sum()), "cell_length": sim.state.length,
         "cell_width": sim.state.width, "steps": int(stats.pop("steps")),
         "neighbour_rebuilds": int(stats.pop("neighbour_rebuilds")),
-        "compaction_steps": packing.compaction_steps, **wall,
+        "compaction_steps": packing.compaction_steps, **timing,
         "hydrodynamic_terms": spec.hydrodynamic_terms(), "wet": int(spec.wet),
         "viscosity": spec.viscosity, "pressure": spec.pressure,
-        "imposed_shear_rate": spec.shear_rate, "n_snapshots": run.n_snapshots, **stats,
+        "imposed_shear_rate": spec.shear_rate, "roughness": cfg.material.roughness,
+        "n_snapshots": run.n_snapshots, **stats, "end_time": io.now(),
     }
     steady = result.stats if result else {}
-    io.write_atomic(io.run_dataset(samples, steady, window, attrs, profiles), paths.dataset)
-    paths.checkpoint.unlink(missing_ok=True)
+    out = spec.output
+    ds = io.run_dataset(samples, steady, window, attrs, profiles, gap_profiles,
+                        labels=labels, record_interval=out.record_interval,
+                        micro_bins=out.microstructure_bins, profile_bins=out.profile_bins)
+    if run.final_state is not None:
+        io.write_checkpoint(run.final_state, paths.final_state, compressed=True)
+    io.write_atomic(ds, paths.dataset)
+    if error is None:
+        paths.checkpoint.unlink(missing_ok=True)
     if result is None:
         return RunResult(paths.dataset, status, error or "", {})
     return RunResult(paths.dataset, status, result.reason, result.values())

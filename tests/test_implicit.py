@@ -19,15 +19,18 @@ from suspsim.physics.term import TermBase
 from suspsim.state import State
 from suspsim.testing import random_cluster, two_spheres
 
-LAW = ContactLaw.from_material(Material(roughness=0.01))
+LAW = ContactLaw.from_material(Material(roughness=0.01, roughness_mode="threshold"))
 ETA = 98.0  # η of the reference set-up at I_v = 0.2 [Pa s]
 SKIN = 0.005  # Verlet skin [m]
 SCHEMES = ("implicit", "implicit_block")
 
 
 def params(eta=ETA, scheme="implicit", **kw):
+    # the scheme's properties are checked with the solve run tight (1e-8); the default
+    # tolerance (1e-4) only bounds the force error, which one test checks separately
     kw = {"normal": True, "shear": True, "rolling": True, "twist": True,
-          "rolling_coefficient": 0.6, "pairs": "cutoff", "cutoff": 1.0, **kw}
+          "rolling_coefficient": 0.6, "pairs": "cutoff", "cutoff": 1.0, "tolerance": 1e-8,
+          **kw}
     return LubricationParams(viscosity=eta, integration=scheme, **kw)
 
 
@@ -434,7 +437,7 @@ def test_backward_euler_dissipates_and_conserves_momentum(eta):
             steps += 1
         assert steps > 50 and lub.solver_unconverged == 0
         p1 = (s.mass[:, None] * s.v).sum(axis=0)
-        assert np.abs(p1 - p0).max() < 10 * lub.tolerance * exchanged
+        assert np.abs(p1 - p0).max() < 10 * lub.p.tolerance * exchanged
 
 
 class UniformAcceleration(TermBase):
@@ -592,3 +595,53 @@ def test_resume_is_identical(scheme):
         b.step()
     np.testing.assert_array_equal(a.state.x, b.state.x)
     np.testing.assert_array_equal(a.state.omega, b.state.omega)
+
+
+def test_default_tolerance_bounds_the_force_error():
+    """With the default tolerance the effective forces of a step are within 1e-3 (relative,
+    largest component) of the tight solve's: the tolerance is a relative force error."""
+    from suspsim.config import Numerics
+
+    tol = Numerics().implicit_tolerance
+    forces = []
+    for t in (tol, 1e-10):
+        s = glued_cluster(5)
+        s.v[:] = np.random.default_rng(1).normal(0, 0.05, s.v.shape)
+        lub = Lubrication(params(100 * ETA, "implicit", tolerance=t), LAW)
+        sim = Simulation(s, Contacts(LAW, SKIN),
+                         PlateControl(pressure=1.0, plate_mass=s.mass[s.group == 2].sum()),
+                         terms=(lub,))
+        sim.compute_forces()
+        forces.append(lub.effective_forces()[0][s.group == 0])
+    scale = np.abs(forces[1]).max()
+    assert scale > 0
+    assert np.abs(forces[0] - forces[1]).max() < 1e-3 * scale
+
+
+@pytest.mark.validation
+def test_implicit_and_explicit_runs_agree_in_mu_and_phi(tmp_path):
+    """N = 300, I_v = 0.2, three seeds, strain 6: the implicit default at the elastic time
+    step and the explicit scheme at its own viscous step give the same steady μ and φ
+    within the spread of the seeds (two standard errors of the difference)."""
+    from suspsim import runner, setup
+    from suspsim.model import resolve
+    from suspsim.testing import small_run_config
+
+    results = {"implicit": [], "explicit": []}
+    for seed in (1, 2, 3):
+        for scheme in results:
+            cfg = small_run_config(n_particles=300, strain=6.0, viscous_number=0.2)
+            cfg = cfg.model_validate({**cfg.model_dump(), "seed": seed,
+                                      "numerics": {"lubrication_integration": scheme},
+                                      "output": {"steady_min_strain": 2.0}})
+            spec = resolve(cfg)
+            samples, _ = runner.shear(spec, setup.prepare(spec, tmp_path))
+            steady = runner.steady_state(spec, samples).values()
+            results[scheme].append((steady["mu"][0], steady["phi"][0]))
+    imp, exp = np.array(results["implicit"]), np.array(results["explicit"])
+    for k, name in enumerate(("mu", "phi")):
+        diff = imp[:, k].mean() - exp[:, k].mean()
+        err = np.sqrt(imp[:, k].var(ddof=1) / 3 + exp[:, k].var(ddof=1) / 3)
+        print(f"{name}: implicit {imp[:, k].mean():.4g}, explicit {exp[:, k].mean():.4g}, "
+              f"difference {diff:.3g} ± {err:.2g}")
+        assert abs(diff) < 2 * err + 1e-12

@@ -19,6 +19,7 @@ from .._kernels import neighbours as kn
 from .._kernels.stress import pair_stress
 from ..observables import branch_vectors
 from ..state import FREE, checkpoint_attributes, restore_attributes
+from ..threads import call
 from .term import PairForces, TermBase
 
 
@@ -102,16 +103,19 @@ class Contacts(TermBase):
         self.plate_stress.fill(0.0)
         self.n_contacts.fill(0)
         self.plate_force.fill(0.0)
-        kc.pair_contacts(
+        call(
+            kc.pair_contacts, kc.pair_contacts_threaded,
             s.x, s.v, s.omega, s.radius, s.mass, self.pi, self.pj, self.fs, self.fc, s.length,
             s.width, law.stiffness, law.stiffness_ratio, law.friction, law.roughness,
             law.offset_mode, law.restitution, sim.dt, sim.force, sim.torque, self.n_contacts,
+            work=len(self.pi),
         )
-        kc.plate_contacts(
+        call(
+            kc.plate_contacts, kc.plate_contacts_threaded,
             s.x, s.v, s.omega, s.radius, s.mass, s.group, self.fs_plate, s.height,
             sim.v_bottom, sim.v_top, law.stiffness, law.stiffness_ratio, law.friction,
             law.roughness, law.offset_mode, law.restitution, sim.dt, sim.force, sim.torque,
-            self.plate_stress, self.n_contacts, self.plate_force,
+            self.plate_stress, self.n_contacts, self.plate_force, work=s.n,
         )
 
     def plate_load(self) -> np.ndarray:
@@ -125,9 +129,17 @@ class Contacts(TermBase):
                 + self.plate_stress}
 
     def sample(self, sim) -> dict[str, float]:
-        """coordination: contacts (spheres and plates) per free sphere."""
-        free = sim.state.group == FREE
-        return {"coordination": float(self.n_contacts[free].mean()) if free.any() else 0.0}
+        """coordination: contacts (spheres and plates) per free sphere; overlap_max: the
+        largest overlap −h of two spheres over the smaller radius."""
+        s = sim.state
+        free = s.group == FREE
+        return {"coordination": float(self.n_contacts[free].mean()) if free.any() else 0.0,
+                "overlap_max": self.max_overlap(s)}
+
+    def max_overlap(self, s) -> float:
+        """Largest overlap of the smooth surfaces of a pair over its smaller radius."""
+        return float(call(kc.max_overlap_ratio, kc.max_overlap_ratio_threaded, s.x, s.radius,
+                          self.pi, self.pj, s.length, s.width, work=len(self.pi)))
 
     def pairs(self, sim) -> PairForces:
         return PairForces(self.pi, self.pj, {"contact": self.fc}, self.in_contact(sim.state))

@@ -27,6 +27,7 @@ from .._kernels import lubrication as kl
 from .._kernels import neighbours as kn
 from .._kernels.stress import pair_stress
 from ..state import checkpoint_attributes, restore_attributes
+from ..threads import call
 from .contact import ContactLaw
 from .term import PairForces, TermBase, pair_sums
 
@@ -50,22 +51,24 @@ class LubricationParams:
     remesh_displacement: float = 0.3
     # dashpots: 'implicit' (backward Euler), 'implicit_block' (block update) or 'explicit'
     integration: str = "implicit"
+    tolerance: float = 1e-4  # relative residual of the backward-Euler solve
 
     @property
     def implicit(self) -> bool:
         return self.integration != "explicit"
 
     @classmethod
-    def from_config(cls, hydro, viscosity: float, integration: str) -> LubricationParams:
-        """From config.Hydrodynamics, the resolved η [Pa s] and how the dashpots are
-        integrated (config.Numerics.lubrication_integration)."""
+    def from_config(cls, hydro, viscosity: float, numerics) -> LubricationParams:
+        """From config.Hydrodynamics, the resolved η [Pa s] and config.Numerics (how the
+        dashpots are integrated)."""
         return cls(
             viscosity=viscosity, normal=hydro.normal, shear=hydro.shear,
             rolling=hydro.rolling, twist=hydro.twist, shear_model=hydro.shear_model,
             rolling_coefficient=hydro.rolling_coefficient, min_gap=hydro.min_gap,
             deflected_gap=hydro.maxwell_gap == "deflected", pairs=hydro.pairs,
             cutoff=hydro.cutoff, remesh_displacement=hydro.remesh_displacement,
-            integration=integration,
+            integration=numerics.lubrication_integration,
+            tolerance=numerics.implicit_tolerance,
         )
 
 
@@ -77,7 +80,6 @@ class Lubrication(TermBase):
     uses_remesh = True
     theta = ki.THETA  # θ of the block update's added-mass weights
     weighting = ki.MOBILITY  # how a pair's block is shared by its two spheres
-    tolerance = 1e-6  # backward Euler: relative residual of the conjugate gradients
     max_iterations = 200
     precondition_interval = 20  # steps between rebuilds of the conjugate gradients' blocks
 
@@ -158,13 +160,14 @@ class Lubrication(TermBase):
     # -- forces -----------------------------------------------------------------------
     def add_forces(self, sim) -> None:
         s, p, law = sim.state, self.p, self.law
-        self.floor_hits += kl.lubrication(
+        self.floor_hits += call(
+            kl.lubrication, kl.lubrication_threaded,
             s.x, s.v, s.omega, s.radius, self.li, self.lj, self.f_normal, self.f_pair,
             s.length, s.width,
             law.stiffness, p.viscosity, law.roughness, law.offset_mode, p.min_gap, self._h_cut,
             p.normal, p.shear, p.rolling, p.twist, self._shear_model, p.rolling_coefficient,
             p.deflected_gap, sim.dt, sim.force, sim.torque,
-            *((self.table,) if self.implicit else ()),
+            self.table if self.implicit else None, work=len(self.li),
         )
         self.pair_steps += len(self.li)
 
@@ -189,11 +192,12 @@ class Lubrication(TermBase):
         correction = np.empty((len(self.li), 3))
         if self.p.integration == "implicit_block":
             unbalanced = np.empty_like(correction)
-            ki.pair_corrections(self.table, self.li, self.lj, s.radius, s.mass, s.inertia,
-                                s.group, self.weighting, du, weights, correction, unbalanced)
+            call(ki.pair_corrections, ki.pair_corrections_threaded, self.table, self.li,
+                 self.lj, s.radius, s.mass, s.inertia, s.group, self.weighting, du, weights,
+                 correction, unbalanced, work=len(self.li))
         else:
-            ki.pair_shear_forces(self.table, self.li, self.lj, s.radius, s.group, du, dup,
-                                 correction)
+            call(ki.pair_shear_forces, ki.pair_shear_forces_threaded, self.table, self.li,
+                 self.lj, s.radius, s.group, du, dup, correction, work=len(self.li))
         self.f_pair[:, 1] += correction
         # the glued spheres feel the pair forces as recorded, so that the load on the top
         # plate (T_x, T_y) and the glued layers' stress shares agree with the pair shares;
@@ -213,8 +217,9 @@ class Lubrication(TermBase):
         (_kernels/implicit.damping_blocks)."""
         s = sim.state
         blocks = np.empty((s.n, ki.NSUM))
-        plate = ki.damping_blocks(self.table, self.li, self.lj, s.radius, s.mass, s.inertia,
-                                  s.group, self.weighting, blocks)
+        plate = call(ki.damping_blocks, ki.damping_blocks_threaded, self.table, self.li,
+                     self.lj, s.radius, s.mass, s.inertia, s.group, self.weighting, blocks,
+                     work=len(self.li))
         return blocks, plate
 
     def _block_step(self, sim, plate_net: float, moving: bool) -> tuple:
@@ -223,8 +228,8 @@ class Lubrication(TermBase):
         blocks, plate = self.damping_blocks(sim)
         f_eff, t_eff, du = np.empty((s.n, 3)), np.empty((s.n, 3)), np.empty((s.n, 6))
         weights = np.empty(s.n)
-        ki.implicit_forces(sim.force, sim.torque, s.mass, s.inertia, s.group, blocks,
-                           self.theta, dt, f_eff, t_eff, du, weights)
+        call(ki.implicit_forces, ki.implicit_forces_threaded, sim.force, sim.torque, s.mass,
+             s.inertia, s.group, blocks, self.theta, dt, f_eff, t_eff, du, weights, work=s.n)
         w_plate = ki.added_mass_weight(self.theta, dt * plate / mass)
         dup = plate_net * dt / (mass + w_plate * dt * plate) if moving else 0.0
         return f_eff, t_eff, du, dup, weights
@@ -239,19 +244,21 @@ class Lubrication(TermBase):
                 or len(self._preconditioner[1]) != s.n):
             blocks, plate = self.damping_blocks(sim)
             factors = np.empty((s.n, 6, 6))
-            ki.factor_blocks(blocks, s.mass, s.inertia, s.group, dt, factors)
+            call(ki.factor_blocks, ki.factor_blocks_threaded, blocks, s.mass, s.inertia,
+                 s.group, dt, factors, work=s.n)
             self._preconditioner = (sim.n_steps, factors, mass + dt * plate)
         _, factors, plate_pre = self._preconditioner
         rhs = dt * np.concatenate((sim.force, sim.torque), axis=1)
         du = self._du_guess.copy() if len(self._du_guess) == s.n else np.zeros((s.n, 6))
-        dup, its, residual = ki.solve_backward_euler(
+        dup, its, residual = call(
+            ki.solve_backward_euler, ki.solve_backward_euler_threaded,
             self.table, self.li, self.lj, s.radius, s.group, s.mass, s.inertia, mass, moving,
-            factors, plate_pre, dt, rhs, plate_net * dt, du, self.tolerance,
-            self.max_iterations,
+            factors, plate_pre, dt, rhs, plate_net * dt, du, self.p.tolerance,
+            self.max_iterations, work=len(self.li),  # its pair loop is most of the work
         )
         self.solver_iterations += its
         self.solver_calls += 1
-        self.solver_unconverged += residual > self.tolerance
+        self.solver_unconverged += residual > self.p.tolerance
         self._du_guess = du.copy()
         f_eff = s.mass[:, None] * du[:, :3] / dt
         t_eff = s.inertia[:, None] * du[:, 3:] / dt

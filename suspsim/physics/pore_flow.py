@@ -1,4 +1,4 @@
-"""DEM-PFV pore-pressure coupling as an engine force term (MODEL.md §5).
+"""DEM-PFV pore-pressure coupling as an engine force term (docs/model.md §5).
 
 At every re-mesh: the periodic regular triangulation, the pore geometry, the conductances
 K = α S R_h²/(2 η l), the entries of the volume-rate matrix E, the factorised pressure
@@ -8,11 +8,11 @@ given to their plate points, p from L p = −V̇ + b (drained top plate p = 0, n
 through the bottom), then the fluid forces G p on the spheres and on the plates (their
 load enters T).
 
-**Decision** (MODEL.md §5 says only a plate's normal velocity enters): the plate points
+**Decision** (docs/model.md §5 says only a plate's normal velocity enters): the plate points
 take their plate's full velocity, tangential part included. The glued layer slides with
 its plate at ±V/2; with the plate points held still, the wall pores spanned by glued
 spheres and plate points would be sheared and exchange fluid (spurious pressure dipoles
-at every plate), while the plate and its glued layer are one rigid body (MODEL.md §1),
+at every plate), while the plate and its glued layer are one rigid body (docs/model.md §1),
 whose motion changes no pore volume when its points move with it.
 
 Fluid stress share (compression-positive, like the Love–Weber sums): the fluid forces on
@@ -32,9 +32,13 @@ from .._kernels import pfv as kp
 from ..state import FREE, TOP, checkpoint_attributes, restore_attributes
 from .pfv.coupling import force_weights, mean_pressure, plate_forces
 from .pfv.geometry import conductances, pore_geometry, volume_gradients
-from .pfv.solver import PressureSolver
+from .pfv.solver import PressureSolver, extrapolate
 from .pfv.triangulation import TOP_PLATE
 from .term import TermBase
+
+# CG tolerance of the drag-rate solves: λ moves by 5e-6 to 7e-4 relative (N = 1000 to
+# 64 000), at half the cost
+DRAG_RTOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -43,6 +47,7 @@ class PoreFlowParams:
 
     viscosity: float
     alpha: float = 1.0
+    solver: str = "auto"  # PressureSolver method: "auto" (by size), "direct" or "cg"
 
 
 class PoreFlow(TermBase):
@@ -69,6 +74,7 @@ class PoreFlow(TermBase):
 
     def on_remesh(self, sim, mesh) -> None:
         self._build(sim, mesh)
+        self._history = np.zeros((0, self.geom.n_pores))  # this mesh's last pressures (CG)
         self.n_remesh += 1
         sim.dt_stale = True
 
@@ -79,7 +85,8 @@ class PoreFlow(TermBase):
         k = conductances(geom, self.p.viscosity, self.p.alpha)
         self.tri, self.geom = tri, geom
         self.solver = PressureSolver(
-            tri, geom, k, {"top": ("pressure", 0.0), "bottom": ("no_flux", None)}
+            tri, geom, k, {"top": ("pressure", 0.0), "bottom": ("no_flux", None)},
+            method=self.p.solver,
         )
         # V̇ = E ẋ and forces = G p, applied by kernels from their entries (no matrices)
         self._grad = volume_gradients(tri)
@@ -110,7 +117,10 @@ class PoreFlow(TermBase):
         # glued layer are one rigid body, whose tangential motion changes no pore volume
         xdot[n:] = sim.v_bottom
         xdot[self._top_points] = sim.v_top
-        self.pressure = self.solver.solve(self.volume_rates(xdot))
+        # CG starts from the extrapolated last pressures of this mesh (the direct path ignores it)
+        self.pressure = self.solver.solve(self.volume_rates(xdot),
+                                          guess=extrapolate(self._history))
+        self._history = np.concatenate([self._history[-2:], self.pressure[None]])
         self.forces = self.vertex_forces(self.pressure)
         sim.force += self.forces[:n]
         self.plate_force[:] = plate_forces(self.forces, self.tri)
@@ -152,12 +162,13 @@ class PoreFlow(TermBase):
         xdot[:n][free] = v_free
         if dynamic:
             xdot[body, 1] = plate_vy
-        force = self.vertex_forces(self.solver.solve(self.volume_rates(xdot)))
+        # CG: the estimate needs far less than the forces' accuracy (ignored by the direct path)
+        force = self.vertex_forces(self.solver.solve(self.volume_rates(xdot), rtol=DRAG_RTOL))
         accel_plate = -force[body, 1].sum() / sim.plates.plate_mass if dynamic else 0.0
         return -force[:n][free] / s.mass[free, None], float(accel_plate)
 
     def drag_rate(self, sim, iterations: int = 20) -> float:
-        """Spectral radius of M⁻¹ D [1/s] by power iteration (MODEL.md §2): the explicit
+        """Spectral radius of M⁻¹ D [1/s] by power iteration (docs/model.md §2): the explicit
         update of the fluid drag is stable for dt < 2/λ (real dominant eigenvalue). D is not
         symmetric (the force formula's drag share is not exactly the adjoint of E), so the
         estimate is the growth ratio of the iterate in the mass norm.
@@ -190,7 +201,7 @@ class PoreFlow(TermBase):
         free = sim.state.group == FREE
         c_trans[free] += sim.state.mass[free] * self._lambda
 
-    _CHECKPOINT = ("n_remesh",)
+    _CHECKPOINT = ("n_remesh", "_history")
 
     def checkpoint(self) -> dict[str, np.ndarray]:
         return checkpoint_attributes(self, self._CHECKPOINT)

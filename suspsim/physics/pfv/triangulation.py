@@ -1,6 +1,6 @@
 """Periodic regular (weighted Delaunay) triangulation of sphere centres between two plates.
 
-MODEL.md §5, first bullet. The spheres (centres x, radii a) live in a cell periodic in x
+docs/model.md §5, first bullet. The spheres (centres x, radii a) live in a cell periodic in x
 (length L) and z (width W), between plates at y = 0 and y = H. The regular triangulation
 with weights a² (power distance |p − c|² − a²) is the lower convex hull of the points
 lifted to (x, y, z, |x|² − a²), computed by Qhull (scipy.spatial.ConvexHull in 4-D).
@@ -86,8 +86,13 @@ class Triangulation:
         return len(self.tets)
 
     def vertex_positions(self) -> np.ndarray:
-        """Actual (shifted) vertex positions [t, 4, 3] [m]."""
-        return _shifted(self.points[self.tets], self.shifts, self.length, self.width)
+        """Actual (shifted) vertex positions [t, 4, 3] [m]. Cached, read-only (the pore
+        geometry, the volumes and the power centres each need them)."""
+        if "positions" not in self._cache:
+            pos = _shifted(self.points[self.tets], self.shifts, self.length, self.width)
+            pos.setflags(write=False)
+            self._cache["positions"] = pos
+        return self._cache["positions"]
 
     def volumes(self) -> np.ndarray:
         """Signed tetrahedron volumes [t] [m³] (≥ 0: tetrahedra are positively oriented)."""
