@@ -5,16 +5,21 @@
 #
 # N: number of spheres (1000, 8000); OUT: folder of the logs (default
 # results/bench/yade/logs). PYTHON: the interpreter with suspsim (default
-# .venv/bin/python), run with PYTHONPATH set to this checkout. MODES: the suspsim
-# roughness modes (default "threshold offset"). Each run times two windows and keeps
-# the lower; `uptime` is written before every run. The RESULT lines of all runs are
-# collected in OUT/results_N.txt.
+# .venv/bin/python), run with PYTHONPATH set to this checkout. SETUPS: the suspsim set-ups
+# (default "defaults issue", see bench_vs_yade.py). MODELS: which of dry, lub, pfv, pfv1000
+# (default all four for N <= 2000, "lub pfv" above). YADE re-meshes every 50 steps at
+# dt = 2.14e-4 s, i.e. every 0.0164 of shear strain; suspsim re-meshes every 0.0164 at its
+# own dt (--remesh-strain), or earlier on displacement. pfv1000: both codes re-mesh every
+# 1000 YADE steps' worth of strain (0.33). Each run times two windows and keeps the lower;
+# `uptime` is written before every run. The RESULT lines of all runs are collected in
+# OUT/results_N.txt.
 set -euo pipefail
 N=${1:?usage: side_by_side.sh N [OUT]}
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 OUT=${2:-$ROOT/results/bench/yade/logs}
 PYTHON=${PYTHON:-$ROOT/.venv/bin/python}
-MODES=${MODES:-threshold offset}
+SETUPS=${SETUPS:-defaults issue}
+if [ "$N" -le 2000 ]; then MODELS=${MODELS:-dry lub pfv pfv1000}; else MODELS=${MODELS:-lub pfv}; fi
 mkdir -p "$OUT"
 export NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 RES=$OUT/results_$N.txt
@@ -23,26 +28,30 @@ echo "# $(date -u +%FT%TZ) suspsim $(git -C "$ROOT" describe --always --dirty), 
 yade_run() {  # name, env assignments...
     local name=$1; shift
     echo "uptime: $(uptime)" | tee -a "$RES"
-    (cd "$ROOT/benchmarks/yade" && env N="$N" "$@" timeout "${YADE_TIMEOUT:-1500}" yade -j1 -n -x wet_shear.py) \
-        2>&1 | grep -v "Vh==NULL" > "$OUT/yade_${name}_N$N.log"
-    grep RESULT "$OUT/yade_${name}_N$N.log" | tee -a "$RES" || echo "yade $name: no result" | tee -a "$RES"
+    (cd "$ROOT/benchmarks/yade" && env N="$N" "$@" timeout "${YADE_TIMEOUT:-900}" yade -j1 -n -x wet_shear.py) \
+        2>&1 | grep -v "Vh==NULL" > "$OUT/yade_${name}_N$N.log" || true
+    grep "RESULT\|YADE breakdown" "$OUT/yade_${name}_N$N.log" | tee -a "$RES" || echo "yade $name: no result" | tee -a "$RES"
 }
 suspsim_run() {  # name, bench_vs_yade arguments...
     local name=$1; shift
     echo "uptime: $(uptime)" | tee -a "$RES"
     (cd "$ROOT" && PYTHONPATH="$ROOT" "$PYTHON" benchmarks/bench_vs_yade.py --sizes "$N" \
-        --modes $MODES "$@") > "$OUT/suspsim_${name}_N$N.log" 2>&1
+        --setups $SETUPS "$@") > "$OUT/suspsim_${name}_N$N.log" 2>&1 || true
     grep "RESULT\|^| $N" "$OUT/suspsim_${name}_N$N.log" | tee -a "$RES" || echo "suspsim $name: no result" | tee -a "$RES"
 }
 
-yade_run dry LUB=0
-suspsim_run dry --models dry
-yade_run lub LUB=1 MESH=50
-suspsim_run lub --models lub --remesh 50
-yade_run pfv LUB=1 PFV=1 MESH=50
-suspsim_run pfv --models pfv --remesh 50
-# re-mesh every 1000 steps: one re-mesh per 1001-step window; YADE's run ends at a shear
-# strain of 0.72 (it went unstable near 0.75 in a longer test, see README.md)
-yade_run pfv1000 LUB=1 PFV=1 MESH=1000 STEPS=1001 TSTEPS=0
-suspsim_run pfv1000 --models pfv --remesh 1000 --displacement 5 --steps 1001
-suspsim_run default100 --models lub pfv --remesh 100
+for m in $MODELS; do
+    case $m in
+        dry) yade_run dry LUB=0
+             suspsim_run dry --models dry ;;
+        lub) yade_run lub LUB=1 MESH=50
+             suspsim_run lub --models lub --remesh-strain 0.0164 ;;
+        pfv) yade_run pfv LUB=1 PFV=1 MESH=50
+             suspsim_run pfv --models pfv --remesh-strain 0.0164 ;;
+        # one re-mesh per 1001-step window in YADE; its run ends at a shear strain of 0.72
+        # (it went unstable near 0.75 in a longer test, see README.md). suspsim: the same
+        # strain between re-meshes, so the re-mesh on displacement is pushed out too
+        pfv1000) yade_run pfv1000 LUB=1 PFV=1 MESH=1000 STEPS=1001 TSTEPS=0
+                 suspsim_run pfv1000 --models pfv --remesh-strain 0.33 --displacement 5 ;;
+    esac
+done
