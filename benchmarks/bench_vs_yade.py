@@ -132,15 +132,15 @@ def measure(n: int, model: str, setup_name: str, remesh: int, steps: int, repeat
     packing = setup.prepare(spec, cache)
     t_prep = time.perf_counter() - t0
     sim = build_simulation(spec, packing.state(spec.density))
-    if remesh_strain is not None and sim.remesh is not None:
-        # the interval that re-meshes every remesh_strain of shear at this run's dt (the dt
-        # is set when the simulation is built; the warm-up's update_dt changes it little)
-        remesh = max(1, int(remesh_strain / (cfg.rates().shear_rate * sim.dt)))
-        sim.remesh.policy = RemeshPolicy(remesh, sim.remesh.policy.displacement)
     t0 = time.perf_counter()
     for _ in range(100):  # numba compilation, first re-mesh, settling of the dashpots
         sim.step()
     t_warm = time.perf_counter() - t0
+    if remesh_strain is not None and sim.remesh is not None:
+        # the interval that re-meshes every remesh_strain of shear at this run's dt, taken
+        # after the warm-up: the time-step updates at the first re-meshes change dt by ~10 %
+        remesh = max(1, int(remesh_strain / (cfg.rates().shear_rate * sim.dt)))
+        sim.remesh.policy = RemeshPolicy(remesh, sim.remesh.policy.displacement)
     totals, counts = instrument(sim)
     steps = max(steps, 3 * remesh + 1) if model != "dry" else steps
     best = None
@@ -228,7 +228,8 @@ def main() -> None:
                       f"{time.perf_counter() - t0:.0f} s", flush=True)
         return
     if not args.no_header:
-        print("| N | model (terms) | set-up (roughness) | re-mesh steps (strain) | code "
+        print("| N | model (terms) | set-up (roughness) | re-mesh interval, mean run (strain) "
+              "| code "
               "| ms/step | CPU ms/step | dt [s] "
               "| s per unit strain | CPU s per unit strain | contacts | lub. forces "
               "| implicit solve | re-mesh | PFV solve | re-meshes "
@@ -243,7 +244,10 @@ def main() -> None:
                 share = {k: r["totals"].get(k, 0.0) / r["wall"] for k in KEYS}
                 per_strain = r["ms"] / (r["rate"] * r["dt"]) / 1e3
                 cpu_per_strain = r["cpu_ms"] / (r["rate"] * r["dt"]) / 1e3
-                mesh = (f"{r['remesh']} ({r['remesh'] * r['rate'] * r['dt']:.4f})"
+                n_mesh = r["counts"].get("triangulation", 0)
+                # the mean interval actually run: the re-mesh on displacement may come first
+                every = r["steps"] / n_mesh if n_mesh else 0.0
+                mesh = (f"{r['remesh']}, every {every:.0f} ({every * r['rate'] * r['dt']:.4f})"
                         if r["remesh"] else "–")
                 print(f"| {n} | {model} ({r['terms']}) | {setup_name} ({r['mode']}) | {mesh} "
                       f"| suspsim{'' if args.threads == 1 else f' {args.threads} thr.'} | {r['ms']:.2f} | {r['cpu_ms']:.2f} | {r['dt']:.3g} "
@@ -255,8 +259,8 @@ def main() -> None:
                       f"| {r['counts'].get('triangulation', 0)} | {r['load']:.2f} |", flush=True)
                 print(f"RESULT code=suspsim N={n} model={model} setup={setup_name} "
                       f"mode={r['mode']} threads={args.threads} "
-                      f"mesh={r['remesh']} mesh_strain={r['remesh'] * r['rate'] * r['dt']:.4f} "
-                      f"remeshes={r['counts'].get('triangulation', 0)} steps={r['steps']} ms/step={r['ms']:.3f} "
+                      f"mesh={r['remesh']} remeshes={n_mesh} mean_interval={every:.1f} "
+                      f"mesh_strain={every * r['rate'] * r['dt']:.4f} steps={r['steps']} ms/step={r['ms']:.3f} "
                       f"cpu_ms/step={r['cpu_ms']:.3f} dt={r['dt']:.6e} "
                       f"gamma_dot={r['rate']:.4f} s/strain={per_strain:.2f} "
                       f"cpu_s/strain={cpu_per_strain:.2f} pairs={r['pairs']} "

@@ -366,6 +366,15 @@ print("RESULT code=yade N=%d model=%s mesh=%d steps=%d ms/step=%.3f cpu_ms/step=
          best[0] / (GDOT * O.dt) / 1e3, best[1] / (GDOT * O.dt) / 1e3, nc, os.getloadavg()[0]))
 print("-" * 70)
 
+# ---- the pore pressure between two re-meshes (untimed): the windows end on a re-mesh step
+# (multiples of MESH), where the cells of the new triangulation may not have been solved yet
+if PFV:
+    run(min(25, max(1, MESH // 2)))
+    print("mid-mesh state (step %d): %s" % (O.iter, state_line()))
+    ps = [flow.getCellPressure(i) for i in range(flow.nCells())]
+    print("   cell pressures: %d cells, mean %.4g Pa, mean |p| %.4g Pa, min %.4g, max %.4g"
+          % (len(ps), sum(ps) / len(ps), sum(abs(p) for p in ps) / len(ps), min(ps), max(ps)))
+
 # ---- per-engine breakdown (separate run, its overhead stays out of the numbers above)
 if TSTEPS > 0:
     O.timingEnabled = True
