@@ -255,7 +255,8 @@ def _field_comment(f: FieldDoc) -> list[str]:
 
 def defaults_toml(name: str = "defaults") -> str:
     """A valid campaign file with every default written out; the fields whose default is
-    unset (None, which TOML cannot write) are commented out with what unset means."""
+    unset (None, which TOML cannot write) or an empty list (which a campaign file may not
+    give) are commented out."""
     campaign = cfg.Campaign(name=name)
     data = campaign.model_dump(mode="python")
     lines = _comment("A complete suspsim campaign file with every default written out "
@@ -268,6 +269,8 @@ def defaults_toml(name: str = "defaults") -> str:
         lines += _field_comment(f)
         if f.unset:
             lines.append(f"# {f.name}: unset")
+        elif data[f.name] == []:  # an empty list is refused: "none" is the field left out
+            lines.append(f"# {f.name}: none")
         else:
             lines.append(f"{f.name} = {_toml_value(data[f.name])}")
     lines += ["", "[base]"]

@@ -127,8 +127,10 @@ def test_defaults_file_loads_back_to_the_defaults(tmp_path):
     # in the file, each unset one is a commented line
     data = tomllib.loads(result.output)
     defaults = cfg.Campaign(name="defaults").model_dump()
-    top = {k for k, v in defaults.items() if k != "base" and v is not None}
+    top = {k for k, v in defaults.items() if k != "base" and v not in (None, [])}
     assert top <= set(data) and data["base"]["seed"] == defaults["base"]["seed"]
+    for k in (k for k, v in defaults.items() if v == []):  # an empty list is refused
+        assert k not in data and f"# {k}: none" in result.output
     for section in cfg.SECTIONS:
         given = {k for k, v in defaults["base"][section].items() if v is not None}
         assert set(data["base"][section]) == given, section
