@@ -10,7 +10,14 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .neighbours import add_pair_force, add_pair_torque, chunk_bounds, pair_branch, pair_gap
+from .neighbours import (
+    add_pair_force,
+    add_pair_torque,
+    chunk_bounds,
+    ordered_sum,
+    pair_branch,
+    pair_gap,
+)
 
 
 @njit(cache=True, inline="always")
@@ -139,10 +146,7 @@ def pair_contacts_threaded(
                 force[q, c] += sf[b, q, c]
                 torque[q, c] += st[b, q, c]
             n_contacts[q] += sn[b, q]
-    total = 0
-    for c in range(chunks):
-        total += counts[c]
-    return total
+    return ordered_sum(counts)
 
 
 @njit(cache=True)
@@ -275,7 +279,6 @@ def plate_contacts_threaded(
                 ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt, lo, hi, force, torque,
                 s_stress[c], n_contacts, s_plate[c],
             )
-    total = counts[0]
     for c in range(1, chunks):
         for a in range(3):
             for b in range(3):
@@ -283,8 +286,7 @@ def plate_contacts_threaded(
         for a in range(2):
             for b in range(3):
                 plate_force[a, b] += s_plate[c, a, b]
-        total += counts[c]
-    return total
+    return ordered_sum(counts)
 
 
 @njit(cache=True)

@@ -90,7 +90,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .neighbours import add_chunks, chunk_bounds
+from .neighbours import add_chunks, chunk_bounds, ordered_sum
 
 THETA = 1.0  # θ of θ_k = max(0, θ − 1/(dt g_k)) on the weighted blocks; 1: no sign change
 EQUAL, MOBILITY = 0, 1  # weights f of the two spheres of a pair (module docstring)
@@ -235,10 +235,7 @@ def damping_blocks_threaded(table, li, lj, radius, mass, inertia, group, weighti
             plates[c] = _damping_blocks(table, li, lj, radius, mass, inertia, group,
                                         weighting, lo, hi, scratch[c - 1])
     add_chunks(sums, scratch)
-    plate = plates[0]
-    for c in range(1, chunks):
-        plate += plates[c]
-    return plate
+    return ordered_sum(plates)
 
 
 @njit(cache=True)
@@ -783,10 +780,7 @@ def _dashpot_pairs(table, li, lj, radius, group, u, up, out, chunks, scratch):
             scratch[c - 1] = 0.0
             plates[c] = _dashpot_product(table, li, lj, radius, group, u, up, lo, hi,
                                          scratch[c - 1])
-    plate = plates[0]
-    for c in range(1, chunks):
-        plate += plates[c]
-    return plate
+    return ordered_sum(plates)
 
 
 @njit(cache=True, inline="always")
@@ -828,12 +822,7 @@ def _cg_start(mass, inertia, group, dt, factors, b, x, q, r, z, d, scratch, rz_s
                     acc_ref += b[k, c] * q[k, c]
         part_rz[ch] = acc_rz
         part_ref[ch] = acc_ref
-    rz = part_rz[0]
-    ref = part_ref[0]
-    for ch in range(1, chunks):
-        rz += part_rz[ch]
-        ref += part_ref[ch]
-    return rz, ref
+    return ordered_sum(part_rz), ordered_sum(part_ref)
 
 
 @njit(cache=True, parallel=True)
@@ -849,10 +838,7 @@ def _cg_product(mass, inertia, group, dt, d, q, scratch, start, chunks):
             for c in range(6):
                 acc += d[k, c] * q[k, c]
         part[ch] = acc
-    total = part[0]
-    for ch in range(1, chunks):
-        total += part[ch]
-    return total
+    return ordered_sum(part)
 
 
 @njit(cache=True, parallel=True)
@@ -871,10 +857,7 @@ def _cg_update(x, r, d, q, z, alpha, factors, group, start, chunks):
             for c in range(6):
                 acc += r[k, c] * z[k, c]
         part[ch] = acc
-    total = part[0]
-    for ch in range(1, chunks):
-        total += part[ch]
-    return total
+    return ordered_sum(part)
 
 
 @njit(cache=True, parallel=True)

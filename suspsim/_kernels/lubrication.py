@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .neighbours import add_pair_force, add_pair_torque, chunk_bounds, pair_gap
+from .neighbours import add_pair_force, add_pair_torque, chunk_bounds, ordered_sum, pair_gap
 
 FRANKEL_ACRIVOS = 0
 JEFFREY_ONISHI = 1
@@ -124,10 +124,7 @@ def lubrication_threaded(
             for c in range(3):
                 force[q, c] += sf[b, q, c]
                 torque[q, c] += st[b, q, c]
-    total = 0
-    for c in range(chunks):
-        total += counts[c]
-    return total
+    return ordered_sum(counts)
 
 
 @njit(cache=True)

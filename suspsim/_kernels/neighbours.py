@@ -77,6 +77,16 @@ def chunk_bounds(count, chunks, c):
     return (c * count) // chunks, ((c + 1) * count) // chunks
 
 
+@njit(cache=True, inline="always")
+def ordered_sum(parts):
+    """parts[0] + parts[1] + ..., in that order (the per-chunk partial sums of a threaded
+    kernel: a fixed order, hence deterministic for a given chunk count)."""
+    total = parts[0]
+    for c in range(1, parts.shape[0]):
+        total += parts[c]
+    return total
+
+
 @njit(cache=True, parallel=True)
 def add_chunks(out, scratch):
     """out [n, k] += scratch[0] + scratch[1] + ... ([chunks − 1, n, k]), in that order for
