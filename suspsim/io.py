@@ -330,27 +330,29 @@ def write_atomic(ds: xr.Dataset, path: Path) -> None:
         ds.to_netcdf(tmp, engine="netcdf4")
 
 
+@contextmanager
+def _reading(path: Path):
+    """Any failure to read `path` but its absence becomes CorruptFile naming it (netCDF4,
+    HDF5, zipfile, zlib and numpy raise OSError, RuntimeError, ValueError, ...)."""
+    try:
+        yield
+    except FileNotFoundError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - see the docstring
+        raise CorruptFile(path, exc) from None
+
+
 def read_run(path: Path) -> xr.Dataset:
     """Open a run dataset fully into memory (the file is closed on return); CorruptFile if
     it cannot be read."""
-    try:
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            return ds.load()
-    except FileNotFoundError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - netCDF4 and HDF5 raise OSError, RuntimeError, ...
-        raise CorruptFile(path, exc) from None
+    with _reading(path), xr.open_dataset(path, engine="netcdf4") as ds:
+        return ds.load()
 
 
 def read_attrs(path: Path) -> dict:
     """The attributes of a run dataset, without its data; CorruptFile if it cannot be read."""
-    try:
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            return dict(ds.attrs)
-    except FileNotFoundError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - as read_run
-        raise CorruptFile(path, exc) from None
+    with _reading(path), xr.open_dataset(path, engine="netcdf4") as ds:
+        return dict(ds.attrs)
 
 
 def write_checkpoint(arrays: dict[str, np.ndarray], path: Path, compressed: bool = False,
@@ -366,13 +368,8 @@ def write_checkpoint(arrays: dict[str, np.ndarray], path: Path, compressed: bool
 
 def read_checkpoint(path: Path) -> dict[str, np.ndarray]:
     """All arrays of a checkpoint (or any .npz); CorruptFile if it cannot be read whole."""
-    try:
-        with np.load(path) as f:
-            return {k: f[k] for k in f.files}
-    except FileNotFoundError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - zipfile, zlib and numpy's own errors
-        raise CorruptFile(path, exc) from None
+    with _reading(path), np.load(path) as f:
+        return {k: f[k] for k in f.files}
 
 
 def check_npz(path: Path) -> None:
