@@ -244,11 +244,11 @@ def execute(
     the preparation stops it within a time step (Interrupted; it is redone next time).
     While it shears, the run's status file tells its strain, and `on_progress` (if given)
     receives the same figures at every sample (progress.Progress). progress_label None: no
-    progress line on the terminal; labels, task: campaign labels for the dataset. A run that fails, in the
-    preparation or in the shear (a divergence, a full disk, ...), writes a dataset with
-    status 'failed', the reason and the samples up to the failure, keeps its last
-    checkpoint for the retry, and raises RunFailed. An unreadable checkpoint is moved aside
-    (.corrupt) and the shear starts again. A run without a steady state (too short, still
+    progress line on the terminal; labels, task: campaign labels for the dataset. A run
+    that fails, in the preparation or in the shear (a divergence, a full disk, ...), writes
+    a dataset with status 'failed', the reason and the samples up to the failure, keeps
+    its last checkpoint for the retry, and raises RunFailed. An unreadable checkpoint is
+    moved aside (.corrupt) and the shear starts again. A run without a steady state (too short, still
     drifting, too few effective samples) ends with status 'unsteady' and the reason."""
     log = log or (lambda msg: None)
     paths = RunPaths(Path(out_dir), spec.run_id)
@@ -294,8 +294,7 @@ def execute(
         if error is None:
             _finish(run, paths, log, started)
         try:
-            result = _write_dataset(spec, run, packing, paths, error, timing, campaign, labels,
-                                    task)
+            result = _write_dataset(spec, run, packing, paths, error, timing, meta)
         except io.WriteError as exc:
             kept = (f"; its checkpoint {paths.checkpoint} is kept: run again to "
                     + ("write the dataset" if error is None else "retry")
@@ -319,14 +318,20 @@ def _reason(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
 
 
+def _new_run(spec: RunSpec, packing: setup.Packing, paths: RunPaths) -> ShearRun:
+    """A ShearRun from the packing, writing its VTK files to paths.vtk if asked to."""
+    run = ShearRun(spec, packing)
+    if spec.output.snapshots:
+        run.vtk_dir = paths.vtk
+    return run
+
+
 def _start(spec: RunSpec, packing: setup.Packing, paths: RunPaths, log, started: str,
            ) -> tuple[ShearRun, str]:
     """The run's ShearRun, restored from its checkpoint when there is a readable one (and
     the run's first start time: a resumed run started when its first part did); an
     unreadable one is moved aside (.corrupt) and the shear starts from the packing."""
-    run = ShearRun(spec, packing)
-    if spec.output.snapshots:
-        run.vtk_dir = paths.vtk
+    run = _new_run(spec, packing, paths)
     if not paths.checkpoint.exists():
         return _continued(run, paths, log), started
     try:
@@ -338,10 +343,7 @@ def _start(spec: RunSpec, packing: setup.Packing, paths: RunPaths, log, started:
             f"{paths.checkpoint} does not fit this run ({type(exc).__name__}: {exc})")
         moved = io.quarantine(paths.checkpoint)
         log(f"{spec.run_id}: {reason}: moved aside to {moved}; the shear starts again")
-        run = ShearRun(spec, packing)  # a half-restored run is no start
-        if spec.output.snapshots:
-            run.vtk_dir = paths.vtk
-        return run, started
+        return _new_run(spec, packing, paths), started  # a half-restored run is no start
     log(f"{spec.run_id}: resumed from its checkpoint at strain {run.sim.state.strain:.4g}"
         + (" (shear finished: writing its dataset)" if run.finished else ""))
     return run, started
@@ -359,9 +361,7 @@ def _continued(run: ShearRun, paths: RunPaths, log) -> ShearRun:
         moved = io.quarantine(paths.final_state)
         log(f"{run.spec.run_id}: its final state cannot be used ({_reason(exc)}): moved "
             f"aside to {moved}; the shear starts again")
-        fresh = ShearRun(run.spec, run.packing)
-        fresh.vtk_dir = run.vtk_dir
-        return fresh
+        return _new_run(run.spec, run.packing, paths)
     log(f"{run.spec.run_id}: continues from its final state at strain "
         f"{run.sim.state.strain:.4g}")
     return run
@@ -389,16 +389,10 @@ def _write_failure(spec: RunSpec, paths: RunPaths, error: str, timing: dict, met
                    log) -> bool:
     """The dataset of a run that failed before its shear: status 'failed', the reason, no
     samples. Returns whether it could be written (the failure may be the disk's)."""
-    cfg = spec.config
     # the attributes of _write_dataset that exist without a simulation
     attrs = {
-        "run_id": spec.run_id, "campaign": meta["campaign"], "config": cfg.model_dump_json(),
-        "labels": json.dumps(meta["labels"] or {}), "task": meta["task"],
-        "seed": cfg.seed, "status": "failed", "error": error, "steady_reason": "",
-        "packing_id": cfg.packing_id, "n_particles": cfg.geometry.n_particles, **timing,
-        "hydrodynamic_terms": spec.hydrodynamic_terms(), "wet": int(spec.wet),
-        "viscosity": spec.viscosity, "pressure": spec.pressure,
-        "imposed_shear_rate": spec.shear_rate, "roughness": cfg.material.roughness,
+        **_run_attrs(spec, meta, "failed", error, ""),
+        "n_particles": spec.config.geometry.n_particles, **timing, **_model_attrs(spec),
         "n_snapshots": 0, "end_time": io.now(),
     }
     out = spec.output
@@ -414,9 +408,30 @@ def _write_failure(spec: RunSpec, paths: RunPaths, error: str, timing: dict, met
     return True
 
 
+def _run_attrs(spec: RunSpec, meta: dict, status: str, error: str, steady_reason: str,
+               ) -> dict:
+    """The attributes that say which run this is and how it ended (meta: campaign, labels,
+    task)."""
+    cfg = spec.config
+    return {
+        "run_id": spec.run_id, "campaign": meta["campaign"], "config": cfg.model_dump_json(),
+        "labels": json.dumps(meta["labels"] or {}), "task": meta["task"], "seed": cfg.seed,
+        "status": status, "error": error, "steady_reason": steady_reason,
+        "packing_id": cfg.packing_id,
+    }
+
+
+def _model_attrs(spec: RunSpec) -> dict:
+    """The attributes of the model the run resolved to."""
+    return {
+        "hydrodynamic_terms": spec.hydrodynamic_terms(), "wet": int(spec.wet),
+        "viscosity": spec.viscosity, "pressure": spec.pressure,
+        "imposed_shear_rate": spec.shear_rate, "roughness": spec.config.material.roughness,
+    }
+
+
 def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: RunPaths,
-                   error: str | None, timing: dict, campaign: str, labels: dict | None,
-                   task: int) -> RunResult:
+                   error: str | None, timing: dict, meta: dict) -> RunResult:
     """The steady state and the run dataset (raises io.WriteError naming the file); then
     the checkpoint of a finished run goes (it is kept until the dataset is written, so a
     failed write loses nothing; a failed run keeps it, so that a retry resumes)."""
@@ -435,28 +450,21 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: 
     if (window is not None and heights is not None
             and len(heights) == len(samples["strain"])):
         gap_profiles = obs.steady_profiles(heights[window.start:window.stop])
-    cfg = spec.config
     stats = sim.statistics()
     attrs = {
-        "run_id": spec.run_id, "campaign": campaign, "config": cfg.model_dump_json(),
-        "labels": json.dumps(labels or {}), "task": task,
-        "seed": cfg.seed, "status": status, "error": error or "",
-        "steady_reason": result.reason if result else "", "packing_id": cfg.packing_id,
+        **_run_attrs(spec, meta, status, error or "", result.reason if result else ""),
         "n_particles": sim.state.n,
         "n_glued_bottom": int((sim.state.group == BOTTOM).sum()),
         "n_glued_top": int((sim.state.group == TOP).sum()), "cell_length": sim.state.length,
         "cell_width": sim.state.width, "steps": int(stats.pop("steps")),
         "neighbour_rebuilds": int(stats.pop("neighbour_rebuilds")),
-        "compaction_steps": packing.compaction_steps, **timing,
-        "hydrodynamic_terms": spec.hydrodynamic_terms(), "wet": int(spec.wet),
-        "viscosity": spec.viscosity, "pressure": spec.pressure,
-        "imposed_shear_rate": spec.shear_rate, "roughness": cfg.material.roughness,
+        "compaction_steps": packing.compaction_steps, **timing, **_model_attrs(spec),
         "n_snapshots": run.n_snapshots, **stats, "end_time": io.now(),
     }
     steady = result.stats if result else {}
     out = spec.output
     ds = io.run_dataset(samples, steady, window, attrs, profiles, gap_profiles,
-                        labels=labels, record_interval=out.record_interval,
+                        labels=meta["labels"], record_interval=out.record_interval,
                         micro_bins=out.microstructure_bins, profile_bins=out.profile_bins)
     if run.final_state is not None:
         io.write_checkpoint(run.final_state, paths.final_state, compressed=True)
