@@ -119,7 +119,8 @@ M_FREE, M_BOT, M_SELF = 1, 3, 2
 BOT, TOP = 0, 1                  # body ids of the boxes (the flow engine's wallIds)
 
 
-def engines_compaction():
+def engines_contacts():
+    """ForceResetter, collider and contact loop: the start of both engine lists."""
     return [
         ForceResetter(),
         InsertionSortCollider([Bo1_Sphere_Aabb(), Bo1_Box_Aabb()], allowBiggerThanPeriod=True,
@@ -128,6 +129,11 @@ def engines_compaction():
             [Ig2_Sphere_Sphere_ScGeom(), Ig2_Box_Sphere_ScGeom()],
             [Ip2_FrictMat_FrictMat_FrictPhys()],
             [Law2_ScGeom_FrictPhys_CundallStrack()], label="iloop"),
+    ]
+
+
+def engines_compaction():
+    return engines_contacts() + [
         PyRunner(command="cap_plate_speed()", iterPeriod=1, label="capper"),
         NewtonIntegrator(damping=0.4, label="newton", gravity=Vector3(0, 0, 0)),
     ]
@@ -276,15 +282,7 @@ if WET:
         eps=EPS_R, stiffness=KAPPA,
         viscousShearBodyStress=BODYSTRESS and LUB, viscousNormalBodyStress=BODYSTRESS and LUB,
     )
-O.engines = [
-    ForceResetter(),
-    InsertionSortCollider([Bo1_Sphere_Aabb(), Bo1_Box_Aabb()], allowBiggerThanPeriod=True,
-                          avoidSelfInteractionMask=M_SELF, label="collider"),
-    InteractionLoop(
-        [Ig2_Sphere_Sphere_ScGeom(), Ig2_Box_Sphere_ScGeom()],
-        [Ip2_FrictMat_FrictMat_FrictPhys()],
-        [Law2_ScGeom_FrictPhys_CundallStrack()], label="iloop"),
-] + ([flow] if flow else []) + [NewtonIntegrator(damping=0.0, label="newton",
+O.engines = engines_contacts() + ([flow] if flow else []) + [NewtonIntegrator(damping=0.0, label="newton",
                                                  gravity=Vector3(0, 0, 0))]
 if VCONTROL == "rate":
     O.engines = O.engines + [PyRunner(command="set_plate_speed()", iterPeriod=10,
