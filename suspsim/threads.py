@@ -25,13 +25,17 @@ _local = threading.local()
 # the chunking, hence the numbers, stay fixed for a given thread count.
 MIN_CHUNK = 2000
 
-# numba's threading layer when neither NUMBA_THREADING_LAYER nor numba.config chose one:
-# workqueue, numba's own, always there and fork-safe. numba's default order would take TBB
-# where installed (here a run on 2 threads took 2x as long as on workqueue, and the process
-# spent minutes at exit) and else GNU OpenMP, which does not survive the pool's fork.
-# workqueue aborts the process when two Python threads launch parallel kernels at once (a
-# Dask worker running tasks in several threads): call() takes _LAUNCH around them.
-LAYER = "workqueue"
+# numba's threading layers, in order of preference, when neither NUMBA_THREADING_LAYER nor
+# numba.config chose one. GNU OpenMP first: on 2 threads it gave 1.5x at N = 8000 (1.2x at
+# N = 1000; benchmarks/bench_threads.py), where workqueue, numba's own, gave none (the
+# process got one core's worth of CPU time on 2 threads). OpenMP does not survive a fork
+# of a process that started it: campaign.py never starts it in the process that forks the
+# pool. workqueue, always there, is the fall-back where libgomp is missing. TBB, first in
+# numba's own order, comes last (never reached): a run on 2 threads took 2x as long as on
+# workqueue, and the process spent minutes at exit. workqueue aborts the process when two Python threads
+# launch parallel kernels at once (a Dask worker running tasks in several threads):
+# call() takes _LAUNCH around them, whatever the layer.
+LAYERS = ["omp", "workqueue", "tbb"]  # numba wants all three; workqueue is always there
 _LAUNCH = threading.Lock()
 
 
@@ -56,8 +60,8 @@ def set_threads(n: int) -> None:
     if n > 1 or getattr(_local, "threads", 1) > 1:
         import numba
 
-        if numba.config.THREADING_LAYER == "default":  # nobody chose: see LAYER
-            numba.config.THREADING_LAYER = LAYER
+        if numba.config.THREADING_LAYER == "default":  # nobody chose: see LAYERS
+            numba.config.THREADING_LAYER_PRIORITY = LAYERS
         numba.set_num_threads(n)  # starts the layer (once per process)
     _local.threads = n
 

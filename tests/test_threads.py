@@ -350,7 +350,7 @@ print(numba.threading_layer())
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           env=env, timeout=600)
     assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == threads.LAYER
+    assert done.stdout.strip() in threads.LAYERS
 
 
 def test_thread_counts_numba_cannot_give_are_refused_and_oversubscription_warned():
