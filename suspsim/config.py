@@ -285,6 +285,12 @@ class Numerics(_Model):
     dt_factor: float = Field(
         0.2, gt=0, le=1, description="time step as a fraction c_dt of the smallest critical "
         "time (elastic and viscous) of the free spheres")
+    time_step: Literal["per_sphere", "spectral"] = Field(
+        "per_sphere", description="elastic critical time: 'per_sphere': min over the free "
+        "spheres of sqrt(m/sum k) and sqrt(J/sum k_s lambda^2), each sphere on its own "
+        "springs as if its neighbours were fixed; 'spectral': 1/sqrt(lambda_max) of the "
+        "whole packing's springs (Lanczos iterations at every re-estimate), the same for "
+        "one sphere on one spring, 1.2x (dry) to 1.5x (lubricated) larger in a packing")
     skin: float = Field(
         0.4, gt=0, le=2, description="Verlet-list skin as a multiple of the mean radius ā; "
         "the list is rebuilt once a sphere has moved half of it"
@@ -371,6 +377,9 @@ class RunConfig(_Model):
         data = self.model_dump(mode="json")
         for section, key in NOT_IDENTITY:
             del data[section][key]
+        for (section, key), default in LATER_FIELDS.items():
+            if data[section][key] == default:
+                del data[section][key]
         return data
 
     @property
@@ -480,6 +489,9 @@ SECTIONS = ("material", "geometry", "loading", "hydrodynamics", "compaction", "n
 # fields left out of the run id: they change neither the trajectory nor the samples
 NOT_IDENTITY = (("loading", "strain"), ("output", "steady_min_strain"),
                 ("output", "snapshots"), ("output", "snapshot_interval"))
+# fields added after results existed, left out of the run id at these (their default)
+# values: a run that does not use them keeps the id it had before they existed
+LATER_FIELDS = {("numerics", "time_step"): "per_sphere"}
 
 
 class _Overrides(_Model):

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._kernels import integrate as ki
+from ._kernels import stiffness as kk
 from .physics.contact import Contacts
 from .physics.remesh import RemeshPolicy, RemeshSchedule
 from .physics.term import ForceTerm, PairForces
@@ -57,17 +58,20 @@ class Simulation:
         remesh: RemeshPolicy | None = None,
         dt_factor: float = 0.2,
         damping: float = 0.0,
+        time_step: str = "per_sphere",
     ):
         """contacts: the contact term; terms: the other force terms, evaluated after the
         contacts in this order; remesh: the re-mesh policy of the terms that follow one
         (default RemeshPolicy()); dt_factor: c_dt, the fraction of the critical step;
-        damping: Cundall local damping (compaction only)."""
+        damping: Cundall local damping (compaction only); time_step: how the elastic
+        critical time is estimated, "per_sphere" or "spectral" (critical_dt)."""
         self.state = state
         self.contacts = contacts
         self.plates = plates
         self.terms: tuple[ForceTerm, ...] = (contacts, *terms)
         self.dt_factor = dt_factor
         self.damping = damping
+        self.time_step = time_step
         n = state.n
         self.force = np.zeros((n, 3))
         self.torque = np.zeros((n, 3))
@@ -135,8 +139,9 @@ class Simulation:
         self.dt_stale = False
 
     def critical_dt(self) -> float:
-        """min over free spheres of √(m/Σk), √(J/Σ k_s λ²), m/Σc and J/Σ(c λ²) [s]
-        (docs/model.md §2), from every term's contributions."""
+        """The critical time [s] (docs/model.md §2) from every term's contributions: min
+        over free spheres of √(m/Σk), √(J/Σ k_s λ²), m/Σc and J/Σ(c λ²); with time_step
+        "spectral" the two elastic ones are replaced by spectral_time()."""
         s = self.state
         k_trans, k_rot = np.zeros(s.n), np.zeros(s.n)
         c_trans, c_rot = np.zeros(s.n), np.zeros(s.n)
@@ -147,11 +152,56 @@ class Simulation:
             free = np.ones(s.n, bool)
         m, j = s.mass[free], s.inertia[free]
         with np.errstate(divide="ignore"):
-            limits = (
-                np.sqrt(m / k_trans[free]).min(), np.sqrt(j / k_rot[free]).min(),
-                (m / c_trans[free]).min(), (j / c_rot[free]).min(),
-            )
-        return float(min(limits))
+            viscous = ((m / c_trans[free]).min(), (j / c_rot[free]).min())
+            if self.time_step == "spectral":
+                elastic = (self.spectral_time(),)
+            else:
+                elastic = (np.sqrt(m / k_trans[free]).min(), np.sqrt(j / k_rot[free]).min())
+        return float(min(*elastic, *viscous))
+
+    def spectral_time(self) -> float:
+        """1/√λmax(M⁻¹K) [s]: K the stiffness operator of every term's springs (contacts
+        with their rotations, plate contacts, Maxwell lubrication springs;
+        _kernels/stiffness.py), M the masses and moments of inertia of the free spheres
+        and, when it moves as a rigid body, the top plate's mass. For one sphere on one
+        spring it is √(m/k), the per-sphere estimate; in a packing it accounts for the
+        neighbours' masses. The leapfrog, with the implicit dashpots too, is stable for dt
+        < 2/√λmax (_kernels/implicit.py). λmax by Lanczos iterations (ARPACK) from a fixed
+        start vector, so that dt is reproducible, to a relative tolerance of 1e-2: a Ritz
+        value is below λmax, and 1e-2 on λ is 0.5 % on dt, well inside c_dt; 1e-4 costs
+        twice as many iterations (~10 against ~20 ms at N = 1000)."""
+        from scipy.sparse.linalg import LinearOperator, eigsh
+
+        s = self.state
+        parts = [sp for t in self.terms if (sp := t.springs(self)) is not None]
+        si = np.concatenate([p.i for p in parts])
+        sj = np.concatenate([p.j for p in parts])
+        kn = np.concatenate([p.kn for p in parts])
+        ks = np.concatenate([p.ks for p in parts])
+        g_t = sum((p.g_t for p in parts if p.g_t is not None), np.zeros(s.n))
+        g_r = sum((p.g_r for p in parts if p.g_r is not None), np.zeros(s.n))
+        free = s.group == FREE
+        plate = self.plates.rigid_body
+        mass = np.column_stack([s.mass[free]] * 3 + [s.inertia[free]] * 3).ravel()
+        if plate:
+            mass = np.append(mass, self.plates.plate_mass)
+        scale = 1.0 / np.sqrt(mass)
+        u, out = np.zeros((s.n, 6)), np.empty((s.n, 6))
+        n6 = 6 * int(free.sum())
+
+        def product(y):  # (M^-½ K M^-½) y
+            y = y.ravel() * scale
+            u[free] = y[:n6].reshape(-1, 6)
+            row = kk.spring_product(s.x, s.radius, s.group, si, sj, kn, ks, g_t, g_r,
+                                    s.length, s.width, u, y[n6] if plate else 0.0, out)
+            ky = out[free].ravel()
+            return (np.append(ky, row) if plate else ky) * scale
+
+        size = len(mass)
+        op = LinearOperator((size, size), matvec=product, dtype=float)
+        start = np.random.default_rng(0).standard_normal(size)
+        lam = eigsh(op, k=1, which="LA", v0=start, tol=1e-2, return_eigenvectors=False)[0]
+        return float(1.0 / np.sqrt(lam))
 
     # -- one step ----------------------------------------------------------------------
     def compute_forces(self) -> None:

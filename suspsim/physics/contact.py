@@ -16,11 +16,12 @@ import numpy as np
 
 from .._kernels import contact as kc
 from .._kernels import neighbours as kn
+from .._kernels import stiffness as kk
 from .._kernels.stress import pair_stress
 from ..observables import branch_vectors
 from ..state import FREE, checkpoint_attributes, restore_attributes
 from ..threads import call
-from .term import PairForces, TermBase
+from .term import PairForces, Springs, TermBase
 
 
 @dataclass(frozen=True)
@@ -162,6 +163,17 @@ class Contacts(TermBase):
         )
         k_trans += kt
         k_rot += kr
+
+    def springs(self, sim) -> Springs:
+        """The current contacts' springs, plus ground springs for the plate contacts and
+        one contact with an equal sphere on every free sphere (stiffness.contact_springs)."""
+        s, law = sim.state, self.law
+        mask, k, g_t, g_r = kk.contact_springs(
+            s.x, s.radius, s.group, self.pi, self.pj, s.length, s.width, s.height,
+            law.stiffness, law.stiffness_ratio, law.roughness, law.offset_mode,
+        )
+        return Springs(self.pi[mask], self.pj[mask], k[mask], law.stiffness_ratio * k[mask],
+                       g_t, g_r)
 
     _CHECKPOINT = ("pi", "pj", "fs", "fs_plate", "x_ref", "n_rebuilds")
 

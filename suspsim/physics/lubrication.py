@@ -29,7 +29,7 @@ from .._kernels.stress import pair_stress
 from ..state import checkpoint_attributes, restore_attributes
 from ..threads import call
 from .contact import ContactLaw
-from .term import PairForces, TermBase, pair_sums
+from .term import PairForces, Springs, TermBase, pair_sums
 
 
 @dataclass(frozen=True)
@@ -298,3 +298,19 @@ class Lubrication(TermBase):
             p.rolling, p.twist, self._shear_model, p.rolling_coefficient, sim.dt, k_trans,
             c_trans, c_rot,
         )
+
+    def springs(self, sim) -> Springs | None:
+        """The Maxwell springs k_n of the normal lubrication pairs (below the cut-off gap),
+        as add_limits counts them."""
+        if not self.p.normal:
+            return None
+        s = sim.state
+        i, j = self.li, self.lj
+        branch = s.x[j] - s.x[i]
+        for axis, period in ((0, s.length), (2, s.width)):  # minimum image in x and z
+            branch[:, axis] -= period * np.round(branch[:, axis] / period)
+        ai, aj = s.radius[i], s.radius[j]
+        gap = np.linalg.norm(branch, axis=1) - ai - aj
+        on = gap < self._h_cut * 0.5 * (ai + aj)
+        k = self.law.stiffness * 2.0 * ai * aj / (ai + aj)
+        return Springs(i[on], j[on], k[on], np.zeros(np.count_nonzero(on)))

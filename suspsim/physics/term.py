@@ -43,6 +43,21 @@ class PairForces:
         return out
 
 
+@dataclass(frozen=True)
+class Springs:
+    """A term's linearised springs for the spectral time step (_kernels/stiffness.py): pair
+    p joins spheres i[p] and j[p] with normal and tangential stiffnesses kn[p], ks[p]
+    [N/m]; ground springs g_t [n] [N/m] (translation) and g_r [n] [N m/rad] (rotation)
+    join a sphere to the fixed frame (None: none)."""
+
+    i: np.ndarray
+    j: np.ndarray
+    kn: np.ndarray
+    ks: np.ndarray
+    g_t: np.ndarray | None = None
+    g_r: np.ndarray | None = None
+
+
 class ForceTerm(Protocol):
     """A force term of a Simulation (contacts, lubrication, pore-pressure coupling)."""
 
@@ -99,6 +114,9 @@ class ForceTerm(Protocol):
                    c_trans: np.ndarray, c_rot: np.ndarray) -> None:
         """Add per-sphere stiffness [N/m], rotational stiffness [N m], viscous [N s/m] and
         rotational viscous [N m s] coefficients for the critical time step."""
+
+    def springs(self, sim: Simulation) -> Springs | None:
+        """The term's springs at the current positions, for the spectral time step."""
 
     def checkpoint(self) -> dict[str, np.ndarray]:
         """Everything needed to continue bit for bit (histories, pair lists, counters)."""
@@ -160,6 +178,9 @@ class TermBase:
 
     def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot) -> None:
         pass
+
+    def springs(self, sim) -> Springs | None:
+        return None
 
     def checkpoint(self) -> dict[str, np.ndarray]:
         return {}
