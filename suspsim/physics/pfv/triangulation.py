@@ -35,6 +35,9 @@ SPHERE, BOTTOM_PLATE, TOP_PLATE = 0, 1, 2  # codes of Triangulation.plate
 # Qt: simplicial output (merged facets triangulated); Q12: accept wide merges, which
 # nearly degenerate inputs (lattices) can produce, rather than stop with an error.
 QHULL_OPTIONS = "Qt Q12"
+# default band of periodic images, in largest diameters: wide enough that the kept
+# tetrahedra of dense and loose packings are certified at the first Qhull run
+BAND = 1.75
 # facets with normal·e4 above −LOWER_TOL are vertical (their projection is flat) or upper
 LOWER_TOL = 1e-10
 # relative size (units of d̄², d̄ the mean diameter) of the per-point perturbation of the
@@ -159,7 +162,7 @@ def triangulate(x, radius, length, width, height, band=None, plate_spacing=None,
     """Periodic regular triangulation of the spheres (x [n, 3] [m], radius [n] [m]) between
     plates at y = 0 and y = height, periodic in x (length) and z (width) [m].
 
-    band [m]: width of the band of periodic images (default 2.5 × the largest diameter;
+    band [m]: width of the band of periodic images (default BAND × the largest diameter;
     widened automatically, with a TriangulationWarning, while a kept tetrahedron might
     depend on points outside it);
     plate_spacing [m]: spacing of the plate points (default: the mean diameter, or the mean
@@ -205,7 +208,7 @@ def triangulate(x, radius, length, width, height, band=None, plate_spacing=None,
     lift_weights[:n] += PERTURBATION * diameter**2 * np.random.default_rng(
         [seed, 1]).uniform(-1.0, 1.0, n)
 
-    band = 2.5 * 2.0 * float(radius.max()) if band is None else float(band)
+    band = BAND * 2.0 * float(radius.max()) if band is None else float(band)
     if band <= 0:
         raise ValueError("band must be positive")
     cell = (length, width, height)
