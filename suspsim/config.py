@@ -312,7 +312,7 @@ class Numerics(_Model):
     implicit_tolerance: float = Field(
         1e-4, gt=0, le=0.1, description="relative residual at which the backward-Euler "
         "solve of the implicit dashpots stops: the relative error of the step's forces (and "
-        "of momentum conservation); 1e-4 needs about 3 iterations at I_v = 0.2, 1e-6 about 5")
+        "of momentum conservation); 1e-4 needs about 2 iterations at I_v = 0.2")
 
 
 class Output(_Model):

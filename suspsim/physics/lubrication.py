@@ -100,7 +100,9 @@ class Lubrication(TermBase):
         self._h_cut = params.cutoff if params.pairs == "cutoff" else math.inf
         self.implicit = params.implicit
         self._effective = None  # implicit: (force, torque, plate net force) of this step
-        self._du_guess = np.zeros((0, 6))  # last increments: the solver's first guess
+        # the last two steps' increments: the solver starts from their linear extrapolation
+        self._du_guess = np.zeros((0, 6))
+        self._du_before = np.zeros((0, 6))
         self._preconditioner = None  # (step, block factors, plate term)
         self.solver_calls = 0
         self.solver_iterations = 0
@@ -141,6 +143,7 @@ class Lubrication(TermBase):
         out = checkpoint_attributes(self, self._CHECKPOINT)
         if self.implicit:  # the solver's start, so that a resumed run is identical
             out["du_guess"] = self._du_guess.copy()
+            out["du_before"] = self._du_before.copy()
             if self._preconditioner is not None:
                 step, factors, plate = self._preconditioner
                 out.update(pre_step=np.array(step), pre_factors=factors.copy(),
@@ -150,6 +153,7 @@ class Lubrication(TermBase):
     def restore(self, snap: dict[str, np.ndarray]) -> None:
         restore_attributes(self, snap, self._CHECKPOINT)
         self._du_guess = snap.get("du_guess", np.zeros((0, 6))).copy()
+        self._du_before = snap.get("du_before", np.zeros((0, 6))).copy()
         self._preconditioner = None
         if "pre_factors" in snap:
             self._preconditioner = (int(snap["pre_step"]), snap["pre_factors"].copy(),
@@ -203,7 +207,9 @@ class Lubrication(TermBase):
         # plate (T_x, T_y) and the glued layers' stress shares agree with the pair shares;
         # the free spheres move under the effective forces (sim.force keeps the explicit ones)
         glued = s.group != 0
-        sim.force[glued] += pair_sums(self.li, self.lj, correction, s.n)[glued]
+        touch = glued[self.li] | glued[self.lj]  # the few pairs that reach a glued sphere
+        sim.force[glued] += pair_sums(self.li[touch], self.lj[touch], correction[touch],
+                                      s.n)[glued]
 
     def effective_forces(self) -> tuple[np.ndarray, np.ndarray, float]:
         """(force [n, 3], torque [n, 3], top plate net y force [N]) under which the plain
@@ -235,8 +241,8 @@ class Lubrication(TermBase):
         return f_eff, t_eff, du, dup, weights
 
     def _backward_euler_step(self, sim, plate_net: float, moving: bool) -> tuple:
-        """(M + dt D) Δu = dt F by preconditioned conjugate gradients, from the last step's
-        Δu: (f_eff, t_eff, Δu, Δu_plate). The preconditioner (the blocks M + dt B) is
+        """(M + dt D) Δu = dt F by preconditioned conjugate gradients, from the linear
+        extrapolation of the last two steps' Δu: (f_eff, t_eff, Δu, Δu_plate). The preconditioner (the blocks M + dt B) is
         rebuilt every precondition_interval steps: a stale one only slows convergence."""
         s, dt, mass = sim.state, sim.dt, sim.plates.plate_mass
         if (self._preconditioner is None
@@ -249,7 +255,13 @@ class Lubrication(TermBase):
             self._preconditioner = (sim.n_steps, factors, mass + dt * plate)
         _, factors, plate_pre = self._preconditioner
         rhs = dt * np.concatenate((sim.force, sim.torque), axis=1)
-        du = self._du_guess.copy() if len(self._du_guess) == s.n else np.zeros((s.n, 6))
+        last, before = self._du_guess, self._du_before
+        if len(last) != s.n:
+            du = np.zeros((s.n, 6))
+        elif len(before) == s.n:  # 2.2 iterations a step at I_v = 0.2 against 3.0 from last
+            du = 2.0 * last - before
+        else:
+            du = last.copy()
         dup, its, residual = call(
             ki.solve_backward_euler, ki.solve_backward_euler_threaded,
             self.table, self.li, self.lj, s.radius, s.group, s.mass, s.inertia, mass, moving,
@@ -259,6 +271,7 @@ class Lubrication(TermBase):
         self.solver_iterations += its
         self.solver_calls += 1
         self.solver_unconverged += residual > self.p.tolerance
+        self._du_before = last
         self._du_guess = du.copy()
         f_eff = s.mass[:, None] * du[:, :3] / dt
         t_eff = s.inertia[:, None] * du[:, 3:] / dt
