@@ -290,7 +290,8 @@ class Numerics(_Model):
         "spheres of sqrt(m/sum k) and sqrt(J/sum k_s lambda^2), each sphere on its own "
         "springs as if its neighbours were fixed; 'spectral': 1/sqrt(lambda_max) of the "
         "whole packing's springs (Lanczos iterations at every re-estimate), the same for "
-        "one sphere on one spring, 1.2x (dry) to 1.5x (lubricated) larger in a packing")
+        "one sphere on one spring, 1.1x (dry) to 1.4x (lubricated) larger in a packing; "
+        "same results, but at N = 1000 the estimate costs about what the larger step saves")
     skin: float = Field(
         0.4, gt=0, le=2, description="Verlet-list skin as a multiple of the mean radius ā; "
         "the list is rebuilt once a sphere has moved half of it"
