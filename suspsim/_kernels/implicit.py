@@ -444,7 +444,7 @@ def _force_share(du, k, g, sigma, ak, n0, n1, n2, s, cs, theta):
 
 
 @njit(cache=True, inline="always")
-def _pair_velocity(u, up, g, k):
+def system_velocity(u, up, g, k):
     """(v, ω) of sphere k in a linear system over the free spheres' u [n, 6] and the top
     plate's y velocity up: a top-glued sphere moves with (0, up, 0) and does not rotate, a
     bottom-glued one is fixed."""
@@ -494,8 +494,8 @@ def _dashpot_product(table, li, lj, radius, group, u, up, lo, hi, out):
         n0, n1, n2, s = table[p, 0], table[p, 1], table[p, 2], table[p, 3]
         ai = radius[i]
         aj = radius[j]
-        vi0, vi1, vi2, wi0, wi1, wi2 = _pair_velocity(u, up, gi, i)
-        vj0, vj1, vj2, wj0, wj1, wj2 = _pair_velocity(u, up, gj, j)
+        vi0, vi1, vi2, wi0, wi1, wi2 = system_velocity(u, up, gi, i)
+        vj0, vj1, vj2, wj0, wj1, wj2 = system_velocity(u, up, gj, j)
         if cs != 0.0:
             # G u = v_t = s P_t Δv + n × (a_i ω_i + a_j ω_j)
             d0 = vj0 - vi0
@@ -898,8 +898,8 @@ def _pair_shear_forces(table, li, lj, radius, group, u, up, out, lo, hi):
         i = li[p]
         j = lj[p]
         n0, n1, n2, s = table[p, 0], table[p, 1], table[p, 2], table[p, 3]
-        vi0, vi1, vi2, wi0, wi1, wi2 = _pair_velocity(u, up, group[i], i)
-        vj0, vj1, vj2, wj0, wj1, wj2 = _pair_velocity(u, up, group[j], j)
+        vi0, vi1, vi2, wi0, wi1, wi2 = system_velocity(u, up, group[i], i)
+        vj0, vj1, vj2, wj0, wj1, wj2 = system_velocity(u, up, group[j], j)
         d0 = vj0 - vi0
         d1 = vj1 - vi1
         d2 = vj2 - vi2

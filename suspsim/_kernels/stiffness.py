@@ -15,17 +15,8 @@ import numpy as np
 from numba import njit
 
 from .contact import contact_reach, plate_reach
+from .implicit import system_velocity
 from .neighbours import pair_branch
-
-
-@njit(cache=True, inline="always")
-def _sphere_velocity(u, up, g, k):
-    """(v, ω) of sphere k of group g: its own row, (0, up, 0) if top-glued, 0 if bottom."""
-    if g == 0:
-        return u[k, 0], u[k, 1], u[k, 2], u[k, 3], u[k, 4], u[k, 5]
-    if g == 2:
-        return 0.0, up, 0.0, 0.0, 0.0, 0.0
-    return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
 
 
 @njit(cache=True)
@@ -45,8 +36,8 @@ def spring_product(x, radius, group, si, sj, kn, ks, g_t, g_r, length, width, u,
         n0, n1, n2 = dx / d, dy / d, dz / d
         ai = radius[i]
         aj = radius[j]
-        vi0, vi1, vi2, wi0, wi1, wi2 = _sphere_velocity(u, up, gi, i)
-        vj0, vj1, vj2, wj0, wj1, wj2 = _sphere_velocity(u, up, gj, j)
+        vi0, vi1, vi2, wi0, wi1, wi2 = system_velocity(u, up, gi, i)
+        vj0, vj1, vj2, wj0, wj1, wj2 = system_velocity(u, up, gj, j)
         d0 = vj0 - vi0
         d1 = vj1 - vi1
         d2 = vj2 - vi2
