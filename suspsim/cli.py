@@ -313,6 +313,17 @@ def report(
     log_iv: Annotated[
         bool, typer.Option("--log-iv", help="logarithmic I_v axes (Fig. 9 to 12)")
     ] = False,
+    reference: Annotated[
+        Path | None, typer.Option("--reference", help="another campaign's collected "
+                                  "steady.nc (e.g. validation/lubrication_terms.nc): its "
+                                  "points beside this campaign's in Fig. 9 to 12, and a "
+                                  "table of the differences")
+    ] = None,
+    reference_variant: Annotated[
+        str | None, typer.Option("--reference-variant", help="the variant of --reference "
+                                 "to use (default: its only one, else the only one it "
+                                 "shares with this campaign)")
+    ] = None,
 ) -> None:
     """Render the figures the results support and a summary page into DIR/report/
     (report.md and report.html). report.md describes the figures of this invocation;
@@ -324,8 +335,9 @@ def report(
     camp.set_aside_unreadable(out_dir, log=_log)  # as collect: the readable runs only
     try:
         path = build.build_report(out_dir, figures=names, formats=kinds, log_iv=log_iv,
-                                  log=_log)
-    except FileNotFoundError as exc:
+                                  log=_log, reference=reference,
+                                  reference_variant=reference_variant)
+    except (FileNotFoundError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     typer.echo(f"report in {path} and {path.with_suffix('.html').name}")

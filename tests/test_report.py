@@ -772,3 +772,78 @@ def test_report_imports_neither_the_engine_nor_numba():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "[]"
+
+
+# -- reference results beside a campaign (suspsim report --reference) ------------------
+def reference_file(tmp_path: Path, variants=("all",), ivs=(0.02, 0.2)) -> Path:
+    """A collected reference: two seeds per (variant, I_v) at ε_r = 0.035, the second
+    seed's mu 4 % above the first's, phi 0.004 below; one dry run."""
+    rows = [{"I_v": iv, "variant": v, "series": "viscosity"} for v in variants for iv in ivs
+            for _ in (1, 2)] + [{"I_v": 0.0, "variant": "dry"}]
+    ds = steady_dataset(rows)
+    second = np.arange(len(rows)) % 2 == 1
+    second[-1] = False
+    ds["mu"] = ds["mu"] * np.where(second, 1.04, 1.0)
+    ds["phi"] = ds["phi"] - np.where(second, 0.004, 0.0)
+    ds.attrs.update(campaign="reference_campaign", git_commit="0123456789abcdef")
+    path = tmp_path / "reference.nc"
+    io.write_atomic(ds, path)
+    return path
+
+
+def test_reference_points_are_seed_means_with_the_larger_error(tmp_path):
+    from suspsim.report import overlay
+
+    ref = overlay.load_reference(reference_file(tmp_path))
+    assert ref.variant == "all" and ref.campaign == "reference_campaign"
+    (s,) = ref.series
+    np.testing.assert_allclose(s.iv, [0.02, 0.2])
+    mu1 = 1.05 * boyer.boyer_mu(s.iv)
+    np.testing.assert_allclose(s.mu, 1.02 * mu1)
+    # half the spread of the seeds (0.02 mu) beats their standard errors (0.01 mu + 1e-4)
+    np.testing.assert_allclose(s.mu_err, 0.02 * mu1)
+    np.testing.assert_allclose(s.phi, 0.98 * boyer.boyer_phi(s.iv) - 0.002)
+    assert list(s.runs) == [2, 2]
+    assert "reference_campaign, all" in s.label and "0.035" in s.label
+
+
+def test_reference_drawn_beside_the_campaign_and_compared_in_the_report(synthetic_dir,
+                                                                         tmp_path):
+    from suspsim.report import overlay
+
+    path = reference_file(tmp_path)
+    steady = xr.open_dataset(synthetic_dir / "steady.nc").load()
+    ax_mu, ax_phi = F.fig12_roughness(steady, reference=overlay.load_reference(path))
+    for ax in (ax_mu, ax_phi):
+        ref = [c for c in containers(ax) if c.get_label().startswith("reference:")]
+        assert len(ref) == 1 and n_points(ref[0]) == 2
+        assert any(t.startswith("reference: reference_campaign") for t in legend_texts(ax))
+    report = build.build_report(synthetic_dir, figures=["fig12"], formats=("png",),
+                                reference=path)
+    text = section(report.read_text(), "Reference results")
+    assert "campaign reference_campaign, variant all, commit 0123456789ab" in text
+    rows = [r for r in text.splitlines() if r.startswith("| viscosity")]
+    # only the runs at the reference's roughness are compared, at both of its I_v
+    assert len(rows) == 2 and all("ε_r = 0.035" in r for r in rows)
+    # campaign mu = 1.05 Boyer, reference = 1.02 × that: Δ = 1/1.02 − 1 = −2.0 %
+    assert "-2.0 %" in rows[0] and "-2.0 %" in rows[1]
+    assert_html_matches(report)
+
+
+def test_reference_variant_must_be_chosen_when_ambiguous(synthetic_dir, tmp_path):
+    from suspsim.report import overlay
+
+    path = reference_file(tmp_path, variants=("normal", "all"))
+    with pytest.raises(ValueError, match="normal, all: choose one with --reference-variant"):
+        build.build_report(synthetic_dir, figures=["fig12"], formats=("png",), reference=path)
+    with pytest.raises(ValueError, match="'twist'.* of the variants normal, all"):
+        overlay.load_reference(path, "twist")
+    # the one variant the campaign shares with the reference is taken
+    assert overlay.load_reference(path, None, ["all", "other"]).variant == "all"
+    result = cli.invoke(app, ["report", str(synthetic_dir), "--figures", "fig12",
+                              "--reference", str(tmp_path / "missing.nc")])
+    assert result.exit_code == 2 and "--reference" in result.output
+    assert "no such file" in result.output
+    result = cli.invoke(app, ["report", str(synthetic_dir), "--figures", "fig12",
+                              "--reference", str(path), "--reference-variant", "normal"])
+    assert result.exit_code == 0, result.output

@@ -32,7 +32,7 @@ from matplotlib.figure import Figure
 from .. import collect, io, vtk
 from ..layout import RunPaths, runs_dir, steady_path
 from . import figures as F
-from . import html, network
+from . import html, network, overlay
 from .boyer import I0, MU1, MU2, PHI_M, boyer_mu, boyer_phi
 from .fit import fit_campaign, fit_table
 
@@ -271,7 +271,7 @@ def _with_dry_note(caption: str, subset: xr.Dataset) -> str:
             "its inertial number I → 0")
 
 
-def _plan_fig9(steady, infos, log_iv=False):
+def _plan_fig9(steady, infos, log_iv=False, reference=None):
     series = _distinct(steady, "series")
     if len(series) < 2:
         return Skip("the campaign has " + ("no control series" if not series else
@@ -287,22 +287,24 @@ def _plan_fig9(steady, infos, log_iv=False):
         note = ""
     subset, note_eps = _fix(subset, "roughness")
     subset = _with_dry(steady, subset)
-    return Plan(2, lambda axes: F.fig9_iv_scaling(subset, ax=axes, log_iv=log_iv),
+    return Plan(2, lambda axes: F.fig9_iv_scaling(subset, ax=axes, log_iv=log_iv,
+                                                         reference=reference),
                 _with_dry_note(_caption(subset, [note, note_eps]), subset))
 
 
-def _plan_fig10(steady, infos, log_iv=False):
+def _plan_fig10(steady, infos, log_iv=False, reference=None):
     variants = _distinct(steady, "variant")
     if len(variants) < 2:
         return Skip("the campaign has " + ("no variants" if not variants else
                     f"only one combination of hydrodynamic terms ({variants[0]})"))
     subset, note_series = _fix(steady, "series", keep_empty=True)
     subset, note_eps = _fix(subset, "roughness")
-    return Plan(2, lambda axes: F.fig10_lubrication_terms(subset, ax=axes, log_iv=log_iv),
+    return Plan(2, lambda axes: F.fig10_lubrication_terms(
+        subset, ax=axes, log_iv=log_iv, reference=reference),
                 _with_dry_note(_caption(subset, [note_series, note_eps]), subset))
 
 
-def _plan_fig11(steady, infos, log_iv=False):
+def _plan_fig11(steady, infos, log_iv=False, reference=None):
     if not any(n.startswith("tau_") for n in steady.data_vars):
         return Skip("steady.nc has no stress shares tau_*")
     wet = steady.isel(run=np.flatnonzero(~F.dry_runs(steady)))
@@ -319,11 +321,12 @@ def _plan_fig11(steady, infos, log_iv=False):
     wet, note_series = _fix(wet, "series")
     wet, note_eps = _fix(wet, "roughness")
     subset = _with_dry(steady, wet)
-    return Plan(1, lambda axes: F.fig11_mu_decomposition(subset, ax=axes[0], log_iv=log_iv),
+    return Plan(1, lambda axes: F.fig11_mu_decomposition(
+        subset, ax=axes[0], log_iv=log_iv, reference=reference),
                 _with_dry_note(_caption(subset, [note, note_series, note_eps]), subset))
 
 
-def _plan_fig12(steady, infos, log_iv=False):
+def _plan_fig12(steady, infos, log_iv=False, reference=None):
     eps = _distinct(steady, "roughness")
     if len(eps) < 2:
         return Skip("the campaign has only one roughness value"
@@ -331,7 +334,8 @@ def _plan_fig12(steady, infos, log_iv=False):
     subset, note_var = _fix(steady, "variant")
     subset, note_series = _fix(subset, "series", keep_empty=True)
     subset = _with_dry(steady, subset)
-    return Plan(2, lambda axes: F.fig12_roughness(subset, ax=axes, log_iv=log_iv),
+    return Plan(2, lambda axes: F.fig12_roughness(subset, ax=axes, log_iv=log_iv,
+                                                          reference=reference),
                 _with_dry_note(_caption(subset, [note_var, note_series]), subset))
 
 
@@ -509,9 +513,9 @@ def steady_table(steady: xr.Dataset) -> str:
     plates; phi_bulk, of the central band, is the fairer comparison with a law for
     unbounded flow."""
     iv, iv_err = F.viscous_number(steady)
-    mu, mu_err = F._values(steady, "mu")
-    phi, phi_err = F._values(steady, "phi")
-    bulk, bulk_err = (F._values(steady, "phi_bulk") if "phi_bulk" in steady
+    mu, mu_err = F.steady_values(steady, "mu")
+    phi, phi_err = F.steady_values(steady, "phi")
+    bulk, bulk_err = (F.steady_values(steady, "phi_bulk") if "phi_bulk" in steady
                       else (np.full_like(phi, np.nan), np.full_like(phi, np.nan)))
     dry = F.dry_runs(steady)
     mu_b = boyer_mu(np.where(np.isfinite(iv) & (iv >= 0), iv, 0.0))
@@ -557,7 +561,8 @@ def _date(path: Path) -> str:
 
 
 def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
-              formats: Sequence[str], others: Sequence[Path], log_iv: bool) -> str:
+              formats: Sequence[str], others: Sequence[Path], log_iv: bool,
+              reference: overlay.Reference | None = None) -> str:
     title = steady.attrs.get("campaign", "") or "campaign"
     not_done = [r for r in infos if not r.done]
     written = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
@@ -598,6 +603,17 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
             "nominal one where there is none); the Boyer law is evaluated at it. "
             + DRY_TABLE_NOTE)
     out += ["## Steady state", "", note, "", steady_table(steady), ""]
+    if reference is not None:
+        what = f"`{reference.source}` (campaign {reference.campaign}" + (
+            f", variant {reference.variant}" if reference.variant else "") + (
+            f", commit {reference.commit[:12]}" if reference.commit else "") + ")"
+        out += ["## Reference results", "",
+                (f"Drawn as grey squares in figures 9 to 12: {what}, averaged over its seeds "
+                 "at each I_v; a point's error is the larger of the runs' largest standard "
+                 "error and half the spread of the seeds. This campaign's runs are averaged "
+                 "the same way per variant, series and roughness (the number of runs in "
+                 "brackets); Δ is this campaign minus the reference, with the combined "
+                 "error in σ."), "", overlay.table(reference, steady), ""]
     fits = fit_campaign(steady)
     if fits:
         out += ["## The constitutive law fitted to this campaign", "",
@@ -624,28 +640,37 @@ def _check(values: Sequence[str], allowed: Sequence[str], what: str) -> list[str
 
 def build_report(out_dir: Path, figures: Sequence[str] | None = None,
                  formats: Sequence[str] = ("png", "pdf"), log_iv: bool = False,
-                 log: Callable[[str], None] | None = None) -> Path:
+                 log: Callable[[str], None] | None = None, reference: Path | None = None,
+                 reference_variant: str | None = None) -> Path:
     """Render the figures the results support into DIR/report/<name>.<format> and write
     DIR/report/report.md and report.html (the same page, figures inline); returns the
     path of report.md.
 
     figures: names from FIGURES (default all); formats: from FORMATS; log_iv: logarithmic
-    I_v axes (figures 9 to 12). Deletes nothing: figure files of earlier invocations are
-    listed on the page apart from this invocation's. Raises FileNotFoundError when DIR
-    holds no results and ValueError for an unknown name."""
+    I_v axes (figures 9 to 12); reference: another campaign's steady.nc whose points are
+    drawn beside this one's in figures 9 to 12 and compared in a table, of the variant
+    reference_variant (overlay.load_reference). Deletes nothing: figure files of earlier
+    invocations are listed on the page apart from this invocation's. Raises
+    FileNotFoundError when DIR holds no results and ValueError for an unknown name or an
+    unusable reference."""
     out_dir = Path(out_dir)
     names = _check(FIGURES if figures is None else figures, FIGURES, "figures")
     formats = _check(formats, FORMATS, "formats")
     log = log or (lambda msg: None)
     infos = run_infos(out_dir)
     steady = load_steady(out_dir, infos)
+    ref = None
+    if reference is not None:
+        variants = [str(v) for v in np.unique(steady["variant"].values)] if (
+            "variant" in steady.coords) else []
+        ref = overlay.load_reference(reference, reference_variant, variants)
     report_dir = out_dir / "report"
     report_dir.mkdir(parents=True, exist_ok=True)
     planners = {"fig7": _plan_fig7, "fig8": _plan_fig8,
-                "fig9": lambda s, i: _plan_fig9(s, i, log_iv),
-                "fig10": lambda s, i: _plan_fig10(s, i, log_iv),
-                "fig11": lambda s, i: _plan_fig11(s, i, log_iv),
-                "fig12": lambda s, i: _plan_fig12(s, i, log_iv),
+                "fig9": lambda s, i: _plan_fig9(s, i, log_iv, ref),
+                "fig10": lambda s, i: _plan_fig10(s, i, log_iv, ref),
+                "fig11": lambda s, i: _plan_fig11(s, i, log_iv, ref),
+                "fig12": lambda s, i: _plan_fig12(s, i, log_iv, ref),
                 "fig13": _plan_fig13, "fig13polar": _plan_fig13polar,
                 "profiles": _plan_profiles,
                 "network": lambda s, i: _plan_network(s, i, out_dir)}
@@ -663,7 +688,7 @@ def build_report(out_dir: Path, figures: Sequence[str] | None = None,
         outcomes.append(outcome)
     written = {p for o in outcomes for p in o.files}
     others = [p for p in figure_files(report_dir) if p not in written]
-    text = _markdown(steady, outcomes, infos, formats, others, log_iv)
+    text = _markdown(steady, outcomes, infos, formats, others, log_iv, ref)
     path = report_dir / "report.md"
     with io.atomic_file(path) as tmp:
         tmp.write_text(text, encoding="utf-8")

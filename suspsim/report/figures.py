@@ -134,7 +134,7 @@ def legend_outside(axes: Sequence[Axes], ncols: int | None = None) -> Legend | N
                            borderaxespad=0.0, fontsize="small", ncols=ncols or 1)
 
 
-def _values(ds: xr.Dataset, name: str) -> tuple[np.ndarray, np.ndarray]:
+def steady_values(ds: xr.Dataset, name: str) -> tuple[np.ndarray, np.ndarray]:
     """(values, standard errors) of a variable; errors NaN where `<name>_err` is absent."""
     v = np.asarray(ds[name].values, dtype=float)
     err_name = f"{name}_err"
@@ -148,7 +148,7 @@ def viscous_number(steady: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
     nominal = np.asarray(steady["I_v"].values, dtype=float)
     if "I_v_measured" not in steady:
         return nominal, np.full_like(nominal, np.nan)
-    measured, err = _values(steady, "I_v_measured")
+    measured, err = steady_values(steady, "I_v_measured")
     use = np.isfinite(measured)
     return np.where(use, measured, nominal), np.where(use, err, np.nan)
 
@@ -192,7 +192,7 @@ def _draw_dry(ax: Axes, steady: xr.Dataset, i: int, name: str, scale: float = 1.
     """The dry run i's steady `name` (over `scale`) as a horizontal reference across the
     axes: a dotted line at the mean, a grey band of ± its standard error, and "dry" at
     the left edge (it has no I_v, so it is no point of an I_v series)."""
-    value, err = (float(v[i]) / scale for v in _values(steady, name))
+    value, err = (float(v[i]) / scale for v in steady_values(steady, name))
     if np.isfinite(err) and err > 0:
         ax.axhspan(value - err, value + err, color="0.85", lw=0, zorder=0)
     ax.axhline(value, color="0.3", ls=":", lw=1.2, zorder=1, label=_dry_label(steady, i))
@@ -246,14 +246,32 @@ def _iv_axis(ax: Axes, log_iv: bool) -> None:
         ax.set_xscale("log")
 
 
+REFERENCE_COLOUR = "0.45"  # grey: reference points stand back from the campaign's own
+
+
+def draw_reference(ax_mu: Axes, ax_phi: Axes | None, reference, log_iv: bool = False) -> None:
+    """Reference points (overlay.Reference: open grey squares with error bars, one legend
+    entry per series) on a mu panel and, if given, a phi panel versus I_v."""
+    if reference is None:
+        return
+    for s in reference.series:
+        keep = s.iv > 0 if log_iv else np.ones(s.iv.size, bool)
+        for ax, y, err in ((ax_mu, s.mu, s.mu_err), (ax_phi, s.phi, s.phi_err)):
+            if ax is not None:
+                ax.errorbar(s.iv[keep], y[keep], yerr=err[keep], fmt="s", ms=5, mfc="none",
+                            color=REFERENCE_COLOUR, capsize=2, ls="none", zorder=1,
+                            label=s.label)
+
+
 def _mu_phi_by(steady: xr.Dataset, key: str, label: Callable[[object], str], ax,
-               boyer: bool, log_iv: bool) -> tuple[Axes, Axes]:
+               boyer: bool, log_iv: bool, reference=None) -> tuple[Axes, Axes]:
     """mu and phi versus I_v, one errorbar series per value of the coordinate `key` (the
-    runs with a fluid), the dry run as the I_v → 0 reference."""
+    runs with a fluid), the dry run as the I_v → 0 reference, reference points if given
+    (draw_reference)."""
     ax_mu, ax_phi = _panels(ax, 2)
     iv, iv_err, usable = _iv_points(steady, log_iv)
-    mu, mu_err = _values(steady, "mu")
-    phi, phi_err = _values(steady, "phi")
+    mu, mu_err = steady_values(steady, "mu")
+    phi, phi_err = steady_values(steady, "phi")
     drawn = 0
     for value, idx in _groups(steady, key):
         idx = idx[usable[idx] & np.isfinite(mu[idx])]
@@ -274,6 +292,7 @@ def _mu_phi_by(steady: xr.Dataset, key: str, label: Callable[[object], str], ax,
         grid = _iv_grid(iv[usable], log_iv)
         ax_mu.plot(grid, boyer_mu(grid), "k-", lw=1, label=BOYER_LABEL)
         ax_phi.plot(grid, boyer_phi(grid), "k-", lw=1, label=BOYER_LABEL)
+    draw_reference(ax_mu, ax_phi, reference, log_iv)
     for a in (ax_mu, ax_phi):
         _iv_axis(a, log_iv)
     ax_mu.set_ylabel(r"$\mu = T_x / T_y$")
@@ -366,50 +385,52 @@ def fig8_stress_decomposition(run: xr.Dataset, ax=None) -> Axes:
 
 
 def fig9_iv_scaling(steady: xr.Dataset, ax=None, boyer: bool = True,
-                    log_iv: bool = False) -> tuple[Axes, Axes]:
+                    log_iv: bool = False, reference=None) -> tuple[Axes, Axes]:
     """Paper Fig. 9: mu and phi (dimensionless) versus I_v for the series that realise I_v
     by the viscosity, the shear rate or the pressure (coordinate `series`); one errorbar
     series per control, the Boyer law as a line, a dry run as the I_v → 0 reference.
-    ax: two Axes or None; log_iv: logarithmic I_v axis."""
+    ax: two Axes or None; log_iv: logarithmic I_v axis; reference: points to draw beside
+    (draw_reference)."""
     return _mu_phi_by(steady, "series", lambda v: SERIES_LABELS.get(str(v), str(v)), ax,
-                      boyer, log_iv)
+                      boyer, log_iv, reference)
 
 
 def fig10_lubrication_terms(steady: xr.Dataset, ax=None, boyer: bool = True,
-                            log_iv: bool = False) -> tuple[Axes, Axes]:
+                            log_iv: bool = False, reference=None) -> tuple[Axes, Axes]:
     """Paper Fig. 10: mu and phi (dimensionless) versus I_v for each combination of
     hydrodynamic terms (coordinate `variant`) with a fluid, the Boyer law as a line and
     the dry run as the I_v → 0 reference (not a series). ax: two Axes or None;
-    log_iv: logarithmic I_v axis."""
+    log_iv: logarithmic I_v axis; reference: points to draw beside (draw_reference)."""
     return _mu_phi_by(steady, "variant", lambda v: str(v) or "(no variant)", ax, boyer,
-                      log_iv)
+                      log_iv, reference)
 
 
 def fig11_mu_decomposition(steady: xr.Dataset, ax=None, boyer: bool = True,
-                           log_iv: bool = False) -> Axes:
+                           log_iv: bool = False, reference=None) -> Axes:
     """Paper Fig. 11: the friction coefficient mu and the share of each stress term in it,
     tau_<term> / T_y (dimensionless, steady values), versus I_v; the Boyer law mu and its
     contact part mu_c = mu1 + (mu2 - mu1) / (1 + I0 / I_v) as lines, the dry run's mu as
     the I_v → 0 reference. Shares that are zero in every run are left out. Pass the runs
-    of one combination of terms (and the dry run of the same cell, if any)."""
+    of one combination of terms (and the dry run of the same cell, if any); reference:
+    mu points to draw beside (draw_reference)."""
     if "T_y" not in steady:
         raise NotEnoughData("steady.nc has no T_y")
     (ax,) = _panels(ax, 1)
     iv, iv_err, usable = _iv_points(steady, log_iv)
-    t_y, t_y_err = _values(steady, "T_y")
+    t_y, t_y_err = steady_values(steady, "T_y")
     ok = usable & np.isfinite(t_y) & (t_y > 0)
     order = np.flatnonzero(ok)[np.argsort(iv[ok], kind="stable")]
     if order.size == 0:
         raise NotEnoughData("no run with a fluid and a finite steady-state T_y")
     x, xerr = iv[order], iv_err[order]
     if "mu" in steady:
-        mu, mu_err = _values(steady, "mu")
+        mu, mu_err = steady_values(steady, "mu")
         _errorbar(ax, x, mu[order], mu_err[order], xerr, r"$\mu = T_x / T_y$")
     for share in STRESS_SHARES:
         name = f"tau_{share}"
         if name not in steady or not _nonzero(steady[name].values[order]):
             continue
-        tau, tau_err = _values(steady, name)
+        tau, tau_err = steady_values(steady, name)
         tau, tau_err, ty, ty_err = tau[order], tau_err[order], t_y[order], t_y_err[order]
         # error of a ratio, the two errors taken as independent (they are not quite: an
         # upper bound is not worth the complication at this precision)
@@ -423,6 +444,7 @@ def fig11_mu_decomposition(steady: xr.Dataset, ax=None, boyer: bool = True,
         ax.plot(grid, boyer_mu(grid), "k-", lw=1, label=rf"{BOYER_LABEL}: $\mu$")
         ax.plot(grid, boyer_mu_contact(grid), "k--", lw=1,
                 label=rf"{BOYER_LABEL}: contact part $\mu_c$")
+    draw_reference(ax, None, reference, log_iv)
     _iv_axis(ax, log_iv)
     ax.set_ylabel(r"$\mu$, $\tau_k / T_y$")
     legend_outside([ax])
@@ -430,12 +452,13 @@ def fig11_mu_decomposition(steady: xr.Dataset, ax=None, boyer: bool = True,
 
 
 def fig12_roughness(steady: xr.Dataset, ax=None, boyer: bool = True,
-                    log_iv: bool = False) -> tuple[Axes, Axes]:
+                    log_iv: bool = False, reference=None) -> tuple[Axes, Axes]:
     """Paper Fig. 12: mu and phi (dimensionless) versus I_v for each roughness eps_r
     (coordinate `roughness`, in units of the sphere radius), a dry run as the I_v → 0
-    reference. ax: two Axes or None; log_iv: logarithmic I_v axis."""
+    reference. ax: two Axes or None; log_iv: logarithmic I_v axis; reference: points to
+    draw beside (draw_reference)."""
     return _mu_phi_by(steady, "roughness", lambda v: rf"$\varepsilon_r$ = {float(v):g}", ax,
-                      boyer, log_iv)
+                      boyer, log_iv, reference)
 
 
 def microstructure_variables(steady: xr.Dataset) -> list[str]:
