@@ -795,7 +795,8 @@ def test_reference_points_are_seed_means_with_the_larger_error(tmp_path):
     from suspsim.report import overlay
 
     ref = overlay.load_reference(reference_file(tmp_path))
-    assert ref.variant == "all" and ref.campaign == "reference_campaign"
+    assert ref.variants == ("all",) and not ref.by_name
+    assert ref.campaign == "reference_campaign"
     (s,) = ref.series
     np.testing.assert_allclose(s.iv, [0.02, 0.2])
     mu1 = 1.05 * boyer.boyer_mu(s.iv)
@@ -834,12 +835,11 @@ def test_reference_variant_must_be_chosen_when_ambiguous(synthetic_dir, tmp_path
     from suspsim.report import overlay
 
     path = reference_file(tmp_path, variants=("normal", "all"))
-    with pytest.raises(ValueError, match="normal, all: choose one with --reference-variant"):
+    with pytest.raises(ValueError, match="normal, all, none of which this campaign has: "
+                                         "choose one with --reference-variant"):
         build.build_report(synthetic_dir, figures=["fig12"], formats=("png",), reference=path)
     with pytest.raises(ValueError, match="'twist'.* of the variants normal, all"):
         overlay.load_reference(path, "twist")
-    # the one variant the campaign shares with the reference is taken
-    assert overlay.load_reference(path, None, ["all", "other"]).variant == "all"
     result = cli.invoke(app, ["report", str(synthetic_dir), "--figures", "fig12",
                               "--reference", str(tmp_path / "missing.nc")])
     assert result.exit_code == 2 and "--reference" in result.output
@@ -847,3 +847,30 @@ def test_reference_variant_must_be_chosen_when_ambiguous(synthetic_dir, tmp_path
     result = cli.invoke(app, ["report", str(synthetic_dir), "--figures", "fig12",
                               "--reference", str(path), "--reference-variant", "normal"])
     assert result.exit_code == 0, result.output
+
+
+def test_reference_variants_go_with_the_campaign_variants_of_the_same_name(tmp_path):
+    """A campaign with variants 'normal' and 'all' against a reference with both: each is
+    compared with, and drawn beside, its namesake only."""
+    from suspsim.report import overlay
+
+    ref_path = reference_file(tmp_path, variants=("normal", "all", "twist"))
+    with xr.open_dataset(ref_path) as ds:
+        ref_ds = ds.load()
+    ref_ds["mu"] = ref_ds["mu"] * np.where(ref_ds["variant"].values == "normal", 0.5, 1.0)
+    io.write_atomic(ref_ds, ref_path)
+    ref = overlay.load_reference(ref_path, None, ["normal", "all"])
+    assert ref.variants == ("normal", "all") and ref.by_name
+    campaign = steady_dataset([{"I_v": 0.2, "variant": v, "series": "viscosity"}
+                               for v in ("normal", "all")])
+    rows = [r for r in overlay.table(ref, campaign).splitlines()[2:]]
+    assert len(rows) == 2
+    normal = next(r for r in rows if r.startswith("| normal"))
+    every = next(r for r in rows if r.startswith("| all"))
+    assert "+96.1 %" in normal  # 1.05 against 0.5 × 1.02 × 1.05: 1/0.51 − 1
+    assert "-2.0 %" in every
+    ax_mu, _ = F.fig10_lubrication_terms(campaign, reference=ref)
+    grey = [c for c in containers(ax_mu) if c.lines[0].get_color() == F.REFERENCE_COLOUR]
+    assert len(grey) == 2  # normal and all, not twist
+    assert [t for t in legend_texts(ax_mu) if t.startswith("reference")] == [
+        "reference: reference_campaign"]  # one legend entry for both

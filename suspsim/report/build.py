@@ -604,9 +604,13 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
             + DRY_TABLE_NOTE)
     out += ["## Steady state", "", note, "", steady_table(steady), ""]
     if reference is not None:
+        names = ", ".join(v for v in reference.variants if v)
+        plural = "s" if len(reference.variants) > 1 else ""
         what = f"`{reference.source}` (campaign {reference.campaign}" + (
-            f", variant {reference.variant}" if reference.variant else "") + (
+            f", variant{plural} {names}" if names else "") + (
             f", commit {reference.commit[:12]}" if reference.commit else "") + ")"
+        if reference.by_name:
+            what += ", each variant beside this campaign's runs of the same name"
         out += ["## Reference results", "",
                 (f"Drawn as grey squares in figures 9 to 12: {what}, averaged over its seeds "
                  "at each I_v; a point's error is the larger of the runs' largest standard "

@@ -249,18 +249,27 @@ def _iv_axis(ax: Axes, log_iv: bool) -> None:
 REFERENCE_COLOUR = "0.45"  # grey: reference points stand back from the campaign's own
 
 
-def draw_reference(ax_mu: Axes, ax_phi: Axes | None, reference, log_iv: bool = False) -> None:
+def draw_reference(ax_mu: Axes, ax_phi: Axes | None, reference, steady: xr.Dataset,
+                   log_iv: bool = False) -> None:
     """Reference points (overlay.Reference: open grey squares with error bars, one legend
-    entry per series) on a mu panel and, if given, a phi panel versus I_v."""
+    entry per series) on a mu panel and, if given, a phi panel versus I_v: the series that
+    go with the variants of the runs drawn (steady)."""
     if reference is None:
         return
-    for s in reference.series:
+    variants = (np.unique(steady["variant"].values.astype(str)) if "variant" in steady.coords
+                else np.array([""]))
+    drawn = list({id(s): s for v in variants for s in reference.for_variant(str(v))}.values())
+    for k, s in enumerate(drawn):
+        # several series (one per variant or roughness) share one legend entry: each sits
+        # beside the campaign's runs of its own variant
+        label = s.label if len(drawn) == 1 else (
+            f"reference: {reference.campaign}" if k == 0 else None)
         keep = s.iv > 0 if log_iv else np.ones(s.iv.size, bool)
         for ax, y, err in ((ax_mu, s.mu, s.mu_err), (ax_phi, s.phi, s.phi_err)):
             if ax is not None:
                 ax.errorbar(s.iv[keep], y[keep], yerr=err[keep], fmt="s", ms=5, mfc="none",
                             color=REFERENCE_COLOUR, capsize=2, ls="none", zorder=1,
-                            label=s.label)
+                            label=label)
 
 
 def _mu_phi_by(steady: xr.Dataset, key: str, label: Callable[[object], str], ax,
@@ -292,7 +301,7 @@ def _mu_phi_by(steady: xr.Dataset, key: str, label: Callable[[object], str], ax,
         grid = _iv_grid(iv[usable], log_iv)
         ax_mu.plot(grid, boyer_mu(grid), "k-", lw=1, label=BOYER_LABEL)
         ax_phi.plot(grid, boyer_phi(grid), "k-", lw=1, label=BOYER_LABEL)
-    draw_reference(ax_mu, ax_phi, reference, log_iv)
+    draw_reference(ax_mu, ax_phi, reference, steady, log_iv)
     for a in (ax_mu, ax_phi):
         _iv_axis(a, log_iv)
     ax_mu.set_ylabel(r"$\mu = T_x / T_y$")
@@ -444,7 +453,7 @@ def fig11_mu_decomposition(steady: xr.Dataset, ax=None, boyer: bool = True,
         ax.plot(grid, boyer_mu(grid), "k-", lw=1, label=rf"{BOYER_LABEL}: $\mu$")
         ax.plot(grid, boyer_mu_contact(grid), "k--", lw=1,
                 label=rf"{BOYER_LABEL}: contact part $\mu_c$")
-    draw_reference(ax, None, reference, log_iv)
+    draw_reference(ax, None, reference, steady, log_iv)
     _iv_axis(ax, log_iv)
     ax.set_ylabel(r"$\mu$, $\tau_k / T_y$")
     legend_outside([ax])

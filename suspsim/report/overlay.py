@@ -23,10 +23,12 @@ from . import figures as F
 
 @dataclass(frozen=True)
 class ReferenceSeries:
-    """One line of reference points: label (legend), iv [k] (nominal I_v), mu, mu_err,
-    phi, phi_err [k] (dimensionless), runs [k] (seeds averaged per point)."""
+    """One line of reference points: label (legend), its variant and roughness, iv [k]
+    (nominal I_v), mu, mu_err, phi, phi_err [k] (dimensionless), runs [k] (seeds averaged
+    per point)."""
 
     label: str
+    variant: str
     roughness: float
     iv: np.ndarray
     mu: np.ndarray
@@ -38,19 +40,31 @@ class ReferenceSeries:
 
 @dataclass(frozen=True)
 class Reference:
-    """The reference points of a collected steady.nc: source path, its campaign name,
-    the variant used ('' when it has none), one ReferenceSeries per roughness."""
+    """The reference points of a collected steady.nc: source path, its campaign name, the
+    variants used, one ReferenceSeries per variant and roughness; by_name: the campaign's
+    runs go with the reference variant of their own name (else with the one variant used,
+    whatever theirs)."""
 
     source: Path
     campaign: str
-    variant: str
+    variants: tuple[str, ...]
     series: tuple[ReferenceSeries, ...]
+    by_name: bool = False
     commit: str = ""
+
+    def for_variant(self, variant: str) -> list[ReferenceSeries]:
+        """The series to set beside the campaign's runs of this variant."""
+        return [s for s in self.series if not self.by_name or s.variant == variant]
 
 
 def _text(ds: xr.Dataset, coord: str) -> np.ndarray:
     n = ds.sizes["run"]
     return ds[coord].values.astype(str) if coord in ds.coords else np.full(n, "")
+
+
+def _roughness(ds: xr.Dataset) -> np.ndarray:
+    return (ds["roughness"].values.astype(float) if "roughness" in ds.coords
+            else np.full(ds.sizes["run"], np.nan))
 
 
 def _combine(values: np.ndarray, errors: np.ndarray) -> tuple[float, float]:
@@ -61,14 +75,20 @@ def _combine(values: np.ndarray, errors: np.ndarray) -> tuple[float, float]:
     return float(values.mean()), float(np.nanmax([err, spread]))
 
 
+def _same_roughness(a: float, b: float) -> bool:
+    """Equal, or unknown on either side."""
+    return a == b or not (np.isfinite(a) and np.isfinite(b))
+
+
 def load_reference(path: Path, variant: str | None = None,
                    campaign_variants: Sequence[str] = ()) -> Reference:
     """The reference points of the collected dataset at `path`.
 
-    variant: the variant whose runs to use. None: the only one the file has, else the
-    only one it shares with the campaign (campaign_variants), else ValueError asking for
-    one. ValueError too when the file is not a readable collected dataset, or has no
-    lubricated run with a steady state."""
+    variant: the variant whose runs to use, set beside every run of the campaign. None:
+    the only one the file has; else every variant it shares with the campaign
+    (campaign_variants), each set beside the campaign's runs of the same name; else
+    ValueError asking for one. ValueError too when the file is not a readable collected
+    dataset, or has no lubricated run with a steady state."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"--reference {path}: no such file")
@@ -82,67 +102,69 @@ def load_reference(path: Path, variant: str | None = None,
         raise ValueError(f"--reference {path}: not a collected steady.nc (no "
                          f"{', '.join(missing) or 'run dimension'})")
     mu, mu_err = F.steady_values(ds, "mu")
-    usable = ~F.dry_runs(ds) & np.isfinite(mu) & np.isfinite(ds["I_v"].values.astype(float))
+    phi, phi_err = F.steady_values(ds, "phi")
+    iv = np.round(ds["I_v"].values.astype(float), 12)
+    eps = _roughness(ds)
     names = _text(ds, "variant")
+    usable = ~F.dry_runs(ds) & np.isfinite(mu) & np.isfinite(iv)
     have = list(dict.fromkeys(names[usable].tolist()))
     if not have:
         raise ValueError(f"--reference {path}: no lubricated run with a steady state")
-    if variant is None:
-        shared = [v for v in have if v in set(campaign_variants)]
-        if len(have) == 1:
-            variant = have[0]
-        elif len(shared) == 1:
-            variant = shared[0]
-        else:
-            raise ValueError(f"--reference {path} holds the variants {', '.join(have)}: "
-                             "choose one with --reference-variant")
-    elif variant not in have:
-        raise ValueError(f"--reference-variant {variant!r}: {path} has lubricated runs of "
-                         f"the variants {', '.join(have)}")
-    sel = np.flatnonzero(usable & (names == variant))
-    phi, phi_err = F.steady_values(ds, "phi")
-    iv = ds["I_v"].values.astype(float)
-    eps = (ds["roughness"].values.astype(float) if "roughness" in ds.coords
-           else np.full(ds.sizes["run"], np.nan))
+    by_name = False
+    if variant is not None:
+        if variant not in have:
+            raise ValueError(f"--reference-variant {variant!r}: {path} has lubricated runs "
+                             f"of the variants {', '.join(have)}")
+        chosen = [variant]
+    elif len(have) == 1:
+        chosen = have
+    else:
+        chosen = [v for v in have if v in set(campaign_variants)]
+        by_name = True
+        if not chosen:
+            raise ValueError(f"--reference {path} holds the variants {', '.join(have)}, "
+                             "none of which this campaign has: choose one with "
+                             "--reference-variant")
     campaign = str(ds.attrs.get("campaign", "") or path.stem)
     series = []
-    for e in np.unique(eps[sel]):
-        in_e = sel[(eps[sel] == e) | (np.isnan(e) & np.isnan(eps[sel]))]
-        points = sorted(set(np.round(iv[in_e], 12).tolist()))
-        rows = []
-        for x in points:
-            k = in_e[np.round(iv[in_e], 12) == x]
-            rows.append((x, *_combine(mu[k], mu_err[k]), *_combine(phi[k], phi_err[k]), k.size))
-        label = f"reference: {campaign}" + (f", {variant}" if variant else "")
-        if np.isfinite(e):
-            label += rf", $\varepsilon_r$ = {e:g}"
-        cols = np.array(rows, dtype=float).T
-        series.append(ReferenceSeries(label, float(e), *cols[:5], cols[5].astype(int)))
-    return Reference(path, campaign, variant, tuple(series), str(ds.attrs.get("git_commit", "")))
+    for v in chosen:
+        sel = np.flatnonzero(usable & (names == v))
+        for e in np.unique(eps[sel]):
+            in_e = sel[[_same_roughness(x, e) for x in eps[sel]]]
+            rows = []
+            for x in sorted(set(iv[in_e].tolist())):
+                k = in_e[iv[in_e] == x]
+                rows.append((x, *_combine(mu[k], mu_err[k]), *_combine(phi[k], phi_err[k]),
+                             k.size))
+            label = f"reference: {campaign}" + (f", {v}" if v else "")
+            if np.isfinite(e):
+                label += rf", $\varepsilon_r$ = {e:g}"
+            cols = np.array(rows, dtype=float).T
+            series.append(ReferenceSeries(label, v, float(e), *cols[:5],
+                                          cols[5].astype(int)))
+    return Reference(path, campaign, tuple(chosen), tuple(series), by_name,
+                     str(ds.attrs.get("git_commit", "")))
 
 
 def table(reference: Reference, steady: xr.Dataset) -> str:
     """Markdown: the campaign's lubricated runs, averaged over seeds per variant, series,
-    roughness and I_v, beside the reference point at the same I_v and roughness;
-    differences with their combined error."""
+    roughness and I_v, beside the reference point of the same I_v and roughness (and
+    variant, when matched by name); differences with their combined error."""
     mu, mu_err = F.steady_values(steady, "mu")
     phi, phi_err = F.steady_values(steady, "phi")
     iv = np.round(steady["I_v"].values.astype(float), 12)
-    eps = (steady["roughness"].values.astype(float) if "roughness" in steady.coords
-           else np.full(steady.sizes["run"], np.nan))
     usable = ~F.dry_runs(steady) & np.isfinite(mu)
-    keys = list(zip(_text(steady, "variant"), _text(steady, "series"), eps, iv, strict=True))
+    keys = list(zip(_text(steady, "variant"), _text(steady, "series"), _roughness(steady),
+                    iv, strict=True))
     lines = ["| runs | I_v | mu | mu reference | Δmu | phi | phi reference | Δphi |",
              "|---|---|---|---|---|---|---|---|"]
     for key in dict.fromkeys(k for k, u in zip(keys, usable, strict=True) if u):
         variant, series, e, x = key
-        ref = next((s for s in reference.series
-                    if s.roughness == e or not (np.isfinite(s.roughness) and np.isfinite(e))),
-                   None)
-        hit = np.flatnonzero(np.round(ref.iv, 12) == x) if ref is not None else []
-        if len(hit) == 0:
+        match = [(s, int(np.flatnonzero(s.iv == x)[0])) for s in reference.for_variant(variant)
+                 if _same_roughness(s.roughness, e) and np.any(s.iv == x)]
+        if not match:
             continue
-        j = hit[0]
+        ref, j = match[0]
         idx = np.array([i for i, k in enumerate(keys) if k == key and usable[i]])
         m, me = _combine(mu[idx], mu_err[idx])
         p, pe = _combine(phi[idx], phi_err[idx])
@@ -156,7 +178,8 @@ def table(reference: Reference, steady: xr.Dataset) -> str:
             f"{ref.phi[j]:.4f} ± {ref.phi_err[j]:.4f} | "
             f"{_difference(p, pe, ref.phi[j], ref.phi_err[j], relative=False)} |")
     if len(lines) == 2:
-        return "No lubricated run of this campaign has the I_v and roughness of a reference point."
+        return ("No lubricated run of this campaign has the I_v and roughness of a "
+                "reference point.")
     return "\n".join(lines)
 
 
