@@ -321,8 +321,9 @@ def report(
     ] = None,
     reference_variant: Annotated[
         str | None, typer.Option("--reference-variant", help="the variant of --reference "
-                                 "to use (default: its only one, else the only one it "
-                                 "shares with this campaign)")
+                                 "to set beside every run (default: its only one, else "
+                                 "each variant it shares with this campaign, beside the "
+                                 "runs of the same name)")
     ] = None,
 ) -> None:
     """Render the figures the results support and a summary page into DIR/report/

@@ -242,8 +242,9 @@ class Lubrication(TermBase):
 
     def _backward_euler_step(self, sim, plate_net: float, moving: bool) -> tuple:
         """(M + dt D) Δu = dt F by preconditioned conjugate gradients, from the linear
-        extrapolation of the last two steps' Δu: (f_eff, t_eff, Δu, Δu_plate). The preconditioner (the blocks M + dt B) is
-        rebuilt every precondition_interval steps: a stale one only slows convergence."""
+        extrapolation of the last two steps' Δu: (f_eff, t_eff, Δu, Δu_plate). The
+        preconditioner (the blocks M + dt B) is rebuilt every precondition_interval steps:
+        a stale one only slows convergence."""
         s, dt, mass = sim.state, sim.dt, sim.plates.plate_mass
         if (self._preconditioner is None
                 or sim.n_steps - self._preconditioner[0] >= self.precondition_interval

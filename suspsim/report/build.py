@@ -287,8 +287,8 @@ def _plan_fig9(steady, infos, log_iv=False, reference=None):
         note = ""
     subset, note_eps = _fix(subset, "roughness")
     subset = _with_dry(steady, subset)
-    return Plan(2, lambda axes: F.fig9_iv_scaling(subset, ax=axes, log_iv=log_iv,
-                                                         reference=reference),
+    return Plan(2, lambda axes: F.fig9_iv_scaling(
+        subset, ax=axes, log_iv=log_iv, reference=reference),
                 _with_dry_note(_caption(subset, [note, note_eps]), subset))
 
 
@@ -334,8 +334,8 @@ def _plan_fig12(steady, infos, log_iv=False, reference=None):
     subset, note_var = _fix(steady, "variant")
     subset, note_series = _fix(subset, "series", keep_empty=True)
     subset = _with_dry(steady, subset)
-    return Plan(2, lambda axes: F.fig12_roughness(subset, ax=axes, log_iv=log_iv,
-                                                          reference=reference),
+    return Plan(2, lambda axes: F.fig12_roughness(
+        subset, ax=axes, log_iv=log_iv, reference=reference),
                 _with_dry_note(_caption(subset, [note_var, note_series]), subset))
 
 
