@@ -32,9 +32,9 @@ MIN_CHUNK = 2000
 # of a process that started it: campaign.py never starts it in the process that forks the
 # pool. workqueue, always there, is the fall-back where libgomp is missing. TBB, first in
 # numba's own order, comes last (never reached): a run on 2 threads took 2x as long as on
-# workqueue, and the process spent minutes at exit. workqueue aborts the process when two Python threads
-# launch parallel kernels at once (a Dask worker running tasks in several threads):
-# call() takes _LAUNCH around them, whatever the layer.
+# workqueue, and the process spent minutes at exit. workqueue aborts the process when two
+# Python threads launch parallel kernels at once (a Dask worker running tasks in several
+# threads): call() takes _LAUNCH around them, whatever the layer.
 LAYERS = ["omp", "workqueue", "tbb"]  # numba wants all three; workqueue is always there
 _LAUNCH = threading.Lock()
 
