@@ -455,6 +455,32 @@ def system_velocity(u, up, g, k):
     return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
 
 
+@njit(cache=True, inline="always")
+def system_pair_force(out, plate, i, j, gi, gj, ai, aj, f0, f1, f2, m0, m1, m2):
+    """Add a pair's product term to the rows of a linear system over the free spheres
+    (system_velocity): −f and −a_i m on i, +f and −a_j m on j; a top-glued end adds ∓f_y
+    to the top plate's row `plate`, which is returned; a bottom-glued end has no row."""
+    if gi == 0:
+        out[i, 0] -= f0
+        out[i, 1] -= f1
+        out[i, 2] -= f2
+        out[i, 3] -= ai * m0
+        out[i, 4] -= ai * m1
+        out[i, 5] -= ai * m2
+    elif gi == 2:
+        plate -= f1
+    if gj == 0:
+        out[j, 0] += f0
+        out[j, 1] += f1
+        out[j, 2] += f2
+        out[j, 3] -= aj * m0
+        out[j, 4] -= aj * m1
+        out[j, 5] -= aj * m2
+    elif gj == 2:
+        plate += f1
+    return plate
+
+
 @njit(cache=True)
 def dashpot_product(table, li, lj, radius, group, u, up, out):
     """out [n, 6] = D u over the free spheres (zero rows for glued ones); returns the top
@@ -515,24 +541,7 @@ def _dashpot_product(table, li, lj, radius, group, u, up, lo, hi, out):
             m0 = (n1 * f2 - n2 * f1) / s
             m1 = (n2 * f0 - n0 * f2) / s
             m2 = (n0 * f1 - n1 * f0) / s
-            if gi == 0:
-                out[i, 0] -= f0
-                out[i, 1] -= f1
-                out[i, 2] -= f2
-                out[i, 3] -= ai * m0
-                out[i, 4] -= ai * m1
-                out[i, 5] -= ai * m2
-            elif gi == 2:
-                plate -= f1
-            if gj == 0:
-                out[j, 0] += f0
-                out[j, 1] += f1
-                out[j, 2] += f2
-                out[j, 3] -= aj * m0
-                out[j, 4] -= aj * m1
-                out[j, 5] -= aj * m2
-            elif gj == 2:
-                plate += f1
+            plate = system_pair_force(out, plate, i, j, gi, gj, ai, aj, f0, f1, f2, m0, m1, m2)
         if cr != 0.0 or ct != 0.0:
             e0 = wi0 - wj0
             e1 = wi1 - wj1

@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from .contact import contact_reach, plate_reach
-from .implicit import system_velocity
+from .implicit import system_pair_force, system_velocity
 from .neighbours import pair_branch
 
 
@@ -55,24 +55,7 @@ def spring_product(x, radius, group, si, sj, kn, ks, g_t, g_r, length, width, u,
         m0 = n1 * t2 - n2 * t1
         m1 = n2 * t0 - n0 * t2
         m2 = n0 * t1 - n1 * t0
-        if gi == 0:
-            out[i, 0] -= f0
-            out[i, 1] -= f1
-            out[i, 2] -= f2
-            out[i, 3] -= ai * m0
-            out[i, 4] -= ai * m1
-            out[i, 5] -= ai * m2
-        elif gi == 2:
-            plate -= f1
-        if gj == 0:
-            out[j, 0] += f0
-            out[j, 1] += f1
-            out[j, 2] += f2
-            out[j, 3] -= aj * m0
-            out[j, 4] -= aj * m1
-            out[j, 5] -= aj * m2
-        elif gj == 2:
-            plate += f1
+        plate = system_pair_force(out, plate, i, j, gi, gj, ai, aj, f0, f1, f2, m0, m1, m2)
     for k in range(u.shape[0]):
         if group[k] == 0:
             for c in range(3):
