@@ -26,6 +26,7 @@ from .._kernels import implicit as ki
 from .._kernels import lubrication as kl
 from .._kernels import neighbours as kn
 from .._kernels.stress import pair_stress
+from ..observables import branch_vectors
 from ..state import checkpoint_attributes, restore_attributes
 from ..threads import call
 from .contact import ContactLaw
@@ -320,11 +321,8 @@ class Lubrication(TermBase):
             return None
         s = sim.state
         i, j = self.li, self.lj
-        branch = s.x[j] - s.x[i]
-        for axis, period in ((0, s.length), (2, s.width)):  # minimum image in x and z
-            branch[:, axis] -= period * np.round(branch[:, axis] / period)
         ai, aj = s.radius[i], s.radius[j]
-        gap = np.linalg.norm(branch, axis=1) - ai - aj
+        gap = np.linalg.norm(branch_vectors(s.x, i, j, s.length, s.width), axis=1) - ai - aj
         on = gap < self._h_cut * 0.5 * (ai + aj)
         k = self.law.stiffness * 2.0 * ai * aj / (ai + aj)
         return Springs(i[on], j[on], k[on], np.zeros(np.count_nonzero(on)))
