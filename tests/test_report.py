@@ -874,3 +874,15 @@ def test_reference_variants_go_with_the_campaign_variants_of_the_same_name(tmp_p
     assert len(grey) == 2  # normal and all, not twist
     assert [t for t in legend_texts(ax_mu) if t.startswith("reference")] == [
         "reference: reference_campaign"]  # one legend entry for both
+
+
+def test_reference_table_for_a_campaign_without_roughness(tmp_path):
+    """Runs with no roughness coordinate are averaged together, not dropped one by one
+    (NaN keys never compare equal) and compared with the reference at their I_v."""
+    from suspsim.report import overlay
+
+    ref = overlay.load_reference(reference_file(tmp_path))
+    campaign = steady_dataset([{"I_v": 0.2, "series": "viscosity"}] * 2).drop_vars("roughness")
+    rows = overlay.table(ref, campaign).splitlines()[2:]
+    assert len(rows) == 1 and rows[0].startswith("| viscosity (2) | 0.2 |")
+    assert "-2.0 %" in rows[0]

@@ -256,9 +256,9 @@ def draw_reference(ax_mu: Axes, ax_phi: Axes | None, reference, steady: xr.Datas
     go with the variants of the runs drawn (steady)."""
     if reference is None:
         return
-    variants = (np.unique(steady["variant"].values.astype(str)) if "variant" in steady.coords
-                else np.array([""]))
-    drawn = list({id(s): s for v in variants for s in reference.for_variant(str(v))}.values())
+    variants = (steady["variant"].values.astype(str).tolist() if "variant" in steady.coords
+                else [""])
+    drawn = reference.for_variants(variants)
     for k, s in enumerate(drawn):
         # several series (one per variant or roughness) share one legend entry: each sits
         # beside the campaign's runs of its own variant

@@ -52,9 +52,9 @@ class Reference:
     by_name: bool = False
     commit: str = ""
 
-    def for_variant(self, variant: str) -> list[ReferenceSeries]:
-        """The series to set beside the campaign's runs of this variant."""
-        return [s for s in self.series if not self.by_name or s.variant == variant]
+    def for_variants(self, variants: Sequence[str]) -> list[ReferenceSeries]:
+        """The series to set beside the campaign's runs of these variants."""
+        return [s for s in self.series if not self.by_name or s.variant in variants]
 
 
 def _text(ds: xr.Dataset, coord: str) -> np.ndarray:
@@ -75,9 +75,9 @@ def _combine(values: np.ndarray, errors: np.ndarray) -> tuple[float, float]:
     return float(values.mean()), float(np.nanmax([err, spread]))
 
 
-def _same_roughness(a: float, b: float) -> bool:
-    """Equal, or unknown on either side."""
-    return a == b or not (np.isfinite(a) and np.isfinite(b))
+def _same_roughness(a: float, b: float | None) -> bool:
+    """Equal, or unknown (NaN, None) on either side."""
+    return b is None or a == b or not (np.isfinite(a) and np.isfinite(b))
 
 
 def load_reference(path: Path, variant: str | None = None,
@@ -154,13 +154,15 @@ def table(reference: Reference, steady: xr.Dataset) -> str:
     phi, phi_err = F.steady_values(steady, "phi")
     iv = np.round(steady["I_v"].values.astype(float), 12)
     usable = ~F.dry_runs(steady) & np.isfinite(mu)
-    keys = list(zip(_text(steady, "variant"), _text(steady, "series"), _roughness(steady),
-                    iv, strict=True))
+    # NaN roughness (none recorded) as None: NaN keys would never compare equal
+    eps = [float(e) if np.isfinite(e) else None for e in _roughness(steady)]
+    keys = list(zip(_text(steady, "variant"), _text(steady, "series"), eps, iv, strict=True))
     lines = ["| runs | I_v | mu | mu reference | Δmu | phi | phi reference | Δphi |",
              "|---|---|---|---|---|---|---|---|"]
     for key in dict.fromkeys(k for k, u in zip(keys, usable, strict=True) if u):
         variant, series, e, x = key
-        match = [(s, int(np.flatnonzero(s.iv == x)[0])) for s in reference.for_variant(variant)
+        match = [(s, int(np.flatnonzero(s.iv == x)[0]))
+                 for s in reference.for_variants([variant])
                  if _same_roughness(s.roughness, e) and np.any(s.iv == x)]
         if not match:
             continue
@@ -169,7 +171,7 @@ def table(reference: Reference, steady: xr.Dataset) -> str:
         m, me = _combine(mu[idx], mu_err[idx])
         p, pe = _combine(phi[idx], phi_err[idx])
         name = " / ".join(str(v) for v in (variant, series) if v) or "(runs)"
-        if np.isfinite(e):
+        if e is not None:
             name += f", ε_r = {e:g}"
         lines.append(
             f"| {name} ({idx.size}) | {x:g} | {m:.3f} ± {me:.3f} | "
