@@ -17,20 +17,7 @@ import tempfile
 
 import numpy as np
 
-from suspsim import runner, setup
-from suspsim.model import resolve
-from suspsim.testing import small_run_config
-
-
-def steady(n: int, strain: float, seed: int, mode: str, factor: float, folder: str):
-    cfg = small_run_config(n_particles=n, strain=strain, viscous_number=0.2)
-    cfg = cfg.model_validate({**cfg.model_dump(), "seed": seed,
-                              "numerics": {"time_step": mode, "dt_factor": factor},
-                              "output": {"steady_min_strain": 2.0}})
-    spec = resolve(cfg)
-    samples, sim = runner.shear(spec, setup.prepare(spec, folder))
-    values = runner.steady_state(spec, samples).values()
-    return values["mu"][0], values["phi"][0], sim.dt
+from suspsim.testing import seed_difference, steady_mu_phi
 
 
 def main() -> None:
@@ -43,10 +30,10 @@ def main() -> None:
     args = parser.parse_args()
     choices = [(s.split(":")[0], float(s.split(":")[1])) for s in args.steps]
     folder = tempfile.mkdtemp()
-    runs = {c: np.array([steady(args.n, args.strain, seed, *c, folder) for seed in args.seeds])
+    runs = {c: np.array([steady_mu_phi({"time_step": c[0], "dt_factor": c[1]}, seed, folder,
+                                       args.n, args.strain) for seed in args.seeds])
             for c in choices}
     first = runs[choices[0]]
-    k = len(args.seeds)
     print(f"N = {args.n}, I_v = 0.2, strain {args.strain}, seeds {args.seeds}")
     print("| time_step | dt_factor | dt [s] | μ | Δμ | φ | Δφ |")
     print("|---|---|---|---|---|---|---|")
@@ -54,8 +41,7 @@ def main() -> None:
         r = runs[c]
         cells = []
         for col in (0, 1):
-            diff = r[:, col].mean() - first[:, col].mean()
-            err = np.sqrt(r[:, col].var(ddof=1) / k + first[:, col].var(ddof=1) / k)
+            diff, err = seed_difference(r[:, col], first[:, col])
             cells.append(f"{r[:, col].mean():.4f} | {diff:+.4f} ± {err:.4f}")
         print(f"| {c[0]} | {c[1]} | {r[:, 2].mean():.3g} | {cells[0]} | {cells[1]} |")
 

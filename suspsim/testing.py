@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import runner, setup
 from .config import RunConfig
 from .engine import PlateControl, Simulation
+from .model import resolve
 from .physics.contact import ContactLaw, Contacts
 from .state import State
 
@@ -52,3 +54,25 @@ def small_run_config(
         {"geometry": {"n_particles": n_particles},
          "loading": {"strain": strain, **loading}, "hydrodynamics": hydrodynamics or {}}
     )
+
+
+def steady_mu_phi(numerics: dict, seed: int, folder, n_particles: int = 300,
+                  strain: float = 6.0, viscous_number: float = 0.2) -> tuple[float, float, float]:
+    """Steady μ, φ (averaged from strain 2) and the last dt [s] of a lubricated shear run,
+    every other setting at its default except the `numerics` fields given: the runs that
+    compare time integrations (validation tests, benchmarks/dt_accuracy.py). folder: the
+    packing cache."""
+    cfg = small_run_config(n_particles=n_particles, strain=strain, viscous_number=viscous_number)
+    cfg = cfg.model_validate({**cfg.model_dump(), "seed": seed, "numerics": numerics,
+                              "output": {"steady_min_strain": 2.0}})
+    spec = resolve(cfg)
+    samples, sim = runner.shear(spec, setup.prepare(spec, folder))
+    values = runner.steady_state(spec, samples).values()
+    return values["mu"][0], values["phi"][0], sim.dt
+
+
+def seed_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """mean(a) − mean(b) over seeds (a, b: one value per seed), and the standard error of
+    that difference from the spread of the seeds."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return a.mean() - b.mean(), float(np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size))

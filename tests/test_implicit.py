@@ -623,25 +623,13 @@ def test_implicit_and_explicit_runs_agree_in_mu_and_phi(tmp_path):
     """N = 300, I_v = 0.2, three seeds, strain 6: the implicit default at the elastic time
     step and the explicit scheme at its own viscous step give the same steady μ and φ
     within the spread of the seeds (two standard errors of the difference)."""
-    from suspsim import runner, setup
-    from suspsim.model import resolve
-    from suspsim.testing import small_run_config
+    from suspsim.testing import seed_difference, steady_mu_phi
 
-    results = {"implicit": [], "explicit": []}
-    for seed in (1, 2, 3):
-        for scheme in results:
-            cfg = small_run_config(n_particles=300, strain=6.0, viscous_number=0.2)
-            cfg = cfg.model_validate({**cfg.model_dump(), "seed": seed,
-                                      "numerics": {"lubrication_integration": scheme},
-                                      "output": {"steady_min_strain": 2.0}})
-            spec = resolve(cfg)
-            samples, _ = runner.shear(spec, setup.prepare(spec, tmp_path))
-            steady = runner.steady_state(spec, samples).values()
-            results[scheme].append((steady["mu"][0], steady["phi"][0]))
-    imp, exp = np.array(results["implicit"]), np.array(results["explicit"])
+    results = {scheme: np.array([steady_mu_phi({"lubrication_integration": scheme}, seed,
+                                               tmp_path)[:2] for seed in (1, 2, 3)])
+               for scheme in ("implicit", "explicit")}
     for k, name in enumerate(("mu", "phi")):
-        diff = imp[:, k].mean() - exp[:, k].mean()
-        err = np.sqrt(imp[:, k].var(ddof=1) / 3 + exp[:, k].var(ddof=1) / 3)
-        print(f"{name}: implicit {imp[:, k].mean():.4g}, explicit {exp[:, k].mean():.4g}, "
-              f"difference {diff:.3g} ± {err:.2g}")
+        diff, err = seed_difference(results["implicit"][:, k], results["explicit"][:, k])
+        print(f"{name}: implicit {results['implicit'][:, k].mean():.4g}, explicit "
+              f"{results['explicit'][:, k].mean():.4g}, difference {diff:.3g} ± {err:.2g}")
         assert abs(diff) < 2 * err + 1e-12

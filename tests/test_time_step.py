@@ -14,7 +14,7 @@ from suspsim.engine import PlateControl, Simulation
 from suspsim.model import resolve
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.state import FREE, TOP, State
-from suspsim.testing import random_cluster, small_run_config
+from suspsim.testing import random_cluster, seed_difference, small_run_config, steady_mu_phi
 
 LAW = ContactLaw.from_material(RunConfig().material)
 
@@ -153,21 +153,10 @@ def test_spectral_and_per_sphere_runs_agree_in_mu_and_phi(tmp_path):
     """N = 300, I_v = 0.2, three seeds, strain 6, all lubrication terms: the spectral time
     step (about 1.4 times larger) and the per-sphere one give the same steady μ and φ
     within the spread of the seeds (two standard errors of the difference)."""
-    results = {"spectral": [], "per_sphere": []}
-    for seed in (1, 2, 3):
-        for mode in results:
-            cfg = small_run_config(n_particles=300, strain=6.0, viscous_number=0.2)
-            cfg = cfg.model_validate({**cfg.model_dump(), "seed": seed,
-                                      "numerics": {"time_step": mode},
-                                      "output": {"steady_min_strain": 2.0}})
-            spec = resolve(cfg)
-            samples, _ = runner.shear(spec, setup.prepare(spec, tmp_path))
-            steady = runner.steady_state(spec, samples).values()
-            results[mode].append((steady["mu"][0], steady["phi"][0]))
-    spec_, per = np.array(results["spectral"]), np.array(results["per_sphere"])
+    results = {mode: np.array([steady_mu_phi({"time_step": mode}, seed, tmp_path)[:2]
+                               for seed in (1, 2, 3)]) for mode in ("spectral", "per_sphere")}
     for k, name in enumerate(("mu", "phi")):
-        diff = spec_[:, k].mean() - per[:, k].mean()
-        err = np.sqrt(spec_[:, k].var(ddof=1) / 3 + per[:, k].var(ddof=1) / 3)
-        print(f"{name}: spectral {spec_[:, k].mean():.4g}, per-sphere {per[:, k].mean():.4g}, "
-              f"difference {diff:.3g} ± {err:.2g}")
+        diff, err = seed_difference(results["spectral"][:, k], results["per_sphere"][:, k])
+        print(f"{name}: spectral {results['spectral'][:, k].mean():.4g}, per-sphere "
+              f"{results['per_sphere'][:, k].mean():.4g}, difference {diff:.3g} ± {err:.2g}")
         assert abs(diff) < 2 * err + 1e-12
