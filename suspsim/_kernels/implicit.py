@@ -919,3 +919,60 @@ def _pair_shear_forces(table, li, lj, radius, group, u, up, out, lo, hi):
         out[p, 0] = cs * (s * (d0 - dn * n0) + n1 * q2 - n2 * q1)
         out[p, 1] = cs * (s * (d1 - dn * n1) + n2 * q0 - n0 * q2)
         out[p, 2] = cs * (s * (d2 - dn * n2) + n0 * q1 - n1 * q0)
+
+
+@njit(cache=True)
+def backward_euler_start(force, torque, dt, last, before, rhs, du):
+    """rhs [n, 6] = dt (F, T) [kg m/s, kg m²/s] and du [n, 6], the conjugate gradients'
+    start: the linear extrapolation 2 last − before of the last two increments, last alone
+    when before is missing, zero when both are (a missing one has another length than n,
+    as after a restart or a change of N)."""
+    n = force.shape[0]
+    for k in range(n):
+        for c in range(3):
+            rhs[k, c] = dt * force[k, c]
+            rhs[k, 3 + c] = dt * torque[k, c]
+    if last.shape[0] != n:
+        du[:] = 0.0
+    elif before.shape[0] == n:
+        for k in range(n):
+            for c in range(6):
+                du[k, c] = 2.0 * last[k, c] - before[k, c]
+    else:
+        du[:] = last
+
+
+@njit(cache=True)
+def backward_euler_forces(du, mass, inertia, group, dt, force, torque, f_eff, t_eff):
+    """f_eff, t_eff [n, 3]: the forces under which the plain leapfrog makes the increments
+    du [n, 6], M Δu/dt; the glued spheres keep their explicit force and torque."""
+    for k in range(du.shape[0]):
+        for c in range(3):
+            if group[k] == 0:
+                f_eff[k, c] = mass[k] * du[k, c] / dt
+                t_eff[k, c] = inertia[k] * du[k, 3 + c] / dt
+            else:
+                f_eff[k, c] = force[k, c]
+                t_eff[k, c] = torque[k, c]
+
+
+@njit(cache=True)
+def book_corrections(correction, li, lj, touch, group, f_pair, force):
+    """Add each pair's implicit correction correction [p, 3] [N] (on i; −on j) to its shear
+    force f_pair [p, 2, 3], and the corrections of the pairs `touch` (the few that reach a
+    glued sphere) to the force [n, 3] on the glued spheres, so that the plate load and the
+    glued layers' shares agree with the recorded pair forces. Each glued sphere's sum is
+    taken as (Σ over its pairs as i) − (Σ as j), each in pair order."""
+    for p in range(li.shape[0]):
+        for c in range(3):
+            f_pair[p, 1, c] += correction[p, c]
+    on_i = np.zeros((force.shape[0], 3))
+    on_j = np.zeros((force.shape[0], 3))
+    for p in touch:
+        for c in range(3):
+            on_i[li[p], c] += correction[p, c]
+            on_j[lj[p], c] += correction[p, c]
+    for k in range(force.shape[0]):
+        if group[k] != 0:
+            for c in range(3):
+                force[k, c] += on_i[k, c] - on_j[k, c]

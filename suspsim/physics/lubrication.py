@@ -30,7 +30,7 @@ from ..observables import branch_vectors
 from ..state import checkpoint_attributes, restore_attributes
 from ..threads import call
 from .contact import ContactLaw
-from .term import PairForces, Springs, TermBase, pair_sums
+from .term import PairForces, Springs, TermBase
 
 
 @dataclass(frozen=True)
@@ -105,6 +105,7 @@ class Lubrication(TermBase):
         self._du_guess = np.zeros((0, 6))
         self._du_before = np.zeros((0, 6))
         self._preconditioner = None  # (step, block factors, plate term)
+        self._touch = None  # indices of the pairs that reach a glued sphere
         self.solver_calls = 0
         self.solver_iterations = 0
         self.solver_unconverged = 0
@@ -121,6 +122,7 @@ class Lubrication(TermBase):
         self.li, self.lj, self.f_normal = li, lj, hist[:, 0].copy()
         self.f_pair = np.zeros((len(li), 2, 3))
         self.table = np.zeros((len(li), 7))
+        self._touch = None  # the pairs that reach a glued sphere, found at the next step
         self.n_remesh += 1
         sim.dt_stale = True
 
@@ -161,6 +163,7 @@ class Lubrication(TermBase):
                                     float(snap["pre_plate"]))
         self.f_pair = np.zeros((len(self.li), 2, 3))
         self.table = np.zeros((len(self.li), 7))
+        self._touch = None
 
     # -- forces -----------------------------------------------------------------------
     def add_forces(self, sim) -> None:
@@ -203,14 +206,14 @@ class Lubrication(TermBase):
         else:
             call(ki.pair_shear_forces, ki.pair_shear_forces_threaded, self.table, self.li,
                  self.lj, s.radius, s.group, du, dup, correction, work=len(self.li))
-        self.f_pair[:, 1] += correction
         # the glued spheres feel the pair forces as recorded, so that the load on the top
         # plate (T_x, T_y) and the glued layers' stress shares agree with the pair shares;
         # the free spheres move under the effective forces (sim.force keeps the explicit ones)
-        glued = s.group != 0
-        touch = glued[self.li] | glued[self.lj]  # the few pairs that reach a glued sphere
-        sim.force[glued] += pair_sums(self.li[touch], self.lj[touch], correction[touch],
-                                      s.n)[glued]
+        if self._touch is None:  # the few pairs that reach a glued sphere, once per pair list
+            glued = s.group != 0
+            self._touch = np.flatnonzero(glued[self.li] | glued[self.lj])
+        ki.book_corrections(correction, self.li, self.lj, self._touch, s.group, self.f_pair,
+                            sim.force)
 
     def effective_forces(self) -> tuple[np.ndarray, np.ndarray, float]:
         """(force [n, 3], torque [n, 3], top plate net y force [N]) under which the plain
@@ -256,14 +259,10 @@ class Lubrication(TermBase):
                  s.group, dt, factors, work=s.n)
             self._preconditioner = (sim.n_steps, factors, mass + dt * plate)
         _, factors, plate_pre = self._preconditioner
-        rhs = dt * np.concatenate((sim.force, sim.torque), axis=1)
-        last, before = self._du_guess, self._du_before
-        if len(last) != s.n:
-            du = np.zeros((s.n, 6))
-        elif len(before) == s.n:  # 2.2 iterations a step at I_v = 0.2 against 3.0 from last
-            du = 2.0 * last - before
-        else:
-            du = last.copy()
+        # the start: 2.2 iterations a step at I_v = 0.2 against 3.0 from the last increment
+        rhs, du = np.empty((s.n, 6)), np.empty((s.n, 6))
+        ki.backward_euler_start(sim.force, sim.torque, dt, self._du_guess, self._du_before,
+                                rhs, du)
         dup, its, residual = call(
             ki.solve_backward_euler, ki.solve_backward_euler_threaded,
             self.table, self.li, self.lj, s.radius, s.group, s.mass, s.inertia, mass, moving,
@@ -273,12 +272,10 @@ class Lubrication(TermBase):
         self.solver_iterations += its
         self.solver_calls += 1
         self.solver_unconverged += residual > self.p.tolerance
-        self._du_before = last
-        self._du_guess = du.copy()
-        f_eff = s.mass[:, None] * du[:, :3] / dt
-        t_eff = s.inertia[:, None] * du[:, 3:] / dt
-        glued = s.group != 0
-        f_eff[glued], t_eff[glued] = sim.force[glued], sim.torque[glued]
+        self._du_before, self._du_guess = self._du_guess, du  # du is this step's own array
+        f_eff, t_eff = np.empty((s.n, 3)), np.empty((s.n, 3))
+        ki.backward_euler_forces(du, s.mass, s.inertia, s.group, dt, sim.force, sim.torque,
+                                 f_eff, t_eff)
         return f_eff, t_eff, du, dup
 
     def stress_parts(self, sim) -> dict[str, np.ndarray]:
