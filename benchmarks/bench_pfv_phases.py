@@ -75,11 +75,14 @@ def phases(n: int, repeat: int) -> dict[str, float]:
     mesh = sim.remesh.current(s)
     pfv.on_remesh(sim, mesh)
 
-    def drag():
+    def drag(cold=True):
         pfv._lambda = None
+        if cold:  # from the random start, as on a run's first mesh
+            pfv._drag_mode = np.zeros(0)
         return pfv.drag_rate(sim)
 
     out["re-mesh: drag rate (20 power iterations)"], _ = cpu(drag, repeat)
+    out["re-mesh: drag rate (from the last mode)"], _ = cpu(lambda: drag(False), repeat)
     out["re-mesh: PoreFlow.on_remesh, mesh cached"], _ = cpu(
         lambda: pfv.on_remesh(sim, mesh), repeat)
     direct, cg = pfv.solver, ps.PressureSolver(pfv.tri, pfv.geom, pfv.solver.K, bc,

@@ -387,6 +387,8 @@ RUN_ATTRIBUTES = {
                                   "h_min (wet runs)",
     "pore_flow_remeshes": "re-triangulations of the pore network (runs with the pore "
                           "pressure)",
+    "drag_iterations_per_estimate": "mean power iterations of the fluid drag-rate "
+                                    "estimate per re-mesh (runs with the pore pressure)",
     "solver_iterations_per_step": "mean conjugate-gradient iterations of the implicit "
                                   "lubrication dashpots per step (implicit runs)",
     "solver_unconverged": "steps whose implicit solve stopped at its iteration limit above "

@@ -107,9 +107,15 @@ def test_drag_rate_estimate_matches_the_dense_eigenvalue(packing):
     assert abs(dominant.imag) < 1e-6 * abs(dominant)  # a real decay rate
     assert dominant.real > 0  # dissipative
     exact = abs(dominant)
+    term._drag_mode = np.zeros(0)  # from the random start
     estimate = term.drag_rate(sim)
     print(f"drag rate: power iteration {estimate:.6g} 1/s, dense {exact:.6g} 1/s")
     assert abs(estimate / exact - 1) < 0.1
+    # from its own dominant mode: a few iterations, at least as close
+    before = term.drag_iterations
+    again = term.drag_rate(sim)
+    assert term.drag_iterations - before <= 3
+    assert abs(again / exact - 1) <= abs(estimate / exact - 1) + 1e-3
     # and the time step honours it
     assert sim.critical_dt() <= 1.0 / estimate * (1 + 1e-12)
 

@@ -39,6 +39,14 @@ from .term import TermBase
 # CG tolerance of the drag-rate solves: λ moves by 5e-6 to 7e-4 relative (N = 1000 to
 # 64 000), at half the cost
 DRAG_RTOL = 1e-3
+# The drag-rate power iteration: DRAG_ITERATIONS from a random start (a run's first mesh);
+# afterwards it starts from the last mesh's dominant mode, which a re-mesh barely changes,
+# and stops once its estimate changes by less than DRAG_STOP relative between two
+# iterations. N = 1000, α = 100: 2 iterations a re-mesh instead of 20, and the estimate is
+# 0.2-4 % above the 20 iterations from a random start (a growth ratio approaches λ from
+# below, so closer; benchmarks/drag_rate.py).
+DRAG_STOP = 1e-3
+DRAG_ITERATIONS = 20
 
 
 @dataclass(frozen=True)
@@ -63,6 +71,11 @@ class PoreFlow(TermBase):
         self.forces = np.zeros((0, 3))  # fluid force on every vertex, last step [N]
         self.plate_force = np.zeros((2, 3))  # fluid force on the bottom / top plate [N]
         self._stale = False
+        # the last drag-rate estimate's dominant mode (free-sphere velocities, then the
+        # plate's), where the next one starts; drag_iterations: their total count
+        self._drag_mode = np.zeros(0)
+        self.drag_estimates = 0
+        self.drag_iterations = 0
 
     def attach(self, sim, mesh) -> None:
         self.on_remesh(sim, mesh)
@@ -134,7 +147,9 @@ class PoreFlow(TermBase):
                 if len(self.pressure) else 0.0}
 
     def statistics(self) -> dict[str, float | int]:
-        return {"pore_flow_remeshes": self.n_remesh}
+        return {"pore_flow_remeshes": self.n_remesh,
+                "drag_iterations_per_estimate": self.drag_iterations
+                / max(1, self.drag_estimates)}
 
     def glued_forces(self, sim) -> dict[str, np.ndarray]:
         return {"fluid": self.forces[: sim.state.n]}
@@ -167,30 +182,45 @@ class PoreFlow(TermBase):
         accel_plate = -force[body, 1].sum() / sim.plates.plate_mass if dynamic else 0.0
         return -force[:n][free] / s.mass[free, None], float(accel_plate)
 
-    def drag_rate(self, sim, iterations: int = 20) -> float:
+    def drag_rate(self, sim) -> float:
         """Spectral radius of M⁻¹ D [1/s] by power iteration (docs/model.md §2): the explicit
         update of the fluid drag is stable for dt < 2/λ (real dominant eigenvalue). D is not
         symmetric (the force formula's drag share is not exactly the adjoint of E), so the
-        estimate is the growth ratio of the iterate in the mass norm.
+        estimate is the growth ratio of the iterate in the mass norm. It starts from the
+        dominant mode of the last estimate and stops once the ratio changes by less than
+        DRAG_STOP relative (at least two iterations); the first time, from a random vector,
+        it makes DRAG_ITERATIONS.
 
         The degrees of freedom are the free spheres' velocities and, when the top plate is
         a rigid body, its y velocity (mass: the plate mass): a plate lighter than its glued
         layer has a drag rate of its own above the spheres' (benchmarks/pfv_stability.py),
         which the time step must honour too."""
         free = sim.state.group == FREE
+        k = int(free.sum())
         mass = sim.state.mass[free, None]
         plate_mass = sim.plates.plate_mass
         dynamic = sim.plates.rigid_body
-        rng = np.random.default_rng(0)
-        v = rng.normal(size=(int(free.sum()), 3))
-        u = float(rng.normal()) if dynamic else 0.0
+        warm = len(self._drag_mode) == 3 * k + 1
+        if warm:
+            v, u = self._drag_mode[:-1].reshape(k, 3), float(self._drag_mode[-1])
+        else:
+            rng = np.random.default_rng(0)
+            v = rng.normal(size=(k, 3))
+            u = float(rng.normal())
+        u = u if dynamic else 0.0
         norm = np.sqrt(np.sum(mass * v * v) + plate_mass * u * u)
         v, u = v / norm, u / norm
-        lam = 0.0
-        for _ in range(iterations):
+        lam = last = 0.0
+        for it in range(DRAG_ITERATIONS):
             w, wu = self.drag_operator(sim, v, u)
             lam = float(np.sqrt(np.sum(mass * w * w) + plate_mass * wu * wu))
             v, u = w / max(lam, 1e-300), wu / max(lam, 1e-300)
+            if warm and it >= 1 and abs(lam - last) <= DRAG_STOP * lam:
+                break
+            last = lam
+        self._drag_mode = np.append(v.ravel(), u)
+        self.drag_estimates += 1
+        self.drag_iterations += it + 1
         return lam
 
     def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot) -> None:
@@ -202,10 +232,13 @@ class PoreFlow(TermBase):
         c_trans[free] += sim.state.mass[free] * self._lambda
 
     _CHECKPOINT = ("n_remesh", "_history")
+    _DRAG = ("_drag_mode", "drag_estimates", "drag_iterations")  # absent before 16 Dec
 
     def checkpoint(self) -> dict[str, np.ndarray]:
-        return checkpoint_attributes(self, self._CHECKPOINT)
+        return checkpoint_attributes(self, self._CHECKPOINT + self._DRAG)
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
         restore_attributes(self, snap, self._CHECKPOINT)
+        if all(k in snap for k in self._DRAG):
+            restore_attributes(self, snap, self._DRAG)
         self._stale = True  # rebuilt from the schedule's last mesh at the next step
