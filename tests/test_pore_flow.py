@@ -89,6 +89,25 @@ def test_resume_with_pore_pressure_is_bit_exact(packing):
                                       whole.recorder.arrays()[name], err_msg=name)
 
 
+def test_checkpoint_without_the_drag_mode_resumes(packing):
+    """Checkpoints written before the drag-rate estimate kept its dominant mode (16 Dec)
+    lack it: the run resumes from them, starting the next estimate afresh."""
+    cfg, pk = packing
+    cfg = small_run_config(n_particles=200, strain=0.02, viscous_number=0.2,
+                           hydrodynamics=COUPLED)
+    first = runner.ShearRun(resolve(cfg), pk)
+    snaps = []
+    first.run(checkpoint=lambda r: snaps.append(r.checkpoint()), checkpoint_every=0.0)
+    old = {k: v for k, v in snaps[len(snaps) // 2].items()
+           if not k.endswith(PoreFlow._DRAG)}
+    assert len(old) == len(snaps[0]) - len(PoreFlow._DRAG)
+    resumed = runner.ShearRun(resolve(cfg), pk)
+    resumed.restore(old)
+    resumed.run()
+    assert resumed.recorder.arrays()["strain"][-1] >= 0.02 - 1e-9
+    assert np.all(np.isfinite(resumed.recorder.arrays()["pore_pressure"]))
+
+
 def test_drag_rate_estimate_matches_the_dense_eigenvalue(packing):
     cfg, pk = packing
     sim, term = still_simulation(cfg, pk)
