@@ -1,6 +1,6 @@
 """Cost of the periodic regular triangulation (run by hand; prints a table).
 
-    python benchmarks/bench_triangulation.py [--sizes 1000 8000 30000] [--bands 2.5 1.75 1.5]
+    python benchmarks/bench_triangulation.py [--sizes 1000 8000 30000] [--bands 2.5 1.75 1.25]
                                              [--reps 5] [--source both]
 
 For each N and packing: wall seconds per `triangulate` call (best and median of --reps),
@@ -8,7 +8,7 @@ its CPU seconds (process time, best; less sensitive to other jobs on the machine
 wall time spent in Qhull (the rest is the numpy post-processing: images, lifting, the
 keep-once test, orientation, checks), the time of edges() + sphere_pairs(), and the
 sizes: tetrahedra, edges, sphere pairs, points given to Qhull. --bands are band widths in
-largest diameters (1.75 = default); "band/d" is the band finally used (wider if the
+largest diameters (1.25 = default); "band/d" is the band finally used (wider if the
 power-sphere check widened it).
 
 Packings:
@@ -106,7 +106,7 @@ def measure(x, radius, cell, band_factor, reps):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 8000, 30000])
-    ap.add_argument("--bands", type=float, nargs="+", default=[2.5, 1.75, 1.5])
+    ap.add_argument("--bands", type=float, nargs="+", default=[2.5, 1.75, 1.25])
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--source", choices=["rsa", "compacted", "both"], default="both")
     args = ap.parse_args()

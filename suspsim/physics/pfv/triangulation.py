@@ -36,8 +36,10 @@ SPHERE, BOTTOM_PLATE, TOP_PLATE = 0, 1, 2  # codes of Triangulation.plate
 # nearly degenerate inputs (lattices) can produce, rather than stop with an error.
 QHULL_OPTIONS = "Qt Q12"
 # default band of periodic images, in largest diameters: wide enough that the kept
-# tetrahedra of dense and loose packings are certified at the first Qhull run
-BAND = 1.75
+# tetrahedra of sheared packings are certified at the first Qhull run (no widening in 18
+# re-meshes at N = 1000, I_v = 0.2 and 0.45, against 6 of 8 at 1.0 and 2 of 10 at 1.1); loose
+# samples and lattices need more and get it from the widening, silently at the default
+BAND = 1.25
 # facets with normal·e4 above −LOWER_TOL are vertical (their projection is flat) or upper
 LOWER_TOL = 1e-10
 # relative size (units of d̄², d̄ the mean diameter) of the per-point perturbation of the
@@ -162,9 +164,9 @@ def triangulate(x, radius, length, width, height, band=None, plate_spacing=None,
     """Periodic regular triangulation of the spheres (x [n, 3] [m], radius [n] [m]) between
     plates at y = 0 and y = height, periodic in x (length) and z (width) [m].
 
-    band [m]: width of the band of periodic images (default BAND × the largest diameter;
-    widened automatically, with a TriangulationWarning, while a kept tetrahedron might
-    depend on points outside it);
+    band [m]: width of the band of periodic images (default BAND × the largest diameter);
+    widened automatically while a kept tetrahedron might depend on points outside it, with
+    a TriangulationWarning when it was given;
     plate_spacing [m]: spacing of the plate points (default: the mean diameter, or the mean
     distance (L W H / n)^(1/3) between centres if larger, i.e. in dilute samples); seed: of
     the plate points' jitter and of the degeneracy-breaking perturbation (deterministic).
@@ -208,6 +210,7 @@ def triangulate(x, radius, length, width, height, band=None, plate_spacing=None,
     lift_weights[:n] += PERTURBATION * diameter**2 * np.random.default_rng(
         [seed, 1]).uniform(-1.0, 1.0, n)
 
+    given = band is not None  # the default band widens silently: the result is the same
     band = BAND * 2.0 * float(radius.max()) if band is None else float(band)
     if band <= 0:
         raise ValueError("band must be positive")
@@ -233,8 +236,9 @@ def triangulate(x, radius, length, width, height, band=None, plate_spacing=None,
             new_band = min(max(1.25 * band, 1.05 * need) if n_band else max(length, width),
                            max(length, width))
             what = f"{n_band} tetrahedra" if n_band else "the volume"
-            warnings.warn(f"band {band:.4g} m too narrow for {what}: widened to "
-                          f"{new_band:.4g} m", TriangulationWarning, stacklevel=2)
+            if given:
+                warnings.warn(f"band {band:.4g} m too narrow for {what}: widened to "
+                              f"{new_band:.4g} m", TriangulationWarning, stacklevel=2)
             band = new_band
             retry = True
         if not retry:
