@@ -122,7 +122,7 @@ class Lubrication(TermBase):
         self.li, self.lj, self.f_normal = li, lj, hist[:, 0].copy()
         self.f_pair = np.zeros((len(li), 2, 3))
         self.table = np.zeros((len(li), 7))
-        self._touch = None  # the pairs that reach a glued sphere, found at the next step
+        self._touch = None
         self.n_remesh += 1
         sim.dt_stale = True
 
@@ -209,7 +209,7 @@ class Lubrication(TermBase):
         # the glued spheres feel the pair forces as recorded, so that the load on the top
         # plate (T_x, T_y) and the glued layers' stress shares agree with the pair shares;
         # the free spheres move under the effective forces (sim.force keeps the explicit ones)
-        if self._touch is None:  # the few pairs that reach a glued sphere, once per pair list
+        if self._touch is None:  # once per pair list
             glued = s.group != 0
             self._touch = np.flatnonzero(glued[self.li] | glued[self.lj])
         ki.book_corrections(correction, self.li, self.lj, self._touch, s.group, self.f_pair,
