@@ -48,6 +48,11 @@ def test_boyer_values_are_not_what_the_fit_returns_for_other_data():
 def test_too_few_points_are_refused():
     with pytest.raises(ValueError, match="3 distinct"):
         fit_boyer([0.1, 0.2], [1.2, 1.5], [0.02, 0.02], [0.44, 0.40], [0.003, 0.003])
+    # two dry runs and two seeds at one I_v, whose measured I_v differ slightly: two
+    # levels, not three (such a fit came out degenerate, with I0 = 0)
+    with pytest.raises(ValueError, match=r"3 distinct I_v values \(got 2\)"):
+        fit_boyer([0.0, 0.0, 0.2003, 0.1998], [0.36, 0.37, 1.50, 1.52],
+                  [0.01] * 4, [0.576, 0.577, 0.389, 0.390], [0.001] * 4)
 
 
 def test_campaign_fits_per_variant_with_the_dry_runs():

@@ -46,6 +46,15 @@ class BoyerFit:
         return out
 
 
+def _levels(iv: np.ndarray, spread: float = 0.05) -> int:
+    """Number of distinct I_v levels among the values iv [k]: measured values of one
+    nominal I_v (the seeds of a run) differ by a fraction of a per cent, so values within
+    `spread` relative of the previous one count as one level; 0 (the dry runs) is a level
+    of its own."""
+    x = np.sort(iv)
+    return int(np.count_nonzero(x[1:] > x[:-1] * (1.0 + spread)) + 1) if len(x) else 0
+
+
 def fit_boyer(iv, mu, mu_err, phi, phi_err) -> BoyerFit:
     """Fit the law to steady values [k] (I_v ≥ 0, μ, φ with their standard errors > 0).
 
@@ -59,9 +68,10 @@ def fit_boyer(iv, mu, mu_err, phi, phi_err) -> BoyerFit:
     ok &= np.isfinite(mu_err) & np.isfinite(phi_err)
     iv, mu, phi = iv[ok], mu[ok], phi[ok]
     mu_err, phi_err = _positive(mu_err[ok]), _positive(phi_err[ok])
-    if len(np.unique(iv)) < 3 or 2 * len(iv) < 5:
-        raise ValueError(f"a Boyer fit needs at least 3 distinct I_v values (got "
-                         f"{len(np.unique(iv))}) and 5 values in all (got {2 * len(iv)})")
+    levels = _levels(iv)
+    if levels < 3 or 2 * len(iv) < 5:
+        raise ValueError(f"a Boyer fit needs at least 3 distinct I_v values (got {levels}) "
+                         f"and 5 values in all (got {2 * len(iv)})")
 
     def residuals(p):
         mu1, mu2, log_i0, phi_m = p
