@@ -75,11 +75,9 @@ def phases(n: int, repeat: int) -> dict[str, float]:
     mesh = sim.remesh.current(s)
     pfv.on_remesh(sim, mesh)
 
-    def drag(cold=True):
+    def drag(cold=True):  # cold: from the random start, as on a run's first mesh
         pfv._lambda = None
-        if cold:  # from the random start, as on a run's first mesh
-            pfv._drag_mode = np.zeros(0)
-        return pfv.drag_rate(sim)
+        return pfv.drag_rate(sim, cold)
 
     out["re-mesh: drag rate (20 power iterations)"], _ = cpu(drag, repeat)
     out["re-mesh: drag rate (from the last mode)"], _ = cpu(lambda: drag(False), repeat)

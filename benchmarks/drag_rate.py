@@ -20,7 +20,6 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-import numpy as np
 from bench_vs_yade import CACHE, config
 
 from suspsim import setup
@@ -49,9 +48,8 @@ def main() -> None:
         warm = term.drag_rate(sim)
         t1 = time.process_time()
         its = term.drag_iterations - before
-        term._drag_mode = np.zeros(0)
         t2 = time.process_time()
-        cold = term.drag_rate(sim)
+        cold = term.drag_rate(sim, cold=True)
         t3 = time.process_time()
         term._drag_mode = mode  # the run goes on from its own estimate
         print(f"| {sim.n_steps} | {warm:.5g} | {its} | {1e3 * (t1 - t0):.0f} | {cold:.5g} | "

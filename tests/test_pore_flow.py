@@ -126,8 +126,7 @@ def test_drag_rate_estimate_matches_the_dense_eigenvalue(packing):
     assert abs(dominant.imag) < 1e-6 * abs(dominant)  # a real decay rate
     assert dominant.real > 0  # dissipative
     exact = abs(dominant)
-    term._drag_mode = np.zeros(0)  # from the random start
-    estimate = term.drag_rate(sim)
+    estimate = term.drag_rate(sim, cold=True)  # from the random start
     print(f"drag rate: power iteration {estimate:.6g} 1/s, dense {exact:.6g} 1/s")
     assert abs(estimate / exact - 1) < 0.1
     # from its own dominant mode: a few iterations, at least as close

@@ -182,14 +182,14 @@ class PoreFlow(TermBase):
         accel_plate = -force[body, 1].sum() / sim.plates.plate_mass if dynamic else 0.0
         return -force[:n][free] / s.mass[free, None], float(accel_plate)
 
-    def drag_rate(self, sim) -> float:
+    def drag_rate(self, sim, cold: bool = False) -> float:
         """Spectral radius of M⁻¹ D [1/s] by power iteration (docs/model.md §2): the explicit
         update of the fluid drag is stable for dt < 2/λ (real dominant eigenvalue). D is not
         symmetric (the force formula's drag share is not exactly the adjoint of E), so the
         estimate is the growth ratio of the iterate in the mass norm. It starts from the
         dominant mode of the last estimate and stops once the ratio changes by less than
-        DRAG_STOP relative (at least two iterations); the first time, from a random vector,
-        it makes DRAG_ITERATIONS.
+        DRAG_STOP relative (at least two iterations); the first time, or with cold=True,
+        from a random vector, it makes DRAG_ITERATIONS.
 
         The degrees of freedom are the free spheres' velocities and, when the top plate is
         a rigid body, its y velocity (mass: the plate mass): a plate lighter than its glued
@@ -200,7 +200,7 @@ class PoreFlow(TermBase):
         mass = sim.state.mass[free, None]
         plate_mass = sim.plates.plate_mass
         dynamic = sim.plates.rigid_body
-        warm = len(self._drag_mode) == 3 * k + 1
+        warm = not cold and len(self._drag_mode) == 3 * k + 1
         if warm:
             v, u = self._drag_mode[:-1].reshape(k, 3), float(self._drag_mode[-1])
         else:
