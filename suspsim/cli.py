@@ -249,11 +249,18 @@ def collect(
         Path | None, typer.Option("--out", help="with a campaign file: its output folder "
                                   "(default results/<campaign>/)")
     ] = None,
+    include: Annotated[
+        list[Path] | None, typer.Option(
+            "--include", help="a collected dataset (steady.nc) made elsewhere whose runs "
+            "are added, the same selection applying; a run also in DIR is taken from DIR "
+            "(repeatable)")
+    ] = None,
 ) -> None:
     """Merge finished runs into DIR/steady.nc: all runs of the folder DIR (warns when it
     holds several campaigns or runs of none), those of --campaign NAME, or exactly the
-    runs of a campaign file (warns about those it does not find). Unreadable datasets are
-    moved aside as <name>.corrupt, for `run` to recompute."""
+    runs of a campaign file (warns about those it does not find), with those of the
+    --include files. Unreadable datasets are moved aside as <name>.corrupt, for `run` to
+    recompute."""
     if source.is_file():
         if campaign_name is not None:
             typer.echo("error: --campaign goes with an output folder; a campaign file "
@@ -274,8 +281,8 @@ def collect(
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", CollectWarning)
         try:
-            ds = collect_runs(out_dir, selection)
-        except FileNotFoundError as exc:
+            ds = collect_runs(out_dir, selection, include or ())
+        except (FileNotFoundError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
         finally:

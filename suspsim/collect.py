@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -51,11 +52,13 @@ def _read_all(out_dir: Path) -> list[xr.Dataset]:
     return [io.read_run(path) for path in sorted(runs_dir(out_dir).glob("*.nc"))]
 
 
-def select_runs(out_dir: Path, campaign: str | Campaign | None = None
-                ) -> list[tuple[xr.Dataset, dict, int]]:
+def select_runs(out_dir: Path, campaign: str | Campaign | None = None,
+                elsewhere: frozenset[str] = frozenset()) -> list[tuple[xr.Dataset, dict, int]]:
     """The finished runs to collect, as (dataset, labels, task), in task order (by
     campaign, then task, when several campaigns are merged); warns as the module says.
-    Raises FileNotFoundError when none is left."""
+    elsewhere: run ids collected from other files (collect's include), not missing and
+    not expected in DIR. Raises FileNotFoundError when none is left and elsewhere is
+    empty."""
     out_dir = Path(out_dir)
     runs = _read_all(out_dir)
     where = runs_dir(out_dir)
@@ -63,7 +66,7 @@ def select_runs(out_dir: Path, campaign: str | Campaign | None = None
         planned = {p.config.run_id: (task, p.labels) for task, p in
                    enumerate(campaign.expand())}
         found = {str(ds.attrs.get("run_id")): ds for ds in runs}
-        missing = [rid for rid in planned if rid not in found]
+        missing = [rid for rid in planned if rid not in found and rid not in elsewhere]
         unfinished = [rid for rid in planned if rid in found
                       and found[rid].attrs.get("status") not in FINISHED]
         orphans = [rid for rid in found if rid not in planned]
@@ -81,13 +84,13 @@ def select_runs(out_dir: Path, campaign: str | Campaign | None = None
                   f"{_short(orphans)}; left out")
         rows = [(found[rid], labels, task) for rid, (task, labels) in planned.items()
                 if rid in found and found[rid].attrs.get("status") in FINISHED]
-        if not rows:
+        if not rows and not elsewhere:
             raise FileNotFoundError(f"no finished run of campaign {campaign.name} in {where}")
         return rows
     finished = [ds for ds in runs if ds.attrs.get("status") in FINISHED]
     if isinstance(campaign, str):
         finished = [ds for ds in finished if str(ds.attrs.get("campaign", "")) == campaign]
-        if not finished:
+        if not finished and not elsewhere:
             names = sorted({str(ds.attrs.get("campaign", "")) for ds in runs} - {""})
             raise FileNotFoundError(
                 f"no finished run of campaign {campaign} in {where} (campaigns there: "
@@ -104,7 +107,7 @@ def select_runs(out_dir: Path, campaign: str | Campaign | None = None
         if orphans:
             _warn(f"{_runs(len(orphans))} in {where} of no campaign (attribute campaign "
                   f"empty): {_short(orphans)}")
-    if not finished:
+    if not finished and not elsewhere:
         raise FileNotFoundError(f"no finished run in {where}")
     rows = [(ds, json.loads(ds.attrs.get("labels", "{}") or "{}"),
              int(ds.attrs.get("task", -1))) for ds in finished]
@@ -112,16 +115,67 @@ def select_runs(out_dir: Path, campaign: str | Campaign | None = None
     return rows
 
 
-def collect(out_dir: Path, campaign: str | Campaign | None = None) -> xr.Dataset:
+def collect(out_dir: Path, campaign: str | Campaign | None = None,
+            include: Sequence[Path] = ()) -> xr.Dataset:
     """Merge the finished runs' steady-state results into one dataset on dimension `run`
     (indexed by the run ids; which runs: see the module docstring), with coordinates for
     what the campaign varies (I_v: the nominal value; the measured one is I_v_measured;
     any sweep label under its field path; campaign when several are merged) and each
     run's status ('unsteady' runs are kept, marked: their averages are over a window that
     is too short or still drifting), the steady-window microstructure on (run, theta) and
-    gap profiles on (run, y); written to DIR/steady.nc atomically."""
+    gap profiles on (run, y); written to DIR/steady.nc atomically.
+
+    include: collected datasets (steady.nc files) made elsewhere, say on another machine
+    or from an earlier copy of DIR, whose runs are added to those of DIR: a run in both is
+    taken from DIR, and the campaign selection applies to them too (with a campaign file,
+    its labels and task numbers). The fit is made again over all the runs."""
     out_dir = Path(out_dir)
-    rows = select_runs(out_dir, campaign)
+    included = [_read_collected(Path(p)) for p in include]
+    elsewhere = frozenset(str(r) for ds in included for r in ds.run.values)
+    rows = select_runs(out_dir, campaign, elsewhere)
+    parts = [_from_runs(rows)] if rows else []
+    have = {str(r) for part in parts for r in part.run.values}
+    for path, ds in zip(include, included):
+        part = _select_included(ds, campaign, have, Path(path))
+        if part.sizes["run"]:
+            parts.append(part)
+            have |= {str(r) for r in part.run.values}
+    if not parts:
+        raise FileNotFoundError(f"no finished run in {runs_dir(out_dir)} or in "
+                                f"{', '.join(map(str, include))}")
+    try:  # join "exact": the microstructure and profile bins must be the same
+        out = parts[0] if len(parts) == 1 else xr.concat(
+            parts, "run", join="exact", fill_value=np.nan, data_vars="all",
+            coords="different", compat="equals", combine_attrs="drop")
+    except ValueError as exc:
+        raise ValueError(f"the included datasets cannot be merged with the runs: {exc} "
+                         "(different theta or y bins?)") from None
+    order = sorted(range(out.sizes["run"]),
+                   key=lambda k: (str(out.campaign.values[k]), int(out.task.values[k])))
+    out = out.isel(run=order)
+    names_seen = sorted({str(c) for c in out.campaign.values})
+    if len(names_seen) == 1:
+        out = out.drop_vars("campaign")
+    prov = io.provenance()
+    label = ", ".join(n for n in names_seen if n) or "(no campaign)"
+    out.attrs = io.cf_attributes(f"suspsim steady states of campaign {label}", prov)
+    out.attrs.update(prov)
+    first = rows[0][0].attrs if rows else included[0].attrs
+    out.attrs.update(campaign=", ".join(n for n in names_seen if n),
+                     stress_sign_convention=str(first.get(
+                         "stress_sign_convention", STRESS_SIGN_CONVENTION)),
+                     n_runs=out.sizes["run"])
+    if include:  # for the report, which collects again when a run finishes later
+        out.attrs["included"] = json.dumps([str(Path(p).resolve()) for p in include])
+    # the constitutive law fitted to the campaign, per model (variant), beside Boyer's
+    out.attrs.update(fit_attributes(fit_campaign(out)))
+    io.write_atomic(out, steady_path(out_dir))
+    return out
+
+
+def _from_runs(rows: list[tuple[xr.Dataset, dict, int]]) -> xr.Dataset:
+    """The selected runs as one dataset on `run`, with a coordinate campaign (collect drops
+    it when all runs share one) and no attributes."""
     coords: dict[str, list] = {k: [] for k in COORDINATES}
     extra: dict[str, list] = {}  # sweep labels
     campaigns: list[str] = []
@@ -164,25 +218,47 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None) -> xr.Dataset
         values = [np.nan if v is None else v for v in values]
         out = out.assign_coords({key: ("run", np.asarray(values),
                                        schema.label_variable(key, ("run",)).attrs)})
-    names_seen = sorted(set(campaigns))
-    if len(names_seen) > 1:
-        out = out.assign_coords(campaign=("run", np.asarray(campaigns),
-                                          schema.CAMPAIGN_COORD.attrs))
+    out = out.assign_coords(campaign=("run", np.asarray(campaigns),
+                                      schema.CAMPAIGN_COORD.attrs))
     datasets = [ds for ds, _, _ in rows]
     out = out.merge(_binned(datasets, "theta", MICRO_PROFILES))
-    out = out.merge(_binned(datasets, "y", PROFILES))
-    prov = io.provenance()
-    label = ", ".join(n for n in names_seen if n) or "(no campaign)"
-    out.attrs.update(io.cf_attributes(f"suspsim steady states of campaign {label}", prov))
-    out.attrs.update(prov)
-    out.attrs.update(campaign=", ".join(n for n in names_seen if n),
-                     stress_sign_convention=str(datasets[0].attrs.get(
-                         "stress_sign_convention", STRESS_SIGN_CONVENTION)),
-                     n_runs=len(rows))
-    # the constitutive law fitted to the campaign, per model (variant), beside Boyer's
-    out.attrs.update(fit_attributes(fit_campaign(out)))
-    io.write_atomic(out, steady_path(out_dir))
-    return out
+    return out.merge(_binned(datasets, "y", PROFILES))
+
+
+def _read_collected(path: Path) -> xr.Dataset:
+    """A steady.nc given to collect's include, with a coordinate campaign on `run`."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such collected dataset")
+    ds = xr.load_dataset(path)
+    if "run" not in ds.dims or "task" not in ds.coords:
+        raise FileNotFoundError(f"{path}: not a collected dataset (steady.nc) of suspsim")
+    if "campaign" not in ds.coords:
+        ds = ds.assign_coords(campaign=("run", np.full(ds.sizes["run"],
+                                                      str(ds.attrs.get("campaign", ""))),
+                                        schema.CAMPAIGN_COORD.attrs))
+    return ds
+
+
+def _select_included(ds: xr.Dataset, campaign: str | Campaign | None, have: set[str],
+                     path: Path) -> xr.Dataset:
+    """The runs of an included dataset that collect adds: not already collected, and of
+    the selected campaign (a campaign file: by run id, with its task numbers); warns about
+    the runs left out for not belonging."""
+    ids = [str(r) for r in ds.run.values]
+    keep = [r for r in ids if r not in have]
+    if isinstance(campaign, Campaign):
+        planned = {p.config.run_id: task for task, p in enumerate(campaign.expand())}
+        outside = [r for r in keep if r not in planned]
+        keep = [r for r in keep if r in planned]
+        if outside:
+            _warn(f"{_runs(len(outside))} in {path} outside the expansion of the campaign "
+                  f"file {campaign.name}: {_short(outside)}; left out")
+        part = ds.sel(run=keep)
+        return part.assign_coords(task=("run", np.asarray([planned[r] for r in keep], int),
+                                        ds.task.attrs))
+    if isinstance(campaign, str):
+        keep = [r for r in keep if str(ds.campaign.sel(run=r).values) == campaign]
+    return ds.sel(run=keep)
 
 
 def _steady_attrs(name: str) -> dict[str, str]:

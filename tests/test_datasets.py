@@ -5,6 +5,7 @@ runs `collect` takes, and docs/datasets.md against the schema."""
 import datetime as dt
 import json
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -28,6 +29,7 @@ from suspsim.model import resolve
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.lubrication import Lubrication, LubricationParams
 from suspsim.recorder import Recorder
+from suspsim.report.build import load_steady
 from suspsim.state import BOTTOM, FREE, TOP, State
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -473,6 +475,52 @@ def test_collect_a_campaign_file_takes_exactly_its_runs(mixed):
     missing = [w for w in warned if "are not in" in w]
     assert len(missing) == 1 and "1 of the 3 runs" in missing[0] and "tasks 1" in missing[0]
     assert ids[1] in missing[0]
+
+
+def test_collect_includes_the_runs_of_a_dataset_collected_elsewhere(mixed, tmp_path):
+    """Runs whose datasets are gone (another machine, an earlier copy of the folder) come
+    back from a collected steady.nc; a run in both is taken from the folder; the selection
+    applies to the included runs too."""
+    toml, folder = mixed
+    campaign = load_campaign(toml)
+    ids = [r.run_id for r in campaign.runs()]
+    full, _ = _collect(folder, campaign)
+    saved = tmp_path / "elsewhere.nc"
+    shutil.copy(folder / "steady.nc", saved)
+    (folder / "runs" / f"{ids[0]}.nc").unlink()
+    ds, warned = _collect(folder, campaign, [saved])
+    assert ds.run.values.tolist() == ids[:2] and ds.task.values.tolist() == [0, 1]
+    assert not any("are not in" in w for w in warned)  # the included run is not missing
+    xr.testing.assert_allclose(ds.drop_attrs(), full.drop_attrs())
+    assert ds.attrs["n_runs"] == 2 and json.loads(ds.attrs["included"]) == [str(saved)]
+    # the report's collection when a run has finished since keeps the included runs
+    steady = folder / "steady.nc"
+    os.utime(steady, (1e9, 1e9))
+    assert ids[0] in load_steady(folder).run.values.tolist()  # its dataset is gone
+    # a run in both: the folder's
+    edited = xr.load_dataset(saved)
+    edited["mu"].loc[{"run": ids[1]}] = 99.0
+    edited.to_netcdf(tmp_path / "edited.nc")
+    ds, _ = _collect(folder, campaign, [tmp_path / "edited.nc"])
+    assert float(ds.mu.sel(run=ids[1])) == float(full.mu.sel(run=ids[1]))
+    # by name: the other campaign's runs are not taken from the tiny campaign's file
+    everything, _ = _collect(folder)
+    shutil.copy(folder / "steady.nc", tmp_path / "all.nc")
+    for p in (folder / "runs").glob("other*.nc"):
+        p.unlink()
+    ds, _ = _collect(folder, "other", [tmp_path / "all.nc"])
+    assert ds.run.values.tolist() == ["other000001", "other000002"]
+    # a folder with no runs left at all, and the command line
+    shutil.rmtree(folder / "runs")
+    (folder / "runs").mkdir()
+    result = cli.invoke(app, ["collect", str(toml), "--out", str(folder), "--include",
+                              str(saved)])
+    assert result.exit_code == 0 and "2 runs collected" in result.output, result.output
+    result = cli.invoke(app, ["collect", str(toml), "--out", str(folder), "--include",
+                              str(tmp_path / "nothing.nc")])
+    assert result.exit_code == 2 and "nothing.nc: no such collected dataset" in result.output
+    result = cli.invoke(app, ["collect", str(folder)])
+    assert result.exit_code == 2 and "no finished run" in result.output
 
 
 def test_collect_command_line(mixed, tmp_path):

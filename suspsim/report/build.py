@@ -121,13 +121,18 @@ def run_infos(out_dir: Path) -> list[RunInfo]:
 
 def load_steady(out_dir: Path, infos: list[RunInfo] | None = None) -> xr.Dataset:
     """DIR/steady.nc, collected first if it is missing or older than a finished run (a
-    report of stale numbers would mislead). Raises FileNotFoundError without results."""
+    report of stale numbers would mislead), with the datasets it had included. Raises
+    FileNotFoundError without results."""
     out_dir = Path(out_dir)
     infos = run_infos(out_dir) if infos is None else infos
     path = steady_path(out_dir)
     finished = [r.path.stat().st_mtime for r in infos if r.done]
     if finished and (not path.exists() or path.stat().st_mtime < max(finished)):
-        collect.collect(out_dir)
+        included = []
+        if path.exists():
+            with xr.open_dataset(path, engine="netcdf4") as old:
+                included = json.loads(old.attrs.get("included", "[]"))
+        collect.collect(out_dir, include=[p for p in included if Path(p).is_file()])
     if not path.exists():
         raise FileNotFoundError(
             f"no results in {out_dir}: neither steady.nc nor a finished run in "
