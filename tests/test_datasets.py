@@ -503,8 +503,8 @@ def test_collect_includes_the_runs_of_a_dataset_collected_elsewhere(mixed, tmp_p
     edited.to_netcdf(tmp_path / "edited.nc")
     ds, _ = _collect(folder, campaign, [tmp_path / "edited.nc"])
     assert float(ds.mu.sel(run=ids[1])) == float(full.mu.sel(run=ids[1]))
-    # by name: the other campaign's runs are not taken from the tiny campaign's file
-    everything, _ = _collect(folder)
+    # by name: of a file holding every campaign, only the named one's runs
+    _collect(folder)
     shutil.copy(folder / "steady.nc", tmp_path / "all.nc")
     for p in (folder / "runs").glob("other*.nc"):
         p.unlink()
