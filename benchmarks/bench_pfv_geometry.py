@@ -6,7 +6,7 @@ For each N, on the compacted packing cached by benchmarks/bench_dem.py in
 results/bench/packings (generated with suspsim.setup.make_packing if absent, not saved):
 wall seconds (best of --reps) of triangulate (for scale), pore_geometry, conductances,
 volume_rate_matrix, building + factorising the pressure system (PressureSolver with
-SuperLU on a nested-dissection ordering, and with CHOLMOD if scikit-sparse is
+SuperLU on a nested-dissection ordering, and with CHOLMOD if cholespy is
 importable), and one solve (E ẋ for a random sphere motion, then the back-substitution).
 --colamd adds SuperLU with its default COLAMD ordering, for reference (slow at N = 8000:
 ~20 s). Sizes: pores, throats, nonzeros of the factors.
@@ -108,7 +108,7 @@ def main():
         print(f"{n:>6} {t:>7} {f:>8} {t_tri:9.4f} {t_geom:8.4f} {t_k:8.5f} {t_e:8.4f} "
               f"{method:>11} {t_build:11.3f} {t_fac:8.3f} {t_solve:8.4f} {nnz:>11}")
     print(f"\npackings: {', '.join(sorted({r[1] for r in rows}))}; CHOLMOD "
-          f"{'available' if cholmod_available() else 'not importable (scikit-sparse)'}")
+          f"{'available' if cholmod_available() else 'not importable (cholespy)'}")
 
 
 if __name__ == "__main__":

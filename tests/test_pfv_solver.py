@@ -321,7 +321,7 @@ def test_metis_ordering_fills_less_and_agrees():
         solver(ordering="amd")
 
 
-@pytest.mark.skipif(not cholmod_available(), reason="scikit-sparse (CHOLMOD) not importable")
+@pytest.mark.skipif(not cholmod_available(), reason="cholespy (CHOLMOD) not importable")
 def test_cholmod_and_splu_agree():
     rng = np.random.default_rng(4)
     a, b = solver(method="splu"), solver(method="cholmod")

@@ -59,10 +59,10 @@ from ..._kernels import pfv as kp
 from .geometry import FACES, PoreGeometry
 from .triangulation import BOTTOM_PLATE, TOP_PLATE, Triangulation
 
-try:  # optional: scikit-sparse's CHOLMOD, used if importable (not a dependency)
-    from sksparse.cholmod import cholesky as _cholmod_cholesky
-except (ImportError, OSError):  # pragma: no cover - depends on the environment
-    _cholmod_cholesky = None
+try:  # CHOLMOD's supernodal Cholesky through cholespy (a dependency; SuperLU if missing)
+    import cholespy as _cholespy
+except ImportError:  # pragma: no cover - depends on the environment
+    _cholespy = None
 
 try:  # pyamg's algebraic multigrid, the CG preconditioner "amg" (optional)
     import pyamg as _pyamg
@@ -109,7 +109,7 @@ CLOSED_TOLERANCE = 1e-9
 
 
 def cholmod_available() -> bool:
-    return _cholmod_cholesky is not None
+    return _cholespy is not None
 
 
 def metis_available() -> bool:
@@ -132,8 +132,8 @@ class PressureSolver:
     tri, geom: the triangulation and its pore geometry; K [f]: throat conductances
     (geometry.conductances); boundary: see the module docstring;
     method: "direct" (CHOLMOD if importable, else SuperLU), "splu" (SuperLU with a
-    nested-dissection ordering and diagonal pivots), "cholmod" (scikit-sparse's
-    supernodal Cholesky, if importable), "cg" (preconditioned conjugate gradients, no
+    nested-dissection ordering and diagonal pivots), "cholmod" (CHOLMOD's supernodal
+    Cholesky through cholespy, with its own ordering), "cg" (preconditioned conjugate gradients, no
     factorisation) or "auto" (direct below AUTO_CG_PORES free pores, else CG);
     ordering (SuperLU's fill-reducing ordering): "metis" (METIS's nested dissection,
     pymetis), "geometric" (`nested_dissection`) or "auto" (METIS if importable);
@@ -146,7 +146,8 @@ class PressureSolver:
     K with the same α/η (K must then be proportional to geom.conductance_factor(), as
     geometry.conductances gives).
 
-    Attributes after construction: method, ordering (None for CG), preconditioner (None
+    Attributes after construction: method, ordering (None for CG, "cholmod" for CHOLMOD's
+    own), preconditioner (None
     for the direct path), setup_seconds (ordering + factorisation, or preconditioner set-up;
     also as factor_seconds); after each CG solve: last_iterations, last_residual (relative
     residual), last_error (estimated relative energy-norm error).
@@ -170,9 +171,8 @@ class PressureSolver:
             raise ValueError(f"ordering must be one of {ORDERINGS}, got {ordering!r}")
         if ordering == "metis" and _pymetis is None:
             raise ValueError("ordering 'metis' needs pymetis, which is not importable")
-        if method == "cholmod" and _cholmod_cholesky is None:
-            raise ValueError("method 'cholmod' needs scikit-sparse (sksparse.cholmod), "
-                             "which is not importable")
+        if method == "cholmod" and _cholespy is None:
+            raise ValueError("method 'cholmod' needs cholespy, which is not importable")
         if preconditioner not in PRECONDITIONERS:
             raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got "
                              f"{preconditioner!r}")
@@ -274,7 +274,7 @@ class PressureSolver:
         if method == "auto":
             method = "cg" if len(self.free) >= AUTO_CG_PORES else "direct"
         if method == "direct":
-            method = "cholmod" if _cholmod_cholesky is not None else "splu"
+            method = "cholmod" if _cholespy is not None else "splu"
         self.method = method
         t0 = time.perf_counter()
         if method == "cg":
@@ -285,8 +285,9 @@ class PressureSolver:
             self._solve = None
         else:
             self.preconditioner = None
-            self.ordering = ("metis" if _pymetis is not None else "geometric") if (
-                ordering == "auto") else ordering
+            self.ordering = "cholmod" if method == "cholmod" else (
+                ("metis" if _pymetis is not None else "geometric") if ordering == "auto"
+                else ordering)
             self._solve = _factorise(a, self.method, centroids[self.free], self.ordering)
         self.setup_seconds = self.factor_seconds = time.perf_counter() - t0
         self.last_iterations = 0
@@ -603,8 +604,23 @@ def _factorise(a, method, coords, ordering="geometric"):
     if a.shape[0] == 0:
         return lambda rhs: np.zeros(0)
     if method == "cholmod":
-        factor = _cholmod_cholesky(a)
-        return factor.solve_A if hasattr(factor, "solve_A") else factor
+        # CHOLMOD picks its own fill-reducing ordering (AMD or METIS, whichever fills
+        # less). Against SuperLU with METIS at N = 1000 (6900 free pores,
+        # benchmarks/bench_pfv_geometry.py): a solve 2.3 times cheaper (1.1 against 2.5 ms,
+        # supernodal), a factorisation 1.4 times dearer with its analysis (171 against
+        # 120 ms); with a solve every step and a factorisation every ~100, cheaper overall.
+        csc = a.tocsc()
+        factor = _cholespy.CholeskySolverD(
+            a.shape[0], csc.indptr.astype(np.int32), csc.indices.astype(np.int32),
+            csc.data.astype(np.float64), _cholespy.MatrixType.CSC)
+
+        def solve(rhs):
+            x = np.empty(a.shape[0])
+            factor.solve(np.ascontiguousarray(rhs, dtype=np.float64), x)
+            return x
+
+        solve.factor = factor
+        return solve
     # SuperLU's own orderings fill badly on these 3-D pore graphs (N = 8000: COLAMD 20 s,
     # MMD_AT_PLUS_A ~ 10 min); a nested dissection, kept by a natural column order and
     # diagonal pivots (L is SPD), factorises in ~1-2 s. METIS's separators fill about
