@@ -335,6 +335,9 @@ def test_auto_method(monkeypatch):
     assert s.method == ("cholmod" if cholmod_available() else "splu")
     assert s.preconditioner is None and s.ordering is not None
     assert solver(method="direct").method == s.method
+    # from CHOLMOD_MAX_PORES free pores on, the direct path is SuperLU's
+    monkeypatch.setattr(ps, "CHOLMOD_MAX_PORES", len(s.free))
+    assert solver().method == solver(method="direct").method == "splu"
     with pytest.raises(ValueError):
         solver(method="umfpack")
     # from AUTO_CG_PORES free pores on, "auto" is CG with the automatic preconditioner

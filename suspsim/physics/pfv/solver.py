@@ -91,6 +91,14 @@ DEFAULT_MAXITER = 10_000
 # sphere. With rarer re-meshes the direct path gains (its per-step solve is cheaper:
 # 23 against 39 ms at N = 8000, 230 against 273 ms at N = 64 000).
 AUTO_CG_PORES = 120_000
+# method "direct" (and "auto" below AUTO_CG_PORES): CHOLMOD below this many free pores,
+# SuperLU with METIS from it on. CHOLMOD (cholespy, reference BLAS) solves 2.2 times as
+# fast, but its factorisation grows faster with N. CPU ms of one factorisation and one
+# solve, sheared coupled packings, median of three (SuperLU / CHOLMOD): N = 1000 (6900
+# free pores) 142 / 162 and 2.39 / 1.07; N = 3000 597 / 1531 and 9.6 / 4.4; N = 8000
+# (54 500) 3340 / 8370 and 37.8 / 18.4. With a re-mesh every 100 steps CHOLMOD costs 0.71
+# of SuperLU at N = 1000 and 1.26 at N = 3000: the crossover is near N = 1900.
+CHOLMOD_MAX_PORES = 12_000
 # pyamg's Ruge-Stüben set-up for "amg". The second coarsening pass (every strong F-F pair
 # shares a C point) makes the interpolation good enough on these pore networks, whose
 # conductances span six decades: CG needs 11 instead of 76 iterations (N = 8000, rtol 1e-7,
@@ -131,7 +139,8 @@ class PressureSolver:
 
     tri, geom: the triangulation and its pore geometry; K [f]: throat conductances
     (geometry.conductances); boundary: see the module docstring;
-    method: "direct" (CHOLMOD if importable, else SuperLU), "splu" (SuperLU with a
+    method: "direct" (CHOLMOD below CHOLMOD_MAX_PORES free pores if importable, else
+    SuperLU), "splu" (SuperLU with a
     nested-dissection ordering and diagonal pivots), "cholmod" (CHOLMOD's supernodal
     Cholesky through cholespy, with its own ordering), "cg" (preconditioned conjugate gradients, no
     factorisation) or "auto" (direct below AUTO_CG_PORES free pores, else CG);
@@ -274,7 +283,8 @@ class PressureSolver:
         if method == "auto":
             method = "cg" if len(self.free) >= AUTO_CG_PORES else "direct"
         if method == "direct":
-            method = "cholmod" if _cholespy is not None else "splu"
+            small = len(self.free) < CHOLMOD_MAX_PORES
+            method = "cholmod" if _cholespy is not None and small else "splu"
         self.method = method
         t0 = time.perf_counter()
         if method == "cg":
@@ -604,11 +614,8 @@ def _factorise(a, method, coords, ordering="geometric"):
     if a.shape[0] == 0:
         return lambda rhs: np.zeros(0)
     if method == "cholmod":
-        # CHOLMOD picks its own fill-reducing ordering (AMD or METIS, whichever fills
-        # less). Against SuperLU with METIS at N = 1000 (6900 free pores,
-        # benchmarks/bench_pfv_geometry.py): a solve 2.3 times cheaper (1.1 against 2.5 ms,
-        # supernodal), a factorisation 1.4 times dearer with its analysis (171 against
-        # 120 ms); with a solve every step and a factorisation every ~100, cheaper overall.
+        # CHOLMOD picks its own fill-reducing ordering (a METIS ordering given to it
+        # first changes nothing); costs against SuperLU: CHOLMOD_MAX_PORES
         csc = a.tocsc()
         factor = _cholespy.CholeskySolverD(
             a.shape[0], csc.indptr.astype(np.int32), csc.indices.astype(np.int32),
