@@ -92,12 +92,12 @@ DEFAULT_MAXITER = 10_000
 # 23 against 39 ms at N = 8000, 230 against 273 ms at N = 64 000).
 AUTO_CG_PORES = 120_000
 # method "direct" (and "auto" below AUTO_CG_PORES): CHOLMOD below this many free pores,
-# SuperLU with METIS from it on. CHOLMOD (cholespy, reference BLAS) solves 2.2 times as
-# fast, but its factorisation grows faster with N. CPU ms of one factorisation and one
-# solve, sheared coupled packings, median of three (SuperLU / CHOLMOD): N = 1000 (6900
-# free pores) 142 / 162 and 2.39 / 1.07; N = 3000 597 / 1531 and 9.6 / 4.4; N = 8000
-# (54 500) 3340 / 8370 and 37.8 / 18.4. With a re-mesh every 100 steps CHOLMOD costs 0.71
-# of SuperLU at N = 1000 and 1.26 at N = 3000: the crossover is near N = 1900.
+# SuperLU with METIS from it on. CHOLMOD (cholespy, reference BLAS) solves twice as fast,
+# but its factorisation grows faster with N. CPU ms of one set-up and one solve, sheared
+# coupled packings (benchmarks/bench_direct_solvers.py; SuperLU / CHOLMOD): N = 1000 (6900
+# free pores) 115 / 146 and 2.08 / 0.96; N = 3000 (20 500) 574 / 1351 and 9.6 / 4.7;
+# N = 8000 (54 800) 3249 / 8385 and 35 / 17. Over a re-mesh interval of 100 steps CHOLMOD
+# costs 0.75 of SuperLU at N = 1000 and 1.19 at N = 3000: the crossover is near N = 2000.
 CHOLMOD_MAX_PORES = 12_000
 # pyamg's Ruge-Stüben set-up for "amg". The second coarsening pass (every strong F-F pair
 # shares a C point) makes the interpolation good enough on these pore networks, whose
