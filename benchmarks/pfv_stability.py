@@ -64,7 +64,7 @@ def run_one(n: int, alpha: float, guard: bool, steps: int, plate_factor: float =
             ) -> dict:
     saved = PoreFlow.add_limits
     if not guard:
-        PoreFlow.add_limits = lambda self, sim, k, c, r: None  # local hack: no drag limit
+        PoreFlow.add_limits = lambda self, *args: None  # local hack: no drag limit
     try:
         run = shear_run(n, alpha)
         sim = run.sim
