@@ -13,9 +13,10 @@ the pore pressure at α = 100; `dry`: the same γ̇ without fluid. Two set-ups:
 rolling and twist lubrication, rolling lead coefficient 0.6; implicit dashpots);
 `issue`: the earlier set-up of the comparison table (threshold roughness, rolling and twist
 off, still implicit dashpots); `spectral`: the defaults with numerics.time_step =
-"spectral". All: dt_factor 0.2, the re-mesh interval given here (or the
-one that re-meshes every `--remesh-strain` of shear strain at the run's dt, e.g. 0.0164,
-YADE's 50 steps at 2.14e-4 s) and the re-mesh on displacement (0.3 a_min by default).
+"spectral"; `maxwell`: the defaults with numerics.maxwell_dt_factor = 0.5. All: dt_factor
+0.2, the re-mesh interval given here (or the one that re-meshes every `--remesh-strain` of
+shear strain at the run's dt, e.g. 0.0164, YADE's 50 steps at 2.14e-4 s) and the re-mesh
+on displacement (0.3 a_min by default).
 
 For each row: a warm-up of 100 steps (numba compilation, first re-mesh), then `--repeat`
 timed windows of at least 3 re-mesh intervals, the lowest kept. Prints wall and CPU
@@ -61,16 +62,16 @@ from suspsim.physics.remesh import RemeshPolicy
 
 CACHE = "results/bench/packings"
 MODELS = ("dry", "lub", "pfv")
-SETUPS = ("defaults", "issue", "spectral")
+SETUPS = ("defaults", "issue", "spectral", "maxwell")
 
 
 def config(n: int, model: str, setup_name: str, remesh: int,
            displacement: float | None = None) -> RunConfig:
-    """The run configuration of one row; setup_name 'defaults', 'issue' or 'spectral'
-    (module doc)."""
+    """The run configuration of one row; setup_name one of SETUPS (module doc)."""
     hydro: dict = {"remesh_interval": remesh}
     material: dict = {}
-    numerics: dict = {"time_step": "spectral"} if setup_name == "spectral" else {}
+    numerics: dict = {"spectral": {"time_step": "spectral"},
+                      "maxwell": {"maxwell_dt_factor": 0.5}}.get(setup_name, {})
     if setup_name == "issue":
         hydro |= {"rolling": False, "twist": False}
         material["roughness_mode"] = "threshold"

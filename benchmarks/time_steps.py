@@ -64,7 +64,8 @@ def limits(sim) -> np.ndarray:
     s = sim.state
     k_trans, k_rot, c_trans, c_rot = (np.zeros(s.n) for _ in range(4))
     for term in sim.terms:
-        term.add_limits(sim, k_trans, k_rot, c_trans, c_rot)
+        # the Maxwell springs in Σk with the contacts (docs/model.md §2)
+        term.add_limits(sim, k_trans, k_rot, c_trans, c_rot, k_trans)
     free = s.group == FREE
     m, j = s.mass[free], s.inertia[free]
     with np.errstate(divide="ignore"):

@@ -292,6 +292,14 @@ class Numerics(_Model):
         "whole packing's springs (Lanczos iterations at every re-estimate), the same for "
         "one sphere on one spring, 1.1x (dry) to 1.4x (lubricated) larger in a packing; "
         "same results, but at N = 1000 the estimate costs about what the larger step saves")
+    maxwell_dt_factor: float | None = Field(
+        None, gt=0, le=1, description="how the Maxwell springs of the normal lubrication "
+        "enter the per-sphere time step: unset: in sum k with the contacts, under dt_factor "
+        "(docs/model.md section 2); a value c_M: the contacts alone take dt_factor and the "
+        "contacts with the Maxwell springs take c_M (0.5: 1.7-2.1 times the step, 0.72 of "
+        "the cost per unit strain at N = 1000; mu and phi unchanged within their errors at "
+        "I_v = 0.2, but phi 0.003 lower at I_v = 0.02, docs/performance.md; ignored by "
+        "time_step = 'spectral')")
     skin: float = Field(
         0.4, gt=0, le=2, description="Verlet-list skin as a multiple of the mean radius ā; "
         "the list is rebuilt once a sphere has moved half of it"
@@ -492,7 +500,7 @@ NOT_IDENTITY = (("loading", "strain"), ("output", "steady_min_strain"),
                 ("output", "snapshots"), ("output", "snapshot_interval"))
 # fields added after results existed, left out of the run id at these (their default)
 # values: a run that does not use them keeps the id it had before they existed
-LATER_FIELDS = {("numerics", "time_step"): "per_sphere"}
+LATER_FIELDS = {("numerics", "time_step"): "per_sphere", ("numerics", "maxwell_dt_factor"): None}
 
 
 class _Overrides(_Model):

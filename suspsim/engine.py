@@ -59,12 +59,15 @@ class Simulation:
         dt_factor: float = 0.2,
         damping: float = 0.0,
         time_step: str = "per_sphere",
+        maxwell_dt_factor: float | None = None,
     ):
         """contacts: the contact term; terms: the other force terms, evaluated after the
         contacts in this order; remesh: the re-mesh policy of the terms that follow one
         (default RemeshPolicy()); dt_factor: c_dt, the fraction of the critical step;
         damping: Cundall local damping (compaction only); time_step: how the elastic
-        critical time is estimated, "per_sphere" or "spectral" (critical_dt)."""
+        critical time is estimated, "per_sphere" or "spectral" (critical_dt);
+        maxwell_dt_factor: c_M of the Maxwell lubrication springs, or None to count them
+        with the contacts under dt_factor (critical_dt)."""
         self.state = state
         self.contacts = contacts
         self.plates = plates
@@ -72,6 +75,7 @@ class Simulation:
         self.dt_factor = dt_factor
         self.damping = damping
         self.time_step = time_step
+        self.maxwell_dt_factor = maxwell_dt_factor
         n = state.n
         self.force = np.zeros((n, 3))
         self.torque = np.zeros((n, 3))
@@ -141,12 +145,24 @@ class Simulation:
     def critical_dt(self) -> float:
         """The critical time [s] (docs/model.md §2) from every term's contributions: min
         over free spheres of √(m/Σk), √(J/Σ k_s λ²), m/Σc and J/Σ(c λ²); with time_step
-        "spectral" the two elastic ones are replaced by spectral_time()."""
+        "spectral" the two elastic ones are replaced by spectral_time().
+
+        The Maxwell springs of the normal lubrication count in Σk with the contacts, unless
+        maxwell_dt_factor c_M is set: then Σk holds the contacts alone, and the contacts
+        with the Maxwell springs add the limit (c_M/c_dt) √(m/Σk_all), so that dt = min(c_dt
+        √(m/Σk), c_M √(m/Σk_all), ...). Why the second can be looser: c_dt sets how well a
+        contact (a collision, a frictional slip) is resolved; the Maxwell springs, one per
+        lubrication pair, ~2.5 times as many as the contacts and as stiff, make the
+        per-sphere sum 2–4 times larger without making any one interaction faster, and
+        only need the leapfrog to stay well inside its stability limit (2 on dt √(Σk/m));
+        c_M = 0.5 still gives 12 steps per period of a sphere on all its springs."""
         s = self.state
         k_trans, k_rot = np.zeros(s.n), np.zeros(s.n)
         c_trans, c_rot = np.zeros(s.n), np.zeros(s.n)
+        separate = self.maxwell_dt_factor is not None
+        k_film = np.zeros(s.n) if separate else k_trans  # unset: one sum, docs/model.md §2
         for term in self.terms:
-            term.add_limits(self, k_trans, k_rot, c_trans, c_rot)
+            term.add_limits(self, k_trans, k_rot, c_trans, c_rot, k_film)
         free = s.group == FREE
         if not free.any():
             free = np.ones(s.n, bool)
@@ -157,6 +173,10 @@ class Simulation:
                 elastic = (self.spectral_time(),)
             else:
                 elastic = (np.sqrt(m / k_trans[free]).min(), np.sqrt(j / k_rot[free]).min())
+                if separate:
+                    ratio = self.maxwell_dt_factor / self.dt_factor
+                    total = k_trans[free] + k_film[free]
+                    elastic = (*elastic, ratio * np.sqrt(m / total).min())
         return float(min(*elastic, *viscous))
 
     def spectral_time(self) -> float:

@@ -33,7 +33,8 @@ class RunSpec:
     radius_mean ā [m]; law: the contact law; lubrication, pore_flow: the parameters of
     those terms, or None when off; remesh: their re-mesh policy; constant_velocity: hold V
     fixed instead of γ̇; plate_mass: top plate mass [kg] (None: the mass of its glued
-    layer); dt_factor c_dt; time_step: the elastic critical time, "per_sphere" or
+    layer); dt_factor c_dt; maxwell_dt_factor: c_M of the Maxwell springs, or None (counted
+    with the contacts; engine.Simulation.critical_dt); time_step: the elastic critical time, "per_sphere" or
     "spectral" (engine.Simulation.critical_dt); skin: Verlet skin [m]; max_overlap: the
     divergence threshold (overlap over the smaller radius); strain: total shear strain;
     output: what to record.
@@ -53,6 +54,7 @@ class RunSpec:
     constant_velocity: bool
     plate_mass: float | None
     dt_factor: float
+    maxwell_dt_factor: float | None
     time_step: str
     skin: float
     max_overlap: float
@@ -120,6 +122,7 @@ def resolve(cfg: RunConfig) -> RunSpec:
         remesh=RemeshPolicy(hydro.remesh_interval, hydro.remesh_displacement),
         constant_velocity=cfg.loading.velocity_control == "constant_velocity",
         plate_mass=cfg.loading.plate_mass, dt_factor=num.dt_factor,
+        maxwell_dt_factor=num.maxwell_dt_factor,
         time_step=num.time_step, skin=num.skin * m.radius_mean, max_overlap=num.max_overlap,
         strain=cfg.loading.strain, output=cfg.output,
     )
@@ -147,4 +150,5 @@ def build_simulation(spec: RunSpec, state: State) -> Simulation:
     return Simulation(
         state, Contacts(spec.law, spec.skin), plates, terms=force_terms(spec),
         remesh=spec.remesh, dt_factor=spec.dt_factor, time_step=spec.time_step,
+        maxwell_dt_factor=spec.maxwell_dt_factor,
     )

@@ -232,14 +232,21 @@ def step_matrix(dt, k, d, op, maxwell):
     return out
 
 
+@pytest.mark.parametrize("maxwell_dt_factor", (None, 0.5))
 @pytest.mark.parametrize("scheme", SCHEMES)
-def test_linearised_step_is_stable_at_the_elastic_time_step(scheme):
+def test_linearised_step_is_stable_at_the_elastic_time_step(scheme, maxwell_dt_factor):
     """Spectral radius of the linearised one-step map of a random cluster with contacts,
-    Maxwell springs and 1000 times the reference viscosity, at the implicit time step."""
+    Maxwell springs and 1000 times the reference viscosity, at the implicit time step, with
+    the Maxwell springs counted with the contacts or under their own factor 0.5."""
     s = random_cluster(9, 4, spread=0.035)
     s.group[:2] = 1  # anchored: no free rigid-body drift
     lub = Lubrication(params(1000 * ETA, scheme), LAW)
     sim = simulation(s, lub)
+    if maxwell_dt_factor is not None:
+        counted = sim.dt
+        sim.maxwell_dt_factor = maxwell_dt_factor
+        sim.update_dt()
+        assert sim.dt > 1.2 * counted  # 1.29 here: a compact cluster, many contacts
     sim.compute_forces()
     m, k, d, op, maxwell = linear_model(s, sim, lub, scheme)
     assert np.count_nonzero(k) > 0 and len(maxwell) > 5
@@ -313,6 +320,25 @@ def test_maxwell_element_is_a_spring_for_the_time_step():
             assert max(abs(np.linalg.eigvals(amp))) <= 1 + 1e-12
     amp = np.array([[1.0, dt], [-dt, 1 - 4.5]])  # q = 4.5 > 4 + 2β with β = 0
     assert max(abs(np.linalg.eigvals(amp))) > 1
+
+
+def test_maxwell_springs_with_their_own_factor():
+    """numerics.maxwell_dt_factor c_M: the contacts alone take c_dt and contacts with the
+    Maxwell springs c_M, so dt = min(the dry step, (c_M/c_dt) × the step that counts the
+    spring); c_M = c_dt is the default rule, bit for bit."""
+    s = two_spheres(0.025, 0.015, gap=0.002)
+    counted = simulation(s, Lubrication(params(), LAW))
+    s = two_spheres(0.025, 0.015, gap=0.002)
+    dry = Simulation(s, Contacts(LAW, SKIN), PlateControl(pressure=1.0, servo_speed=0.0))
+    for c_m in (0.2, 0.5, 10.0):
+        s = two_spheres(0.025, 0.015, gap=0.002)
+        sim = Simulation(s, Contacts(LAW, SKIN), PlateControl(pressure=1.0, servo_speed=0.0),
+                         terms=(Lubrication(params(), LAW),), maxwell_dt_factor=c_m)
+        expected = min(dry.dt, c_m / 0.2 * counted.dt)
+        if c_m == 0.2:
+            assert sim.dt == counted.dt
+        assert sim.dt == pytest.approx(expected, rel=1e-12)
+    assert counted.dt < sim.dt == pytest.approx(dry.dt, rel=1e-12)  # c_M = 10: contacts
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)

@@ -228,10 +228,10 @@ def _lubrication(
 def lubrication_limits(
     x, radius, li, lj, length, width, kappa, eta, eps_r, offset_mode, min_gap, h_cut,
     use_normal, use_shear, use_rolling, use_twist, shear_model, roll_lead, dt,
-    k_trans, c_trans, c_rot,
+    k_film, c_trans, c_rot,
 ):
     """Add each pair's contribution to the per-sphere stiffness and viscous sums of the
-    critical time step (docs/model.md §2): the Maxwell spring k_n to k_trans [n] [N/m]; the
+    critical time step (docs/model.md §2): the Maxwell spring k_n to k_film [n] [N/m]; the
     Maxwell dashpot bounded by k_n dt (in series with the spring) and c_s to c_trans [n]
     [N s/m]; c_s λ² + c_r + c_t to c_rot [n] [N m s]. Coefficients are evaluated at the
     current regularised gap: re-evaluated at every re-mesh, within which gaps change by
@@ -252,8 +252,8 @@ def lubrication_limits(
         cr = 0.0
         if use_normal:
             kn = kappa * 2.0 * ai * aj / big_a
-            k_trans[i] += kn
-            k_trans[j] += kn
+            k_film[i] += kn
+            k_film[j] += kn
             ct += min(normal_coefficient(eta, a, he), kn * dt)
         cs = shear_coefficient(eta, a, he, shear_model) if use_shear else 0.0
         ct += cs

@@ -155,7 +155,7 @@ class Contacts(TermBase):
     def statistics(self) -> dict[str, float | int]:
         return {"neighbour_rebuilds": self.n_rebuilds}
 
-    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot) -> None:
+    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot, k_film) -> None:
         s, law = sim.state, self.law
         kt, kr = kc.contact_stiffness(
             s.x, s.radius, s.group, self.pi, self.pj, s.length, s.width, s.height,

@@ -298,8 +298,8 @@ class Lubrication(TermBase):
                        / max(1, self.solver_calls), solver_unconverged=self.solver_unconverged)
         return out
 
-    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot) -> None:
-        """Maxwell springs into k_trans; the viscous sums only for the explicit path (the
+    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot, k_film) -> None:
+        """Maxwell springs into k_film; the viscous sums only for the explicit path (the
         implicit update is stable at the elastic limit: _kernels/implicit.py)."""
         s, p, law = sim.state, self.p, self.law
         if self.implicit:
@@ -307,7 +307,7 @@ class Lubrication(TermBase):
         kl.lubrication_limits(
             s.x, s.radius, self.li, self.lj, s.length, s.width, law.stiffness, p.viscosity,
             law.roughness, law.offset_mode, p.min_gap, self._h_cut, p.normal, p.shear,
-            p.rolling, p.twist, self._shear_model, p.rolling_coefficient, sim.dt, k_trans,
+            p.rolling, p.twist, self._shear_model, p.rolling_coefficient, sim.dt, k_film,
             c_trans, c_rot,
         )
 

@@ -223,7 +223,7 @@ class PoreFlow(TermBase):
         self.drag_iterations += it + 1
         return lam
 
-    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot) -> None:
+    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot, k_film) -> None:
         """The drag limit enters as a viscous coefficient m λ on every free sphere, so that
         m/Σc ≤ 1/λ (non-local, so it is estimated once per mesh)."""
         if self._lambda is None:

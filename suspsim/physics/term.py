@@ -111,9 +111,11 @@ class ForceTerm(Protocol):
         """Counters for the run dataset's attributes."""
 
     def add_limits(self, sim: Simulation, k_trans: np.ndarray, k_rot: np.ndarray,
-                   c_trans: np.ndarray, c_rot: np.ndarray) -> None:
+                   c_trans: np.ndarray, c_rot: np.ndarray, k_film: np.ndarray) -> None:
         """Add per-sphere stiffness [N/m], rotational stiffness [N m], viscous [N s/m] and
-        rotational viscous [N m s] coefficients for the critical time step."""
+        rotational viscous [N m s] coefficients for the critical time step, and the Maxwell
+        springs of the normal lubrication [N/m] into k_film (the same array as k_trans
+        unless they have their own factor: Simulation.critical_dt)."""
 
     def springs(self, sim: Simulation) -> Springs | None:
         """The term's springs at the current positions, for the spectral time step."""
@@ -176,7 +178,7 @@ class TermBase:
     def statistics(self) -> dict[str, float | int]:
         return {}
 
-    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot) -> None:
+    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot, k_film) -> None:
         pass
 
     def springs(self, sim) -> Springs | None:
