@@ -57,12 +57,14 @@ def small_run_config(
 
 
 def steady_mu_phi(numerics: dict, seed: int, folder, n_particles: int = 300,
-                  strain: float = 6.0, viscous_number: float = 0.2) -> tuple[float, float, float]:
+                  strain: float = 6.0, viscous_number: float = 0.2,
+                  hydrodynamics: dict | None = None) -> tuple[float, float, float]:
     """Steady μ, φ (averaged from strain 2) and the last dt [s] of a lubricated shear run,
-    every other setting at its default except the `numerics` fields given: the runs that
-    compare time integrations (validation tests, benchmarks/dt_accuracy.py). folder: the
-    packing cache."""
-    cfg = small_run_config(n_particles=n_particles, strain=strain, viscous_number=viscous_number)
+    every other setting at its default except the `numerics` (and `hydrodynamics`) fields
+    given: the runs that compare time integrations (validation tests,
+    benchmarks/dt_accuracy.py). folder: the packing cache."""
+    cfg = small_run_config(n_particles=n_particles, strain=strain, viscous_number=viscous_number,
+                           hydrodynamics=hydrodynamics)
     cfg = cfg.model_validate({**cfg.model_dump(), "seed": seed, "numerics": numerics,
                               "output": {"steady_min_strain": 2.0}})
     spec = resolve(cfg)
