@@ -41,6 +41,9 @@ def cpu(f, repeat: int, inner: int = 1):
     return float(np.median(times)), out
 
 
+METHODS: dict[int, str] = {}  # the default direct method of each N, for the table's note
+
+
 def phases(n: int, repeat: int) -> dict[str, float]:
     sim = shear_run(n, coupled=True).sim
     for _ in range(5):
@@ -58,8 +61,10 @@ def phases(n: int, repeat: int) -> dict[str, float]:
     out["re-mesh: pore_geometry"], geom = cpu(geometry, repeat)
     k = conductances(geom, pfv.p.viscosity, pfv.p.alpha)
     bc = {"top": ("pressure", 0.0), "bottom": ("no_flux", None)}
-    out["re-mesh: PressureSolver"], solver = cpu(
+    out["re-mesh: PressureSolver (default method)"], _ = cpu(
         lambda: ps.PressureSolver(tri, geom, k, bc), repeat)
+    out["re-mesh: PressureSolver (SuperLU)"], solver = cpu(
+        lambda: ps.PressureSolver(tri, geom, k, bc, method="splu"), repeat)
     a = solver.matrix[solver.free][:, solver.free].tocsc()
     coo = a.tocoo()
     off = coo.row != coo.col
@@ -92,10 +97,11 @@ def phases(n: int, repeat: int) -> dict[str, float]:
     xdot = np.zeros((len(pfv.tri.plate), 3))
     xdot[: s.n] = s.v
     out["step: V̇ = E ẋ"], rates = cpu(lambda: pfv.volume_rates(xdot), repeat, inner)
-    out["step: solve"], p = cpu(lambda: pfv.solver.solve(rates), repeat, inner)
+    out["step: solve (default method)"], p = cpu(lambda: pfv.solver.solve(rates), repeat, inner)
+    METHODS[n] = pfv.solver.method
     out["step: G p"], _ = cpu(lambda: pfv.vertex_forces(p), repeat, inner)
     out["step: PoreFlow.add_forces"], _ = cpu(lambda: pfv.add_forces(sim), repeat, inner)
-    out["nonzeros of L [millions] (not ms)"] = solver._solve.factor.L.nnz * 1e-9
+    out["nonzeros of SuperLU's L [millions] (not ms)"] = solver._solve.factor.L.nnz * 1e-9
     out["pores [thousands] (not ms)"] = geom.n_pores * 1e-6
     return out
 
@@ -112,6 +118,7 @@ def main() -> None:
     for name in table[args.sizes[0]]:
         print(f"| {name} | " + " | ".join(f"{1e3 * table[n][name]:.3g}" for n in args.sizes)
               + " |")
+    print("\ndefault method: " + ", ".join(f"N = {n}: {METHODS[n]}" for n in args.sizes))
 
 
 if __name__ == "__main__":

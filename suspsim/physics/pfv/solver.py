@@ -140,10 +140,10 @@ class PressureSolver:
     tri, geom: the triangulation and its pore geometry; K [f]: throat conductances
     (geometry.conductances); boundary: see the module docstring;
     method: "direct" (CHOLMOD below CHOLMOD_MAX_PORES free pores if importable, else
-    SuperLU), "splu" (SuperLU with a
-    nested-dissection ordering and diagonal pivots), "cholmod" (CHOLMOD's supernodal
-    Cholesky through cholespy, with its own ordering), "cg" (preconditioned conjugate gradients, no
-    factorisation) or "auto" (direct below AUTO_CG_PORES free pores, else CG);
+    SuperLU), "splu" (SuperLU with a nested-dissection ordering and diagonal pivots),
+    "cholmod" (CHOLMOD's supernodal Cholesky through cholespy, with its own ordering),
+    "cg" (preconditioned conjugate gradients, no factorisation) or "auto" (direct below
+    AUTO_CG_PORES free pores, else CG);
     ordering (SuperLU's fill-reducing ordering): "metis" (METIS's nested dissection,
     pymetis), "geometric" (`nested_dissection`) or "auto" (METIS if importable);
     preconditioner (CG only): "amg" (pyamg's classical Ruge-Stüben multigrid, one V-cycle),
@@ -156,9 +156,8 @@ class PressureSolver:
     geometry.conductances gives).
 
     Attributes after construction: method, ordering (None for CG, "cholmod" for CHOLMOD's
-    own), preconditioner (None
-    for the direct path), setup_seconds (ordering + factorisation, or preconditioner set-up;
-    also as factor_seconds); after each CG solve: last_iterations, last_residual (relative
+    own), preconditioner (None for the direct path), setup_seconds (ordering +
+    factorisation, or preconditioner set-up; also as factor_seconds); after each CG solve: last_iterations, last_residual (relative
     residual), last_error (estimated relative energy-norm error).
     """
 
