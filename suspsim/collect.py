@@ -166,7 +166,7 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
                          "stress_sign_convention", STRESS_SIGN_CONVENTION)),
                      n_runs=out.sizes["run"])
     if include:  # for the report, which collects again when a run finishes later
-        out.attrs["included"] = json.dumps([str(Path(p).resolve()) for p in include])
+        out.attrs["included"] = json.dumps([str(p) for p in include])  # as given
     # the constitutive law fitted to the campaign, per model (variant), beside Boyer's
     out.attrs.update(fit_attributes(fit_campaign(out)))
     io.write_atomic(out, steady_path(out_dir))
