@@ -34,8 +34,8 @@ class RunSpec:
     those terms, or None when off; remesh: their re-mesh policy; constant_velocity: hold V
     fixed instead of γ̇; plate_mass: top plate mass [kg] (None: the mass of its glued
     layer); dt_factor c_dt; maxwell_dt_factor: c_M of the Maxwell springs, or None (counted
-    with the contacts; engine.Simulation.critical_dt); time_step: the elastic critical time, "per_sphere" or
-    "spectral" (engine.Simulation.critical_dt); skin: Verlet skin [m]; max_overlap: the
+    with the contacts); time_step: the elastic critical time, "per_sphere" or "spectral"
+    (both: engine.Simulation.critical_dt); skin: Verlet skin [m]; max_overlap: the
     divergence threshold (overlap over the smaller radius); strain: total shear strain;
     output: what to record.
     config: the source configuration (for identity and the preparation's own settings).
