@@ -496,7 +496,10 @@ def test_collect_includes_the_runs_of_a_dataset_collected_elsewhere(mixed, tmp_p
     # the report's collection when a run has finished since keeps the included runs
     steady = folder / "steady.nc"
     os.utime(steady, (1e9, 1e9))
-    assert ids[0] in load_steady(folder).run.values.tolist()  # its dataset is gone
+    with warnings.catch_warnings(record=True) as caught:  # the folder is mixed: warned
+        warnings.simplefilter("always", coll.CollectWarning)
+        assert ids[0] in load_steady(folder).run.values.tolist()  # its dataset is gone
+    assert any("2 campaigns" in str(w.message) for w in caught)
     # a run in both: the folder's
     edited = xr.load_dataset(saved)
     edited["mu"].loc[{"run": ids[1]}] = 99.0
