@@ -30,10 +30,10 @@ import numpy as np
 
 from .._kernels import pfv as kp
 from ..state import FREE, TOP, checkpoint_attributes, restore_attributes
-from .pfv.coupling import force_weights, mean_pressure
+from .pfv.coupling import force_weights, mean_pressure, plate_forces
 from .pfv.geometry import conductances, pore_geometry, volume_gradients
 from .pfv.solver import PressureSolver, extrapolate
-from .pfv.triangulation import BOTTOM_PLATE, TOP_PLATE
+from .pfv.triangulation import TOP_PLATE
 from .term import TermBase
 
 # CG tolerance of the drag-rate solves: λ moves by 5e-6 to 7e-4 relative (N = 1000 to
@@ -104,9 +104,7 @@ class PoreFlow(TermBase):
         # V̇ = E ẋ and forces = G p, applied by kernels from their entries (no matrices)
         self._grad = volume_gradients(tri)
         self._weights, self._load = force_weights(geom)
-        n = sim.state.n
-        self._top_points = n + np.flatnonzero(tri.plate[n:] == TOP_PLATE)
-        self._bottom_points = n + np.flatnonzero(tri.plate[n:] == BOTTOM_PLATE)
+        self._top_points = tri.plate_points(TOP_PLATE)
         self._lambda = None  # drag rate of this mesh, estimated when the time step needs it
 
     def volume_rates(self, xdot: np.ndarray) -> np.ndarray:
@@ -137,9 +135,7 @@ class PoreFlow(TermBase):
         self._history = np.concatenate([self._history[-2:], self.pressure[None]])
         self.forces = self.vertex_forces(self.pressure)
         sim.force += self.forces[:n]
-        # the fluid forces on the plates (coupling.plate_forces, without its masks per step)
-        self.plate_force[0] = self.forces[self._bottom_points].sum(axis=0)
-        self.plate_force[1] = self.forces[self._top_points].sum(axis=0)
+        self.plate_force[:] = plate_forces(self.forces, self.tri)
 
     def plate_load(self) -> np.ndarray:
         return self.plate_force

@@ -161,7 +161,8 @@ def plate_forces(forces, tri: Triangulation) -> tuple[np.ndarray, np.ndarray]:
     if len(f) != len(tri.points):
         raise ValueError(f"forces must have one row per vertex ({len(tri.points)}), "
                          f"got {len(f)}")
-    return (f[tri.plate == BOTTOM_PLATE].sum(axis=0), f[tri.plate == TOP_PLATE].sum(axis=0))
+    return (f[tri.plate_points(BOTTOM_PLATE)].sum(axis=0),
+            f[tri.plate_points(TOP_PLATE)].sum(axis=0))
 
 
 def mean_pressure(p, geom: PoreGeometry) -> float:

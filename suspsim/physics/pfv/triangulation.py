@@ -90,6 +90,16 @@ class Triangulation:
     def n_tets(self) -> int:
         return len(self.tets)
 
+    def plate_points(self, code: int) -> np.ndarray:
+        """Vertex ids [k] of the points of one plate (code BOTTOM_PLATE or TOP_PLATE), in
+        increasing order. Cached, read-only (the fluid forces on the plates, every step)."""
+        key = ("plate_points", code)
+        if key not in self._cache:
+            ids = np.flatnonzero(self.plate == code)
+            ids.setflags(write=False)
+            self._cache[key] = ids
+        return self._cache[key]
+
     def vertex_positions(self) -> np.ndarray:
         """Actual (shifted) vertex positions [t, 4, 3] [m]. Cached, read-only (the pore
         geometry, the volumes and the power centres each need them)."""
