@@ -19,10 +19,9 @@ import time
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
-from bench_pfv import shear_run
+from bench_pfv import coupled_after
 
 from suspsim.physics.pfv import solver as ps
-from suspsim.physics.pore_flow import PoreFlow
 
 BOUNDARY = {"top": ("pressure", 0.0), "bottom": ("no_flux", None)}
 METHODS = ("splu", "cholmod")
@@ -30,10 +29,7 @@ METHODS = ("splu", "cholmod")
 
 def measure(n: int, rounds: int) -> tuple[int, dict[str, tuple[float, float]]]:
     """Free pores, and per method the median CPU ms of the set-up and of one solve."""
-    sim = shear_run(n, coupled=True).sim
-    for _ in range(5):
-        sim.step()
-    pfv = next(t for t in sim.terms if isinstance(t, PoreFlow))
+    sim, pfv = coupled_after(n)
     xdot = np.zeros((len(pfv.tri.plate), 3))
     xdot[: sim.state.n] = sim.state.v
     rates = pfv.volume_rates(xdot)

@@ -25,6 +25,15 @@ from suspsim.physics.pore_flow import PoreFlow
 CACHE = "results/bench/packings"
 
 
+def coupled_after(n: int, steps: int = 5):
+    """(Simulation, its PoreFlow term) of the coupled run after `steps` steps: a sheared
+    mesh for the benchmarks of the pore-pressure phases and solvers."""
+    sim = shear_run(n, coupled=True).sim
+    for _ in range(steps):
+        sim.step()
+    return sim, next(t for t in sim.terms if isinstance(t, PoreFlow))
+
+
 def shear_run(n: int, coupled: bool, remesh: int = 100) -> runner.ShearRun:
     cfg = RunConfig.model_validate({
         "geometry": {"n_particles": n},

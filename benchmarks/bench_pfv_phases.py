@@ -22,12 +22,11 @@ import time
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
-from bench_pfv import shear_run
+from bench_pfv import coupled_after
 
 from suspsim.physics.pfv import solver as ps
 from suspsim.physics.pfv.geometry import conductances, pore_geometry
 from suspsim.physics.pfv.triangulation import triangulate
-from suspsim.physics.pore_flow import PoreFlow
 
 
 def cpu(f, repeat: int, inner: int = 1):
@@ -45,10 +44,7 @@ METHODS: dict[int, str] = {}  # the default direct method of each N, for the tab
 
 
 def phases(n: int, repeat: int) -> dict[str, float]:
-    sim = shear_run(n, coupled=True).sim
-    for _ in range(5):
-        sim.step()
-    pfv = next(t for t in sim.terms if isinstance(t, PoreFlow))
+    sim, pfv = coupled_after(n)
     s = sim.state
     out = {}
     out["re-mesh: triangulate (Qhull, shared)"], tri = cpu(
