@@ -70,13 +70,13 @@ def steps_table(args) -> None:
         best = {k: np.inf for k in SCHEMES}
         for _ in range(2):  # in turns, the lower time kept
             for scheme, sim in sims.items():
-                lub = sim.terms[0]
+                lub = sim.terms[1]  # after the contacts
                 lub.solver_calls = lub.solver_iterations = 0
                 best[scheme] = min(best[scheme], time_steps(sim, args.steps))
         rate = config(args.n, "explicit", rolling, args.mode).rates().shear_rate
         ref = None
         for scheme, sim in sims.items():
-            lub = sim.terms[0]
+            lub = sim.terms[1]
             cost = best[scheme] / (rate * sim.dt)
             ref = ref or cost
             its = lub.solver_iterations / lub.solver_calls if lub.solver_calls else 0.0
