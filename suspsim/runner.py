@@ -195,7 +195,9 @@ def check_sanity(sim: Simulation, max_overlap: float) -> None:
         raise DivergenceError(
             f"overlap of {worst:.3g} times the smaller radius at strain {s.strain:.4g} "
             f"(numerics.max_overlap = {max_overlap:g}): the time step is too large or the "
-            "spheres too soft for this load"
+            "spheres too soft for this load (a stiffer contact, material.stiffness or "
+            "material.stiffness_per_pressure, keeps the force chains shallower; the recorded "
+            "overlap_max shows how the overlap grew)"
         )
 
 

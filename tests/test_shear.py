@@ -138,7 +138,9 @@ def test_divergence_guard_lets_physical_overlaps_through():
         sim.compute_forces()
         assert sim.contacts.sample(sim)["overlap_max"] == pytest.approx(overlap)
         if diverged:
-            with pytest.raises(runner.DivergenceError, match="overlap of 0.55"):
+            # the message names the fields that help: a stiffer contact or another guard
+            with pytest.raises(runner.DivergenceError,
+                               match=r"overlap of 0.55.*max_overlap.*material.stiffness"):
                 runner.check_sanity(sim, Numerics().max_overlap)
         else:
             runner.check_sanity(sim, Numerics().max_overlap)
