@@ -36,11 +36,12 @@ CACHE = "results/bench/packings"
 SCHEMES = ("explicit", "implicit", "implicit_block")
 
 
-def config(n: int, scheme: str, rolling: bool, mode: str, strain: float = 5.0) -> RunConfig:
+def config(n: int, scheme: str, rolling: bool, mode: str, strain: float = 5.0,
+           iv: float = 0.2) -> RunConfig:
     return RunConfig.model_validate({
         "geometry": {"n_particles": n},
         "material": {"roughness_mode": mode},
-        "loading": {"viscous_number": 0.2, "strain": strain},
+        "loading": {"viscous_number": iv, "strain": strain},
         "hydrodynamics": {"rolling": rolling, "twist": False, "rolling_coefficient": 0.6},
         "numerics": {"lubrication_integration": scheme},
     })
