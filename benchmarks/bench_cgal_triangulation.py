@@ -125,9 +125,9 @@ def main() -> None:
     print("| N | points | Qhull | CGAL points | CGAL insert | cells by iteration "
           "| cells by file | CGAL total (file) | cells: Qhull lower, CGAL |")
     print("|---|---|---|---|---|---|---|---|---|")
-    path = os.path.join(tempfile.mkdtemp(), "regular.txt")
-    for n in args.sizes:
-        print(row(n, args.reps, path))
+    with tempfile.TemporaryDirectory() as folder:
+        for n in args.sizes:
+            print(row(n, args.reps, os.path.join(folder, "regular.txt")))
 
 
 if __name__ == "__main__":
