@@ -104,7 +104,6 @@ class PoreFlow(TermBase):
         # V̇ = E ẋ and forces = G p, applied by kernels from their entries (no matrices)
         self._grad = volume_gradients(tri)
         self._weights, self._load = force_weights(geom)
-        self._top_points = tri.plate_points(TOP_PLATE)
         self._lambda = None  # drag rate of this mesh, estimated when the time step needs it
 
     def volume_rates(self, xdot: np.ndarray) -> np.ndarray:
@@ -128,7 +127,7 @@ class PoreFlow(TermBase):
         # plate points move with their plate, like the glued spheres: the plate and its
         # glued layer are one rigid body, whose tangential motion changes no pore volume
         xdot[n:] = sim.v_bottom
-        xdot[self._top_points] = sim.v_top
+        xdot[self.tri.plate_points(TOP_PLATE)] = sim.v_top
         # CG starts from the extrapolated last pressures of this mesh (the direct path ignores it)
         self.pressure = self.solver.solve(self.volume_rates(xdot),
                                           guess=extrapolate(self._history))
@@ -171,7 +170,7 @@ class PoreFlow(TermBase):
         s, n = sim.state, sim.state.n
         free = s.group == FREE
         dynamic = sim.plates.rigid_body
-        body = np.r_[np.flatnonzero(s.group == TOP), self._top_points]
+        body = np.r_[np.flatnonzero(s.group == TOP), self.tri.plate_points(TOP_PLATE)]
         xdot = np.zeros((len(self.tri.plate), 3))
         xdot[:n][free] = v_free
         if dynamic:
