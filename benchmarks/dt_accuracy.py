@@ -22,7 +22,7 @@ import tempfile
 
 import numpy as np
 
-from suspsim.testing import seed_difference, steady_mu_phi
+from suspsim.testing import paired_difference, seed_difference, steady_mu_phi
 
 
 def parse_choice(text: str) -> dict:
@@ -65,7 +65,7 @@ def main() -> None:
         cells = []
         for col in (0, 1):
             diff, err = seed_difference(r[:, col], first[:, col])
-            paired = (r[:, col] - first[:, col]).std(ddof=1) / np.sqrt(len(args.seeds))
+            _, paired = paired_difference(r[:, col], first[:, col])
             cells.append(f"{r[:, col].mean():.4f} | {diff:+.4f} ± {err:.4f} | "
                          + (f"{paired:.4f}" if same_packing[c] and c != args.steps[0] else "–"))
         print(f"| {c} | {r[:, 2].mean():.3g} | {cells[0]} | {cells[1]} |")

@@ -78,3 +78,11 @@ def seed_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     that difference from the spread of the seeds."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     return a.mean() - b.mean(), float(np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size))
+
+
+def paired_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """mean(a − b) over seeds whose runs share their packings (a, b: one value per seed, in
+    the same seed order), and the standard error of that mean from the spread of the
+    per-seed differences."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    return float(d.mean()), float(d.std(ddof=1) / np.sqrt(d.size))

@@ -669,15 +669,14 @@ def test_maxwell_springs_own_factor_keeps_mu_and_phi(tmp_path):
     paired error is smaller than the reference results resolve, within their precision
     (0.5 % of μ, 0.001 in φ). Measured (docs/performance.md): Δμ −0.1 % ± 0.06 %,
     Δφ −0.0011 ± 0.0007."""
-    from suspsim.testing import steady_mu_phi
+    from suspsim.testing import paired_difference, steady_mu_phi
 
     seeds = (1, 2, 3, 4)
     runs = {c: np.array([steady_mu_phi({} if c is None else {"maxwell_dt_factor": c}, seed,
                                        tmp_path) for seed in seeds]) for c in (None, 0.5)}
     assert runs[0.5][:, 2].mean() > 1.5 * runs[None][:, 2].mean()  # the larger step
     for k, name, resolved in ((0, "mu", 0.005 * runs[None][:, 0].mean()), (1, "phi", 0.001)):
-        diff = runs[0.5][:, k] - runs[None][:, k]
-        err = diff.std(ddof=1) / np.sqrt(len(seeds))
+        diff, err = paired_difference(runs[0.5][:, k], runs[None][:, k])
         print(f"{name}: {runs[None][:, k].mean():.4g} → {runs[0.5][:, k].mean():.4g}, "
-              f"difference {diff.mean():.3g} ± {err:.2g}")
-        assert abs(diff.mean()) < max(2 * err, resolved)
+              f"difference {diff:.3g} ± {err:.2g}")
+        assert abs(diff) < max(2 * err, resolved)
