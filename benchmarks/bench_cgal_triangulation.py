@@ -8,7 +8,7 @@ and the plate points, lifted to (x, |x|² − w). Its lower hull is the regular
 triangulation of the weights w = |x|² − lift, so CGAL's Regular_triangulation_3 of those
 weighted points is the same triangulation, built incrementally in 3-D as YADE does. This
 script takes the lifted points of one re-mesh of the cached compacted packing (the input
-Qhull gets inside `triangulate`) and times, in CPU ms (best of --reps):
+Qhull gets inside `triangulate`) and times, in CPU ms (median of --reps):
 
 - Qhull: scipy.spatial.ConvexHull with suspsim's options (what a re-mesh pays now);
 - CGAL: making the weighted points (a Python loop: the bindings take one point per call),
@@ -25,9 +25,9 @@ from __future__ import annotations
 import argparse
 import os
 import tempfile
-import time
 
 import numpy as np
+from bench_pfv_phases import cpu
 from bench_triangulation import compacted_packing
 from scipy.spatial import ConvexHull, cKDTree
 
@@ -59,12 +59,9 @@ def lifted_points(n: int) -> np.ndarray:
 
 
 def cpu_ms(f, reps: int):
-    best, out = np.inf, None
-    for _ in range(reps):
-        t0 = time.process_time()
-        out = f()
-        best = min(best, time.process_time() - t0)
-    return 1e3 * best, out
+    """(median CPU ms of f over reps calls, its last result): bench_pfv_phases.cpu."""
+    seconds, out = cpu(f, reps)
+    return 1e3 * seconds, out
 
 
 def cgal_points(lifted: np.ndarray) -> list:
