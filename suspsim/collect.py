@@ -194,6 +194,8 @@ def _from_runs(rows: list[tuple[xr.Dataset, dict, int]]) -> xr.Dataset:
             "roughness": cfg.material.roughness, "variant": str(labels.get("variant", "")),
             "series": str(labels.get("series", "")), "seed": cfg.seed,
             "wet": int(a.get("wet", eta > 0)),
+            "git_commit": str(a.get("git_commit", "")) + ("-dirty" if int(a.get(
+                "git_dirty", 0)) else ""),
         }
         for key in COORDINATES:
             coords[key].append(values[key])
@@ -209,6 +211,8 @@ def _from_runs(rows: list[tuple[xr.Dataset, dict, int]]) -> xr.Dataset:
                     float(ds[var]) if var in ds else np.nan)
         for var in ("steady_strain_start", "steady_strain_end"):
             data.setdefault(var, []).append(float(ds[var]) if var in ds else np.nan)
+        for var in schema.RUN_COST:
+            data.setdefault(var.name, []).append(float(a.get(var.name, np.nan)))
     out = xr.Dataset(
         {k: ("run", np.asarray(v), _steady_attrs(k)) for k, v in data.items()},
         coords={k: ("run", np.asarray(v), schema.steady_variable(k).attrs)
@@ -236,6 +240,14 @@ def _read_collected(path: Path) -> xr.Dataset:
         ds = ds.assign_coords(campaign=("run", np.full(ds.sizes["run"],
                                                       str(ds.attrs.get("campaign", ""))),
                                         schema.CAMPAIGN_COORD.attrs))
+    # a file collected before the runs' code and cost were kept: not recorded
+    commit = schema.steady_variable("git_commit")
+    if commit.name not in ds.coords:
+        ds = ds.assign_coords({commit.name: ("run", np.full(ds.sizes["run"], ""),
+                                             commit.attrs)})
+    for var in schema.RUN_COST:
+        if var.name not in ds:
+            ds[var.name] = ("run", np.full(ds.sizes["run"], np.nan), var.attrs)
     return ds
 
 

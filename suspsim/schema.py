@@ -250,6 +250,16 @@ STEADY_COORDS = (
     Var("series", ("run",), "1", "campaign label: control series ('' if none)"),
     Var("seed", ("run",), "1", "random seed of the packing"),
     Var("wet", ("run",), "1", "1 if a fluid acts (lubrication or pore pressure), else 0"),
+    Var("git_commit", ("run",), "1", "commit of the suspsim code that ran the run, "
+        "'-dirty' appended when it had uncommitted changes ('' if not recorded: runs "
+        "collected before it was kept)"),
+)
+# what each run cost, from its attributes (NaN if not recorded): a collected file made of
+# runs from several machines and sessions keeps them beside the code that ran each
+RUN_COST = (
+    Var("steps", ("run",), "1", "time steps of the shear"),
+    Var("wall_time_shear", ("run",), "s", "wall time of the shear (of its last invocation "
+        "for a run that was resumed)"),
 )
 CAMPAIGN_COORD = Var("campaign", ("run",), "1",
                      "campaign of the run (only when runs of several campaigns are merged)")
@@ -274,7 +284,8 @@ def steady_variables() -> list[Var]:
                     f"effective number of independent samples of {base}")]
     out += [Var("steady_strain_start", ("run",), "1", "strain at the start of the steady "
                 "window"),
-            Var("steady_strain_end", ("run",), "1", "strain at the end of the steady window")]
+            Var("steady_strain_end", ("run",), "1", "strain at the end of the steady window"),
+            *RUN_COST]
     for v in run_variables():
         if v.dims in (("theta",), ("y",)) and v.name not in ("theta", "y"):
             out.append(Var(v.name, ("run", *v.dims), v.units, v.long_name))

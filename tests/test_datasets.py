@@ -526,6 +526,35 @@ def test_collect_includes_the_runs_of_a_dataset_collected_elsewhere(mixed, tmp_p
     assert result.exit_code == 2 and "no finished run" in result.output
 
 
+def test_collect_keeps_each_runs_code_and_cost(mixed, tmp_path):
+    """A collected file may gather runs of several machines and commits (--include): each
+    run keeps the commit that ran it and what its shear cost; a file collected before
+    these were kept gives '' and NaN for its runs instead of failing the merge."""
+    toml, folder = mixed
+    campaign = load_campaign(toml)
+    ids = [r.run_id for r in campaign.runs()]
+    full, _ = _collect(folder, campaign)
+    for run_id in ids[:2]:
+        with xr.open_dataset(folder / "runs" / f"{run_id}.nc") as run:
+            a = run.attrs
+        dirty = "-dirty" if int(a["git_dirty"]) else ""
+        assert str(full.git_commit.sel(run=run_id).values) == a["git_commit"] + dirty
+        assert int(full.steps.sel(run=run_id)) == int(a["steps"]) > 0
+        assert float(full.wall_time_shear.sel(run=run_id)) == float(a["wall_time_shear"])
+    assert full.wall_time_shear.attrs["units"] == "s"
+    older = xr.load_dataset(folder / "steady.nc").drop_vars(
+        ["git_commit", "steps", "wall_time_shear"])
+    older.to_netcdf(tmp_path / "older.nc")
+    (folder / "runs" / f"{ids[0]}.nc").unlink()
+    ds, _ = _collect(folder, campaign, [tmp_path / "older.nc"])
+    assert str(ds.git_commit.sel(run=ids[0]).values) == ""
+    assert np.isnan(float(ds.steps.sel(run=ids[0])))
+    assert str(ds.git_commit.sel(run=ids[1]).values) == str(full.git_commit.sel(
+        run=ids[1]).values)
+    with xr.open_dataset(folder / "steady.nc") as on_disk:  # and it writes
+        assert on_disk.git_commit.values.tolist() == ds.git_commit.values.tolist()
+
+
 def test_collect_command_line(mixed, tmp_path):
     toml, folder = mixed
     result = cli.invoke(app, ["collect", str(folder)])
