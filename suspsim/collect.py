@@ -236,15 +236,13 @@ def _read_collected(path: Path) -> xr.Dataset:
     ds = xr.load_dataset(path)
     if "run" not in ds.dims or "task" not in ds.coords:
         raise FileNotFoundError(f"{path}: not a collected dataset (steady.nc) of suspsim")
-    if "campaign" not in ds.coords:
-        ds = ds.assign_coords(campaign=("run", np.full(ds.sizes["run"],
-                                                      str(ds.attrs.get("campaign", ""))),
-                                        schema.CAMPAIGN_COORD.attrs))
-    # a file collected before the runs' code and cost were kept: not recorded
-    commit = schema.steady_variable("git_commit")
-    if commit.name not in ds.coords:
-        ds = ds.assign_coords({commit.name: ("run", np.full(ds.sizes["run"], ""),
-                                             commit.attrs)})
+    # the campaign of a single-campaign file is its attribute; a file collected before the
+    # runs' code and cost were kept: not recorded
+    for var, value in ((schema.CAMPAIGN_COORD, str(ds.attrs.get("campaign", ""))),
+                       (schema.steady_variable("git_commit"), "")):
+        if var.name not in ds.coords:
+            ds = ds.assign_coords({var.name: ("run", np.full(ds.sizes["run"], value),
+                                              var.attrs)})
     for var in schema.RUN_COST:
         if var.name not in ds:
             ds[var.name] = ("run", np.full(ds.sizes["run"], np.nan), var.attrs)
