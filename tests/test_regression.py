@@ -1,6 +1,7 @@
 """The stored regression reference (tests/reference/): same packing, same configuration,
 same numbers. Relative agreement to 1e-12 of the largest value of each quantity; with
-SUSPSIM_EXACT_REGRESSION=1 (on the machine that generated the reference) bit for bit."""
+SUSPSIM_EXACT_REGRESSION=1 (on the machine that generated the reference, or against a local
+reference: tests/reference/regression_cases.py says how) bit for bit."""
 
 import json
 import os
@@ -51,9 +52,14 @@ def test_reference_cases_exercise_every_term():
     cases = DATA["cases"]
     last = {name: {k: v[-1] for k, v in c["samples"].items()} for name, c in cases.items()}
     assert last["dry"]["tau_lub_normal"] == 0.0 and abs(last["dry"]["tau_contact"]) > 0
-    for name in ("lubrication_threshold", "lubrication_offset_cutoff", "pore_pressure"):
+    for name in ("lubrication_threshold", "lubrication_offset_cutoff", "pore_pressure",
+                 "implicit_offset", "implicit_block", "implicit_pore_pressure"):
         assert abs(last[name]["tau_lub_normal"]) > 1 and abs(last[name]["tau_lub_shear"]) > 1
-    assert abs(last["pore_pressure"]["pore_pressure"]) > 0
-    assert abs(last["pore_pressure"]["tau_fluid"]) > 0
+    for name in ("pore_pressure", "implicit_pore_pressure"):
+        assert abs(last[name]["pore_pressure"]) > 0 and abs(last[name]["tau_fluid"]) > 0
+    # the implicit schemes are what the cases say they are: they step past the explicit
+    # dashpots' viscous limit
+    assert cases["implicit_offset"]["samples"]["dt"][0] > 2 * cases["lubrication_threshold"][
+        "samples"]["dt"][0]
     # the time step changes at re-meshes / rebuilds within the trajectory
     assert len(set(cases["lubrication_threshold"]["samples"]["dt"])) > 1
