@@ -71,16 +71,17 @@ def steps_table(args) -> None:
         best = {k: np.inf for k in SCHEMES}
         for _ in range(2):  # in turns, the lower time kept
             for scheme, sim in sims.items():
-                lub = sim.terms[1]  # after the contacts
-                lub.solver_calls = lub.solver_iterations = 0
+                solver = sim.integrator
+                solver.solver_calls = solver.solver_iterations = 0
                 best[scheme] = min(best[scheme], time_steps(sim, args.steps))
         rate = config(args.n, "explicit", rolling, args.mode).rates().shear_rate
         ref = None
         for scheme, sim in sims.items():
-            lub = sim.terms[1]
+            solver = sim.integrator
             cost = best[scheme] / (rate * sim.dt)
             ref = ref or cost
-            its = lub.solver_iterations / lub.solver_calls if lub.solver_calls else 0.0
+            its = (solver.solver_iterations / solver.solver_calls
+                   if getattr(solver, "solver_calls", 0) else 0.0)
             terms = "normal + shear" + (" + rolling 3/5" if rolling else "")
             print(f"| {terms} | {scheme} | {sim.dt:.3g} | {1e3 * best[scheme]:.2f} | {its:.1f} "
                   f"| {cost:.1f} | {ref / cost:.2f} |")

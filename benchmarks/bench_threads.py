@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit, prange
 
 from suspsim import setup, threads
-from suspsim._kernels import implicit as ki
+from suspsim._kernels import backward_euler as kbe
 from suspsim.config import RunConfig
 from suspsim.engine import Simulation
 from suspsim.model import build_simulation, resolve
@@ -68,12 +68,12 @@ def instrument(sim: Simulation, timers: Timers) -> None:
     contacts, lub = sim.terms[0], sim.terms[1]
     contacts.add_forces = timers.wrap("contacts", contacts.add_forces)
     lub.add_forces = timers.wrap("lubrication", lub.add_forces)
-    lub.after_forces = timers.wrap("implicit solve", lub.after_forces)
+    sim.integrator.solve = timers.wrap("implicit solve", sim.integrator.solve)
     sim.advance = timers.wrap("leapfrog", sim.advance)
     # the CG kernels are looked up in their module at each call
-    ki.solve_backward_euler = timers.wrap("CG kernel", ki.solve_backward_euler)
-    ki.solve_backward_euler_threaded = timers.wrap("CG kernel",
-                                                   ki.solve_backward_euler_threaded)
+    kbe.solve_backward_euler = timers.wrap("CG kernel", kbe.solve_backward_euler)
+    kbe.solve_backward_euler_threaded = timers.wrap("CG kernel",
+                                                   kbe.solve_backward_euler_threaded)
 
 
 @njit(cache=True, parallel=True)

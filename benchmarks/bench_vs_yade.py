@@ -113,13 +113,13 @@ def instrument(sim: Simulation) -> tuple[dict, dict]:
     for term in sim.terms:
         if isinstance(term, Lubrication):
             Timed(term, "add_forces", totals, counts, "lubrication")
-            Timed(term, "after_forces", totals, counts, "implicit solve")
             Timed(term, "on_remesh", totals, counts, "re-mesh")
         elif isinstance(term, PoreFlow):
             Timed(term, "add_forces", totals, counts, "PFV solve")
             Timed(term, "on_remesh", totals, counts, "re-mesh")
         elif term is sim.contacts:
             Timed(term, "add_forces", totals, counts, "contacts")
+    Timed(sim.integrator, "solve", totals, counts, "implicit solve")
     if sim.remesh is not None:  # the triangulation itself is built lazily, in on_remesh
         Timed(sim.remesh, "remesh", totals, counts, "triangulation")
     # the time-step update follows a re-mesh or a new neighbour list; with the pore pressure

@@ -30,8 +30,9 @@ import numpy as np
 
 from suspsim import setup
 from suspsim.config import RunConfig
-from suspsim.engine import FREE
 from suspsim.model import build_simulation, resolve
+from suspsim.physics.term import Limits
+from suspsim.state import FREE
 
 CACHE = "results/bench/packings"
 OLD_SETUP = {"material": {"roughness_mode": "threshold", "stiffness": 5e5},
@@ -60,12 +61,13 @@ def config(n: int, iv: float, extra: dict, integration) -> RunConfig:
 
 
 def limits(sim) -> np.ndarray:
-    """[4] the four limits of docs/model.md §2 [s] (before c_dt), as Simulation.critical_dt."""
+    """[4] the four limits of docs/model.md §2 [s] (before c_dt), as TimeStep.critical_dt."""
     s = sim.state
     k_trans, k_rot, c_trans, c_rot = (np.zeros(s.n) for _ in range(4))
+    # the Maxwell springs in Σk with the contacts (docs/model.md §2)
+    lim = Limits(k_trans, k_rot, c_trans, c_rot, k_stability=k_trans)
     for term in sim.terms:
-        # the Maxwell springs in Σk with the contacts (docs/model.md §2)
-        term.add_limits(sim, k_trans, k_rot, c_trans, c_rot, k_trans)
+        term.add_limits(sim, lim)
     free = s.group == FREE
     m, j = s.mass[free], s.inertia[free]
     with np.errstate(divide="ignore"):
@@ -88,7 +90,7 @@ def main() -> None:
         sim = build_simulation(spec, setup.prepare(spec, CACHE).state(spec.density))
         for _ in range(args.steps):
             sim.step()
-        lim = limits(sim) * sim.dt_factor
+        lim = limits(sim) * sim.time_step.dt_factor
         cells = " ".join(f"{v:9.3g}" if np.isfinite(v) else f"{'-':>9s}" for v in lim)
         print(f"{name:32s} {sim.dt:9.3g} {cells}  {names[int(np.argmin(lim))]}")
 

@@ -27,10 +27,9 @@ import math
 
 import numpy as np
 
-from .observables import branch_vectors
 from .physics.term import PairForces
 from .schema import MICRO_SUMS
-from .state import State
+from .state import State, branch_vectors
 
 
 def bin_centres(bins: int) -> np.ndarray:

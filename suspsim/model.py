@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from .config import MIN_STIFFNESS_MARGIN, Output, RunConfig
 from .engine import PlateControl, Simulation
+from .integrators import IntegratorParams, make_integrator
 from .physics.contact import ContactLaw, Contacts
 from .physics.lubrication import Lubrication, LubricationParams
 from .physics.pore_flow import PoreFlow, PoreFlowParams
@@ -33,9 +34,10 @@ class RunSpec:
     radius_mean ā [m]; law: the contact law; lubrication, pore_flow: the parameters of
     those terms, or None when off; remesh: their re-mesh policy; constant_velocity: hold V
     fixed instead of γ̇; plate_mass: top plate mass [kg] (None: the mass of its glued
-    layer); dt_factor c_dt; maxwell_dt_factor: c_M of the Maxwell springs, or None (counted
-    with the contacts); time_step: the elastic critical time, "per_sphere" or "spectral"
-    (both: engine.Simulation.critical_dt); skin: Verlet skin [m]; max_overlap: the
+    layer); integration: how a step advances (the dashpots' scheme, suspsim.integrators);
+    dt_factor c_dt; maxwell_dt_factor: c_M of the Maxwell springs, or None (counted with the
+    contacts); time_step: the elastic critical time, "per_sphere" or "spectral" (both:
+    timestep.TimeStep); skin: Verlet skin [m]; max_overlap: the
     divergence threshold (overlap over the smaller radius); strain: total shear strain;
     output: what to record.
     config: the source configuration (for identity and the preparation's own settings).
@@ -53,6 +55,7 @@ class RunSpec:
     remesh: RemeshPolicy
     constant_velocity: bool
     plate_mass: float | None
+    integration: IntegratorParams
     dt_factor: float
     maxwell_dt_factor: float | None
     time_step: str
@@ -110,7 +113,7 @@ def resolve(cfg: RunConfig) -> RunSpec:
     law = ContactLaw.from_material(m, rates.pressure)
     lubrication = None
     if eta > 0 and (hydro.normal or hydro.shear or hydro.rolling or hydro.twist):
-        lubrication = LubricationParams.from_config(hydro, eta, num)
+        lubrication = LubricationParams.from_config(hydro, eta)
     pore_flow = None
     if eta > 0 and hydro.pore_pressure:
         pore_flow = PoreFlowParams(viscosity=eta, alpha=hydro.permeability_factor,
@@ -121,7 +124,8 @@ def resolve(cfg: RunConfig) -> RunSpec:
         pore_flow=pore_flow,
         remesh=RemeshPolicy(hydro.remesh_interval, hydro.remesh_displacement),
         constant_velocity=cfg.loading.velocity_control == "constant_velocity",
-        plate_mass=cfg.loading.plate_mass, dt_factor=num.dt_factor,
+        plate_mass=cfg.loading.plate_mass, integration=IntegratorParams.from_config(num),
+        dt_factor=num.dt_factor,
         maxwell_dt_factor=num.maxwell_dt_factor,
         time_step=num.time_step, skin=num.skin * m.radius_mean, max_overlap=num.max_overlap,
         strain=cfg.loading.strain, output=cfg.output,
@@ -150,5 +154,5 @@ def build_simulation(spec: RunSpec, state: State) -> Simulation:
     return Simulation(
         state, Contacts(spec.law, spec.skin), plates, terms=force_terms(spec),
         remesh=spec.remesh, dt_factor=spec.dt_factor, time_step=spec.time_step,
-        maxwell_dt_factor=spec.maxwell_dt_factor,
+        maxwell_dt_factor=spec.maxwell_dt_factor, integrator=make_integrator(spec.integration),
     )

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from .schema import PROFILE_SUMS, PROFILE_TAU_SHARES
-from .state import BOTTOM, FREE, TOP, State
+from .state import BOTTOM, FREE, TOP, State, branch_vectors
 
 
 def solid_volume_in_band(y: np.ndarray, radius: np.ndarray, y0: float, y1: float) -> float:
@@ -77,20 +77,6 @@ def glued_inertia(state: State) -> np.ndarray:
     out[top] = state.mass[top, None] * np.array([a[0], a[1], 0.0])
     out[bottom] = state.mass[bottom, None] * np.array([-a[0], 0.0, 0.0])
     return out
-
-
-def branch_vectors(
-    x: np.ndarray, pi: np.ndarray, pj: np.ndarray, length: float, width: float
-) -> np.ndarray:
-    """Minimum-image branch vectors x_j − x_i [m], ndarray [p, 3], for x [n, 3] and pairs
-    pi, pj [p]; the array version of _kernels.neighbours.pair_branch (same shift rule)."""
-    b = x[pj] - x[pi]
-    for axis, period in ((0, length), (2, width)):
-        d = b[:, axis]
-        b[:, axis] = np.where(
-            d >= 0.5 * period, d - period, np.where(d < -0.5 * period, d + period, d)
-        )
-    return b
 
 
 def shear_and_normal(sigma: np.ndarray) -> tuple[float, float]:

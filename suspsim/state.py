@@ -85,3 +85,17 @@ def restore_attributes(obj, snap: dict[str, np.ndarray], names: tuple[str, ...])
     for k in names:
         value = snap[k]
         setattr(obj, k, value[()] if value.ndim == 0 else value.copy())
+
+
+def branch_vectors(
+    x: np.ndarray, pi: np.ndarray, pj: np.ndarray, length: float, width: float
+) -> np.ndarray:
+    """Minimum-image branch vectors x_j − x_i [m], ndarray [p, 3], for x [n, 3] and pairs
+    pi, pj [p]; the array version of _kernels.neighbours.pair_branch (same shift rule)."""
+    b = x[pj] - x[pi]
+    for axis, period in ((0, length), (2, width)):
+        d = b[:, axis]
+        b[:, axis] = np.where(
+            d >= 0.5 * period, d - period, np.where(d < -0.5 * period, d + period, d)
+        )
+    return b

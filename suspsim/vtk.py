@@ -62,7 +62,7 @@ import meshio
 import numpy as np
 
 from .io import atomic_file
-from .observables import branch_vectors
+from .state import branch_vectors
 
 KIND_CODES = {"contact": 0, "lubrication": 1}
 NORMAL_FORCE_SIGN = (

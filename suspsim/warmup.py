@@ -6,6 +6,7 @@ import warnings
 
 from .config import RunConfig
 from .engine import PlateControl, Simulation
+from .integrators import IntegratorParams, make_integrator
 from .physics.contact import ContactLaw, Contacts
 from .physics.lubrication import Lubrication, LubricationParams
 from .testing import random_cluster
@@ -20,10 +21,9 @@ def warm_up() -> None:
         warnings.simplefilter("ignore")
         for pairs, scheme in (("cutoff", "explicit"), ("delaunay", "implicit"),
                               ("cutoff", "implicit_block")):
-            lub = Lubrication(LubricationParams(viscosity=1.0, pairs=pairs, integration=scheme),
-                              law)
+            lub = Lubrication(LubricationParams(viscosity=1.0, pairs=pairs), law)
             sim = Simulation(s, Contacts(law, 0.005), PlateControl(pressure=1.0, servo_speed=0.0),
-                             terms=(lub,))
+                             terms=(lub,), integrator=make_integrator(IntegratorParams(scheme)))
             sim.step()
             for term in sim.terms:
                 term.stress_parts(sim)

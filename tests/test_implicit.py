@@ -1,4 +1,5 @@
-"""Implicit lubrication dashpots (_kernels/implicit.py): the blocks bound the dashpot matrix,
+"""Implicit lubrication dashpots (suspsim.integrators, _kernels/dashpots.py, backward_euler.py,
+block_update.py): the blocks bound the dashpot matrix,
 the linearised step is stable at the elastic time step, analytic relaxation of a pair,
 dissipation and momentum, frame invariance, exact per-pair forces, the explicit switch."""
 
@@ -7,11 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from suspsim._kernels import implicit as ki
+from suspsim._kernels import backward_euler as kbe
+from suspsim._kernels import block_update as kbu
+from suspsim._kernels import dashpots as kd
 from suspsim._kernels import lubrication as kl
 from suspsim._kernels import neighbours as kn
 from suspsim.config import Material, RunConfig
 from suspsim.engine import PlateControl, Simulation
+from suspsim.integrators import IntegratorParams, make_integrator
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.lubrication import Lubrication, LubricationParams
 from suspsim.physics.remesh import RemeshPolicy
@@ -25,18 +29,27 @@ SKIN = 0.005  # Verlet skin [m]
 SCHEMES = ("implicit", "implicit_block")
 
 
-def params(eta=ETA, scheme="implicit", **kw):
+def params(eta=ETA, **kw):
+    kw = {"normal": True, "shear": True, "rolling": True, "twist": True,
+          "rolling_coefficient": 0.6, "pairs": "cutoff", "cutoff": 1.0, **kw}
+    return LubricationParams(viscosity=eta, **kw)
+
+
+def integrator(scheme="implicit", tolerance=1e-8):
     # the scheme's properties are checked with the solve run tight (1e-8); the default
     # tolerance (1e-4) only bounds the force error, which one test checks separately
-    kw = {"normal": True, "shear": True, "rolling": True, "twist": True,
-          "rolling_coefficient": 0.6, "pairs": "cutoff", "cutoff": 1.0, "tolerance": 1e-8,
-          **kw}
-    return LubricationParams(viscosity=eta, integration=scheme, **kw)
+    return make_integrator(IntegratorParams(scheme, tolerance))
 
 
-def simulation(s, lub, law=LAW, remesh=None):
+def simulation(s, lub, scheme="implicit", law=LAW, remesh=None, **kw):
     return Simulation(s, Contacts(law, SKIN), PlateControl(pressure=1.0, servo_speed=0.0),
-                      terms=(lub,), remesh=remesh)
+                      terms=(lub,), remesh=remesh, integrator=integrator(scheme), **kw)
+
+
+def blocks_of(sim):
+    """The integrator's weighted self blocks of the lubrication term's dashpots (sums
+    [n, NSUM], plate damping) at the last force evaluation."""
+    return sim.integrator.damping_blocks(sim, sim.terms[1].dashpots(sim))
 
 
 def separated_cluster(n, seed, ball=0.09, radius=0.025, gap=0.002):
@@ -102,18 +115,18 @@ def glued_cluster(seed):
     return s
 
 
-@pytest.mark.parametrize("weighting", [ki.EQUAL, ki.MOBILITY])
+@pytest.mark.parametrize("weighting", [kd.EQUAL, kd.MOBILITY])
 def test_blocks_bound_the_dashpot_matrix(weighting):
     for seed in range(3):
         s = glued_cluster(seed)
         lub = Lubrication(params(), LAW)
-        lub.weighting = weighting
         sim = simulation(s, lub)
+        sim.integrator.weighting = weighting
         sim.compute_forces()
         d = dashpot_matrix(s, lub)
         np.testing.assert_allclose(d, d.T, atol=1e-12 * np.abs(d).max())
-        sums, plate = lub.damping_blocks(sim)
-        blocks = ki.block_matrix(sums)
+        sums, plate = blocks_of(sim)
+        blocks = kd.block_matrix(sums)
         free, t = free_and_plate(s)
         b = np.zeros((t.shape[1],) * 2)
         for a, k in enumerate(free):
@@ -127,7 +140,7 @@ def test_blocks_bound_the_dashpot_matrix(weighting):
         rng = np.random.default_rng(seed)
         u, up = rng.normal(size=(s.n, 6)), 0.3
         out = np.empty((s.n, 6))
-        pp = ki.dashpot_product(lub.table, lub.li, lub.lj, s.radius, s.group, u, up, out)
+        pp = kd.dashpot_product(lub.table, lub.li, lub.lj, s.radius, s.group, u, up, out)
         x = np.concatenate((u[free].ravel(), [up]))
         ref = reduced @ x
         np.testing.assert_allclose(np.concatenate((out[free].ravel(), [pp])), ref,
@@ -137,11 +150,11 @@ def test_blocks_bound_the_dashpot_matrix(weighting):
 def test_equal_weights_are_twice_the_self_blocks():
     s = random_cluster(12, 1, spread=0.04)
     lub = Lubrication(params(), LAW)
-    lub.weighting = ki.EQUAL
     sim = simulation(s, lub)
+    sim.integrator.weighting = kd.EQUAL
     sim.compute_forces()
     d = dashpot_matrix(s, lub).reshape(s.n, 6, s.n, 6)
-    blocks = ki.block_matrix(lub.damping_blocks(sim)[0])
+    blocks = kd.block_matrix(blocks_of(sim)[0])
     for k in range(s.n):
         np.testing.assert_allclose(blocks[k], 2 * d[k, :, k, :], atol=1e-12 * np.abs(d).max())
 
@@ -191,21 +204,21 @@ def linear_model(s, sim, lub, scheme):
     # the update operator, column by column (linear: the solver is run to round-off)
     nf = 6 * len(free)
     op = np.zeros((nf, nf))
-    sums, _ = lub.damping_blocks(sim)
+    sums, _ = blocks_of(sim)
     for col in range(nf):
         f = np.zeros((s.n, 6))
         f[free[col // 6], col % 6] = 1.0
         du = np.zeros((s.n, 6))
         if scheme == "implicit_block":
-            ki.implicit_forces(f[:, :3].copy(), f[:, 3:].copy(), s.mass, s.inertia, s.group,
-                               sums, lub.theta, sim.dt, np.empty((s.n, 3)),
-                               np.empty((s.n, 3)), du, np.empty(s.n))
+            kbu.implicit_forces(f[:, :3].copy(), f[:, 3:].copy(), s.mass, s.inertia, s.group,
+                                sums, sim.integrator.theta, sim.dt, np.empty((s.n, 3)),
+                                np.empty((s.n, 3)), du, np.empty(s.n))
         elif scheme == "implicit":
             factors = np.empty((s.n, 6, 6))
-            ki.factor_blocks(sums, s.mass, s.inertia, s.group, sim.dt, factors)
-            ki.solve_backward_euler(lub.table, lub.li, lub.lj, s.radius, s.group, s.mass,
-                                    s.inertia, 1.0, False, factors, 1.0, sim.dt,
-                                    sim.dt * f, 0.0, du, 1e-14, 500)
+            kbe.factor_blocks(sums, s.mass, s.inertia, s.group, sim.dt, factors)
+            kbe.solve_backward_euler(lub.table, lub.li, lub.lj, s.radius, s.group, s.mass,
+                                     s.inertia, 1.0, False, factors, 1.0, sim.dt,
+                                     sim.dt * f, 0.0, du, 1e-14, 500)
         else:
             du = sim.dt * f / m6.reshape(s.n, 6)
         op[:, col] = du[free].ravel() / sim.dt
@@ -240,11 +253,11 @@ def test_linearised_step_is_stable_at_the_elastic_time_step(scheme, maxwell_dt_f
     the Maxwell springs counted with the contacts or under their own factor 0.5."""
     s = random_cluster(9, 4, spread=0.035)
     s.group[:2] = 1  # anchored: no free rigid-body drift
-    lub = Lubrication(params(1000 * ETA, scheme), LAW)
-    sim = simulation(s, lub)
+    lub = Lubrication(params(1000 * ETA), LAW)
+    sim = simulation(s, lub, scheme)
     if maxwell_dt_factor is not None:
         counted = sim.dt
-        sim.maxwell_dt_factor = maxwell_dt_factor
+        sim.time_step.stability_factor = maxwell_dt_factor
         sim.update_dt()
         assert sim.dt > 1.2 * counted  # 1.29 here: a compact cluster, many contacts
     sim.compute_forces()
@@ -264,12 +277,12 @@ def test_linearised_step_is_stable_at_the_elastic_time_step(scheme, maxwell_dt_f
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_discrete_energy_identity_of_the_linearised_update(scheme):
     """E = ½ uᵀ(Q − dt² K/4) u + ½ x̄ᵀ K x̄, Q = P − (dt/2) D with P the update's matrix
-    (Δu = dt P⁻¹ F), loses exactly dt ūᵀ D ū per step (module docstring): the dissipated
+    (Δu = dt P⁻¹ F), loses exactly dt ūᵀ D ū per step (docs/model.md §2): the dissipated
     power of the update is never positive, and E is a norm."""
     s = random_cluster(9, 7, spread=0.035)
     s.group[:2] = 1
-    lub = Lubrication(params(1000 * ETA, scheme, normal=False), LAW)
-    sim = simulation(s, lub)
+    lub = Lubrication(params(1000 * ETA, normal=False), LAW)
+    sim = simulation(s, lub, scheme)
     sim.compute_forces()
     _, k, d, op, _ = linear_model(s, sim, lub, scheme)
     dt = sim.dt
@@ -300,7 +313,7 @@ def test_discrete_energy_identity_of_the_linearised_update(scheme):
 def test_maxwell_element_is_a_spring_for_the_time_step():
     """The implicit time step counts the Maxwell spring k_n and nothing viscous: it is the
     same for η a million times apart, and the one-degree-of-freedom map of a mass on a
-    Maxwell element (module docstring) is stable at it for every k_n dt/ν_n."""
+    Maxwell element (docs/model.md §2) is stable at it for every k_n dt/ν_n."""
     dts = []
     for eta in (ETA * 1e-3, ETA * 1e3):
         s = two_spheres(0.025, 0.015, gap=0.002)
@@ -352,7 +365,7 @@ def test_pair_and_cluster_stay_stable_at_a_thousand_times_the_viscosity(scheme):
         rng = np.random.default_rng(1)
         s.v[:] = rng.normal(0, 0.05, s.v.shape)
         s.omega[:] = rng.normal(0, 2.0, s.omega.shape)
-        sim = simulation(s, Lubrication(params(1000 * ETA, scheme), LAW))
+        sim = simulation(s, Lubrication(params(1000 * ETA), LAW), scheme)
         e0 = kinetic(s)
         for _ in range(1500):
             sim.step()
@@ -361,7 +374,7 @@ def test_pair_and_cluster_stay_stable_at_a_thousand_times_the_viscosity(scheme):
         # the explicit dashpots at the same step diverge
         s2 = make()
         s2.v[:] = rng.normal(0, 0.05, s2.v.shape)
-        explicit = simulation(s2, Lubrication(params(1000 * ETA, "explicit"), LAW))
+        explicit = simulation(s2, Lubrication(params(1000 * ETA), LAW), "explicit")
         explicit.dt = sim.dt
         explicit.update_dt = lambda: None
         grew = False
@@ -375,7 +388,7 @@ def test_pair_and_cluster_stay_stable_at_a_thousand_times_the_viscosity(scheme):
 
 def shear_rate_of_pair(s, i=0, j=1):
     """(v_t [3], rate λ [1/s]) of two free solid spheres, shear dashpot only: the slip decays
-    as exp(−λ t), λ = (c_s/s)(μ_i + μ_j), μ_k = s²/m_k + a_k²/J_k (module docstring)."""
+    as exp(−λ t), λ = (c_s/s)(μ_i + μ_j), μ_k = s²/m_k + a_k²/J_k (docs/model.md §2)."""
     l = s.x[j] - s.x[i]
     d = np.linalg.norm(l)
     n = l / d
@@ -395,8 +408,8 @@ def test_shear_relaxation_of_a_pair(scheme):
     rng = np.random.default_rng(0)
     s.v[:] = rng.normal(0, 1e-6, (2, 3))
     s.omega[:] = rng.normal(0, 1e-4, (2, 3))
-    lub = Lubrication(params(ETA, scheme, normal=False, rolling=False, twist=False), LAW)
-    sim = simulation(s, lub, remesh=RemeshPolicy(interval=10**6))
+    lub = Lubrication(params(ETA, normal=False, rolling=False, twist=False), LAW)
+    sim = simulation(s, lub, scheme, remesh=RemeshPolicy(interval=10**6))
     vt0, sc = shear_rate_of_pair(s)
     a = 0.5 * (a1 + a2)
     cs = kl.shear_coefficient(ETA, a, kl.effective_gap(gap, LAW.roughness * a, 0, False), 0)
@@ -412,14 +425,14 @@ def test_shear_relaxation_of_a_pair(scheme):
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_one_unresolved_step_of_a_pair(scheme):
     """λ dt = 5: backward Euler divides the slip by 1 + λ dt; the block update by its
-    closed form 1 − Σ_k dt c μ_k/(1 + θ_k f_k dt c μ_k), c = c_s/s (module docstring)."""
+    closed form 1 − Σ_k dt c μ_k/(1 + θ_k f_k dt c μ_k), c = c_s/s (docs/model.md §2)."""
     a1, a2, gap = 0.02, 0.035, 0.002
     s = two_spheres(a1, a2, gap=gap, normal=(0.3, 1.0, 0.2))
     rng = np.random.default_rng(2)
     s.v[:] = rng.normal(0, 1e-3, (2, 3))
     s.omega[:] = rng.normal(0, 0.1, (2, 3))
-    lub = Lubrication(params(ETA, scheme, normal=False, rolling=False, twist=False), LAW)
-    sim = simulation(s, lub)
+    lub = Lubrication(params(ETA, normal=False, rolling=False, twist=False), LAW)
+    sim = simulation(s, lub, scheme)
     vt0, sc = shear_rate_of_pair(s)
     x0 = s.x.copy()
     a = 0.5 * (a1 + a2)
@@ -433,7 +446,7 @@ def test_one_unresolved_step_of_a_pair(scheme):
     if scheme == "implicit":
         expected = 1 / (1 + c * mu.sum() * sim.dt)
     else:
-        theta = lub.block_weights
+        theta = sim.integrator.weights
         f = 1 + mu[::-1] / mu  # MOBILITY weights
         expected = 1 - np.sum(sim.dt * c * mu / (1 + theta * f * sim.dt * c * mu))
         assert 0 <= expected < 0.5 and theta.min() > 0
@@ -447,7 +460,7 @@ def test_backward_euler_dissipates_and_conserves_momentum(eta):
     tolerance (relative to the impulses dt F of the steps)."""
     for seed in range(3):
         s = separated_cluster(20, seed)
-        lub = Lubrication(params(eta, "implicit", normal=False), LAW)
+        lub = Lubrication(params(eta, normal=False), LAW)
         sim = simulation(s, lub)
         p0 = (s.mass[:, None] * s.v).sum(axis=0)
         exchanged = 0.0
@@ -461,9 +474,9 @@ def test_backward_euler_dissipates_and_conserves_momentum(eta):
             sim.advance()
             assert kinetic(s) <= e * (1 + 1e-9)
             steps += 1
-        assert steps > 50 and lub.solver_unconverged == 0
+        assert steps > 50 and sim.integrator.solver_unconverged == 0
         p1 = (s.mass[:, None] * s.v).sum(axis=0)
-        assert np.abs(p1 - p0).max() < 10 * lub.p.tolerance * exchanged
+        assert np.abs(p1 - p0).max() < 10 * sim.integrator.tolerance * exchanged
 
 
 class UniformAcceleration(TermBase):
@@ -490,15 +503,15 @@ def test_block_update_slows_a_rigid_acceleration_backward_euler_does_not(eta):
         s.v[:] = 0.0
         s.omega[:] = 0.0
         g = np.array([0.0, 0.0, 1e-3])
-        lub = Lubrication(params(eta, scheme, normal=False), LAW)
+        lub = Lubrication(params(eta, normal=False), LAW)
         sim = Simulation(s, Contacts(LAW, SKIN), PlateControl(pressure=1.0, servo_speed=0.0),
-                         terms=(lub, UniformAcceleration(g)))
+                         terms=(lub, UniformAcceleration(g)), integrator=integrator(scheme))
         added = 0.0
         for _ in range(100):
             sim.compute_forces()
             sim.advance()
             if scheme == "implicit_block":  # the largest added mass θ_k dt B_k / m_k
-                blocks, theta = ki.block_matrix(lub.damping_blocks(sim)[0]), lub.block_weights
+                blocks, theta = kd.block_matrix(blocks_of(sim)[0]), sim.integrator.weights
                 for k in range(s.n):
                     b = np.linalg.eigvalsh(blocks[k, :3, :3]).max()
                     added = max(added, theta[k] * b * sim.dt / s.mass[k])
@@ -524,10 +537,10 @@ def test_rigid_body_motion_gets_no_force(scheme):
         s.v[:] = vel + np.cross(spin, s.x - s.x.mean(axis=0))
         s.omega[:] = spin
         v0, w0 = s.v.copy(), s.omega.copy()
-        lub = Lubrication(params(1000 * ETA, scheme), LAW)
-        sim = simulation(s, lub)
+        lub = Lubrication(params(1000 * ETA), LAW)
+        sim = simulation(s, lub, scheme)
         sim.compute_forces()
-        assert np.abs(ki.block_matrix(lub.damping_blocks(sim)[0])).max() > 0
+        assert np.abs(kd.block_matrix(blocks_of(sim)[0])).max() > 0
         assert np.abs(lub.f_pair).max() < 1e-12 * 1000 * ETA
         sim.advance()
         np.testing.assert_allclose(s.v, v0, rtol=0, atol=1e-13)
@@ -553,9 +566,10 @@ def test_recorded_shear_force_is_the_dashpot_force_at_the_new_velocities():
     the explicit force with the dashpots moved from u^{n−½} to u^{n+½}: pair forces only."""
     s = glued_cluster(3)
     s.v[:] = np.random.default_rng(0).normal(0, 0.05, s.v.shape)
-    lub = Lubrication(params(1000 * ETA, "implicit"), LAW)
-    sim = Simulation(s, Contacts(LAW, SKIN), PlateControl(pressure=1.0, plate_mass=s.mass[s.group == 2].sum()),
-                     terms=(lub,))
+    lub = Lubrication(params(1000 * ETA), LAW)
+    sim = Simulation(s, Contacts(LAW, SKIN),
+                     PlateControl(pressure=1.0, plate_mass=s.mass[s.group == 2].sum()),
+                     terms=(lub,), integrator=integrator())
     for _ in range(5):
         sim.step()
     sim.compute_forces()
@@ -569,7 +583,7 @@ def test_recorded_shear_force_is_the_dashpot_force_at_the_new_velocities():
     assert scale > 0
     np.testing.assert_allclose(recorded, shear_new, atol=1e-5 * scale)
     free = s.group == 0
-    f_eff, t_eff, _ = lub.effective_forces()
+    f_eff, t_eff, _ = sim.integrator.step_forces(sim, 0.0)
     expected_f = f_explicit - f_old + f_new
     expected_t = t_explicit - t_old + t_new
     scale = np.abs(f_explicit[free]).max()
@@ -586,9 +600,9 @@ def test_explicit_switch_is_the_unchanged_path():
     explicit = RunConfig.model_validate({"numerics": {"lubrication_integration": "explicit"}})
     assert explicit.run_id != RunConfig().run_id  # implicit by default
     s = random_cluster(25, 3, spread=0.1)
-    lub = Lubrication(params(scheme="explicit"), LAW)
-    sim = simulation(s, lub)
-    assert not any(t.implicit for t in sim.terms) and not lub.implicit
+    lub = Lubrication(params(), LAW)
+    sim = simulation(s, lub, "explicit")
+    assert sim.integrator.name == "explicit" and not lub.claimed
     li, lj = kn.build_pairs(s.x, s.radius, s.group, s.length, s.width, 0.03)
     out = []
     for table in (None, np.empty((len(li), 7))):
@@ -607,7 +621,7 @@ def test_explicit_switch_is_the_unchanged_path():
 def test_resume_is_identical(scheme):
     def make():
         s = random_cluster(20, 6, spread=0.08)
-        return simulation(s, Lubrication(params(100 * ETA, scheme), LAW))
+        return simulation(s, Lubrication(params(100 * ETA), LAW), scheme)
 
     a = make()
     for _ in range(20):
@@ -633,12 +647,12 @@ def test_default_tolerance_bounds_the_force_error():
     for t in (tol, 1e-10):
         s = glued_cluster(5)
         s.v[:] = np.random.default_rng(1).normal(0, 0.05, s.v.shape)
-        lub = Lubrication(params(100 * ETA, "implicit", tolerance=t), LAW)
+        lub = Lubrication(params(100 * ETA), LAW)
         sim = Simulation(s, Contacts(LAW, SKIN),
                          PlateControl(pressure=1.0, plate_mass=s.mass[s.group == 2].sum()),
-                         terms=(lub,))
+                         terms=(lub,), integrator=integrator(tolerance=t))
         sim.compute_forces()
-        forces.append(lub.effective_forces()[0][s.group == 0])
+        forces.append(sim.integrator.step_forces(sim, 0.0)[0][s.group == 0])
     scale = np.abs(forces[1]).max()
     assert scale > 0
     assert np.abs(forces[0] - forces[1]).max() < 1e-3 * scale

@@ -8,10 +8,9 @@ import pytest
 from suspsim import microstructure as micro
 from suspsim._kernels.stress import pair_stress
 from suspsim.model import resolve
-from suspsim.observables import branch_vectors
 from suspsim.physics.term import PairForces
 from suspsim.schema import MICRO_PROFILES, MICRO_SUMS
-from suspsim.state import State
+from suspsim.state import State, branch_vectors
 
 ROW = {name: k for k, name in enumerate(MICRO_SUMS)}
 BINS = 4  # [0, π/4), [π/4, π/2), [π/2, 3π/4), [3π/4, π)

@@ -135,7 +135,7 @@ def test_drag_rate_estimate_matches_the_dense_eigenvalue(packing):
     assert term.drag_iterations - before <= 3
     assert abs(again / exact - 1) <= abs(estimate / exact - 1) + 1e-3
     # and the time step honours it
-    assert sim.critical_dt() <= 1.0 / estimate * (1 + 1e-12)
+    assert sim.time_step.critical_dt(sim) <= 1.0 / estimate * (1 + 1e-12)
 
 
 def test_drag_limit_covers_a_light_top_plate(packing):

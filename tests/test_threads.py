@@ -19,8 +19,10 @@ import pytest
 
 from suspsim import campaign as camp
 from suspsim import threads
+from suspsim._kernels import backward_euler as kbe
+from suspsim._kernels import block_update as kbu
 from suspsim._kernels import contact as kc
-from suspsim._kernels import implicit as ki
+from suspsim._kernels import dashpots as kd
 from suspsim._kernels import integrate as kint
 from suspsim._kernels import lubrication as kl
 from suspsim.config import Material, RunConfig
@@ -63,7 +65,7 @@ def cluster_run(steps=20):
     """A random cluster with contacts and every lubrication term (cut-off pairs, backward
     Euler dashpots, the default), after `steps` steps: springs and Maxwell forces loaded."""
     s = random_cluster(120, 4, spread=0.11)
-    lub = Lubrication(LubricationParams(viscosity=ETA, pairs="cutoff", integration="implicit",
+    lub = Lubrication(LubricationParams(viscosity=ETA, pairs="cutoff",
                                         rolling_coefficient=0.6), LAW)
     sim = Simulation(s, Contacts(LAW, 0.005), PlateControl(pressure=1.0, servo_speed=0.0),
                      terms=(lub,))
@@ -107,9 +109,9 @@ def kernel_cases(sim):
     # the forces of the step so far (accumulated onto, as when lubrication follows contacts)
     f0, t0 = sim.force.copy(), sim.torque.copy()
     table = lub.table.copy()
-    blocks, plate = lub.damping_blocks(sim)
+    blocks, plate = sim.integrator.damping_blocks(sim, lub.dashpots(sim))
     factors = np.empty((s.n, 6, 6))
-    ki.factor_blocks(blocks, s.mass, s.inertia, s.group, sim.dt, factors)
+    kbe.factor_blocks(blocks, s.mass, s.inertia, s.group, sim.dt, factors)
     rng = np.random.default_rng(5)
     u = rng.normal(size=(s.n, 6))
     rhs = sim.dt * np.concatenate((sim.force, sim.torque), axis=1)
@@ -137,21 +139,21 @@ def kernel_cases(sim):
           s.width, law.stiffness, p.viscosity, law.roughness, law.offset_mode, p.min_gap,
           lub._h_cut, p.normal, p.shear, p.rolling, p.twist, lub._shear_model,
           p.rolling_coefficient, p.deflected_gap, sim.dt, f0, t0, table], (6, 7, 24, 25, 26)),
-        ("damping_blocks", ki.damping_blocks, ki.damping_blocks_threaded,
-         [table, lub.li, lub.lj, s.radius, s.mass, s.inertia, s.group, lub.weighting,
-          np.empty((s.n, ki.NSUM))], (8,)),
-        ("factor_blocks", ki.factor_blocks, ki.factor_blocks_threaded,
+        ("damping_blocks", kd.damping_blocks, kd.damping_blocks_threaded,
+         [table, lub.li, lub.lj, s.radius, s.mass, s.inertia, s.group, kd.MOBILITY,
+          np.empty((s.n, kd.NSUM))], (8,)),
+        ("factor_blocks", kbe.factor_blocks, kbe.factor_blocks_threaded,
          [blocks, s.mass, s.inertia, s.group, sim.dt, np.empty((s.n, 6, 6))], (5,)),
-        ("implicit_forces", ki.implicit_forces, ki.implicit_forces_threaded,
+        ("implicit_forces", kbu.implicit_forces, kbu.implicit_forces_threaded,
          [sim.force, sim.torque, s.mass, s.inertia, s.group, blocks, 1.0, sim.dt,
           np.empty((s.n, 3)), np.empty((s.n, 3)), np.empty((s.n, 6)), np.empty(s.n)],
          (8, 9, 10, 11)),
-        ("pair_corrections", ki.pair_corrections, ki.pair_corrections_threaded,
-         [table, lub.li, lub.lj, s.radius, s.mass, s.inertia, s.group, lub.weighting, du,
+        ("pair_corrections", kbu.pair_corrections, kbu.pair_corrections_threaded,
+         [table, lub.li, lub.lj, s.radius, s.mass, s.inertia, s.group, kd.MOBILITY, du,
           weights, pairs3, pairs3], (10, 11)),
-        ("pair_shear_forces", ki.pair_shear_forces, ki.pair_shear_forces_threaded,
+        ("pair_shear_forces", kd.pair_shear_forces, kd.pair_shear_forces_threaded,
          [table, lub.li, lub.lj, s.radius, s.group, du, 1e-6, pairs3], (7,)),
-        ("solve_backward_euler", ki.solve_backward_euler, ki.solve_backward_euler_threaded,
+        ("solve_backward_euler", kbe.solve_backward_euler, kbe.solve_backward_euler_threaded,
          [table, lub.li, lub.lj, s.radius, s.group, s.mass, s.inertia, 1.0, True, factors,
           1.0 + sim.dt * plate, sim.dt, rhs, 1e-7, np.zeros((s.n, 6)), 1e-10, 200], (14,)),
         ("leapfrog", kint.leapfrog, kint.leapfrog_threaded,
@@ -159,14 +161,14 @@ def kernel_cases(sim):
           s.length, s.width, sim.v_bottom, sim.v_top, 0.0], (0, 1, 2)),
         ("max_overlap_ratio", kc.max_overlap_ratio, kc.max_overlap_ratio_threaded,
          [s.x, 1.05 * s.radius, c.pi, c.pj, s.length, s.width], ()),  # radii: overlaps
-        ("dashpot_product", ki.dashpot_product, _dashpot_threaded,
+        ("dashpot_product", kd.dashpot_product, _dashpot_threaded,
          [table, lub.li, lub.lj, s.radius, s.group, u, 1e-6, np.empty((s.n, 6))], (7,)),
     ]
 
 
 def _dashpot_threaded(table, li, lj, radius, group, u, up, out, chunks):
     scratch = np.empty((chunks - 1, len(radius), 6))
-    return ki.dashpot_product_threaded(table, li, lj, radius, group, u, up, out, chunks,
+    return kd.dashpot_product_threaded(table, li, lj, radius, group, u, up, out, chunks,
                                        scratch)
 
 

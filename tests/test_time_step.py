@@ -87,7 +87,7 @@ def test_lanczos_estimate_is_the_leapfrog_stability_limit():
     sim = held(s)
     sp = sim.contacts.springs(sim)
     assert len(sp.i) > 60  # a connected, packed cluster
-    lam = sim.spectral_time() ** -2
+    lam = sim.time_step.spectral_time(sim) ** -2
     mass = np.column_stack([s.mass] * 3 + [s.inertia] * 3)
     out = np.empty((s.n, 6))
 
@@ -119,7 +119,7 @@ def test_one_sphere_on_its_ground_springs():
     a, m, j = s.radius[0], s.mass[0], s.inertia[0]
     k = LAW.stiffness * a * max(1.0, LAW.stiffness_ratio)
     expected = min(math.sqrt(m / k), math.sqrt(j / (LAW.stiffness_ratio * LAW.stiffness * a**3)))
-    assert sim.spectral_time() == pytest.approx(expected, rel=0.01)
+    assert sim.time_step.spectral_time(sim) == pytest.approx(expected, rel=0.01)
 
 
 def test_default_time_step_keeps_the_run_id():
@@ -140,7 +140,7 @@ def test_spectral_run_takes_larger_stable_steps(packings):
     spec = resolve(cfg)
     samples, sim = runner.shear(spec, setup.prepare(spec, packings))
     spectral_dt = sim.dt
-    sim.time_step = "per_sphere"
+    sim.time_step.method = "per_sphere"
     sim.update_dt()
     assert spectral_dt > 1.1 * sim.dt
     late = samples["strain"] > 0.1

@@ -15,7 +15,8 @@ from matplotlib.figure import Figure
 from suspsim import vtk
 from suspsim._kernels.neighbours import pair_branch
 from suspsim.report.network import force_network
-from suspsim.vtk import branch_vectors, read_network, read_particles, write_snapshot
+from suspsim.state import branch_vectors
+from suspsim.vtk import read_network, read_particles, write_snapshot
 
 LENGTH, WIDTH, HEIGHT = 1.0, 0.8, 0.6  # [m]
 

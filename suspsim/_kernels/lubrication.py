@@ -75,7 +75,7 @@ def lubrication(
     JEFFREY_ONISHI; roll_lead: leading coefficient of c_r; deflected_gap: ν_n at
     h − F/k_n instead of h; dt [s]. Accumulates into force, torque [n, 3].
     table: optional [p, 7], receives each pair's dashpots (n0, n1, n2, A/d, c_s, c_r, c_t),
-    zeros for a pair beyond h_cut (the implicit update's dashpot matrix, _kernels/implicit.py).
+    zeros for a pair beyond h_cut (the implicit update's dashpot matrix, _kernels/dashpots.py).
     Returns the number of pairs whose gap was floored at h_min.
     """
     return _lubrication(

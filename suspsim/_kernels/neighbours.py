@@ -5,8 +5,8 @@ Group codes (see state.py): 0 free sphere, 1 glued to the bottom plate, 2 glued 
 plate. Pairs of two spheres glued to the same plate never interact and are left out.
 
 Threaded pair kernels (the `*_threaded` variants in contact.py, lubrication.py,
-implicit.py) split their pairs into `chunks` contiguous ranges (chunk_bounds), one per
-thread. Chunk 0 accumulates into the output arrays themselves, exactly as the serial
+dashpots.py, backward_euler.py) split their pairs into `chunks` contiguous ranges
+(chunk_bounds), one per thread. Chunk 0 accumulates into the output arrays themselves, exactly as the serial
 kernel does; chunk c ≥ 1 into its own zeroed buffer [chunks − 1, n, k], and the buffers are
 added to the output afterwards sphere by sphere in chunk order (add_chunks). Which thread
 runs which chunk does not matter: the result depends only on `chunks`, so that a run is

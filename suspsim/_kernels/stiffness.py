@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from .contact import contact_reach, plate_reach
-from .implicit import system_pair_force, system_velocity
+from .dashpots import system_pair_force, system_velocity
 from .neighbours import pair_branch
 
 

@@ -18,8 +18,7 @@ from .._kernels import contact as kc
 from .._kernels import neighbours as kn
 from .._kernels import stiffness as kk
 from .._kernels.stress import pair_stress
-from ..observables import branch_vectors
-from ..state import FREE, checkpoint_attributes, restore_attributes
+from ..state import FREE, branch_vectors, checkpoint_attributes, restore_attributes
 from ..threads import call
 from .term import PairForces, Springs, TermBase
 
@@ -155,14 +154,14 @@ class Contacts(TermBase):
     def statistics(self) -> dict[str, float | int]:
         return {"neighbour_rebuilds": self.n_rebuilds}
 
-    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot, k_film) -> None:
+    def add_limits(self, sim, limits) -> None:
         s, law = sim.state, self.law
         kt, kr = kc.contact_stiffness(
             s.x, s.radius, s.group, self.pi, self.pj, s.length, s.width, s.height,
             law.stiffness, law.stiffness_ratio, law.roughness, law.offset_mode,
         )
-        k_trans += kt
-        k_rot += kr
+        limits.k_trans[:] += kt
+        limits.k_rot[:] += kr
 
     def springs(self, sim) -> Springs:
         """The current contacts' springs, plus ground springs for the plate contacts and

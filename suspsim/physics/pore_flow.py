@@ -221,13 +221,13 @@ class PoreFlow(TermBase):
         self.drag_iterations += it + 1
         return lam
 
-    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot, k_film) -> None:
+    def add_limits(self, sim, limits) -> None:
         """The drag limit enters as a viscous coefficient m λ on every free sphere, so that
         m/Σc ≤ 1/λ (non-local, so it is estimated once per mesh)."""
         if self._lambda is None:
             self._lambda = self.drag_rate(sim)
         free = sim.state.group == FREE
-        c_trans[free] += sim.state.mass[free] * self._lambda
+        limits.c_trans[free] += sim.state.mass[free] * self._lambda
 
     _CHECKPOINT = ("n_remesh", "_history")
     _DRAG = ("_drag_mode", "drag_estimates", "drag_iterations")  # absent before 16 Dec

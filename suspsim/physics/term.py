@@ -5,19 +5,46 @@ A term owns everything of its physics: its pairs, their history, its share of th
 its counters and its contribution to the time-step limits. The Simulation only calls these
 methods, in this order within a step: prepare (every term), on_remesh (the terms with
 `uses_remesh`, when the re-mesh schedule says so), then add_forces (every term, with the
-step's final dt).
+step's final dt). A term never sees the integrator: one with dashpots offers them
+(claim_dashpots), and an implicit integrator (suspsim.integrators) that claims them reads
+their table after the forces (dashpots) and hands back each pair's correction
+(correct_dashpots).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover
-    from ..engine import Simulation
-    from .remesh import Mesh
+from ..state import State
+from .remesh import Mesh, RemeshSchedule
+
+
+class Host(Protocol):
+    """What the Simulation a term (or an integrator) is attached to offers it: the state,
+    the force and torque accumulators [n, 3] [N, N m], the step's dt [s], the flag that asks
+    for a new dt, the step counter, the plates (engine.PlateControl) and their velocities
+    [3] [m/s], the re-mesh schedule, every term, the load of the sample on the top plate."""
+
+    state: State
+    force: np.ndarray
+    torque: np.ndarray
+    dt: float
+    dt_stale: bool
+    n_steps: int
+    damping: float
+    plates: object
+    v_bottom: np.ndarray
+    v_top: np.ndarray
+    remesh: RemeshSchedule | None
+    terms: tuple
+
+    def top_load(self) -> np.ndarray: ...
+
+    def set_plate_velocities(self) -> None: ...
+
 
 
 @dataclass(frozen=True)
@@ -44,6 +71,35 @@ class PairForces:
 
 
 @dataclass(frozen=True)
+class Dashpots:
+    """A term's linear dashpots of the last force evaluation, for an implicit integrator:
+    pair p joins spheres i[p] and j[p]; table [p, 7] holds (n0, n1, n2, A/d, c_s, c_r, c_t),
+    the unit vector from i to j, the ratio of the radii sum to the distance, the shear
+    coefficient [N s/m] and the rolling and twist coefficients [N m s] of the forces the
+    term computed (_kernels/dashpots.py)."""
+
+    i: np.ndarray
+    j: np.ndarray
+    table: np.ndarray
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Per-sphere sums [n] of the critical time step (suspsim.timestep), which the terms add
+    to: k_trans [N/m] and k_rot [N m] the springs a step must resolve (contacts, with their
+    lever arms); c_trans [N s/m] and c_rot [N m s] the viscous coefficients; k_stability
+    [N/m] the springs that need only the leapfrog's stability (the Maxwell springs of the
+    normal lubrication): the same array as k_trans unless they have their own factor
+    (numerics.maxwell_dt_factor)."""
+
+    k_trans: np.ndarray
+    k_rot: np.ndarray
+    c_trans: np.ndarray
+    c_rot: np.ndarray
+    k_stability: np.ndarray
+
+
+@dataclass(frozen=True)
 class Springs:
     """A term's linearised springs for the spectral time step (_kernels/stiffness.py): pair
     p joins spheres i[p] and j[p] with normal and tangential stiffnesses kn[p], ks[p]
@@ -64,60 +120,60 @@ class ForceTerm(Protocol):
     name: str  # short name: 'contact', 'lubrication', 'pore_flow'
     uses_remesh: bool  # re-selected on the Simulation's re-mesh schedule
 
-    def attach(self, sim: Simulation, mesh: Mesh | None) -> None:
+    def attach(self, sim: Host, mesh: Mesh | None) -> None:
         """Allocate for sim's state and select the first pairs (mesh: the first mesh when
         uses_remesh, else None); called once, before the first time-step estimate."""
 
-    def prepare(self, sim: Simulation) -> None:
+    def prepare(self, sim: Host) -> None:
         """Before each force evaluation: own updates that do not follow the re-mesh
         schedule (the contacts' Verlet list). Set sim.dt_stale when dt must be re-estimated."""
 
-    def on_remesh(self, sim: Simulation, mesh: Mesh) -> None:
+    def on_remesh(self, sim: Host, mesh: Mesh) -> None:
         """Re-select pairs / rebuild the pore geometry from the new mesh."""
 
-    def add_forces(self, sim: Simulation) -> None:
+    def add_forces(self, sim: Host) -> None:
         """Accumulate forces and torques into sim.force, sim.torque."""
 
-    def after_forces(self, sim: Simulation) -> None:
-        """Once every term has added its forces (e.g. an implicit solve needs them all)."""
+    def claim_dashpots(self) -> bool:
+        """An implicit integrator asks for the term's dashpots (once, when the term joins):
+        True if the term has some and from now on tabulates them (dashpots) and leaves
+        their viscous limits out of add_limits."""
 
-    implicit: bool  # provides effective_forces() for the integrator
+    def dashpots(self, sim: Host) -> Dashpots:
+        """Claimed terms: the dashpots of the last force evaluation."""
 
-    def effective_forces(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """Implicit terms: (force [n, 3], torque [n, 3], top plate net y force [N]) under
-        which the leapfrog makes this step's increments, in place of sim.force, sim.torque
-        and the plate's explicit net force."""
+    def correct_dashpots(self, sim: Host, correction: np.ndarray) -> None:
+        """Claimed terms: each pair's correction [p, 3] [N] of its force on i from the
+        implicit solve (the pair force at the step's new velocities minus the one at the
+        old), to be added to what the term records (stress shares, microstructure, VTK)."""
 
     def plate_load(self) -> np.ndarray | None:
         """[2, 3] force [N] of the last evaluation on the bottom and top plates themselves
         (not on their glued spheres), or None."""
 
-    def stress_parts(self, sim: Simulation) -> dict[str, np.ndarray]:
+    def stress_parts(self, sim: Host) -> dict[str, np.ndarray]:
         """Love–Weber sums Σ f ⊗ l [3, 3] [N m] of the last forces, by share name (e.g.
         'lub_normal'); called only when a sample is recorded."""
 
-    def sample(self, sim: Simulation) -> dict[str, float]:
+    def sample(self, sim: Host) -> dict[str, float]:
         """Scalar observables of the last evaluation for the recorder (e.g. mean pore
         pressure)."""
 
-    def pairs(self, sim: Simulation) -> PairForces | None:
+    def pairs(self, sim: Host) -> PairForces | None:
         """The term's pairs and their forces (None for terms without pairs)."""
 
-    def glued_forces(self, sim: Simulation) -> dict[str, np.ndarray]:
+    def glued_forces(self, sim: Host) -> dict[str, np.ndarray]:
         """Force [n, 3] [N] of each share of the term on the spheres glued to a plate (the
         rows of free spheres may hold anything), for the glued layers' stress shares."""
 
     def statistics(self) -> dict[str, float | int]:
         """Counters for the run dataset's attributes."""
 
-    def add_limits(self, sim: Simulation, k_trans: np.ndarray, k_rot: np.ndarray,
-                   c_trans: np.ndarray, c_rot: np.ndarray, k_film: np.ndarray) -> None:
-        """Add per-sphere stiffness [N/m], rotational stiffness [N m], viscous [N s/m] and
-        rotational viscous [N m s] coefficients for the critical time step, and the Maxwell
-        springs of the normal lubrication [N/m] into k_film (the same array as k_trans
-        unless they have their own factor: Simulation.critical_dt)."""
+    def add_limits(self, sim: Host, limits: Limits) -> None:
+        """Add the term's per-sphere stiffnesses and viscous coefficients at the current
+        positions to the sums of the critical time step."""
 
-    def springs(self, sim: Simulation) -> Springs | None:
+    def springs(self, sim: Host) -> Springs | None:
         """The term's springs at the current positions, for the spectral time step."""
 
     def checkpoint(self) -> dict[str, np.ndarray]:
@@ -141,13 +197,12 @@ class TermBase:
     has (every term still defines `name` and `add_forces`)."""
 
     uses_remesh = False
-    implicit = False
 
     def attach(self, sim, mesh) -> None:
         pass
 
-    def after_forces(self, sim) -> None:
-        pass
+    def claim_dashpots(self) -> bool:
+        return False
 
     def prepare(self, sim) -> None:
         pass
@@ -178,7 +233,7 @@ class TermBase:
     def statistics(self) -> dict[str, float | int]:
         return {}
 
-    def add_limits(self, sim, k_trans, k_rot, c_trans, c_rot, k_film) -> None:
+    def add_limits(self, sim, limits) -> None:
         pass
 
     def springs(self, sim) -> Springs | None:
