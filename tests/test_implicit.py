@@ -81,18 +81,15 @@ def dashpot_matrix(s, lub):
     positions, column by column from unit velocities: the code's own D."""
     n = s.n
     out = np.zeros((6 * n, 6 * n))
-    p = lub.p
+    dashpots_only = lub.kernel._replace(normal=False, deflected_gap=False)
     for k in range(n):
         for c in range(6):
             v, w = np.zeros((n, 3)), np.zeros((n, 3))
             (v if c < 3 else w)[k, c % 3] = 1.0
             force, torque = np.zeros((n, 3)), np.zeros((n, 3))
-            kl.lubrication(
-                s.x, v, w, s.radius, lub.li, lub.lj, np.zeros(len(lub.li)),
-                np.zeros((len(lub.li), 2, 3)), s.length, s.width, LAW.stiffness, p.viscosity,
-                LAW.roughness, LAW.offset_mode, p.min_gap, p.cutoff, False, p.shear, p.rolling,
-                p.twist, lub._shear_model, p.rolling_coefficient, False, 1e-4, force, torque,
-            )
+            kl.lubrication(s.x, v, w, s.radius, lub.li, lub.lj, np.zeros(len(lub.li)),
+                           np.zeros((len(lub.li), 2, 3)), s.length, s.width, dashpots_only,
+                           1e-4, force, torque)
             out[:, 6 * k + c] = -np.concatenate((force, torque), axis=1).ravel()
     return out
 
@@ -550,13 +547,11 @@ def test_rigid_body_motion_gets_no_force(scheme):
 def dashpot_forces(s, lub, x, v, omega):
     """Dashpot forces, torques [n, 3] and shear pair forces [p, 3] of the lubrication kernel
     (normal force off) at positions x and velocities v, omega."""
-    p = lub.p
     force, torque = np.zeros((s.n, 3)), np.zeros((s.n, 3))
     f_pair = np.zeros((len(lub.li), 2, 3))
     kl.lubrication(x, v, omega, s.radius, lub.li, lub.lj, np.zeros(len(lub.li)), f_pair,
-                   s.length, s.width, LAW.stiffness, p.viscosity, LAW.roughness,
-                   LAW.offset_mode, p.min_gap, p.cutoff, False, p.shear, p.rolling, p.twist,
-                   lub._shear_model, p.rolling_coefficient, False, 1e-4, force, torque)
+                   s.length, s.width, lub.kernel._replace(normal=False, deflected_gap=False),
+                   1e-4, force, torque)
     return force, torque, f_pair[:, 1]
 
 
@@ -609,8 +604,7 @@ def test_explicit_switch_is_the_unchanged_path():
         force, torque = np.zeros((s.n, 3)), np.zeros((s.n, 3))
         f_normal = np.full(len(li), 0.01)
         args = (s.x, s.v, s.omega, s.radius, li, lj, f_normal, np.zeros((len(li), 2, 3)),
-                s.length, s.width, LAW.stiffness, ETA, LAW.roughness, LAW.offset_mode, 0.01,
-                1.0, True, True, True, True, 0, 0.6, False, 1e-5, force, torque)
+                s.length, s.width, params(ETA).kernel(LAW), 1e-5, force, torque)
         kl.lubrication(*args) if table is None else kl.lubrication(*args, table)
         out.append((force, torque, f_normal))
     for a, b in zip(*out):

@@ -29,13 +29,8 @@ def kernel_call(s, li, lj, f_normal, dt, params: LubricationParams, law=LAW):
     force = np.zeros((s.n, 3))
     torque = np.zeros((s.n, 3))
     f_pair = np.zeros((len(li), 2, 3))
-    model = kl.JEFFREY_ONISHI if params.shear_model == "jeffrey_onishi" else kl.FRANKEL_ACRIVOS
-    kl.lubrication(
-        s.x, s.v, s.omega, s.radius, li, lj, f_normal, f_pair, s.length, s.width, law.stiffness,
-        params.viscosity, law.roughness, law.offset_mode, params.min_gap, math.inf,
-        params.normal, params.shear, params.rolling, params.twist, model,
-        params.rolling_coefficient, params.deflected_gap, dt, force, torque,
-    )
+    kl.lubrication(s.x, s.v, s.omega, s.radius, li, lj, f_normal, f_pair, s.length, s.width,
+                   params.kernel(law), dt, force, torque)
     return force, torque, f_pair
 
 

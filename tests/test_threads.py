@@ -105,7 +105,6 @@ def kernel_cases(sim):
     threaded kernel, on copies of the system's arrays."""
     s, c, law = sim.state, sim.contacts, sim.contacts.law
     lub = sim.terms[1]
-    p = lub.p
     # the forces of the step so far (accumulated onto, as when lubrication follows contacts)
     f0, t0 = sim.force.copy(), sim.torque.copy()
     table = lub.table.copy()
@@ -127,18 +126,14 @@ def kernel_cases(sim):
     return [
         ("pair_contacts", kc.pair_contacts, kc.pair_contacts_threaded,
          [s.x, s.v, s.omega, s.radius, s.mass, c.pi, c.pj, c.fs, c.fc, s.length, s.width,
-          law.stiffness, law.stiffness_ratio, law.friction, law.roughness, law.offset_mode,
-          law.restitution, sim.dt, f0, t0, np.zeros(s.n, np.int64)], (7, 8, 18, 19, 20)),
+          c.kernel, sim.dt, f0, t0, np.zeros(s.n, np.int64)], (7, 8, 13, 14, 15)),
         ("plate_contacts", kc.plate_contacts, kc.plate_contacts_threaded,
          [xp, s.v, s.omega, s.radius, s.mass, s.group, fs_plate, height, sim.v_bottom,
-          sim.v_top, law.stiffness, law.stiffness_ratio, law.friction, law.roughness,
-          law.offset_mode, law.restitution, sim.dt, f0, t0, np.zeros((3, 3)),
-          np.zeros(s.n, np.int64), np.zeros((2, 3))], (6, 17, 18, 19, 20, 21)),
+          sim.v_top, c.kernel, sim.dt, f0, t0, np.zeros((3, 3)), np.zeros(s.n, np.int64),
+          np.zeros((2, 3))], (6, 12, 13, 14, 15, 16)),
         ("lubrication", kl.lubrication, kl.lubrication_threaded,
          [s.x, s.v, s.omega, s.radius, lub.li, lub.lj, lub.f_normal, lub.f_pair, s.length,
-          s.width, law.stiffness, p.viscosity, law.roughness, law.offset_mode, p.min_gap,
-          lub._h_cut, p.normal, p.shear, p.rolling, p.twist, lub._shear_model,
-          p.rolling_coefficient, p.deflected_gap, sim.dt, f0, t0, table], (6, 7, 24, 25, 26)),
+          s.width, lub.kernel, sim.dt, f0, t0, table], (6, 7, 12, 13, 14)),
         ("damping_blocks", kd.damping_blocks, kd.damping_blocks_threaded,
          [table, lub.li, lub.lj, s.radius, s.mass, s.inertia, s.group, kd.MOBILITY,
           np.empty((s.n, kd.NSUM))], (8,)),
@@ -219,7 +214,7 @@ def test_pair_kernels_on_two_chunks_keep_newton_third_law_and_moments(systems):
     for name, _, threaded, args, written in kernel_cases(sim):
         if name not in ("pair_contacts", "lubrication"):
             continue
-        at = 18 if name == "pair_contacts" else 24  # force, then torque
+        at = written[2]  # force, then torque (after the histories and the pair forces)
         args[at], args[at + 1] = np.zeros((s.n, 3)), np.zeros((s.n, 3))  # this kernel's only
         out = evaluate(threaded, args, written, 2)
         force, torque = out[written.index(at)], out[written.index(at + 1)]

@@ -6,6 +6,7 @@ sample is recorded (_kernels/stress.py); plate contacts accumulate theirs direct
 """
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
@@ -18,6 +19,14 @@ from .neighbours import (
     pair_branch,
     pair_gap,
 )
+
+# The contact law's parameters, one record (physics.contact builds it once: ContactLaw.kernel).
+# Names as in the configuration: stiffness κ = k_n / a [Pa]; stiffness_ratio k_s / k_n;
+# friction: the Coulomb coefficient tan φ; roughness ε_r = ε / a; offset_mode: False = contact
+# while h < ε (δ = ε − h), True = while h < 0 (δ = −h); restitution: e in (0, 1], 1 = no
+# damping.
+ContactKernel = namedtuple("ContactKernel", (
+    "stiffness", "stiffness_ratio", "friction", "roughness", "offset_mode", "restitution"))
 
 
 @njit(cache=True, inline="always")
@@ -89,31 +98,27 @@ def _damping_coefficient(restitution, m_eff, kn):
 @njit(cache=True)
 def pair_contacts(
     x, v, omega, radius, mass, pi, pj, fs, fc, length, width,
-    kappa, ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt,
-    force, torque, n_contacts,
+    law, dt, force, torque, n_contacts,
 ):
     """Add contact forces and torques of the pair list; update tangential springs.
 
     x, v, omega: [n, 3] positions [m], velocities [m/s], angular velocities [rad/s];
     radius, mass: [n] [m], [kg]; pi, pj: [p] pair indices; fs: [p, 3] tangential spring
     force on pi [N], history, reset when a contact opens; length, width: periodic lengths [m];
-    kappa: k_n / a [Pa]; ks_ratio: k_s / k_n; tan_phi: Coulomb coefficient; eps_r: roughness
-    ε / a; offset_mode: False = contact while h < ε (δ = ε − h), True = while h < 0 (δ = −h);
-    restitution: e in (0, 1], 1 = no damping; dt [s].
+    law: ContactKernel; dt [s].
     Accumulates into force, torque [n, 3] and n_contacts [n]; writes the contact force on
     pi into fc [p, 3] [N] (zero for open pairs). Returns the number of contacts.
     """
     return _pair_contacts(
-        x, v, omega, radius, mass, pi, pj, fs, fc, length, width, kappa, ks_ratio, tan_phi,
-        eps_r, offset_mode, restitution, dt, 0, pi.shape[0], force, torque, n_contacts,
+        x, v, omega, radius, mass, pi, pj, fs, fc, length, width, law, dt, 0, pi.shape[0],
+        force, torque, n_contacts,
     )
 
 
 @njit(cache=True, parallel=True)
 def pair_contacts_threaded(
     x, v, omega, radius, mass, pi, pj, fs, fc, length, width,
-    kappa, ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt,
-    force, torque, n_contacts, chunks,
+    law, dt, force, torque, n_contacts, chunks,
 ):
     """pair_contacts over `chunks` ranges of the pair list, one per thread (the chunking
     of neighbours.py: deterministic for a given `chunks`, equal to pair_contacts for 1)."""
@@ -127,16 +132,16 @@ def pair_contacts_threaded(
         lo, hi = chunk_bounds(np_, chunks, c)
         if c == 0:
             counts[c] = _pair_contacts(
-                x, v, omega, radius, mass, pi, pj, fs, fc, length, width, kappa, ks_ratio,
-                tan_phi, eps_r, offset_mode, restitution, dt, lo, hi, force, torque, n_contacts,
+                x, v, omega, radius, mass, pi, pj, fs, fc, length, width, law, dt, lo, hi,
+                force, torque, n_contacts,
             )
         else:
             sf[c - 1] = 0.0
             st[c - 1] = 0.0
             sn[c - 1] = 0
             counts[c] = _pair_contacts(
-                x, v, omega, radius, mass, pi, pj, fs, fc, length, width, kappa, ks_ratio,
-                tan_phi, eps_r, offset_mode, restitution, dt, lo, hi, sf[c - 1], st[c - 1],
+                x, v, omega, radius, mass, pi, pj, fs, fc, length, width, law, dt, lo, hi,
+                sf[c - 1], st[c - 1],
                 sn[c - 1],
             )
     # the buffers, sphere by sphere in chunk order (neighbours.add_chunks, in one pass)
@@ -152,8 +157,7 @@ def pair_contacts_threaded(
 @njit(cache=True)
 def _pair_contacts(
     x, v, omega, radius, mass, pi, pj, fs, fc, length, width,
-    kappa, ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt, lo, hi,
-    force, torque, n_contacts,
+    law, dt, lo, hi, force, torque, n_contacts,
 ):
     """The body of pair_contacts for the pairs lo ≤ p < hi."""
     count = 0
@@ -164,8 +168,8 @@ def _pair_contacts(
         ai = radius[i]
         aj = radius[j]
         big_a = ai + aj
-        eps = eps_r * 0.5 * big_a
-        reach = contact_reach(big_a, eps_r, offset_mode)
+        eps = law.roughness * 0.5 * big_a
+        reach = contact_reach(big_a, law.roughness, law.offset_mode)
         d2 = dx * dx + dy * dy + dz * dz
         if d2 >= reach * reach:
             fs[p, 0] = 0.0
@@ -180,8 +184,8 @@ def _pair_contacts(
         n1 = dy / d
         n2 = dz / d
         h = d - big_a
-        delta = -h if offset_mode else eps - h
-        kn = kappa * 2.0 * ai * aj / big_a
+        delta = -h if law.offset_mode else eps - h
+        kn = law.stiffness * 2.0 * ai * aj / big_a
         dv0 = v[j, 0] - v[i, 0]
         dv1 = v[j, 1] - v[i, 1]
         dv2 = v[j, 2] - v[i, 2]
@@ -197,9 +201,9 @@ def _pair_contacts(
         u1 = dv1 - vn * n1 - (w2 * n0 - w0 * n2)
         u2 = dv2 - vn * n2 - (w0 * n1 - w1 * n0)
         fn = kn * delta
-        if restitution < 1.0:
+        if law.restitution < 1.0:
             m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
-            fn -= _damping_coefficient(restitution, m_eff, kn) * vn
+            fn -= _damping_coefficient(law.restitution, m_eff, kn) * vn
             fn = max(fn, 0.0)
         spin_n = 0.5 * (
             (omega[i, 0] + omega[j, 0]) * n0
@@ -207,8 +211,8 @@ def _pair_contacts(
             + (omega[i, 2] + omega[j, 2]) * n2
         )
         t0, t1, t2 = _shear_update(
-            fs[p, 0], fs[p, 1], fs[p, 2], n0, n1, n2, u0, u1, u2, spin_n, ks_ratio * kn, dt,
-            fn, tan_phi,
+            fs[p, 0], fs[p, 1], fs[p, 2], n0, n1, n2, u0, u1, u2, spin_n,
+            law.stiffness_ratio * kn, dt, fn, law.friction,
         )
         fs[p, 0] = t0
         fs[p, 1] = t1
@@ -234,8 +238,7 @@ def _pair_contacts(
 @njit(cache=True)
 def plate_contacts(
     x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top,
-    kappa, ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt,
-    force, torque, stress, n_contacts, plate_force,
+    law, dt, force, torque, stress, n_contacts, plate_force,
 ):
     """Add the contacts of free spheres with the bottom (y = 0) and top (y = height) plates.
 
@@ -246,8 +249,8 @@ def plate_contacts(
     from its foot on the plate to its centre. Other arguments as in pair_contacts.
     """
     return _plate_contacts(
-        x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top, kappa, ks_ratio,
-        tan_phi, eps_r, offset_mode, restitution, dt, 0, x.shape[0], force, torque, stress,
+        x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top, law, dt, 0,
+        x.shape[0], force, torque, stress,
         n_contacts, plate_force,
     )
 
@@ -255,8 +258,7 @@ def plate_contacts(
 @njit(cache=True, parallel=True)
 def plate_contacts_threaded(
     x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top,
-    kappa, ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt,
-    force, torque, stress, n_contacts, plate_force, chunks,
+    law, dt, force, torque, stress, n_contacts, plate_force, chunks,
 ):
     """plate_contacts over `chunks` ranges of spheres. A sphere's own rows are written by
     its chunk only; the sums over spheres (stress, plate_force, the count) are kept per
@@ -269,15 +271,13 @@ def plate_contacts_threaded(
         lo, hi = chunk_bounds(n, chunks, c)
         if c == 0:
             counts[c] = _plate_contacts(
-                x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top, kappa,
-                ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt, lo, hi, force, torque,
-                stress, n_contacts, plate_force,
+                x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top, law, dt, lo,
+                hi, force, torque, stress, n_contacts, plate_force,
             )
         else:
             counts[c] = _plate_contacts(
-                x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top, kappa,
-                ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt, lo, hi, force, torque,
-                s_stress[c], n_contacts, s_plate[c],
+                x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top, law, dt, lo,
+                hi, force, torque, s_stress[c], n_contacts, s_plate[c],
             )
     for c in range(1, chunks):
         for a in range(3):
@@ -292,8 +292,7 @@ def plate_contacts_threaded(
 @njit(cache=True)
 def _plate_contacts(
     x, v, omega, radius, mass, group, fs_plate, height, v_bottom, v_top,
-    kappa, ks_ratio, tan_phi, eps_r, offset_mode, restitution, dt, lo, hi,
-    force, torque, stress, n_contacts, plate_force,
+    law, dt, lo, hi, force, torque, stress, n_contacts, plate_force,
 ):
     """The body of plate_contacts for the spheres lo ≤ k < hi."""
     count = 0
@@ -301,8 +300,8 @@ def _plate_contacts(
         if group[k] != 0:
             continue
         a = radius[k]
-        eps = eps_r * a
-        reach = plate_reach(a, eps_r, offset_mode)
+        eps = law.roughness * a
+        reach = plate_reach(a, law.roughness, law.offset_mode)
         for side in range(2):
             if side == 0:  # n from the sphere to the plate
                 dist = x[k, 1]
@@ -320,20 +319,20 @@ def _plate_contacts(
                 fs_plate[k, side, 1] = 0.0
                 fs_plate[k, side, 2] = 0.0
                 continue
-            delta = -h if offset_mode else eps - h
-            kn = 2.0 * kappa * a
+            delta = -h if law.offset_mode else eps - h
+            kn = 2.0 * law.stiffness * a
             vn = (vp[1] - v[k, 1]) * n1
             # slip Δv_t − a ω × n with n = (0, n1, 0)
             u0 = vp[0] - v[k, 0] + a * omega[k, 2] * n1
             u2 = vp[2] - v[k, 2] - a * omega[k, 0] * n1
             fn = kn * delta
-            if restitution < 1.0:
-                fn -= _damping_coefficient(restitution, mass[k], kn) * vn
+            if law.restitution < 1.0:
+                fn -= _damping_coefficient(law.restitution, mass[k], kn) * vn
                 fn = max(fn, 0.0)
             t0, t1, t2 = _shear_update(
                 fs_plate[k, side, 0], fs_plate[k, side, 1], fs_plate[k, side, 2],
-                0.0, n1, 0.0, u0, 0.0, u2, 0.5 * omega[k, 1] * n1, ks_ratio * kn, dt, fn,
-                tan_phi,
+                0.0, n1, 0.0, u0, 0.0, u2, 0.5 * omega[k, 1] * n1, law.stiffness_ratio * kn, dt, fn,
+                law.friction,
             )
             fs_plate[k, side, 0] = t0
             fs_plate[k, side, 1] = t1
@@ -358,9 +357,7 @@ def _plate_contacts(
 
 
 @njit(cache=True)
-def contact_stiffness(
-    x, radius, group, pi, pj, length, width, height, kappa, ks_ratio, eps_r, offset_mode
-):
+def contact_stiffness(x, radius, group, pi, pj, length, width, height, law):
     """Per-sphere sums of contact stiffness for the critical time step (docs/model.md §2).
 
     Returns (k_trans [n] = Σ (k_n + k_s) [N/m], k_rot [n] = Σ k_s λ² [N m]) over the current
@@ -371,36 +368,36 @@ def contact_stiffness(
     kt = np.empty(nsph)
     kr = np.empty(nsph)
     for k in range(nsph):
-        kn = kappa * radius[k]
-        kt[k] = kn * (1.0 + ks_ratio)
-        kr[k] = ks_ratio * kn * radius[k] ** 2
+        kn = law.stiffness * radius[k]
+        kt[k] = kn * (1.0 + law.stiffness_ratio)
+        kr[k] = law.stiffness_ratio * kn * radius[k] ** 2
     st = np.zeros(nsph)
     sr = np.zeros(nsph)
     for p in range(pi.shape[0]):
         i = pi[p]
         j = pj[p]
         dx, dy, dz = pair_branch(x, i, j, length, width)
-        reach = contact_reach(radius[i] + radius[j], eps_r, offset_mode)
+        reach = contact_reach(radius[i] + radius[j], law.roughness, law.offset_mode)
         big_a = radius[i] + radius[j]
         if dx * dx + dy * dy + dz * dz >= reach * reach:
             continue
-        kn = kappa * 2.0 * radius[i] * radius[j] / big_a
-        st[i] += kn * (1.0 + ks_ratio)
-        st[j] += kn * (1.0 + ks_ratio)
-        sr[i] += ks_ratio * kn * radius[i] ** 2
-        sr[j] += ks_ratio * kn * radius[j] ** 2
+        kn = law.stiffness * 2.0 * radius[i] * radius[j] / big_a
+        st[i] += kn * (1.0 + law.stiffness_ratio)
+        st[j] += kn * (1.0 + law.stiffness_ratio)
+        sr[i] += law.stiffness_ratio * kn * radius[i] ** 2
+        sr[j] += law.stiffness_ratio * kn * radius[j] ** 2
     for k in range(nsph):
         if group[k] != 0:
             continue
         a = radius[k]
-        reach = plate_reach(a, eps_r, offset_mode)
-        kn = 2.0 * kappa * a
+        reach = plate_reach(a, law.roughness, law.offset_mode)
+        kn = 2.0 * law.stiffness * a
         if x[k, 1] < reach:
-            st[k] += kn * (1.0 + ks_ratio)
-            sr[k] += ks_ratio * kn * a * a
+            st[k] += kn * (1.0 + law.stiffness_ratio)
+            sr[k] += law.stiffness_ratio * kn * a * a
         if height - x[k, 1] < reach:
-            st[k] += kn * (1.0 + ks_ratio)
-            sr[k] += ks_ratio * kn * a * a
+            st[k] += kn * (1.0 + law.stiffness_ratio)
+            sr[k] += law.stiffness_ratio * kn * a * a
     for k in range(nsph):
         kt[k] = max(kt[k], st[k])
         kr[k] = max(kr[k], sr[k])

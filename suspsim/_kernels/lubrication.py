@@ -6,6 +6,7 @@ force on j from i and l = x_j − x_i (compression-positive); the caller divides
 """
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
@@ -14,6 +15,18 @@ from .neighbours import add_pair_force, add_pair_torque, chunk_bounds, ordered_s
 
 FRANKEL_ACRIVOS = 0
 JEFFREY_ONISHI = 1
+
+# The parameters of the lubrication kernels, one record (physics.lubrication builds it once
+# from the run spec: LubricationParams.kernel). Names and units as in the configuration:
+# stiffness κ = k_n / a of the Maxwell spring [Pa]; viscosity η [Pa s]; roughness ε_r = ε/a;
+# offset_mode: the gap convention (effective_gap); min_gap: h_min / ε; cutoff: pairs with
+# h ≥ cutoff·a get nothing (and F reset; inf for the triangulation's pairs); normal, shear,
+# rolling, twist: the switches; shear_model: FRANKEL_ACRIVOS or JEFFREY_ONISHI;
+# rolling_coefficient: the leading coefficient of c_r; deflected_gap: ν_n at h − F/k_n
+# instead of h.
+LubricationKernel = namedtuple("LubricationKernel", (
+    "stiffness", "viscosity", "roughness", "offset_mode", "min_gap", "cutoff", "normal",
+    "shear", "rolling", "twist", "shear_model", "rolling_coefficient", "deflected_gap"))
 
 
 @njit(cache=True, inline="always")
@@ -59,38 +72,30 @@ def twist_coefficient(eta, a, he):
 @njit(cache=True)
 def lubrication(
     x, v, omega, radius, li, lj, f_normal, f_pair, length, width,
-    kappa, eta, eps_r, offset_mode, min_gap, h_cut,
-    use_normal, use_shear, use_rolling, use_twist, shear_model, roll_lead, deflected_gap,
-    dt, force, torque, table=None,
+    prm, dt, force, torque, table=None,
 ):
     """Add the lubrication forces and torques of the pairs (li, lj); update the Maxwell forces.
 
     x, v, omega: [n, 3] [m], [m/s], [rad/s]; radius: [n] [m]; li, lj: [p] pair indices;
     f_normal: [p] Maxwell normal force F [N] (history; force on i is F n, F > 0 when the
     pair separates); f_pair: [p, 2, 3] receives the normal (0) and shear (1) force on i [N]
-    (for the stress sums); length, width: periodic lengths [m]; kappa: k_n / a [Pa] of the
-    Maxwell spring; eta: η [Pa s]; eps_r: ε/a; offset_mode: gap convention (effective_gap);
-    min_gap: h_min / ε; h_cut: pairs with h ≥ h_cut·a get nothing (and F reset; inf for
-    the triangulation's pairs); use_*: switches; shear_model: FRANKEL_ACRIVOS or
-    JEFFREY_ONISHI; roll_lead: leading coefficient of c_r; deflected_gap: ν_n at
-    h − F/k_n instead of h; dt [s]. Accumulates into force, torque [n, 3].
+    (for the stress sums); length, width: periodic lengths [m]; prm: LubricationKernel;
+    dt [s]. Accumulates into force, torque [n, 3].
     table: optional [p, 7], receives each pair's dashpots (n0, n1, n2, A/d, c_s, c_r, c_t),
-    zeros for a pair beyond h_cut (the implicit update's dashpot matrix, _kernels/dashpots.py).
+    zeros for a pair beyond the cutoff (the implicit update's dashpot matrix,
+    _kernels/dashpots.py).
     Returns the number of pairs whose gap was floored at h_min.
     """
     return _lubrication(
-        x, v, omega, radius, li, lj, f_normal, f_pair, length, width, kappa, eta, eps_r,
-        offset_mode, min_gap, h_cut, use_normal, use_shear, use_rolling, use_twist,
-        shear_model, roll_lead, deflected_gap, dt, 0, li.shape[0], force, torque, table,
+        x, v, omega, radius, li, lj, f_normal, f_pair, length, width, prm, dt, 0, li.shape[0],
+        force, torque, table,
     )
 
 
 @njit(cache=True, parallel=True)
 def lubrication_threaded(
     x, v, omega, radius, li, lj, f_normal, f_pair, length, width,
-    kappa, eta, eps_r, offset_mode, min_gap, h_cut,
-    use_normal, use_shear, use_rolling, use_twist, shear_model, roll_lead, deflected_gap,
-    dt, force, torque, table, chunks,
+    prm, dt, force, torque, table, chunks,
 ):
     """lubrication over `chunks` ranges of the pairs, one per thread (the chunking of
     neighbours.py: deterministic for a given `chunks`, equal to lubrication for 1); table
@@ -104,19 +109,15 @@ def lubrication_threaded(
         lo, hi = chunk_bounds(npair, chunks, c)
         if c == 0:
             counts[c] = _lubrication(
-                x, v, omega, radius, li, lj, f_normal, f_pair, length, width, kappa, eta,
-                eps_r, offset_mode, min_gap, h_cut, use_normal, use_shear, use_rolling,
-                use_twist, shear_model, roll_lead, deflected_gap, dt, lo, hi, force, torque,
-                table,
+                x, v, omega, radius, li, lj, f_normal, f_pair, length, width, prm, dt, lo, hi,
+                force, torque, table,
             )
         else:
             sf[c - 1] = 0.0
             st[c - 1] = 0.0
             counts[c] = _lubrication(
-                x, v, omega, radius, li, lj, f_normal, f_pair, length, width, kappa, eta,
-                eps_r, offset_mode, min_gap, h_cut, use_normal, use_shear, use_rolling,
-                use_twist, shear_model, roll_lead, deflected_gap, dt, lo, hi, sf[c - 1],
-                st[c - 1], table,
+                x, v, omega, radius, li, lj, f_normal, f_pair, length, width, prm, dt, lo, hi,
+                sf[c - 1], st[c - 1], table,
             )
     # the buffers, sphere by sphere in chunk order (neighbours.add_chunks, in one pass)
     for q in prange(n):
@@ -130,9 +131,7 @@ def lubrication_threaded(
 @njit(cache=True)
 def _lubrication(
     x, v, omega, radius, li, lj, f_normal, f_pair, length, width,
-    kappa, eta, eps_r, offset_mode, min_gap, h_cut,
-    use_normal, use_shear, use_rolling, use_twist, shear_model, roll_lead, deflected_gap,
-    dt, lo, hi, force, torque, table,
+    prm, dt, lo, hi, force, torque, table,
 ):
     """The body of lubrication for the pairs lo ≤ p < hi."""
     floored = 0
@@ -147,27 +146,27 @@ def _lubrication(
         f_pair[p, :, :] = 0.0
         if table is not None:
             table[p, :] = 0.0
-        if h >= h_cut * a:
+        if h >= prm.cutoff * a:
             f_normal[p] = 0.0
             continue
         n0 = dx / d
         n1 = dy / d
         n2 = dz / d
-        eps = eps_r * a
-        h_min = min_gap * eps
-        he = effective_gap(h, eps, h_min, offset_mode)
-        if not offset_mode and h < h_min:
+        eps = prm.roughness * a
+        h_min = prm.min_gap * eps
+        he = effective_gap(h, eps, h_min, prm.offset_mode)
+        if not prm.offset_mode and h < h_min:
             floored += 1
         dv0 = v[j, 0] - v[i, 0]
         dv1 = v[j, 1] - v[i, 1]
         dv2 = v[j, 2] - v[i, 2]
         vn = dv0 * n0 + dv1 * n1 + dv2 * n2
-        if use_normal:
-            kn = kappa * 2.0 * ai * aj / big_a
+        if prm.normal:
+            kn = prm.stiffness * 2.0 * ai * aj / big_a
             h_nu = he
-            if deflected_gap:
-                h_nu = effective_gap(h - f_normal[p] / kn, eps, h_min, offset_mode)
-            nu = normal_coefficient(eta, a, h_nu)
+            if prm.deflected_gap:
+                h_nu = effective_gap(h - f_normal[p] / kn, eps, h_min, prm.offset_mode)
+            nu = normal_coefficient(prm.viscosity, a, h_nu)
             # backward Euler of dF/dt = k_n (v − F/ν): stable for any k_n dt/ν
             fn = (f_normal[p] + kn * vn * dt) / (1.0 + kn * dt / nu)
             f_normal[p] = fn
@@ -180,8 +179,8 @@ def _lubrication(
             table[p, 1] = n1
             table[p, 2] = n2
             table[p, 3] = big_a / d
-        if use_shear:
-            cs = shear_coefficient(eta, a, he, shear_model)
+        if prm.shear:
+            cs = shear_coefficient(prm.viscosity, a, he, prm.shear_model)
             if table is not None:
                 table[p, 4] = cs
             # objective tangential velocity: A/(A + h) Δv_t − (a_i ω_i + a_j ω_j) × n
@@ -201,13 +200,14 @@ def _lubrication(
             c1 = (n2 * f0 - n0 * f2) / s
             c2 = (n0 * f1 - n1 * f0) / s
             add_pair_torque(torque, i, j, ai, aj, c0, c1, c2)
-        if (use_rolling or use_twist) and he < a:
+        if (prm.rolling or prm.twist) and he < a:
             dw0 = omega[i, 0] - omega[j, 0]
             dw1 = omega[i, 1] - omega[j, 1]
             dw2 = omega[i, 2] - omega[j, 2]
             wn = dw0 * n0 + dw1 * n1 + dw2 * n2
-            cr = rolling_coefficient(eta, a, he, roll_lead) if use_rolling else 0.0
-            ct = twist_coefficient(eta, a, he) if use_twist else 0.0
+            cr = (rolling_coefficient(prm.viscosity, a, he, prm.rolling_coefficient)
+                  if prm.rolling else 0.0)
+            ct = twist_coefficient(prm.viscosity, a, he) if prm.twist else 0.0
             if table is not None:
                 table[p, 5] = cr
                 table[p, 6] = ct
@@ -225,13 +225,10 @@ def _lubrication(
 
 
 @njit(cache=True)
-def lubrication_limits(
-    x, radius, li, lj, length, width, kappa, eta, eps_r, offset_mode, min_gap, h_cut,
-    use_normal, use_shear, use_rolling, use_twist, shear_model, roll_lead, dt,
-    k_film, c_trans, c_rot,
-):
+def lubrication_limits(x, radius, li, lj, length, width, prm, dt, k_film, c_trans, c_rot):
     """Add each pair's contribution to the per-sphere stiffness and viscous sums of the
-    critical time step (docs/model.md §2): the Maxwell spring k_n to k_film [n] [N/m]; the
+    critical time step (docs/model.md §2; prm: LubricationKernel, the force kernel's
+    record): the Maxwell spring k_n to k_film [n] [N/m]; the
     Maxwell dashpot bounded by k_n dt (in series with the spring) and c_s to c_trans [n]
     [N s/m]; c_s λ² + c_r + c_t to c_rot [n] [N m s]. Coefficients are evaluated at the
     current regularised gap: re-evaluated at every re-mesh, within which gaps change by
@@ -244,23 +241,23 @@ def lubrication_limits(
         aj = radius[j]
         big_a = ai + aj
         a = 0.5 * big_a
-        if h >= h_cut * a:
+        if h >= prm.cutoff * a:
             continue
-        eps = eps_r * a
-        he = effective_gap(h, eps, min_gap * eps, offset_mode)
+        eps = prm.roughness * a
+        he = effective_gap(h, eps, prm.min_gap * eps, prm.offset_mode)
         ct = 0.0
         cr = 0.0
-        if use_normal:
-            kn = kappa * 2.0 * ai * aj / big_a
+        if prm.normal:
+            kn = prm.stiffness * 2.0 * ai * aj / big_a
             k_film[i] += kn
             k_film[j] += kn
-            ct += min(normal_coefficient(eta, a, he), kn * dt)
-        cs = shear_coefficient(eta, a, he, shear_model) if use_shear else 0.0
+            ct += min(normal_coefficient(prm.viscosity, a, he), kn * dt)
+        cs = shear_coefficient(prm.viscosity, a, he, prm.shear_model) if prm.shear else 0.0
         ct += cs
-        if use_rolling:
-            cr += rolling_coefficient(eta, a, he, roll_lead)
-        if use_twist:
-            cr += twist_coefficient(eta, a, he)
+        if prm.rolling:
+            cr += rolling_coefficient(prm.viscosity, a, he, prm.rolling_coefficient)
+        if prm.twist:
+            cr += twist_coefficient(prm.viscosity, a, he)
         c_trans[i] += ct
         c_trans[j] += ct
         g = d / big_a

@@ -65,9 +65,7 @@ def spring_product(x, radius, group, si, sj, kn, ks, g_t, g_r, length, width, u,
 
 
 @njit(cache=True)
-def contact_springs(
-    x, radius, group, pi, pj, length, width, height, kappa, ks_ratio, eps_r, offset_mode
-):
+def contact_springs(x, radius, group, pi, pj, length, width, height, law):
     """The springs of the current contacts, as contact_stiffness counts them: (mask [p] of
     the Verlet pairs in contact, k_n [p] [N/m], ground g_t [n] [N/m], g_r [n] [N m/rad]).
 
@@ -82,24 +80,24 @@ def contact_springs(
     kn = np.zeros(pi.shape[0])
     g_t = np.zeros(n)
     g_r = np.zeros(n)
-    hard = max(1.0, ks_ratio)
+    hard = max(1.0, law.stiffness_ratio)
     for p in range(pi.shape[0]):
         i = pi[p]
         j = pj[p]
         dx, dy, dz = pair_branch(x, i, j, length, width)
-        reach = contact_reach(radius[i] + radius[j], eps_r, offset_mode)
+        reach = contact_reach(radius[i] + radius[j], law.roughness, law.offset_mode)
         if dx * dx + dy * dy + dz * dz < reach * reach:
             mask[p] = True
-            kn[p] = kappa * 2.0 * radius[i] * radius[j] / (radius[i] + radius[j])
+            kn[p] = law.stiffness * 2.0 * radius[i] * radius[j] / (radius[i] + radius[j])
     for k in range(n):
         if group[k] != 0:
             continue
         a = radius[k]
-        g_t[k] = kappa * a * hard
-        g_r[k] = ks_ratio * kappa * a * a * a
-        reach = plate_reach(a, eps_r, offset_mode)
+        g_t[k] = law.stiffness * a * hard
+        g_r[k] = law.stiffness_ratio * law.stiffness * a * a * a
+        reach = plate_reach(a, law.roughness, law.offset_mode)
         for wall in (x[k, 1], height - x[k, 1]):
             if wall < reach:
-                g_t[k] += 2.0 * kappa * a * hard
-                g_r[k] += ks_ratio * 2.0 * kappa * a * a * a
+                g_t[k] += 2.0 * law.stiffness * a * hard
+                g_r[k] += law.stiffness_ratio * 2.0 * law.stiffness * a * a * a
     return mask, kn, g_t, g_r

@@ -46,6 +46,13 @@ class ContactLaw:
             restitution=1.0 if material.restitution is None else material.restitution,
         )
 
+    def kernel(self) -> kc.ContactKernel:
+        """The record the contact kernels take (the same names, plain floats and a bool)."""
+        return kc.ContactKernel(
+            stiffness=float(self.stiffness), stiffness_ratio=float(self.stiffness_ratio),
+            friction=float(self.friction), roughness=float(self.roughness),
+            offset_mode=bool(self.offset_mode), restitution=float(self.restitution))
+
     @property
     def reach(self) -> float:
         """Largest contact reach beyond touching, relative to the larger radius."""
@@ -66,6 +73,7 @@ class Contacts(TermBase):
     def __init__(self, law: ContactLaw, skin: float):
         """skin: Verlet skin [m]."""
         self.law = law
+        self.kernel = law.kernel()
         self.skin = skin
         self.n_rebuilds = 0
 
@@ -99,22 +107,19 @@ class Contacts(TermBase):
             sim.dt_stale = True
 
     def add_forces(self, sim) -> None:
-        s, law = sim.state, self.law
+        s, law = sim.state, self.kernel  # the kernels' parameter record
         self.plate_stress.fill(0.0)
         self.n_contacts.fill(0)
         self.plate_force.fill(0.0)
         call(
             kc.pair_contacts, kc.pair_contacts_threaded,
             s.x, s.v, s.omega, s.radius, s.mass, self.pi, self.pj, self.fs, self.fc, s.length,
-            s.width, law.stiffness, law.stiffness_ratio, law.friction, law.roughness,
-            law.offset_mode, law.restitution, sim.dt, sim.force, sim.torque, self.n_contacts,
-            work=len(self.pi),
+            s.width, law, sim.dt, sim.force, sim.torque, self.n_contacts, work=len(self.pi),
         )
         call(
             kc.plate_contacts, kc.plate_contacts_threaded,
             s.x, s.v, s.omega, s.radius, s.mass, s.group, self.fs_plate, s.height,
-            sim.v_bottom, sim.v_top, law.stiffness, law.stiffness_ratio, law.friction,
-            law.roughness, law.offset_mode, law.restitution, sim.dt, sim.force, sim.torque,
+            sim.v_bottom, sim.v_top, law, sim.dt, sim.force, sim.torque,
             self.plate_stress, self.n_contacts, self.plate_force, work=s.n,
         )
 
@@ -155,11 +160,9 @@ class Contacts(TermBase):
         return {"neighbour_rebuilds": self.n_rebuilds}
 
     def add_limits(self, sim, limits) -> None:
-        s, law = sim.state, self.law
-        kt, kr = kc.contact_stiffness(
-            s.x, s.radius, s.group, self.pi, self.pj, s.length, s.width, s.height,
-            law.stiffness, law.stiffness_ratio, law.roughness, law.offset_mode,
-        )
+        s = sim.state
+        kt, kr = kc.contact_stiffness(s.x, s.radius, s.group, self.pi, self.pj, s.length,
+                                      s.width, s.height, self.kernel)
         limits.k_trans[:] += kt
         limits.k_rot[:] += kr
 
@@ -167,10 +170,8 @@ class Contacts(TermBase):
         """The current contacts' springs, plus ground springs for the plate contacts and
         one contact with an equal sphere on every free sphere (stiffness.contact_springs)."""
         s, law = sim.state, self.law
-        mask, k, g_t, g_r = kk.contact_springs(
-            s.x, s.radius, s.group, self.pi, self.pj, s.length, s.width, s.height,
-            law.stiffness, law.stiffness_ratio, law.roughness, law.offset_mode,
-        )
+        mask, k, g_t, g_r = kk.contact_springs(s.x, s.radius, s.group, self.pi, self.pj,
+                                               s.length, s.width, s.height, self.kernel)
         return Springs(self.pi[mask], self.pj[mask], k[mask], law.stiffness_ratio * k[mask],
                        g_t, g_r)
 

@@ -46,6 +46,22 @@ class LubricationParams:
     cutoff: float = 1.0
     remesh_displacement: float = 0.3
 
+    def kernel(self, law: ContactLaw) -> kl.LubricationKernel:
+        """The record the lubrication kernels take, with the contact law's stiffness (of the
+        Maxwell spring), roughness and gap convention: the configuration's names, plain
+        floats, bools and the shear model's code; cutoff is inf for triangulation pairs."""
+        return kl.LubricationKernel(
+            stiffness=float(law.stiffness), viscosity=float(self.viscosity),
+            roughness=float(law.roughness), offset_mode=bool(law.offset_mode),
+            min_gap=float(self.min_gap),
+            cutoff=float(self.cutoff) if self.pairs == "cutoff" else math.inf,
+            normal=bool(self.normal), shear=bool(self.shear), rolling=bool(self.rolling),
+            twist=bool(self.twist),
+            shear_model=(kl.JEFFREY_ONISHI if self.shear_model == "jeffrey_onishi"
+                         else kl.FRANKEL_ACRIVOS),
+            rolling_coefficient=float(self.rolling_coefficient),
+            deflected_gap=bool(self.deflected_gap))
+
     @classmethod
     def from_config(cls, hydro, viscosity: float) -> LubricationParams:
         """From config.Hydrodynamics and the resolved η [Pa s]."""
@@ -75,10 +91,7 @@ class Lubrication(TermBase):
         self.n_remesh = 0
         self.floor_hits = 0  # pair-steps whose gap was floored at h_min
         self.pair_steps = 0
-        self._shear_model = (
-            kl.JEFFREY_ONISHI if params.shear_model == "jeffrey_onishi" else kl.FRANKEL_ACRIVOS
-        )
-        self._h_cut = params.cutoff if params.pairs == "cutoff" else math.inf
+        self.kernel = params.kernel(law)
         self.claimed = False  # an implicit integrator integrates the dashpots
 
     # -- pairs ------------------------------------------------------------------------
@@ -121,14 +134,11 @@ class Lubrication(TermBase):
 
     # -- forces -----------------------------------------------------------------------
     def add_forces(self, sim) -> None:
-        s, p, law = sim.state, self.p, self.law
+        s = sim.state
         self.floor_hits += call(
             kl.lubrication, kl.lubrication_threaded,
             s.x, s.v, s.omega, s.radius, self.li, self.lj, self.f_normal, self.f_pair,
-            s.length, s.width,
-            law.stiffness, p.viscosity, law.roughness, law.offset_mode, p.min_gap, self._h_cut,
-            p.normal, p.shear, p.rolling, p.twist, self._shear_model, p.rolling_coefficient,
-            p.deflected_gap, sim.dt, sim.force, sim.torque,
+            s.length, s.width, self.kernel, sim.dt, sim.force, sim.torque,
             self.table if self.claimed else None, work=len(self.li),
         )
         self.pair_steps += len(self.li)
@@ -167,16 +177,12 @@ class Lubrication(TermBase):
         """Maxwell springs into k_stability; the viscous sums only while no implicit integrator
         has claimed the dashpots (its update is stable at the elastic limit, docs/model.md
         §2)."""
-        s, p, law = sim.state, self.p, self.law
+        s = sim.state
         c_trans, c_rot = limits.c_trans, limits.c_rot
         if self.claimed:
             c_trans, c_rot = np.zeros_like(c_trans), np.zeros_like(c_rot)
-        kl.lubrication_limits(
-            s.x, s.radius, self.li, self.lj, s.length, s.width, law.stiffness, p.viscosity,
-            law.roughness, law.offset_mode, p.min_gap, self._h_cut, p.normal, p.shear,
-            p.rolling, p.twist, self._shear_model, p.rolling_coefficient, sim.dt,
-            limits.k_stability, c_trans, c_rot,
-        )
+        kl.lubrication_limits(s.x, s.radius, self.li, self.lj, s.length, s.width, self.kernel,
+                              sim.dt, limits.k_stability, c_trans, c_rot)
 
     def springs(self, sim) -> Springs | None:
         """The Maxwell springs k_n of the normal lubrication pairs (below the cut-off gap),
@@ -187,6 +193,6 @@ class Lubrication(TermBase):
         i, j = self.li, self.lj
         ai, aj = s.radius[i], s.radius[j]
         gap = np.linalg.norm(branch_vectors(s.x, i, j, s.length, s.width), axis=1) - ai - aj
-        on = gap < self._h_cut * 0.5 * (ai + aj)
+        on = gap < self.kernel.cutoff * 0.5 * (ai + aj)
         k = self.law.stiffness * 2.0 * ai * aj / (ai + aj)
         return Springs(i[on], j[on], k[on], np.zeros(np.count_nonzero(on)))
