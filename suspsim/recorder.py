@@ -12,7 +12,14 @@ import numpy as np
 from . import microstructure as micro
 from . import observables as obs
 from .engine import Simulation
-from .schema import MICRO_FIELD, PROFILE_FIELD, SAMPLE_FIELDS, STRESS_TERMS, TENSOR_TERMS
+from .schema import (
+    MICRO_FIELD,
+    PROFILE_FIELD,
+    SAMPLE_FIELDS,
+    STRESS_TERMS,
+    TENSOR_TERMS,
+    TERM_SCALARS,
+)
 
 
 @dataclass
@@ -41,7 +48,8 @@ class Recorder:
         t_x, t_y = -load[0] / s.area, load[1] / s.area
         rate = sim.shear_rate
         sums = {t: np.zeros((3, 3)) for t in STRESS_TERMS}  # Σ f ⊗ l [N m]
-        scalars: dict[str, float] = {"pore_pressure": 0.0}
+        # the scalars of terms that are off take their declared value (outputs.py)
+        scalars = {n: s.absent for n, s in TERM_SCALARS.items() if s.absent is not None}
         for term in sim.terms:
             for share, sig in term.stress_parts(sim).items():
                 sums[share] = sums[share] + sig

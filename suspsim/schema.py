@@ -18,19 +18,24 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-# stress shares recorded per sample; shares of terms that are not in the model
-# (lubrication, fluid) are recorded as exact zeros so that sums over shares stay defined
-STRESS_TERMS = ("contact", "lub_normal", "lub_shear", "fluid", "inertial")
+from . import outputs
+
+# stress shares recorded per sample (each term's, declared in outputs.py); shares of terms
+# that are not in the model (lubrication, fluid) are recorded as exact zeros so that sums
+# over shares stay defined
+STRESS_TERMS = tuple(share.name for share in outputs.shares())
+# the terms' sampled scalars (outputs.py)
+TERM_SCALARS = {s.name: s for s in outputs.scalars()}
 # scalar time series, in this order (the recorder's names: `strain` is stored as the
 # variable `strain_measured`, the dimension coordinate `strain` is the sample mark)
 SAMPLE_FIELDS = (
     "time", "strain", "shear_rate", "height", "T_x", "T_y", "mu", "phi", "phi_contact",
-    "phi_bulk", "I", "I_v", "pore_pressure",
+    "phi_bulk", "I", "I_v",
     *(f"tau_{t}" for t in STRESS_TERMS), *(f"sigma_yy_{t}" for t in STRESS_TERMS),
-    "coordination", "overlap_max", "dt",
+    *TERM_SCALARS, "dt",
 )
 # full tensors recorded as sigma_<term> [strain, 3, 3]
-TENSOR_TERMS = ("contact", "lub_normal", "lub_shear", "inertial")
+TENSOR_TERMS = tuple(share.name for share in outputs.shares() if share.tensor)
 # per-sample angular sums [samples, len(MICRO_SUMS), bins], reduced over the steady window
 MICRO_FIELD = "microstructure_sums"
 # per-sample height-bin sums [samples, len(PROFILE_SUMS), bins], reduced over the window
@@ -73,16 +78,12 @@ REFERENCES = (
     "doi:10.1103/PhysRevLett.107.188301"
 )
 
-_SHARE_NAMES = {
-    "contact": "contacts (sphere pairs, free spheres on the plates, glued layers)",
-    "lub_normal": "normal lubrication", "lub_shear": "shear lubrication",
-    "fluid": "pore pressure (fluid drag)", "inertial": "inertia (velocity fluctuations)",
-}
+_SHARE_NAMES = {share.name: share.long_name for share in outputs.shares()}
 
 UNITS = {
     "time": "s", "strain": "1", "shear_rate": "1/s", "height": "m", "T_x": "Pa", "T_y": "Pa",
     "mu": "1", "phi": "1", "phi_contact": "1", "phi_bulk": "1", "I": "1", "I_v": "1",
-    "pore_pressure": "Pa", "coordination": "1", "overlap_max": "1", "dt": "s",
+    "dt": "s", **{name: s.units for name, s in TERM_SCALARS.items()},
 }
 LONG_NAMES = {
     "time": "simulated time since the start of shear",
@@ -97,13 +98,10 @@ LONG_NAMES = {
     "mode, a in offset mode",
     "phi_bulk": "solid fraction of the central band (output.bulk_band of H)",
     "I": "inertial number shear_rate d sqrt(rho / T_y)",
-    "I_v": "viscous number eta shear_rate / T_y", "pore_pressure": "mean pore pressure",
-    "coordination": "contacts per free sphere", "dt": "time step",
-    "overlap_max": "largest overlap of two spheres over the smaller radius",
-    "sigma_contact": "contact stress tensor (Love-Weber, compression-positive)",
-    "sigma_inertial": "inertial (streaming) stress tensor, compression-positive",
-    "sigma_lub_normal": "normal lubrication stress tensor, compression-positive",
-    "sigma_lub_shear": "shear lubrication stress tensor, compression-positive",
+    "I_v": "viscous number eta shear_rate / T_y", "dt": "time step",
+    **{name: s.long_name for name, s in TERM_SCALARS.items()},
+    **{f"sigma_{t}": f"stress tensor of {_SHARE_NAMES[t]}, compression-positive"
+       for t in TENSOR_TERMS},
     **{f"tau_{t}": f"share of the shear stress -sigma_xy carried by {n}"
        for t, n in _SHARE_NAMES.items()},
     **{f"sigma_yy_{t}": f"share of the normal stress sigma_yy carried by {n}"
@@ -151,9 +149,9 @@ MICRO_LONG_NAMES = {
 # per-bin values of one sample, in this order (the row of a sample is
 # [len(PROFILE_SUMS), bins]): mass [kg], x momentum [kg m/s], x momentum over shear rate
 # times height [kg], solid fraction, and the pair shares of tau per bin volume [Pa]
-PROFILE_SUMS = ("mass", "momentum_x", "momentum_x_scaled", "phi", "tau_contact",
-                "tau_lub_normal", "tau_lub_shear")
-PROFILE_TAU_SHARES = ("contact", "lub_normal", "lub_shear")
+PROFILE_TAU_SHARES = tuple(share.name for share in outputs.shares() if share.pair)
+PROFILE_SUMS = ("mass", "momentum_x", "momentum_x_scaled", "phi",
+                *(f"tau_{t}" for t in PROFILE_TAU_SHARES))
 PROFILES = ("profile_velocity", "profile_velocity_scaled", "profile_phi",
             *(f"profile_tau_{t}" for t in PROFILE_TAU_SHARES))
 PROFILE_UNITS = {"profile_velocity": "m/s", "profile_velocity_scaled": "1",
@@ -380,7 +378,7 @@ RUN_ATTRIBUTES = {
     "n_glued_bottom": "spheres glued to the bottom plate",
     "n_glued_top": "spheres glued to the top plate",
     "cell_length": "cell length L in x [m]", "cell_width": "cell width W in z [m]",
-    "steps": "time steps of the shear", "neighbour_rebuilds": "Verlet list rebuilds",
+    "steps": "time steps of the shear",
     "compaction_steps": "time steps the compaction of the packing took (also for a packing "
                         "reused from the cache)",
     "wall_time_preparation": "wall time of the packing preparation [s]",
@@ -392,14 +390,7 @@ RUN_ATTRIBUTES = {
     "imposed_shear_rate": "imposed shear rate [1/s]",
     "roughness": "roughness eps_r of the spheres (material.roughness)",
     "n_snapshots": "VTK snapshots written",
-    "lubrication_remeshes": "re-selections of the lubrication pairs (wet runs)",
-    "lubrication_pairs_last": "lubrication pairs at the end (wet runs)",
-    "lubrication_floor_fraction": "fraction of lubrication pair-steps at the gap floor "
-                                  "h_min (wet runs)",
-    "pore_flow_remeshes": "re-triangulations of the pore network (runs with the pore "
-                          "pressure)",
-    "drag_iterations_per_estimate": "mean power iterations of the fluid drag-rate "
-                                    "estimate per re-mesh (runs with the pore pressure)",
+    **outputs.statistics(),
     "solver_iterations_per_step": "mean conjugate-gradient iterations of the implicit "
                                   "lubrication dashpots per step (implicit runs)",
     "solver_unconverged": "steps whose implicit solve stopped at its iteration limit above "

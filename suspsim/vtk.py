@@ -61,10 +61,11 @@ from pathlib import Path
 import meshio
 import numpy as np
 
+from . import outputs
 from .io import atomic_file
 from .state import branch_vectors
 
-KIND_CODES = {"contact": 0, "lubrication": 1}
+KIND_CODES = outputs.pair_kinds()  # each term's pair kind, by term name
 NORMAL_FORCE_SIGN = (
     "normal_force = F_j . l/|l| with F_j the force on j from i (= -force_on_i) and l = x_j - "
     "x_i the minimum-image branch: positive = compressive / repulsive (pushes the spheres "

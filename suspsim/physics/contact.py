@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import outputs
 from .._kernels import contact as kc
 from .._kernels import neighbours as kn
 from .._kernels import stiffness as kk
@@ -68,6 +69,7 @@ class Contacts(TermBase):
     """The contact force term of a Simulation (see physics.term.ForceTerm)."""
 
     name = "contact"
+    records = outputs.CONTACT  # what it records: its declaration in suspsim.outputs
     uses_remesh = False
 
     def __init__(self, law: ContactLaw, skin: float):

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import outputs
 from .._kernels import lubrication as kl
 from .._kernels import neighbours as kn
 from .._kernels.stress import pair_stress
@@ -78,6 +79,7 @@ class Lubrication(TermBase):
     """The lubrication force term of a Simulation (see physics.term.ForceTerm)."""
 
     name = "lubrication"
+    records = outputs.LUBRICATION  # what it records: its declaration in suspsim.outputs
     uses_remesh = True
 
     def __init__(self, params: LubricationParams, law: ContactLaw):

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import outputs
 from .._kernels import pfv as kp
 from ..state import FREE, TOP, checkpoint_attributes, restore_attributes
 from .pfv.coupling import force_weights, mean_pressure, plate_forces
@@ -62,6 +63,7 @@ class PoreFlow(TermBase):
     """The pore-pressure force term of a Simulation (see physics.term.ForceTerm)."""
 
     name = "pore_flow"
+    records = outputs.PORE_FLOW  # what it records: its declaration in suspsim.outputs
     uses_remesh = True
 
     def __init__(self, params: PoreFlowParams):

@@ -14,12 +14,15 @@ their table after the forces (dashpots) and hands back each pair's correction
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from ..outputs import TermOutputs
 from ..state import State
-from .remesh import Mesh, RemeshSchedule
+
+if TYPE_CHECKING:  # pragma: no cover (the dataset and report side imports this module too)
+    from .remesh import Mesh, RemeshSchedule
 
 
 class Host(Protocol):
@@ -118,6 +121,7 @@ class ForceTerm(Protocol):
     """A force term of a Simulation (contacts, lubrication, pore-pressure coupling)."""
 
     name: str  # short name: 'contact', 'lubrication', 'pore_flow'
+    records: TermOutputs  # what it records: its shares, scalars, pair kind, counters
     uses_remesh: bool  # re-selected on the Simulation's re-mesh schedule
 
     def attach(self, sim: Host, mesh: Mesh | None) -> None:

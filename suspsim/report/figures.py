@@ -37,6 +37,8 @@ from matplotlib.layout_engine import ConstrainedLayoutEngine
 from matplotlib.legend import Legend
 from matplotlib.ticker import MaxNLocator
 
+from .. import outputs
+from ..schema import STRESS_TERMS
 from .boyer import boyer_mu, boyer_mu_contact, boyer_phi
 
 
@@ -44,15 +46,9 @@ class NotEnoughData(ValueError):
     """The data holds nothing this figure can draw; the message says what is missing."""
 
 
-# shares of the shear stress, tau_<term> [Pa], in the order of the runner's STRESS_TERMS
-STRESS_SHARES = ("contact", "lub_normal", "lub_shear", "fluid", "inertial")
-SHARE_LABELS = {
-    "contact": r"contacts $\tau_c$",
-    "lub_normal": r"normal lubrication $\tau_{lub,n}$",
-    "lub_shear": r"shear lubrication $\tau_{lub,s}$",
-    "fluid": r"pore pressure $\tau_f$",
-    "inertial": r"inertia $\tau_i$",
-}
+# shares of the shear stress, tau_<share> [Pa], as the terms declare them (outputs.py)
+STRESS_SHARES = STRESS_TERMS
+SHARE_LABELS = {share.name: f"{share.label} ${share.symbol}$" for share in outputs.shares()}
 SERIES_LABELS = {  # the quantity a series varies to realise its I_v values
     "viscosity": r"$\eta$ varied",
     "shear_rate": r"$\dot\gamma$ varied",
