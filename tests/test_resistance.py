@@ -1,0 +1,215 @@
+"""The two-sphere lubrication corrections of _kernels/resistance.py (docs/model.md §4.2):
+exact tabulated values, positive semi-definiteness at every gap, the joins, and the
+reduction of step (a) to the current kernel's leading terms for equal spheres."""
+
+import math
+
+import numpy as np
+import pytest
+
+from suspsim._kernels import lubrication as kl
+from suspsim._kernels import resistance as rs
+
+ETA = 0.8  # Pa s
+
+# Exact resistance scalars of two spheres, as published in Townsend's Stokesian-dynamics
+# code (github.com/Pecnut/stokesian-dynamics, find_resistance_scalars/
+# scalars_pairs_resistance_text_midfield.txt, generated 25/01/2019 with H. Wilson's
+# implementation of Lamb's method, Wilson 2013, J. Comput. Phys. 245, 302). Every entry
+# is normalised by sphere 1 (radius a_1, λ = a_2/a_1, s' = 2r/(a_1 + a_2) = 2 + ξ), the
+# B entries by 6π η a_1² and the C entries by 6π η a_1³ (one-body values 4/3): × 3/2 and
+# × 3/4 give Jeffrey & Onishi's 4π η a_1² and 8π η a_1³, the normalisation used here.
+# Columns: X11A X12A X22A Y11A Y12A Y22A Y11B Y12B Y21B Y22B Y11C Y12C Y22C X11C X12C X22C
+EXACT = {
+    (0.025, 1.0): [1.18227731e1, -1.11761823e1, 1.18227731e1, 1.61590235, -8.89093466e-1,
+                   1.61590235, -4.68008188e-1, 6.23729050e-1, -6.23729050e-1, 4.68008188e-1,
+                   1.95241762, 2.16637855e-1, 1.95241762, 1.38932686, -1.83837781e-1,
+                   1.38932686],
+    (0.05, 1.0): [6.67870345, -6.03066925, 6.67870345, 1.50311826, -7.74183178e-1,
+                  1.50311826, -3.62124490e-1, 5.15371221e-1, -5.15371221e-1, 3.62124490e-1,
+                  1.79073950, 1.75024627e-1, 1.79073950, 1.38163718, -1.72796255e-1,
+                  1.38163718],
+    (0.025, 0.1): [1.73546799, -7.39884656e-1, 7.43945042e-1, 1.14856649, -1.66348594e-1,
+                   1.87969828e-1, -1.45389488e-1, 1.61915025e-1, -2.20637617e-3,
+                   1.48253211e-3, 1.47718635, 1.52169538e-3, 1.77620413e-3, 1.33412655,
+                   -1.05870953e-3, 1.44663848e-3],
+    (0.05, 0.1): [1.42330256, -4.27739905e-1, 4.32236577e-1, 1.12237817, -1.40862795e-1,
+                  1.63661455e-1, -1.17833546e-1, 1.34902593e-1, -1.59704631e-3,
+                  8.83689499e-4, 1.44805221, 1.06104008e-3, 1.58282206e-3, 1.33404290,
+                  -9.87606386e-4, 1.40668717e-3],
+}
+# × this to Jeffrey & Onishi's normalisation (B: 3/2, C: 3/4)
+TO_JO = np.array([1, 1, 1, 1, 1, 1, 1.5, 1.5, 1.5, 1.5, 0.75, 0.75, 0.75, 0.75, 0.75, 0.75])
+
+
+def one_body(lam):
+    """The one-body values of the sixteen scalars (normalised by sphere 1)."""
+    v = np.zeros(16)
+    v[[0, 3, 10, 13]] = 1.0
+    v[[2, 5]] = lam
+    v[[12, 15]] = lam**3
+    return v
+
+
+@pytest.mark.parametrize("xi, lam", list(EXACT))
+def test_near_field_scalars_against_exact_values(xi, lam):
+    """Step (c) plus the one-body values is the whole near-field form; its remainder is
+    O(ξ): within 0.4 ξ of the exact values for all sixteen scalars, at λ = 1 and at
+    λ = 0.1 (whose sphere-2 entries are λ = 10 seen from the small sphere)."""
+    exact = np.array(EXACT[(xi, lam)]) * TO_JO
+    near = rs.scalars(xi, lam, rs.CONSTANTS, 1.0) + one_body(lam)
+    assert np.all(np.abs(near - exact) <= 0.4 * xi)
+
+
+@pytest.mark.parametrize("xi, lam", list(EXACT))
+def test_each_step_brings_the_squeeze_closer_to_exact(xi, lam):
+    """The relative squeeze coefficient (c11 + c22 − 2 c12)/4 of the correction: the
+    error against the exact values falls from step (a) to (b) to (c)."""
+    exact = np.array(EXACT[(xi, lam)]) * TO_JO - one_body(lam)
+    k_exact = (exact[0] + exact[2] - 2 * exact[1]) / 4
+    errors = []
+    for step in (rs.LEADING, rs.LOGS, rs.CONSTANTS):
+        s = rs.scalars(xi, lam, step, 1.0)
+        errors.append(abs((s[0] + s[2] - 2 * s[1]) / 4 - k_exact) / k_exact)
+    assert errors[0] > errors[1] > errors[2]
+    assert errors[2] < 0.005
+
+
+def test_twist_constants_at_equal_radii_are_zeta_three():
+    """X^C at contact for λ = 1 is closed-form: λ³/(1 + λ)³ ζ(3, λ/(1 + λ)) = ζ(3, ½)/8
+    = 7 ζ(3)/8 and −ζ(3)/8, with Apéry's ζ(3) = 1.2020569031595942 (the other constants are
+    checked through the exact values above)."""
+    zeta3 = 1.2020569031595942
+    c = rs.constants(1.0)
+    assert c[8] == pytest.approx(7 * zeta3 / 8, rel=1e-9)
+    assert c[9] == pytest.approx(-zeta3 / 8, rel=1e-9)
+
+
+LAMBDAS = [0.25, 1 / 2.33, 0.7, 1.0, 1.4, 2.33, 4.0]
+JOINS = [(0.5, 1.0), (0.2, 0.5), (0.05, 1.0)]
+
+
+@pytest.mark.parametrize("step", [rs.LEADING, rs.LOGS, rs.CONSTANTS])
+@pytest.mark.parametrize("join", JOINS)
+def test_relative_law_is_positive_semi_definite_at_every_gap(step, join):
+    """k_n, k_t ≥ 0 and the shear–rolling block K ⪰ 0 from contact to beyond one radius,
+    for every size ratio of [1/4, 4] tried, inside and beyond the joins."""
+    xi_join, xi_cut = join
+    for lam in LAMBDAS:
+        ai, aj = 1.0e-3, lam * 1.0e-3
+        a = 0.5 * (ai + aj)
+        for xi in np.linspace(1e-4, 1.2, 241):
+            h = xi * a
+            kn = rs.squeeze_coefficient(h, ai, aj, ETA, step, xi_join, xi_cut)
+            kt = rs.twist_coefficient(h, ai, aj, ETA, step, xi_join, xi_cut)
+            k11, k12, k22 = rs.shear_rolling_coefficients(h, ai, aj, ETA, step, xi_join,
+                                                          xi_cut)
+            assert kn >= 0.0 and kt >= 0.0
+            eig = np.linalg.eigvalsh(np.array([[k11, k12 / a], [k12 / a, k22 / a**2]]))
+            assert eig[0] >= -1e-12 * max(eig[1], 1e-300)
+            if xi >= xi_cut:
+                assert kn == kt == k11 == k12 == k22 == 0.0
+
+
+def test_uncut_constants_would_make_the_block_indefinite():
+    """Why the O(1) terms of the shear–rolling block have their own join: without it, at
+    λ = 1 and ξ = 0.3 the corrected block has a negative eigenvalue."""
+    k11, k12, k22 = rs._tangential_raw(0.3, 1.0, 1.0, 1.0, rs.CONSTANTS, 1.0)
+    assert k11 * k22 - k12 * k12 < 0.0 or k22 < 0.0
+
+
+def test_projection_keeps_the_quadratic_form_of_relative_motions():
+    """For a relative motion (û in the row space of P̂, velocities (U, a Ω)) the reduced
+    law has the quadratic form of the 4×4 correction it came from."""
+    rng = np.random.default_rng(3)
+    for lam, xi in ((1.0, 0.03), (2.33, 0.01), (0.5, 0.06)):
+        ai, aj = 1.0, lam
+        a = 0.5 * (ai + aj)
+        big_r = rs.tangential_matrix(xi, ai, aj, 1.0, rs.CONSTANTS, 1.0)
+        p = rs.relative_map(xi, ai, aj)
+        sig = np.array([1.0, 1.0, a, a])
+        k11, k12, k22 = rs._tangential_raw(xi, ai, aj, 1.0, rs.CONSTANTS, 1.0)
+        k = np.array([[k11, k12], [k12, k22]])
+        for _ in range(3):
+            y = rng.normal(size=2)
+            u_hat = (p / sig).T @ y  # in the row space of P̂
+            u = u_hat / sig  # back to (U, Ω)
+            q = p @ u
+            assert q @ k @ q == pytest.approx(u @ big_r @ u, rel=1e-10)
+
+
+def test_rigid_motions_are_the_null_space_of_the_relative_map():
+    """(v_t, r) vanish for a translation and for a rotation of the pair about its centre."""
+    ai, aj, xi = 1.0, 2.0, 0.1
+    d = (ai + aj) * (1 + xi / 2)
+    p = rs.relative_map(xi, ai, aj)
+    translation = np.array([1.0, 1.0, 0.0, 0.0])
+    # rotation Ω z about a point c on the line of centres: U_k = Ω z × (x_k − c), x along n
+    c = 0.3
+    rotation = np.array([-c, d - c, 1.0, 1.0])
+    assert p @ translation == pytest.approx([0.0, 0.0], abs=1e-14)
+    assert p @ rotation == pytest.approx([0.0, 0.0], abs=1e-14)
+
+
+@pytest.mark.parametrize("xi", [0.01, 0.05, 0.2, 0.4])
+def test_step_a_equal_spheres_is_the_current_leading_law(xi):
+    """Equal spheres, step (a): the squeeze is the kernel's ν_n = (3/2) π η a²/h exactly;
+    the rolling block is (3/5) π η a³ ln(a/h), the kernel's default lead; no coupling;
+    s K11 (the force per v_t) is the Jeffrey–Onishi shear π η a ln(a/h) up to the O(ξ²)
+    of the pair's rotation at a finite gap (here within ξ²/4)."""
+    a = 0.025
+    h = xi * a
+    s = 2.0 / (2.0 + xi)
+    kn = rs.squeeze_coefficient(h, a, a, ETA, rs.LEADING, 0.5, 1.0)
+    k11, k12, k22 = rs.shear_rolling_coefficients(h, a, a, ETA, rs.LEADING, 0.5, 1.0)
+    assert kn == pytest.approx(kl.normal_coefficient(ETA, a, h), rel=1e-12)
+    assert k22 / (math.pi * ETA * a**3 * math.log(a / h)) == pytest.approx(0.6, rel=1e-12)
+    assert abs(k12) <= 1e-12 * k11 * a
+    cs = kl.shear_coefficient(ETA, a, h, kl.JEFFREY_ONISHI)
+    assert abs(s * k11 / cs - 1.0) <= xi**2 / 4
+    assert rs.twist_coefficient(h, a, a, ETA, rs.LEADING, 0.5, 1.0) == 0.0
+
+
+@pytest.mark.parametrize("ratio, excess", [(1.4, 0.058), (2.0, 0.266), (2.33, 0.416)])
+def test_step_a_unequal_spheres_reduced_radius(ratio, excess):
+    """Step (a) is Reynolds' 6π η a_red²/h; the mean-radius ν_n of the kernel exceeds it
+    by 5.8 %, 26.6 % and 41.6 % at radius ratios 1:1.4, 1:2, 1:2.33 (docs/model.md §4
+    rounds the last to 42 %)."""
+    ai, aj, h = 1.0e-3, ratio * 1.0e-3, 2.0e-5
+    kn = rs.squeeze_coefficient(h, ai, aj, ETA, rs.LEADING, 0.5, 1.0)
+    a_red = ai * aj / (ai + aj)
+    assert kn == pytest.approx(6 * math.pi * ETA * a_red**2 / h, rel=1e-12)
+    mean = kl.normal_coefficient(ETA, 0.5 * (ai + aj), h)
+    assert mean / kn - 1.0 == pytest.approx(excess, abs=0.001)
+
+
+def test_window_joins_value_and_slope():
+    """window is 1 up to ξ_j, 0 from ξ_c on, and continuous with zero slope at both."""
+    xj, xc, d = 0.2, 0.6, 1e-7
+    assert rs.window(xj, xj, xc) == 1.0
+    assert rs.window(xc, xj, xc) == 0.0
+    assert rs.window(0.5 * (xj + xc), xj, xc) == pytest.approx(0.5)
+    for x in (xj, xc):
+        slope = (rs.window(x + d, xj, xc) - rs.window(x - d, xj, xc)) / (2 * d)
+        assert abs(slope) < 1e-5
+
+
+def test_squeeze_is_continuous_through_the_joins():
+    ai, aj = 1.0e-3, 2.0e-3
+    a = 0.5 * (ai + aj)
+    for xi_join, xi_cut in JOINS:
+        for x in (xi_join, xi_cut):
+            lo = rs.squeeze_coefficient((x - 1e-7) * a, ai, aj, ETA, rs.CONSTANTS, xi_join,
+                                        xi_cut)
+            hi = rs.squeeze_coefficient((x + 1e-7) * a, ai, aj, ETA, rs.CONSTANTS, xi_join,
+                                        xi_cut)
+            assert hi == pytest.approx(lo, rel=1e-4, abs=1e-9 * ETA * a)
+
+
+def test_bad_joins_and_ratios_raise():
+    with pytest.raises(ValueError):
+        rs.squeeze_coefficient(1e-5, 1e-3, 1e-3, ETA, rs.LOGS, 0.5, 1.5)
+    with pytest.raises(ValueError):
+        rs.squeeze_coefficient(1e-5, 1e-3, 1e-3, ETA, rs.LOGS, 0.6, 0.5)
+    with pytest.raises(ValueError):
+        rs.constants(20.0)
