@@ -213,3 +213,71 @@ def test_bad_joins_and_ratios_raise():
         rs.squeeze_coefficient(1e-5, 1e-3, 1e-3, ETA, rs.LOGS, 0.6, 0.5)
     with pytest.raises(ValueError):
         rs.constants(20.0)
+
+
+def random_pair(rng):
+    n = rng.normal(size=3)
+    n /= np.linalg.norm(n)
+    ai, aj = rng.uniform(0.5e-3, 1.5e-3, 2)
+    d = (ai + aj) * (1 + rng.uniform(0.01, 0.3))
+    return n, d, ai, aj
+
+
+def test_pair_forces_balance_and_dissipate():
+    """The documented 3D form: forces equal and opposite, no net torque about the origin,
+    power −(k_n v_n² + (v_t, r)ᵀ K (v_t, r) + k_t (Δω·n)²) ≤ 0."""
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        n, d, ai, aj = random_pair(rng)
+        xi = 2 * (d - ai - aj) / (ai + aj)
+        x_i = rng.normal(size=3)
+        x_j = x_i + d * n
+        v_i, v_j, w_i, w_j = rng.normal(size=(4, 3))
+        kn = rs.squeeze_coefficient(xi * 0.5 * (ai + aj), ai, aj, ETA, rs.CONSTANTS, 0.5, 1.0)
+        k11, k12, k22 = rs.shear_rolling_coefficients(xi * 0.5 * (ai + aj), ai, aj, ETA,
+                                                      rs.CONSTANTS, 0.5, 1.0)
+        kt = rs.twist_coefficient(xi * 0.5 * (ai + aj), ai, aj, ETA, rs.CONSTANTS, 0.5, 1.0)
+        f, t_i, t_j = rs.pair_forces(n, d, ai, aj, v_j - v_i, w_i, w_j, kn, k11, k12, k22, kt)
+        moment = np.cross(x_i, f) + np.cross(x_j, -f) + t_i + t_j
+        assert np.abs(moment).max() <= 1e-12 * (np.abs(f).max() * d + np.abs(t_i).max())
+        power = f @ v_i - f @ v_j + t_i @ w_i + t_j @ w_j
+        s = (ai + aj) / d
+        dv = v_j - v_i
+        vt = s * (dv - (dv @ n) * n) - np.cross(ai * w_i + aj * w_j, n)
+        dw = w_i - w_j
+        r = np.cross(dw - (dw @ n) * n, n)
+        quad = (kn * (dv @ n) ** 2 + k11 * vt @ vt + 2 * k12 * vt @ r + k22 * r @ r
+                + kt * (dw @ n) ** 2)
+        assert power == pytest.approx(-quad, rel=1e-10)
+        assert power <= 0.0
+
+
+def test_pair_forces_vanish_for_rigid_motions():
+    """v_k = U + Ω × x_k, ω_k = Ω: Δv = Ω × (d n) whatever U, and nothing acts."""
+    rng = np.random.default_rng(6)
+    n, d, ai, aj = random_pair(rng)
+    omega = rng.normal(size=3)
+    f, t_i, t_j = rs.pair_forces(n, d, ai, aj, np.cross(omega, d * n), omega, omega,
+                                 1.0, 2.0, 0.3, 1.0e-6, 0.5e-6)
+    assert np.abs(f).max() < 1e-14
+    assert np.abs(t_i).max() < 1e-14 and np.abs(t_j).max() < 1e-14
+
+
+def test_pair_forces_match_the_projected_matrix():
+    """For motions in one tangential plane (n = x, U along y, Ω along z) the 3D form gives
+    −Pᵀ K P u, the matrix the coefficients were projected to."""
+    ai, aj, xi = 1.0e-3, 2.0e-3, 0.03
+    a = 0.5 * (ai + aj)
+    d = (ai + aj) + xi * a
+    k11, k12, k22 = rs.shear_rolling_coefficients(xi * a, ai, aj, ETA, rs.CONSTANTS, 0.5,
+                                                  1.0)
+    p = rs.relative_map(xi, ai, aj)
+    k = np.array([[k11, k12], [k12, k22]])
+    u = np.array([0.3, -0.7, 210.0, -95.0])  # U_i, U_j [m/s], Ω_i, Ω_j [rad/s]
+    expected = -p.T @ k @ p @ u  # F_i,y, F_j,y, T_i,z, T_j,z
+    n = np.array([1.0, 0.0, 0.0])
+    f, t_i, t_j = rs.pair_forces(n, d, ai, aj, np.array([0.0, u[1] - u[0], 0.0]),
+                                 np.array([0.0, 0.0, u[2]]), np.array([0.0, 0.0, u[3]]),
+                                 0.0, k11, k12, k22, 0.0)
+    assert [f[1], -f[1], t_i[2], t_j[2]] == pytest.approx(expected, rel=1e-10)
+    assert abs(k12) > 0.01 * a * k11  # unequal spheres: the coupling is tested too

@@ -399,3 +399,26 @@ def shear_rolling_coefficients(h, ai, aj, eta, step, xi_join, xi_cut):
     k11, k12, k22 = _tangential_raw(xi, ai, aj, eta, step,
                                     window(xi, CONSTANTS_JOIN, CONSTANTS_CUT))
     return w * k11, w * k12, w * k22
+
+
+@njit(cache=True)
+def pair_forces(n, d, ai, aj, dv, omega_i, omega_j, kn, k11, k12, k22, kt):
+    """Force on i [3] (j receives its opposite) and torques on i and j [3] of the relative
+    law with coefficients (kn, K11, K12, K22, kt): n [3] unit normal from i to j, d [m]
+    the centre distance, dv = v_j − v_i [m/s], omega_i, omega_j [rad/s]. The reference
+    form for a kernel that uses these coefficients (module docstring)."""
+    s = (ai + aj) / d
+    vn = dv[0] * n[0] + dv[1] * n[1] + dv[2] * n[2]
+    w = ai * omega_i + aj * omega_j
+    vt = s * (dv - vn * n) - np.cross(w, n)
+    dw = omega_i - omega_j
+    wn = dw[0] * n[0] + dw[1] * n[1] + dw[2] * n[2]
+    r = np.cross(dw - wn * n, n)
+    gt = k11 * vt + k12 * r
+    gr = k12 * vt + k22 * r
+    ngt = np.cross(n, gt)
+    ngr = np.cross(n, gr)
+    force_i = kn * vn * n + s * gt
+    torque_i = ai * ngt - ngr - kt * wn * n
+    torque_j = aj * ngt + ngr + kt * wn * n
+    return force_i, torque_i, torque_j
