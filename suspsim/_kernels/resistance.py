@@ -61,9 +61,10 @@ CONSTANTS = 2
 # Y11C, Y12C, X11C, X12C. Evaluated from the series of Jeffrey & Onishi (1984), with the
 # recurrences and the expressions of the constants as corrected by Townsend (2018), summed
 # to m = 100 (truncation error about 1e-4 at λ = 1/4 and 4, against m = 150; cubic
-# interpolation in ln λ adds at most 1e-5); X^C from its closed form λ³/(1 + λ)³ ζ(3, λ/(1 + λ)) and −λ³/(1 + λ)³ ζ(3).
-# At λ = 1: A^X_11 = 0.99542, ½(1 + λ) A^X_12 = −0.35015, A^Y_11 = 0.99832,
-# C^Y_11 = 0.70283, as tabulated in the literature.
+# interpolation in ln λ adds at most 1e-5); X^C from its closed form
+# λ³/(1 + λ)³ ζ(3, λ/(1 + λ)) and −λ³/(1 + λ)³ ζ(3). At λ = 1: A^X_11 = 0.99542,
+# ½(1 + λ) A^X_12 = −0.35015, A^Y_11 = 0.99832, C^Y_11 = 0.70283 (tests/test_resistance.py
+# compares the near-field forms with exact two-sphere values).
 _LN_LAMBDA_MAX = math.log(10.0)
 _CONSTANTS = np.array([
     [1.0397403544, -0.0432739412, 0.9869413396, -0.0039654056, 0.0407643465,
