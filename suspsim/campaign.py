@@ -286,14 +286,21 @@ _MESSAGES = None  # in pool workers: the queue of log messages to the parent (_w
 
 def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float, threads: int = 1,
               log: Callable[[str], None] | None = None,
-              on_progress: Callable[[dict], None] | None = None) -> Outcome:
+              on_progress: Callable[[dict], None] | None = None,
+              command_line: str | None = None) -> Outcome:
     """Claim and run one entry on `threads` numba threads; failures are returned, not
     raised (for pools and Dask). A run another live process holds is skipped; so is one
     that was finished meanwhile. Messages go to `log` (default: the parent's queue in a
     pool worker, else stderr); `on_progress` receives the run's live figures at every
     sample (progress.Progress). The run itself writes no progress line: the campaign's
-    parent process shows the runs (progress.CampaignProgress)."""
-    log = log or _stderr
+    parent process shows the runs (progress.CampaignProgress). `command_line`: the one the
+    run's files record (a Dask task: its client's), default this process's."""
+    with io.recorded_command_line(command_line):
+        return _run_entry(entry, campaign, checkpoint_every, threads, log or _stderr,
+                          on_progress)
+
+
+def _run_entry(entry, campaign, checkpoint_every, threads, log, on_progress) -> Outcome:
     if _STOP is not None and _STOP.is_set():
         return Outcome(entry.task, "interrupted", message="not started: the campaign stops")
     claim = Lease(entry.paths.lease)
@@ -364,7 +371,7 @@ def run_campaign(
     executor: str = "local", scheduler: str | None = None, checkpoint_every: float = 300.0,
     log: Callable[[str], None] | None = None,
     on_outcome: Callable[[RunEntry, Outcome], None] | None = None, threads: int = 1,
-    progress: CampaignProgress | None = None,
+    progress: CampaignProgress | None = None, command_line: str | None = None,
 ) -> list[Outcome]:
     """Run every run that is not done (or only `task`). Runs go one after the other,
     over `workers` processes, or to the Dask scheduler at `scheduler`
@@ -375,8 +382,13 @@ def run_campaign(
     that were started or skipped because another process holds them. Raises CampaignError,
     before anything runs, when a run's cell cannot be built (InfeasibleRuns) or out_dir
     cannot be written (OutputNotWritable), and ValueError for a thread count numba cannot
-    give here (local executor; a Dask worker that cannot fails the run)."""
+    give here (local executor; a Dask worker that cannot fails the run). With Dask, a
+    relative out_dir is the client's (made absolute here: the workers run elsewhere), and
+    the runs record `command_line` (default: this process's)."""
     log = log or (lambda msg: None)
+    if executor == "dask":
+        out_dir = Path(out_dir).absolute()
+        command_line = command_line or io.command_line()
     # the runs' own messages (compaction, resumption, ...): through the display, if any,
     # else on stderr, from this process and from the pool's workers alike
     run_log = _stderr if progress is None else progress.log
@@ -426,7 +438,7 @@ def run_campaign(
             for k, e in enumerate(todo)]
     if executor == "dask":
         return _run_dask(todo, campaign.name, scheduler, checkpoint_every, report, threads,
-                         progress, rows)
+                         progress, rows, command_line)
     if workers > 1 and len(todo) > 1:
         return _run_pool(todo, campaign.name, workers, checkpoint_every, report, threads,
                          progress, rows, run_log)
@@ -521,7 +533,7 @@ def _run_pool(todo, name, workers, checkpoint_every, report, threads, progress, 
 
 
 def _run_dask(todo, name, scheduler, checkpoint_every, report, threads, progress,
-              rows) -> list[Outcome]:
+              rows, command_line) -> list[Outcome]:
     try:
         from distributed import Client
     except ImportError:
@@ -533,7 +545,7 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report, threads, progress
     outcomes = []
     with Client(scheduler) as client:
         futures = {client.submit(run_entry, e, name, checkpoint_every, threads,
-                                 pure=False, key=f"suspsim-{e.run_id}"): e.task for e in todo}
+                                 command_line=command_line, pure=False, key=f"suspsim-{e.run_id}"): e.task for e in todo}
         progress.begin(rows)
         try:
             # outcomes from the futures; the running runs' figures from their live files

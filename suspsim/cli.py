@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import enum
 import os
+import shlex
 import sys
 import warnings
 from pathlib import Path
@@ -86,6 +87,20 @@ def _table(rows: list[list[str]]) -> str:
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
 
 
+def _client_command_line(paths: dict) -> str:
+    """This command line with the given path arguments (as typed -> absolute) replaced, for
+    the runs a Dask worker computes elsewhere."""
+    typed = {str(k): str(v) for k, v in paths.items() if k is not None}
+    args = []
+    for arg in sys.argv[1:]:
+        key, eq, value = arg.partition("=")
+        if eq and key.startswith("--") and value in typed:
+            args.append(f"{key}={typed[value]}")
+        else:
+            args.append(typed.get(arg, arg))
+    return shlex.join([Path(sys.argv[0]).name if sys.argv else "suspsim", *args])
+
+
 def _label_cells(entry, columns) -> list[str]:
     return [str(entry.labels.get(c, "")) for c in columns]
 
@@ -141,6 +156,11 @@ def run(
     display = CampaignProgress(stream=sys.stderr, log_every=log_every, quiet=quiet)
     log = display.log
     out_dir = out or camp.default_out_dir(campaign)
+    command_line = None
+    if executor == Executor.dask:  # the workers run elsewhere: paths as this client sees them
+        out_dir = out_dir.absolute()
+        command_line = _client_command_line({campaign_file: campaign_file.absolute(),
+                                             out: out_dir})
     if task is None:
         for var in ARRAY_TASK_VARIABLES:
             if os.environ.get(var, "").isdigit():
@@ -153,7 +173,7 @@ def run(
             campaign, out_dir, task=task, workers=workers, executor=executor.value,
             scheduler=scheduler, checkpoint_every=checkpoint_every, log=log, threads=threads,
             on_outcome=lambda e, o: done_rows.append((e, o)) if o.status in camp.FINISHED
-            else None, progress=display,
+            else None, progress=display, command_line=command_line,
         )
     except camp.InfeasibleRuns as exc:
         typer.echo(f"error: {campaign_file}: {exc}", err=True)

@@ -8,6 +8,7 @@ traceback from the netCDF or zip layers; quarantine() moves an unreadable file a
 
 from __future__ import annotations
 
+import contextvars
 import datetime as _dt
 import errno
 import functools
@@ -150,9 +151,30 @@ def provenance() -> dict[str, str | int]:
     }
 
 
+# the command line a run records when it is not this process's own: a Dask task records
+# its client's (set per task, in the worker thread that runs it; see recorded_command_line)
+_CLIENT_COMMAND_LINE: contextvars.ContextVar[str | None] = contextvars.ContextVar(
+    "client_command_line", default=None)
+
+
 def command_line() -> str:
-    """The command line of this process (a pool worker inherits its parent's)."""
+    """The command line of this process (a pool worker inherits its parent's), or the
+    client's one while a Dask task runs under recorded_command_line."""
+    given = _CLIENT_COMMAND_LINE.get()
+    if given is not None:
+        return given
     return shlex.join([Path(sys.argv[0]).name if sys.argv else "python", *sys.argv[1:]])
+
+
+@contextmanager
+def recorded_command_line(line: str | None):
+    """Within the block, files written by this thread record `line` as their command line
+    (None: this process's own)."""
+    token = _CLIENT_COMMAND_LINE.set(line)
+    try:
+        yield
+    finally:
+        _CLIENT_COMMAND_LINE.reset(token)
 
 
 def cf_attributes(title: str, prov: dict) -> dict[str, str]:

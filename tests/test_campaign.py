@@ -156,3 +156,81 @@ def test_shipped_campaigns_expand_and_round_trip(path):
         # what a run dataset stores must read back to the same run (collect relies on it)
         again = type(cfg).model_validate_json(cfg.model_dump_json())
         assert again.run_id == cfg.run_id and again.rates() == cfg.rates()
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    """A real `dask scheduler` and `dask worker` (loopback, free ports), each started in its
+    own working directory, as on a cluster; yields (scheduler address, worker folder). Both
+    processes are stopped at the end."""
+    pytest.importorskip("distributed")
+    import json
+    import os
+    import shutil
+    import subprocess
+    import time
+
+    dask = shutil.which("dask")
+    if dask is None:
+        pytest.skip("no `dask` command")
+    worker_dir = tmp_path / "worker_cwd"
+    worker_dir.mkdir()
+    info = tmp_path / "scheduler.json"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    procs = []
+    try:
+        procs.append(subprocess.Popen(
+            [dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+             "--scheduler-file", str(info)], cwd=worker_dir, env=env,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        deadline = time.monotonic() + 60
+        while not info.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = json.loads(info.read_text())["address"]
+        procs.append(subprocess.Popen(
+            [dask, "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny",
+             "--no-dashboard"], cwd=worker_dir, env=env,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        distributed = pytest.importorskip("distributed")
+        with distributed.Client(address, timeout=60) as client:
+            client.wait_for_workers(1, timeout=60)
+        yield address, worker_dir
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+TINY = SMALL.replace("values = [0.05, 0.1]", "values = [0.1]").replace("strain = 0.3",
+                                                                       "strain = 0.15")
+
+
+def test_dask_writes_under_the_clients_folder(tmp_path, dask_cluster, monkeypatch):
+    """With the default (relative) output folder and a relative campaign file, the runs of
+    a Dask worker started elsewhere land in the client's results/<campaign>/ and record the
+    client's command line, not the worker's."""
+    address, worker_dir = dask_cluster
+    client_dir = tmp_path / "client_cwd"
+    client_dir.mkdir()
+    (client_dir / "c.toml").write_text(TINY)
+    monkeypatch.chdir(client_dir)
+    monkeypatch.setattr("sys.argv", ["suspsim", "run", "c.toml", "--executor", "dask",
+                                     "--scheduler", address])
+    result = cli.invoke(app, ["run", "c.toml", "--executor", "dask", "--scheduler", address])
+    assert result.exit_code == 0, result.output
+    runs = list((client_dir / "results" / "small" / "runs").glob("*.nc"))
+    assert len(runs) == 1, result.output
+    assert not (worker_dir / "results").exists()
+    entry = camp.entries(load_campaign(client_dir / "c.toml"), Path("results/small"))[0]
+    assert camp.status(entry)[0] in camp.FINISHED
+    with xr.open_dataset(runs[0]) as ds:
+        line = ds.attrs["command_line"]
+    assert line.startswith("suspsim run "), line
+    assert "dask worker" not in line and "dask-worker" not in line
+    # the campaign file and the output folder as the client resolves them
+    assert str(client_dir / "c.toml") in line, line
