@@ -418,6 +418,11 @@ STEADY_ATTRIBUTES = {
     "fit_reduced_chi2": "reduced chi-square of the fit of Boyer et al.'s law (per variant: "
                         "fit_<variant>_reduced_chi2, likewise for every fit_ attribute)",
     "fit_n_points": "runs in the fit of Boyer et al.'s law (dry runs as I_v = 0)",
+    "fit_verdict": "'identifiable', or 'refused: <reason>' when the runs do not determine the "
+                   "law's four parameters (then no fitted value is stored)",
+    "fit_runs": "run ids of the runs fitted, space-separated",
+    "fit_max_correlation": "largest |correlation| of two fitted parameters",
+    "fit_condition": "condition number of the fit's normal matrix (unit columns)",
     **{f"fit_{k}{suffix}": f"{what} of {k} in Boyer et al.'s law fitted to the campaign"
        for k in ("mu1", "mu2", "I0", "phi_m")
        for suffix, what in (("", "fitted value"), ("_err", "standard error"),

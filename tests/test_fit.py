@@ -1,11 +1,14 @@
 """The Boyer-law fit: known parameters are recovered within their intervals."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from suspsim.report.boyer import boyer_mu, boyer_phi
-from suspsim.report.fit import BOYER, NAMES, fit_boyer
+from suspsim.report.fit import BOYER, NAMES, fit_boyer, fit_table
 
+REFERENCE = Path(__file__).resolve().parents[1] / "validation" / "lubrication_terms.nc"
 IV = np.array([0.0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.45])
 TRUE = {"mu1": 0.36, "mu2": 0.8, "I0": 0.01, "phi_m": 0.6}
 
@@ -46,13 +49,84 @@ def test_boyer_values_are_not_what_the_fit_returns_for_other_data():
 
 
 def test_too_few_points_are_refused():
-    with pytest.raises(ValueError, match="3 distinct"):
-        fit_boyer([0.1, 0.2], [1.2, 1.5], [0.02, 0.02], [0.44, 0.40], [0.003, 0.003])
+    fit = fit_boyer([0.1, 0.2], [1.2, 1.5], [0.02, 0.02], [0.44, 0.40], [0.003, 0.003])
+    assert not fit.identifiable and "fewer than 2 values per parameter" in fit.refusal
     # two dry runs and two seeds at one I_v, whose measured I_v differ slightly: two
-    # levels, not three (such a fit came out degenerate, with I0 = 0)
-    with pytest.raises(ValueError, match=r"3 distinct I_v values \(got 2\)"):
-        fit_boyer([0.0, 0.0, 0.2003, 0.1998], [0.36, 0.37, 1.50, 1.52],
-                  [0.01] * 4, [0.576, 0.577, 0.389, 0.390], [0.001] * 4)
+    # levels (such a fit came out degenerate, with I0 = 0)
+    fit = fit_boyer([0.0, 0.0, 0.2003, 0.1998], [0.36, 0.37, 1.50, 1.52],
+                    [0.01] * 4, [0.576, 0.577, 0.389, 0.390], [0.001] * 4)
+    assert "2 distinct I_v" in fit.refusal
+    # three levels, six values: still fewer than two per parameter
+    fit = fit_boyer([0.0, 0.1, 0.2], [0.36, 1.2, 1.5], [0.01] * 3, [0.58, 0.44, 0.40],
+                    [0.001] * 3)
+    assert "3 distinct I_v" in fit.refusal
+    assert "Not identifiable" in fit_table(fit) and "±" not in fit_table(fit)
+
+
+def test_four_iv_four_parameters_is_refused_with_the_reason():
+    """Four I_v (no dry run) and four parameters: I0 is not determined (its interval spans
+    many decades); the fit is refused, with no number printed."""
+    iv = np.array([0.05, 0.1, 0.2, 0.3])
+    rng = np.random.default_rng(0)
+    mu = boyer_mu(iv, TRUE["mu1"], TRUE["mu2"], TRUE["I0"], TRUE["phi_m"])
+    phi = boyer_phi(iv, TRUE["phi_m"])
+    fit = fit_boyer(iv, mu + rng.normal(0, 0.01, 4), np.full(4, 0.01),
+                    phi + rng.normal(0, 0.002, 4), np.full(4, 0.002))
+    assert not fit.identifiable
+    assert "interval of I0 spans" in fit.refusal
+    table = fit_table(fit)
+    assert "Not identifiable" in table and fit.refusal in table
+    assert "| mu2 |" not in table and "±" not in table.replace(fit.refusal, "")
+    attrs = fit.attributes()
+    assert attrs["fit_verdict"] == "refused: " + fit.refusal
+    assert "fit_I0" not in attrs and "fit_mu2_ci95_low" not in attrs
+
+
+def test_each_identifiability_rule_refuses_alone():
+    from suspsim.report.fit import _refusal
+
+    fine = {k: (0.5, 1.0) for k in NAMES}
+    corr = np.eye(4)
+    assert _refusal(fine, corr, 10.0) == ""
+    assert "condition number" in _refusal(fine, corr, 1e7)
+    strong = corr.copy()
+    strong[0, 2] = strong[2, 0] = -0.995
+    assert "mu1 and I0 correlated at 0.9950" in _refusal(fine, strong, 10.0)
+    assert "spans 1.3 decades" in _refusal({**fine, "I0": (0.001, 0.02)}, corr, 10.0)
+    assert "reaches zero" in _refusal({**fine, "mu1": (-0.1, 0.5)}, corr, 10.0)
+
+
+def test_a_large_reduced_chi2_widens_the_intervals_and_is_said():
+    """Errors ten times too small: χ² grows a hundredfold, the intervals stay (widened by
+    √χ²), the fit is not refused and the table says the law misses the runs."""
+    iv, mu, mu_err, phi, phi_err = synthetic(5)
+    fair = fit_boyer(iv, mu, mu_err, phi, phi_err)
+    tight = fit_boyer(iv, mu, mu_err / 10, phi, phi_err / 10)
+    assert tight.identifiable and tight.reduced_chi2 > 50
+    for k in NAMES:
+        lo, hi = tight.intervals[k]
+        assert hi - lo > 0.5 * (fair.intervals[k][1] - fair.intervals[k][0]), k
+    assert "does not describe these runs within their errors" in fit_table(tight)
+
+
+def test_the_reference_fit_is_reported_with_intervals():
+    """validation/lubrication_terms.nc: the 'all' model (every lubrication term) is
+    identifiable, its intervals printed; 'normal' (mu2 in the thousands, I0 and mu2
+    traded off) is refused."""
+    import xarray as xr
+
+    from suspsim.report.fit import fit_campaign
+
+    with xr.open_dataset(REFERENCE) as ds:
+        fits = fit_campaign(ds)
+    good = fits["all"]
+    assert good.identifiable, good.refusal
+    assert "95 % interval" in fit_table(good)
+    for k in NAMES:
+        lo, hi = good.intervals[k]
+        assert 0 < lo < good.values[k] < hi
+    assert not fits["normal"].identifiable
+    assert "mu2 and I0 correlated" in fits["normal"].refusal
 
 
 def test_campaign_fits_per_variant_with_the_dry_runs():
@@ -74,8 +148,10 @@ def test_campaign_fits_per_variant_with_the_dry_runs():
                 "wet": ("run", [1] * (2 * n) + [0])})
     fits = fit_campaign(ds)
     assert set(fits) == {"all", "shifted"} and fits["all"].n_points == n + 1
+    assert fits["all"].identifiable and len(fits["all"].runs) == n + 1
     lo, hi = fits["all"].intervals["phi_m"]
     assert lo <= TRUE["phi_m"] <= hi
     assert fits["shifted"].values["mu2"] > fits["all"].values["mu2"] + 0.3  # its own data
     attrs = fit_attributes(fits)
     assert "fit_all_mu1" in attrs and "fit_shifted_phi_m_ci95_low" in attrs
+    assert attrs["fit_all_verdict"] == "identifiable"

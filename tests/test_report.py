@@ -704,6 +704,17 @@ def test_report_command_on_a_tiny_campaign(tiny_campaign):
     for run_id in run_ids:
         assert f"| {run_id} |" in text
     assert "Fig. 7 skipped:" in text and "Fig. 12 skipped:" in text
+    # too few I_v for four parameters: the fit is refused, with its reason, everywhere
+    law = section(text, "The constitutive law fitted to this campaign")
+    assert "Not identifiable" in law and "fewer than 2 values per parameter" in law, law
+    assert "| mu1 |" not in law
+    page = (out / "report" / "report.html").read_text()
+    assert "Not identifiable" in page and "fewer than 2 values per parameter" in page
+    with xr.open_dataset(out / "steady.nc") as ds:
+        verdicts = {k: v for k, v in ds.attrs.items() if k.endswith("_verdict")}
+        assert verdicts and all(v.startswith("refused: fewer than 2 values per parameter")
+                                for v in verdicts.values()), verdicts
+        assert not [k for k in ds.attrs if k.endswith("_mu1")]
     for name in ("fig9", "fig10", "fig11"):  # the dry run, outside any series, is added
         caption = section(text, "Figures").split(f"({name}.png)")[1].split("###")[0]
         assert "is the I_v → 0 reference" in caption, name
