@@ -32,6 +32,11 @@ OutOpt = Annotated[
     Path | None, typer.Option("--out", help="output folder (default results/<campaign>/)")
 ]
 
+FitUnsteadyOpt = Annotated[
+    bool, typer.Option("--fit-unsteady", help="fit Boyer's law to the runs without a steady "
+                       "state (status unsteady) too; by default they are left out")
+]
+
 
 class Executor(enum.StrEnum):
     """Where the runs of `suspsim run` go (shown as choices in the help)."""
@@ -275,6 +280,7 @@ def collect(
             "are added, the same selection applying; a run also in DIR is taken from DIR "
             "(repeatable)")
     ] = None,
+    fit_unsteady: FitUnsteadyOpt = False,
 ) -> None:
     """Merge finished runs into DIR/steady.nc: all runs of the folder DIR (warns when it
     holds several campaigns or runs of none), those of --campaign NAME, or exactly the
@@ -301,7 +307,7 @@ def collect(
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", CollectWarning)
         try:
-            ds = collect_runs(out_dir, selection, include or ())
+            ds = collect_runs(out_dir, selection, include or (), fit_unsteady=fit_unsteady)
         except (FileNotFoundError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
@@ -352,6 +358,7 @@ def report(
                                  "each variant it shares with this campaign, beside the "
                                  "runs of the same name)")
     ] = None,
+    fit_unsteady: FitUnsteadyOpt = False,
 ) -> None:
     """Render the figures the results support and a summary page into DIR/report/
     (report.md and report.html). report.md describes the figures of this invocation;
@@ -364,7 +371,8 @@ def report(
     try:
         path = build.build_report(out_dir, figures=names, formats=kinds, log_iv=log_iv,
                                   log=_log, reference=reference,
-                                  reference_variant=reference_variant)
+                                  reference_variant=reference_variant,
+                                  fit_unsteady=fit_unsteady)
     except (FileNotFoundError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None

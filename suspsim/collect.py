@@ -116,7 +116,7 @@ def select_runs(out_dir: Path, campaign: str | Campaign | None = None,
 
 
 def collect(out_dir: Path, campaign: str | Campaign | None = None,
-            include: Sequence[Path] = ()) -> xr.Dataset:
+            include: Sequence[Path] = (), fit_unsteady: bool = False) -> xr.Dataset:
     """Merge the finished runs' steady-state results into one dataset on dimension `run`
     (indexed by the run ids; which runs: see the module docstring), with coordinates for
     what the campaign varies (I_v: the nominal value; the measured one is I_v_measured;
@@ -128,7 +128,8 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
     include: collected datasets (steady.nc files) made elsewhere, say on another machine
     or from an earlier copy of DIR, whose runs are added to those of DIR: a run in both is
     taken from DIR, and the campaign selection applies to them too (with a campaign file,
-    its labels and task numbers). The fit is made again over all the runs."""
+    its labels and task numbers). The fit is made again over all the runs, the unsteady
+    ones only with fit_unsteady."""
     out_dir = Path(out_dir)
     included = [_read_collected(Path(p)) for p in include]
     elsewhere = frozenset(str(r) for ds in included for r in ds.run.values)
@@ -168,7 +169,8 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
     if include:  # for the report, which collects again when a run finishes later
         out.attrs["included"] = json.dumps([str(p) for p in include])  # as given
     # the constitutive law fitted to the campaign, per model (variant), beside Boyer's
-    out.attrs.update(fit_attributes(fit_campaign(out)))
+    out.attrs.update(fit_attributes(fit_campaign(out, unsteady=fit_unsteady)),
+                     fit_with_unsteady=int(fit_unsteady))
     io.write_atomic(out, steady_path(out_dir))
     return out
 

@@ -421,6 +421,8 @@ STEADY_ATTRIBUTES = {
     "fit_verdict": "'identifiable', or 'refused: <reason>' when the runs do not determine the "
                    "law's four parameters (then no fitted value is stored)",
     "fit_runs": "run ids of the runs fitted, space-separated",
+    "fit_with_unsteady": "1 if the fits take the runs of status 'unsteady' too (collect "
+                         "--fit-unsteady), 0 if they leave them out",
     "fit_max_correlation": "largest |correlation| of two fitted parameters",
     "fit_condition": "condition number of the fit's normal matrix (unit columns)",
     **{f"fit_{k}{suffix}": f"{what} of {k} in Boyer et al.'s law fitted to the campaign"

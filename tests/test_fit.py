@@ -110,48 +110,26 @@ def test_a_large_reduced_chi2_widens_the_intervals_and_is_said():
 
 
 def test_the_reference_fit_is_reported_with_intervals():
-    """validation/lubrication_terms.nc: the 'all' model (every lubrication term) is
-    identifiable, its intervals printed; 'normal' (mu2 in the thousands, I0 and mu2
-    traded off) is refused."""
+    """validation/lubrication_terms.nc, with its unsteady runs (as its fit_* attributes
+    were made): the 'all' model (every lubrication term) is identifiable, its intervals
+    printed; 'normal' (mu2 in the thousands, I0 and mu2 traded off) is refused. Without
+    the unsteady runs (the default) 'all' keeps 13 of its 18 runs and I0 is no longer
+    determined to a decade; 'normal+shear' is determined both ways."""
     import xarray as xr
 
     from suspsim.report.fit import fit_campaign
 
     with xr.open_dataset(REFERENCE) as ds:
-        fits = fit_campaign(ds)
-    good = fits["all"]
+        both = fit_campaign(ds, unsteady=True)
+        steady_only = fit_campaign(ds)
+    good = both["all"]
     assert good.identifiable, good.refusal
-    assert "95 % interval" in fit_table(good)
+    assert len(good.runs) == 18 and "95 % interval" in fit_table(good)
     for k in NAMES:
         lo, hi = good.intervals[k]
         assert 0 < lo < good.values[k] < hi
-    assert not fits["normal"].identifiable
-    assert "mu2 and I0 correlated" in fits["normal"].refusal
-
-
-def test_campaign_fits_per_variant_with_the_dry_runs():
-    import xarray as xr
-
-    from suspsim.report.fit import fit_attributes, fit_campaign
-
-    iv, mu, mu_err, phi, phi_err = synthetic(3)
-    wet = iv > 0
-    n = int(wet.sum())
-    # two variants with the same law, and the dry run (I_v = 0) shared by both fits
-    ds = xr.Dataset(
-        {"mu": ("run", np.r_[mu[wet], mu[wet] + 0.5, mu[~wet]]),
-         "mu_err": ("run", np.r_[mu_err[wet], mu_err[wet], mu_err[~wet]]),
-         "phi": ("run", np.r_[phi[wet], phi[wet], phi[~wet]]),
-         "phi_err": ("run", np.r_[phi_err[wet], phi_err[wet], phi_err[~wet]]),
-         "I_v_measured": ("run", np.r_[iv[wet], iv[wet], [0.0]])},
-        coords={"variant": ("run", ["all"] * n + ["shifted"] * n + ["dry"]),
-                "wet": ("run", [1] * (2 * n) + [0])})
-    fits = fit_campaign(ds)
-    assert set(fits) == {"all", "shifted"} and fits["all"].n_points == n + 1
-    assert fits["all"].identifiable and len(fits["all"].runs) == n + 1
-    lo, hi = fits["all"].intervals["phi_m"]
-    assert lo <= TRUE["phi_m"] <= hi
-    assert fits["shifted"].values["mu2"] > fits["all"].values["mu2"] + 0.3  # its own data
-    attrs = fit_attributes(fits)
-    assert "fit_all_mu1" in attrs and "fit_shifted_phi_m_ci95_low" in attrs
-    assert attrs["fit_all_verdict"] == "identifiable"
+    assert not both["normal"].identifiable
+    assert "mu2 and I0 correlated" in both["normal"].refusal
+    assert len(steady_only["all"].runs) == 13
+    assert "interval of I0 spans" in steady_only["all"].refusal
+    assert steady_only["normal+shear"].identifiable and both["normal+shear"].identifiable

@@ -897,3 +897,97 @@ def test_reference_table_for_a_campaign_without_roughness(tmp_path):
     rows = overlay.table(ref, campaign).splitlines()[2:]
     assert len(rows) == 1 and rows[0].startswith("| viscosity (2) | 0.2 |")
     assert "-2.0 %" in rows[0]
+
+
+# -- runs without a steady state --------------------------------------------------------
+def with_status(ds: xr.Dataset, unsteady: list[int]) -> xr.Dataset:
+    status = np.array(["done"] * ds.sizes["run"], dtype=object)
+    status[unsteady] = "unsteady"
+    return ds.assign_coords(status=("run", status.astype(str)))
+
+
+def open_markers(ax) -> list:
+    """Lines of markers only, with a white face: the unsteady points (and their legend
+    proxy, which has no data)."""
+    return [ln for ln in ax.lines if ln.get_linestyle() == "None"
+            and ln.get_markerfacecolor() in ("white", (1.0, 1.0, 1.0, 1.0))]
+
+
+@pytest.mark.parametrize("figure", [F.fig9_iv_scaling, F.fig10_lubrication_terms,
+                                    F.fig12_roughness, F.fig11_mu_decomposition])
+def test_unsteady_runs_have_open_markers_and_a_legend_entry(figure):
+    rows = [{"I_v": 0.0, "variant": "dry"}] + [
+        {"I_v": iv, "series": s, "variant": "all", "roughness": eps}
+        for s, eps in (("viscosity", 0.01), ("pressure", 0.1)) for iv in (0.01, 0.1, 0.3)]
+    ds = with_status(steady_dataset(rows), [2, 6])  # I_v = 0.1 of the first, 0.3 of the last
+    axes = figure(ds)
+    first = axes[0] if isinstance(axes, tuple) else axes
+    points = [ln for ln in open_markers(first) if len(ln.get_xdata())]
+    x = np.concatenate([ln.get_xdata() for ln in points])
+    measured = ds["I_v_measured"].values
+    assert set(np.round(x, 9)) == set(np.round(measured[[2, 6]], 9))
+    assert F.UNSTEADY_LABEL in legend_texts(first)
+    # a campaign with every run steady has neither
+    plt.close("all")
+    axes = figure(with_status(steady_dataset(rows), []))
+    first = axes[0] if isinstance(axes, tuple) else axes
+    assert not open_markers(first) and F.UNSTEADY_LABEL not in legend_texts(first)
+
+
+def test_the_fit_leaves_unsteady_runs_out_unless_asked_and_says_which(tmp_path):
+    from suspsim.report.fit import fit_campaign
+
+    rows = [{"I_v": 0.0, "variant": "dry"}] + [
+        {"I_v": iv, "series": "viscosity", "variant": "all"}
+        for iv in (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3)]
+    ds = with_status(steady_dataset(rows), [6, 7])
+    default = fit_campaign(ds)["all"]
+    assert default.runs == ("run000", "run001", "run002", "run003", "run004", "run005")
+    both = fit_campaign(ds, unsteady=True)["all"]
+    assert len(both.runs) == 8
+    out = tmp_path / "out"
+    io.write_atomic(ds, out / "steady.nc")
+    text = section(build.build_report(out, figures=["fig10"], formats=("png",)).read_text(),
+                   "The constitutive law fitted to this campaign")
+    assert "left out (2: run006, run007)" in text and "--fit-unsteady" in text
+    assert "Runs fitted (6): run000, run001, run002, run003, run004, run005." in text
+    text = section(build.build_report(out, figures=["fig10"], formats=("png",),
+                                      fit_unsteady=True).read_text(),
+                   "The constitutive law fitted to this campaign")
+    assert "Runs fitted (8)" in text and "take part" in text
+
+
+def test_collect_fit_unsteady_option(tiny_campaign, tmp_path):
+    """All three tiny runs are unsteady: by default no run is fitted, with the switch all
+    three are (and steady.nc says which choice was made)."""
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(tiny_campaign / "runs", out / "runs")
+    assert cli.invoke(app, ["collect", str(out)]).exit_code == 0
+    with xr.open_dataset(out / "steady.nc") as ds:
+        assert ds.attrs["fit_with_unsteady"] == 0
+        runs = [v for k, v in ds.attrs.items() if k.startswith("fit_") and k.endswith("_runs")]
+        assert runs == [""]
+    result = cli.invoke(app, ["collect", str(out), "--fit-unsteady"])
+    assert result.exit_code == 0, result.output
+    with xr.open_dataset(out / "steady.nc") as ds:
+        assert ds.attrs["fit_with_unsteady"] == 1
+        (runs,) = [v for k, v in ds.attrs.items() if k.startswith("fit_") and k.endswith("_runs")]
+        assert sorted(runs.split()) == sorted(ds.run_id.values.tolist())
+
+
+def test_reference_table_counts_the_unsteady_runs(tmp_path):
+    from suspsim.report import overlay
+
+    path = reference_file(tmp_path)
+    with xr.open_dataset(path) as ds:
+        marked = with_status(ds.load(), [1])  # one seed at I_v = 0.02
+    io.write_atomic(marked, path)
+    ref = overlay.load_reference(path)
+    assert list(ref.series[0].unsteady) == [1, 0]
+    campaign = with_status(steady_dataset([{"I_v": 0.02, "variant": "all",
+                                            "series": "viscosity"}]), [0])
+    table = overlay.table(ref, campaign)
+    assert "unsteady (runs / reference)" in table
+    assert "| 1 of 1 / 1 of 2 |" in table

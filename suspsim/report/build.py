@@ -567,7 +567,7 @@ def _date(path: Path) -> str:
 
 def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
               formats: Sequence[str], others: Sequence[Path], log_iv: bool,
-              reference: overlay.Reference | None = None) -> str:
+              reference: overlay.Reference | None = None, fit_unsteady: bool = False) -> str:
     title = steady.attrs.get("campaign", "") or "campaign"
     not_done = [r for r in infos if not r.done]
     written = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
@@ -623,17 +623,26 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
                  "the same way per variant, series and roughness (the number of runs in "
                  "brackets); Δ is this campaign minus the reference, with the combined "
                  "error in σ."), "", overlay.table(reference, steady), ""]
-    fits = fit_campaign(steady)
+    fits = fit_campaign(steady, unsteady=fit_unsteady)
     if fits:
+        unsteady = F.unsteady_runs(steady)
+        left_out = ([] if fit_unsteady or "run_id" not in steady.coords
+                    else [str(r) for r in steady["run_id"].values[unsteady]])
+        which = ("Runs of status `unsteady` take part (`--fit-unsteady`)." if fit_unsteady
+                 else "Runs of status `unsteady` are left out"
+                 + (f" ({len(left_out)}: {', '.join(left_out)}); `--fit-unsteady` takes "
+                    "them in." if left_out else "."))
         out += ["## The constitutive law fitted to this campaign", "",
                 ("Boyer et al.'s forms mu(I_v) = mu1 + (mu2 − mu1)/(1 + I0/I_v) + I_v + "
                  "(5/2) phi_m I_v^½ and phi(I_v) = phi_m/(1 + I_v^½), fitted together by "
                  "least squares weighted by the runs' standard errors (phi: phi_contact); dry "
-                 "runs enter as I_v = 0. Also in steady.nc's attributes (fit_*)."), ""]
+                 "runs enter as I_v = 0. Also in steady.nc's attributes (fit_*). " + which),
+                ""]
         for variant, fit in fits.items():
             if variant:
                 out += [f"### {variant}", ""]
-            out += [fit_table(fit), ""]
+            out += [fit_table(fit), "",
+                    f"Runs fitted ({len(fit.runs)}): {', '.join(fit.runs) or 'none'}.", ""]
     return "\n".join(out)
 
 
@@ -650,7 +659,7 @@ def _check(values: Sequence[str], allowed: Sequence[str], what: str) -> list[str
 def build_report(out_dir: Path, figures: Sequence[str] | None = None,
                  formats: Sequence[str] = ("png", "pdf"), log_iv: bool = False,
                  log: Callable[[str], None] | None = None, reference: Path | None = None,
-                 reference_variant: str | None = None) -> Path:
+                 reference_variant: str | None = None, fit_unsteady: bool = False) -> Path:
     """Render the figures the results support into DIR/report/<name>.<format> and write
     DIR/report/report.md and report.html (the same page, figures inline); returns the
     path of report.md.
@@ -658,7 +667,8 @@ def build_report(out_dir: Path, figures: Sequence[str] | None = None,
     figures: names from FIGURES (default all); formats: from FORMATS; log_iv: logarithmic
     I_v axes (figures 9 to 12); reference: another campaign's steady.nc whose points are
     drawn beside this one's in figures 9 to 12 and compared in a table, of the variant
-    reference_variant (overlay.load_reference). Deletes nothing: figure files of earlier
+    reference_variant (overlay.load_reference); fit_unsteady: the law is fitted to the
+    runs of status 'unsteady' too (default: to the others only). Deletes nothing: figure files of earlier
     invocations are listed on the page apart from this invocation's. Raises
     FileNotFoundError when DIR holds no results and ValueError for an unknown name or an
     unusable reference."""
@@ -697,7 +707,7 @@ def build_report(out_dir: Path, figures: Sequence[str] | None = None,
         outcomes.append(outcome)
     written = {p for o in outcomes for p in o.files}
     others = [p for p in figure_files(report_dir) if p not in written]
-    text = _markdown(steady, outcomes, infos, formats, others, log_iv, ref)
+    text = _markdown(steady, outcomes, infos, formats, others, log_iv, ref, fit_unsteady)
     path = report_dir / "report.md"
     with io.atomic_file(path) as tmp:
         tmp.write_text(text, encoding="utf-8")

@@ -19,6 +19,10 @@ I_v figures they are the I_v → 0 reference, a dotted horizontal line (mean) ov
 band (± standard error) marked "dry" at the left edge, never a point at I_v = 0 of a series.
 The Boyer law's own I_v → 0 limit is mu1 and phi_m.
 
+Runs that finished without a steady state (status `unsteady`: their averages are over a
+window too short or still drifting) are drawn with open markers, with a legend entry
+saying so, on every steady-state figure.
+
 Legends are kept off the data: one legend per figure below the panels when the figure
 uses matplotlib's constrained layout (which makes room for it), else to the right of the
 last panel (see legend_outside).
@@ -38,6 +42,7 @@ from matplotlib.legend import Legend
 from matplotlib.ticker import MaxNLocator
 
 from .boyer import boyer_mu, boyer_mu_contact, boyer_phi
+from .fit import unsteady_mask
 
 
 class NotEnoughData(ValueError):
@@ -185,6 +190,8 @@ def _dry_label(steady: xr.Dataset, i: int) -> str:
     label = r"dry ($I_v \to 0$"
     if "I" in steady and np.isfinite(float(steady["I"].values[i])):
         label += rf", $I$ = {float(steady['I'].values[i]):.2g}"
+    if unsteady_mask(steady)[i]:
+        label += ", unsteady"
     return label + ")"
 
 
@@ -202,10 +209,27 @@ def _draw_dry(ax: Axes, steady: xr.Dataset, i: int, name: str, scale: float = 1.
                 bbox={"boxstyle": "square,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8})
 
 
-def _errorbar(ax: Axes, x, y, yerr=None, xerr=None, label: str | None = None):
-    """Markers with error bars, joined by a thin line (NaN errors draw no bar)."""
-    return ax.errorbar(x, y, yerr=yerr, xerr=xerr, fmt="o-", ms=4, lw=1, capsize=2,
+def _errorbar(ax: Axes, x, y, yerr=None, xerr=None, label: str | None = None,
+              open_points=None):
+    """Markers with error bars, joined by a thin line (NaN errors draw no bar); the points
+    where the mask open_points is True (unsteady runs) get open markers, and the axes a
+    legend entry saying what they mean."""
+    bars = ax.errorbar(x, y, yerr=yerr, xerr=xerr, fmt="o-", ms=4, lw=1, capsize=2,
                        label=label)
+    if open_points is not None and np.any(open_points):
+        colour = bars[0].get_color()
+        ax.plot(np.asarray(x)[open_points], np.asarray(y)[open_points], "o", ms=4, mfc="white",
+                mec=colour, mew=1.0, ls="none", zorder=bars[0].get_zorder() + 0.1)
+        if UNSTEADY_LABEL not in ax.get_legend_handles_labels()[1]:
+            ax.plot([], [], "o", ms=4, mfc="white", mec="0.2", ls="none",
+                    label=UNSTEADY_LABEL)
+    return bars
+
+
+UNSTEADY_LABEL = "open: unsteady (no steady state)"
+
+
+unsteady_runs = unsteady_mask  # [run] True for the runs of status 'unsteady'
 
 
 def _groups(ds: xr.Dataset, key: str) -> list[tuple[object, np.ndarray]]:
@@ -281,14 +305,17 @@ def _mu_phi_by(steady: xr.Dataset, key: str, label: Callable[[object], str], ax,
     iv, iv_err, usable = _iv_points(steady, log_iv)
     mu, mu_err = steady_values(steady, "mu")
     phi, phi_err = steady_values(steady, "phi")
+    unsteady = unsteady_runs(steady)
     drawn = 0
     for value, idx in _groups(steady, key):
         idx = idx[usable[idx] & np.isfinite(mu[idx])]
         if idx.size == 0:  # dry runs, or runs too short for a steady state
             continue
         idx = idx[np.argsort(iv[idx], kind="stable")]
-        _errorbar(ax_mu, iv[idx], mu[idx], mu_err[idx], iv_err[idx], label(value))
-        _errorbar(ax_phi, iv[idx], phi[idx], phi_err[idx], iv_err[idx], label(value))
+        _errorbar(ax_mu, iv[idx], mu[idx], mu_err[idx], iv_err[idx], label(value),
+                  unsteady[idx])
+        _errorbar(ax_phi, iv[idx], phi[idx], phi_err[idx], iv_err[idx], label(value),
+                  unsteady[idx])
         drawn += 1
     if drawn == 0:
         raise NotEnoughData("no run with a fluid and a finite steady-state mu"
@@ -432,9 +459,10 @@ def fig11_mu_decomposition(steady: xr.Dataset, ax=None, boyer: bool = True,
     if order.size == 0:
         raise NotEnoughData("no run with a fluid and a finite steady-state T_y")
     x, xerr = iv[order], iv_err[order]
+    unsteady = unsteady_runs(steady)[order]
     if "mu" in steady:
         mu, mu_err = steady_values(steady, "mu")
-        _errorbar(ax, x, mu[order], mu_err[order], xerr, r"$\mu = T_x / T_y$")
+        _errorbar(ax, x, mu[order], mu_err[order], xerr, r"$\mu = T_x / T_y$", unsteady)
     for share in STRESS_SHARES:
         name = f"tau_{share}"
         if name not in steady or not _nonzero(steady[name].values[order]):
@@ -444,7 +472,7 @@ def fig11_mu_decomposition(steady: xr.Dataset, ax=None, boyer: bool = True,
         # error of a ratio, the two errors taken as independent (they are not quite: an
         # upper bound is not worth the complication at this precision)
         err = np.sqrt((tau_err / ty) ** 2 + (tau * ty_err / ty**2) ** 2)
-        _errorbar(ax, x, tau / ty, err, xerr, SHARE_LABELS[share] + r"$/T_y$")
+        _errorbar(ax, x, tau / ty, err, xerr, SHARE_LABELS[share] + r"$/T_y$", unsteady)
     ref = dry_reference(steady, "mu")
     if ref is not None:
         _draw_dry(ax, steady, ref, "mu")

@@ -219,12 +219,22 @@ def fit_table(fit: BoyerFit) -> str:
     return "\n".join(lines)
 
 
-def fit_campaign(steady) -> dict[str, BoyerFit]:
+def unsteady_mask(steady) -> np.ndarray:
+    """Boolean mask [run]: runs whose status coordinate is 'unsteady' (finished without a
+    steady state; their averages are over a window too short or still drifting)."""
+    n = steady.sizes["run"]
+    if "status" not in steady.coords and "status" not in steady:
+        return np.zeros(n, bool)
+    return np.asarray(steady["status"].values).astype(str) == "unsteady"
+
+
+def fit_campaign(steady, unsteady: bool = False) -> dict[str, BoyerFit]:
     """The law fitted to each variant of a collected campaign (xarray Dataset on `run`
     with I_v_measured (or I_v), mu, phi_contact (or phi) and their _err), dry runs (wet
-    = 0, or viscosity 0) taking part in every fit as its I_v = 0 point. Keys: the variant
-    labels ('' for a campaign without variants); a variant the runs do not determine has
-    a refused fit (BoyerFit.refusal)."""
+    = 0, or viscosity 0) taking part in every fit as its I_v = 0 point. Runs with status
+    'unsteady' take part only with unsteady=True. Keys: the variant labels ('' for a
+    campaign without variants); a variant the runs do not determine has a refused fit
+    (BoyerFit.refusal); BoyerFit.runs names the runs fitted."""
     n = steady.sizes["run"]
 
     def col(name, default=np.nan):
@@ -237,12 +247,14 @@ def fit_campaign(steady) -> dict[str, BoyerFit]:
     wet = (col("wet", 1.0) > 0) if "wet" in steady else col("viscosity", 1.0) > 0
     variant = (np.asarray(steady["variant"].values).astype(str) if "variant" in steady
                else np.full(n, ""))
-    run_ids = (np.asarray(steady["run"].values).astype(str) if "run" in steady.coords
+    id_name = next((c for c in ("run_id", "run") if c in steady.coords), None)
+    run_ids = (np.asarray(steady[id_name].values).astype(str) if id_name
                else np.array([str(k) for k in range(n)]))
     dry = ~wet
+    taken = np.ones(n, bool) if unsteady else ~unsteady_mask(steady)
     fits = {}
     for name in dict.fromkeys(variant[wet]):
-        sel = (wet & (variant == name)) | dry
+        sel = ((wet & (variant == name)) | dry) & taken
         x = np.where(dry, 0.0, iv)[sel]
         fit = fit_boyer(x, mu[sel], mu_err[sel], phi[sel], phi_err[sel])
         used = sel & _usable(np.where(dry, 0.0, iv), mu, mu_err, phi, phi_err)

@@ -25,7 +25,7 @@ from . import figures as F
 class ReferenceSeries:
     """One line of reference points: label (legend), its variant and roughness, iv [k]
     (nominal I_v), mu, mu_err, phi, phi_err [k] (dimensionless), runs [k] (seeds averaged
-    per point)."""
+    per point), unsteady [k] (how many of them have status 'unsteady')."""
 
     label: str
     variant: str
@@ -36,6 +36,7 @@ class ReferenceSeries:
     phi: np.ndarray
     phi_err: np.ndarray
     runs: np.ndarray
+    unsteady: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -106,6 +107,7 @@ def load_reference(path: Path, variant: str | None = None,
     iv = np.round(ds["I_v"].values.astype(float), 12)
     eps = _roughness(ds)
     names = _text(ds, "variant")
+    unsteady = F.unsteady_runs(ds)
     usable = ~F.dry_runs(ds) & np.isfinite(mu) & np.isfinite(iv)
     have = list(dict.fromkeys(names[usable].tolist()))
     if not have:
@@ -135,13 +137,13 @@ def load_reference(path: Path, variant: str | None = None,
             for x in sorted(set(iv[in_e].tolist())):
                 k = in_e[iv[in_e] == x]
                 rows.append((x, *_combine(mu[k], mu_err[k]), *_combine(phi[k], phi_err[k]),
-                             k.size))
+                             k.size, int(np.count_nonzero(unsteady[k]))))
             label = f"reference: {campaign}" + (f", {v}" if v else "")
             if np.isfinite(e):
                 label += rf", $\varepsilon_r$ = {e:g}"
             cols = np.array(rows, dtype=float).T
             series.append(ReferenceSeries(label, v, float(e), *cols[:5],
-                                          cols[5].astype(int)))
+                                          cols[5].astype(int), cols[6].astype(int)))
     return Reference(path, campaign, tuple(chosen), tuple(series), by_name,
                      str(ds.attrs.get("git_commit", "")))
 
@@ -149,16 +151,18 @@ def load_reference(path: Path, variant: str | None = None,
 def table(reference: Reference, steady: xr.Dataset) -> str:
     """Markdown: the campaign's lubricated runs, averaged over seeds per variant, series,
     roughness and I_v, beside the reference point of the same I_v and roughness (and
-    variant, when matched by name); differences with their combined error."""
+    variant, when matched by name); differences with their combined error; how many of
+    the runs averaged, on either side, are unsteady."""
     mu, mu_err = F.steady_values(steady, "mu")
     phi, phi_err = F.steady_values(steady, "phi")
     iv = np.round(steady["I_v"].values.astype(float), 12)
     usable = ~F.dry_runs(steady) & np.isfinite(mu)
+    unsteady = F.unsteady_runs(steady)
     # NaN roughness (none recorded) as None: NaN keys would never compare equal
     eps = [float(e) if np.isfinite(e) else None for e in _roughness(steady)]
     keys = list(zip(_text(steady, "variant"), _text(steady, "series"), eps, iv, strict=True))
-    lines = ["| runs | I_v | mu | mu reference | Δmu | phi | phi reference | Δphi |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [("| runs | I_v | mu | mu reference | Δmu | phi | phi reference | Δphi | "
+              "unsteady (runs / reference) |"), "|---|---|---|---|---|---|---|---|---|"]
     for key in dict.fromkeys(k for k, u in zip(keys, usable, strict=True) if u):
         variant, series, e, x = key
         match = [(s, int(np.flatnonzero(s.iv == x)[0]))
@@ -178,7 +182,9 @@ def table(reference: Reference, steady: xr.Dataset) -> str:
             f"{ref.mu[j]:.3f} ± {ref.mu_err[j]:.3f} | "
             f"{_difference(m, me, ref.mu[j], ref.mu_err[j])} | {p:.4f} ± {pe:.4f} | "
             f"{ref.phi[j]:.4f} ± {ref.phi_err[j]:.4f} | "
-            f"{_difference(p, pe, ref.phi[j], ref.phi_err[j], relative=False)} |")
+            f"{_difference(p, pe, ref.phi[j], ref.phi_err[j], relative=False)} | "
+            f"{int(np.count_nonzero(unsteady[idx]))} of {idx.size} / "
+            f"{ref.unsteady[j]} of {ref.runs[j]} |")
     if len(lines) == 2:
         return ("No lubricated run of this campaign has the I_v and roughness of a "
                 "reference point.")
