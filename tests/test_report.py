@@ -510,7 +510,8 @@ def assert_html_matches(md_path: Path):
     page = md_path.with_suffix(".html").read_text()
     assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
     assert re.findall(r'<img src="([^"]+)"', page) == images(text)
-    md_links = re.findall(r"(?<!!)\[[^\]]+\]\(([^)]+)\)", text)
+    # a link's text holds no bracket (a caption's "[0, π)" is no link text)
+    md_links = re.findall(r"(?<!!)(?<!\\)\[[^\[\]]+\]\(([^)\s]+)\)", text)
     assert re.findall(r'<a href="([^"]+)"', page) == md_links
     assert len(re.findall(r"<h[1-3]>", page)) == len(re.findall(r"^#{1,3} ", text, re.MULTILINE))
     assert page.count("<tr>") == text.count("\n| ")  # header and rows; the |---| rule is none
@@ -991,3 +992,93 @@ def test_reference_table_counts_the_unsteady_runs(tmp_path):
     table = overlay.table(ref, campaign)
     assert "unsteady (runs / reference)" in table
     assert "| 1 of 1 / 1 of 2 |" in table
+
+
+# -- report.md and report.html: a Markdown library, user strings escaped -----------------
+INJECTIONS = {
+    "image": "![x](http://evil.example/track.png)",
+    "javascript": "[click](javascript:alert(1))",
+    "script": "<script>alert(1)</script>",
+    "onerror": "<img src=x onerror=alert(1)>",
+    "table": "a | b\n| c",
+}
+
+
+def _tags(page: str) -> list[tuple[str, dict]]:
+    from html.parser import HTMLParser
+
+    found = []
+
+    class Collect(HTMLParser):
+        def handle_starttag(self, tag, attrs):
+            found.append((tag, dict(attrs)))
+
+    Collect().feed(page)
+    return found
+
+
+def _assert_nothing_injected(page: str, figures: set[str]):
+    for tag, attrs in _tags(page):
+        assert tag not in ("script", "iframe", "object", "embed", "style") or (
+            tag == "style" and not attrs), tag
+        assert not [a for a in attrs if a.startswith("on")], (tag, attrs)
+        if tag == "img":
+            assert attrs["src"] in figures, attrs
+        if tag == "a":
+            assert ":" not in attrs["href"], attrs  # only the folder's own files
+
+
+@pytest.mark.parametrize("kind", sorted(INJECTIONS))
+def test_user_strings_cannot_inject_markup(tmp_path, kind):
+    """A variant, series and campaign name carrying Markdown or HTML shows as text in
+    report.md (rendered here by a permissive renderer, raw HTML on, as a viewer may) and
+    report.html; a table keeps its columns."""
+    from markdown_it import MarkdownIt
+
+    bad = INJECTIONS[kind]
+    rows = [{"I_v": 0.0, "variant": "dry"}] + [
+        {"I_v": iv, "series": s, "variant": v}
+        for v, s in ((bad, "viscosity"), ("all", bad)) for iv in (0.02, 0.2)]
+    ds = steady_dataset(rows)
+    ds.attrs["campaign"] = bad
+    out = tmp_path / "out"
+    io.write_atomic(ds, out / "steady.nc")
+    path = build.build_report(out, figures=["fig9", "fig10"], formats=("png",))
+    text = path.read_text()
+    figures = {p.name for p in (out / "report").glob("*.png")}
+    page = path.with_suffix(".html").read_text()
+    _assert_nothing_injected(page, figures)
+    _assert_nothing_injected(MarkdownIt("commonmark", {"html": True}).enable("table")
+                             .render(text), figures)
+    # every row of the run table has the header's number of cells
+    table = [ln for ln in section(text, "Steady state").splitlines() if ln.startswith("|")]
+    cells = {len(re.split(r"(?<!\\)\|", ln)) for ln in table}
+    assert len(cells) == 1, table
+    assert page.count("<tr>") == len(table) - 1  # header and rows, not the |---| rule
+    # and the string is there, as text
+    assert html_text(page).count(bad.replace("\n", " ")) >= 3
+
+
+def html_text(page: str) -> str:
+    from html.parser import HTMLParser
+
+    parts = []
+
+    class Text(HTMLParser):
+        def handle_data(self, data):
+            parts.append(data)
+
+    Text(convert_charrefs=True).feed(page)
+    return "".join(parts)
+
+
+def test_a_caption_with_brackets_keeps_its_one_link():
+    """'[0, π) … [PNG](fig13polar.png)': the interval is text, the link is the PNG."""
+    from suspsim.report import html
+
+    page = html.markdown_to_html("the bins on [0, π) mirrored onto [π, 2π) (a pair). "
+                                 "Files: [PNG](fig13polar.png).")
+    links = [(a["href"]) for tag, a in _tags(page) if tag == "a"]
+    assert links == ["fig13polar.png"]
+    assert '<a href="fig13polar.png">PNG</a>' in page
+    assert "the bins on [0, π) mirrored onto [π, 2π) (a pair)" in html_text(page)

@@ -35,6 +35,7 @@ from . import figures as F
 from . import html, network, overlay
 from .boyer import I0, MU1, MU2, PHI_M, boyer_mu, boyer_phi
 from .fit import fit_campaign, fit_table
+from .html import escape as md
 
 FIGURES = ("fig7", "fig8", "fig9", "fig10", "fig11", "fig12", "fig13", "fig13polar",
            "profiles", "network")
@@ -187,7 +188,7 @@ def _fix(steady: xr.Dataset, coord: str, keep_empty: bool = False) -> tuple[xr.D
     mask = values == best
     if keep_empty and text:
         mask |= values == ""
-    return steady.isel(run=np.flatnonzero(mask)), f"{coord} = {best}"
+    return steady.isel(run=np.flatnonzero(mask)), f"{coord} = {md(best)}"
 
 
 def _distinct(steady: xr.Dataset, coord: str) -> list:
@@ -234,7 +235,7 @@ def _plan_fig7(steady, infos):
     runs = [(c.name() if c.name() != u.name() else "coupled", c.load()),
             (u.name() if c.name() != u.name() else "uncoupled", u.load())]
     return Plan(3, lambda axes: F.fig7_transient(runs, ax=axes),
-                f"runs {c.run_id} (coupled) and {u.run_id} (uncoupled), I_v = "
+                f"runs {md(c.run_id)} (coupled) and {md(u.run_id)} (uncoupled), I_v = "
                 f"{c.viscous_number:.3g} and {u.viscous_number:.3g}")
 
 
@@ -247,7 +248,7 @@ def _plan_fig8(steady, infos):
     run = min(wet, key=lambda r: (abs(r.viscous_number - TARGET_IV), not r.coupled))
     ds = run.load()
     return Plan(1, lambda axes: F.fig8_stress_decomposition(ds, ax=axes[0]),
-                f"run {run.run_id} ({run.name()}, I_v = {run.viscous_number:.3g})")
+                f"run {md(run.run_id)} ({md(run.name())}, I_v = {run.viscous_number:.3g})")
 
 
 def _with_dry(steady: xr.Dataset, subset: xr.Dataset) -> xr.Dataset:
@@ -270,7 +271,7 @@ def _with_dry_note(caption: str, subset: xr.Dataset) -> str:
     if i is None:
         return caption
     run_id = subset["run_id"].values[i] if "run_id" in subset.coords else i
-    return (f"{caption}. The dry run {run_id} is the I_v → 0 reference (dotted line; grey "
+    return (f"{caption}. The dry run {md(run_id)} is the I_v → 0 reference (dotted line; grey "
             "band: ± its standard error), not a point at I_v = 0: the Boyer law's I_v → 0 "
             f"limit is mu1 = {MU1} and phi_m = {PHI_M}, which a dry run approaches only as "
             "its inertial number I → 0")
@@ -280,14 +281,14 @@ def _plan_fig9(steady, infos, log_iv=False, reference=None):
     series = _distinct(steady, "series")
     if len(series) < 2:
         return Skip("the campaign has " + ("no control series" if not series else
-                    f"only one control series ({series[0]})"))
+                    f"only one control series ({md(series[0])})"))
     subset = steady.isel(run=np.flatnonzero(steady["series"].values != ""))
     # one variant: the one realised by the most series
     if len(_distinct(subset, "variant")) > 1:
         best = max(_distinct(subset, "variant"), key=lambda v: len(set(
             subset["series"].values[subset["variant"].values == v].tolist())))
         subset = subset.isel(run=np.flatnonzero(subset["variant"].values == best))
-        note = f"variant = {best}"
+        note = f"variant = {md(best)}"
     else:
         note = ""
     subset, note_eps = _fix(subset, "roughness")
@@ -301,7 +302,7 @@ def _plan_fig10(steady, infos, log_iv=False, reference=None):
     variants = _distinct(steady, "variant")
     if len(variants) < 2:
         return Skip("the campaign has " + ("no variants" if not variants else
-                    f"only one combination of hydrodynamic terms ({variants[0]})"))
+                    f"only one combination of hydrodynamic terms ({md(variants[0])})"))
     subset, note_series = _fix(steady, "series", keep_empty=True)
     subset, note_eps = _fix(subset, "roughness")
     return Plan(2, lambda axes: F.fig10_lubrication_terms(
@@ -322,7 +323,7 @@ def _plan_fig11(steady, infos, log_iv=False, reference=None):
         counts = wet["variant"].values.tolist()
         best = "all" if "all" in variants else max(variants, key=counts.count)
         wet = wet.isel(run=np.flatnonzero(wet["variant"].values == best))
-        note = f"variant = {best}"
+        note = f"variant = {md(best)}"
     wet, note_series = _fix(wet, "series")
     wet, note_eps = _fix(wet, "roughness")
     subset = _with_dry(steady, wet)
@@ -366,7 +367,7 @@ def _plan_fig13(steady, infos):
     runs = _micro_runs(steady, names)
     if not runs:
         return Skip("the microstructure variables are NaN in every run")
-    ids = ", ".join(str(steady["run_id"].values[i]) for i in runs)
+    ids = ", ".join(md(steady["run_id"].values[i]) for i in runs)
     return Plan(len(names), lambda axes: F.fig13_microstructure(steady, runs=runs, ax=axes),
                 f"runs {ids}", ncols=4)
 
@@ -380,7 +381,7 @@ def _plan_fig13polar(steady, infos):
     names = F.polar_variables(steady, runs)
     if not runs or not names:
         return Skip("the contact and stress densities are NaN or zero in every run")
-    ids = ", ".join(str(steady["run_id"].values[i]) for i in runs)
+    ids = ", ".join(md(steady["run_id"].values[i]) for i in runs)
     return Plan(len(names), lambda axes: F.fig13_polar(steady, runs=runs, ax=axes),
                 f"runs {ids}; theta from the flow direction x, counter-clockwise; the bins "
                 "on [0, π) mirrored onto [π, 2π) (a pair direction and its reverse are the "
@@ -413,7 +414,7 @@ def _plan_profiles(steady, infos):
         if len(set(map(str, values))) > 1:
             best = ("all" if key == "variant" and "all" in values else _most_common(values))
             chosen = [r for r in chosen if r.labels.get(key, "") == best]
-            notes.append(f"{key} = {best}")
+            notes.append(f"{key} = {md(best)}")
     chosen.sort(key=lambda r: r.viscous_number)
     if len(chosen) > MAX_MICRO_RUNS:
         keep = np.unique(np.round(np.linspace(0, len(chosen) - 1, MAX_MICRO_RUNS)).astype(int))
@@ -430,7 +431,7 @@ def _plan_profiles(steady, infos):
     names = F.profile_variables(loaded)
     if not names:
         return Skip("the gap profiles are NaN (or zero) in every run")
-    ids = ", ".join(f"{r.run_id} ({'dry' if not r.wet else f'I_v = {r.viscous_number:.3g}'})"
+    ids = ", ".join(f"{md(r.run_id)} ({'dry' if not r.wet else f'I_v = {r.viscous_number:.3g}'})"
                     for _, r in runs)
     caption = (f"runs {ids}" + (f" ({'; '.join(notes)})" if notes else "")
                + "; averages over each run's steady window in bins of y/H from the bottom "
@@ -456,10 +457,11 @@ def _plan_network(steady, infos, out_dir: Path):
     try:  # another module's reader on a file of another module's writer
         net = vtk.read_network(path)
     except Exception as exc:  # noqa: BLE001 - one unreadable snapshot must not stop the report
-        return Skip(f"{path.relative_to(out_dir)} could not be read ({type(exc).__name__}: {exc})")
+        return Skip(f"{md(path.relative_to(out_dir))} could not be read "
+                    f"({type(exc).__name__}: {md(exc)})")
     return Plan(1, lambda axes: network.force_network(axes[0], net, slab=NETWORK_SLAB),
-                f"run {run.run_id} ({run.name()}, I_v = {run.viscous_number:.3g}), "
-                f"{path.relative_to(out_dir)}; interactions whose midpoint is in the central "
+                f"run {md(run.run_id)} ({md(run.name())}, I_v = {run.viscous_number:.3g}), "
+                f"{md(path.relative_to(out_dir))}; interactions whose midpoint is in the central "
                 f"{NETWORK_SLAB:.0%} of the z period, line width proportional to |force|")
 
 
@@ -534,8 +536,8 @@ def steady_table(steady: xr.Dataset) -> str:
         return steady[name].values[i] if name in steady.coords else default
 
     for i in range(steady.sizes["run"]):
-        row = [str(coord("task", i)), str(coord("run_id", i)), str(coord("series", i)),
-               str(coord("variant", i)), f"{float(coord('roughness', i, np.nan)):g}"]
+        row = [md(coord("task", i)), md(coord("run_id", i)), md(coord("series", i)),
+               md(coord("variant", i)), f"{float(coord('roughness', i, np.nan)):g}"]
         if dry[i]:
             row += ["dry", "dry", _fmt(mu[i], mu_err[i]), _fmt(phi[i], phi_err[i]),
                     _fmt(bulk[i], bulk_err[i]), "dry", "dry", "n/a", "n/a", "n/a"]
@@ -548,7 +550,7 @@ def steady_table(steady: xr.Dataset) -> str:
                     _deviation(mu[i], mu_b[i]) if valid else "n/a",
                     _deviation(phi[i], phi_b[i]) if valid else "n/a",
                     _deviation(bulk[i], phi_b[i]) if valid else "n/a"]
-        row.append(str(coord("status", i, "done")))
+        row.append(md(coord("status", i, "done")))
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
@@ -576,10 +578,11 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
              "in the repository's docs/model.md (section 7, the targets); the black lines are "
              f"the Boyer et al. (2011) law (mu1 = {MU1}, mu2 = {MU2}, I0 = {I0}, "
              f"phi_m = {PHI_M}). I_v axes are {'logarithmic' if log_iv else 'linear'}.")
-    out = [f"# Report: {title}", "", intro, ""]
+    out = [f"# Report: {md(title)}", "", intro, ""]
     if not_done:
         out += [f"{len(not_done)} run(s) in `runs/` did not finish and are not shown: "
-                + ", ".join(f"{r.run_id} ({r.attrs.get('status', '?')})" for r in not_done), ""]
+                + ", ".join(f"{md(r.run_id)} ({md(r.attrs.get('status', '?'))})"
+                            for r in not_done), ""]
     drawn = [o for o in outcomes if o.files]
     out += ["## Figures", ""]
     out += ["The figures written by this invocation of `suspsim report`"
@@ -609,11 +612,11 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
             + DRY_TABLE_NOTE)
     out += ["## Steady state", "", note, "", steady_table(steady), ""]
     if reference is not None:
-        names = ", ".join(v for v in reference.variants if v)
+        names = ", ".join(md(v) for v in reference.variants if v)
         plural = "s" if len(reference.variants) > 1 else ""
-        what = f"`{reference.source}` (campaign {reference.campaign}" + (
+        what = f"{md(reference.source)} (campaign {md(reference.campaign)}" + (
             f", variant{plural} {names}" if names else "") + (
-            f", commit {reference.commit[:12]}" if reference.commit else "") + ")"
+            f", commit {md(reference.commit[:12])}" if reference.commit else "") + ")"
         if reference.by_name:
             what += ", each variant beside this campaign's runs of the same name"
         out += ["## Reference results", "",
@@ -627,7 +630,7 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
     if fits:
         unsteady = F.unsteady_runs(steady)
         left_out = ([] if fit_unsteady or "run_id" not in steady.coords
-                    else [str(r) for r in steady["run_id"].values[unsteady]])
+                    else [md(r) for r in steady["run_id"].values[unsteady]])
         which = ("Runs of status `unsteady` take part (`--fit-unsteady`)." if fit_unsteady
                  else "Runs of status `unsteady` are left out"
                  + (f" ({len(left_out)}: {', '.join(left_out)}); `--fit-unsteady` takes "
@@ -640,9 +643,10 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
                 ""]
         for variant, fit in fits.items():
             if variant:
-                out += [f"### {variant}", ""]
+                out += [f"### {md(variant)}", ""]
             out += [fit_table(fit), "",
-                    f"Runs fitted ({len(fit.runs)}): {', '.join(fit.runs) or 'none'}.", ""]
+                    f"Runs fitted ({len(fit.runs)}): {', '.join(map(md, fit.runs)) or 'none'}.",
+                    ""]
     return "\n".join(out)
 
 

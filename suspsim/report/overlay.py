@@ -19,6 +19,7 @@ import numpy as np
 import xarray as xr
 
 from . import figures as F
+from .html import escape
 
 
 @dataclass(frozen=True)
@@ -174,7 +175,7 @@ def table(reference: Reference, steady: xr.Dataset) -> str:
         idx = np.array([i for i, k in enumerate(keys) if k == key and usable[i]])
         m, me = _combine(mu[idx], mu_err[idx])
         p, pe = _combine(phi[idx], phi_err[idx])
-        name = " / ".join(str(v) for v in (variant, series) if v) or "(runs)"
+        name = " / ".join(escape(v) for v in (variant, series) if v) or "(runs)"
         if e is not None:
             name += f", ε_r = {e:g}"
         lines.append(
