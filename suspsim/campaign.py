@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import multiprocessing
 import os
 import signal
@@ -178,7 +179,7 @@ def status(entry: RunEntry) -> tuple[str, str]:
         st = str(attrs.get("status", "failed"))
         more = _still_to_do(entry, attrs) if st in FINISHED else ""
         if st in FINISHED and not more:
-            return st, str(attrs.get("error", ""))
+            return st, _unsteady_advice(attrs) if st == "unsteady" else str(attrs.get("error", ""))
         if st not in FINISHED:
             failed = str(attrs.get("error", ""))
     holder = live_holder(paths.lease)
@@ -203,6 +204,21 @@ def status(entry: RunEntry) -> tuple[str, str]:
     if paths.dataset.exists() and failed is None:  # finished, to be continued
         return "todo", "; ".join([more, *notes])
     return "todo", "; ".join(notes)
+
+
+def _unsteady_advice(attrs: dict) -> str:
+    """What an unsteady run lacks, from its dataset's attributes: the strain to shear to
+    (steady_strain_needed) when known, else its steady_reason."""
+    needed = float(attrs.get("steady_strain_needed", float("nan")))
+    stored = attrs.get("config")
+    try:
+        reached = RunConfig.model_validate_json(stored).loading.strain if stored else None
+    except ValueError:
+        reached = None
+    if math.isfinite(needed) and reached is not None and needed > reached:
+        return (f"shear to strain {needed:.3g} ({needed - reached:.2g} more) for a steady "
+                "state (set loading.strain; `run` continues it)")
+    return str(attrs.get("steady_reason", ""))
 
 
 def _still_to_do(entry: RunEntry, attrs: dict) -> str:

@@ -341,9 +341,10 @@ class CampaignProgress:
                 row.state = "running"
 
     def counts(self) -> dict[str, int]:
-        c = {s: 0 for s in ("done", "running", "failed", "skipped", "interrupted", "waiting")}
+        c = {s: 0 for s in ("done", "unsteady", "running", "failed", "skipped", "interrupted",
+                            "waiting")}
         for row in self.rows.values():
-            c["done" if row.state == "unsteady" else row.state] += 1
+            c[row.state] += 1
         return c
 
     def eta(self) -> float:
@@ -358,7 +359,9 @@ class CampaignProgress:
 
     def summary(self) -> str:
         c = self.counts()
-        text = (f"{c['done']} done, {c['running']} running, {c['failed']} failed, "
+        # an unsteady run finished without a steady state: not "done"
+        unsteady = f"{c['unsteady']} unsteady, " if c["unsteady"] else ""
+        text = (f"{c['done']} done, {unsteady}{c['running']} running, {c['failed']} failed, "
                 f"{c['waiting']} waiting")
         if c["skipped"]:
             text += f", {c['skipped']} skipped"

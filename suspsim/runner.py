@@ -455,6 +455,7 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: 
     stats = sim.statistics()
     attrs = {
         **_run_attrs(spec, meta, status, error or "", result.reason if result else ""),
+        "steady_strain_needed": result.strain_needed if result else float("nan"),
         "n_particles": sim.state.n,
         "n_glued_bottom": int((sim.state.group == BOTTOM).sum()),
         "n_glued_top": int((sim.state.group == TOP).sum()), "cell_length": sim.state.length,

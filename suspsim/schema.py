@@ -373,6 +373,9 @@ RUN_ATTRIBUTES = {
     "seed": "random seed of the packing", "status": "done, unsteady or failed",
     "error": "why a failed run stopped ('' otherwise)",
     "steady_reason": "why an unsteady run has no steady state ('' otherwise)",
+    "steady_strain_needed": "for a run short of effective samples: the strain to which it must "
+                            "shear for its steady window to hold them, at its measured "
+                            "statistical inefficiency (NaN otherwise)",
     "steady_method": "how the steady window was chosen and the errors computed",
     "stress_sign_convention": "the sign convention of the stresses",
     "packing_id": "id of the prepared packing the run started from",

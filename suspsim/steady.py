@@ -78,6 +78,7 @@ still small when n_eff is: coverage 0.67/0.51/0.48 (A/B/D, MSER windows) against
 0.61/0.42/0.41 by batch means.
 """
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -507,12 +508,20 @@ class SteadyResult:
     reason : "" if steady; otherwise sentences (joined by "; ") saying which criterion
         failed for which series, for a user.
     tested : the series that chose the window and were tested.
+    strain_needed : for a run short of effective samples (or of samples), the strain to
+        which it must shear for its window to hold them: the window's start plus
+        ``min_n_eff`` times the measured statistical inefficiency g of each short series,
+        in sample spacings (the largest over the tested series; a lower bound when there
+        was no window). NaN when steady, or when only a drift stands in the way. g
+        measured on a short window tends to be low, so this is a lower bound: on AR(1)
+        series short of samples by a factor ~2, half of those sheared to it are steady.
     """
     window: SteadyWindow | None
     stats: dict[str, SeriesStats]
     steady: bool
     reason: str
     tested: tuple[str, ...]
+    strain_needed: float = float("nan")
 
     def values(self) -> dict[str, tuple[float, float]]:
         """``name -> (mean, error)``, the form that :func:`steady_stats` returns."""
@@ -541,6 +550,25 @@ def series_stats(y: np.ndarray) -> SeriesStats:
 
 def _fmt(x: float) -> str:
     return f"{x:.3g}"
+
+
+def strain_for_n_eff(window: SteadyWindow, n: int, g: float, min_n_eff: float) -> float:
+    """Strain at which a window starting where `window` does would hold `min_n_eff`
+    effective samples of a series with statistical inefficiency `g` (samples per
+    independent sample, as measured over the window's `n` samples): min_n_eff·g samples
+    at the window's sample spacing. NaN without a usable g or spacing."""
+    if not (np.isfinite(g) and g > 0 and n >= 2):
+        return float("nan")
+    spacing = (window.strain_end - window.strain_start) / (n - 1)
+    return float(window.strain_start + (math.ceil(min_n_eff * g) - 1) * spacing)
+
+
+def _longer(needed: float, reached: float) -> str:
+    """The advice of a run short of effective samples: the strain to reach."""
+    if not np.isfinite(needed):
+        return "shear longer"
+    # g from a short window tends to be low (module docstring): a lower bound
+    return f"shear to strain {needed:.3g} at least ({needed - reached:.2g} more)"
 
 
 def assess(strain: np.ndarray, series: Mapping[str, np.ndarray], min_strain: float = 1.0, *,
@@ -605,15 +633,23 @@ def assess(strain: np.ndarray, series: Mapping[str, np.ndarray], min_strain: flo
     n_after = int(np.count_nonzero(strain >= min_strain))
     if n_after < min_samples:
         nan = {k: _NAN_STATS for k in series}
+        # at least min_samples samples after min_strain, each of them independent at best
+        spacing = float(np.median(np.diff(strain))) if strain.size >= 2 else float("nan")
+        needed = min_strain + (max(min_samples, math.ceil(min_n_eff)) - 1) * spacing
+        reached = float(strain[-1]) if strain.size else 0.0
+        advice = (f": shear to strain {needed:.3g} at least" if np.isfinite(needed)
+                  and needed > reached else "")
         reason = (f"only {n_after} samples after strain {min_strain:g} (need {min_samples}): "
-                  f"the run is too short")
-        return SteadyResult(None, nan, False, reason, tested)
+                  f"the run is too short{advice}")
+        return SteadyResult(None, nan, False, reason, tested,
+                            needed if np.isfinite(needed) else float("nan"))
     window = detect_window(strain, {k: series[k] for k in tested}, min_strain,
                            batch_size=batch_size, method=method, min_samples=min_samples)
     stats_ = {k: series_stats(np.asarray(v, dtype=float)[window.start : window.stop])
               for k, v in series.items()}
     reasons = []
     span = f"strain {window.strain_start:.3g}–{window.strain_end:.3g}"
+    short = {}  # the strain each series short of effective samples needs
     for name in tested:
         s = stats_[name]
         if s.n == 0:
@@ -626,8 +662,10 @@ def assess(strain: np.ndarray, series: Mapping[str, np.ndarray], min_strain: flo
                 f"({span}), {abs(s.drift_t):.1f} standard errors of that change "
                 f"(p = {s.drift_p:.2g})")
         elif not s.n_eff >= min_n_eff:
+            short[name] = strain_for_n_eff(window, s.n, s.g, min_n_eff)
             reasons.append(
                 f"{name} has only {s.n_eff:.1f} effective samples in the window ({span}; "
                 f"{s.n} samples, one independent per {s.g:.0f}): need {min_n_eff:g}, "
-                f"shear longer")
-    return SteadyResult(window, stats_, not reasons, "; ".join(reasons), tested)
+                + _longer(short[name], window.strain_end))
+    needed = max((v for v in short.values() if np.isfinite(v)), default=float("nan"))
+    return SteadyResult(window, stats_, not reasons, "; ".join(reasons), tested, needed)

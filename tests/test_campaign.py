@@ -234,3 +234,21 @@ def test_dask_writes_under_the_clients_folder(tmp_path, dask_cluster, monkeypatc
     assert "dask worker" not in line and "dask-worker" not in line
     # the campaign file and the output folder as the client resolves them
     assert str(client_dir / "c.toml") in line, line
+
+
+def test_an_unsteady_run_says_to_which_strain_to_shear(tmp_path, write_toml):
+    """The tiny run ends short of effective samples: the warning, `suspsim list` and the
+    dataset give the strain at which its window would hold them, beyond its own."""
+    out = tmp_path / "out"
+    result = cli.invoke(app, ["run", str(write_toml(TINY)), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    (path,) = (out / "runs").glob("*.nc")
+    with xr.open_dataset(path) as ds:
+        assert ds.attrs["status"] == "unsteady"
+        needed = float(ds.attrs["steady_strain_needed"])
+    assert needed > 0.15
+    assert f"shear to strain {needed:.3g} at least" in result.output
+    listed = cli.invoke(app, ["list", str(tmp_path / "c.toml"), "--out", str(out)])
+    assert listed.exit_code == 0, listed.output
+    assert f"shear to strain {needed:.3g}" in listed.output
+    assert f"({needed - 0.15:.2g} more)" in listed.output

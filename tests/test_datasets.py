@@ -587,13 +587,23 @@ def test_doc_tables_are_generated_from_the_schema():
         "docs/datasets.md is out of date: python -m suspsim.schema docs/datasets.md")
 
 
+def _generic(name: str) -> str:
+    """A fit attribute of one variant, fit_<variant>_<what>, as the schema declares it,
+    fit_<what> (the longest declared ending that matches); other names as they are."""
+    if not name.startswith("fit_") or name in schema.STEADY_ATTRIBUTES:
+        return name
+    fits = sorted((k for k in schema.STEADY_ATTRIBUTES if k.startswith("fit_")), key=len,
+                  reverse=True)
+    return next((k for k in fits if name.endswith(k[3:])), name)
+
+
 def test_doc_names_every_variable_coordinate_and_attribute(tiny):
     _, _, paths, steady = tiny
     prose = re.sub(r"```.*?```", "", DOC.read_text(), flags=re.DOTALL)  # code blocks out
     documented = set(re.findall(r"`([^`\n]+)`", prose))
     for path in [*paths.values(), steady]:
         with xr.open_dataset(path) as ds:
-            for name in [*_walk(ds), *ds.dims, *ds.attrs]:
+            for name in [*_walk(ds), *ds.dims, *map(_generic, ds.attrs)]:
                 assert name in documented, (path.name, name)
 
 
@@ -608,4 +618,5 @@ def test_schema_declares_every_name_a_dataset_gets(tiny):
                 var = lookup(name)
                 assert ds[name].attrs["units"] == var.units, (path.name, name)
                 assert tuple(ds[name].dims) == var.dims, (path.name, name)
-            assert set(ds.attrs) <= set(schema.RUN_ATTRIBUTES) | set(schema.STEADY_ATTRIBUTES)
+            assert set(map(_generic, ds.attrs)) <= (set(schema.RUN_ATTRIBUTES)
+                                                    | set(schema.STEADY_ATTRIBUTES))

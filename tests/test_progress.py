@@ -201,6 +201,14 @@ def test_terminal_display_prints_messages_and_stops(tmp_path):
     assert "1 done, 0 running, 0 failed, 1 waiting" in text  # the final campaign bar
 
 
+def test_unsteady_runs_are_counted_apart_from_done(tmp_path):
+    p = CampaignProgress(stream=stdio.StringIO(), log_every=0.0)
+    p.begin(rows(tmp_path, 3))
+    p.finished(0, "done")
+    p.finished(1, "unsteady")
+    assert p.summary().startswith("1 done, 1 unsteady, 0 running, 0 failed, 1 waiting")
+
+
 def _run(args, out, write_toml):
     return cli.invoke(app, ["run", str(write_toml(TINY)), "--out", str(out), *args])
 

@@ -444,3 +444,40 @@ def test_campaign_check_and_assess_agree_on_the_fewest_samples():
     from suspsim.steady import MIN_SAMPLES
 
     assert MIN_STEADY_SAMPLES == MIN_SAMPLES
+
+
+def test_assess_says_to_which_strain_a_short_run_must_shear():
+    """The advised strain gives the window min_n_eff effective samples at the measured g,
+    it is in the reason, and on AR(1) series (true g = 19) it is a fair lower bound: the
+    median advised window is 0.5-1.1 of the true 190 samples, and about half of the runs
+    sheared to it are steady."""
+    rng = np.random.default_rng(3)
+    spacing, min_strain, true_window = 0.01, 1.5, MIN_N_EFF * (1 + PHI) / (1 - PHI)
+    strain = np.arange(2000) * spacing
+    advised, steady_after = [], []
+    for _ in range(60):
+        y = ar1(rng, (2000,))
+        res = assess(strain[:250], {"mu": y[:250]}, min_strain)
+        if res.steady or not np.isfinite(res.strain_needed):
+            continue  # steady already, or drifting: no strain to advise
+        w, s = res.window, res.stats["mu"]
+        # the definition: ceil(min_n_eff g) samples from the window's start
+        samples = (res.strain_needed - w.strain_start) / spacing + 1
+        assert samples == pytest.approx(np.ceil(MIN_N_EFF * s.g), abs=1e-6)
+        assert res.strain_needed > w.strain_end
+        assert f"shear to strain {res.strain_needed:.3g} at least" in res.reason
+        advised.append(samples)
+        stop = round(res.strain_needed / spacing) + 1
+        steady_after.append(assess(strain[:stop], {"mu": y[:stop]}, min_strain).steady)
+    assert len(advised) >= 20
+    assert 0.5 * true_window <= np.median(advised) <= 1.1 * true_window
+    assert 0.35 <= np.mean(steady_after) <= 0.9
+
+
+def test_a_steady_or_drifting_run_has_no_strain_to_advise():
+    rng = np.random.default_rng(5)
+    strain = np.linspace(1.0, 11.0, 1000)
+    assert np.isnan(assess(strain, {"mu": rng.standard_normal(1000)}, 1.0).strain_needed)
+    res = assess(np.linspace(0.0, 1.06, 107), {"mu": np.ones(107)}, 1.0)
+    assert res.strain_needed == pytest.approx(1.0 + 9 * 0.01)  # ten samples after 1
+    assert "shear to strain 1.09 at least" in res.reason
