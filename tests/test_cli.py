@@ -56,10 +56,38 @@ def test_run_id_is_stable_and_sensitive():
     assert c.run_id != a.run_id and c.packing_id == a.packing_id  # a series reuses its packing
 
 
-def test_quickstart_end_to_end(tmp_path):
+def short_quickstart(tmp_path: Path) -> Path:
+    """The quickstart campaign at strain 3 (its own strain 20 takes ~1.5 min of shear: the
+    verdict at that strain is checked on its recorded result, below)."""
+    text = (ROOT / "campaigns" / "quickstart.toml").read_text()
+    assert "strain = 20.0" in text
+    path = tmp_path / "quickstart.toml"
+    path.write_text(text.replace("strain = 20.0", "strain = 3.0"))
+    return path
+
+
+def test_the_quickstart_ends_done():
+    """The README's first result: validation/quickstart.nc holds the campaign's runs (the
+    same run ids, i.e. configurations but for the strain) sheared to the campaign's strain,
+    and each ended `done` under the default steady-state criteria."""
     campaign = load_campaign(ROOT / "campaigns" / "quickstart.toml")
-    result = cli.invoke(app, ["run", str(ROOT / "campaigns" / "quickstart.toml"),
-                              "--out", str(tmp_path)])
+    runs = campaign.runs()
+    with xr.open_dataset(ROOT / "validation" / "quickstart.nc") as ds:
+        assert sorted(ds.run_id.values.tolist()) == sorted(c.run_id for c in runs)
+        for cfg in runs:
+            i = ds.run_id.values.tolist().index(cfg.run_id)
+            assert float(ds.steady_strain_end.values[i]) == pytest.approx(
+                cfg.loading.strain, abs=0.01)
+            assert str(ds.status.values[i]) == "done"
+            assert cfg.output.steady_min_strain == 2.0
+        assert float(ds.phi_n_eff.min()) >= 10 and float(ds.mu_n_eff.min()) >= 10
+
+
+def test_quickstart_end_to_end(tmp_path):
+    path = short_quickstart(tmp_path)
+    campaign = load_campaign(path)
+    tmp_path = tmp_path / "out"
+    result = cli.invoke(app, ["run", str(path), "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
     files = sorted((tmp_path / "runs").glob("*.nc"))
     assert len(files) == len(campaign.runs())
@@ -77,10 +105,8 @@ def test_quickstart_end_to_end(tmp_path):
         assert ds.attrs["status"] in ("done", "unsteady")  # finished (unsteady: too short)
         assert RunConfig.model_validate_json(ds.attrs["config"]).run_id == ds.attrs["run_id"]
     # a second invocation finds every run done and runs nothing
-    again = cli.invoke(app, ["run", str(ROOT / "campaigns" / "quickstart.toml"),
-                             "--out", str(tmp_path)])
+    again = cli.invoke(app, ["run", str(path), "--out", str(tmp_path)])
     assert again.exit_code == 0 and "skipped" in again.output
-    listing = cli.invoke(app, ["list", str(ROOT / "campaigns" / "quickstart.toml"),
-                               "--out", str(tmp_path)])
+    listing = cli.invoke(app, ["list", str(path), "--out", str(tmp_path)])
     finished = listing.output.count("done") + listing.output.count("unsteady")
     assert finished == len(campaign.runs())
