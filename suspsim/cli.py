@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import enum
 import os
+import shlex
 import sys
 import warnings
 from pathlib import Path
@@ -29,6 +30,11 @@ ARRAY_TASK_VARIABLES = ("SLURM_ARRAY_TASK_ID", "PBS_ARRAYID", "PBS_ARRAY_INDEX",
 CampaignArg = Annotated[Path, typer.Argument(help="campaign TOML file")]
 OutOpt = Annotated[
     Path | None, typer.Option("--out", help="output folder (default results/<campaign>/)")
+]
+
+FitUnsteadyOpt = Annotated[
+    bool, typer.Option("--fit-unsteady", help="fit Boyer's law to the runs without a steady "
+                       "state (status unsteady) too; by default they are left out")
 ]
 
 
@@ -86,6 +92,20 @@ def _table(rows: list[list[str]]) -> str:
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
 
 
+def _client_command_line(paths: dict) -> str:
+    """This command line with the given path arguments (as typed -> absolute) replaced, for
+    the runs a Dask worker computes elsewhere."""
+    typed = {str(k): str(v) for k, v in paths.items() if k is not None}
+    args = []
+    for arg in sys.argv[1:]:
+        key, eq, value = arg.partition("=")
+        if eq and key.startswith("--") and value in typed:
+            args.append(f"{key}={typed[value]}")
+        else:
+            args.append(typed.get(arg, arg))
+    return shlex.join([Path(sys.argv[0]).name if sys.argv else "suspsim", *args])
+
+
 def _label_cells(entry, columns) -> list[str]:
     return [str(entry.labels.get(c, "")) for c in columns]
 
@@ -141,6 +161,11 @@ def run(
     display = CampaignProgress(stream=sys.stderr, log_every=log_every, quiet=quiet)
     log = display.log
     out_dir = out or camp.default_out_dir(campaign)
+    command_line = None
+    if executor == Executor.dask:  # the workers run elsewhere: paths as this client sees them
+        out_dir = out_dir.absolute()
+        command_line = _client_command_line({campaign_file: campaign_file.absolute(),
+                                             out: out_dir})
     if task is None:
         for var in ARRAY_TASK_VARIABLES:
             if os.environ.get(var, "").isdigit():
@@ -153,7 +178,7 @@ def run(
             campaign, out_dir, task=task, workers=workers, executor=executor.value,
             scheduler=scheduler, checkpoint_every=checkpoint_every, log=log, threads=threads,
             on_outcome=lambda e, o: done_rows.append((e, o)) if o.status in camp.FINISHED
-            else None, progress=display,
+            else None, progress=display, command_line=command_line,
         )
     except camp.InfeasibleRuns as exc:
         typer.echo(f"error: {campaign_file}: {exc}", err=True)
@@ -255,6 +280,7 @@ def collect(
             "are added, the same selection applying; a run also in DIR is taken from DIR "
             "(repeatable)")
     ] = None,
+    fit_unsteady: FitUnsteadyOpt = False,
 ) -> None:
     """Merge finished runs into DIR/steady.nc: all runs of the folder DIR (warns when it
     holds several campaigns or runs of none), those of --campaign NAME, or exactly the
@@ -281,7 +307,7 @@ def collect(
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", CollectWarning)
         try:
-            ds = collect_runs(out_dir, selection, include or ())
+            ds = collect_runs(out_dir, selection, include or (), fit_unsteady=fit_unsteady)
         except (FileNotFoundError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
@@ -332,6 +358,7 @@ def report(
                                  "each variant it shares with this campaign, beside the "
                                  "runs of the same name)")
     ] = None,
+    fit_unsteady: FitUnsteadyOpt = False,
 ) -> None:
     """Render the figures the results support and a summary page into DIR/report/
     (report.md and report.html). report.md describes the figures of this invocation;
@@ -344,7 +371,8 @@ def report(
     try:
         path = build.build_report(out_dir, figures=names, formats=kinds, log_iv=log_iv,
                                   log=_log, reference=reference,
-                                  reference_variant=reference_variant)
+                                  reference_variant=reference_variant,
+                                  fit_unsteady=fit_unsteady)
     except (FileNotFoundError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None

@@ -371,6 +371,9 @@ RUN_ATTRIBUTES = {
     "seed": "random seed of the packing", "status": "done, unsteady or failed",
     "error": "why a failed run stopped ('' otherwise)",
     "steady_reason": "why an unsteady run has no steady state ('' otherwise)",
+    "steady_strain_needed": "for a run short of effective samples: the strain to which it must "
+                            "shear for its steady window to hold them, at its measured "
+                            "statistical inefficiency (NaN otherwise)",
     "steady_method": "how the steady window was chosen and the errors computed",
     "stress_sign_convention": "the sign convention of the stresses",
     "packing_id": "id of the prepared packing the run started from",
@@ -409,6 +412,13 @@ STEADY_ATTRIBUTES = {
     "fit_reduced_chi2": "reduced chi-square of the fit of Boyer et al.'s law (per variant: "
                         "fit_<variant>_reduced_chi2, likewise for every fit_ attribute)",
     "fit_n_points": "runs in the fit of Boyer et al.'s law (dry runs as I_v = 0)",
+    "fit_verdict": "'identifiable', or 'refused: <reason>' when the runs do not determine the "
+                   "law's four parameters (then no fitted value is stored)",
+    "fit_runs": "run ids of the runs fitted, space-separated",
+    "fit_with_unsteady": "1 if the fits take the runs of status 'unsteady' too (collect "
+                         "--fit-unsteady), 0 if they leave them out",
+    "fit_max_correlation": "largest |correlation| of two fitted parameters",
+    "fit_condition": "condition number of the fit's normal matrix (unit columns)",
     **{f"fit_{k}{suffix}": f"{what} of {k} in Boyer et al.'s law fitted to the campaign"
        for k in ("mu1", "mu2", "I0", "phi_m")
        for suffix, what in (("", "fitted value"), ("_err", "standard error"),

@@ -510,7 +510,8 @@ def assert_html_matches(md_path: Path):
     page = md_path.with_suffix(".html").read_text()
     assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
     assert re.findall(r'<img src="([^"]+)"', page) == images(text)
-    md_links = re.findall(r"(?<!!)\[[^\]]+\]\(([^)]+)\)", text)
+    # a link's text holds no bracket (a caption's "[0, π)" is no link text)
+    md_links = re.findall(r"(?<!!)(?<!\\)\[[^\[\]]+\]\(([^)\s]+)\)", text)
     assert re.findall(r'<a href="([^"]+)"', page) == md_links
     assert len(re.findall(r"<h[1-3]>", page)) == len(re.findall(r"^#{1,3} ", text, re.MULTILINE))
     assert page.count("<tr>") == text.count("\n| ")  # header and rows; the |---| rule is none
@@ -704,6 +705,17 @@ def test_report_command_on_a_tiny_campaign(tiny_campaign):
     for run_id in run_ids:
         assert f"| {run_id} |" in text
     assert "Fig. 7 skipped:" in text and "Fig. 12 skipped:" in text
+    # too few I_v for four parameters: the fit is refused, with its reason, everywhere
+    law = section(text, "The constitutive law fitted to this campaign")
+    assert "Not identifiable" in law and "fewer than 2 values per parameter" in law, law
+    assert "| mu1 |" not in law
+    page = (out / "report" / "report.html").read_text()
+    assert "Not identifiable" in page and "fewer than 2 values per parameter" in page
+    with xr.open_dataset(out / "steady.nc") as ds:
+        verdicts = {k: v for k, v in ds.attrs.items() if k.endswith("_verdict")}
+        assert verdicts and all(v.startswith("refused: fewer than 2 values per parameter")
+                                for v in verdicts.values()), verdicts
+        assert not [k for k in ds.attrs if k.endswith("_mu1")]
     for name in ("fig9", "fig10", "fig11"):  # the dry run, outside any series, is added
         caption = section(text, "Figures").split(f"({name}.png)")[1].split("###")[0]
         assert "is the I_v → 0 reference" in caption, name
@@ -886,3 +898,187 @@ def test_reference_table_for_a_campaign_without_roughness(tmp_path):
     rows = overlay.table(ref, campaign).splitlines()[2:]
     assert len(rows) == 1 and rows[0].startswith("| viscosity (2) | 0.2 |")
     assert "-2.0 %" in rows[0]
+
+
+# -- runs without a steady state --------------------------------------------------------
+def with_status(ds: xr.Dataset, unsteady: list[int]) -> xr.Dataset:
+    status = np.array(["done"] * ds.sizes["run"], dtype=object)
+    status[unsteady] = "unsteady"
+    return ds.assign_coords(status=("run", status.astype(str)))
+
+
+def open_markers(ax) -> list:
+    """Lines of markers only, with a white face: the unsteady points (and their legend
+    proxy, which has no data)."""
+    return [ln for ln in ax.lines if ln.get_linestyle() == "None"
+            and ln.get_markerfacecolor() in ("white", (1.0, 1.0, 1.0, 1.0))]
+
+
+@pytest.mark.parametrize("figure", [F.fig9_iv_scaling, F.fig10_lubrication_terms,
+                                    F.fig12_roughness, F.fig11_mu_decomposition])
+def test_unsteady_runs_have_open_markers_and_a_legend_entry(figure):
+    rows = [{"I_v": 0.0, "variant": "dry"}] + [
+        {"I_v": iv, "series": s, "variant": "all", "roughness": eps}
+        for s, eps in (("viscosity", 0.01), ("pressure", 0.1)) for iv in (0.01, 0.1, 0.3)]
+    ds = with_status(steady_dataset(rows), [2, 6])  # I_v = 0.1 of the first, 0.3 of the last
+    axes = figure(ds)
+    first = axes[0] if isinstance(axes, tuple) else axes
+    points = [ln for ln in open_markers(first) if len(ln.get_xdata())]
+    x = np.concatenate([ln.get_xdata() for ln in points])
+    measured = ds["I_v_measured"].values
+    assert set(np.round(x, 9)) == set(np.round(measured[[2, 6]], 9))
+    assert F.UNSTEADY_LABEL in legend_texts(first)
+    # a campaign with every run steady has neither
+    plt.close("all")
+    axes = figure(with_status(steady_dataset(rows), []))
+    first = axes[0] if isinstance(axes, tuple) else axes
+    assert not open_markers(first) and F.UNSTEADY_LABEL not in legend_texts(first)
+
+
+def test_the_fit_leaves_unsteady_runs_out_unless_asked_and_says_which(tmp_path):
+    from suspsim.report.fit import fit_campaign
+
+    rows = [{"I_v": 0.0, "variant": "dry"}] + [
+        {"I_v": iv, "series": "viscosity", "variant": "all"}
+        for iv in (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3)]
+    ds = with_status(steady_dataset(rows), [6, 7])
+    default = fit_campaign(ds)["all"]
+    assert default.runs == ("run000", "run001", "run002", "run003", "run004", "run005")
+    both = fit_campaign(ds, unsteady=True)["all"]
+    assert len(both.runs) == 8
+    out = tmp_path / "out"
+    io.write_atomic(ds, out / "steady.nc")
+    text = section(build.build_report(out, figures=["fig10"], formats=("png",)).read_text(),
+                   "The constitutive law fitted to this campaign")
+    assert "left out (2: run006, run007)" in text and "--fit-unsteady" in text
+    assert "Runs fitted (6): run000, run001, run002, run003, run004, run005." in text
+    text = section(build.build_report(out, figures=["fig10"], formats=("png",),
+                                      fit_unsteady=True).read_text(),
+                   "The constitutive law fitted to this campaign")
+    assert "Runs fitted (8)" in text and "take part" in text
+
+
+def test_collect_fit_unsteady_option(tiny_campaign, tmp_path):
+    """All three tiny runs are unsteady: by default no run is fitted, with the switch all
+    three are (and steady.nc says which choice was made)."""
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(tiny_campaign / "runs", out / "runs")
+    assert cli.invoke(app, ["collect", str(out)]).exit_code == 0
+    with xr.open_dataset(out / "steady.nc") as ds:
+        assert ds.attrs["fit_with_unsteady"] == 0
+        runs = [v for k, v in ds.attrs.items() if k.startswith("fit_") and k.endswith("_runs")]
+        assert runs == [""]
+    result = cli.invoke(app, ["collect", str(out), "--fit-unsteady"])
+    assert result.exit_code == 0, result.output
+    with xr.open_dataset(out / "steady.nc") as ds:
+        assert ds.attrs["fit_with_unsteady"] == 1
+        (runs,) = [v for k, v in ds.attrs.items() if k.startswith("fit_") and k.endswith("_runs")]
+        assert sorted(runs.split()) == sorted(ds.run_id.values.tolist())
+
+
+def test_reference_table_counts_the_unsteady_runs(tmp_path):
+    from suspsim.report import overlay
+
+    path = reference_file(tmp_path)
+    with xr.open_dataset(path) as ds:
+        marked = with_status(ds.load(), [1])  # one seed at I_v = 0.02
+    io.write_atomic(marked, path)
+    ref = overlay.load_reference(path)
+    assert list(ref.series[0].unsteady) == [1, 0]
+    campaign = with_status(steady_dataset([{"I_v": 0.02, "variant": "all",
+                                            "series": "viscosity"}]), [0])
+    table = overlay.table(ref, campaign)
+    assert "unsteady (runs / reference)" in table
+    assert "| 1 of 1 / 1 of 2 |" in table
+
+
+# -- report.md and report.html: a Markdown library, user strings escaped -----------------
+INJECTIONS = {
+    "image": "![x](http://evil.example/track.png)",
+    "javascript": "[click](javascript:alert(1))",
+    "script": "<script>alert(1)</script>",
+    "onerror": "<img src=x onerror=alert(1)>",
+    "table": "a | b\n| c",
+}
+
+
+def _tags(page: str) -> list[tuple[str, dict]]:
+    from html.parser import HTMLParser
+
+    found = []
+
+    class Collect(HTMLParser):
+        def handle_starttag(self, tag, attrs):
+            found.append((tag, dict(attrs)))
+
+    Collect().feed(page)
+    return found
+
+
+def _assert_nothing_injected(page: str, figures: set[str]):
+    for tag, attrs in _tags(page):
+        assert tag not in ("script", "iframe", "object", "embed", "style") or (
+            tag == "style" and not attrs), tag
+        assert not [a for a in attrs if a.startswith("on")], (tag, attrs)
+        if tag == "img":
+            assert attrs["src"] in figures, attrs
+        if tag == "a":
+            assert ":" not in attrs["href"], attrs  # only the folder's own files
+
+
+@pytest.mark.parametrize("kind", sorted(INJECTIONS))
+def test_user_strings_cannot_inject_markup(tmp_path, kind):
+    """A variant, series and campaign name carrying Markdown or HTML shows as text in
+    report.md (rendered here by a permissive renderer, raw HTML on, as a viewer may) and
+    report.html; a table keeps its columns."""
+    from markdown_it import MarkdownIt
+
+    bad = INJECTIONS[kind]
+    rows = [{"I_v": 0.0, "variant": "dry"}] + [
+        {"I_v": iv, "series": s, "variant": v}
+        for v, s in ((bad, "viscosity"), ("all", bad)) for iv in (0.02, 0.2)]
+    ds = steady_dataset(rows)
+    ds.attrs["campaign"] = bad
+    out = tmp_path / "out"
+    io.write_atomic(ds, out / "steady.nc")
+    path = build.build_report(out, figures=["fig9", "fig10"], formats=("png",))
+    text = path.read_text()
+    figures = {p.name for p in (out / "report").glob("*.png")}
+    page = path.with_suffix(".html").read_text()
+    _assert_nothing_injected(page, figures)
+    _assert_nothing_injected(MarkdownIt("commonmark", {"html": True}).enable("table")
+                             .render(text), figures)
+    # every row of the run table has the header's number of cells
+    table = [ln for ln in section(text, "Steady state").splitlines() if ln.startswith("|")]
+    cells = {len(re.split(r"(?<!\\)\|", ln)) for ln in table}
+    assert len(cells) == 1, table
+    assert page.count("<tr>") == len(table) - 1  # header and rows, not the |---| rule
+    # and the string is there, as text
+    assert html_text(page).count(bad.replace("\n", " ")) >= 3
+
+
+def html_text(page: str) -> str:
+    from html.parser import HTMLParser
+
+    parts = []
+
+    class Text(HTMLParser):
+        def handle_data(self, data):
+            parts.append(data)
+
+    Text(convert_charrefs=True).feed(page)
+    return "".join(parts)
+
+
+def test_a_caption_with_brackets_keeps_its_one_link():
+    """'[0, π) … [PNG](fig13polar.png)': the interval is text, the link is the PNG."""
+    from suspsim.report import html
+
+    page = html.markdown_to_html("the bins on [0, π) mirrored onto [π, 2π) (a pair). "
+                                 "Files: [PNG](fig13polar.png).")
+    links = [(a["href"]) for tag, a in _tags(page) if tag == "a"]
+    assert links == ["fig13polar.png"]
+    assert '<a href="fig13polar.png">PNG</a>' in page
+    assert "the bins on [0, π) mirrored onto [π, 2π) (a pair)" in html_text(page)
