@@ -165,7 +165,8 @@ def status(entry: RunEntry) -> tuple[str, str]:
     """(status, detail) of a run, from its files: 'done' or 'unsteady' from its dataset;
     'running' while a live process holds its claim (detail: the holder, and the strain
     reached or 'preparing'); 'failed' from its dataset (`run` retries it); 'corrupt' when
-    its dataset or checkpoint cannot be read (`run` moves it aside and recomputes);
+    its dataset or checkpoint cannot be read, 'mismatch' when it is another run's or of a
+    newer format (io.ForeignFile; `run` moves either aside and recomputes);
     'interrupted' when a checkpoint is left; 'todo' otherwise. Details name the files of
     the run that were moved aside as unreadable."""
     paths = entry.paths
@@ -173,6 +174,9 @@ def status(entry: RunEntry) -> tuple[str, str]:
     if paths.dataset.exists():
         try:
             attrs = io.read_attrs(paths.dataset)
+            io.check_run_dataset(attrs, paths.dataset)
+        except io.ForeignFile as exc:
+            return "mismatch", f"{exc}: `run` moves it aside and recomputes the run"
         except io.CorruptFile as exc:
             return "corrupt", f"{exc}: `run` moves it aside and recomputes the run"
         st = str(attrs.get("status", "failed"))
@@ -186,17 +190,22 @@ def status(entry: RunEntry) -> tuple[str, str]:
         return "running", f"{holder.describe()}: {_progress(paths, holder.pid)}"
     if failed is not None:
         return "failed", failed
-    notes = [f"{io.corrupt_path(p)} set aside as unreadable"
-             for p in (paths.dataset, paths.checkpoint) if io.corrupt_path(p).exists()]
+    notes = [f"{aside} set aside as " + ("another run's" if aside.suffix == ".foreign"
+                                          else "unreadable")
+             for p in (paths.dataset, paths.checkpoint) for aside in io.aside_paths(p)]
     packing = paths.packings / f"{entry.config.packing_id}.npz"
     if packing.exists():
         try:
             io.check_npz(packing)
+            io.npz_identity(packing, entry.config.packing_id, io.PACKING_FORMAT, "packing")
         except io.CorruptFile as exc:
             notes.append(f"its packing {exc}: `run` moves it aside and makes it again")
     if paths.checkpoint.exists():
         try:
             io.check_npz(paths.checkpoint)
+            io.npz_identity(paths.checkpoint, entry.run_id, io.CHECKPOINT_FORMAT, "run")
+        except io.ForeignFile as exc:
+            return "mismatch", f"{exc}: `run` moves it aside and starts the shear again"
         except io.CorruptFile as exc:
             return "corrupt", f"{exc}: `run` moves it aside and starts the shear again"
         return "interrupted", "; ".join(["resumes from its checkpoint", *notes])
@@ -214,8 +223,14 @@ def _still_to_do(entry: RunEntry, attrs: dict) -> str:
     except (KeyError, ValueError):
         return ""  # a dataset of another version: it stands as it is
     want, have = entry.config, stored
-    start = "from its final state" if entry.paths.final_state.exists() else (
-        "from the start (no final state kept)")
+    start = "from the start (no final state kept)"
+    if entry.paths.final_state.exists():
+        try:
+            io.check_npz(entry.paths.final_state)
+            io.npz_identity(entry.paths.final_state, entry.run_id, io.CHECKPOINT_FORMAT, "run")
+            start = "from its final state"
+        except io.CorruptFile as exc:
+            start = f"from the start ({exc}: `run` moves it aside)"
     if want.loading.strain > have.loading.strain + 1e-9:
         return (f"extends from strain {have.loading.strain:g} to {want.loading.strain:g}, "
                 f"{start}")
@@ -310,9 +325,11 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float, threads: 
                 f"{claim.took_over.describe()}, which stopped")
         if entry.paths.dataset.exists():
             try:
-                st = str(io.read_attrs(entry.paths.dataset).get("status", "failed"))
-            except io.CorruptFile as exc:
-                moved = io.quarantine(entry.paths.dataset)
+                attrs = io.read_attrs(entry.paths.dataset)
+                io.check_run_dataset(attrs, entry.paths.dataset)
+                st = str(attrs.get("status", "failed"))
+            except io.CorruptFile as exc:  # unreadable, or another run's (ForeignFile)
+                moved = io.quarantine(entry.paths.dataset, exc)
                 log(f"task {entry.task} ({entry.run_id}): {exc}: moved aside to {moved}; "
                     "computing the run again")
             else:

@@ -6,6 +6,7 @@ import enum
 import os
 import sys
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -278,20 +279,29 @@ def collect(
         typer.echo(f"error: {source}: no such output folder or campaign file", err=True)
         raise typer.Exit(2)
     camp.set_aside_unreadable(out_dir, log=_log)  # the readable runs only
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", CollectWarning)
+    with _collect_warnings():
         try:
             ds = collect_runs(out_dir, selection, include or ())
         except (FileNotFoundError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
+    typer.echo(f"{ds.sizes['run']} runs collected into {out_dir / 'steady.nc'}")
+
+
+@contextmanager
+def _collect_warnings():
+    """Within the block, CollectWarnings (runs left out, missing, mixed) are printed as
+    'warning: ...' lines on stderr; other warnings as Python prints them."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", CollectWarning)
+        try:
+            yield
         finally:
             for w in caught:
                 if issubclass(w.category, CollectWarning):
                     typer.echo(f"warning: {w.message}", err=True)
                 else:
                     warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-    typer.echo(f"{ds.sizes['run']} runs collected into {out_dir / 'steady.nc'}")
 
 
 def _csv_option(option: str, text: str, allowed: tuple[str, ...]) -> list[str]:
@@ -342,9 +352,10 @@ def report(
     kinds = _csv_option("--format", formats, build.FORMATS)
     camp.set_aside_unreadable(out_dir, log=_log)  # as collect: the readable runs only
     try:
-        path = build.build_report(out_dir, figures=names, formats=kinds, log_iv=log_iv,
-                                  log=_log, reference=reference,
-                                  reference_variant=reference_variant)
+        with _collect_warnings():
+            path = build.build_report(out_dir, figures=names, formats=kinds, log_iv=log_iv,
+                                      log=_log, reference=reference,
+                                      reference_variant=reference_variant)
     except (FileNotFoundError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None

@@ -49,7 +49,21 @@ def _runs(n: int) -> str:
 
 
 def _read_all(out_dir: Path) -> list[xr.Dataset]:
-    return [io.read_run(path) for path in sorted(runs_dir(out_dir).glob("*.nc"))]
+    """The run datasets of DIR/runs; one that cannot be read, or that is not the run its
+    file name says (io.check_run_dataset), is named in a warning and skipped."""
+    runs = []
+    for path in sorted(runs_dir(out_dir).glob("*.nc")):
+        try:
+            ds = io.read_run(path)
+            io.check_run_dataset(ds.attrs, path)
+        except io.ForeignFile as exc:
+            _warn(f"{exc}: skipped (`suspsim run` moves it aside and recomputes the run)")
+            continue
+        except io.CorruptFile as exc:
+            _warn(f"{exc}: skipped")
+            continue
+        runs.append(ds)
+    return runs
 
 
 def select_runs(out_dir: Path, campaign: str | Campaign | None = None,

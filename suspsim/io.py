@@ -72,6 +72,89 @@ class CorruptFile(Exception):
         self.path = Path(path)
 
 
+class ForeignFile(CorruptFile):
+    """A readable file that is not the one its name promises: the dataset, checkpoint,
+    final state or packing of another run or packing, or of a format this version does not
+    know. Moved aside (by `run`) to <name>.foreign, not .corrupt: it may be worth keeping."""
+
+    suffix = ".foreign"
+
+    def __init__(self, path: Path, reason: str):
+        Exception.__init__(self, f"{path} {reason}")
+        self.path = Path(path)
+
+
+# format versions of the files a run writes (raise one when its content changes meaning):
+# run datasets (attribute format_version; absent: written before it was recorded), and the
+# checkpoints, final states and packings (entry FORMAT_KEY; 1: before they carried their
+# identity)
+RUN_FORMAT = 1
+CHECKPOINT_FORMAT = 2  # 2: identity and the accumulated shear wall time
+PACKING_FORMAT = 2  # 2: identity
+OWNER_KEY = "id/owner"  # .npz entry: the run id (checkpoint, final state) or packing id
+FORMAT_KEY = "id/format"  # .npz entry: the format version
+
+
+def identity_entries(owner: str, fmt: int) -> dict[str, np.ndarray]:
+    """The entries that say whose an .npz file is (OWNER_KEY, FORMAT_KEY)."""
+    return {OWNER_KEY: np.asarray(owner), FORMAT_KEY: np.asarray(fmt)}
+
+
+def check_identity(arrays, path: Path, owner: str, fmt: int, what: str) -> bool:
+    """Check the identity entries of an .npz file read as `arrays` (a dict or an open
+    NpzFile): ForeignFile naming the file if it belongs to another `what` (run, packing)
+    than `owner` or has a newer format than `fmt`. Returns False for a file written before
+    files carried their identity (the caller checks what it can), True otherwise."""
+    keys = arrays.files if hasattr(arrays, "files") else arrays
+    if OWNER_KEY not in keys:
+        return False
+    try:
+        stored, version = str(arrays[OWNER_KEY][()]), int(arrays[FORMAT_KEY][()])
+    except (KeyError, ValueError, TypeError) as exc:
+        raise CorruptFile(path, f"damaged identity entries: {exc}") from None
+    if version > fmt:
+        raise ForeignFile(path, f"has format {version}, newer than this suspsim reads "
+                          f"({fmt}): written by a newer version")
+    if stored != owner:
+        raise ForeignFile(path, f"belongs to {what} {stored}, not to {what} {owner}")
+    return True
+
+
+def npz_identity(path: Path, owner: str, fmt: int, what: str) -> bool:
+    """check_identity on an .npz file, reading its identity entries only (cheap: for
+    listings); CorruptFile if it cannot be read."""
+    with _reading(path), np.load(path) as f:
+        return check_identity(f, path, owner, fmt, what)
+
+
+def check_run_dataset(attrs: dict, path: Path) -> None:
+    """ForeignFile if the run dataset at `path` (its attributes `attrs`) is not the run its
+    file name says: its run id, or the id its configuration has now (a dataset adopted
+    from an earlier id of the same configuration), must be the file's stem; and its format
+    must not be newer than this version's."""
+    path = Path(path)
+    version = attrs.get("format_version", 0)
+    try:
+        version = int(version)
+    except (TypeError, ValueError):
+        raise ForeignFile(path, f"has format_version {version!r}, not a number") from None
+    if version > RUN_FORMAT:
+        raise ForeignFile(path, f"has format {version}, newer than this suspsim reads "
+                          f"({RUN_FORMAT}): written by a newer version")
+    stored = str(attrs.get("run_id", ""))
+    if stored == path.stem:
+        return
+    from .config import RunConfig  # pydantic only
+
+    try:
+        now = RunConfig.model_validate_json(attrs["config"]).run_id
+    except (KeyError, ValueError):
+        now = None
+    if now != path.stem:
+        raise ForeignFile(path, f"holds run {stored or '(no run id)'}, not run {path.stem} "
+                          "(a copy or a renamed file?)")
+
+
 def _nearly_full(folder: Path, margin: int = 1 << 20) -> bool:
     """Whether the file system of `folder` has less than `margin` bytes left for us."""
     try:
@@ -81,18 +164,25 @@ def _nearly_full(folder: Path, margin: int = 1 << 20) -> bool:
     return st.f_bavail * st.f_frsize < margin
 
 
-def quarantine(path: Path) -> Path:
-    """Move an unreadable file aside to <name>.corrupt (replacing an older one), so that
-    it is recomputed and can still be inspected; returns the new path."""
+def quarantine(path: Path, cause: BaseException | None = None) -> Path:
+    """Move an unreadable file aside to <name>.corrupt, or a file of another run or format
+    (cause a ForeignFile) to <name>.foreign (replacing an older one), so that it is
+    recomputed and can still be inspected; returns the new path."""
     path = Path(path)
-    target = corrupt_path(path)
+    target = corrupt_path(path, getattr(cause, "suffix", ".corrupt"))
     os.replace(path, target)
     return target
 
 
-def corrupt_path(path: Path) -> Path:
+def corrupt_path(path: Path, suffix: str = ".corrupt") -> Path:
     """Where quarantine() puts `path`."""
-    return Path(path).with_name(Path(path).name + ".corrupt")
+    return Path(path).with_name(Path(path).name + suffix)
+
+
+def aside_paths(path: Path) -> list[Path]:
+    """The files quarantine() made of `path` that exist (.corrupt, .foreign)."""
+    return [p for p in (corrupt_path(path), corrupt_path(path, ForeignFile.suffix))
+            if p.exists()]
 
 
 def suspsim_version() -> str:
@@ -336,7 +426,7 @@ def _reading(path: Path):
     HDF5, zipfile, zlib and numpy raise OSError, RuntimeError, ValueError, ...)."""
     try:
         yield
-    except FileNotFoundError:
+    except (FileNotFoundError, CorruptFile):
         raise
     except Exception as exc:  # noqa: BLE001 - see the docstring
         raise CorruptFile(path, exc) from None

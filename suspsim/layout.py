@@ -11,8 +11,9 @@
     DIR/leases/<run_id>.json        who holds that claim: host, PID, heartbeat
     DIR/steady.nc                   the collected steady states
 
-An unreadable result, checkpoint or packing is moved aside to <its name>.corrupt and
-recomputed.
+An unreadable result, checkpoint or packing is moved aside to <its name>.corrupt, one of
+another run or packing (its recorded identity differs: io.ForeignFile) to
+<its name>.foreign, and recomputed.
 """
 
 from __future__ import annotations

@@ -85,6 +85,13 @@ class ShearRun:
         self.last_snapshot_strain = -math.inf
         self.finished = False  # the shear reached spec.strain (kept in checkpoints)
         self.needs_forces = False  # restored at its end: forces not evaluated since
+        self.wall_time_before = 0.0  # s of shear wall time of the earlier invocations
+        self.started_at: float | None = None  # time.monotonic() when this one began
+
+    def wall_time(self) -> float:
+        """Wall time [s] of the shear so far, over every invocation (checkpoints keep it)."""
+        now = 0.0 if self.started_at is None else time.monotonic() - self.started_at
+        return self.wall_time_before + now
 
     def write_snapshot(self) -> None:
         """VTK files of the spheres, the interaction network (contacts, lubrication) with
@@ -109,6 +116,8 @@ class ShearRun:
         requested, calls `checkpoint(self)`; on a stop request then raises Interrupted.
         Raises DivergenceError when a sample fails the sanity checks. Returns at once when
         the shear has finished (restored from the final checkpoint)."""
+        if self.started_at is None:
+            self.started_at = time.monotonic()
         if self.finished:
             return
         sim, state, rec = self.sim, self.sim.state, self.recorder
@@ -149,7 +158,12 @@ class ShearRun:
             sim.advance()
 
     def checkpoint(self) -> dict[str, np.ndarray]:
+        """Everything to continue bit for bit (engine state, sample mark, snapshots,
+        samples), with the run's identity (io.identity_entries: its run id and
+        io.CHECKPOINT_FORMAT) and the shear wall time so far."""
         snap = self.sim.checkpoint()
+        snap.update(io.identity_entries(self.spec.run_id, io.CHECKPOINT_FORMAT))
+        snap["run/wall_time_shear"] = np.asarray(self.wall_time())
         snap["run/next_mark"] = np.asarray(self.next_mark)
         snap["run/n_snapshots"] = np.asarray(self.n_snapshots)
         snap["run/next_snapshot"] = np.asarray(self.next_snapshot)
@@ -167,9 +181,23 @@ class ShearRun:
         self.last_snapshot_strain = float(snap.get("run/last_snapshot_strain", -math.inf))
         self.finished = bool(snap.get("run/finished", False))
         self.needs_forces = self.finished
+        # unknown in checkpoints of an earlier format: this invocation's part only
+        self.wall_time_before = float(snap.get("run/wall_time_shear", 0.0))
+        self.started_at = None
         self.recorder.data = {
             k[4:]: list(v) for k, v in snap.items() if k.startswith("rec/")
         }
+
+    def check(self, snap: dict[str, np.ndarray], path: Path) -> None:
+        """io.ForeignFile (naming `path`) unless the checkpoint `snap` is this run's: its
+        identity entries, or, for one written before checkpoints carried them, its spheres
+        (the radii of this run's packing, in its order)."""
+        if io.check_identity(snap, path, self.spec.run_id, io.CHECKPOINT_FORMAT, "run"):
+            return
+        radius = snap.get("state/radius")
+        if radius is None or not np.array_equal(radius, self.packing.radius):
+            raise io.ForeignFile(path, "is a checkpoint of another packing than this run's "
+                                 "(its spheres differ)")
 
 
 def shear(spec: RunSpec, packing: setup.Packing, progress: Progress | None = None,
@@ -291,7 +319,7 @@ def execute(
             error = f"shear failed at strain {run.sim.state.strain:.4g}: {_reason(exc)}"
         finally:
             progress.close()
-        timing = {"wall_time_preparation": t1 - t0, "wall_time_shear": time.monotonic() - t1,
+        timing = {"wall_time_preparation": t1 - t0, "wall_time_shear": run.wall_time(),
                   "start_time": started}
         if error is None:
             _finish(run, paths, log, started)
@@ -338,12 +366,13 @@ def _start(spec: RunSpec, packing: setup.Packing, paths: RunPaths, log, started:
         return _continued(run, paths, log), started
     try:
         snap = io.read_checkpoint(paths.checkpoint)
+        run.check(snap, paths.checkpoint)
         run.restore(snap)
         started = str(snap.get(START_KEY, started))
     except Exception as exc:  # noqa: BLE001 - unreadable, or not a checkpoint of this run
         reason = str(exc) if isinstance(exc, io.CorruptFile) else (
             f"{paths.checkpoint} does not fit this run ({type(exc).__name__}: {exc})")
-        moved = io.quarantine(paths.checkpoint)
+        moved = io.quarantine(paths.checkpoint, exc)
         log(f"{spec.run_id}: {reason}: moved aside to {moved}; the shear starts again")
         return _new_run(spec, packing, paths), started  # a half-restored run is no start
     log(f"{spec.run_id}: resumed from its checkpoint at strain {run.sim.state.strain:.4g}"
@@ -358,9 +387,11 @@ def _continued(run: ShearRun, paths: RunPaths, log) -> ShearRun:
     if not (paths.final_state.exists() and paths.dataset.exists()):
         return run
     try:
-        run.restore(io.read_checkpoint(paths.final_state))
+        snap = io.read_checkpoint(paths.final_state)
+        run.check(snap, paths.final_state)
+        run.restore(snap)
     except Exception as exc:  # noqa: BLE001 - unreadable, or from another version
-        moved = io.quarantine(paths.final_state)
+        moved = io.quarantine(paths.final_state, exc)
         log(f"{run.spec.run_id}: its final state cannot be used ({_reason(exc)}): moved "
             f"aside to {moved}; the shear starts again")
         return _new_run(run.spec, run.packing, paths)
@@ -419,7 +450,7 @@ def _run_attrs(spec: RunSpec, meta: dict, status: str, error: str, steady_reason
         "run_id": spec.run_id, "campaign": meta["campaign"], "config": cfg.model_dump_json(),
         "labels": json.dumps(meta["labels"] or {}), "task": meta["task"], "seed": cfg.seed,
         "status": status, "error": error, "steady_reason": steady_reason,
-        "packing_id": cfg.packing_id,
+        "packing_id": cfg.packing_id, "format_version": io.RUN_FORMAT,
     }
 
 

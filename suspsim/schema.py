@@ -258,8 +258,9 @@ STEADY_COORDS = (
 # runs from several machines and sessions keeps them beside the code that ran each
 RUN_COST = (
     Var("steps", ("run",), "1", "time steps of the shear"),
-    Var("wall_time_shear", ("run",), "s", "wall time of the shear (of its last invocation "
-        "for a run that was resumed)"),
+    Var("wall_time_shear", ("run",), "s", "wall time of the shear, over all its invocations "
+        "(of the last one only for a run resumed from a checkpoint of before this was "
+        "kept)"),
 )
 CAMPAIGN_COORD = Var("campaign", ("run",), "1",
                      "campaign of the run (only when runs of several campaigns are merged)")
@@ -376,6 +377,8 @@ RUN_ATTRIBUTES = {
     "steady_method": "how the steady window was chosen and the errors computed",
     "stress_sign_convention": "the sign convention of the stresses",
     "packing_id": "id of the prepared packing the run started from",
+    "format_version": "version of the run dataset's format (absent: written before it was "
+                      "recorded); a newer one than the reading suspsim knows is skipped",
     "n_particles": "number of spheres",
     "n_glued_bottom": "spheres glued to the bottom plate",
     "n_glued_top": "spheres glued to the top plate",
@@ -384,8 +387,9 @@ RUN_ATTRIBUTES = {
     "compaction_steps": "time steps the compaction of the packing took (also for a packing "
                         "reused from the cache)",
     "wall_time_preparation": "wall time of the packing preparation [s]",
-    "wall_time_shear": "wall time of the shear [s] (this invocation's part for a resumed "
-                       "run)",
+    "wall_time_shear": "wall time of the shear [s], summed over its invocations (resumed "
+                       "or extended; of the last one only when resumed from a checkpoint "
+                       "written before the sum was kept)",
     "hydrodynamic_terms": "the hydrodynamic terms in the model",
     "wet": "1 if a fluid acts (lubrication or pore pressure)",
     "viscosity": "fluid viscosity eta [Pa s]", "pressure": "imposed normal stress P [Pa]",

@@ -62,19 +62,26 @@ class Packing:
             self.x, self.radius, density, self.length, self.width, self.height, self.group
         )
 
-    def save(self, path: Path) -> None:
-        """Write atomically (temporary file in the same folder, then rename)."""
+    def save(self, path: Path, packing_id: str = "") -> None:
+        """Write atomically (temporary file in the same folder, then rename), with its
+        identity (the packing id and io.PACKING_FORMAT) when packing_id is given."""
+        ident = io.identity_entries(packing_id, io.PACKING_FORMAT) if packing_id else {}
         with io.atomic_file(path) as tmp, open(tmp, "wb") as fh:
             np.savez(
                 fh, x=self.x, radius=self.radius, group=self.group,
                 cell=np.array([self.length, self.width, self.height]),
-                compaction_steps=self.compaction_steps,
+                compaction_steps=self.compaction_steps, **ident,
             )
 
     @classmethod
-    def load(cls, path: Path) -> Packing:
-        """Read a saved packing; io.CorruptFile if it is unreadable or incomplete."""
+    def load(cls, path: Path, spec: RunSpec | None = None) -> Packing:
+        """Read a saved packing; io.CorruptFile if it is unreadable or incomplete, and,
+        given the run `spec`, io.ForeignFile unless it is the packing of that run: its
+        identity entries (the packing id) and its spheres (the run's radii, drawn with its
+        seed) must agree."""
         f = io.read_checkpoint(path)
+        if spec is not None:
+            io.check_identity(f, path, spec.config.packing_id, io.PACKING_FORMAT, "packing")
         try:
             length, width, height = f["cell"]
             packing = cls(f["x"], f["radius"], f["group"], float(length), float(width),
@@ -84,6 +91,16 @@ class Packing:
         n = len(packing.radius)
         if packing.x.shape != (n, 3) or packing.group.shape != (n,):
             raise io.CorruptFile(path, "arrays of inconsistent sizes")
+        if spec is not None:
+            # also for a file written before packings carried their id: the radii are the
+            # first draws of the run's seed, sorted (make_packing only reorders them)
+            want = np.sort(draw_radii(spec, np.random.default_rng(spec.config.seed)))
+            if n != len(want):
+                raise io.ForeignFile(path, f"is not the packing of this run: {n} spheres, "
+                                     f"not geometry.n_particles = {len(want)}")
+            if not np.array_equal(np.sort(packing.radius), want):
+                raise io.ForeignFile(path, "is not the packing of this run: its radii are "
+                                     "not those its seed and material draw")
         return packing
 
 
@@ -151,7 +168,7 @@ def prepare(spec: RunSpec, cache_dir: Path | None = None, log=None,
     while True:
         if path.exists():
             try:
-                return Packing.load(path)
+                return Packing.load(path, spec)
             except io.CorruptFile:
                 pass  # moved aside below, under the claim: it may be being replaced
         holder = lease.try_acquire()
@@ -162,12 +179,12 @@ def prepare(spec: RunSpec, cache_dir: Path | None = None, log=None,
                         f"{lease.took_over.describe()}, which stopped")
                 if path.exists():
                     try:
-                        return Packing.load(path)  # made meanwhile
+                        return Packing.load(path, spec)  # made meanwhile
                     except io.CorruptFile as exc:
-                        moved = io.quarantine(path)
+                        moved = io.quarantine(path, exc)
                         if log:
                             log(f"{exc}: moved aside to {moved.name}; making it again")
-                make_packing(spec, log, stop=stop).save(path)
+                make_packing(spec, log, stop=stop).save(path, spec.config.packing_id)
             finally:
                 lease.release()
             continue  # loaded like every other user of the cache

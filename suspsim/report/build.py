@@ -20,6 +20,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import re
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -115,7 +116,13 @@ def run_infos(out_dir: Path) -> list[RunInfo]:
     infos = []
     for path in sorted(runs_dir(out_dir).glob("*.nc")):
         with xr.open_dataset(path, engine="netcdf4") as ds:
-            infos.append(RunInfo(path, dict(ds.attrs)))
+            attrs = dict(ds.attrs)
+        try:
+            io.check_run_dataset(attrs, path)
+        except io.ForeignFile as exc:  # another run's: named, left out
+            warnings.warn(f"{exc}: skipped", collect.CollectWarning, stacklevel=2)
+            continue
+        infos.append(RunInfo(path, attrs))
     return sorted(infos, key=lambda r: int(r.attrs.get("task", 0)))
 
 
