@@ -181,8 +181,10 @@ def status(entry: RunEntry) -> tuple[str, str]:
             return "corrupt", f"{exc}: `run` moves it aside and recomputes the run"
         st = str(attrs.get("status", "failed"))
         more = _still_to_do(entry, attrs) if st in FINISHED else ""
+        if st in FINISHED and more:
+            more = "; ".join([more, *_attempt(paths)])
         if st in FINISHED and not more:
-            return st, str(attrs.get("error", ""))
+            return st, "; ".join([str(attrs.get("error", "")), *_attempt(paths)]).strip("; ")
         if st not in FINISHED:
             failed = str(attrs.get("error", ""))
     holder = live_holder(paths.lease)
@@ -214,6 +216,20 @@ def status(entry: RunEntry) -> tuple[str, str]:
     return "todo", "; ".join(notes)
 
 
+def _attempt(paths: RunPaths) -> list[str]:
+    """A note on the last attempt that did not replace the finished dataset, if any."""
+    if not paths.attempt.exists():
+        return []
+    try:
+        attrs = io.read_attrs(paths.attempt)
+    except io.CorruptFile:
+        return [f"an attempt to continue it left {paths.attempt}"]
+    why = str(attrs.get("error", "")) or "it reached less strain"
+    return [f"kept: the last attempt to continue it ({paths.attempt}) failed: {why}"
+            if attrs.get("status") == "failed" else
+            f"kept: the last attempt ({paths.attempt}) was not used: {why}"]
+
+
 def _still_to_do(entry: RunEntry, attrs: dict) -> str:
     """What a finished run lacks for the requested configuration ('' if nothing): a longer
     strain, or another steady-window start (the two settings of config.NOT_IDENTITY that
@@ -234,7 +250,10 @@ def _still_to_do(entry: RunEntry, attrs: dict) -> str:
     if want.loading.strain > have.loading.strain + 1e-9:
         return (f"extends from strain {have.loading.strain:g} to {want.loading.strain:g}, "
                 f"{start}")
-    if want.output.steady_min_strain != have.output.steady_min_strain:
+    if (want.output.steady_min_strain != have.output.steady_min_strain
+            and (start == "from its final state"
+                 or want.loading.strain >= have.loading.strain - 1e-9)):
+        # (from the start to a shorter strain would not replace the longer run: it stands)
         return (f"re-analysed with output.steady_min_strain = "
                 f"{want.output.steady_min_strain:g}, {start}")
     return ""

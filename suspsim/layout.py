@@ -3,6 +3,8 @@
     DIR/runs/<run_id>.nc            the run dataset (its presence means the run ended)
     DIR/checkpoints/<run_id>.npz    checkpoint of a shear in progress
     DIR/final/<run_id>.npz          final state of a finished run (compressed; it extends)
+    DIR/attempts/<run_id>.nc        dataset of an attempt that failed, or reached less
+                                    strain, while a finished dataset of the run was kept
     DIR/status/<run_id>.json        strain of a shearing run, refreshed every few seconds
     DIR/snapshots/<run_id>/         VTK files of the spheres and the interaction network
     DIR/packings/<packing_id>.npz   prepared packings, shared by the runs that can use them
@@ -53,6 +55,12 @@ class RunPaths:
         """Compressed checkpoint of a finished run before its last sample, from which a run
         of the same id to a longer strain continues."""
         return Path(self.out_dir) / "final" / f"{self.run_id}.npz"
+
+    @property
+    def attempt(self) -> Path:
+        """Dataset of the last attempt that did not replace the run's finished dataset (it
+        failed, or reached less strain): kept beside it, for its reason."""
+        return Path(self.out_dir) / "attempts" / f"{self.run_id}.nc"
 
     @property
     def vtk(self) -> Path:

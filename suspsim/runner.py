@@ -55,6 +55,7 @@ class RunResult:
     status: str
     reason: str
     steady: dict[str, tuple[float, float]]
+    note: str = ""  # why the dataset of this attempt did not replace a finished one
 
 
 @dataclass
@@ -86,6 +87,7 @@ class ShearRun:
         self.finished = False  # the shear reached spec.strain (kept in checkpoints)
         self.needs_forces = False  # restored at its end: forces not evaluated since
         self.wall_time_before = 0.0  # s of shear wall time of the earlier invocations
+        self.warn: Callable[[str], None] = lambda msg: None  # non-fatal problems go here
         self.started_at: float | None = None  # time.monotonic() when this one began
 
     def wall_time(self) -> float:
@@ -107,6 +109,16 @@ class ShearRun:
         )
         self.n_snapshots += 1
         self.last_snapshot_strain = s.strain
+
+    def _try_snapshot(self) -> None:
+        """write_snapshot, a failure of which (a full disk, a read-only folder) is a
+        warning: the VTK files are pictures of the run, not its result."""
+        try:
+            self.write_snapshot()
+        except Exception as exc:  # noqa: BLE001 - whatever the VTK layer raises
+            self.warn(f"{self.spec.run_id}: warning: VTK snapshot {self.n_snapshots} at "
+                      f"strain {self.sim.state.strain:.4g} not written ({_reason(exc)}); "
+                      "the shear goes on")
 
     def run(
         self, progress: Progress | None = None, stop: StopFlag | None = None,
@@ -147,7 +159,7 @@ class ShearRun:
                 self.next_mark += interval
                 if (self.vtk_dir is not None and every is not None
                         and state.strain >= self.next_snapshot - 1e-12):
-                    self.write_snapshot()
+                    self._try_snapshot()
                     self.next_snapshot += every
                 if progress is not None:
                     progress.update(state.strain, sim.n_steps)
@@ -283,6 +295,9 @@ def execute(
     log = log or (lambda msg: None)
     paths = RunPaths(Path(out_dir), spec.run_id)
     flag = StopFlag()
+    # a finished dataset of this run (an extension or re-analysis is under way): it is
+    # never replaced by a failed attempt nor by one that reached less strain
+    kept = finished_strain(paths.dataset)
     meta = {"campaign": campaign, "labels": labels, "task": task}
     # signals are caught from the preparation to the final write: one during the
     # preparation stops it; one during the shear checkpoints and stops; one after the
@@ -301,8 +316,9 @@ def execute(
             error = f"preparation failed: {_reason(exc)}"
             timing = {"wall_time_preparation": time.monotonic() - t0, "wall_time_shear": 0.0,
                       "start_time": started}
-            recorded = _write_failure(spec, paths, error, timing, meta, log)
-            raise RunFailed(f"{spec.run_id}: {error}", recorded) from None
+            recorded, note = _write_failure(spec, paths, error, timing, meta, log, kept)
+            raise RunFailed(f"{spec.run_id}: {error}{note}", recorded) from None
+        run.warn = log
         t1 = time.monotonic()
         progress = Progress(spec.strain, label=progress_label or "", live=paths.status,
                             show=progress_label is not None, on_update=on_progress)
@@ -324,20 +340,50 @@ def execute(
         if error is None:
             _finish(run, paths, log, started)
         try:
-            result = _write_dataset(spec, run, packing, paths, error, timing, meta)
+            result = _write_dataset(spec, run, packing, paths, error, timing, meta, kept)
         except io.WriteError as exc:
             kept = (f"; its checkpoint {paths.checkpoint} is kept: run again to "
                     + ("write the dataset" if error is None else "retry")
                     if paths.checkpoint.exists() else "")
             raise RunFailed(f"{spec.run_id}: {exc}{kept}", recorded=False) from None
     if error is not None:
-        raise RunFailed(f"{spec.run_id}: {error}")
+        raise RunFailed(f"{spec.run_id}: {error}{result.note}")
+    if result.note:
+        log(f"{spec.run_id}: warning: {result.note.lstrip('; ')}")
     if flag.requested:
         raise Interrupted(f"stopped on request after {spec.run_id} was written")
     return result
 
 
 START_KEY = "run/start_time"  # checkpoint entry: when the run's first part started
+FINISHED = ("done", "unsteady")  # statuses of a finished run's dataset
+
+
+def finished_strain(path: Path) -> float | None:
+    """The loading.strain of the finished ('done' or 'unsteady') run dataset at `path`, or
+    None when there is none (absent, unreadable, failed, of another run)."""
+    try:
+        attrs = io.read_attrs(path)
+        io.check_run_dataset(attrs, path)
+        if attrs.get("status") not in FINISHED:
+            return None
+        return float(json.loads(attrs["config"])["loading"]["strain"])
+    except (OSError, io.CorruptFile, KeyError, ValueError, TypeError):
+        return None
+
+
+def _kept_note(paths: RunPaths, kept: float, why: str) -> str:
+    return (f"; its finished dataset {paths.dataset} (to strain {kept:g}) is kept, {why}; "
+            f"this attempt's dataset is {paths.attempt}")
+
+
+def _kept_result(paths: RunPaths, note: str) -> RunResult:
+    """The RunResult of the finished dataset kept in place of an attempt (note: why)."""
+    ds = io.read_run(paths.dataset)
+    steady = {str(v)[: -len("_steady")]: (float(ds[v]), float(ds[f"{v}_err"]))
+              for v in ds.data_vars if str(v).endswith("_steady") and f"{v}_err" in ds}
+    return RunResult(paths.dataset, str(ds.attrs["status"]),
+                     str(ds.attrs.get("steady_reason", "")), steady, note)
 
 
 def _reason(exc: BaseException) -> str:
@@ -419,9 +465,11 @@ def _finish(run: ShearRun, paths: RunPaths, log, started: str) -> None:
 
 
 def _write_failure(spec: RunSpec, paths: RunPaths, error: str, timing: dict, meta: dict,
-                   log) -> bool:
+                   log, kept: float | None = None) -> tuple[bool, str]:
     """The dataset of a run that failed before its shear: status 'failed', the reason, no
-    samples. Returns whether it could be written (the failure may be the disk's)."""
+    samples; to paths.attempt when a finished dataset is kept (`kept`: its strain).
+    Returns whether it could be written (the failure may be the disk's) and the note to
+    add to the error when a finished dataset was kept."""
     # the attributes of _write_dataset that exist without a simulation
     attrs = {
         **_run_attrs(spec, meta, "failed", error, ""),
@@ -430,15 +478,17 @@ def _write_failure(spec: RunSpec, paths: RunPaths, error: str, timing: dict, met
     }
     out = spec.output
     empty = {"time": np.zeros(0), "strain": np.zeros(0)}
+    note = "" if kept is None else _kept_note(paths, kept, "not replaced by a failure")
     try:
         io.write_atomic(io.run_dataset(empty, {}, None, attrs, labels=meta["labels"],
                                        record_interval=out.record_interval,
                                        micro_bins=out.microstructure_bins,
-                                       profile_bins=out.profile_bins), paths.dataset)
+                                       profile_bins=out.profile_bins),
+                        paths.dataset if kept is None else paths.attempt)
     except io.WriteError as exc:
         log(f"{spec.run_id}: {exc}")
-        return False
-    return True
+        return False, note
+    return True, note
 
 
 def _run_attrs(spec: RunSpec, meta: dict, status: str, error: str, steady_reason: str,
@@ -464,10 +514,14 @@ def _model_attrs(spec: RunSpec) -> dict:
 
 
 def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: RunPaths,
-                   error: str | None, timing: dict, meta: dict) -> RunResult:
+                   error: str | None, timing: dict, meta: dict, kept: float | None = None,
+                   ) -> RunResult:
     """The steady state and the run dataset (raises io.WriteError naming the file); then
     the checkpoint of a finished run goes (it is kept until the dataset is written, so a
-    failed write loses nothing; a failed run keeps it, so that a retry resumes)."""
+    failed write loses nothing; a failed run keeps it, so that a retry resumes). kept: the
+    strain of a finished dataset of this run already there, which a failed attempt or one
+    to less strain does not replace: that attempt's dataset goes to paths.attempt (and
+    its final state nowhere), and the result is the kept dataset's, with a note."""
     samples, sim = run.recorder.arrays(), run.sim
     sums = samples.pop(MICRO_FIELD, None)
     heights = samples.pop(PROFILE_FIELD, None)
@@ -499,9 +553,22 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: 
     ds = io.run_dataset(samples, steady, window, attrs, profiles, gap_profiles,
                         labels=meta["labels"], record_interval=out.record_interval,
                         micro_bins=out.microstructure_bins, profile_bins=out.profile_bins)
+    note = ""
+    if kept is not None and error is not None:
+        note = _kept_note(paths, kept, "not replaced by a failure")
+    elif kept is not None and len(samples["strain"]) and samples["strain"][-1] < kept - 1e-9:
+        note = _kept_note(paths, kept, "not replaced by this run to strain "
+                          f"{samples['strain'][-1]:.4g}")
+    if note:
+        io.write_atomic(ds, paths.attempt)
+        if error is None:
+            paths.checkpoint.unlink(missing_ok=True)
+        return (RunResult(paths.attempt, status, error, {}, note) if error
+                else _kept_result(paths, note))
     if run.final_state is not None:
         io.write_checkpoint(run.final_state, paths.final_state, compressed=True)
     io.write_atomic(ds, paths.dataset)
+    paths.attempt.unlink(missing_ok=True)  # superseded by this dataset
     if error is None:
         paths.checkpoint.unlink(missing_ok=True)
     if result is None:
