@@ -35,7 +35,7 @@ from .layout import RunPaths, check_writable, runs_dir
 from .lease import Lease, live_holder
 from .model import RunSpec, resolve
 from .progress import CampaignProgress, NullProgress, RunRow
-from .runner import Interrupted, RunFailed, execute
+from .runner import STOP_SIGNALS, Interrupted, RunFailed, StopFlag, execute
 from .threads import max_threads, set_threads
 from .warmup import warm_up
 
@@ -391,8 +391,8 @@ def _worker_init(stop, messages=None) -> None:
     # variable: numba refuses a change of it once its threads exist)
     # idle workers ignore both signals: the parent cancels what has not started and
     # forwards SIGTERM; a worker running a run handles it there (checkpoint, then stop)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
 
 
 def run_campaign(
@@ -400,14 +400,16 @@ def run_campaign(
     executor: str = "local", scheduler: str | None = None, checkpoint_every: float = 300.0,
     log: Callable[[str], None] | None = None,
     on_outcome: Callable[[RunEntry, Outcome], None] | None = None, threads: int = 1,
-    progress: CampaignProgress | None = None,
+    progress: CampaignProgress | None = None, stop: StopFlag | None = None,
 ) -> list[Outcome]:
     """Run every run that is not done (or only `task`). Runs go one after the other,
     over `workers` processes, or to the Dask scheduler at `scheduler`
     (executor = 'dask'), each on `threads` numba threads. `progress` (default: none) is
     told the runs to do, their starts, live figures and outcomes, and prints the runs' own
     messages (without it they go to stderr); give its `log` as `log` to have the
-    campaign's messages printed above its terminal display too. Returns the outcomes of the runs
+    campaign's messages printed above its terminal display too. `stop` (set by the
+    caller's signal handler): when it is set between two runs, the next one does not start
+    (its outcome is 'interrupted'). Returns the outcomes of the runs
     that were started or skipped because another process holds them. Raises CampaignError,
     before anything runs, when a run's cell cannot be built (InfeasibleRuns) or out_dir
     cannot be written (OutputNotWritable), and ValueError for a thread count numba cannot
@@ -462,7 +464,7 @@ def run_campaign(
             for k, e in enumerate(todo)]
     if executor == "dask":
         return _run_dask(todo, campaign.name, scheduler, checkpoint_every, report, threads,
-                         progress, rows)
+                         progress, rows, stop)
     if workers > 1 and len(todo) > 1:
         return _run_pool(todo, campaign.name, workers, checkpoint_every, report, threads,
                          progress, rows, run_log)
@@ -470,6 +472,10 @@ def run_campaign(
     progress.begin(rows)
     try:
         for e in todo:
+            if stop is not None and stop.requested:  # a signal between two runs
+                outcomes.append(Outcome(e.task, "interrupted",
+                                        message="not started: stopped on request"))
+                break
             progress.started(e.task)
             # the run's figures come straight from its samples, in this thread: no polling
             outcome = run_entry(e, campaign.name, checkpoint_every, threads=threads,
@@ -557,7 +563,7 @@ def _run_pool(todo, name, workers, checkpoint_every, report, threads, progress, 
 
 
 def _run_dask(todo, name, scheduler, checkpoint_every, report, threads, progress,
-              rows) -> list[Outcome]:
+              rows, stop=None) -> list[Outcome]:
     try:
         from distributed import Client
     except ImportError:
@@ -577,6 +583,11 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report, threads, progress
             # outcomes)
             pending = dict(futures)
             while pending:
+                if stop is not None and stop.requested:  # a signal to this client
+                    client.cancel(list(pending))
+                    outcomes += [Outcome(t, "interrupted", message="cancelled: stopped on "
+                                         "request") for t in pending.values()]
+                    break
                 for f in [f for f in pending if f.done()]:
                     del pending[f]
                     outcomes.append(f.result())
@@ -590,7 +601,7 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report, threads, progress
 
 
 class _forward_signals:
-    """While a pool runs, SIGTERM / SIGINT to this process cancel the runs not started yet
+    """While a pool runs, the STOP_SIGNALS to this process cancel the runs not started yet
     and go on to the workers, whose running runs checkpoint and stop; the campaign then
     returns their 'interrupted' outcomes."""
 
@@ -599,7 +610,7 @@ class _forward_signals:
         self.futures = futures
         self.stop = stop
         self.previous = {}
-        for sig in (signal.SIGTERM, signal.SIGINT):
+        for sig in STOP_SIGNALS:
             self.previous[sig] = signal.signal(sig, self._handler)
 
     def _handler(self, signum, frame):

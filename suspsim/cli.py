@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import enum
 import os
+import signal
 import sys
 import warnings
 from contextlib import contextmanager
@@ -18,12 +19,14 @@ from .collect import CollectWarning
 from .collect import collect as collect_runs
 from .config import ConfigError, load_campaign
 from .progress import CampaignProgress
+from .runner import STOP_SIGNALS, StopFlag, stop_on_signals
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   context_settings={"help_option_names": ["-h", "--help"]},
                   help="suspsim: rheology of dense suspensions by DEM(-PFV).")
 
 EXIT_INTERRUPTED = 75  # EX_TEMPFAIL: stopped on request with a checkpoint, run again
+_MAIN = False  # true when this module is the program (main()), not called in-process
 ARRAY_TASK_VARIABLES = ("SLURM_ARRAY_TASK_ID", "PBS_ARRAYID", "PBS_ARRAY_INDEX", "SGE_TASK_ID",
                         "LSB_JOBINDEX")
 
@@ -129,8 +132,11 @@ def run(
 ) -> None:
     """Run every run of the campaign that has no finished result yet.
 
-    A run checkpoints every --checkpoint-every seconds and on SIGTERM / SIGINT (then the
-    command exits with code 75); the same command resumes it. A failed run does not stop
+    A run checkpoints every --checkpoint-every seconds and on SIGTERM, SIGINT, SIGHUP or
+    SIGUSR1 (then the command exits with code 75); the same command resumes it. On SLURM,
+    --signal=B:USR1@120 with `exec suspsim run ...` in the batch script (or
+    --signal=USR1@120 with `srun suspsim run ...`) asks for a checkpoint two minutes before
+    the time limit. A failed run does not stop
     the others; the command then exits with code 1. Each run uses --threads numba threads
     (pair loops split in fixed chunks, one per thread); a warning is printed when threads x
     workers exceeds the cores.
@@ -149,13 +155,17 @@ def run(
                 log(f"task {task} from ${var}")
                 break
     done_rows = []
+    stop = StopFlag()
     try:
-        outcomes = camp.run_campaign(
-            campaign, out_dir, task=task, workers=workers, executor=executor.value,
-            scheduler=scheduler, checkpoint_every=checkpoint_every, log=log, threads=threads,
-            on_outcome=lambda e, o: done_rows.append((e, o)) if o.status in camp.FINISHED
-            else None, progress=display,
-        )
+        # the stop signals are caught from here to the process's end: one between two
+        # runs stops the campaign, one after a run's checkpoint is a no-op
+        with stop_on_signals(stop, restore=not _MAIN):
+            outcomes = camp.run_campaign(
+                campaign, out_dir, task=task, workers=workers, executor=executor.value,
+                scheduler=scheduler, checkpoint_every=checkpoint_every, log=log,
+                threads=threads, on_outcome=lambda e, o: done_rows.append((e, o))
+                if o.status in camp.FINISHED else None, progress=display, stop=stop,
+            )
     except camp.InfeasibleRuns as exc:
         typer.echo(f"error: {campaign_file}: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -389,7 +399,16 @@ def config_reference(
 
 
 def main() -> None:  # pragma: no cover
-    sys.exit(app())
+    global _MAIN
+    _MAIN = True
+    try:
+        sys.exit(app())
+    finally:
+        # the command is done and exits with its code: a stop signal now (a second SIGTERM
+        # just after the one that stopped a run) must not turn that code into a kill; the
+        # interpreter resets every handler but SIG_IGN as it shuts down
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
 
 
 if __name__ == "__main__":  # python -m suspsim.cli

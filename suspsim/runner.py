@@ -34,7 +34,15 @@ class DivergenceError(RuntimeError):
 
 
 class Interrupted(Exception):
-    """The run was asked to stop (SIGTERM, SIGINT); its checkpoint has been written."""
+    """The run was asked to stop (STOP_SIGNALS); its checkpoint has been written."""
+
+
+# the signals that ask a run to checkpoint and stop: SIGTERM (batch systems, kill), SIGINT
+# (Ctrl-C), SIGHUP (the terminal or ssh session went away) and SIGUSR1 (what SLURM's
+# --signal=USR1@T and other schedulers send some time before a job's limit); left to their
+# default action they would end the process without a checkpoint
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGINT", "SIGHUP",
+                                                        "SIGUSR1") if hasattr(signal, name))
 
 
 class RunFailed(RuntimeError):
@@ -250,9 +258,11 @@ def steady_state(spec: RunSpec, samples: dict[str, np.ndarray]) -> SteadyResult:
 
 
 @contextmanager
-def stop_on_signals(flag: StopFlag):
-    """Within the block, SIGTERM and SIGINT set `flag` instead of killing the process (in
-    the main thread only; elsewhere signals keep their handlers)."""
+def stop_on_signals(flag: StopFlag, restore: bool = True):
+    """Within the block, the STOP_SIGNALS set `flag` instead of ending the process (in
+    the main thread only; elsewhere signals keep their handlers). restore false: the
+    handlers stay after the block (a command line that stops on request: a second signal
+    while it exits must not kill it)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -261,13 +271,14 @@ def stop_on_signals(flag: StopFlag):
     def handler(signum, frame):
         flag.requested = True
 
-    for sig in (signal.SIGTERM, signal.SIGINT):
+    for sig in STOP_SIGNALS:
         previous[sig] = signal.signal(sig, handler)
     try:
         yield
     finally:
         for sig, h in previous.items():
-            signal.signal(sig, h)
+            if restore:
+                signal.signal(sig, h)
 
 
 def execute(
@@ -279,7 +290,7 @@ def execute(
     """Prepare (or reuse) the packing, shear (from the run's checkpoint if there is one),
     and write the run dataset atomically (file layout: layout.RunPaths).
 
-    Checkpoints are written every `checkpoint_every` s of wall time, on SIGTERM / SIGINT
+    Checkpoints are written every `checkpoint_every` s of wall time, on STOP_SIGNALS
     (then Interrupted is raised) and at the end of the shear; the checkpoint is removed
     once the dataset of a finished run is written, so a failed final write loses nothing
     (the next attempt resumes from the final checkpoint and only writes). A signal during
@@ -338,7 +349,8 @@ def execute(
         timing = {"wall_time_preparation": t1 - t0, "wall_time_shear": run.wall_time(),
                   "start_time": started}
         if error is None:
-            _finish(run, paths, log, started)
+            shorter = kept is not None and run.sim.state.strain < kept - 1e-9
+            _finish(run, paths, log, started, keep_final=not shorter)
         try:
             result = _write_dataset(spec, run, packing, paths, error, timing, meta, kept)
         except io.WriteError as exc:
@@ -446,10 +458,15 @@ def _continued(run: ShearRun, paths: RunPaths, log) -> ShearRun:
     return run
 
 
-def _finish(run: ShearRun, paths: RunPaths, log, started: str) -> None:
+def _finish(run: ShearRun, paths: RunPaths, log, started: str, keep_final: bool = True,
+            ) -> None:
     """After the shear: the final VTK snapshot (the final state, which the report
-    pictures), then the final checkpoint, which stays until the dataset is written. Either
-    failing is logged, not fatal: the dataset matters most."""
+    pictures), the final state an extension continues from (unless keep_final is false:
+    a finished run of more strain keeps its own), then the final checkpoint, which stays
+    until the dataset is written. The final state goes before that checkpoint: a kill
+    while it is written leaves the previous checkpoint, whose resumption makes it again
+    (a finished checkpoint no longer has it to give). Each failing is logged, not fatal:
+    the dataset matters most (a final state not written is tried again with it)."""
     if run.vtk_dir is not None and run.last_snapshot_strain < run.sim.state.strain:
         try:
             if run.needs_forces:
@@ -457,6 +474,12 @@ def _finish(run: ShearRun, paths: RunPaths, log, started: str) -> None:
             run.write_snapshot()
         except Exception as exc:  # noqa: BLE001
             log(f"{run.spec.run_id}: warning: final VTK snapshot not written: {_reason(exc)}")
+    if run.final_state is not None and keep_final:
+        try:
+            io.write_checkpoint(run.final_state, paths.final_state, compressed=True)
+            run.final_state = None  # written
+        except io.WriteError as exc:
+            log(f"{run.spec.run_id}: warning: final state not written yet: {exc}")
     try:
         io.write_checkpoint({**run.checkpoint(), START_KEY: np.asarray(started)},
                             paths.checkpoint)

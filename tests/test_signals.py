@@ -1,0 +1,126 @@
+"""Real signals: SIGHUP (a closed terminal or ssh session) and SIGUSR1 (a batch system's
+warning before its time limit) checkpoint and stop a run like SIGTERM (exit 75), and a
+second signal right after the first changes nothing; a SIGKILL while the final state is
+written loses no final state (an extension continues from it).
+
+Tiny systems (N = 200); the folders reuse the packing of one reference run.
+"""
+
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+import xarray as xr
+from test_faults import FINISHED, TINY, finish, invoke, spawn, wait_for, with_packing
+
+from suspsim import io
+from suspsim.config import load_campaign
+from suspsim.layout import RunPaths
+
+LONG = TINY.replace("strain = 0.3", "strain = 50.0")
+
+
+def run_id(toml):
+    return load_campaign(toml).runs()[0].run_id
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    root = tmp_path_factory.mktemp("signals")
+    toml = root / "tiny.toml"
+    toml.write_text(TINY)
+    result = invoke("run", toml, "--out", root / "out")
+    assert result.exit_code == 0, result.output
+    return root / "out"
+
+
+def shearing(reference, tmp_path, write_toml):
+    """A spawned `run` of the long tiny campaign, once its shear has checkpointed."""
+    path = write_toml(LONG)
+    rid = run_id(path)
+    out = with_packing(reference, tmp_path / "out")
+    proc = spawn("run", path, "--out", out, "--checkpoint-every", "1")
+    ckpt = RunPaths(out, rid).checkpoint
+    wait_for(ckpt, proc)
+    ckpt.unlink()  # so that the one the signal writes is seen
+    return path, out, rid, proc
+
+
+@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGUSR1])
+def test_hangup_and_usr1_checkpoint_and_stop_like_sigterm(reference, tmp_path, write_toml,
+                                                          sig):
+    path, out, rid, proc = shearing(reference, tmp_path, write_toml)
+    proc.send_signal(sig)
+    rc, _, err = finish(proc, timeout=60)
+    assert rc == 75, (rc, err)
+    assert "interrupted: checkpoints written" in err
+    ckpt = RunPaths(out, rid).checkpoint
+    assert ckpt.exists()
+    strain = float(io.read_checkpoint(ckpt)["state/strain"])
+    assert strain > 0.0
+    listing = invoke("list", path, "--out", out).output
+    assert "interrupted" in listing
+
+
+@pytest.mark.parametrize("delay", [0.01, 0.3])
+def test_two_sigterms_in_a_row_still_exit_75(tmp_path, write_toml, delay):
+    # the compaction stops within a step: the second signal comes as the command exits
+    path = write_toml(TINY.replace("n_particles = 200", "n_particles = 3000"))
+    packing_id = load_campaign(path).runs()[0].packing_id
+    out = tmp_path / "out"
+    proc = spawn("run", path, "--out", out)
+    wait_for(out / "packings" / f"{packing_id}.json", proc)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    time.sleep(delay)
+    proc.send_signal(signal.SIGTERM)
+    rc, _, err = finish(proc, timeout=60)
+    assert rc == 75, (rc, err)
+    assert "interrupted" in err
+
+
+def test_sigkill_while_the_final_state_is_written_loses_nothing(reference, tmp_path,
+                                                                write_toml):
+    path = write_toml(TINY)
+    rid = run_id(path)
+    out = with_packing(reference, tmp_path / "out")
+    paths = RunPaths(out, rid)
+    # the real SIGKILL, sent by the process to itself as it starts writing final/<id>.npz
+    script = textwrap.dedent(f"""
+        import os, signal, sys
+        from pathlib import Path
+        from suspsim import io
+        real = io.write_checkpoint
+        def write(arrays, path, compressed=False):
+            if Path(path).parent.name == "final":
+                Path(path).parent.mkdir(parents=True, exist_ok=True)
+                with open(Path(path).with_name(".partial.tmp"), "wb") as fh:
+                    fh.write(b"PK")  # what a kill mid-write leaves behind
+                os.kill(os.getpid(), signal.SIGKILL)
+            return real(arrays, path, compressed)
+        io.write_checkpoint = write
+        from suspsim.cli import app
+        sys.argv = ["suspsim", "run", {str(path)!r}, "--out", {str(out)!r}]
+        app()
+    """)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=300, check=False)
+    assert done.returncode == -signal.SIGKILL, done.stderr
+    assert not paths.final_state.exists() and not paths.dataset.exists()
+    rc, _, err = finish(spawn("run", path, "--out", out))  # resumes, writes the dataset
+    assert rc == 0, err
+    assert io.read_attrs(paths.dataset)["status"] in FINISHED
+    assert paths.final_state.exists()
+    ref = RunPaths(reference, rid)
+    np.testing.assert_array_equal(io.read_checkpoint(paths.final_state)["state/x"],
+                                  io.read_checkpoint(ref.final_state)["state/x"])
+    longer = write_toml(TINY.replace("strain = 0.3", "strain = 0.35"), "longer.toml")
+    rc, _, err = finish(spawn("run", longer, "--out", out))
+    assert rc == 0, err
+    assert "continues from its final state" in err
+    with xr.open_dataset(paths.dataset) as ds:
+        assert float(ds.strain_measured[-1]) >= 0.35 - 1e-9
