@@ -175,6 +175,8 @@ def status(entry: RunEntry) -> tuple[str, str]:
         try:
             attrs = io.read_attrs(paths.dataset)
             io.check_run_dataset(attrs, paths.dataset)
+        except PermissionError:
+            return "unreadable", io.not_permitted(paths.dataset)
         except io.ForeignFile as exc:
             return "mismatch", f"{exc}: `run` moves it aside and recomputes the run"
         except io.CorruptFile as exc:
@@ -202,6 +204,8 @@ def status(entry: RunEntry) -> tuple[str, str]:
             io.npz_identity(packing, entry.config.packing_id, io.PACKING_FORMAT, "packing")
         except io.CorruptFile as exc:
             notes.append(f"its packing {exc}: `run` moves it aside and makes it again")
+        except PermissionError:
+            notes.append(f"its packing {io.not_permitted(packing)}")
     if paths.checkpoint.exists():
         try:
             io.check_npz(paths.checkpoint)
@@ -210,6 +214,8 @@ def status(entry: RunEntry) -> tuple[str, str]:
             return "mismatch", f"{exc}: `run` moves it aside and starts the shear again"
         except io.CorruptFile as exc:
             return "corrupt", f"{exc}: `run` moves it aside and starts the shear again"
+        except PermissionError:
+            return "unreadable", io.not_permitted(paths.checkpoint)
         return "interrupted", "; ".join(["resumes from its checkpoint", *notes])
     if paths.dataset.exists() and failed is None:  # finished, to be continued
         return "todo", "; ".join([more, *notes])
@@ -247,6 +253,8 @@ def _still_to_do(entry: RunEntry, attrs: dict) -> str:
             start = "from its final state"
         except io.CorruptFile as exc:
             start = f"from the start ({exc}: `run` moves it aside)"
+        except PermissionError:
+            start = f"from the start? ({io.not_permitted(entry.paths.final_state)})"
     if want.loading.strain > have.loading.strain + 1e-9:
         return (f"extends from strain {have.loading.strain:g} to {want.loading.strain:g}, "
                 f"{start}")
@@ -283,6 +291,9 @@ def set_aside_unreadable(out_dir: Path, log: Callable[[str], None] | None = None
             continue
         except FileNotFoundError:
             continue
+        except PermissionError:
+            log(f"warning: {io.not_permitted(path)}, skipped")
+            continue
         except io.CorruptFile as exc:
             reason = str(exc)
         claim = Lease(RunPaths(Path(out_dir), path.stem).lease)
@@ -307,7 +318,7 @@ def _set_aside(path: Path) -> Path | None:
     try:
         io.read_attrs(path)
         return None  # replaced by a good one meanwhile
-    except FileNotFoundError:
+    except (FileNotFoundError, PermissionError):
         return None
     except io.CorruptFile:
         return io.quarantine(path)
@@ -347,6 +358,9 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float, threads: 
                 attrs = io.read_attrs(entry.paths.dataset)
                 io.check_run_dataset(attrs, entry.paths.dataset)
                 st = str(attrs.get("status", "failed"))
+            except PermissionError:  # another user's result, maybe fine: not replaced
+                return Outcome(entry.task, "failed", message=io.not_permitted(
+                    entry.paths.dataset), recorded=False)
             except io.CorruptFile as exc:  # unreadable, or another run's (ForeignFile)
                 moved = io.quarantine(entry.paths.dataset, exc)
                 log(f"task {entry.task} ({entry.run_id}): {exc}: moved aside to {moved}; "

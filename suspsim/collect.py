@@ -62,6 +62,9 @@ def _read_all(out_dir: Path) -> list[xr.Dataset]:
         except io.CorruptFile as exc:
             _warn(f"{exc}: skipped")
             continue
+        except PermissionError:
+            _warn(f"{io.not_permitted(path)}, skipped")
+            continue
         runs.append(ds)
     return runs
 

@@ -422,19 +422,26 @@ def write_atomic(ds: xr.Dataset, path: Path) -> None:
 
 @contextmanager
 def _reading(path: Path):
-    """Any failure to read `path` but its absence becomes CorruptFile naming it (netCDF4,
-    HDF5, zipfile, zlib and numpy raise OSError, RuntimeError, ValueError, ...)."""
+    """Any failure to read `path` but its absence or a lack of permission (PermissionError:
+    the file may be fine, another user's) becomes CorruptFile naming it (netCDF4, HDF5,
+    zipfile, zlib and numpy raise OSError, RuntimeError, ValueError, ...)."""
     try:
         yield
-    except (FileNotFoundError, CorruptFile):
+    except (FileNotFoundError, PermissionError, CorruptFile):
         raise
     except Exception as exc:  # noqa: BLE001 - see the docstring
         raise CorruptFile(path, exc) from None
 
 
+def not_permitted(path: Path) -> str:
+    """What to say of a file this user may not read: not corrupt, left alone."""
+    return (f"{path} cannot be read by this user (permission denied): another user's file? "
+            "Not corrupt: left as it is")
+
+
 def read_run(path: Path) -> xr.Dataset:
     """Open a run dataset fully into memory (the file is closed on return); CorruptFile if
-    it cannot be read."""
+    it cannot be read, PermissionError if this user may not read it."""
     with _reading(path), xr.open_dataset(path, engine="netcdf4") as ds:
         return ds.load()
 
@@ -464,13 +471,13 @@ def read_checkpoint(path: Path) -> dict[str, np.ndarray]:
 
 def check_npz(path: Path) -> None:
     """Cheap check that an .npz is a complete zip archive (its directory, at the end of the
-    file, is there: a truncated file fails); CorruptFile if not. read_checkpoint checks
-    everything."""
+    file, is there: a truncated file fails); CorruptFile if not (PermissionError if it
+    cannot be opened for lack of permission). read_checkpoint checks everything."""
     try:
         with zipfile.ZipFile(path) as z:
             if not z.namelist():
                 raise CorruptFile(path, "no arrays")
-    except FileNotFoundError:
+    except (FileNotFoundError, PermissionError):
         raise
     except (OSError, zipfile.BadZipFile, ValueError, EOFError) as exc:
         raise CorruptFile(path, exc) from None

@@ -427,6 +427,8 @@ def _start(spec: RunSpec, packing: setup.Packing, paths: RunPaths, log, started:
         run.check(snap, paths.checkpoint)
         run.restore(snap)
         started = str(snap.get(START_KEY, started))
+    except PermissionError:
+        raise  # another user's file: not ours to move aside
     except Exception as exc:  # noqa: BLE001 - unreadable, or not a checkpoint of this run
         reason = str(exc) if isinstance(exc, io.CorruptFile) else (
             f"{paths.checkpoint} does not fit this run ({type(exc).__name__}: {exc})")
@@ -448,6 +450,8 @@ def _continued(run: ShearRun, paths: RunPaths, log) -> ShearRun:
         snap = io.read_checkpoint(paths.final_state)
         run.check(snap, paths.final_state)
         run.restore(snap)
+    except PermissionError:
+        raise  # another user's file: not ours to move aside
     except Exception as exc:  # noqa: BLE001 - unreadable, or from another version
         moved = io.quarantine(paths.final_state, exc)
         log(f"{run.spec.run_id}: its final state cannot be used ({_reason(exc)}): moved "

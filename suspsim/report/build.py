@@ -115,11 +115,14 @@ def run_infos(out_dir: Path) -> list[RunInfo]:
     """Attributes of every dataset in DIR/runs, in task order."""
     infos = []
     for path in sorted(runs_dir(out_dir).glob("*.nc")):
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            attrs = dict(ds.attrs)
         try:
+            attrs = io.read_attrs(path)
             io.check_run_dataset(attrs, path)
-        except io.ForeignFile as exc:  # another run's: named, left out
+        except PermissionError:  # another user's: named, left out
+            warnings.warn(f"{io.not_permitted(path)}, skipped", collect.CollectWarning,
+                          stacklevel=2)
+            continue
+        except io.CorruptFile as exc:  # another run's, or unreadable: named, left out
             warnings.warn(f"{exc}: skipped", collect.CollectWarning, stacklevel=2)
             continue
         infos.append(RunInfo(path, attrs))
