@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 # Part of every packing id: bump it when setup.py changes the packing it makes for the same
 # configuration, so that stale cached packings are not reused.
@@ -561,7 +561,21 @@ class Sweep(_Model):
 
     field: str = Field(description="dotted path of the varied field in the run "
                        "configuration, e.g. 'loading.inertial_number'")
-    values: list[Any] = Field(min_length=1, description="its values, one run each")
+    values: list[Any] = Field(min_length=1, description="its values, one run each: "
+                              "numbers, strings or booleans (a run's label stores its value)")
+
+    @field_validator("values")
+    @classmethod
+    def _scalar_values(cls, values: list[Any]) -> list[Any]:
+        # a table or an array would pass the run configuration's checks (a sweep over a
+        # whole section) and then fail every run at the end, on the dataset's label
+        for k, value in enumerate(values):
+            if isinstance(value, dict | list):
+                kind = "a table" if isinstance(value, dict) else "an array"
+                raise ValueError(f"value {k} is {kind}: a sweep varies one field (a number, a "
+                                 "string or a boolean); give the field's full path, e.g. "
+                                 "field = 'loading.strain'")
+        return values
 
 
 @dataclass(frozen=True)
@@ -704,6 +718,9 @@ def _set_path(data: dict, path: str, value: Any) -> None:
         node = node[key]
     if keys[-1] not in node:
         raise ValueError(f"sweep field {path!r} is not a field of the run configuration")
+    if isinstance(node[keys[-1]], dict):
+        raise ValueError(f"sweep field {path!r} is a table of the run configuration, not one "
+                         f"field: give the path of a field in it, e.g. '{path}.<name>'")
     node[keys[-1]] = value
 
 

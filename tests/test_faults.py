@@ -552,3 +552,20 @@ def test_item11_full_file_system(reference, tmp_path, write_toml):
         result = invoke("run", path, "--out", out)
     assert result.exit_code == 1, result.output
     assert "No space left on device" in result.output and f"cannot write {out}" in result.output
+
+
+# -- a sweep over a whole table is refused before anything runs ---------------------------
+@pytest.mark.parametrize("sweep", [
+    'field = "loading"\nvalues = [{ inertial_number = 0.05 }, { inertial_number = 0.06 }]',
+    'field = "hydrodynamics"\nvalues = [{ shear = true }, { shear = false }]',
+])
+def test_a_sweep_over_a_whole_table_is_refused(tmp_path, write_toml, sweep):
+    # each run's configuration is valid: it failed after its whole shear, on the dataset
+    words = "sweep.values: Value error, value 0 is a table: a sweep varies one field"
+    path = write_toml(TINY + "[sweep]\n" + sweep + "\n")
+    out = tmp_path / "out"
+    for command in ("validate", "run"):
+        result = invoke(command, path, *(["--out", out] if command == "run" else []))
+        assert result.exit_code == 2, result.output
+        assert str(path) in result.output and words in result.output, result.output
+    assert not (out / "runs").exists()
