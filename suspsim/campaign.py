@@ -36,7 +36,7 @@ from .layout import RunPaths, check_writable, runs_dir
 from .lease import Lease, live_holder
 from .model import RunSpec, resolve
 from .progress import CampaignProgress, NullProgress, RunRow
-from .runner import Interrupted, RunFailed, execute
+from .runner import STOP_SIGNALS, Interrupted, RunFailed, StopFlag, execute
 from .threads import max_threads, set_threads
 from .warmup import warm_up
 
@@ -166,7 +166,8 @@ def status(entry: RunEntry) -> tuple[str, str]:
     """(status, detail) of a run, from its files: 'done' or 'unsteady' from its dataset;
     'running' while a live process holds its claim (detail: the holder, and the strain
     reached or 'preparing'); 'failed' from its dataset (`run` retries it); 'corrupt' when
-    its dataset or checkpoint cannot be read (`run` moves it aside and recomputes);
+    its dataset or checkpoint cannot be read, 'mismatch' when it is another run's or of a
+    newer format (io.ForeignFile; `run` moves either aside and recomputes);
     'interrupted' when a checkpoint is left; 'todo' otherwise. Details name the files of
     the run that were moved aside as unreadable."""
     paths = entry.paths
@@ -174,12 +175,20 @@ def status(entry: RunEntry) -> tuple[str, str]:
     if paths.dataset.exists():
         try:
             attrs = io.read_attrs(paths.dataset)
+            io.check_run_dataset(attrs, paths.dataset)
+        except PermissionError:
+            return "unreadable", io.not_permitted(paths.dataset)
+        except io.ForeignFile as exc:
+            return "mismatch", f"{exc}: `run` moves it aside and recomputes the run"
         except io.CorruptFile as exc:
             return "corrupt", f"{exc}: `run` moves it aside and recomputes the run"
         st = str(attrs.get("status", "failed"))
         more = _still_to_do(entry, attrs) if st in FINISHED else ""
+        if st in FINISHED and more:
+            more = "; ".join([more, *_attempt(paths)])
         if st in FINISHED and not more:
-            return st, _unsteady_advice(attrs) if st == "unsteady" else str(attrs.get("error", ""))
+            note = _unsteady_advice(attrs) if st == "unsteady" else str(attrs.get("error", ""))
+            return st, "; ".join([note, *_attempt(paths)]).strip("; ")
         if st not in FINISHED:
             failed = str(attrs.get("error", ""))
     holder = live_holder(paths.lease)
@@ -187,19 +196,28 @@ def status(entry: RunEntry) -> tuple[str, str]:
         return "running", f"{holder.describe()}: {_progress(paths, holder.pid)}"
     if failed is not None:
         return "failed", failed
-    notes = [f"{io.corrupt_path(p)} set aside as unreadable"
-             for p in (paths.dataset, paths.checkpoint) if io.corrupt_path(p).exists()]
+    notes = [f"{aside} set aside as " + ("another run's" if aside.suffix == ".foreign"
+                                          else "unreadable")
+             for p in (paths.dataset, paths.checkpoint) for aside in io.aside_paths(p)]
     packing = paths.packings / f"{entry.config.packing_id}.npz"
     if packing.exists():
         try:
             io.check_npz(packing)
+            io.npz_identity(packing, entry.config.packing_id, io.PACKING_FORMAT, "packing")
         except io.CorruptFile as exc:
             notes.append(f"its packing {exc}: `run` moves it aside and makes it again")
+        except PermissionError:
+            notes.append(f"its packing {io.not_permitted(packing)}")
     if paths.checkpoint.exists():
         try:
             io.check_npz(paths.checkpoint)
+            io.npz_identity(paths.checkpoint, entry.run_id, io.CHECKPOINT_FORMAT, "run")
+        except io.ForeignFile as exc:
+            return "mismatch", f"{exc}: `run` moves it aside and starts the shear again"
         except io.CorruptFile as exc:
             return "corrupt", f"{exc}: `run` moves it aside and starts the shear again"
+        except PermissionError:
+            return "unreadable", io.not_permitted(paths.checkpoint)
         return "interrupted", "; ".join(["resumes from its checkpoint", *notes])
     if paths.dataset.exists() and failed is None:  # finished, to be continued
         return "todo", "; ".join([more, *notes])
@@ -221,6 +239,20 @@ def _unsteady_advice(attrs: dict) -> str:
     return str(attrs.get("steady_reason", ""))
 
 
+def _attempt(paths: RunPaths) -> list[str]:
+    """A note on the last attempt that did not replace the finished dataset, if any."""
+    if not paths.attempt.exists():
+        return []
+    try:
+        attrs = io.read_attrs(paths.attempt)
+    except io.CorruptFile:
+        return [f"an attempt to continue it left {paths.attempt}"]
+    why = str(attrs.get("error", "")) or "it reached less strain"
+    return [f"kept: the last attempt to continue it ({paths.attempt}) failed: {why}"
+            if attrs.get("status") == "failed" else
+            f"kept: the last attempt ({paths.attempt}) was not used: {why}"]
+
+
 def _still_to_do(entry: RunEntry, attrs: dict) -> str:
     """What a finished run lacks for the requested configuration ('' if nothing): a longer
     strain, or another steady-window start (the two settings of config.NOT_IDENTITY that
@@ -230,12 +262,23 @@ def _still_to_do(entry: RunEntry, attrs: dict) -> str:
     except (KeyError, ValueError):
         return ""  # a dataset of another version: it stands as it is
     want, have = entry.config, stored
-    start = "from its final state" if entry.paths.final_state.exists() else (
-        "from the start (no final state kept)")
+    start = "from the start (no final state kept)"
+    if entry.paths.final_state.exists():
+        try:
+            io.check_npz(entry.paths.final_state)
+            io.npz_identity(entry.paths.final_state, entry.run_id, io.CHECKPOINT_FORMAT, "run")
+            start = "from its final state"
+        except io.CorruptFile as exc:
+            start = f"from the start ({exc}: `run` moves it aside)"
+        except PermissionError:
+            start = f"from the start? ({io.not_permitted(entry.paths.final_state)})"
     if want.loading.strain > have.loading.strain + 1e-9:
         return (f"extends from strain {have.loading.strain:g} to {want.loading.strain:g}, "
                 f"{start}")
-    if want.output.steady_min_strain != have.output.steady_min_strain:
+    if (want.output.steady_min_strain != have.output.steady_min_strain
+            and (start == "from its final state"
+                 or want.loading.strain >= have.loading.strain - 1e-9)):
+        # (from the start to a shorter strain would not replace the longer run: it stands)
         return (f"re-analysed with output.steady_min_strain = "
                 f"{want.output.steady_min_strain:g}, {start}")
     return ""
@@ -265,6 +308,9 @@ def set_aside_unreadable(out_dir: Path, log: Callable[[str], None] | None = None
             continue
         except FileNotFoundError:
             continue
+        except PermissionError:
+            log(f"warning: {io.not_permitted(path)}, skipped")
+            continue
         except io.CorruptFile as exc:
             reason = str(exc)
         claim = Lease(RunPaths(Path(out_dir), path.stem).lease)
@@ -289,7 +335,7 @@ def _set_aside(path: Path) -> Path | None:
     try:
         io.read_attrs(path)
         return None  # replaced by a good one meanwhile
-    except FileNotFoundError:
+    except (FileNotFoundError, PermissionError):
         return None
     except io.CorruptFile:
         return io.quarantine(path)
@@ -333,9 +379,14 @@ def _run_entry(entry, campaign, checkpoint_every, threads, log, on_progress) -> 
                 f"{claim.took_over.describe()}, which stopped")
         if entry.paths.dataset.exists():
             try:
-                st = str(io.read_attrs(entry.paths.dataset).get("status", "failed"))
-            except io.CorruptFile as exc:
-                moved = io.quarantine(entry.paths.dataset)
+                attrs = io.read_attrs(entry.paths.dataset)
+                io.check_run_dataset(attrs, entry.paths.dataset)
+                st = str(attrs.get("status", "failed"))
+            except PermissionError:  # another user's result, maybe fine: not replaced
+                return Outcome(entry.task, "failed", message=io.not_permitted(
+                    entry.paths.dataset), recorded=False)
+            except io.CorruptFile as exc:  # unreadable, or another run's (ForeignFile)
+                moved = io.quarantine(entry.paths.dataset, exc)
                 log(f"task {entry.task} ({entry.run_id}): {exc}: moved aside to {moved}; "
                     "computing the run again")
             else:
@@ -378,8 +429,8 @@ def _worker_init(stop, messages=None) -> None:
     # variable: numba refuses a change of it once its threads exist)
     # idle workers ignore both signals: the parent cancels what has not started and
     # forwards SIGTERM; a worker running a run handles it there (checkpoint, then stop)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
 
 
 def run_campaign(
@@ -388,13 +439,16 @@ def run_campaign(
     log: Callable[[str], None] | None = None,
     on_outcome: Callable[[RunEntry, Outcome], None] | None = None, threads: int = 1,
     progress: CampaignProgress | None = None, command_line: str | None = None,
+    stop: StopFlag | None = None,
 ) -> list[Outcome]:
     """Run every run that is not done (or only `task`). Runs go one after the other,
     over `workers` processes, or to the Dask scheduler at `scheduler`
     (executor = 'dask'), each on `threads` numba threads. `progress` (default: none) is
     told the runs to do, their starts, live figures and outcomes, and prints the runs' own
     messages (without it they go to stderr); give its `log` as `log` to have the
-    campaign's messages printed above its terminal display too. Returns the outcomes of the runs
+    campaign's messages printed above its terminal display too. `stop` (set by the
+    caller's signal handler): when it is set between two runs, the next one does not start
+    (its outcome is 'interrupted'). Returns the outcomes of the runs
     that were started or skipped because another process holds them. Raises CampaignError,
     before anything runs, when a run's cell cannot be built (InfeasibleRuns) or out_dir
     cannot be written (OutputNotWritable), and ValueError for a thread count numba cannot
@@ -454,7 +508,7 @@ def run_campaign(
             for k, e in enumerate(todo)]
     if executor == "dask":
         return _run_dask(todo, campaign.name, scheduler, checkpoint_every, report, threads,
-                         progress, rows, command_line)
+                         progress, rows, command_line, stop)
     if workers > 1 and len(todo) > 1:
         return _run_pool(todo, campaign.name, workers, checkpoint_every, report, threads,
                          progress, rows, run_log)
@@ -462,6 +516,10 @@ def run_campaign(
     progress.begin(rows)
     try:
         for e in todo:
+            if stop is not None and stop.requested:  # a signal between two runs
+                outcomes.append(Outcome(e.task, "interrupted",
+                                        message="not started: stopped on request"))
+                break
             progress.started(e.task)
             # the run's figures come straight from its samples, in this thread: no polling
             outcome = run_entry(e, campaign.name, checkpoint_every, threads=threads,
@@ -549,7 +607,7 @@ def _run_pool(todo, name, workers, checkpoint_every, report, threads, progress, 
 
 
 def _run_dask(todo, name, scheduler, checkpoint_every, report, threads, progress,
-              rows, command_line) -> list[Outcome]:
+              rows, command_line, stop=None) -> list[Outcome]:
     try:
         from distributed import Client
     except ImportError:
@@ -561,7 +619,8 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report, threads, progress
     outcomes = []
     with Client(scheduler) as client:
         futures = {client.submit(run_entry, e, name, checkpoint_every, threads,
-                                 command_line=command_line, pure=False, key=f"suspsim-{e.run_id}"): e.task for e in todo}
+                                 command_line=command_line, pure=False,
+                                 key=f"suspsim-{e.run_id}"): e.task for e in todo}
         progress.begin(rows)
         try:
             # outcomes from the futures; the running runs' figures from their live files
@@ -569,6 +628,11 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report, threads, progress
             # outcomes)
             pending = dict(futures)
             while pending:
+                if stop is not None and stop.requested:  # a signal to this client
+                    client.cancel(list(pending))
+                    outcomes += [Outcome(t, "interrupted", message="cancelled: stopped on "
+                                         "request") for t in pending.values()]
+                    break
                 for f in [f for f in pending if f.done()]:
                     del pending[f]
                     outcomes.append(f.result())
@@ -582,7 +646,7 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report, threads, progress
 
 
 class _forward_signals:
-    """While a pool runs, SIGTERM / SIGINT to this process cancel the runs not started yet
+    """While a pool runs, the STOP_SIGNALS to this process cancel the runs not started yet
     and go on to the workers, whose running runs checkpoint and stop; the campaign then
     returns their 'interrupted' outcomes."""
 
@@ -591,7 +655,7 @@ class _forward_signals:
         self.futures = futures
         self.stop = stop
         self.previous = {}
-        for sig in (signal.SIGTERM, signal.SIGINT):
+        for sig in STOP_SIGNALS:
             self.previous[sig] = signal.signal(sig, self._handler)
 
     def _handler(self, signum, frame):

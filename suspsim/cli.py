@@ -5,8 +5,10 @@ from __future__ import annotations
 import enum
 import os
 import shlex
+import signal
 import sys
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -18,12 +20,14 @@ from .collect import CollectWarning
 from .collect import collect as collect_runs
 from .config import ConfigError, load_campaign
 from .progress import CampaignProgress
+from .runner import STOP_SIGNALS, StopFlag, stop_on_signals
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   context_settings={"help_option_names": ["-h", "--help"]},
                   help="suspsim: rheology of dense suspensions by DEM(-PFV).")
 
 EXIT_INTERRUPTED = 75  # EX_TEMPFAIL: stopped on request with a checkpoint, run again
+_MAIN = False  # true when this module is the program (main()), not called in-process
 ARRAY_TASK_VARIABLES = ("SLURM_ARRAY_TASK_ID", "PBS_ARRAYID", "PBS_ARRAY_INDEX", "SGE_TASK_ID",
                         "LSB_JOBINDEX")
 
@@ -148,8 +152,11 @@ def run(
 ) -> None:
     """Run every run of the campaign that has no finished result yet.
 
-    A run checkpoints every --checkpoint-every seconds and on SIGTERM / SIGINT (then the
-    command exits with code 75); the same command resumes it. A failed run does not stop
+    A run checkpoints every --checkpoint-every seconds and on SIGTERM, SIGINT, SIGHUP or
+    SIGUSR1 (then the command exits with code 75); the same command resumes it. On SLURM,
+    --signal=B:USR1@120 with `exec suspsim run ...` in the batch script (or
+    --signal=USR1@120 with `srun suspsim run ...`) asks for a checkpoint two minutes before
+    the time limit. A failed run does not stop
     the others; the command then exits with code 1. Each run uses --threads numba threads
     (pair loops split in fixed chunks, one per thread); a warning is printed when threads x
     workers exceeds the cores.
@@ -173,13 +180,18 @@ def run(
                 log(f"task {task} from ${var}")
                 break
     done_rows = []
+    stop = StopFlag()
     try:
-        outcomes = camp.run_campaign(
-            campaign, out_dir, task=task, workers=workers, executor=executor.value,
-            scheduler=scheduler, checkpoint_every=checkpoint_every, log=log, threads=threads,
-            on_outcome=lambda e, o: done_rows.append((e, o)) if o.status in camp.FINISHED
-            else None, progress=display, command_line=command_line,
-        )
+        # the stop signals are caught from here to the process's end: one between two
+        # runs stops the campaign, one after a run's checkpoint is a no-op
+        with stop_on_signals(stop, restore=not _MAIN):
+            outcomes = camp.run_campaign(
+                campaign, out_dir, task=task, workers=workers, executor=executor.value,
+                scheduler=scheduler, checkpoint_every=checkpoint_every, log=log,
+                threads=threads, on_outcome=lambda e, o: done_rows.append((e, o))
+                if o.status in camp.FINISHED else None, progress=display,
+                command_line=command_line, stop=stop,
+            )
     except camp.InfeasibleRuns as exc:
         typer.echo(f"error: {campaign_file}: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -304,20 +316,29 @@ def collect(
         typer.echo(f"error: {source}: no such output folder or campaign file", err=True)
         raise typer.Exit(2)
     camp.set_aside_unreadable(out_dir, log=_log)  # the readable runs only
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", CollectWarning)
+    with _collect_warnings():
         try:
             ds = collect_runs(out_dir, selection, include or (), fit_unsteady=fit_unsteady)
         except (FileNotFoundError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
+    typer.echo(f"{ds.sizes['run']} runs collected into {out_dir / 'steady.nc'}")
+
+
+@contextmanager
+def _collect_warnings():
+    """Within the block, CollectWarnings (runs left out, missing, mixed) are printed as
+    'warning: ...' lines on stderr; other warnings as Python prints them."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", CollectWarning)
+        try:
+            yield
         finally:
             for w in caught:
                 if issubclass(w.category, CollectWarning):
                     typer.echo(f"warning: {w.message}", err=True)
                 else:
                     warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-    typer.echo(f"{ds.sizes['run']} runs collected into {out_dir / 'steady.nc'}")
 
 
 def _csv_option(option: str, text: str, allowed: tuple[str, ...]) -> list[str]:
@@ -369,10 +390,11 @@ def report(
     kinds = _csv_option("--format", formats, build.FORMATS)
     camp.set_aside_unreadable(out_dir, log=_log)  # as collect: the readable runs only
     try:
-        path = build.build_report(out_dir, figures=names, formats=kinds, log_iv=log_iv,
-                                  log=_log, reference=reference,
-                                  reference_variant=reference_variant,
-                                  fit_unsteady=fit_unsteady)
+        with _collect_warnings():
+            path = build.build_report(out_dir, figures=names, formats=kinds, log_iv=log_iv,
+                                      log=_log, reference=reference,
+                                      reference_variant=reference_variant,
+                                      fit_unsteady=fit_unsteady)
     except (FileNotFoundError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -406,7 +428,16 @@ def config_reference(
 
 
 def main() -> None:  # pragma: no cover
-    sys.exit(app())
+    global _MAIN
+    _MAIN = True
+    try:
+        sys.exit(app())
+    finally:
+        # the command is done and exits with its code: a stop signal now (a second SIGTERM
+        # just after the one that stopped a run) must not turn that code into a kill; the
+        # interpreter resets every handler but SIG_IGN as it shuts down
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
 
 
 if __name__ == "__main__":  # python -m suspsim.cli

@@ -34,7 +34,15 @@ class DivergenceError(RuntimeError):
 
 
 class Interrupted(Exception):
-    """The run was asked to stop (SIGTERM, SIGINT); its checkpoint has been written."""
+    """The run was asked to stop (STOP_SIGNALS); its checkpoint has been written."""
+
+
+# the signals that ask a run to checkpoint and stop: SIGTERM (batch systems, kill), SIGINT
+# (Ctrl-C), SIGHUP (the terminal or ssh session went away) and SIGUSR1 (what SLURM's
+# --signal=USR1@T and other schedulers send some time before a job's limit); left to their
+# default action they would end the process without a checkpoint
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGINT", "SIGHUP",
+                                                        "SIGUSR1") if hasattr(signal, name))
 
 
 class RunFailed(RuntimeError):
@@ -55,6 +63,7 @@ class RunResult:
     status: str
     reason: str
     steady: dict[str, tuple[float, float]]
+    note: str = ""  # why the dataset of this attempt did not replace a finished one
 
 
 @dataclass
@@ -85,6 +94,14 @@ class ShearRun:
         self.last_snapshot_strain = -math.inf
         self.finished = False  # the shear reached spec.strain (kept in checkpoints)
         self.needs_forces = False  # restored at its end: forces not evaluated since
+        self.wall_time_before = 0.0  # s of shear wall time of the earlier invocations
+        self.warn: Callable[[str], None] = lambda msg: None  # non-fatal problems go here
+        self.started_at: float | None = None  # time.monotonic() when this one began
+
+    def wall_time(self) -> float:
+        """Wall time [s] of the shear so far, over every invocation (checkpoints keep it)."""
+        now = 0.0 if self.started_at is None else time.monotonic() - self.started_at
+        return self.wall_time_before + now
 
     def write_snapshot(self) -> None:
         """VTK files of the spheres, the interaction network (contacts, lubrication) with
@@ -101,6 +118,16 @@ class ShearRun:
         self.n_snapshots += 1
         self.last_snapshot_strain = s.strain
 
+    def _try_snapshot(self) -> None:
+        """write_snapshot, a failure of which (a full disk, a read-only folder) is a
+        warning: the VTK files are pictures of the run, not its result."""
+        try:
+            self.write_snapshot()
+        except Exception as exc:  # noqa: BLE001 - whatever the VTK layer raises
+            self.warn(f"{self.spec.run_id}: warning: VTK snapshot {self.n_snapshots} at "
+                      f"strain {self.sim.state.strain:.4g} not written ({_reason(exc)}); "
+                      "the shear goes on")
+
     def run(
         self, progress: Progress | None = None, stop: StopFlag | None = None,
         checkpoint: Callable[[ShearRun], None] | None = None, checkpoint_every: float = 300.0,
@@ -109,6 +136,8 @@ class ShearRun:
         requested, calls `checkpoint(self)`; on a stop request then raises Interrupted.
         Raises DivergenceError when a sample fails the sanity checks. Returns at once when
         the shear has finished (restored from the final checkpoint)."""
+        if self.started_at is None:
+            self.started_at = time.monotonic()
         if self.finished:
             return
         sim, state, rec = self.sim, self.sim.state, self.recorder
@@ -138,7 +167,7 @@ class ShearRun:
                 self.next_mark += interval
                 if (self.vtk_dir is not None and every is not None
                         and state.strain >= self.next_snapshot - 1e-12):
-                    self.write_snapshot()
+                    self._try_snapshot()
                     self.next_snapshot += every
                 if progress is not None:
                     progress.update(state.strain, sim.n_steps)
@@ -149,7 +178,12 @@ class ShearRun:
             sim.advance()
 
     def checkpoint(self) -> dict[str, np.ndarray]:
+        """Everything to continue bit for bit (engine state, sample mark, snapshots,
+        samples), with the run's identity (io.identity_entries: its run id and
+        io.CHECKPOINT_FORMAT) and the shear wall time so far."""
         snap = self.sim.checkpoint()
+        snap.update(io.identity_entries(self.spec.run_id, io.CHECKPOINT_FORMAT))
+        snap["run/wall_time_shear"] = np.asarray(self.wall_time())
         snap["run/next_mark"] = np.asarray(self.next_mark)
         snap["run/n_snapshots"] = np.asarray(self.n_snapshots)
         snap["run/next_snapshot"] = np.asarray(self.next_snapshot)
@@ -167,9 +201,23 @@ class ShearRun:
         self.last_snapshot_strain = float(snap.get("run/last_snapshot_strain", -math.inf))
         self.finished = bool(snap.get("run/finished", False))
         self.needs_forces = self.finished
+        # unknown in checkpoints of an earlier format: this invocation's part only
+        self.wall_time_before = float(snap.get("run/wall_time_shear", 0.0))
+        self.started_at = None
         self.recorder.data = {
             k[4:]: list(v) for k, v in snap.items() if k.startswith("rec/")
         }
+
+    def check(self, snap: dict[str, np.ndarray], path: Path) -> None:
+        """io.ForeignFile (naming `path`) unless the checkpoint `snap` is this run's: its
+        identity entries, or, for one written before checkpoints carried them, its spheres
+        (the radii of this run's packing, in its order)."""
+        if io.check_identity(snap, path, self.spec.run_id, io.CHECKPOINT_FORMAT, "run"):
+            return
+        radius = snap.get("state/radius")
+        if radius is None or not np.array_equal(radius, self.packing.radius):
+            raise io.ForeignFile(path, "is a checkpoint of another packing than this run's "
+                                 "(its spheres differ)")
 
 
 def shear(spec: RunSpec, packing: setup.Packing, progress: Progress | None = None,
@@ -210,9 +258,11 @@ def steady_state(spec: RunSpec, samples: dict[str, np.ndarray]) -> SteadyResult:
 
 
 @contextmanager
-def stop_on_signals(flag: StopFlag):
-    """Within the block, SIGTERM and SIGINT set `flag` instead of killing the process (in
-    the main thread only; elsewhere signals keep their handlers)."""
+def stop_on_signals(flag: StopFlag, restore: bool = True):
+    """Within the block, the STOP_SIGNALS set `flag` instead of ending the process (in
+    the main thread only; elsewhere signals keep their handlers). restore false: the
+    handlers stay after the block (a command line that stops on request: a second signal
+    while it exits must not kill it)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -221,13 +271,14 @@ def stop_on_signals(flag: StopFlag):
     def handler(signum, frame):
         flag.requested = True
 
-    for sig in (signal.SIGTERM, signal.SIGINT):
+    for sig in STOP_SIGNALS:
         previous[sig] = signal.signal(sig, handler)
     try:
         yield
     finally:
         for sig, h in previous.items():
-            signal.signal(sig, h)
+            if restore:
+                signal.signal(sig, h)
 
 
 def execute(
@@ -239,7 +290,7 @@ def execute(
     """Prepare (or reuse) the packing, shear (from the run's checkpoint if there is one),
     and write the run dataset atomically (file layout: layout.RunPaths).
 
-    Checkpoints are written every `checkpoint_every` s of wall time, on SIGTERM / SIGINT
+    Checkpoints are written every `checkpoint_every` s of wall time, on STOP_SIGNALS
     (then Interrupted is raised) and at the end of the shear; the checkpoint is removed
     once the dataset of a finished run is written, so a failed final write loses nothing
     (the next attempt resumes from the final checkpoint and only writes). A signal during
@@ -255,6 +306,9 @@ def execute(
     log = log or (lambda msg: None)
     paths = RunPaths(Path(out_dir), spec.run_id)
     flag = StopFlag()
+    # a finished dataset of this run (an extension or re-analysis is under way): it is
+    # never replaced by a failed attempt nor by one that reached less strain
+    kept = finished_strain(paths.dataset)
     meta = {"campaign": campaign, "labels": labels, "task": task}
     # signals are caught from the preparation to the final write: one during the
     # preparation stops it; one during the shear checkpoints and stops; one after the
@@ -273,8 +327,9 @@ def execute(
             error = f"preparation failed: {_reason(exc)}"
             timing = {"wall_time_preparation": time.monotonic() - t0, "wall_time_shear": 0.0,
                       "start_time": started}
-            recorded = _write_failure(spec, paths, error, timing, meta, log)
-            raise RunFailed(f"{spec.run_id}: {error}", recorded) from None
+            recorded, note = _write_failure(spec, paths, error, timing, meta, log, kept)
+            raise RunFailed(f"{spec.run_id}: {error}{note}", recorded) from None
+        run.warn = log
         t1 = time.monotonic()
         progress = Progress(spec.strain, label=progress_label or "", live=paths.status,
                             show=progress_label is not None, on_update=on_progress)
@@ -291,25 +346,56 @@ def execute(
             error = f"shear failed at strain {run.sim.state.strain:.4g}: {_reason(exc)}"
         finally:
             progress.close()
-        timing = {"wall_time_preparation": t1 - t0, "wall_time_shear": time.monotonic() - t1,
+        timing = {"wall_time_preparation": t1 - t0, "wall_time_shear": run.wall_time(),
                   "start_time": started}
         if error is None:
-            _finish(run, paths, log, started)
+            shorter = kept is not None and run.sim.state.strain < kept - 1e-9
+            _finish(run, paths, log, started, keep_final=not shorter)
         try:
-            result = _write_dataset(spec, run, packing, paths, error, timing, meta)
+            result = _write_dataset(spec, run, packing, paths, error, timing, meta, kept)
         except io.WriteError as exc:
             kept = (f"; its checkpoint {paths.checkpoint} is kept: run again to "
                     + ("write the dataset" if error is None else "retry")
                     if paths.checkpoint.exists() else "")
             raise RunFailed(f"{spec.run_id}: {exc}{kept}", recorded=False) from None
     if error is not None:
-        raise RunFailed(f"{spec.run_id}: {error}")
+        raise RunFailed(f"{spec.run_id}: {error}{result.note}")
+    if result.note:
+        log(f"{spec.run_id}: warning: {result.note.lstrip('; ')}")
     if flag.requested:
         raise Interrupted(f"stopped on request after {spec.run_id} was written")
     return result
 
 
 START_KEY = "run/start_time"  # checkpoint entry: when the run's first part started
+FINISHED = ("done", "unsteady")  # statuses of a finished run's dataset
+
+
+def finished_strain(path: Path) -> float | None:
+    """The loading.strain of the finished ('done' or 'unsteady') run dataset at `path`, or
+    None when there is none (absent, unreadable, failed, of another run)."""
+    try:
+        attrs = io.read_attrs(path)
+        io.check_run_dataset(attrs, path)
+        if attrs.get("status") not in FINISHED:
+            return None
+        return float(json.loads(attrs["config"])["loading"]["strain"])
+    except (OSError, io.CorruptFile, KeyError, ValueError, TypeError):
+        return None
+
+
+def _kept_note(paths: RunPaths, kept: float, why: str) -> str:
+    return (f"; its finished dataset {paths.dataset} (to strain {kept:g}) is kept, {why}; "
+            f"this attempt's dataset is {paths.attempt}")
+
+
+def _kept_result(paths: RunPaths, note: str) -> RunResult:
+    """The RunResult of the finished dataset kept in place of an attempt (note: why)."""
+    ds = io.read_run(paths.dataset)
+    steady = {str(v)[: -len("_steady")]: (float(ds[v]), float(ds[f"{v}_err"]))
+              for v in ds.data_vars if str(v).endswith("_steady") and f"{v}_err" in ds}
+    return RunResult(paths.dataset, str(ds.attrs["status"]),
+                     str(ds.attrs.get("steady_reason", "")), steady, note)
 
 
 def _reason(exc: BaseException) -> str:
@@ -338,12 +424,15 @@ def _start(spec: RunSpec, packing: setup.Packing, paths: RunPaths, log, started:
         return _continued(run, paths, log), started
     try:
         snap = io.read_checkpoint(paths.checkpoint)
+        run.check(snap, paths.checkpoint)
         run.restore(snap)
         started = str(snap.get(START_KEY, started))
+    except PermissionError:
+        raise  # another user's file: not ours to move aside
     except Exception as exc:  # noqa: BLE001 - unreadable, or not a checkpoint of this run
         reason = str(exc) if isinstance(exc, io.CorruptFile) else (
             f"{paths.checkpoint} does not fit this run ({type(exc).__name__}: {exc})")
-        moved = io.quarantine(paths.checkpoint)
+        moved = io.quarantine(paths.checkpoint, exc)
         log(f"{spec.run_id}: {reason}: moved aside to {moved}; the shear starts again")
         return _new_run(spec, packing, paths), started  # a half-restored run is no start
     log(f"{spec.run_id}: resumed from its checkpoint at strain {run.sim.state.strain:.4g}"
@@ -358,9 +447,13 @@ def _continued(run: ShearRun, paths: RunPaths, log) -> ShearRun:
     if not (paths.final_state.exists() and paths.dataset.exists()):
         return run
     try:
-        run.restore(io.read_checkpoint(paths.final_state))
+        snap = io.read_checkpoint(paths.final_state)
+        run.check(snap, paths.final_state)
+        run.restore(snap)
+    except PermissionError:
+        raise  # another user's file: not ours to move aside
     except Exception as exc:  # noqa: BLE001 - unreadable, or from another version
-        moved = io.quarantine(paths.final_state)
+        moved = io.quarantine(paths.final_state, exc)
         log(f"{run.spec.run_id}: its final state cannot be used ({_reason(exc)}): moved "
             f"aside to {moved}; the shear starts again")
         return _new_run(run.spec, run.packing, paths)
@@ -369,10 +462,15 @@ def _continued(run: ShearRun, paths: RunPaths, log) -> ShearRun:
     return run
 
 
-def _finish(run: ShearRun, paths: RunPaths, log, started: str) -> None:
+def _finish(run: ShearRun, paths: RunPaths, log, started: str, keep_final: bool = True,
+            ) -> None:
     """After the shear: the final VTK snapshot (the final state, which the report
-    pictures), then the final checkpoint, which stays until the dataset is written. Either
-    failing is logged, not fatal: the dataset matters most."""
+    pictures), the final state an extension continues from (unless keep_final is false:
+    a finished run of more strain keeps its own), then the final checkpoint, which stays
+    until the dataset is written. The final state goes before that checkpoint: a kill
+    while it is written leaves the previous checkpoint, whose resumption makes it again
+    (a finished checkpoint no longer has it to give). Each failing is logged, not fatal:
+    the dataset matters most (a final state not written is tried again with it)."""
     if run.vtk_dir is not None and run.last_snapshot_strain < run.sim.state.strain:
         try:
             if run.needs_forces:
@@ -380,6 +478,12 @@ def _finish(run: ShearRun, paths: RunPaths, log, started: str) -> None:
             run.write_snapshot()
         except Exception as exc:  # noqa: BLE001
             log(f"{run.spec.run_id}: warning: final VTK snapshot not written: {_reason(exc)}")
+    if run.final_state is not None and keep_final:
+        try:
+            io.write_checkpoint(run.final_state, paths.final_state, compressed=True)
+            run.final_state = None  # written
+        except io.WriteError as exc:
+            log(f"{run.spec.run_id}: warning: final state not written yet: {exc}")
     try:
         io.write_checkpoint({**run.checkpoint(), START_KEY: np.asarray(started)},
                             paths.checkpoint)
@@ -388,9 +492,11 @@ def _finish(run: ShearRun, paths: RunPaths, log, started: str) -> None:
 
 
 def _write_failure(spec: RunSpec, paths: RunPaths, error: str, timing: dict, meta: dict,
-                   log) -> bool:
+                   log, kept: float | None = None) -> tuple[bool, str]:
     """The dataset of a run that failed before its shear: status 'failed', the reason, no
-    samples. Returns whether it could be written (the failure may be the disk's)."""
+    samples; to paths.attempt when a finished dataset is kept (`kept`: its strain).
+    Returns whether it could be written (the failure may be the disk's) and the note to
+    add to the error when a finished dataset was kept."""
     # the attributes of _write_dataset that exist without a simulation
     attrs = {
         **_run_attrs(spec, meta, "failed", error, ""),
@@ -399,15 +505,17 @@ def _write_failure(spec: RunSpec, paths: RunPaths, error: str, timing: dict, met
     }
     out = spec.output
     empty = {"time": np.zeros(0), "strain": np.zeros(0)}
+    note = "" if kept is None else _kept_note(paths, kept, "not replaced by a failure")
     try:
         io.write_atomic(io.run_dataset(empty, {}, None, attrs, labels=meta["labels"],
                                        record_interval=out.record_interval,
                                        micro_bins=out.microstructure_bins,
-                                       profile_bins=out.profile_bins), paths.dataset)
+                                       profile_bins=out.profile_bins),
+                        paths.dataset if kept is None else paths.attempt)
     except io.WriteError as exc:
         log(f"{spec.run_id}: {exc}")
-        return False
-    return True
+        return False, note
+    return True, note
 
 
 def _run_attrs(spec: RunSpec, meta: dict, status: str, error: str, steady_reason: str,
@@ -419,7 +527,7 @@ def _run_attrs(spec: RunSpec, meta: dict, status: str, error: str, steady_reason
         "run_id": spec.run_id, "campaign": meta["campaign"], "config": cfg.model_dump_json(),
         "labels": json.dumps(meta["labels"] or {}), "task": meta["task"], "seed": cfg.seed,
         "status": status, "error": error, "steady_reason": steady_reason,
-        "packing_id": cfg.packing_id,
+        "packing_id": cfg.packing_id, "format_version": io.RUN_FORMAT,
     }
 
 
@@ -433,10 +541,14 @@ def _model_attrs(spec: RunSpec) -> dict:
 
 
 def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: RunPaths,
-                   error: str | None, timing: dict, meta: dict) -> RunResult:
+                   error: str | None, timing: dict, meta: dict, kept: float | None = None,
+                   ) -> RunResult:
     """The steady state and the run dataset (raises io.WriteError naming the file); then
     the checkpoint of a finished run goes (it is kept until the dataset is written, so a
-    failed write loses nothing; a failed run keeps it, so that a retry resumes)."""
+    failed write loses nothing; a failed run keeps it, so that a retry resumes). kept: the
+    strain of a finished dataset of this run already there, which a failed attempt or one
+    to less strain does not replace: that attempt's dataset goes to paths.attempt (and
+    its final state nowhere), and the result is the kept dataset's, with a note."""
     samples, sim = run.recorder.arrays(), run.sim
     sums = samples.pop(MICRO_FIELD, None)
     heights = samples.pop(PROFILE_FIELD, None)
@@ -469,9 +581,22 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: 
     ds = io.run_dataset(samples, steady, window, attrs, profiles, gap_profiles,
                         labels=meta["labels"], record_interval=out.record_interval,
                         micro_bins=out.microstructure_bins, profile_bins=out.profile_bins)
+    note = ""
+    if kept is not None and error is not None:
+        note = _kept_note(paths, kept, "not replaced by a failure")
+    elif kept is not None and len(samples["strain"]) and samples["strain"][-1] < kept - 1e-9:
+        note = _kept_note(paths, kept, "not replaced by this run to strain "
+                          f"{samples['strain'][-1]:.4g}")
+    if note:
+        io.write_atomic(ds, paths.attempt)
+        if error is None:
+            paths.checkpoint.unlink(missing_ok=True)
+        return (RunResult(paths.attempt, status, error, {}, note) if error
+                else _kept_result(paths, note))
     if run.final_state is not None:
         io.write_checkpoint(run.final_state, paths.final_state, compressed=True)
     io.write_atomic(ds, paths.dataset)
+    paths.attempt.unlink(missing_ok=True)  # superseded by this dataset
     if error is None:
         paths.checkpoint.unlink(missing_ok=True)
     if result is None:
