@@ -75,6 +75,43 @@ def test_each_step_brings_the_squeeze_closer_to_exact(xi, lam):
     assert errors[2] < 0.005
 
 
+# The same near-field forms evaluated independently, in Townsend's Mathematica notebook
+# (same repository, find_resistance_scalars/
+# scalars_general_resistance_text_nearfield_mathematica_text.txt), normalised as EXACT:
+# (ξ, λ): ([X11A, Y11A, Y11B, X11C, Y11C], [X12A, Y12A, Y12B, X12C, Y12C]).
+NEAR_FIELD = {
+    (0.001, 1.0): ([252.54984913291267, 2.1496096594972482, -0.9925884765344485,
+                    1.401248427806363, 2.780911908511952],
+                   [-251.9045834581164, -1.4249445591538268, 1.1507864049966854,
+                    -0.19919152464676876, 0.4244694379992831]),
+    (0.01, 1.0): ([27.032815985531105, 1.7658454773315593, -0.6120862899171678,
+                   1.3947244367095464, 2.176701299656462],
+                  [-26.387550310734827, -1.0411803769881378, 0.7702842183794048,
+                   -0.19266753354995236, 0.27419966471702845]),
+    (0.001, 0.1): ([16.243843305624907, 1.2806767840068374, -0.28535989298416004,
+                    1.3342656375274828, 1.6266271599854258],
+                   [-15.247376892381046, -0.2977008500224371, 0.3012755308280394,
+                    -0.0011832315987384675, 0.004795310707008203]),
+    (0.01, 0.1): ([2.662782280682754, 1.1847639687468436, -0.18388244841304638,
+                   1.3341470195075407, 1.5183762991660004],
+                  [-1.6663158674388927, -0.2017880347624435, 0.1997980862569257,
+                   -0.0010646135787963503, 0.0023936502617339247]),
+}
+
+
+@pytest.mark.parametrize("xi, lam", list(NEAR_FIELD))
+def test_near_field_forms_as_evaluated_by_townsend(xi, lam):
+    """Coefficients, O(1) constants (table and interpolation) and normalisations against an
+    independent evaluation of the same corrected near-field forms: within 1e-8."""
+    conv = np.array([1.0, 1.0, 1.5, 0.75, 0.75])
+    s = rs.scalars(xi, lam, rs.CONSTANTS, 1.0)
+    eleven = np.array([s[0] + 1, s[3] + 1, s[6], s[13] + 1, s[10] + 1])
+    twelve = np.array([s[1], s[4], s[7], s[14], s[11]])
+    r11, r12 = NEAR_FIELD[(xi, lam)]
+    assert eleven == pytest.approx(np.array(r11) * conv, abs=1e-8)
+    assert twelve == pytest.approx(np.array(r12) * conv, abs=1e-8)
+
+
 def test_twist_constants_at_equal_radii_are_zeta_three():
     """X^C at contact for λ = 1 is closed-form: λ³/(1 + λ)³ ζ(3, λ/(1 + λ)) = ζ(3, ½)/8
     = 7 ζ(3)/8 and −ζ(3)/8, with Apéry's ζ(3) = 1.2020569031595942 (the other constants are
