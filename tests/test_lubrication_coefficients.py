@@ -176,10 +176,12 @@ def pair_call(v_j=(0.0, 0.0, 0.0), omega_i=(0.0, 0.0, 0.0), shear_model=kl.FRANK
     f_pair = np.zeros((1, 2, 3))
     force = np.zeros((2, 3))
     torque = np.zeros((2, 3))
-    floored = kl.lubrication(
-        x, v, omega, radius, li, lj, f_normal, f_pair, 1.0, 1.0, KAPPA, ETA, 0.01, False,
-        0.01, math.inf, True, True, True, True, shear_model, 0.6, False, DT, force, torque,
-    )
+    prm = kl.LubricationKernel(
+        stiffness=KAPPA, viscosity=ETA, roughness=0.01, offset_mode=False, min_gap=0.01,
+        cutoff=math.inf, normal=True, shear=True, rolling=True, twist=True,
+        shear_model=shear_model, rolling_coefficient=0.6, deflected_gap=False)
+    floored = kl.lubrication(x, v, omega, radius, li, lj, f_normal, f_pair, 1.0, 1.0, prm, DT,
+                             force, torque)
     assert floored == 0
     return force, torque, f_pair, f_normal
 
