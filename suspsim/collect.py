@@ -22,9 +22,9 @@ import numpy as np
 import xarray as xr
 
 from . import io, schema
+from .analysis.fit import fit_attributes, fit_campaign
 from .config import Campaign, RunConfig
 from .layout import runs_dir, steady_path
-from .report.fit import fit_attributes, fit_campaign
 from .schema import MICRO_PROFILES, PROFILES, STRESS_SIGN_CONVENTION
 
 COORDINATES = tuple(c.name for c in schema.STEADY_COORDS)

@@ -411,7 +411,7 @@ STEADY_ATTRIBUTES = {
     "n_runs": "number of runs collected",
     "included": "the collected datasets whose runs were added (collect --include), as a "
                 "JSON list of their paths as given; absent when none",
-    # Boyer et al.'s law fitted to the campaign (suspsim.report.fit): for a campaign with
+    # Boyer et al.'s law fitted to the campaign (suspsim.analysis.fit): for a campaign with
     # several variants each fit's names carry the variant, fit_<variant>_mu1, ...
     "fit_reduced_chi2": "reduced chi-square of the fit of Boyer et al.'s law (per variant: "
                         "fit_<variant>_reduced_chi2, likewise for every fit_ attribute)",

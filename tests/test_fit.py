@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from suspsim.report.boyer import boyer_mu, boyer_phi
-from suspsim.report.fit import BOYER, NAMES, fit_boyer, fit_table
+from suspsim.analysis.boyer import boyer_mu, boyer_phi
+from suspsim.analysis.fit import BOYER, NAMES, fit_boyer, fit_table
 
 REFERENCE = Path(__file__).resolve().parents[1] / "validation" / "lubrication_terms.nc"
 IV = np.array([0.0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.45])
@@ -83,7 +83,7 @@ def test_four_iv_four_parameters_is_refused_with_the_reason():
 
 
 def test_each_identifiability_rule_refuses_alone():
-    from suspsim.report.fit import _refusal
+    from suspsim.analysis.fit import _refusal
 
     fine = {k: (0.5, 1.0) for k in NAMES}
     corr = np.eye(4)
@@ -117,7 +117,7 @@ def test_the_reference_fit_is_reported_with_intervals():
     determined to a decade; 'normal+shear' is determined both ways."""
     import xarray as xr
 
-    from suspsim.report.fit import fit_campaign
+    from suspsim.analysis.fit import fit_campaign
 
     with xr.open_dataset(REFERENCE) as ds:
         both = fit_campaign(ds, unsteady=True)

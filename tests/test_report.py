@@ -19,9 +19,10 @@ from typer.testing import CliRunner
 
 from suspsim import campaign as camp
 from suspsim import io
+from suspsim.analysis import boyer
 from suspsim.cli import app
 from suspsim.config import load_campaign
-from suspsim.report import boyer, build
+from suspsim.report import build
 from suspsim.report import figures as F
 
 cli = CliRunner()
@@ -936,7 +937,7 @@ def test_unsteady_runs_have_open_markers_and_a_legend_entry(figure):
 
 
 def test_the_fit_leaves_unsteady_runs_out_unless_asked_and_says_which(tmp_path):
-    from suspsim.report.fit import fit_campaign
+    from suspsim.analysis.fit import fit_campaign
 
     rows = [{"I_v": 0.0, "variant": "dry"}] + [
         {"I_v": iv, "series": "viscosity", "variant": "all"}

@@ -1,5 +1,5 @@
 """The stiffness operator of the linearised springs, for the spectral time step
-(numerics.time_step = "spectral", engine.Simulation.spectral_time).
+(numerics.time_step = "spectral", timestep.TimeStep.spectral_time).
 
 Each spring p joins spheres i and j with a normal stiffness k_n and a tangential one k_s
 [N/m]; frozen geometry, branch unit vector n from i to j, u = (v, ω) per sphere. Its energy

@@ -31,11 +31,11 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .. import collect, io, vtk
+from ..analysis.boyer import I0, MU1, MU2, PHI_M, boyer_mu, boyer_phi
+from ..analysis.fit import fit_campaign, fit_table
 from ..layout import RunPaths, runs_dir, steady_path
 from . import figures as F
 from . import html, network, overlay
-from .boyer import I0, MU1, MU2, PHI_M, boyer_mu, boyer_phi
-from .fit import fit_campaign, fit_table
 from .html import escape as md
 
 FIGURES = ("fig7", "fig8", "fig9", "fig10", "fig11", "fig12", "fig13", "fig13polar",

@@ -42,9 +42,9 @@ from matplotlib.legend import Legend
 from matplotlib.ticker import MaxNLocator
 
 from .. import outputs
+from ..analysis.boyer import boyer_mu, boyer_mu_contact, boyer_phi
+from ..analysis.fit import unsteady_mask
 from ..schema import STRESS_TERMS
-from .boyer import boyer_mu, boyer_mu_contact, boyer_phi
-from .fit import unsteady_mask
 
 
 class NotEnoughData(ValueError):
