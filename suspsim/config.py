@@ -323,6 +323,24 @@ class Numerics(_Model):
         1e-4, gt=0, le=0.1, description="relative residual at which the backward-Euler "
         "solve of the implicit dashpots stops: the relative error of the step's forces (and "
         "of momentum conservation); 1e-4 needs about 2 iterations at I_v = 0.2")
+    maxwell_in_solve: bool = Field(
+        False, description="with lubrication_integration = 'implicit': the visco-elastic "
+        "normal lubrication element takes the mean of the step's old and new velocities "
+        "from the backward-Euler solve (its coefficient k_n dt/(2 (1 + k_n dt/nu_n)) joins "
+        "the dashpot matrix), so that its springs leave the time step and a wet run steps "
+        "at the contacts' limit (maxwell_dt_factor has nothing left to act on); not "
+        "validated in shear yet, and it damps the film springs' own oscillation "
+        "numerically (docs/model.md section 2); false: each pair's element is stepped on "
+        "its own at the step's old velocities, its springs counted in the time step")
+
+    @model_validator(mode="after")
+    def _maxwell_in_solve_needs_the_solve(self) -> Numerics:
+        if self.maxwell_in_solve and self.lubrication_integration != "implicit":
+            raise ValueError(
+                "numerics.maxwell_in_solve = true needs numerics.lubrication_integration = "
+                f"'implicit' (the backward-Euler solve), not "
+                f"'{self.lubrication_integration}'")
+        return self
 
 
 class Output(_Model):
@@ -501,7 +519,8 @@ NOT_IDENTITY = (("loading", "strain"), ("output", "steady_min_strain"),
                 ("output", "snapshots"), ("output", "snapshot_interval"))
 # fields added after results existed, left out of the run id at these (their default)
 # values: a run that does not use them keeps the id it had before they existed
-LATER_FIELDS = {("numerics", "time_step"): "per_sphere", ("numerics", "maxwell_dt_factor"): None}
+LATER_FIELDS = {("numerics", "time_step"): "per_sphere", ("numerics", "maxwell_dt_factor"): None,
+                ("numerics", "maxwell_in_solve"): False}
 
 
 class _Overrides(_Model):

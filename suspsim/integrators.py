@@ -41,22 +41,27 @@ SCHEMES = ("implicit", "implicit_block", "explicit")
 class IntegratorParams:
     """scheme: how the lubrication dashpots are integrated, 'implicit' (backward Euler, the
     default), 'implicit_block' (per-sphere blocks) or 'explicit' (with the other forces);
-    tolerance: relative residual of the backward-Euler solve."""
+    tolerance: relative residual of the backward-Euler solve; maxwell: the visco-elastic
+    normal element in the backward-Euler solve too (numerics.maxwell_in_solve)."""
 
     scheme: str = "implicit"
     tolerance: float = 1e-4
+    maxwell: bool = False
 
     @classmethod
     def from_config(cls, numerics) -> IntegratorParams:
         """From config.Numerics."""
         return cls(scheme=numerics.lubrication_integration,
-                   tolerance=numerics.implicit_tolerance)
+                   tolerance=numerics.implicit_tolerance, maxwell=numerics.maxwell_in_solve)
 
 
 def make_integrator(params: IntegratorParams) -> Leapfrog:
     """The integrator of a scheme (IntegratorParams.scheme)."""
+    if params.maxwell and params.scheme != "implicit":
+        raise ValueError("the Maxwell element joins only the backward-Euler solve "
+                         f"(scheme 'implicit'), not {params.scheme!r}")
     if params.scheme == "implicit":
-        return BackwardEuler(params.tolerance)
+        return BackwardEuler(params.tolerance, maxwell=params.maxwell)
     if params.scheme == "implicit_block":
         return BlockUpdate()
     if params.scheme == "explicit":
@@ -126,18 +131,20 @@ class ImplicitDashpots(Leapfrog):
 
     weighting = kd.MOBILITY  # how a pair's block is shared by its two spheres
 
-    def __init__(self):
+    def __init__(self, maxwell: bool = False):
+        self.maxwell = maxwell  # claim the terms' visco-elastic normal elements too
         self.terms: list[ForceTerm] = []  # the terms whose dashpots this integrator solves
         self._effective = None  # (force, torque, plate net force) of this step, or None
         self._touch = (None, None)  # (pair index array, the pairs that reach a glued sphere)
 
     def adopt(self, term: ForceTerm) -> None:
-        if term.claim_dashpots():
+        if term.claim_dashpots(normal=self.maxwell):
             self.terms.append(term)
 
     @staticmethod
     def merged(parts: list[Dashpots]) -> Dashpots:
-        """The dashpots of several terms in one table, in term order."""
+        """The dashpots of several terms in one table, in term order (tables of one width:
+        every term claimed alike)."""
         if len(parts) == 1:
             return parts[0]
         return Dashpots(*(np.concatenate([getattr(d, k) for d in parts])
@@ -202,8 +209,8 @@ class BackwardEuler(ImplicitDashpots):
     max_iterations = 200
     precondition_interval = 20  # steps between rebuilds of the conjugate gradients' blocks
 
-    def __init__(self, tolerance: float = 1e-4):
-        super().__init__()
+    def __init__(self, tolerance: float = 1e-4, maxwell: bool = False):
+        super().__init__(maxwell)
         self.tolerance = tolerance
         # the last two steps' increments: the solver starts from their linear extrapolation
         self._du_guess = np.zeros((0, 6))
@@ -241,9 +248,10 @@ class BackwardEuler(ImplicitDashpots):
         f_eff, t_eff = np.empty((s.n, 3)), np.empty((s.n, 3))
         kbe.backward_euler_forces(du, s.mass, s.inertia, s.group, dt, sim.force, sim.torque,
                                   f_eff, t_eff)
-        # each pair's exact share of the correction: its dashpot force at Δu
+        # each pair's exact share of the correction: its dashpot force at Δu (with the
+        # normal element's part when it is in the table)
         correction = np.empty((len(dash.i), 3))
-        call(kd.pair_shear_forces, kd.pair_shear_forces_threaded, dash.table, dash.i, dash.j,
+        call(kd.pair_dashpot_forces, kd.pair_dashpot_forces_threaded, dash.table, dash.i, dash.j,
              s.radius, s.group, du, dup, correction, work=len(dash.i))
         return f_eff, t_eff, dup, correction
 

@@ -146,7 +146,7 @@ def kernel_cases(sim):
         ("pair_corrections", kbu.pair_corrections, kbu.pair_corrections_threaded,
          [table, lub.li, lub.lj, s.radius, s.mass, s.inertia, s.group, kd.MOBILITY, du,
           weights, pairs3, pairs3], (10, 11)),
-        ("pair_shear_forces", kd.pair_shear_forces, kd.pair_shear_forces_threaded,
+        ("pair_dashpot_forces", kd.pair_dashpot_forces, kd.pair_dashpot_forces_threaded,
          [table, lub.li, lub.lj, s.radius, s.group, du, 1e-6, pairs3], (7,)),
         ("solve_backward_euler", kbe.solve_backward_euler, kbe.solve_backward_euler_threaded,
          [table, lub.li, lub.lj, s.radius, s.group, s.mass, s.inertia, 1.0, True, factors,

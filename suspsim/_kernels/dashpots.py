@@ -3,11 +3,13 @@ dashpots"), shared by the implicit integrators: the weighted self blocks B that 
 its product D u over the free spheres and the top plate, and each pair's dashpot force at
 given velocities.
 
-Table. The lubrication kernel hands each pair's dashpots over in `table` [p, 7]:
-(n0, n1, n2, s = A/d, c_s, c_r, c_t), with n the unit vector from i to j, c_s the shear
-coefficient [N s/m], c_r and c_t the rolling and twist coefficients [N m s]; for frozen
-positions the kernel's dashpot forces and torques are exactly −D u, D = Σ_p D_p symmetric
-positive semi-definite.
+Table. The lubrication kernel hands each pair's dashpots over in `table` [p, 7] or [p, 8]:
+(n0, n1, n2, s = A/d, c_s, c_r, c_t[, c_n]), with n the unit vector from i to j, c_s the
+shear coefficient [N s/m], c_r and c_t the rolling and twist coefficients [N m s] and, in
+an eighth column when the visco-elastic normal element joins the solve, its effective
+coefficient c_n = k_n dt/(2 (1 + k_n dt/ν_n)) [N s/m] along n; for frozen positions the
+kernel's dashpot forces and torques (the Maxwell force's velocity part for c_n) are exactly
+−D u, D = Σ_p D_p symmetric positive semi-definite.
 
 Unknowns. u = (v_k, ω_k) for the free spheres (6 per sphere) and the top plate's y velocity:
 a top-glued sphere (group 2) moves with (0, u_plate, 0) and does not rotate, a bottom-glued
@@ -20,6 +22,43 @@ from numba import njit, prange
 from .neighbours import add_chunks, chunk_bounds, ordered_sum
 
 EQUAL, MOBILITY = 0, 1  # weights f of the two spheres of a pair (docs/model.md §2)
+NORMAL = 7  # the column of c_n, when the table has it
+
+
+@njit(cache=True, inline="always")
+def normal_coefficient(table, p):
+    """c_n of pair p [N s/m], 0 when the table has no normal column."""
+    return table[p, NORMAL] if table.shape[1] > NORMAL else 0.0
+
+
+@njit(cache=True, inline="always")
+def _normal_weights(mass, gi, gj, i, j, weighting):
+    """Weights (on i, on j, plate) of the normal element of pair (i, j), 1/f_i + 1/f_j = 1
+    over the degrees of freedom it moves, as _pair_weights with the mobility 1/m_k of a
+    sphere's translation along n: two free spheres 2 and 2 (EQUAL) or 1 + m_i/m_j and
+    1 + m_j/m_i (MOBILITY); a free sphere facing a glued one 1, or 2 and 2 with the top
+    plate, whose y velocity is a degree of freedom; two glued spheres: the plate alone."""
+    if gi == 0 and gj == 0:
+        if weighting == EQUAL:
+            return 2.0, 2.0, 0.0
+        return 1.0 + mass[i] / mass[j], 1.0 + mass[j] / mass[i], 0.0
+    if gi == 0:
+        return (2.0, 0.0, 2.0) if gj == 2 else (1.0, 0.0, 0.0)
+    if gj == 0:
+        return (0.0, 2.0, 2.0) if gi == 2 else (0.0, 1.0, 0.0)
+    return 0.0, 0.0, 1.0
+
+
+@njit(cache=True, inline="always")
+def _add_normal_block(sums, k, n0, n1, n2, cn):
+    """Add the self block c_n n nᵀ of a normal element on sphere k's translation to its
+    sums [NSUM] (_add_block's form: vv = α_v I − S_v)."""
+    sums[k, 1] -= cn * n0 * n0
+    sums[k, 2] -= cn * n1 * n1
+    sums[k, 3] -= cn * n2 * n2
+    sums[k, 4] -= cn * n0 * n1
+    sums[k, 5] -= cn * n0 * n2
+    sums[k, 6] -= cn * n1 * n2
 
 
 @njit(cache=True, inline="always")
@@ -173,7 +212,8 @@ def _damping_blocks(table, li, lj, radius, mass, inertia, group, weighting, lo, 
         cs = table[p, 4]
         cr = table[p, 5]
         ct = table[p, 6]
-        if cs == 0.0 and cr == 0.0 and ct == 0.0:
+        cn = normal_coefficient(table, p)
+        if cs == 0.0 and cr == 0.0 and ct == 0.0 and cn == 0.0:
             continue
         i = li[p]
         j = lj[p]
@@ -186,6 +226,13 @@ def _damping_blocks(table, li, lj, radius, mass, inertia, group, weighting, lo, 
         if gj == 0:
             _add_block(sums, j, 1.0, radius[j], n0, n1, n2, s, wsj * cs, wrj * cr, wrj * ct)
         plate += wp * cs * s * (1.0 - n1 * n1)
+        if cn != 0.0:
+            wni, wnj, wnp = _normal_weights(mass, gi, gj, i, j, weighting)
+            if gi == 0:
+                _add_normal_block(sums, i, n0, n1, n2, wni * cn)
+            if gj == 0:
+                _add_normal_block(sums, j, n0, n1, n2, wnj * cn)
+            plate += wnp * cn * n1 * n1
     return plate
 
 
@@ -257,7 +304,8 @@ def _dashpot_product(table, li, lj, radius, group, u, up, lo, hi, out):
         cs = table[p, 4]
         cr = table[p, 5]
         ct = table[p, 6]
-        if cs == 0.0 and cr == 0.0 and ct == 0.0:
+        cn = normal_coefficient(table, p)
+        if cs == 0.0 and cr == 0.0 and ct == 0.0 and cn == 0.0:
             continue
         i = li[p]
         j = lj[p]
@@ -304,6 +352,10 @@ def _dashpot_product(table, li, lj, radius, group, u, up, lo, hi, out):
                 out[j, 3] -= r0
                 out[j, 4] -= r1
                 out[j, 5] -= r2
+        if cn != 0.0:  # c_n n nᵀ on the relative velocity: −f on v_i, +f on v_j
+            dn = ((vj0 - vi0) * n0 + (vj1 - vi1) * n1 + (vj2 - vi2) * n2) * cn
+            plate = system_pair_force(out, plate, i, j, gi, gj, ai, aj, dn * n0, dn * n1,
+                                      dn * n2, 0.0, 0.0, 0.0)
     return plate
 
 
@@ -325,29 +377,31 @@ def _dashpot_pairs(table, li, lj, radius, group, u, up, out, chunks, scratch):
 
 
 @njit(cache=True)
-def pair_shear_forces(table, li, lj, radius, group, u, up, out):
-    """out [p, 3]: the shear dashpot force c_s v_t [N] on i of each pair at the velocities u
-    [n, 6] of the free spheres and up of the top plate (as dashpot_product): with u = Δu of
-    the backward Euler step, each pair's exact share of the implicit correction."""
-    _pair_shear_forces(table, li, lj, radius, group, u, up, out, 0, li.shape[0])
+def pair_dashpot_forces(table, li, lj, radius, group, u, up, out):
+    """out [p, 3]: each pair's dashpot force [N] on i at the velocities u [n, 6] of the free
+    spheres and up of the top plate (as dashpot_product): the shear force c_s v_t, plus
+    c_n (n·Δv) n when the table has the normal element. With u = Δu of the backward Euler
+    step, each pair's exact share of the implicit correction."""
+    _pair_dashpot_forces(table, li, lj, radius, group, u, up, out, 0, li.shape[0])
 
 
 @njit(cache=True, parallel=True)
-def pair_shear_forces_threaded(table, li, lj, radius, group, u, up, out, chunks):
-    """pair_shear_forces over `chunks` ranges of pairs (each pair's row is its own)."""
+def pair_dashpot_forces_threaded(table, li, lj, radius, group, u, up, out, chunks):
+    """pair_dashpot_forces over `chunks` ranges of pairs (each pair's row is its own)."""
     for c in prange(chunks):
         lo, hi = chunk_bounds(li.shape[0], chunks, c)
-        _pair_shear_forces(table, li, lj, radius, group, u, up, out, lo, hi)
+        _pair_dashpot_forces(table, li, lj, radius, group, u, up, out, lo, hi)
 
 
 @njit(cache=True)
-def _pair_shear_forces(table, li, lj, radius, group, u, up, out, lo, hi):
+def _pair_dashpot_forces(table, li, lj, radius, group, u, up, out, lo, hi):
     for p in range(lo, hi):
         cs = table[p, 4]
+        cn = normal_coefficient(table, p)
         out[p, 0] = 0.0
         out[p, 1] = 0.0
         out[p, 2] = 0.0
-        if cs == 0.0:
+        if cs == 0.0 and cn == 0.0:
             continue
         i = li[p]
         j = lj[p]
@@ -358,12 +412,17 @@ def _pair_shear_forces(table, li, lj, radius, group, u, up, out, lo, hi):
         d1 = vj1 - vi1
         d2 = vj2 - vi2
         dn = d0 * n0 + d1 * n1 + d2 * n2
-        q0 = radius[i] * wi0 + radius[j] * wj0
-        q1 = radius[i] * wi1 + radius[j] * wj1
-        q2 = radius[i] * wi2 + radius[j] * wj2
-        out[p, 0] = cs * (s * (d0 - dn * n0) + n1 * q2 - n2 * q1)
-        out[p, 1] = cs * (s * (d1 - dn * n1) + n2 * q0 - n0 * q2)
-        out[p, 2] = cs * (s * (d2 - dn * n2) + n0 * q1 - n1 * q0)
+        if cs != 0.0:
+            q0 = radius[i] * wi0 + radius[j] * wj0
+            q1 = radius[i] * wi1 + radius[j] * wj1
+            q2 = radius[i] * wi2 + radius[j] * wj2
+            out[p, 0] = cs * (s * (d0 - dn * n0) + n1 * q2 - n2 * q1)
+            out[p, 1] = cs * (s * (d1 - dn * n1) + n2 * q0 - n0 * q2)
+            out[p, 2] = cs * (s * (d2 - dn * n2) + n0 * q1 - n1 * q0)
+        if cn != 0.0:
+            out[p, 0] += cn * dn * n0
+            out[p, 1] += cn * dn * n1
+            out[p, 2] += cn * dn * n2
 
 
 @njit(cache=True)

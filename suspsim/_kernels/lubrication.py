@@ -81,9 +81,10 @@ def lubrication(
     pair separates); f_pair: [p, 2, 3] receives the normal (0) and shear (1) force on i [N]
     (for the stress sums); length, width: periodic lengths [m]; prm: LubricationKernel;
     dt [s]. Accumulates into force, torque [n, 3].
-    table: optional [p, 7], receives each pair's dashpots (n0, n1, n2, A/d, c_s, c_r, c_t),
-    zeros for a pair beyond the cutoff (the implicit update's dashpot matrix,
-    _kernels/dashpots.py).
+    table: optional [p, 7] or [p, 8], receives each pair's dashpots (n0, n1, n2, A/d, c_s,
+    c_r, c_t) and, with an eighth column, the normal element's velocity coefficient
+    c_n = k_n dt/(2 (1 + k_n dt/ν_n)); zeros for a pair beyond the cutoff (the implicit
+    update's dashpot matrix, _kernels/dashpots.py).
     Returns the number of pairs whose gap was floored at h_min.
     """
     return _lubrication(
@@ -169,6 +170,10 @@ def _lubrication(
             nu = normal_coefficient(prm.viscosity, a, h_nu)
             # backward Euler of dF/dt = k_n (v − F/ν): stable for any k_n dt/ν
             fn = (f_normal[p] + kn * vn * dt) / (1.0 + kn * dt / nu)
+            if table is not None and table.shape[1] > 7:
+                # its velocity part for the implicit solve, at the mean of the old and the
+                # new velocity: dF/dΔv = k_n dt/(2 (1 + k_n dt/ν)) (docs/model.md §2)
+                table[p, 7] = 0.5 * kn * dt / (1.0 + kn * dt / nu)
             f_normal[p] = fn
             add_pair_force(force, i, j, fn * n0, fn * n1, fn * n2)
             f_pair[p, 0, 0] = fn * n0

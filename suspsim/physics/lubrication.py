@@ -95,6 +95,7 @@ class Lubrication(TermBase):
         self.pair_steps = 0
         self.kernel = params.kernel(law)
         self.claimed = False  # an implicit integrator integrates the dashpots
+        self.claimed_normal = False  # ... and the visco-elastic normal element
 
     # -- pairs ------------------------------------------------------------------------
     def attach(self, sim, mesh) -> None:
@@ -107,7 +108,7 @@ class Lubrication(TermBase):
         hist = kn.carry_history(self.li, self.lj, self.f_normal[:, None], li, lj, s.n)
         self.li, self.lj, self.f_normal = li, lj, hist[:, 0].copy()
         self.f_pair = np.zeros((len(li), 2, 3))
-        self.table = np.zeros((len(li), 7))
+        self.table = self._new_table(len(li))
         self.n_remesh += 1
         sim.dt_stale = True
 
@@ -132,7 +133,7 @@ class Lubrication(TermBase):
     def restore(self, snap: dict[str, np.ndarray]) -> None:
         restore_attributes(self, snap, self._CHECKPOINT)
         self.f_pair = np.zeros((len(self.li), 2, 3))
-        self.table = np.zeros((len(self.li), 7))
+        self.table = self._new_table(len(self.li))
 
     # -- forces -----------------------------------------------------------------------
     def add_forces(self, sim) -> None:
@@ -146,18 +147,33 @@ class Lubrication(TermBase):
         self.pair_steps += len(self.li)
 
     # -- dashpots, when an implicit integrator claims them ---------------------------
-    def claim_dashpots(self) -> bool:
+    def claim_dashpots(self, normal: bool = False) -> bool:
         self.claimed = True
+        self.claimed_normal = normal and self.p.normal
+        self.table = self._new_table(len(self.li))
         return True
+
+    def _new_table(self, pairs: int) -> np.ndarray:
+        """[pairs, 7] or, with the normal element claimed, [pairs, 8] (Dashpots)."""
+        return np.zeros((pairs, 8 if self.claimed_normal else 7))
 
     def dashpots(self, sim) -> Dashpots:
         return Dashpots(self.li, self.lj, self.table)
 
     def correct_dashpots(self, sim, correction: np.ndarray) -> None:
-        """The shear force recorded for each pair becomes its force at the step's new
-        velocities (the stress shares, the microstructure and the VTK files hold the force
-        the step exerts)."""
-        self.f_pair[:, 1] += correction
+        """Each pair's recorded forces become its forces at the step's new velocities (the
+        stress shares, the microstructure and the VTK files hold the force the step
+        exerts). With the normal element claimed, the correction's part along n is its
+        (c_n n·Δu: the shear dashpots act across n) and goes into the Maxwell force's
+        history too, so that the next step starts from the force this one exerted."""
+        if not self.claimed_normal:
+            self.f_pair[:, 1] += correction
+            return
+        n = self.table[:, :3]
+        along = np.einsum("ij,ij->i", correction, n)
+        self.f_normal += along
+        self.f_pair[:, 0] += along[:, None] * n
+        self.f_pair[:, 1] += correction - along[:, None] * n
 
     def stress_parts(self, sim) -> dict[str, np.ndarray]:
         """Love–Weber sums [3, 3] [N m] of the last forces, by share name."""
@@ -180,16 +196,18 @@ class Lubrication(TermBase):
         has claimed the dashpots (its update is stable at the elastic limit, docs/model.md
         §2)."""
         s = sim.state
-        c_trans, c_rot = limits.c_trans, limits.c_rot
+        c_trans, c_rot, k_film = limits.c_trans, limits.c_rot, limits.k_stability
         if self.claimed:
             c_trans, c_rot = np.zeros_like(c_trans), np.zeros_like(c_rot)
+        if self.claimed_normal:  # a position-implicit spring in the solve: no limit
+            k_film = np.zeros_like(k_film)
         kl.lubrication_limits(s.x, s.radius, self.li, self.lj, s.length, s.width, self.kernel,
-                              sim.dt, limits.k_stability, c_trans, c_rot)
+                              sim.dt, k_film, c_trans, c_rot)
 
     def springs(self, sim) -> Springs | None:
         """The Maxwell springs k_n of the normal lubrication pairs (below the cut-off gap),
-        as add_limits counts them."""
-        if not self.p.normal:
+        as add_limits counts them (none once the implicit solve holds them)."""
+        if not self.p.normal or self.claimed_normal:
             return None
         s = sim.state
         i, j = self.li, self.lj

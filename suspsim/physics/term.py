@@ -79,7 +79,8 @@ class Dashpots:
     pair p joins spheres i[p] and j[p]; table [p, 7] holds (n0, n1, n2, A/d, c_s, c_r, c_t),
     the unit vector from i to j, the ratio of the radii sum to the distance, the shear
     coefficient [N s/m] and the rolling and twist coefficients [N m s] of the forces the
-    term computed (_kernels/dashpots.py)."""
+    term computed, and an eighth column c_n [N s/m] when its normal element was claimed too
+    (_kernels/dashpots.py)."""
 
     i: np.ndarray
     j: np.ndarray
@@ -138,10 +139,12 @@ class ForceTerm(Protocol):
     def add_forces(self, sim: Host) -> None:
         """Accumulate forces and torques into sim.force, sim.torque."""
 
-    def claim_dashpots(self) -> bool:
+    def claim_dashpots(self, normal: bool = False) -> bool:
         """An implicit integrator asks for the term's dashpots (once, when the term joins):
         True if the term has some and from now on tabulates them (dashpots) and leaves
-        their viscous limits out of add_limits."""
+        their viscous limits out of add_limits; normal: the visco-elastic normal element
+        too (its velocity coefficient in the table's eighth column; its springs then leave
+        the time step, and the correction's normal part goes into its history)."""
 
     def dashpots(self, sim: Host) -> Dashpots:
         """Claimed terms: the dashpots of the last force evaluation."""
@@ -205,7 +208,7 @@ class TermBase:
     def attach(self, sim, mesh) -> None:
         pass
 
-    def claim_dashpots(self) -> bool:
+    def claim_dashpots(self, normal: bool = False) -> bool:
         return False
 
     def prepare(self, sim) -> None:
