@@ -38,6 +38,7 @@ from .model import RunSpec, resolve
 from .progress import CampaignProgress, NullProgress, RunRow
 from .runner import Interrupted, RunFailed, execute
 from .threads import max_threads, set_threads
+from .uncertainty import pm
 from .warmup import warm_up
 
 
@@ -440,9 +441,10 @@ def run_campaign(
             log(f"task {e.task} ({e.run_id}): skipped: {outcome.message}")
         elif outcome.status in FINISHED:
             mu, phi = outcome.steady["mu"], outcome.steady["phi"]
-            log(f"task {e.task} ({e.run_id}): {outcome.status}, mu = {mu[0]:.4g} ± "
-                f"{mu[1]:.2g}, phi = {phi[0]:.4g} ± {phi[1]:.2g}"
-                + (f" ({outcome.message})" if outcome.message else ""))
+            # an unsteady run's reason comes once, in the command's warning at the end
+            log(f"task {e.task} ({e.run_id}): {outcome.status}, mu = {pm(*mu)}, "
+                f"phi = {pm(*phi)}" + (" (no steady state: see the warning)"
+                                       if outcome.status == "unsteady" else ""))
         else:
             log(f"task {e.task} ({e.run_id}): {outcome.status.upper()}: {outcome.message}")
         if on_outcome:

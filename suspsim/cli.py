@@ -5,7 +5,9 @@ from __future__ import annotations
 import enum
 import os
 import shlex
+import shutil
 import sys
+import textwrap
 import warnings
 from pathlib import Path
 from typing import Annotated
@@ -18,8 +20,9 @@ from .collect import CollectWarning
 from .collect import collect as collect_runs
 from .config import ConfigError, load_campaign
 from .progress import CampaignProgress
+from .uncertainty import pm
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode="markdown",
                   context_settings={"help_option_names": ["-h", "--help"]},
                   help="suspsim: rheology of dense suspensions by DEM(-PFV).")
 
@@ -29,7 +32,7 @@ ARRAY_TASK_VARIABLES = ("SLURM_ARRAY_TASK_ID", "PBS_ARRAYID", "PBS_ARRAY_INDEX",
 
 CampaignArg = Annotated[Path, typer.Argument(help="campaign TOML file")]
 OutOpt = Annotated[
-    Path | None, typer.Option("--out", help="output folder (default results/<campaign>/)")
+    Path | None, typer.Option("--out", help="output folder (default results/CAMPAIGN/)")
 ]
 
 FitUnsteadyOpt = Annotated[
@@ -83,13 +86,73 @@ def _log(msg: str) -> None:
 
 
 def _fmt(pair) -> str:
-    value, err = pair
-    return f"{value:.4g} ± {err:.2g}"
+    return pm(*pair)
 
 
-def _table(rows: list[list[str]]) -> str:
+def terminal_width() -> int:
+    """Columns of the terminal (COLUMNS, else the terminal's own; 100 when neither)."""
+    return shutil.get_terminal_size((100, 24)).columns
+
+
+def _table(rows: list[list[str]], width: int | None = None,
+           optional: tuple[str, ...] = ()) -> str:
+    """Plain text of a table (first row: the header) that fits `width` columns (default
+    the terminal's): rich wraps cells at spaces only (a column is never narrower than its
+    longest word, so no number or run id is split; a value ± error goes onto two lines
+    when its column must narrow). When even that is too wide, the `optional` columns are
+    left out, last first, and a line says which."""
+    import io as _io
+
+    from rich.console import Console
+    from rich.table import Table
+
+    width = width or terminal_width()
+    header, body = rows[0], rows[1:]
+    keep = list(range(len(header)))
+
+    def longest_word(k: int) -> int:  # the header whole: a name is not wrapped
+        return max(len(header[k]), *(len(w) for r in body for w in (r[k].split() or [""])))
+
+    def needed() -> int:
+        return sum(longest_word(k) + 1 for k in keep)  # each with its padding
+
+    dropped = []
+    for name in reversed(optional):
+        if needed() <= width:
+            break
+        if name in header and header.index(name) in keep:
+            keep.remove(header.index(name))
+            dropped.append(name)
+    # each column its longest word, then the room left to the columns that want more, in
+    # order, up to their longest cell (rich's own shrinking may cut a word)
+    widths = {k: longest_word(k) for k in keep}
+    room = width - needed()
+    for k in keep:
+        more = min(max(len(r[k]) for r in rows) - widths[k], max(room, 0))
+        widths[k] += more
+        room -= more
+    table = Table(box=None, pad_edge=False, show_edge=False, header_style="",
+                  padding=(0, 1, 0, 0), collapse_padding=True)
+    for k in keep:
+        table.add_column(header[k], width=widths[k], overflow="fold")
+    for row in body:
+        table.add_row(*(row[k] for k in keep))
+    out = _io.StringIO()
+    Console(file=out, width=width, no_color=True, highlight=False, markup=False, emoji=False,
+            color_system=None, soft_wrap=False).print(table)
+    text = "\n".join(line.rstrip() for line in out.getvalue().splitlines())
+    if dropped:
+        note = (f"({', '.join(reversed(dropped))} left out to fit {width} columns: a wider "
+                "terminal shows them; the datasets hold every value)")
+        text += "\n" + "\n".join(textwrap.wrap(note, width))
+    return text
+
+
+def _lines(rows: list[list[str]]) -> str:
+    """A table as one aligned line per row, never wrapped (`list`: a run per line, to
+    grep; its last column, the detail, runs on past the terminal's width)."""
     widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
+    return "\n".join(" ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
 
 
 def _client_command_line(paths: dict) -> str:
@@ -194,7 +257,7 @@ def run(
             rows.append([str(e.task), e.run_id, *_label_cells(e, cols), _fmt(st["mu"]),
                          _fmt(st["phi"]), _fmt(st["I"]), _fmt(st["I_v"]), _fmt(st["T_y"]),
                          o.status])
-        typer.echo(_table(rows))
+        typer.echo(_table(rows, optional=("I", "T_y [Pa]")))
         unsteady = [(e, o) for e, o in done_rows if o.status == "unsteady"]
         for e, o in unsteady:
             typer.echo(f"warning: task {e.task} ({e.run_id}) has no steady state: "
@@ -259,7 +322,7 @@ def list_runs(campaign_file: CampaignArg, out: OutOpt = None) -> None:
     for e in items:
         st, detail = camp.status(e)
         rows.append([str(e.task), e.run_id, *_label_cells(e, cols), st, detail])
-    typer.echo(_table(rows))
+    typer.echo(_lines(rows))
 
 
 @app.command()
@@ -272,7 +335,7 @@ def collect(
     ] = None,
     out: Annotated[
         Path | None, typer.Option("--out", help="with a campaign file: its output folder "
-                                  "(default results/<campaign>/)")
+                                  "(default results/CAMPAIGN/)")
     ] = None,
     include: Annotated[
         list[Path] | None, typer.Option(
@@ -285,7 +348,7 @@ def collect(
     """Merge finished runs into DIR/steady.nc: all runs of the folder DIR (warns when it
     holds several campaigns or runs of none), those of --campaign NAME, or exactly the
     runs of a campaign file (warns about those it does not find), with those of the
-    --include files. Unreadable datasets are moved aside as <name>.corrupt, for `run` to
+    --include files. Unreadable datasets are moved aside as NAME.corrupt, for `run` to
     recompute."""
     if source.is_file():
         if campaign_name is not None:
@@ -401,7 +464,8 @@ def config_reference(
     elif schema:
         text = reference.schema_json()
     else:
-        text = reference.text_reference()
+        # to the terminal's width, within 60 to 100 columns
+        text = reference.text_reference(width=min(100, max(60, terminal_width())))
     typer.echo(text, nl=False)
 
 

@@ -277,7 +277,8 @@ class CampaignProgress:
 
         console = Console(file=self.stream, force_terminal=True, highlight=False)
         self._rich = RichProgress(
-            TextColumn("{task.description}"), BarColumn(bar_width=30),
+            TextColumn("{task.description}"), BarColumn(bar_width=20),
+            # the time left first: a narrow terminal crops the end of the line
             TextColumn("{task.fields[detail]}"), console=console, refresh_per_second=4,
             # the runs' in-process messages (numba, warnings) go above the display too
             redirect_stdout=False, redirect_stderr=True,
@@ -369,6 +370,12 @@ class CampaignProgress:
             text += f", {c['interrupted']} interrupted"
         return f"{text}; ETA {_duration(self.eta())}"
 
+    def bar_text(self) -> str:
+        """The campaign bar's text: the time left, then the counts (summary's order
+        reversed, so that an 80-column terminal crops counts, not the time)."""
+        counts, eta = self.summary().rsplit("; ", 1)
+        return f"{eta}; {counts}"
+
     def _write_lines(self) -> None:
         stamp = time.strftime("%H:%M:%S", time.localtime(self.wall()))
         n = len(self.rows)
@@ -384,7 +391,7 @@ class CampaignProgress:
         done = sum(r.state in FINISHED_STATES for r in self.rows.values())
         share = sum(r.fraction() for r in self.rows.values())
         self._rich.update(self._bar, completed=share, description=f"runs {done}/{len(self.rows)}",
-                          detail=self.summary())
+                          detail=self.bar_text())
 
     def _refresh_rows(self) -> None:
         for row in self.rows.values():

@@ -248,7 +248,8 @@ def test_an_unsteady_run_says_to_which_strain_to_shear(tmp_path, write_toml):
         needed = float(ds.attrs["steady_strain_needed"])
     assert needed > 0.15
     assert f"shear to strain {needed:.3g} at least" in result.output
-    listed = cli.invoke(app, ["list", str(tmp_path / "c.toml"), "--out", str(out)])
+    listed = cli.invoke(app, ["list", str(tmp_path / "c.toml"), "--out", str(out)],
+                        env={"COLUMNS": "200"})
     assert listed.exit_code == 0, listed.output
     assert f"shear to strain {needed:.3g}" in listed.output
     assert f"({needed - 0.15:.2g} more)" in listed.output

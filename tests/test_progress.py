@@ -228,7 +228,8 @@ def test_quiet_prints_only_the_summary(tmp_path, write_toml):
     assert result.exit_code == 0, result.output
     assert not LINE.search(result.output)
     assert "compaction" not in result.output and "runs:" not in result.output
-    assert "task  run_id" in result.output and "results in" in result.output
+    assert re.search(r"^task +run_id", result.output, re.MULTILINE), result.output
+    assert "results in" in result.output
 
 
 def test_pool_writes_every_dataset_and_no_carriage_return(tmp_path, write_toml):

@@ -560,7 +560,8 @@ def test_steady_table_compares_with_boyer():
     dry = table[3].split(" | ")
     # a dry run has no I_v: it is not compared with the law at I_v = 0
     assert dry[5:7] == ["dry", "dry"] and dry[10:15] == ["dry", "dry", "n/a", "n/a", "n/a"]
-    assert dry[7].startswith(f"{1.05 * boyer.MU1:.4g} ±")  # its own mu is reported
+    # its own mu is reported, to its error's decimal: 0.336 ± (0.01 * 0.336 + 1e-4)
+    assert dry[7] == "0.3360 ± 0.0035"
     assert "0.585" not in table[3] and "+5.0" not in table[3]
     assert "mu1 = 0.32 and phi_m = 0.585" in build.DRY_TABLE_NOTE
 

@@ -31,6 +31,7 @@ from matplotlib.figure import Figure
 
 from .. import collect, io, vtk
 from ..layout import RunPaths, runs_dir, steady_path
+from ..uncertainty import pm
 from . import figures as F
 from . import html, network, overlay
 from .boyer import I0, MU1, MU2, PHI_M, boyer_mu, boyer_phi
@@ -494,11 +495,7 @@ def _render(name: str, plan: Plan, report_dir: Path, formats: Sequence[str]) -> 
 
 
 def _fmt(value: float, err: float | None = None) -> str:
-    if not np.isfinite(value):
-        return "n/a"
-    if err is None or not np.isfinite(err):
-        return f"{value:.4g}"
-    return f"{value:.4g} ± {err:.2g}"
+    return pm(float(value), None if err is None else float(err))
 
 
 def _deviation(value: float, reference: float) -> str:

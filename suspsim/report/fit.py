@@ -30,6 +30,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import optimize, stats
 
+from ..uncertainty import decimals, pm
 from .boyer import I0, MU1, MU2, PHI_M, boyer_mu, boyer_phi
 
 NAMES = ("mu1", "mu2", "I0", "phi_m")
@@ -196,6 +197,11 @@ def _positive(err: np.ndarray) -> np.ndarray:
     return np.where(err > 0, err, floor)
 
 
+def _at(x: float, places: int) -> str:
+    """x at the decimal of its parameter's error (an interval end is no more precise)."""
+    return f"{x:.{max(places, 0)}f}"
+
+
 def fit_table(fit: BoyerFit) -> str:
     """Markdown: fitted parameters with 95 % intervals beside Boyer et al.'s, or, for a fit
     the runs do not determine, the refusal and its reason (no numbers)."""
@@ -206,8 +212,9 @@ def fit_table(fit: BoyerFit) -> str:
     lines = ["| parameter | fitted | 95 % interval | Boyer et al. 2011 |", "|---|---|---|---|"]
     for k in NAMES:
         lo, hi = fit.intervals[k]
-        lines.append(f"| {k} | {fit.values[k]:.4g} ± {fit.errors[k]:.2g} | "
-                     f"[{lo:.4g}, {hi:.4g}] | {BOYER[k]:g} |")
+        places = decimals(fit.errors[k]) if fit.errors[k] > 0 else 4
+        lines.append(f"| {k} | {pm(fit.values[k], fit.errors[k])} | "
+                     f"[{_at(lo, places)}, {_at(hi, places)}] | {BOYER[k]:g} |")
     chi2 = fit.reduced_chi2
     note = f"\n{fit.n_points} runs; reduced χ² = {chi2:.3g}"
     if chi2 > LARGE_CHI2:

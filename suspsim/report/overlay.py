@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from ..uncertainty import pm
 from . import figures as F
 from .html import escape
 
@@ -179,10 +180,10 @@ def table(reference: Reference, steady: xr.Dataset) -> str:
         if e is not None:
             name += f", ε_r = {e:g}"
         lines.append(
-            f"| {name} ({idx.size}) | {x:g} | {m:.3f} ± {me:.3f} | "
-            f"{ref.mu[j]:.3f} ± {ref.mu_err[j]:.3f} | "
-            f"{_difference(m, me, ref.mu[j], ref.mu_err[j])} | {p:.4f} ± {pe:.4f} | "
-            f"{ref.phi[j]:.4f} ± {ref.phi_err[j]:.4f} | "
+            f"| {name} ({idx.size}) | {x:g} | {pm(m, me)} | "
+            f"{pm(ref.mu[j], ref.mu_err[j])} | "
+            f"{_difference(m, me, ref.mu[j], ref.mu_err[j])} | {pm(p, pe)} | "
+            f"{pm(ref.phi[j], ref.phi_err[j])} | "
             f"{_difference(p, pe, ref.phi[j], ref.phi_err[j], relative=False)} | "
             f"{int(np.count_nonzero(unsteady[idx]))} of {idx.size} / "
             f"{ref.unsteady[j]} of {ref.runs[j]} |")
