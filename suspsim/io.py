@@ -346,10 +346,26 @@ def _umask() -> int:
     return mask
 
 
+def cf_encoding(ds: xr.Dataset) -> tuple[xr.Dataset, dict]:
+    """The dataset as CF 1.10 wants it on disk, and its encoding: no _FillValue on a
+    coordinate variable (a coordinate has no missing values; xarray adds one to floats by
+    default), and no units on a text variable (a label has none: "1" would claim a
+    dimensionless number)."""
+    text = [n for n, v in ds.variables.items() if v.dtype.kind in "OSU"]
+    if any("units" in ds[n].attrs for n in text):
+        ds = ds.copy()
+        for n in text:
+            ds[n].attrs.pop("units", None)
+    encoding = {n: {"_FillValue": None} for n in ds.coords
+                if n in ds.dims and ds[n].dtype.kind == "f"}
+    return ds, encoding
+
+
 def write_atomic(ds: xr.Dataset, path: Path) -> None:
-    """Write netCDF atomically (see atomic_file)."""
+    """Write netCDF atomically (see atomic_file), CF-clean (cf_encoding)."""
+    ds, encoding = cf_encoding(ds)
     with atomic_file(path) as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4")
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
 
 
 @contextmanager

@@ -173,7 +173,8 @@ PROFILE_LONG_NAMES = {
 # -- the catalogue ---------------------------------------------------------------------
 @dataclass(frozen=True)
 class Var:
-    """One variable or coordinate of a dataset: dimensions, units, long name."""
+    """One variable or coordinate of a dataset: dimensions, units, long name. A text
+    variable (a label, an id) has units TEXT: none on disk (CF)."""
 
     name: str
     dims: tuple[str, ...]
@@ -182,7 +183,12 @@ class Var:
 
     @property
     def attrs(self) -> dict[str, str]:
+        if self.units == TEXT:
+            return {"long_name": self.long_name}
         return {"units": self.units, "long_name": self.long_name}
+
+
+TEXT = ""  # the units of a text variable: it has none
 
 
 # scalar coordinates of a run dataset (each becomes a coordinate along `run` when runs are
@@ -190,12 +196,12 @@ class Var:
 LABEL_COORDS = {"series": "series", "variant": "variant", "I_v": "I_v_nominal",
                 "roughness": "roughness", "seed": "seed"}
 _RUN_SCALAR_COORDS = (
-    Var("run", (), "1", "run id: hash of the run configuration (attribute run_id)"),
-    Var("campaign", (), "1", "name of the campaign the run was run for ('' if none)"),
+    Var("run", (), TEXT, "run id: hash of the run configuration (attribute run_id)"),
+    Var("campaign", (), TEXT, "name of the campaign the run was run for ('' if none)"),
     Var("task", (), "1", "index of the run in its campaign's expansion (-1 if none)"),
-    Var("status", (), "1", "how the run ended: done, unsteady or failed"),
-    Var("series", (), "1", "campaign label: the control series of the run ('' if none)"),
-    Var("variant", (), "1", "campaign label: the variant of the run ('' if none)"),
+    Var("status", (), TEXT, "how the run ended: done, unsteady or failed"),
+    Var("series", (), TEXT, "campaign label: the control series of the run ('' if none)"),
+    Var("variant", (), TEXT, "campaign label: the variant of the run ('' if none)"),
     Var("I_v_nominal", (), "1", "campaign label I_v: the nominal viscous number (eta "
         "shear_rate / P of the configuration for runs outside a series)"),
     Var("roughness", (), "1", "roughness eps_r of the spheres (material.roughness, in "
@@ -213,8 +219,8 @@ def run_variables() -> list[Var]:
             for name in SAMPLE_FIELDS if name != "strain"]
     out += [Var(f"sigma_{t}", ("strain", "row", "col"), "Pa", LONG_NAMES[f"sigma_{t}"])
             for t in TENSOR_TERMS]
-    out += [Var("row", ("row",), "1", "row (first index) of a stress tensor: x, y or z"),
-            Var("col", ("col",), "1", "column (second index) of a stress tensor: x, y or z")]
+    out += [Var("row", ("row",), TEXT, "row (first index) of a stress tensor: x, y or z"),
+            Var("col", ("col",), TEXT, "column (second index) of a stress tensor: x, y or z")]
     for name in RUN_STEADY_NAMES:
         for suffix, text in STEADY_SUFFIXES.items():
             units = unit(name) if suffix in ("", "_err") else "1"
@@ -235,10 +241,10 @@ def run_variables() -> list[Var]:
 
 # coordinates of the collected dataset (dimension run), in this order
 STEADY_COORDS = (
-    Var("run", ("run",), "1", "run id: hash of the run configuration"),
-    Var("run_id", ("run",), "1", "run id (the same as the index run, for older scripts)"),
+    Var("run", ("run",), TEXT, "run id: hash of the run configuration"),
+    Var("run_id", ("run",), TEXT, "run id (the same as the index run, for older scripts)"),
     Var("task", ("run",), "1", "index of the run in its campaign's expansion"),
-    Var("status", ("run",), "1", "how the run ended: done or unsteady"),
+    Var("status", ("run",), TEXT, "how the run ended: done or unsteady"),
     Var("I_v", ("run",), "1", "nominal viscous number: the campaign label I_v, else eta "
         "shear_rate / P of the configuration (the measured one is I_v_measured)"),
     Var("pressure", ("run",), "Pa", "imposed normal stress P"),
@@ -246,11 +252,11 @@ STEADY_COORDS = (
     Var("shear_rate", ("run",), "1/s", "imposed shear rate"),
     Var("roughness", ("run",), "1", "roughness eps_r of the spheres (in units of the "
         "radius)"),
-    Var("variant", ("run",), "1", "campaign label: variant ('' if none)"),
-    Var("series", ("run",), "1", "campaign label: control series ('' if none)"),
+    Var("variant", ("run",), TEXT, "campaign label: variant ('' if none)"),
+    Var("series", ("run",), TEXT, "campaign label: control series ('' if none)"),
     Var("seed", ("run",), "1", "random seed of the packing"),
     Var("wet", ("run",), "1", "1 if a fluid acts (lubrication or pore pressure), else 0"),
-    Var("git_commit", ("run",), "1", "commit of the suspsim code that ran the run, "
+    Var("git_commit", ("run",), TEXT, "commit of the suspsim code that ran the run, "
         "'-dirty' appended when it had uncommitted changes ('' if not recorded: runs "
         "collected before it was kept)"),
 )
@@ -261,7 +267,7 @@ RUN_COST = (
     Var("wall_time_shear", ("run",), "s", "wall time of the shear (of its last invocation "
         "for a run that was resumed)"),
 )
-CAMPAIGN_COORD = Var("campaign", ("run",), "1",
+CAMPAIGN_COORD = Var("campaign", ("run",), TEXT,
                      "campaign of the run (only when runs of several campaigns are merged)")
 
 
@@ -442,7 +448,7 @@ BEGIN, END = "<!-- BEGIN schema tables -->", "<!-- END schema tables -->"
 
 def _table(variables: list[Var]) -> list[str]:
     rows = ["| name | dimensions | units | meaning |", "|---|---|---|---|"]
-    rows += [f"| `{v.name}` | {', '.join(v.dims) or '(scalar)'} | {v.units} | "
+    rows += [f"| `{v.name}` | {', '.join(v.dims) or '(scalar)'} | {v.units or '(text)'} | "
              f"{v.long_name} |" for v in variables]
     return rows
 

@@ -120,7 +120,10 @@ def test_every_variable_and_coordinate_has_units_and_long_name(tiny):
             assert len(names) > 50
             for name in names:
                 attrs = ds[name].attrs
-                assert attrs.get("units"), (path.name, name)
+                if ds[name].dtype.kind in "OSU":  # a label has no units (CF)
+                    assert "units" not in attrs, (path.name, name)
+                else:
+                    assert attrs.get("units"), (path.name, name)
                 assert attrs.get("long_name"), (path.name, name)
     with xr.open_dataset(paths["lubricated"]) as ds:
         # the units that a reader relies on, from the schema and checked against physics
@@ -441,7 +444,7 @@ def test_collect_a_folder_of_several_campaigns_warns_and_adds_the_coordinate(mix
     ds, warned = _collect(folder)
     assert ds.sizes["run"] == 5
     assert sorted(set(ds.campaign.values.tolist())) == ["", "other", "tiny"]
-    assert ds.campaign.attrs["units"] == "1" and ds.campaign.attrs["long_name"]
+    assert "units" not in ds.campaign.attrs and ds.campaign.attrs["long_name"]
     assert ds.attrs["campaign"] == "other, tiny"
     assert len(warned) == 2
     assert "2 campaigns (other, tiny)" in warned[0] and "--campaign" in warned[0]
@@ -616,7 +619,47 @@ def test_schema_declares_every_name_a_dataset_gets(tiny):
         with xr.open_dataset(path) as ds:
             for name in _walk(ds):
                 var = lookup(name)
-                assert ds[name].attrs["units"] == var.units, (path.name, name)
+                assert ds[name].attrs.get("units", "") == var.units, (path.name, name)
                 assert tuple(ds[name].dims) == var.dims, (path.name, name)
             assert set(map(_generic, ds.attrs)) <= (set(schema.RUN_ATTRIBUTES)
                                                     | set(schema.STEADY_ATTRIBUTES))
+
+
+def test_files_follow_the_cf_rules_the_checker_applies(tiny):
+    """CF 1.10 as `compliance-checker -t cf:1.10` checks it: a coordinate variable has no
+    _FillValue (it may not have missing values), a text variable no units; standard_name
+    nowhere but where the CF table has one (none of ours is in it but time, which we do not
+    claim as a coordinate)."""
+    import netCDF4
+
+    _, _, paths, steady = tiny
+    for path in [*paths.values(), steady]:
+        with netCDF4.Dataset(path) as nc:
+            for name, var in nc.variables.items():
+                attrs = var.ncattrs()
+                if name in nc.dimensions:
+                    assert "_FillValue" not in attrs, (path.name, name)
+                if var.dtype is str or getattr(var.dtype, "kind", "") in "OSU":
+                    assert "units" not in attrs, (path.name, name)
+                assert "standard_name" not in attrs, (path.name, name)
+            assert nc.getncattr("Conventions") == "CF-1.10"
+            for dim in ("strain", "theta", "y"):
+                if dim in nc.variables:
+                    assert "_FillValue" not in nc.variables[dim].ncattrs(), (path.name, dim)
+
+
+def test_compliance_checker_passes_when_installed(tiny):
+    """The IOOS compliance checker itself (pip install 'suspsim[cf]'), on a run dataset and
+    steady.nc: no error at cf:1.10 (its monotonicity check stumbles on the text
+    coordinates row/col, a failure of the checker that it reports as a warning)."""
+    import shutil
+    import subprocess
+
+    checker = shutil.which("compliance-checker")
+    if checker is None:
+        pytest.skip("compliance-checker is not installed (pip install 'suspsim[cf]')")
+    _, _, paths, steady = tiny
+    for path in [next(iter(paths.values())), steady]:
+        out = subprocess.run([checker, "-t", "cf:1.10", str(path)], capture_output=True,
+                             text=True, timeout=300).stdout
+        assert "All tests passed!" in out, out

@@ -2,6 +2,7 @@
 splitting a number, help and configuration text wrapped to the terminal, the time left
 first on the campaign bar."""
 
+import itertools
 import re
 
 import pytest
@@ -62,7 +63,7 @@ def test_help_paragraphs_are_wrapped_to_the_terminal():
     intro = result.output.split("Arguments")[0]
     lines = [ln.strip() for ln in intro.splitlines()]
     # no orphan: a line of a paragraph is short only where the paragraph ends
-    for line, after in zip(lines, lines[1:]):
+    for line, after in itertools.pairwise(lines):
         if line and after and not line.startswith("Usage"):
             assert len(line) > 50, (line, intro)
     assert max(len(ln) for ln in result.output.splitlines()) <= 80
