@@ -1083,3 +1083,90 @@ def test_a_caption_with_brackets_keeps_its_one_link():
     assert links == ["fig13polar.png"]
     assert '<a href="fig13polar.png">PNG</a>' in page
     assert "the bins on [0, π) mirrored onto [π, 2π) (a pair)" in html_text(page)
+
+
+# -- journal figures ------------------------------------------------------------------------
+def test_figures_are_journal_sized_300_dpi_with_type42_fonts(synthetic_dir):
+    """One panel: one column (3.4 in) wide; several: the page (7 in); PNG at 300 dpi; the
+    PDF embeds TrueType (Type 42) fonts, not Type 3; no title baked in; panels lettered."""
+    from PIL import Image
+
+    build.build_report(synthetic_dir, figures=["fig8", "fig12"], formats=("png", "pdf"))
+    report = synthetic_dir / "report"
+    for name, inches in (("fig8", 3.4), ("fig12", 7.0)):
+        with Image.open(report / f"{name}.png") as im:
+            assert im.size[0] == round(inches * 300), (name, im.size)
+            assert im.info["dpi"][0] == pytest.approx(300, abs=0.5)
+        pdf = (report / f"{name}.pdf").read_bytes()
+        # Type 42: TrueType outlines (FontFile2) under a CID font, no Type 3 font
+        assert b"/Subtype /Type3" not in pdf, name
+        assert b"/Subtype /CIDFontType2" in pdf and b"/FontFile2" in pdf, name
+    plt.close("all")
+
+
+def test_render_letters_the_panels_and_bakes_no_title(synthetic_dir, monkeypatch):
+    seen = []
+    real = build._render_styled
+
+    def spy(name, plan, report_dir, formats):
+        def draw(axes):
+            plan_draw(axes)
+            seen.append(axes)
+        plan_draw = plan.draw
+        plan.draw = draw
+        return real(name, plan, report_dir, formats)
+
+    monkeypatch.setattr(build, "_render_styled", spy)
+    build.build_report(synthetic_dir, figures=["fig12"], formats=("png",))
+    (axes,) = seen
+    fig = axes[0].figure
+    assert fig._suptitle is None
+    letters = [t.get_text() for a in axes for t in a.texts if t.get_text().startswith("(")]
+    assert letters == ["(a)", "(b)"]
+
+
+def test_a_variant_has_one_colour_in_every_figure_and_campaign():
+    """'all' is the same colour in fig10 whatever the other variants and their order (it
+    followed the colour cycle by position), and in fig7's runs of that name."""
+    def colour_of(ds, label):
+        (ax_mu, _) = F.fig10_lubrication_terms(ds)
+        (c,) = [c for c in containers(ax_mu) if c.get_label() == label]
+        return c.lines[0].get_color()
+
+    one = steady_dataset([{"I_v": iv, "variant": v} for v in ("normal", "all")
+                          for iv in (0.05, 0.2)])
+    other = steady_dataset([{"I_v": iv, "variant": v} for v in ("all", "normal+shear", "x")
+                            for iv in (0.05, 0.2)])
+    assert colour_of(one, "all") == colour_of(other, "all") == F.variant_colour("all")
+    axes = F.fig7_transient([("all", run_dataset()), ("normal", run_dataset())])
+    assert axes[0].lines[0].get_color() == F.variant_colour("all")
+
+
+def test_an_iv_has_one_colour_in_the_microstructure_and_the_profiles():
+    import matplotlib.colors as mcolors
+
+    rows = [{"I_v": 0.0, "variant": "dry"}, {"I_v": 0.2, "variant": "all"},
+            {"I_v": 0.02, "variant": "all"}]
+    axes = F.fig13_microstructure(steady_dataset(rows, n_theta=10))
+    colours = [mcolors.to_hex(ln.get_color()) for ln in axes[0].lines]
+    assert colours == [mcolors.to_hex(F.iv_colour(iv)) for iv in (0.0, 0.2, 0.02)]
+    assert colours[0] == "#000000"  # dry: black
+    run = profile_run(0.2)
+    run.attrs.update(labels=json.dumps({"I_v": 0.2}), wet=1)
+    (a, *_) = F.profiles([("0.2", run)])
+    assert mcolors.to_hex(a.lines[0].get_color()) == colours[1]
+
+
+def test_log_iv_axis_over_less_than_a_decade_labels_no_minor_ticks():
+    rows = [{"I_v": iv, "variant": v} for v in ("a", "b") for iv in (0.05, 0.1, 0.2)]
+    ax_mu, _ = F.fig10_lubrication_terms(steady_dataset(rows), log_iv=True)
+    ax_mu.figure.canvas.draw()
+    minor = [t.get_text() for t in ax_mu.get_xticklabels(minor=True) if t.get_text()]
+    assert minor == []
+    major = [t.get_text() for t in ax_mu.get_xticklabels() if t.get_text()]
+    assert {"0.05", "0.1", "0.2"} <= set(major)
+
+
+def test_velocity_labels_bracket_the_denominator():
+    assert F.MICROSTRUCTURE["vn_mean"] == r"$\langle v_n \rangle / ((a_i + a_j)\dot\gamma)$"
+    assert F.MICROSTRUCTURE["vs_mean"] == r"$\langle v_s \rangle / ((a_i + a_j)\dot\gamma)$"

@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 import xarray as xr
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -56,7 +57,16 @@ TITLES = {
 TARGET_IV = 0.21  # the paper's stress partition and transient are at I_v ≈ 0.2
 NETWORK_SLAB = 0.25  # fraction of the z period drawn in the force-network picture
 MAX_MICRO_RUNS = 5  # lines per microstructure panel before they become unreadable
-PANEL_SIZE = (4.2, 3.4)  # inches per panel
+DPI = 300  # of the PNG files
+# the journal style of every figure: 8-pt text (7-pt ticks and legends) at the printed
+# width, TrueType (Type 42) fonts embedded in PDF and PostScript, not Type 3
+STYLE = {
+    "font.size": 8, "axes.labelsize": 8, "axes.titlesize": 8, "legend.fontsize": 7,
+    "legend.title_fontsize": 7, "xtick.labelsize": 7, "ytick.labelsize": 7,
+    "axes.linewidth": 0.6, "xtick.major.width": 0.6, "ytick.major.width": 0.6,
+    "lines.linewidth": 1.0, "lines.markersize": 3.5, "pdf.fonttype": 42, "ps.fonttype": 42,
+    "savefig.dpi": DPI,
+}
 
 
 @dataclass
@@ -248,7 +258,8 @@ def _plan_fig8(steady, infos):
     # nearest to the paper's I_v; among equals the coupled run, which has every share
     run = min(wet, key=lambda r: (abs(r.viscous_number - TARGET_IV), not r.coupled))
     ds = run.load()
-    return Plan(1, lambda axes: F.fig8_stress_decomposition(ds, ax=axes[0]),
+    which = f"run {run.run_id} ({run.name()}, $I_v$ = {run.viscous_number:.3g})"
+    return Plan(1, lambda axes: F.fig8_stress_decomposition(ds, ax=axes[0], label=which),
                 f"run {md(run.run_id)} ({md(run.name())}, I_v = {run.viscous_number:.3g})")
 
 
@@ -420,14 +431,14 @@ def _plan_profiles(steady, infos):
     if len(chosen) > MAX_MICRO_RUNS:
         keep = np.unique(np.round(np.linspace(0, len(chosen) - 1, MAX_MICRO_RUNS)).astype(int))
         chosen = [chosen[k] for k in keep]
-    runs = [(rf"$I_v$ = {r.viscous_number:.3g}", r) for r in chosen]
+    runs = [(rf"$I_v$ = {r.viscous_number:.3g} ({r.run_id})", r) for r in chosen]
     dry = [r for r in with_profiles if not r.wet]
     if dry:  # the dry run of the smallest steady inertial number, as a reference profile
         inertial = dict(zip(steady["run_id"].values.tolist(),
                             np.asarray(steady["I"].values, dtype=float).tolist())
                         ) if "I" in steady and "run_id" in steady.coords else {}
         ref = min(dry, key=lambda r: np.nan_to_num(inertial.get(r.run_id, np.inf), nan=np.inf))
-        runs.append(("dry", ref))
+        runs.append((f"dry ({ref.run_id})", ref))
     loaded = [(label, r.load()) for label, r in runs]
     names = F.profile_variables(loaded)
     if not names:
@@ -468,18 +479,28 @@ def _plan_network(steady, infos, out_dir: Path):
 
 # -- rendering -------------------------------------------------------------------------
 def _render(name: str, plan: Plan, report_dir: Path, formats: Sequence[str]) -> list[Path]:
+    """The figure of `plan` in each format: one column (3.4 in) wide for one panel, the
+    page width (7 in) for several, lettered (a), (b), ...; no title (the caption in
+    report.md has it); STYLE."""
+    with matplotlib.rc_context(STYLE):
+        return _render_styled(name, plan, report_dir, formats)
+
+
+def _render_styled(name, plan, report_dir, formats) -> list[Path]:
     ncols = min(plan.ncols or plan.panels, plan.panels)
     nrows = -(-plan.panels // ncols)
-    fig = Figure(figsize=(PANEL_SIZE[0] * ncols, PANEL_SIZE[1] * nrows), layout="constrained")
+    width = F.figure_width(plan.panels)
+    height = F.panel_height(width, ncols, polar=plan.projection == "polar") * nrows
+    fig = Figure(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(fig)
     kw = {"projection": plan.projection} if plan.projection else None
     axes = list(fig.subplots(nrows, ncols, squeeze=False, subplot_kw=kw).ravel())
     for extra in axes[plan.panels:]:
         fig.delaxes(extra)
     plan.draw(axes[: plan.panels])
-    fig.suptitle(TITLES[name], fontsize="medium")
+    F.panel_letters(axes[: plan.panels])
     # a legend below the panels takes its height from the figure: add it, so that the
-    # panels keep PANEL_SIZE however many entries the legend has
+    # panels keep their size however many entries the legend has
     fig.draw_without_rendering()
     renderer = fig.canvas.get_renderer()
     extra = sum(leg.get_window_extent(renderer).height for leg in fig.legends) / fig.dpi
@@ -489,7 +510,7 @@ def _render(name: str, plan: Plan, report_dir: Path, formats: Sequence[str]) -> 
     for fmt in formats:
         path = report_dir / f"{name}.{fmt}"
         with io.atomic_file(path) as tmp:
-            fig.savefig(tmp, format=fmt, dpi=150)
+            fig.savefig(tmp, format=fmt, dpi=DPI)
         files.append(path)
     return files
 

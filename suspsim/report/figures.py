@@ -23,6 +23,12 @@ Runs that finished without a steady state (status `unsteady`: their averages are
 window too short or still drifting) are drawn with open markers, with a legend entry
 saying so, on every steady-state figure.
 
+Colours mean one thing throughout: a variant (combination of hydrodynamic terms) has its
+own colour in every figure (variant_colour), a control series, a roughness and a stress
+share theirs, and a run drawn as a line of its own (microstructure, roses, gap profiles)
+takes the colour of its I_v on one fixed scale (iv_colour; dry runs black), so that the
+same I_v is the same colour in every figure and every report.
+
 Legends are kept off the data: one legend per figure below the panels when the figure
 uses matplotlib's constrained layout (which makes room for it), else to the right of the
 last panel (see legend_outside).
@@ -30,6 +36,7 @@ last panel (see legend_outside).
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Sequence
 
 import matplotlib.pyplot as plt
@@ -39,7 +46,7 @@ from matplotlib.axes import Axes
 from matplotlib.container import ErrorbarContainer
 from matplotlib.layout_engine import ConstrainedLayoutEngine
 from matplotlib.legend import Legend
-from matplotlib.ticker import MaxNLocator
+from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter
 
 from .boyer import boyer_mu, boyer_mu_contact, boyer_phi
 from .fit import unsteady_mask
@@ -68,8 +75,8 @@ SERIES_LABELS = {  # the quantity a series varies to realise its I_v values
 MICROSTRUCTURE = {
     "contact_density": r"$P(\theta) = N_c / (N_s\,d\theta)$",
     "gap_mean": r"$\langle h \rangle / (a_i + a_j)$",
-    "vn_mean": r"$\langle v_n \rangle / (a_i + a_j)\dot\gamma$",
-    "vs_mean": r"$\langle v_s \rangle / (a_i + a_j)\dot\gamma$",
+    "vn_mean": r"$\langle v_n \rangle / ((a_i + a_j)\dot\gamma)$",
+    "vs_mean": r"$\langle v_s \rangle / ((a_i + a_j)\dot\gamma)$",
     "tau_lub_density": r"$\tau_{lub}(\theta) / P$",
     "tau_lub_normal_density": r"$\tau_{lub,n}(\theta) / P$",
     "tau_lub_shear_density": r"$\tau_{lub,s}(\theta) / P$",
@@ -91,8 +98,81 @@ PROFILES = {
 BOYER_LABEL = "Boyer et al. 2011"
 DRY_TEXT = "dry"
 
+# -- one colour per thing, in every figure ------------------------------------------------
+# the variants of the shipped campaigns (colour-blind-safe Okabe-Ito hues); another name
+# gets one of the rest of the palette, chosen by the name itself (not by its order in a
+# campaign, which differs between figures and campaigns)
+VARIANT_COLOURS = {
+    "normal": "#E69F00", "normal+shear": "#56B4E9", "normal+shear+rolling": "#009E73",
+    "all": "#0072B2", "all+pore_pressure": "#D55E00", "lubricated": "#0072B2",
+    "coupled": "#D55E00", "uncoupled": "#0072B2", "dry": "#000000",
+}
+SPARE_COLOURS = ("#CC79A7", "#F0E442", "#882255", "#44AA99", "#999933", "#AA4499",
+                 "#6699CC", "#117733")
+SERIES_COLOURS = {"viscosity": "#0072B2", "shear_rate": "#D55E00", "pressure": "#009E73"}
+SHARE_COLOURS = {"contact": "#0072B2", "lub_normal": "#E69F00", "lub_shear": "#56B4E9",
+                 "fluid": "#D55E00", "inertial": "#CC79A7"}
+IV_RANGE = (1e-3, 1.0)  # the I_v colour scale (log), fixed so that it is the same everywhere
+DRY_COLOUR = "#000000"
+
+
+def _spare(name: str) -> str:
+    """A colour of SPARE_COLOURS fixed by the text of `name` (crc32: the same in every
+    process, unlike hash())."""
+    import zlib
+
+    return SPARE_COLOURS[zlib.crc32(name.encode()) % len(SPARE_COLOURS)]
+
+
+def variant_colour(name: object) -> str:
+    """The colour of a variant (or series, or label) in every figure."""
+    name = str(name)
+    return VARIANT_COLOURS.get(name) or SERIES_COLOURS.get(name) or _spare(name)
+
+
+def iv_colour(iv: float) -> tuple:
+    """The colour of a run at viscous number iv on the fixed log scale IV_RANGE (viridis,
+    its light yellow end left out); dry (iv ≤ 0 or not finite) is black."""
+    if not np.isfinite(iv) or iv <= 0:
+        return DRY_COLOUR
+    lo, hi = np.log10(IV_RANGE)
+    t = float(np.clip((np.log10(iv) - lo) / (hi - lo), 0.0, 1.0))
+    return plt.get_cmap("viridis")(0.9 * t)
+
+
+def roughness_colour(eps: float) -> str:
+    """The colour of a roughness value: the campaign's three values have their own."""
+    fixed = {0.01: "#56B4E9", 0.035: "#0072B2", 0.1: "#D55E00"}
+    return fixed.get(round(float(eps), 6)) or _spare(f"{float(eps):g}")
+
 
 # -- helpers ---------------------------------------------------------------------------
+COLUMN_WIDTH = 3.4  # in: a single-column figure of a journal
+PAGE_WIDTH = 7.0  # in: a double-column (full-page-width) figure
+
+
+def figure_width(panels: int) -> float:
+    """Width [in] of a figure of `panels` panels: one column for one panel, else the
+    page width."""
+    return COLUMN_WIDTH if panels == 1 else PAGE_WIDTH
+
+
+def panel_height(width: float, ncols: int, polar: bool = False) -> float:
+    """Height [in] of one row of panels of a figure `width` wide with ncols columns."""
+    side = width / ncols
+    return side if polar else 0.78 * side
+
+
+def panel_letters(axes: Sequence[Axes]) -> None:
+    """(a), (b), ... at the top-left corner of each panel (nothing for a single one)."""
+    if len(axes) < 2:
+        return
+    for k, a in enumerate(axes):
+        a.annotate(f"({chr(ord('a') + k)})", xy=(0.0, 1.0), xycoords="axes fraction",
+                   xytext=(-4, 4), textcoords="offset points", ha="right", va="bottom",
+                   fontweight="bold")
+
+
 def _panels(ax, n: int, ncols: int | None = None, projection: str | None = None) -> list[Axes]:
     """The n Axes to draw into: `ax` (one Axes, or a sequence of at least n), or the
     panels of a new pyplot figure (ncols per row, default all in one row). projection:
@@ -100,7 +180,8 @@ def _panels(ax, n: int, ncols: int | None = None, projection: str | None = None)
     if ax is None:
         ncols = min(ncols or n, n)
         nrows = -(-n // ncols)
-        fig, grid = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.4 * nrows),
+        width = figure_width(n)
+        fig, grid = plt.subplots(nrows, ncols, figsize=(width, panel_height(width, ncols) * nrows),
                                  squeeze=False, layout="constrained",
                                  subplot_kw={"projection": projection} if projection else None)
         axes = list(grid.ravel())
@@ -113,6 +194,13 @@ def _panels(ax, n: int, ncols: int | None = None, projection: str | None = None)
     if projection and any(a.name != projection for a in axes[:n]):
         raise ValueError(f"this figure needs {projection} Axes (projection='{projection}')")
     return axes[:n]
+
+
+def _entry_width(labels: Sequence[str]) -> float:
+    """Rough width [in] of the widest legend entry at 7-pt text: the handle and ~0.055 in
+    per character (TeX markup counted by the characters it shows, roughly)."""
+    shown = [re.sub(r"\\[a-zA-Z]+|[${}^_\\]", "", t) for t in labels]
+    return 0.55 + 0.058 * max(len(t) for t in shown)
 
 
 def legend_outside(axes: Sequence[Axes], ncols: int | None = None) -> Legend | None:
@@ -131,8 +219,8 @@ def legend_outside(axes: Sequence[Axes], ncols: int | None = None) -> Legend | N
     labels, handles = order, [entries[k] for k in order]
     fig = axes[0].figure
     if isinstance(fig.get_layout_engine(), ConstrainedLayoutEngine):
-        if ncols is None:  # about 2.4 inches per entry of a small-font legend
-            ncols = max(1, min(len(labels), int(fig.get_figwidth() // 2.4)))
+        if ncols is None:  # as many entries per row as fit the figure's width
+            ncols = max(1, min(len(labels), int(fig.get_figwidth() // _entry_width(labels))))
         return fig.legend(handles, labels, loc="outside lower center", ncols=ncols,
                           fontsize="small", frameon=False)
     return axes[-1].legend(handles, labels, loc="upper left", bbox_to_anchor=(1.02, 1.0),
@@ -210,12 +298,12 @@ def _draw_dry(ax: Axes, steady: xr.Dataset, i: int, name: str, scale: float = 1.
 
 
 def _errorbar(ax: Axes, x, y, yerr=None, xerr=None, label: str | None = None,
-              open_points=None):
+              open_points=None, colour=None):
     """Markers with error bars, joined by a thin line (NaN errors draw no bar); the points
     where the mask open_points is True (unsteady runs) get open markers, and the axes a
     legend entry saying what they mean."""
-    bars = ax.errorbar(x, y, yerr=yerr, xerr=xerr, fmt="o-", ms=4, lw=1, capsize=2,
-                       label=label)
+    bars = ax.errorbar(x, y, yerr=yerr, xerr=xerr, fmt="o-", ms=3.5, lw=1, capsize=1.5,
+                       elinewidth=0.7, label=label, color=colour)
     if open_points is not None and np.any(open_points):
         colour = bars[0].get_color()
         ax.plot(np.asarray(x)[open_points], np.asarray(y)[open_points], "o", ms=4, mfc="white",
@@ -268,6 +356,11 @@ def _iv_axis(ax: Axes, log_iv: bool) -> None:
     ax.set_xlabel(r"$I_v$")
     if log_iv:
         ax.set_xscale("log")
+        # ticks at 1, 2 and 5 per decade, written plainly, and no minor labels: over less
+        # than a decade matplotlib labels the minor ticks, on top of each other
+        ax.xaxis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
 
 
 REFERENCE_COLOUR = "0.45"  # grey: reference points stand back from the campaign's own
@@ -297,7 +390,8 @@ def draw_reference(ax_mu: Axes, ax_phi: Axes | None, reference, steady: xr.Datas
 
 
 def _mu_phi_by(steady: xr.Dataset, key: str, label: Callable[[object], str], ax,
-               boyer: bool, log_iv: bool, reference=None) -> tuple[Axes, Axes]:
+               boyer: bool, log_iv: bool, reference=None,
+               colour: Callable[[object], object] = variant_colour) -> tuple[Axes, Axes]:
     """mu and phi versus I_v, one errorbar series per value of the coordinate `key` (the
     runs with a fluid), the dry run as the I_v → 0 reference, reference points if given
     (draw_reference)."""
@@ -313,9 +407,9 @@ def _mu_phi_by(steady: xr.Dataset, key: str, label: Callable[[object], str], ax,
             continue
         idx = idx[np.argsort(iv[idx], kind="stable")]
         _errorbar(ax_mu, iv[idx], mu[idx], mu_err[idx], iv_err[idx], label(value),
-                  unsteady[idx])
+                  unsteady[idx], colour(value))
         _errorbar(ax_phi, iv[idx], phi[idx], phi_err[idx], iv_err[idx], label(value),
-                  unsteady[idx])
+                  unsteady[idx], colour(value))
         drawn += 1
     if drawn == 0:
         raise NotEnoughData("no run with a fluid and a finite steady-state mu"
@@ -361,6 +455,41 @@ def _run_label(steady: xr.Dataset, i: int) -> str:
     return ", ".join(parts) or str(steady["run_id"].values[i] if "run_id" in steady.coords else i)
 
 
+def _steady_colour(steady: xr.Dataset, i: int):
+    """The colour of run i of a collected dataset: its nominal I_v's (dry: black)."""
+    if dry_runs(steady)[i]:
+        return DRY_COLOUR
+    return iv_colour(float(steady["I_v"].values[i])) if "I_v" in steady.coords else "C0"
+
+
+def _line_styles(steady: xr.Dataset, selected: Sequence[int]) -> dict[int, str]:
+    """Line style of each selected run: solid, then dashed, dotted, ... for the runs that
+    share a colour (the seeds of one I_v)."""
+    seen: dict[str, int] = {}
+    out = {}
+    for i in selected:
+        key = str(_steady_colour(steady, i))
+        out[i] = ("-", "--", ":", "-.")[seen.get(key, 0) % 4]
+        seen[key] = seen.get(key, 0) + 1
+    return out
+
+
+def run_viscous_number(run: xr.Dataset) -> float:
+    """Nominal I_v of a per-run dataset: its campaign label, else eta gamma_dot / P from
+    its attributes; 0 for a dry run."""
+    import json
+
+    attrs = run.attrs
+    if not int(attrs.get("wet", float(attrs.get("viscosity", 0.0)) > 0)):
+        return 0.0
+    labels = json.loads(attrs.get("labels", "{}") or "{}")
+    if "I_v" in labels:
+        return float(labels["I_v"])
+    p = float(attrs.get("pressure", 0.0))
+    return (float(attrs.get("viscosity", 0.0)) * float(attrs.get("imposed_shear_rate", 0.0))
+            / p if p else 0.0)
+
+
 def _nonzero(values) -> bool:
     """True if the values hold a finite non-zero entry (terms that are not in the model
     are recorded as exact zeros)."""
@@ -385,8 +514,8 @@ def fig7_transient(runs: Sequence[tuple[str, xr.Dataset]], ax=None) -> tuple[Axe
     for a, (name, ylabel) in zip(axes, panels):
         for k, (label, run) in enumerate(runs):
             if name in run and "strain" in run:  # one colour per run in every panel
-                a.plot(run["strain"].values, run[name].values, lw=1, color=f"C{k % 10}",
-                       label=label)
+                a.plot(run["strain"].values, run[name].values, lw=1,
+                       color=variant_colour(label), label=label)
                 drawn += 1
         a.set_xlabel(r"$\gamma$")
         a.set_ylabel(ylabel)
@@ -396,11 +525,12 @@ def fig7_transient(runs: Sequence[tuple[str, xr.Dataset]], ax=None) -> tuple[Axe
     return tuple(axes)
 
 
-def fig8_stress_decomposition(run: xr.Dataset, ax=None) -> Axes:
+def fig8_stress_decomposition(run: xr.Dataset, ax=None, label: str | None = None) -> Axes:
     """Paper Fig. 8: the shear stress T_x [Pa] on the top plate and its shares (contacts,
     normal and shear lubrication, pore pressure, inertia; tau_<term> [Pa]) versus shear
     strain gamma, for one per-run dataset. Shares that are zero throughout (their term is
-    not in the model) are left out; the steady window, if known, is shaded."""
+    not in the model) are left out; the steady window, if known, is shaded. label: which
+    run this is (the legend's title), e.g. its run id and variant."""
     if "strain" not in run or "T_x" not in run:
         raise NotEnoughData("the run has no strain series of T_x")
     (ax,) = _panels(ax, 1)
@@ -409,14 +539,17 @@ def fig8_stress_decomposition(run: xr.Dataset, ax=None) -> Axes:
     for share in STRESS_SHARES:
         name = f"tau_{share}"
         if name in run and _nonzero(run[name].values):
-            ax.plot(strain, run[name].values, lw=1, label=SHARE_LABELS[share])
+            ax.plot(strain, run[name].values, lw=1, color=SHARE_COLOURS[share],
+                    label=SHARE_LABELS[share])
     if "steady_strain_start" in run and np.isfinite(float(run["steady_strain_start"])):
         end = float(run["steady_strain_end"]) if "steady_strain_end" in run else strain[-1]
         ax.axvspan(float(run["steady_strain_start"]), end, color="0.92", zorder=0,
                    label="steady window")
     ax.set_xlabel(r"$\gamma$")
     ax.set_ylabel(r"shear stress [Pa]")
-    legend_outside([ax])
+    legend = legend_outside([ax])
+    if legend is not None and label:
+        legend.set_title(label, prop={"size": "small"})
     return ax
 
 
@@ -462,7 +595,8 @@ def fig11_mu_decomposition(steady: xr.Dataset, ax=None, boyer: bool = True,
     unsteady = unsteady_runs(steady)[order]
     if "mu" in steady:
         mu, mu_err = steady_values(steady, "mu")
-        _errorbar(ax, x, mu[order], mu_err[order], xerr, r"$\mu = T_x / T_y$", unsteady)
+        _errorbar(ax, x, mu[order], mu_err[order], xerr, r"$\mu = T_x / T_y$", unsteady,
+                  "#000000")
     for share in STRESS_SHARES:
         name = f"tau_{share}"
         if name not in steady or not _nonzero(steady[name].values[order]):
@@ -472,7 +606,8 @@ def fig11_mu_decomposition(steady: xr.Dataset, ax=None, boyer: bool = True,
         # error of a ratio, the two errors taken as independent (they are not quite: an
         # upper bound is not worth the complication at this precision)
         err = np.sqrt((tau_err / ty) ** 2 + (tau * ty_err / ty**2) ** 2)
-        _errorbar(ax, x, tau / ty, err, xerr, SHARE_LABELS[share] + r"$/T_y$", unsteady)
+        _errorbar(ax, x, tau / ty, err, xerr, SHARE_LABELS[share] + r"$/T_y$", unsteady,
+                  SHARE_COLOURS[share])
     ref = dry_reference(steady, "mu")
     if ref is not None:
         _draw_dry(ax, steady, ref, "mu")
@@ -495,7 +630,7 @@ def fig12_roughness(steady: xr.Dataset, ax=None, boyer: bool = True,
     reference. ax: two Axes or None; log_iv: logarithmic I_v axis; reference: points to
     draw beside (draw_reference)."""
     return _mu_phi_by(steady, "roughness", lambda v: rf"$\varepsilon_r$ = {float(v):g}", ax,
-                      boyer, log_iv, reference)
+                      boyer, log_iv, reference, colour=roughness_colour)
 
 
 def microstructure_variables(steady: xr.Dataset) -> list[str]:
@@ -538,6 +673,7 @@ def fig13_microstructure(steady: xr.Dataset, runs: Sequence[int | str] | None = 
         raise NotEnoughData("no microstructure variable (" + ", ".join(MICROSTRUCTURE)
                             + ") on dimension theta")
     selected = _select(steady, runs)
+    styles = _line_styles(steady, selected)
     theta = theta_centres(steady)
     axes = _panels(ax, len(names), ncols=4)
     for a, name in zip(axes, names):
@@ -545,8 +681,8 @@ def fig13_microstructure(steady: xr.Dataset, runs: Sequence[int | str] | None = 
         for k, i in enumerate(selected):
             y = np.asarray(var.values[i], dtype=float)
             if np.any(np.isfinite(y)):
-                a.plot(theta, y, ".-", lw=1, ms=3, color=f"C{k % 10}",
-                       label=_run_label(steady, i))
+                a.plot(theta, y, marker=".", lw=1, ms=3, color=_steady_colour(steady, i),
+                       ls=styles[i], label=_run_label(steady, i))
         a.set_ylabel(_angle_label(steady, name))
         a.set_xlabel(r"$\theta$ [rad]")
         a.set_xlim(0.0, np.pi)
@@ -586,6 +722,7 @@ def fig13_polar(steady: xr.Dataset, runs: Sequence[int | str] | None = None,
     if not names:
         raise NotEnoughData("no contact density or stress density (" + ", ".join(POLAR)
                             + ") with non-zero values on dimension theta")
+    styles = _line_styles(steady, selected)
     theta = theta_centres(steady)
     around = np.concatenate([theta, theta + np.pi, theta[:1] + 2 * np.pi])
     axes = _panels(ax, len(names), ncols=4, projection="polar")
@@ -596,8 +733,8 @@ def fig13_polar(steady: xr.Dataset, runs: Sequence[int | str] | None = None,
             r = np.asarray(var.values[i], dtype=float)
             if not _nonzero(r):
                 continue
-            a.plot(around, np.concatenate([r, r, r[:1]]), lw=1.2, color=f"C{k % 10}",
-                   label=_run_label(steady, i))
+            a.plot(around, np.concatenate([r, r, r[:1]]), lw=1.2,
+                   color=_steady_colour(steady, i), ls=styles[i], label=_run_label(steady, i))
             low, high = min(low, np.nanmin(r)), max(high, np.nanmax(r))
         pad = 0.05 * (high - low) if high > low else 1.0
         if low < 0:
@@ -667,8 +804,8 @@ def profiles(runs: Sequence[tuple[str, xr.Dataset]], ax=None) -> tuple[Axes, ...
                     continue
                 if over_p:
                     values = values / float(run.attrs["pressure"])
-            a.plot(values, _gap_position(run, name), ".-", lw=1, ms=3, color=f"C{k % 10}",
-                   label=label)
+            a.plot(values, _gap_position(run, name), ".-", lw=1, ms=3,
+                   color=iv_colour(run_viscous_number(run)), label=label)
         if name == "profile_velocity_scaled":
             a.plot([-0.5, 0.5], [0.0, 1.0], "k--", lw=1, label=r"affine shear $y/H - 1/2$")
         xlabel = PROFILES[name]
