@@ -22,7 +22,7 @@ from .config import ConfigError, load_campaign
 from .progress import CampaignProgress
 from .uncertainty import pm
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode="markdown",
+app = typer.Typer(add_completion=True, no_args_is_help=True, rich_markup_mode="markdown",
                   context_settings={"help_option_names": ["-h", "--help"]},
                   help="suspsim: rheology of dense suspensions by DEM(-PFV).")
 

@@ -263,7 +263,7 @@ def execute(
         t0 = time.monotonic()
         started = io.now()
         try:
-            packing = setup.prepare(spec, paths.packings, log=log,
+            packing = setup.prepare(spec, paths.packings, log=_tagged(log, spec, task),
                                     stop=lambda: flag.requested)
             run, started = _start(spec, packing, paths, log, started)
         except setup.Stopped as exc:
@@ -310,6 +310,13 @@ def execute(
 
 
 START_KEY = "run/start_time"  # checkpoint entry: when the run's first part started
+
+
+def _tagged(log: Callable[[str], None], spec: RunSpec, task: int) -> Callable[[str], None]:
+    """`log` with each message prefixed by the time and the run it is about: the
+    preparation's lines of several workers interleave."""
+    who = f"task {task} ({spec.run_id})" if task >= 0 else spec.run_id
+    return lambda msg: log(f"[{time.strftime('%H:%M:%S')}] {who}: {msg}")
 
 
 def _reason(exc: BaseException) -> str:

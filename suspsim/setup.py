@@ -127,10 +127,15 @@ def _cell_problem(spec: RunSpec, radius: np.ndarray, length: float, width: float
     # L, W ∝ sqrt(N / height_ratio): what would fit, at the same radii
     n_min = math.ceil(g.n_particles * (need / short) ** 2)
     h_max = g.height_ratio * (short / need) ** 2
+    # a lower height ratio is advice only where it is allowed (Geometry.height_ratio >= 4)
+    lowest = next(m.ge for m in type(g).model_fields["height_ratio"].metadata if hasattr(m, "ge"))
+    lower = (f", or geometry.height_ratio {h_max:.3g} or less" if h_max >= lowest else
+             f" (a lower geometry.height_ratio would have to be {h_max:.3g}, below its "
+             f"minimum {lowest:g})")
     return (f"geometry.n_particles = {g.n_particles} gives a cell of {length:.3g} m x "
             f"{width:.3g} m, narrower than 3 diameters of the largest sphere ({need:.3g} m) "
             f"at geometry.height_ratio = {g.height_ratio:g}: use about {n_min} particles or "
-            f"more, or geometry.height_ratio {h_max:.3g} or less")
+            f"more{lower}")
 
 
 def prepare(spec: RunSpec, cache_dir: Path | None = None, log=None,

@@ -9,6 +9,7 @@ import errno
 import json
 import os
 import queue
+import re
 import shutil
 import signal
 import subprocess
@@ -225,6 +226,19 @@ def test_item1_infeasible_cell_agrees_with_the_preparation(tmp_path):
     assert "geometry.height_ratio" in setup.cell_problem(bad)
     with pytest.raises(setup.PreparationError, match="narrower than 3 diameters"):
         setup.make_packing(bad)
+
+
+def test_an_infeasible_cell_suggests_no_height_ratio_below_its_minimum():
+    """N = 20 at height_ratio 18 would need height_ratio 2.2 to fit, under the minimum of
+    4: the advice is the particle count only, and says why."""
+    from suspsim import setup
+    from suspsim.config import RunConfig
+    from suspsim.model import resolve
+
+    text = setup.cell_problem(resolve(RunConfig.model_validate(
+        {"seed": 1, "geometry": {"n_particles": 20}})))
+    assert re.search(r"use about \d+ particles or more", text)
+    assert "or less" not in text and "below its minimum 4" in text
 
 
 def test_item1_a_failure_before_the_shear_writes_a_failed_dataset_and_is_retried(

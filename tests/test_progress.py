@@ -221,6 +221,9 @@ def test_batch_log_has_a_line_per_run_with_position(tmp_path, write_toml):
     assert any(eta != "--:--" for _, eta, _ in found)
     assert "\r" not in result.output
     assert "compaction" in result.output and "results in" in result.output
+    # the preparation's lines say when and for which run (workers interleave them)
+    assert re.search(r"^\[\d\d:\d\d:\d\d\] task [01] \([0-9a-f]{12}\): compaction", result.output,
+                     re.MULTILINE), result.output
 
 
 def test_quiet_prints_only_the_summary(tmp_path, write_toml):

@@ -87,3 +87,10 @@ def test_the_campaign_bar_shows_the_time_left_first(tmp_path):
              for k in range(3)])
     p.finished(0, "done")
     assert re.match(r"ETA \S+; 1 done, 0 running, 0 failed, 2 waiting$", p.bar_text())
+
+
+def test_shell_completion_is_offered():
+    result = cli.invoke(app, ["--help"], env={"COLUMNS": "100"})
+    assert "--install-completion" in result.output and "--show-completion" in result.output
+    shown = cli.invoke(app, ["--show-completion", "bash"], prog_name="suspsim")
+    assert shown.exit_code == 0 and "complete" in shown.output

@@ -625,7 +625,8 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
         out += [f"- [{p.name}]({p.name}) ({TITLES[p.stem].split(':')[0]}), {_date(p)}"
                 for p in others]
         out += [""]
-    note = ("Standard errors from block averaging; I_v is the measured steady value (the "
+    note = ("Standard errors from each series' statistical inefficiency g over the steady "
+            "window, sqrt(var g / n), as in the datasets; I_v is the measured steady value (the "
             "nominal one where there is none); the Boyer law is evaluated at it. "
             + DRY_TABLE_NOTE)
     out += ["## Steady state", "", note, "", steady_table(steady), ""]
