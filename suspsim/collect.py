@@ -25,7 +25,7 @@ from . import io, schema
 from .config import Campaign, RunConfig
 from .layout import runs_dir, steady_path
 from .report.fit import fit_attributes, fit_campaign
-from .schema import MICRO_PROFILES, PROFILES, STRESS_SIGN_CONVENTION
+from .schema import MICRO_PROFILES, PROFILE_ERRORS, PROFILES, STRESS_SIGN_CONVENTION
 
 COORDINATES = tuple(c.name for c in schema.STEADY_COORDS)
 FINISHED = ("done", "unsteady")  # runs that ended with samples to average
@@ -228,7 +228,7 @@ def _from_runs(rows: list[tuple[xr.Dataset, dict, int]]) -> xr.Dataset:
                                       schema.CAMPAIGN_COORD.attrs))
     datasets = [ds for ds, _, _ in rows]
     out = out.merge(_binned(datasets, "theta", MICRO_PROFILES))
-    return out.merge(_binned(datasets, "y", PROFILES))
+    return out.merge(_binned(datasets, "y", (*PROFILES, *PROFILE_ERRORS)))
 
 
 def _read_collected(path: Path) -> xr.Dataset:

@@ -35,6 +35,7 @@ from .schema import (
     CONVENTIONS,
     LABEL_COORDS,
     MICRO_PROFILES,
+    PROFILE_ERRORS,
     PROFILES,
     REFERENCES,
     STRESS_SIGN_CONVENTION,
@@ -270,14 +271,16 @@ def run_dataset(
     coords = {"strain": _var("strain", "strain", marks)}
     for dim, names, values, bins, centres in (
             ("theta", MICRO_PROFILES, microstructure, micro_bins, micro.bin_centres),
-            ("y", PROFILES, profiles, profile_bins, obs.profile_centres)):
+            ("y", (*PROFILES, *PROFILE_ERRORS), profiles, profile_bins,
+             obs.profile_centres)):
         if values:
             bins = len(next(iter(values.values())))
         if bins is None:
             continue
         coords[dim] = _var(dim, dim, centres(bins))
         for name in names:
-            data[name] = _var(name, dim, values[name] if values else np.full(bins, np.nan))
+            given = values.get(name) if values else None
+            data[name] = _var(name, dim, np.full(bins, np.nan) if given is None else given)
     if any(np.ndim(v) == 3 for v in samples.values()):
         coords["row"] = _var("row", "row", ["x", "y", "z"])
         coords["col"] = _var("col", "col", ["x", "y", "z"])

@@ -23,9 +23,9 @@ from .layout import RunPaths
 from .model import RunSpec, build_simulation
 from .progress import Progress
 from .recorder import Recorder
-from .schema import MICRO_FIELD, PROFILE_FIELD, steady_names
+from .schema import MICRO_FIELD, PROFILE_FIELD, PROFILE_SUMS, PROFILE_TAU_SHARES, steady_names
 from .state import BOTTOM, FREE, TOP
-from .steady import SteadyResult, assess
+from .steady import SteadyResult, assess, series_stats
 
 
 class DivergenceError(RuntimeError):
@@ -312,6 +312,29 @@ def execute(
 START_KEY = "run/start_time"  # checkpoint entry: when the run's first part started
 
 
+def profile_errors(rows: np.ndarray) -> dict[str, np.ndarray]:
+    """Standard errors [bins] of the gap profiles of obs.steady_profiles, from the
+    per-sample rows [samples, len(PROFILE_SUMS), bins] of the steady window: the error of
+    the window mean of each bin's per-sample value (velocities: the sample's Σ m v / Σ m;
+    samples without a sphere centre in the bin left out), sqrt(var g / n) with g the
+    statistical inefficiency (steady.series_stats); NaN with fewer than two samples."""
+    k = {name: j for j, name in enumerate(PROFILE_SUMS)}
+    rows = np.asarray(rows, dtype=float)
+    mass = np.where(rows[:, k["mass"]] > 0, rows[:, k["mass"]], np.nan)
+    per_sample = {
+        "profile_velocity": rows[:, k["momentum_x"]] / mass,
+        "profile_velocity_scaled": rows[:, k["momentum_x_scaled"]] / mass,
+        "profile_phi": rows[:, k["phi"]],
+        **{f"profile_tau_{t}": rows[:, k[f"tau_{t}"]] for t in PROFILE_TAU_SHARES},
+    }
+    out = {}
+    for name, series in per_sample.items():
+        out[f"{name}_err"] = np.array([
+            series_stats(series[:, b]).error if np.count_nonzero(np.isfinite(series[:, b])) > 1
+            else np.nan for b in range(series.shape[1])])
+    return out
+
+
 def _tagged(log: Callable[[str], None], spec: RunSpec, task: int) -> Callable[[str], None]:
     """`log` with each message prefixed by the time and the run it is about: the
     preparation's lines of several workers interleave."""
@@ -458,7 +481,8 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: 
     # a checkpoint written before the profiles were recorded has fewer rows: no profiles
     if (window is not None and heights is not None
             and len(heights) == len(samples["strain"])):
-        gap_profiles = obs.steady_profiles(heights[window.start:window.stop])
+        rows = heights[window.start:window.stop]
+        gap_profiles = {**obs.steady_profiles(rows), **profile_errors(rows)}
     stats = sim.statistics()
     attrs = {
         **_run_attrs(spec, meta, status, error or "", result.reason if result else ""),

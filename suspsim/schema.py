@@ -156,6 +156,9 @@ PROFILE_SUMS = ("mass", "momentum_x", "momentum_x_scaled", "phi", "tau_contact",
 PROFILE_TAU_SHARES = ("contact", "lub_normal", "lub_shear")
 PROFILES = ("profile_velocity", "profile_velocity_scaled", "profile_phi",
             *(f"profile_tau_{t}" for t in PROFILE_TAU_SHARES))
+# the standard error of each profile bin over the steady window, from the per-sample
+# values' statistical inefficiency (as for the steady means)
+PROFILE_ERRORS = tuple(f"{n}_err" for n in PROFILES)
 PROFILE_UNITS = {"profile_velocity": "m/s", "profile_velocity_scaled": "1",
                  "profile_phi": "1", **{f"profile_tau_{t}": "Pa" for t in PROFILE_TAU_SHARES}}
 PROFILE_LONG_NAMES = {
@@ -235,6 +238,8 @@ def run_variables() -> list[Var]:
     out.append(Var("y", ("y",), "1", "height y / H of the bin centre (bins of equal "
                    "height on [0, 1], output.profile_bins of them)"))
     out += [Var(n, ("y",), PROFILE_UNITS[n], PROFILE_LONG_NAMES[n]) for n in PROFILES]
+    out += [Var(f"{n}_err", ("y",), PROFILE_UNITS[n], f"standard error of {n} (per-sample "
+                "values over the steady window, sqrt(var g / n))") for n in PROFILES]
     out += list(_RUN_SCALAR_COORDS)
     return out
 

@@ -289,6 +289,10 @@ def test_gap_profiles_in_the_run_dataset(tiny):
             assert np.isfinite(ds[f"profile_tau_{t}"]).all()
         # the bulk carries the lubrication shares (pairs only)
         assert float(ds.profile_tau_lub_normal.mean()) > 0
+        # each bin's standard error, small against the spread of phi across the gap
+        err = ds.profile_phi_err.values
+        assert ds.profile_phi_err.dims == ("y",) and np.all(np.isfinite(err) & (err > 0))
+        assert float(np.median(err)) < float(ds.profile_phi.std())
     with xr.open_dataset(paths["dry"]) as ds:
         assert (ds.profile_tau_lub_normal == 0).all() and (ds.profile_tau_lub_shear == 0).all()
 

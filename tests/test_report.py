@@ -1170,3 +1170,15 @@ def test_log_iv_axis_over_less_than_a_decade_labels_no_minor_ticks():
 def test_velocity_labels_bracket_the_denominator():
     assert F.MICROSTRUCTURE["vn_mean"] == r"$\langle v_n \rangle / ((a_i + a_j)\dot\gamma)$"
     assert F.MICROSTRUCTURE["vs_mean"] == r"$\langle v_s \rangle / ((a_i + a_j)\dot\gamma)$"
+
+
+def test_profiles_draw_each_bins_standard_error():
+    run = profile_run(0.2)
+    err = np.linspace(0.001, 0.01, run.sizes["y"])
+    run["profile_phi_err"] = ("y", err)
+    axes = F.profiles([("0.2", run)])
+    phi_panel = axes[F.profile_variables([("0.2", run)]).index("profile_phi")]
+    (bars,) = containers(phi_panel)
+    (segments,) = [c.get_segments() for c in bars.lines[2]]
+    widths = np.array([s[1][0] - s[0][0] for s in segments])
+    np.testing.assert_allclose(widths, 2 * err)  # ± err around each value

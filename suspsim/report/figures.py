@@ -783,8 +783,9 @@ def profiles(runs: Sequence[tuple[str, xr.Dataset]], ax=None) -> tuple[Axes, ...
     v_x / (gamma_dot H) with the affine shear y/H - 1/2 (plates at -+ gamma_dot H / 2) as
     a dashed line, the solid fraction phi, and the shares of tau of contacts, normal and
     shear lubrication (profile_tau_* [Pa], over each run's imposed pressure P when every
-    run has its `pressure` attribute); one line per run, one panel per variable of
-    profile_variables. runs: (label, per-run dataset) pairs; ax: Axes or None."""
+    run has its `pressure` attribute); one line per run, with the standard error of each
+    bin (<name>_err, when the dataset has it) as horizontal bars, one panel per variable
+    of profile_variables. runs: (label, per-run dataset) pairs; ax: Axes or None."""
     if not runs:
         raise NotEnoughData("no run given")
     names = profile_variables(runs)
@@ -799,13 +800,18 @@ def profiles(runs: Sequence[tuple[str, xr.Dataset]], ax=None) -> tuple[Axes, ...
             if name not in run or "y" not in run[name].dims:
                 continue
             values = np.asarray(run[name].values, dtype=float)
+            err = (np.asarray(run[f"{name}_err"].values, dtype=float) if f"{name}_err" in run
+                   else None)
             if is_tau:
                 if not _nonzero(values):
                     continue
                 if over_p:
                     values = values / float(run.attrs["pressure"])
-            a.plot(values, _gap_position(run, name), ".-", lw=1, ms=3,
-                   color=iv_colour(run_viscous_number(run)), label=label)
+                    err = None if err is None else err / float(run.attrs["pressure"])
+            # the standard error of each bin as horizontal bars (the value is on x)
+            a.errorbar(values, _gap_position(run, name), xerr=err, fmt=".-", lw=1, ms=3,
+                       elinewidth=0.6, capsize=1.0,
+                       color=iv_colour(run_viscous_number(run)), label=label)
         if name == "profile_velocity_scaled":
             a.plot([-0.5, 0.5], [0.0, 1.0], "k--", lw=1, label=r"affine shear $y/H - 1/2$")
         xlabel = PROFILES[name]
