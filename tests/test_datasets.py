@@ -665,5 +665,5 @@ def test_compliance_checker_passes_when_installed(tiny):
     _, _, paths, steady = tiny
     for path in [next(iter(paths.values())), steady]:
         out = subprocess.run([checker, "-t", "cf:1.10", str(path)], capture_output=True,
-                             text=True, timeout=300).stdout
+                             text=True, timeout=300, check=False).stdout
         assert "All tests passed!" in out, out
