@@ -35,6 +35,7 @@ from .schema import (
     CONVENTIONS,
     LABEL_COORDS,
     MICRO_PROFILES,
+    PROFILE_ERRORS,
     PROFILES,
     REFERENCES,
     STRESS_SIGN_CONVENTION,
@@ -360,14 +361,16 @@ def run_dataset(
     coords = {"strain": _var("strain", "strain", marks)}
     for dim, names, values, bins, centres in (
             ("theta", MICRO_PROFILES, microstructure, micro_bins, micro.bin_centres),
-            ("y", PROFILES, profiles, profile_bins, obs.profile_centres)):
+            ("y", (*PROFILES, *PROFILE_ERRORS), profiles, profile_bins,
+             obs.profile_centres)):
         if values:
             bins = len(next(iter(values.values())))
         if bins is None:
             continue
         coords[dim] = _var(dim, dim, centres(bins))
         for name in names:
-            data[name] = _var(name, dim, values[name] if values else np.full(bins, np.nan))
+            given = values.get(name) if values else None
+            data[name] = _var(name, dim, np.full(bins, np.nan) if given is None else given)
     if any(np.ndim(v) == 3 for v in samples.values()):
         coords["row"] = _var("row", "row", ["x", "y", "z"])
         coords["col"] = _var("col", "col", ["x", "y", "z"])
@@ -436,10 +439,26 @@ def _umask() -> int:
     return mask
 
 
+def cf_encoding(ds: xr.Dataset) -> tuple[xr.Dataset, dict]:
+    """The dataset as CF 1.10 wants it on disk, and its encoding: no _FillValue on a
+    coordinate variable (a coordinate has no missing values; xarray adds one to floats by
+    default), and no units on a text variable (a label has none: "1" would claim a
+    dimensionless number)."""
+    text = [n for n, v in ds.variables.items() if v.dtype.kind in "OSU"]
+    if any("units" in ds[n].attrs for n in text):
+        ds = ds.copy()
+        for n in text:
+            ds[n].attrs.pop("units", None)
+    encoding = {n: {"_FillValue": None} for n in ds.coords
+                if n in ds.dims and ds[n].dtype.kind == "f"}
+    return ds, encoding
+
+
 def write_atomic(ds: xr.Dataset, path: Path) -> None:
-    """Write netCDF atomically (see atomic_file)."""
+    """Write netCDF atomically (see atomic_file), CF-clean (cf_encoding)."""
+    ds, encoding = cf_encoding(ds)
     with atomic_file(path) as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4")
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
 
 
 @contextmanager

@@ -221,6 +221,9 @@ def test_batch_log_has_a_line_per_run_with_position(tmp_path, write_toml):
     assert any(eta != "--:--" for _, eta, _ in found)
     assert "\r" not in result.output
     assert "compaction" in result.output and "results in" in result.output
+    # the preparation's lines say when and for which run (workers interleave them)
+    assert re.search(r"^\[\d\d:\d\d:\d\d\] task [01] \([0-9a-f]{12}\): compaction", result.output,
+                     re.MULTILINE), result.output
 
 
 def test_quiet_prints_only_the_summary(tmp_path, write_toml):
@@ -228,7 +231,8 @@ def test_quiet_prints_only_the_summary(tmp_path, write_toml):
     assert result.exit_code == 0, result.output
     assert not LINE.search(result.output)
     assert "compaction" not in result.output and "runs:" not in result.output
-    assert "task  run_id" in result.output and "results in" in result.output
+    assert re.search(r"^task +run_id", result.output, re.MULTILINE), result.output
+    assert "results in" in result.output
 
 
 def test_pool_writes_every_dataset_and_no_carriage_return(tmp_path, write_toml):
