@@ -426,6 +426,25 @@ def _pair_dashpot_forces(table, li, lj, radius, group, u, up, out, lo, hi):
 
 
 @njit(cache=True)
+def add_pair_corrections(correction, table, f_pair, f_normal, normal):
+    """Add each pair's implicit correction [p, 3] [N] (force on i) to its recorded forces
+    f_pair [p, 2, 3]: to the shear force, or, with the normal element in the solve
+    (`normal`), its part along n (the table's n; the shear dashpots act across n) to the
+    normal force and to the Maxwell history f_normal [p] [N], the rest to the shear force."""
+    for p in range(correction.shape[0]):
+        if normal:
+            along = (correction[p, 0] * table[p, 0] + correction[p, 1] * table[p, 1]
+                     + correction[p, 2] * table[p, 2])
+            f_normal[p] += along
+            for c in range(3):
+                f_pair[p, 0, c] += along * table[p, c]
+                f_pair[p, 1, c] += correction[p, c] - along * table[p, c]
+        else:
+            for c in range(3):
+                f_pair[p, 1, c] += correction[p, c]
+
+
+@njit(cache=True)
 def book_glued_corrections(correction, li, lj, touch, group, force):
     """Add the implicit corrections correction [p, 3] [N] (on i; −on j) of the pairs `touch`
     (the few that reach a glued sphere) to the force [n, 3] on the glued spheres, so that

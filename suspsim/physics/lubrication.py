@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import outputs
+from .._kernels import dashpots as kd
 from .._kernels import lubrication as kl
 from .._kernels import neighbours as kn
 from .._kernels.stress import pair_stress
@@ -166,14 +167,8 @@ class Lubrication(TermBase):
         exerts). With the normal element claimed, the correction's part along n is its
         (c_n n·Δu: the shear dashpots act across n) and goes into the Maxwell force's
         history too, so that the next step starts from the force this one exerted."""
-        if not self.claimed_normal:
-            self.f_pair[:, 1] += correction
-            return
-        n = self.table[:, :3]
-        along = np.einsum("ij,ij->i", correction, n)
-        self.f_normal += along
-        self.f_pair[:, 0] += along[:, None] * n
-        self.f_pair[:, 1] += correction - along[:, None] * n
+        kd.add_pair_corrections(correction, self.table, self.f_pair, self.f_normal,
+                                self.claimed_normal)
 
     def stress_parts(self, sim) -> dict[str, np.ndarray]:
         """Love–Weber sums [3, 3] [N m] of the last forces, by share name."""
