@@ -27,8 +27,34 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
 
 EXIT_INTERRUPTED = 75  # EX_TEMPFAIL: stopped on request with a checkpoint, run again
 _MAIN = False  # true when this module is the program (main()), not called in-process
-ARRAY_TASK_VARIABLES = ("SLURM_ARRAY_TASK_ID", "PBS_ARRAYID", "PBS_ARRAY_INDEX", "SGE_TASK_ID",
-                        "LSB_JOBINDEX")
+# the job-array index variables, in the order they are looked at, with the index of the
+# campaign's first task (docs/batch.md): SLURM and PBS arrays take the ranges they are
+# given (ask for 0-(N-1)); SGE and LSF arrays start at 1, so index 1 is task 0
+ARRAY_TASK_VARIABLES = {"SLURM_ARRAY_TASK_ID": 0, "PBS_ARRAYID": 0, "PBS_ARRAY_INDEX": 0,
+                        "SGE_TASK_ID": 1, "LSB_JOBINDEX": 1}
+# values that mean "this job is not an array job": SGE sets SGE_TASK_ID=undefined, LSF sets
+# LSB_JOBINDEX=0 in every job that is not part of an array
+NOT_AN_ARRAY = {"SGE_TASK_ID": ("undefined",), "LSB_JOBINDEX": ("0",)}
+
+
+def array_task(environ) -> tuple[int, str] | None:
+    """(task, variable) from the first job-array variable set in `environ`, or None when
+    none is (or it says the job is not an array job); ValueError naming the variable for
+    a value that is not a non-negative integer or an index below the scheduler's first."""
+    for var, first in ARRAY_TASK_VARIABLES.items():
+        if var not in environ:
+            continue
+        value = environ[var].strip()
+        if value in NOT_AN_ARRAY.get(var, ()):
+            return None
+        if not (value.isascii() and value.isdigit()):
+            raise ValueError(f"${var} = {environ[var]!r} is not a job-array index (a whole "
+                             f"number >= {first}); unset it, or give --task N")
+        if int(value) < first:
+            raise ValueError(f"${var} = {value}: {var.split('_')[0]} array indices start at "
+                             f"{first} (index {first} is task 0); unset it, or give --task N")
+        return int(value) - first, var
+    return None
 
 CampaignArg = Annotated[Path, typer.Argument(help="campaign TOML file")]
 OutOpt = Annotated[
@@ -107,7 +133,9 @@ def run(
     task: Annotated[
         int | None,
         typer.Option("--task", help="run only this task index (job arrays); default: "
-                     "$SLURM_ARRAY_TASK_ID (or PBS, SGE, LSF equivalents) when set"),
+                     "$SLURM_ARRAY_TASK_ID or $PBS_ARRAYID / $PBS_ARRAY_INDEX (as given), "
+                     "$SGE_TASK_ID or $LSB_JOBINDEX (minus 1: their arrays start at 1) when "
+                     "set (docs/batch.md)"),
     ] = None,
     executor: Annotated[
         Executor, typer.Option("--executor", help="local (serial or --workers) or a Dask "
@@ -149,11 +177,16 @@ def run(
     log = display.log
     out_dir = out or camp.default_out_dir(campaign)
     if task is None:
-        for var in ARRAY_TASK_VARIABLES:
-            if os.environ.get(var, "").isdigit():
-                task = int(os.environ[var])
-                log(f"task {task} from ${var}")
-                break
+        try:
+            found = array_task(os.environ)
+        except ValueError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+        if found is not None:
+            task, var = found
+            shift = f" = {os.environ[var].strip()} - {ARRAY_TASK_VARIABLES[var]}" if (
+                ARRAY_TASK_VARIABLES[var]) else ""
+            log(f"task {task} from ${var}{shift}")
     done_rows = []
     stop = StopFlag()
     try:

@@ -572,9 +572,9 @@ class Sweep(_Model):
         for k, value in enumerate(values):
             if isinstance(value, dict | list):
                 kind = "a table" if isinstance(value, dict) else "an array"
-                raise ValueError(f"value {k} is {kind}: a sweep varies one field (a number, a "
-                                 "string or a boolean); give the field's full path, e.g. "
-                                 "field = 'loading.strain'")
+                raise ValueError(  # noqa: TRY004 - pydantic reports ValueError, not TypeError
+                    f"value {k} is {kind}: a sweep varies one field (a number, a string or "
+                    "a boolean); give the field's full path, e.g. field = 'loading.strain'")
         return values
 
 
@@ -719,8 +719,9 @@ def _set_path(data: dict, path: str, value: Any) -> None:
     if keys[-1] not in node:
         raise ValueError(f"sweep field {path!r} is not a field of the run configuration")
     if isinstance(node[keys[-1]], dict):
-        raise ValueError(f"sweep field {path!r} is a table of the run configuration, not one "
-                         f"field: give the path of a field in it, e.g. '{path}.<name>'")
+        raise ValueError(  # noqa: TRY004 - reported as a validation error, a ValueError
+            f"sweep field {path!r} is a table of the run configuration, not one field: "
+            f"give the path of a field in it, e.g. '{path}.<name>'")
     node[keys[-1]] = value
 
 

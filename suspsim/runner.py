@@ -26,6 +26,7 @@ from .recorder import Recorder
 from .schema import MICRO_FIELD, PROFILE_FIELD, steady_names
 from .state import BOTTOM, FREE, TOP
 from .steady import SteadyResult, assess
+from .threads import kernel_threads
 
 
 class DivergenceError(RuntimeError):
@@ -96,7 +97,17 @@ class ShearRun:
         self.needs_forces = False  # restored at its end: forces not evaluated since
         self.wall_time_before = 0.0  # s of shear wall time of the earlier invocations
         self.warn: Callable[[str], None] = lambda msg: None  # non-fatal problems go here
+        self.threads_before = 0  # numba threads of the part restored from (0: none, unknown)
         self.started_at: float | None = None  # time.monotonic() when this one began
+
+    def warn_threads(self, log: Callable[[str], None]) -> None:
+        """Warn when the part restored from ran on another thread count than this one:
+        the results are then not bit-identical to a run made on one thread count."""
+        now = kernel_threads()
+        if self.threads_before and self.threads_before != now:
+            log(f"{self.spec.run_id}: warning: resumed on {now} thread(s), its earlier part ran "
+                f"on {self.threads_before}: the results are bit-identical only for one thread "
+                f"count (use --threads {self.threads_before} to keep them so)")
 
     def wall_time(self) -> float:
         """Wall time [s] of the shear so far, over every invocation (checkpoints keep it)."""
@@ -184,6 +195,7 @@ class ShearRun:
         snap = self.sim.checkpoint()
         snap.update(io.identity_entries(self.spec.run_id, io.CHECKPOINT_FORMAT))
         snap["run/wall_time_shear"] = np.asarray(self.wall_time())
+        snap["run/threads"] = np.asarray(kernel_threads())  # what the samples so far ran on
         snap["run/next_mark"] = np.asarray(self.next_mark)
         snap["run/n_snapshots"] = np.asarray(self.n_snapshots)
         snap["run/next_snapshot"] = np.asarray(self.next_snapshot)
@@ -203,6 +215,7 @@ class ShearRun:
         self.needs_forces = self.finished
         # unknown in checkpoints of an earlier format: this invocation's part only
         self.wall_time_before = float(snap.get("run/wall_time_shear", 0.0))
+        self.threads_before = int(snap.get("run/threads", 0))  # 0: not recorded
         self.started_at = None
         self.recorder.data = {
             k[4:]: list(v) for k, v in snap.items() if k.startswith("rec/")
@@ -437,6 +450,8 @@ def _start(spec: RunSpec, packing: setup.Packing, paths: RunPaths, log, started:
         return _new_run(spec, packing, paths), started  # a half-restored run is no start
     log(f"{spec.run_id}: resumed from its checkpoint at strain {run.sim.state.strain:.4g}"
         + (" (shear finished: writing its dataset)" if run.finished else ""))
+    if not run.finished:
+        run.warn_threads(log)
     return run, started
 
 
@@ -459,6 +474,7 @@ def _continued(run: ShearRun, paths: RunPaths, log) -> ShearRun:
         return _new_run(run.spec, run.packing, paths)
     log(f"{run.spec.run_id}: continues from its final state at strain "
         f"{run.sim.state.strain:.4g}")
+    run.warn_threads(log)
     return run
 
 
@@ -528,6 +544,7 @@ def _run_attrs(spec: RunSpec, meta: dict, status: str, error: str, steady_reason
         "labels": json.dumps(meta["labels"] or {}), "task": meta["task"], "seed": cfg.seed,
         "status": status, "error": error, "steady_reason": steady_reason,
         "packing_id": cfg.packing_id, "format_version": io.RUN_FORMAT,
+        "threads": kernel_threads(),
     }
 
 

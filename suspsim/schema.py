@@ -377,6 +377,8 @@ RUN_ATTRIBUTES = {
     "steady_method": "how the steady window was chosen and the errors computed",
     "stress_sign_convention": "the sign convention of the stresses",
     "packing_id": "id of the prepared packing the run started from",
+    "threads": "numba threads the run's kernels used (its last invocation; results are "
+               "bit-identical for one thread count only)",
     "format_version": "version of the run dataset's format (absent: written before it was "
                       "recorded); a newer one than the reading suspsim knows is skipped",
     "n_particles": "number of spheres",
