@@ -18,7 +18,7 @@ from . import io
 from .collect import CollectWarning
 from .collect import collect as collect_runs
 from .config import ConfigError, load_campaign
-from .progress import CampaignProgress
+from .progress import CampaignProgress, terminal_safe
 from .runner import STOP_SIGNALS, StopFlag, stop_on_signals
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -98,12 +98,12 @@ def _load(path: Path):
     try:
         return load_campaign(path)
     except ConfigError as exc:
-        typer.echo(f"error: {exc}", err=True)
+        _log(f"error: {exc}")
         raise typer.Exit(2) from None
 
 
 def _log(msg: str) -> None:
-    typer.echo(msg, err=True)
+    typer.echo(terminal_safe(msg), err=True)
 
 
 def _fmt(pair) -> str:
@@ -112,6 +112,7 @@ def _fmt(pair) -> str:
 
 
 def _table(rows: list[list[str]]) -> str:
+    rows = [[terminal_safe(c, newlines=False) for c in r] for r in rows]
     widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
 
@@ -180,7 +181,7 @@ def run(
         try:
             found = array_task(os.environ)
         except ValueError as exc:
-            typer.echo(f"error: {exc}", err=True)
+            _log(f"error: {exc}")
             raise typer.Exit(2) from None
         if found is not None:
             task, var = found
@@ -200,10 +201,10 @@ def run(
                 if o.status in camp.FINISHED else None, progress=display, stop=stop,
             )
     except camp.InfeasibleRuns as exc:
-        typer.echo(f"error: {campaign_file}: {exc}", err=True)
+        _log(f"error: {campaign_file}: {exc}")
         raise typer.Exit(2) from None
     except (IndexError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
+        _log(f"error: {exc}")
         raise typer.Exit(2) from None
     if done_rows:
         cols = camp.label_columns([e for e, _ in done_rows])
@@ -216,8 +217,7 @@ def run(
         typer.echo(_table(rows))
         unsteady = [(e, o) for e, o in done_rows if o.status == "unsteady"]
         for e, o in unsteady:
-            typer.echo(f"warning: task {e.task} ({e.run_id}) has no steady state: "
-                       f"{o.message}", err=True)
+            _log(f"warning: task {e.task} ({e.run_id}) has no steady state: {o.message}")
     typer.echo(f"results in {out_dir}/runs/")
     held = [o for o in outcomes if o.status == "skipped" and o.message.startswith("held")]
     if held:
@@ -250,7 +250,7 @@ def validate(campaign_file: CampaignArg) -> None:
     items = camp.entries(campaign, Path("."))
     problems = camp.infeasible(items)
     if problems:
-        typer.echo(f"error: {campaign_file}: cannot build " + "; ".join(problems), err=True)
+        _log(f"error: {campaign_file}: cannot build " + "; ".join(problems))
         raise typer.Exit(2)
     cols = camp.label_columns(items)
     rows = [["task", "run_id", *cols, "P [Pa]", "eta [Pa s]", "shear rate [1/s]",
@@ -326,7 +326,7 @@ def collect(
         try:
             ds = collect_runs(out_dir, selection, include or ())
         except (FileNotFoundError, ValueError) as exc:
-            typer.echo(f"error: {exc}", err=True)
+            _log(f"error: {exc}")
             raise typer.Exit(2) from None
     typer.echo(f"{ds.sizes['run']} runs collected into {out_dir / 'steady.nc'}")
 
@@ -342,7 +342,7 @@ def _collect_warnings():
         finally:
             for w in caught:
                 if issubclass(w.category, CollectWarning):
-                    typer.echo(f"warning: {w.message}", err=True)
+                    _log(f"warning: {w.message}")
                 else:
                     warnings.showwarning(w.message, w.category, w.filename, w.lineno)
 
@@ -400,7 +400,7 @@ def report(
                                       log=_log, reference=reference,
                                       reference_variant=reference_variant)
     except (FileNotFoundError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
+        _log(f"error: {exc}")
         raise typer.Exit(2) from None
     typer.echo(f"report in {path} and {path.with_suffix('.html').name}")
 

@@ -13,6 +13,7 @@ import hashlib
 import json
 import math
 import tomllib
+import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -504,6 +505,17 @@ NOT_IDENTITY = (("loading", "strain"), ("output", "steady_min_strain"),
 LATER_FIELDS = {("numerics", "time_step"): "per_sphere", ("numerics", "maxwell_dt_factor"): None}
 
 
+def _no_control_characters(text: str) -> str:
+    """`text` unchanged, or ValueError if it holds a control character (a terminal escape
+    sequence, a newline, NUL, a bidirectional override, ...): names and labels are printed
+    to terminals and stored in netCDF coordinates, where those act or truncate."""
+    for k, char in enumerate(text):
+        if unicodedata.category(char) in ("Cc", "Cf", "Zl", "Zp"):
+            raise ValueError(f"control character {char!r} at position {k}: names may hold "
+                             "letters, digits, spaces and punctuation only")
+    return text
+
+
 class _Overrides(_Model):
     """Partial run configuration: any fields of the RunConfig sections (checked when the
     campaign is expanded, where an unknown or bad field is reported with its path)."""
@@ -541,6 +553,8 @@ class Series(_Overrides):
         min_length=1, description="viscous numbers I_v, one run each (set as "
         "loading.viscous_number)")
 
+    _plain_name = field_validator("name")(_no_control_characters)
+
     @property
     def label(self) -> str:
         return self.name or self.control
@@ -554,6 +568,8 @@ class Variant(_Overrides):
         True, description="true: the variant is applied to every series value; false: it "
         "makes a single run without a series (e.g. the dry reference)"
     )
+
+    _plain_name = field_validator("name")(_no_control_characters)
 
 
 class Sweep(_Model):
@@ -570,6 +586,8 @@ class Sweep(_Model):
         # a table or an array would pass the run configuration's checks (a sweep over a
         # whole section) and then fail every run at the end, on the dataset's label
         for k, value in enumerate(values):
+            if isinstance(value, str):
+                _no_control_characters(value)
             if isinstance(value, dict | list):
                 kind = "a table" if isinstance(value, dict) else "an array"
                 raise ValueError(  # noqa: TRY004 - pydantic reports ValueError, not TypeError

@@ -234,6 +234,7 @@ class CampaignProgress:
         only errors and warnings."""
         if self.quiet and not important(msg):
             return
+        msg = terminal_safe(msg)
         if self._rich is not None and not self.broken:
             try:
                 from rich.text import Text
@@ -404,6 +405,21 @@ class NullProgress(CampaignProgress):
     def log(self, msg: str) -> None:
         if self._log is not None:
             self._log(msg)
+
+
+# what a terminal acts on instead of showing: C0 controls but tab and newline (ESC starts
+# the sequences that retitle the window, move the cursor or write to the clipboard), DEL,
+# C1 controls (0x9b is a one-byte CSI), bidirectional overrides and line separators
+_UNSAFE = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u200e\u200f\u202a-\u202e"
+                     "\u2066-\u2069\u2028\u2029]")
+
+
+def terminal_safe(text: str, newlines: bool = True) -> str:
+    """`text` with every character a terminal would act on shown as its escape ('\\x1b',
+    '\\u202e'), so that a user string printed (a name, a label, an error from a file) is
+    read, not executed; newlines (and tabs) are kept when `newlines`, else escaped too."""
+    pattern = _UNSAFE if newlines else re.compile(_UNSAFE.pattern[:-1] + "\n\t]")
+    return pattern.sub(lambda m: m.group().encode("unicode_escape").decode("ascii"), text)
 
 
 _IMPORTANT = re.compile(r"(?i:\b(?:error|warning):)|: (?:FAILED|INTERRUPTED):")
