@@ -282,9 +282,12 @@ def set_aside_unreadable(out_dir: Path, log: Callable[[str], None] | None = None
                          ) -> list[Path]:
     """Move every unreadable dataset in DIR/runs aside (<name>.corrupt), each under its
     run's claim (a run being written is left alone), so that collect and report see the
-    readable ones and `run` recomputes the others; returns the files moved."""
+    readable ones and `run` recomputes the others; returns the files moved. In a folder
+    that is not a suspsim output folder (suspsim_folder) nothing is moved nor made: the
+    unreadable files are named and skipped."""
     log = log or (lambda msg: None)
     moved = []
+    unreadable = []
     for path in sorted(runs_dir(out_dir).glob("*.nc")):
         try:
             io.read_attrs(path)
@@ -295,7 +298,13 @@ def set_aside_unreadable(out_dir: Path, log: Callable[[str], None] | None = None
             log(f"warning: {io.not_permitted(path)}, skipped")
             continue
         except io.CorruptFile as exc:
-            reason = str(exc)
+            unreadable.append((path, str(exc)))
+    if unreadable and not suspsim_folder(out_dir):
+        for path, reason in unreadable:
+            log(f"warning: {reason}: skipped, not moved ({out_dir} does not look like a "
+                "suspsim output folder: no run there has a readable dataset)")
+        return moved
+    for path, reason in unreadable:
         claim = Lease(RunPaths(Path(out_dir), path.stem).lease)
         try:
             if claim.try_acquire() is not None:
@@ -311,6 +320,22 @@ def set_aside_unreadable(out_dir: Path, log: Callable[[str], None] | None = None
             log(f"warning: {reason}: moved aside to {target}; `suspsim run` recomputes it")
             moved.append(target)
     return moved
+
+
+def suspsim_folder(out_dir: Path) -> bool:
+    """Whether `out_dir` is a suspsim output folder, into which collect and report may
+    write (move unreadable datasets aside, take claims): `run` made it (its leases/ or
+    status/ folder is there), or a file of its runs/ reads as a run dataset."""
+    out_dir = Path(out_dir)
+    if (out_dir / "leases").is_dir() or (out_dir / "status").is_dir():
+        return True
+    for path in runs_dir(out_dir).glob("*.nc"):
+        try:
+            if "run_id" in io.read_attrs(path):
+                return True
+        except (OSError, io.CorruptFile):
+            continue
+    return False
 
 
 def _set_aside(path: Path) -> Path | None:

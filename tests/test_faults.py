@@ -569,3 +569,21 @@ def test_a_sweep_over_a_whole_table_is_refused(tmp_path, write_toml, sweep):
         assert result.exit_code == 2, result.output
         assert str(path) in result.output and words in result.output, result.output
     assert not (out / "runs").exists()
+
+
+# -- read-only commands do not write into a folder that is not suspsim's ------------------
+def test_collect_and_report_leave_a_foreign_folder_alone(tmp_path):
+    out = tmp_path / "notes"
+    (out / "runs").mkdir(parents=True)
+    mine = {"a.nc": b"my notes, not netCDF\n", "b.nc": b"\x89PNG\r\n\x1a\n an image"}
+    for name, data in mine.items():
+        (out / "runs" / name).write_bytes(data)
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    for command in (["collect", out], ["report", out, "--figures", "fig13",
+                                       "--format", "png"]):
+        result = invoke(*command)
+        assert result.exit_code == 2, result.output
+        assert "a.nc is unreadable" in result.output and "not moved" in result.output
+        assert sorted(p.relative_to(out) for p in out.rglob("*")) == before  # nothing made
+    for name, data in mine.items():
+        assert (out / "runs" / name).read_bytes() == data
