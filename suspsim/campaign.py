@@ -21,6 +21,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -363,6 +364,7 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float, threads: 
     pool worker, else stderr); `on_progress` receives the run's live figures at every
     sample (progress.Progress). The run itself writes no progress line: the campaign's
     parent process shows the runs (progress.CampaignProgress)."""
+    global _RUNNING
     log = log or _stderr
     if _STOP is not None and _STOP.is_set():
         return Outcome(entry.task, "interrupted", message="not started: the campaign stops")
@@ -396,11 +398,15 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float, threads: 
         # here, in the thread that runs the kernels: the serial path, a pool worker or a
         # Dask task (the count is per Python thread); 1 = the serial kernels
         set_threads(threads)
-        result = execute(
-            entry.spec, entry.out_dir, campaign=campaign, labels=entry.labels,
-            task=entry.task, log=log, progress_label=None, on_progress=on_progress,
-            checkpoint_every=checkpoint_every,
-        )
+        _RUNNING = True
+        try:
+            result = execute(
+                entry.spec, entry.out_dir, campaign=campaign, labels=entry.labels,
+                task=entry.task, log=log, progress_label=None, on_progress=on_progress,
+                checkpoint_every=checkpoint_every,
+            )
+        finally:
+            _RUNNING = False
     except Interrupted as exc:
         return Outcome(entry.task, "interrupted", message=str(exc))
     except RunFailed as exc:
@@ -421,10 +427,33 @@ def _stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+_RUNNING = False  # in pool workers: a run is being computed (the orphan watch reads it)
+ORPHAN_POLL = 1.0  # s between a worker's looks whether its parent is still there
+
+
+def _watch_parent(parent: int) -> None:
+    """In a pool worker (a daemon thread): once the parent is gone (SIGKILL: it never
+    told the worker to stop, and the pool's queues lead nowhere), stop the running run as
+    SIGTERM would (checkpoint, then stop) and exit; an idle worker exits at once."""
+    asked = False
+    while True:
+        time.sleep(ORPHAN_POLL)
+        if os.getppid() == parent:
+            continue
+        if not _RUNNING:
+            os._exit(0)  # nothing of ours to finish: no queue to report to
+        if not asked:
+            asked = True
+            with contextlib.suppress(OSError):  # the run's handler: checkpoint and stop
+                os.kill(os.getpid(), signal.SIGTERM)
+
+
 def _worker_init(stop, messages=None) -> None:
     global _STOP, _MESSAGES
     _STOP = stop  # runs queued before a stop request must not start
     _MESSAGES = messages
+    threading.Thread(target=_watch_parent, args=(os.getppid(),), name="orphan watch",
+                     daemon=True).start()
     # (the worker's numba threads are set by run_entry, as for every run: --threads, 1 by
     # default since the workers already fill the cores; not through the NUMBA_NUM_THREADS
     # variable: numba refuses a change of it once its threads exist)

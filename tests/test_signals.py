@@ -6,6 +6,9 @@ written loses no final state (an extension continues from it).
 Tiny systems (N = 200); the folders reuse the packing of one reference run.
 """
 
+import contextlib
+import json
+import os
 import signal
 import subprocess
 import sys
@@ -17,7 +20,7 @@ import pytest
 import xarray as xr
 from test_faults import FINISHED, TINY, finish, invoke, spawn, wait_for, with_packing
 
-from suspsim import io
+from suspsim import io, lease
 from suspsim.config import load_campaign
 from suspsim.layout import RunPaths
 
@@ -124,3 +127,31 @@ def test_sigkill_while_the_final_state_is_written_loses_nothing(reference, tmp_p
     assert "continues from its final state" in err
     with xr.open_dataset(paths.dataset) as ds:
         assert float(ds.strain_measured[-1]) >= 0.35 - 1e-9
+
+
+def test_pool_workers_of_a_killed_parent_checkpoint_and_exit(reference, tmp_path,
+                                                             write_toml):
+    path = write_toml(LONG + '[sweep]\nfield = "loading.inertial_number"\n'
+                      'values = [0.05, 0.06, 0.07]\n')
+    runs = load_campaign(path).runs()
+    out = with_packing(reference, tmp_path / "out")
+    proc = spawn("run", path, "--out", out, "--workers", "2")
+    status = [RunPaths(out, r.run_id).status for r in runs[:2]]
+    deadline = time.monotonic() + 120
+    while not all(s.exists() for s in status):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.1)
+    workers = [json.loads(s.read_text())["pid"] for s in status]
+    proc.kill()  # SIGKILL: the workers are not told
+    proc.wait()
+    deadline = time.monotonic() + 60
+    while any(lease.pid_alive(pid) for pid in workers):
+        if time.monotonic() > deadline:
+            for pid in workers:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
+            pytest.fail("the workers of a killed parent did not exit")
+        time.sleep(0.2)
+    for r in runs[:2]:  # each stopped its run with a checkpoint, as on SIGTERM
+        assert RunPaths(out, r.run_id).checkpoint.exists()
+    assert not RunPaths(out, runs[2].run_id).checkpoint.exists()
