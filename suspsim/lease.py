@@ -17,7 +17,10 @@ computing it twice. A Lease is two things:
   an older heartbeat, is stale: the claim is taken over.
 
 The heartbeat is wall-clock time compared across hosts: their clocks must agree to a small
-fraction of STALE_AFTER (NTP does).
+fraction of STALE_AFTER (NTP does). A heartbeat more than STALE_AFTER in the future is stale
+too, and shown as such. Displays (`suspsim list`) probe the OS lock where they can: a held
+lock is a live claim whatever its record says (a suspended holder stops beating), a free
+one is none on this host (the PID of a record may have been recycled).
 """
 
 from __future__ import annotations
@@ -38,6 +41,8 @@ from . import io
 
 HEARTBEAT = 10.0  # s between refreshes of a holder record
 STALE_AFTER = 120.0  # s: a record whose heartbeat is older belongs to no live holder
+CLOCK_SLACK = 1.0  # s: a heartbeat that far in the future is said to be so
+PROBE_WAIT = 0.2  # s a claim waits for a lock that is busy before it counts as held
 HOST = socket.gethostname()
 
 
@@ -56,12 +61,18 @@ class Holder:
         if not self.host:
             return "another process (no holder record yet)"
         age = (time.time() if now is None else now) - self.heartbeat
+        if age < -CLOCK_SLACK:
+            return (f"{self.host} pid {self.pid} (heartbeat {-age:.0f} s in the future: "
+                    "that host's clock is wrong)")
         return f"{self.host} pid {self.pid} (heartbeat {max(age, 0.0):.0f} s ago)"
 
     def alive(self, now: float | None = None) -> bool:
         """Whether the holder still computes: on this host, its process exists and beats;
-        on another, its heartbeat is younger than STALE_AFTER."""
-        fresh = (time.time() if now is None else now) - self.heartbeat < STALE_AFTER
+        on another, its heartbeat is younger than STALE_AFTER. A heartbeat further in the
+        future than STALE_AFTER is stale too (a wrong clock must not block a run for as
+        long as it is wrong)."""
+        age = (time.time() if now is None else now) - self.heartbeat
+        fresh = -STALE_AFTER < age < STALE_AFTER
         if self.host != HOST:
             return fresh
         return fresh and pid_alive(self.pid)
@@ -97,9 +108,36 @@ def read_holder(lock_path: Path) -> Holder | None:
 
 
 def live_holder(lock_path: Path) -> Holder | None:
-    """The live holder of a claim according to its record (for displays), or None."""
+    """The live holder of a claim (for displays), or None. The OS lock decides where it
+    can be probed: held, the claim is live whatever its record says (a suspended holder
+    stops beating but keeps it); free, no process of this host holds it (a PID in a record
+    may have been recycled), and only a fresh record of another host counts. Without a
+    probe (no lock file: nobody ever claimed it; or no permission to open it) the record
+    alone decides."""
     holder = read_holder(lock_path)
+    held = lock_held(lock_path)
+    if held is True:
+        return holder if holder is not None else UNKNOWN
+    if held is False:
+        return holder if holder is not None and holder.host != HOST and holder.alive() else None
     return holder if holder is not None and holder.alive() else None
+
+
+def lock_held(lock_path: Path) -> bool | None:
+    """Whether the OS lock of a claim is held by some process (True / False), or None
+    when it cannot be probed without writing (no lock file yet, no permission)."""
+    path = Path(lock_path)
+    if not path.is_file() or not os.access(path, os.R_OK | os.W_OK):
+        return None
+    lock = FileLock(str(path), thread_local=False)
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        return True
+    except OSError:
+        return None
+    lock.release()
+    return False
 
 
 class Lease:
@@ -122,13 +160,16 @@ class Lease:
         return self._held
 
     def try_acquire(self) -> Holder | None:
-        """Take the claim now: None when taken, else the holder that has it (UNKNOWN when
-        its record is not there yet). Raises OSError if the lock file cannot be made."""
+        """Take the claim now (waiting PROBE_WAIT at most): None when taken, else the
+        holder that has it (UNKNOWN when its record is not there yet). Raises OSError if the
+        lock file cannot be made."""
         if self._held:
             return None
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
-            self._lock.acquire(timeout=0)
+            # a short wait, not none: a display probing the lock (lock_held) holds it for
+            # an instant, which must not look like a holder
+            self._lock.acquire(timeout=PROBE_WAIT)
         except Timeout:
             holder = read_holder(self.path)
             return holder if holder is not None else UNKNOWN
