@@ -380,6 +380,12 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float, threads: 
         if claim.took_over is not None:
             log(f"task {entry.task} ({entry.run_id}): taking over from "
                 f"{claim.took_over.describe()}, which stopped")
+        p = entry.paths  # under the claim, no write of these is under way: clear the rest
+        removed = io.remove_temporaries((p.dataset, p.checkpoint, p.final_state, p.attempt,
+                                         p.status))
+        if removed:
+            log(f"task {entry.task} ({entry.run_id}): removed {removed} temporary file(s) "
+                "left by an interrupted write")
         if entry.paths.dataset.exists():
             try:
                 attrs = io.read_attrs(entry.paths.dataset)

@@ -384,12 +384,14 @@ def open_runs(paths) -> xr.Dataset:
 
 @contextmanager
 def atomic_file(path: Path):
-    """Yield a temporary path beside `path`; on success make it readable like a normal new
-    file (mkstemp creates mode 0600, which would hide results from the other users of a
-    shared machine) and rename it to `path`; on any error remove it. Readers never see a
-    partial file and a crash never corrupts an existing one. Any failure of the write
-    (of the block's body too: the netCDF and zip layers report a full disk in their own
-    words) is raised as WriteError naming `path`."""
+    """Yield a temporary path beside `path`; on success flush it to disk, make it readable
+    like a normal new file (mkstemp creates mode 0600, which would hide results from the
+    other users of a shared machine), rename it to `path` and flush the folder (so that
+    the rename survives a power cut); on any error remove it. Readers never see a partial
+    file and a crash never corrupts an existing one (a kill leaves the temporary,
+    .<name>.*.tmp, which remove_temporaries clears). Any failure of the write (of the
+    block's body too: the netCDF and zip layers report a full disk in their own words) is
+    raised as WriteError naming `path`."""
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -399,13 +401,52 @@ def atomic_file(path: Path):
         raise WriteError(path, exc) from exc
     try:
         yield Path(tmp)
+        _fsync(Path(tmp))
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
+        _fsync(path.parent)
     except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
         if isinstance(exc, Exception) and not isinstance(exc, WriteError):
             raise WriteError(path, exc) from exc
         raise
+
+
+def _fsync(path: Path) -> None:
+    """Flush a file's data, or a folder's entries, to disk (whoever wrote them)."""
+    flags = os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if Path(path).is_dir() else 0)
+    fd = os.open(path, flags)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def temporaries(path: Path) -> list[Path]:
+    """The temporary files atomic_file left beside `path` (a write killed midway)."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        return []
+    return sorted(path.parent.glob(f".{glob_escape(path.name)}.*.tmp"))
+
+
+def glob_escape(text: str) -> str:
+    """`text` with the glob wildcards quoted."""
+    return "".join(f"[{c}]" if c in "*?[" else c for c in text)
+
+
+def remove_temporaries(paths) -> int:
+    """Remove the temporaries left beside each of `paths` by killed writes; the caller
+    holds the claim on them (no live write of its own is under way). Returns how many."""
+    removed = 0
+    for path in paths:
+        for tmp in temporaries(path):
+            try:
+                tmp.unlink()
+                removed += 1
+            except OSError:
+                pass  # not ours to remove, or gone: harmless either way
+    return removed
 
 
 def _umask() -> int:
@@ -457,10 +498,8 @@ def write_checkpoint(arrays: dict[str, np.ndarray], path: Path, compressed: bool
     """Write a run's checkpoint as .npz atomically (see atomic_file), flushed to disk: a
     kill during the write leaves the previous checkpoint intact. compressed: zlib (for
     the final states kept on disk)."""
-    with atomic_file(path) as tmp, open(tmp, "wb") as fh:
+    with atomic_file(path) as tmp, open(tmp, "wb") as fh:  # atomic_file flushes it
         (np.savez_compressed if compressed else np.savez)(fh, **arrays)
-        fh.flush()
-        os.fsync(fh.fileno())
 
 
 def read_checkpoint(path: Path) -> dict[str, np.ndarray]:

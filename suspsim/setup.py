@@ -177,6 +177,7 @@ def prepare(spec: RunSpec, cache_dir: Path | None = None, log=None,
                 if lease.took_over is not None and log:
                     log(f"packing {path.name}: taking over from "
                         f"{lease.took_over.describe()}, which stopped")
+                io.remove_temporaries([path])  # of killed writes: none is under way
                 if path.exists():
                     try:
                         return Packing.load(path, spec)  # made meanwhile

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -155,3 +156,34 @@ def test_pool_workers_of_a_killed_parent_checkpoint_and_exit(reference, tmp_path
     for r in runs[:2]:  # each stopped its run with a checkpoint, as on SIGTERM
         assert RunPaths(out, r.run_id).checkpoint.exists()
     assert not RunPaths(out, runs[2].run_id).checkpoint.exists()
+
+
+def test_temporaries_of_killed_writes_are_cleared_and_writes_are_flushed(
+        reference, tmp_path, write_toml, monkeypatch):
+    path = write_toml(TINY)
+    rid = run_id(path)
+    out = with_packing(reference, tmp_path / "out")
+    paths = RunPaths(out, rid)
+    left = [paths.checkpoint.with_name(f".{rid}.npz.k1l2d3.tmp"),
+            paths.dataset.with_name(f".{rid}.nc.a9b8c7.tmp"),
+            paths.final_state.with_name(f".{rid}.npz.zz11yy.tmp")]
+    other = paths.dataset.with_name(".0123456789ab.nc.a9b8c7.tmp")  # another run's
+    for tmp in [*left, other]:
+        tmp.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_bytes(b"PK\x03\x04 half a checkpoint")
+    synced = []
+    real = os.fsync
+
+    def fsync(fd):
+        synced.append(os.readlink(f"/proc/self/fd/{fd}"))
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    result = invoke("run", path, "--out", out)
+    assert result.exit_code == 0, result.output
+    assert "removed 3 temporary file(s) left by an interrupted write" in result.output
+    assert not any(t.exists() for t in left) and other.exists()
+    # the dataset, the final state and their folders were flushed to disk
+    for target in (paths.dataset, paths.final_state):
+        assert str(target.parent) in synced
+        assert any(Path(s).name.startswith(f".{target.name}.") for s in synced), synced
