@@ -647,7 +647,12 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report, threads, progress
     if not scheduler:
         raise ValueError("--executor dask needs --scheduler ADDRESS of a running scheduler")
     outcomes = []
-    with Client(scheduler) as client:
+    try:
+        client = Client(scheduler)
+    except OSError as exc:  # nothing listens there, or not a scheduler
+        raise CampaignError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there "
+                            f"({exc})") from None
+    with client:
         futures = {client.submit(run_entry, e, name, checkpoint_every, threads,
                                  pure=False, key=f"suspsim-{e.run_id}"): e.task for e in todo}
         progress.begin(rows)

@@ -299,6 +299,10 @@ def collect(
             "are added, the same selection applying; a run also in DIR is taken from DIR "
             "(repeatable)")
     ] = None,
+    output: Annotated[
+        Path | None, typer.Option("--output", help="where to write the collected dataset "
+                                  "(default DIR/steady.nc; e.g. when DIR is read-only)")
+    ] = None,
 ) -> None:
     """Merge finished runs into DIR/steady.nc: all runs of the folder DIR (warns when it
     holds several campaigns or runs of none), those of --campaign NAME, or exactly the
@@ -324,11 +328,16 @@ def collect(
     camp.set_aside_unreadable(out_dir, log=_log)  # the readable runs only
     with _collect_warnings():
         try:
-            ds = collect_runs(out_dir, selection, include or ())
+            ds = collect_runs(out_dir, selection, include or (), output=output)
         except (FileNotFoundError, ValueError) as exc:
             _log(f"error: {exc}")
             raise typer.Exit(2) from None
-    typer.echo(f"{ds.sizes['run']} runs collected into {out_dir / 'steady.nc'}")
+        except io.WriteError as exc:
+            _log(f"error: {exc}" + ("" if output else "; give --output FILE to write the "
+                                     "collected dataset elsewhere"))
+            raise typer.Exit(1) from None
+    target = output or out_dir / "steady.nc"
+    typer.echo(f"{ds.sizes['run']} runs collected into {target}")
 
 
 @contextmanager
@@ -401,6 +410,16 @@ def report(
                                       reference_variant=reference_variant)
     except (FileNotFoundError, ValueError) as exc:
         _log(f"error: {exc}")
+        raise typer.Exit(2) from None
+    except io.WriteError as exc:
+        _log(f"error: {exc} (report writes DIR/report/ and DIR/steady.nc: copy the folder "
+             "somewhere writable, or collect with --output and report from the copy)")
+        raise typer.Exit(1) from None
+    except (OSError, KeyError, io.CorruptFile) as exc:  # a truncated or foreign steady.nc
+        what = f"{type(exc).__name__}: {exc}" if isinstance(exc, KeyError) else str(exc)
+        _log(f"error: {out_dir}: the report cannot read its results ({what}); is "
+             f"{out_dir / 'steady.nc'} a collected dataset of suspsim? Remove it and the "
+             "report collects the runs again")
         raise typer.Exit(2) from None
     typer.echo(f"report in {path} and {path.with_suffix('.html').name}")
 

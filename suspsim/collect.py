@@ -56,6 +56,14 @@ def _read_all(out_dir: Path) -> list[xr.Dataset]:
         try:
             ds = io.read_run(path)
             io.check_run_dataset(ds.attrs, path)
+            RunConfig.model_validate_json(ds.attrs["config"])
+        except (KeyError, ValueError) as exc:  # no configuration, or one this version lacks
+            what = (f"{exc.error_count()} unknown or invalid configuration field(s), e.g. "
+                    f"{'.'.join(map(str, exc.errors()[0]['loc']))}"
+                    if hasattr(exc, "errors") else f"no configuration ({exc})")
+            _warn(f"{path}: its configuration cannot be read by this suspsim ({what}: "
+                  "written by another version?): skipped")
+            continue
         except io.ForeignFile as exc:
             _warn(f"{exc}: skipped (`suspsim run` moves it aside and recomputes the run)")
             continue
@@ -133,7 +141,7 @@ def select_runs(out_dir: Path, campaign: str | Campaign | None = None,
 
 
 def collect(out_dir: Path, campaign: str | Campaign | None = None,
-            include: Sequence[Path] = ()) -> xr.Dataset:
+            include: Sequence[Path] = (), output: Path | None = None) -> xr.Dataset:
     """Merge the finished runs' steady-state results into one dataset on dimension `run`
     (indexed by the run ids; which runs: see the module docstring), with coordinates for
     what the campaign varies (I_v: the nominal value; the measured one is I_v_measured;
@@ -145,7 +153,8 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
     include: collected datasets (steady.nc files) made elsewhere, say on another machine
     or from an earlier copy of DIR, whose runs are added to those of DIR: a run in both is
     taken from DIR, and the campaign selection applies to them too (with a campaign file,
-    its labels and task numbers). The fit is made again over all the runs."""
+    its labels and task numbers). The fit is made again over all the runs. output: where
+    to write it instead of DIR/steady.nc (io.WriteError if it cannot be written)."""
     out_dir = Path(out_dir)
     included = [_read_collected(Path(p)) for p in include]
     elsewhere = frozenset(str(r) for ds in included for r in ds.run.values)
@@ -186,7 +195,7 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
         out.attrs["included"] = json.dumps([str(p) for p in include])  # as given
     # the constitutive law fitted to the campaign, per model (variant), beside Boyer's
     out.attrs.update(fit_attributes(fit_campaign(out)))
-    io.write_atomic(out, steady_path(out_dir))
+    io.write_atomic(out, steady_path(out_dir) if output is None else Path(output))
     return out
 
 
@@ -250,7 +259,12 @@ def _read_collected(path: Path) -> xr.Dataset:
     """A steady.nc given to collect's include, with a coordinate campaign on `run`."""
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such collected dataset")
-    ds = xr.load_dataset(path)
+    try:
+        ds = xr.load_dataset(path, engine="netcdf4")
+    except Exception as exc:  # noqa: BLE001 - truncated, not netCDF, ...: say which file
+        reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        raise ValueError(f"{path}: not a readable collected dataset (steady.nc): "
+                         f"{reason}") from None
     if "run" not in ds.dims or "task" not in ds.coords:
         raise FileNotFoundError(f"{path}: not a collected dataset (steady.nc) of suspsim")
     # the campaign of a single-campaign file is its attribute; a file collected before the

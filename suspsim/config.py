@@ -778,6 +778,9 @@ def load_campaign(path: str | Path) -> Campaign:
     except tomllib.TOMLDecodeError as exc:
         # tomllib's message already carries "(at line L, column C)".
         raise ConfigError(f"{path}: TOML syntax error: {exc}") from None
+    except RecursionError:  # arrays or tables nested hundreds deep: no campaign file
+        raise ConfigError(f"{path}: arrays or inline tables nested too deeply to read: a "
+                          "campaign file needs a few levels at most") from None
     if set(data) <= set(NO_RUN_KEYS):
         raise ConfigError(
             f"{path}: no runs: give a [base] table (an empty one runs the defaults) or "

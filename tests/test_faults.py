@@ -587,3 +587,63 @@ def test_collect_and_report_leave_a_foreign_folder_alone(tmp_path):
         assert sorted(p.relative_to(out) for p in out.rglob("*")) == before  # nothing made
     for name, data in mine.items():
         assert (out / "runs" / name).read_bytes() == data
+
+
+# -- no tracebacks: broken inputs and environments are named -----------------------------
+def test_collect_include_of_a_broken_file_names_it(reference, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(reference / "runs", out / "runs")
+    assert invoke("collect", out).exit_code == 0
+    good = (out / "steady.nc").read_bytes()
+    for name, data in (("truncated.nc", good[: len(good) // 2]), ("notes.nc", b"hello\n")):
+        bad = tmp_path / name
+        bad.write_bytes(data)
+        result = invoke("collect", out, "--include", bad)
+        assert result.exit_code == 2, result.output
+        assert f"{bad}: not a readable collected dataset" in result.output, result.output
+
+
+def test_deeply_nested_toml_is_a_config_error(write_toml):
+    path = write_toml("x = " + "[" * 500 + "]" * 500 + "\n[base]\n")
+    result = invoke("validate", path)
+    assert result.exit_code == 2 and "nested too deeply" in result.output, result.output
+
+
+def test_a_dataset_of_a_newer_configuration_is_named_and_skipped(reference, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(reference / "runs", out / "runs")
+    (path,) = sorted((out / "runs").glob("*.nc"))
+    ds = io.read_run(path)
+    cfg = json.loads(ds.attrs["config"])
+    cfg["numerics"]["a_field_of_tomorrow"] = 1
+    ds.attrs["config"] = json.dumps(cfg)
+    io.write_atomic(ds, path)
+    result = invoke("collect", out)  # the only run: skipped, then nothing to collect
+    assert result.exit_code == 2, result.output
+    assert f"{path}: its configuration cannot be read by this suspsim" in result.output
+    assert "numerics.a_field_of_tomorrow" in result.output and path.exists()
+
+
+def test_report_on_a_broken_steady_nc_and_collect_elsewhere(reference, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(reference / "runs", out / "runs")
+    (out / "steady.nc").write_bytes(b"CDF\x01 truncated")  # newer than the runs
+    result = invoke("report", out, "--figures", "fig13", "--format", "png")
+    assert result.exit_code == 2, result.output
+    assert "the report cannot read its results" in result.output
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    result = invoke("collect", out, "--output", blocked / "steady.nc")
+    assert result.exit_code == 1 and f"cannot write {blocked / 'steady.nc'}" in result.output
+    result = invoke("collect", out, "--output", tmp_path / "elsewhere.nc")
+    assert result.exit_code == 0 and "elsewhere.nc" in result.output, result.output
+    assert io.read_run(tmp_path / "elsewhere.nc").sizes["run"] == 1
+
+
+def test_an_unreachable_dask_scheduler_is_an_error(tmp_path, write_toml):
+    pytest.importorskip("distributed")
+    path = write_toml(TINY)
+    result = invoke("run", path, "--out", tmp_path / "out", "--executor", "dask",
+                    "--scheduler", "tcp://127.0.0.1:1")
+    assert result.exit_code == 2, result.output
+    assert "--scheduler tcp://127.0.0.1:1: cannot reach a Dask scheduler" in result.output
