@@ -150,16 +150,22 @@ def infeasible(items: list[RunEntry]) -> list[str]:
     """Why runs cannot be built, one line each naming the task and the fields: the cell
     check of the preparation itself (setup.cell_problem), so that it fails here, before
     anything runs, and not after the other runs."""
-    problems, seen = [], {}
-    for e in items:
-        pid = e.config.packing_id
-        if pid not in seen:  # runs sharing a packing share its cell
-            seen[pid] = setup.cell_problem(e.spec)
-        if seen[pid]:
-            where = ", ".join(f"{k} = {v}" for k, v in e.labels.items())
-            problems.append(f"task {e.task} ({e.run_id}{', ' + where if where else ''}): "
-                            f"{seen[pid]}")
-    return problems
+    seen: dict = {}
+    return [p for p in (cell_problem_of(e, seen) for e in items) if p]
+
+
+def cell_problem_of(e: RunEntry, seen: dict, run_id: str = "") -> str:
+    """infeasible's line for one run ('' if its cell can be built); `seen` caches the cell
+    check by what decides it (the seed, the geometry and the radii: runs that share them
+    share their cell)."""
+    m = e.config.material
+    key = (e.config.seed, e.config.geometry, m.radius_mean, m.radius_halfwidth)
+    if key not in seen:
+        seen[key] = setup.cell_problem(e.spec)
+    if not seen[key]:
+        return ""
+    where = ", ".join(f"{k} = {v}" for k, v in e.labels.items())
+    return f"task {e.task} ({run_id or e.run_id}{', ' + where if where else ''}): {seen[key]}"
 
 
 def status(entry: RunEntry) -> tuple[str, str]:
@@ -484,7 +490,9 @@ def run_campaign(
     campaign's messages printed above its terminal display too. `stop` (set by the
     caller's signal handler): when it is set between two runs, the next one does not start
     (its outcome is 'interrupted'). Returns the outcomes of the runs
-    that were started or skipped because another process holds them. Raises CampaignError,
+    that were started or skipped because another process holds them. With `task`, that
+    run alone is built (the campaign may have been loaded without expanding it), and the
+    results of earlier ids are not looked for (adopt_renamed). Raises CampaignError,
     before anything runs, when a run's cell cannot be built (InfeasibleRuns) or out_dir
     cannot be written (OutputNotWritable), and ValueError for a thread count numba cannot
     give here (local executor; a Dask worker that cannot fails the run)."""
@@ -495,9 +503,14 @@ def run_campaign(
     progress = progress or NullProgress()
     if executor != "dask":
         check_threads(threads, workers, log)
-    items = entries(campaign, out_dir)
-    if task is not None and not 0 <= task < len(items):
-        raise IndexError(f"task {task} out of range: the campaign has {len(items)} runs")
+    if task is not None:  # a job-array task costs what its run costs: it alone is built
+        try:
+            p = campaign.planned(task)  # IndexError when out of range
+        except ValueError as exc:  # its configuration does not build
+            raise InfeasibleRuns(f"invalid configuration: {exc}") from None
+        items = [RunEntry(task, p.config, p.labels, Path(out_dir))]
+    else:
+        items = entries(campaign, out_dir)
     problems = infeasible(items)
     if problems:
         raise InfeasibleRuns("cannot build " + "; ".join(problems))
@@ -505,9 +518,8 @@ def run_campaign(
         check_writable(out_dir)
     except OSError as exc:
         raise OutputNotWritable(f"output folder: {exc}") from None
-    adopt_renamed(items, log)
-    if task is not None:
-        items = [items[task]]
+    if task is None:  # (a task alone does not look through every dataset of the folder)
+        adopt_renamed(items, log)
     todo = []
     for e in items:
         st = status(e)[0]

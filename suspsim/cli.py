@@ -17,7 +17,7 @@ from . import campaign as camp
 from . import io
 from .collect import CollectWarning
 from .collect import collect as collect_runs
-from .config import ConfigError, load_campaign
+from .config import ConfigError, expansion_error, load_campaign
 from .progress import CampaignProgress, terminal_safe
 from .runner import STOP_SIGNALS, StopFlag, stop_on_signals
 
@@ -94,9 +94,9 @@ def _root(
     """suspsim: rheology of dense suspensions by DEM(-PFV)."""
 
 
-def _load(path: Path):
+def _load(path: Path, expand: bool = True):
     try:
-        return load_campaign(path)
+        return load_campaign(path, expand=expand)
     except ConfigError as exc:
         _log(f"error: {exc}")
         raise typer.Exit(2) from None
@@ -173,10 +173,8 @@ def run(
     Progress goes to stderr: on a terminal, a campaign bar (runs done / running / failed,
     time left) and a line per running run; otherwise (a batch log) a line per running run
     every --log-every seconds with its strain, steps/s and time left."""
-    campaign = _load(campaign_file)
     display = CampaignProgress(stream=sys.stderr, log_every=log_every, quiet=quiet)
     log = display.log
-    out_dir = out or camp.default_out_dir(campaign)
     if task is None:
         try:
             found = array_task(os.environ)
@@ -188,6 +186,9 @@ def run(
             shift = f" = {os.environ[var].strip()} - {ARRAY_TASK_VARIABLES[var]}" if (
                 ARRAY_TASK_VARIABLES[var]) else ""
             log(f"task {task} from ${var}{shift}")
+    # one task: its run alone is built (`validate` checks them all)
+    campaign = _load(campaign_file, expand=task is None)
+    out_dir = out or camp.default_out_dir(campaign)
     done_rows = []
     stop = StopFlag()
     try:
@@ -246,23 +247,36 @@ def run(
 @app.command()
 def validate(campaign_file: CampaignArg) -> None:
     """Check the campaign file and print the expanded runs; run nothing."""
-    campaign = _load(campaign_file)
-    items = camp.entries(campaign, Path("."))
-    problems = camp.infeasible(items)
+    campaign = _load(campaign_file, expand=False)
+    # every run is built, resolved and its cell checked, one at a time: only its printed
+    # row is kept (a sweep of 100 000 runs is checked in bounded memory)
+    found, problems, warnings, cells = [], [], [], {}
+    try:
+        for task, p in enumerate(campaign.iter_expand()):
+            e = camp.RunEntry(task, p.config, p.labels, Path("."))
+            r = e.spec
+            problem = camp.cell_problem_of(e, cells, p.run_id)
+            if problem:
+                problems.append(problem)
+            found.append((str(task), p.run_id, e.labels, f"{r.pressure:.4g}",
+                          f"{r.viscosity:.4g}", f"{r.shear_rate:.4g}",
+                          f"{r.law.stiffness:.4g}"))
+            warnings += [f"warning: task {task} ({p.run_id}): {w}" for w in r.warnings()]
+    except ValueError as exc:
+        _log(f"error: {expansion_error(campaign_file, exc)}")
+        raise typer.Exit(2) from None
     if problems:
         _log(f"error: {campaign_file}: cannot build " + "; ".join(problems))
         raise typer.Exit(2)
-    cols = camp.label_columns(items)
+    cols: list[str] = []
+    for row in found:
+        cols += [k for k in row[2] if k not in cols]
     rows = [["task", "run_id", *cols, "P [Pa]", "eta [Pa s]", "shear rate [1/s]",
              "kappa [Pa]"]]
-    warnings = []
-    for e in items:
-        r = e.spec
-        rows.append([str(e.task), e.run_id, *_label_cells(e, cols), f"{r.pressure:.4g}",
-                     f"{r.viscosity:.4g}", f"{r.shear_rate:.4g}", f"{r.law.stiffness:.4g}"])
-        warnings += [f"warning: task {e.task} ({e.run_id}): {w}" for w in r.warnings()]
+    rows += [[task, rid, *[str(labels.get(c, "")) for c in cols], *rest]
+             for task, rid, labels, *rest in found]
     typer.echo(_table(rows))
-    typer.echo(f"{len(items)} runs")
+    typer.echo(f"{len(found)} runs")
     for w in warnings:
         typer.echo(w, err=True)
 

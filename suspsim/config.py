@@ -14,11 +14,20 @@ import json
 import math
 import tomllib
 import unicodedata
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 # Part of every packing id: bump it when setup.py changes the packing it makes for the same
 # configuration, so that stale cached packings are not reused.
@@ -535,8 +544,12 @@ class _Overrides(_Model):
     def apply(self, data: dict) -> None:
         if self.seed is not None:
             data["seed"] = self.seed
-        for section in SECTIONS:
+        for section in self.sections():
             data[section].update(getattr(self, section))
+
+    def sections(self) -> list[str]:
+        """The sections these overrides change."""
+        return [section for section in SECTIONS if getattr(self, section)]
 
 
 class Series(_Overrides):
@@ -598,10 +611,12 @@ class Sweep(_Model):
 
 @dataclass(frozen=True)
 class PlannedRun:
-    """One run of a campaign: its configuration and the labels of what varies."""
+    """One run of a campaign: its configuration, the labels of what varies and its run id
+    (config.run_id, computed once: it hashes the whole configuration)."""
 
     config: RunConfig
     labels: dict[str, Any]
+    run_id: str = ""
 
 
 class Campaign(_Model):
@@ -626,59 +641,119 @@ class Campaign(_Model):
     sweep: Sweep | None = Field(None, description="one more field varied over a list of "
                                 "values ([sweep] table); unset: no sweep")
 
+    def _axes(self, variant: Variant | None) -> tuple[list, list, list, list]:
+        """The series points, roughness values, seeds and sweep values a variant crosses
+        (a list of one None for an axis that does not vary)."""
+        points = [(s, v) for s in self.series for v in s.viscous_number] or [None]
+        if variant is not None and not variant.cross_series:
+            points = [None]
+        return (points, self.roughness or [None], self.seeds or [None],
+                self.sweep.values if self.sweep else [None])
+
+    def count(self) -> int:
+        """How many runs the campaign has (without building them)."""
+        return sum(math.prod(len(axis) for axis in self._axes(v))
+                   for v in self.variants or [None])
+
+    def _combinations(self):
+        """(variant, point, roughness, seed, sweep value) of every run, in task order."""
+        for variant in self.variants or [None]:
+            points, epss, seeds, values = self._axes(variant)
+            for point in points:
+                for eps in epss:
+                    for seed in seeds:
+                        for value in values:
+                            yield variant, point, eps, seed, value
+
+    def _build(self, task: int, base: dict, variant, point, eps, seed, value) -> PlannedRun:
+        """Run `task` of the given combination, validated; ValueError naming the run and
+        the field. The sections nothing changes are the base's own (validated) models,
+        which pydantic takes as they are: only the changed ones are copied and checked."""
+        touched = set()
+        for overrides in (point[0] if point is not None else None, variant):
+            if overrides is not None:
+                touched.update(overrides.sections())
+        if point is not None:
+            touched.add("loading")
+        if eps is not None:
+            touched.add("material")
+        if value is not None:
+            touched.add(self.sweep.field.split(".")[0])
+        data = {key: (item if not isinstance(item, dict) else _copy_tree(item)
+                      if key in touched else getattr(self.base, key))
+                for key, item in base.items()}
+        labels: dict[str, Any] = {}
+        if point is not None:
+            ser, iv = point
+            ser.apply(data)
+            data["loading"].update(viscous_number=iv, iv_control=ser.control)
+            labels.update(series=ser.label, I_v=iv)
+        if variant is not None:
+            variant.apply(data)
+            labels["variant"] = variant.name
+        if eps is not None:
+            data["material"]["roughness"] = eps
+            labels["roughness"] = eps
+        if seed is not None:
+            data["seed"] = seed
+            labels["seed"] = seed
+        if value is not None:
+            _set_path(data, self.sweep.field, value)
+            labels[self.sweep.field] = value
+        try:
+            cfg = RunConfig.model_validate(data)
+        except ValidationError as exc:
+            where = ", ".join(f"{k} = {v}" for k, v in labels.items())
+            raise ValueError(f"run {task} ({where or 'base'}): "
+                             + _format_errors(exc, prefix="")) from None
+        short = _too_short_for_a_window(cfg)
+        if short:
+            where = ", ".join(f"{k} = {v}" for k, v in labels.items())
+            raise ValueError(f"run {task} ({where or 'base'}): " + short)
+        return PlannedRun(cfg, labels, cfg.run_id)
+
+    def iter_expand(self) -> Iterator[PlannedRun]:
+        """All runs, in task order, built one at a time (a campaign of 100 000 runs is
+        checked in bounded memory: only the run ids are kept, to refuse duplicates);
+        raises ValueError naming the run and the field."""
+        base = self.base.model_dump()
+        seen: dict[str, int] = {}
+        for task, combination in enumerate(self._combinations()):
+            planned = self._build(task, base, *combination)
+            run_id = planned.run_id
+            if run_id in seen:
+                raise ValueError(
+                    f"runs {seen[run_id]} and {task} have the same configuration "
+                    f"({planned.labels}): remove the duplicate (runs that differ only in "
+                    "loading.strain, the steady window start or the VTK settings are one run)")
+            seen[run_id] = task
+            yield planned
+
     def expand(self) -> list[PlannedRun]:
         """All runs, in task order; raises ValueError naming the run and the field."""
-        base = self.base.model_dump()
-        series_points = [(s, v) for s in self.series for v in s.viscous_number] or [None]
-        planned, seen = [], {}
+        return list(self.iter_expand())
+
+    def planned(self, task: int) -> PlannedRun:
+        """Run `task` alone, built without the others (a job-array task costs what its run
+        costs; the campaign's other runs and the uniqueness of their ids are checked by
+        validate and by a whole `run`); IndexError when out of range."""
+        count = self.count()
+        if not 0 <= task < count:
+            raise IndexError(f"task {task} out of range: the campaign has {count} runs")
+        rest = task
         for variant in self.variants or [None]:
-            points = series_points if variant is None or variant.cross_series else [None]
-            for point in points:
-                for eps in self.roughness or [None]:
-                    for seed in self.seeds or [None]:
-                        for value in (self.sweep.values if self.sweep else [None]):
-                            data = json.loads(json.dumps(base))
-                            labels: dict[str, Any] = {}
-                            if point is not None:
-                                ser, iv = point
-                                ser.apply(data)
-                                data["loading"].update(viscous_number=iv, iv_control=ser.control)
-                                labels.update(series=ser.label, I_v=iv)
-                            if variant is not None:
-                                variant.apply(data)
-                                labels["variant"] = variant.name
-                            if eps is not None:
-                                data["material"]["roughness"] = eps
-                                labels["roughness"] = eps
-                            if seed is not None:
-                                data["seed"] = seed
-                                labels["seed"] = seed
-                            if value is not None:
-                                _set_path(data, self.sweep.field, value)
-                                labels[self.sweep.field] = value
-                            try:
-                                cfg = RunConfig.model_validate(data)
-                            except ValidationError as exc:
-                                where = ", ".join(f"{k} = {v}" for k, v in labels.items())
-                                raise ValueError(
-                                    f"run {len(planned)} ({where or 'base'}): "
-                                    + _format_errors(exc, prefix="")
-                                ) from None
-                            short = _too_short_for_a_window(cfg)
-                            if short:
-                                where = ", ".join(f"{k} = {v}" for k, v in labels.items())
-                                raise ValueError(f"run {len(planned)} ({where or 'base'}): "
-                                                 + short)
-                            if cfg.run_id in seen:
-                                raise ValueError(
-                                    f"runs {seen[cfg.run_id]} and {len(planned)} have the same "
-                                    f"configuration ({labels}): remove the duplicate (runs "
-                                    "that differ only in loading.strain, the steady window "
-                                    "start or the VTK settings are one run)"
-                                )
-                            seen[cfg.run_id] = len(planned)
-                            planned.append(PlannedRun(cfg, labels))
-        return planned
+            axes = self._axes(variant)
+            size = math.prod(len(axis) for axis in axes)
+            if rest >= size:
+                rest -= size
+                continue
+            picks = []
+            for axis in reversed(axes):  # the sweep value varies fastest
+                rest, k = divmod(rest, len(axis))
+                picks.append(axis[k])
+            point, eps, seed, value = reversed(picks)
+            return self._build(task, self.base.model_dump(), variant, point, eps, seed, value)
+        raise AssertionError("unreachable: task < count")
 
     def runs(self) -> list[RunConfig]:
         """Run configurations in task order."""
@@ -696,8 +771,12 @@ class Campaign(_Model):
         return data
 
     @model_validator(mode="after")
-    def _expandable(self) -> Campaign:
-        self.expand()
+    def _expandable(self, info: ValidationInfo) -> Campaign:
+        # every run must build (context {"expand": False}: the caller expands it itself,
+        # or needs one run only)
+        if (info.context or {}).get("expand", True):
+            for _ in self.iter_expand():
+                pass
         return self
 
     @model_validator(mode="after")
@@ -725,6 +804,18 @@ def _too_short_for_a_window(cfg: RunConfig) -> str:
             f" = {out.record_interval:g} (need {MIN_STEADY_SAMPLES}): raise loading.strain to "
             f"at least {out.steady_min_strain + (MIN_STEADY_SAMPLES - 1) * out.record_interval:g}"
             " or lower output.steady_min_strain")
+
+
+def _copy_tree(data: dict) -> dict:
+    """A copy of nested dicts and lists (JSON-like data), sharing only the scalars (the
+    expansion copies the base once per run: the dicts are copied whole, in C)."""
+    out = dict(data)
+    for k, v in out.items():
+        if type(v) is dict:
+            out[k] = _copy_tree(v)
+        elif type(v) is list:
+            out[k] = list(v)
+    return out
 
 
 def _set_path(data: dict, path: str, value: Any) -> None:
@@ -765,8 +856,10 @@ def _format_errors(exc: ValidationError, prefix: str) -> str:
 NO_RUN_KEYS = ("name", "description")
 
 
-def load_campaign(path: str | Path) -> Campaign:
-    """Read and validate a campaign TOML file; raise ConfigError naming line or field."""
+def load_campaign(path: str | Path, expand: bool = True) -> Campaign:
+    """Read and validate a campaign TOML file; raise ConfigError naming line or field.
+    expand false: every field is checked but the runs are not built (the caller builds
+    them itself, with iter_expand or planned, and reports their errors)."""
     path = Path(path)
     try:
         raw = path.read_bytes()
@@ -787,9 +880,15 @@ def load_campaign(path: str | Path) -> Campaign:
             "[[series]], [[variants]], roughness, seeds or [sweep]")
     data.setdefault("name", path.stem)
     try:
-        return Campaign.model_validate(data)
+        return Campaign.model_validate(data, context={"expand": expand})
     except ValidationError as exc:
         raise ConfigError(f"{path}: invalid configuration: {_format_errors(exc, '')}") from None
+
+
+def expansion_error(path: str | Path, exc: ValueError) -> ConfigError:
+    """The ConfigError load_campaign gives for a run that does not build (`exc`, from
+    iter_expand or planned), for a campaign loaded with expand false."""
+    return ConfigError(f"{path}: invalid configuration: (top level): Value error, {exc}")
 
 
 def _decode(path: Path, raw: bytes) -> str:

@@ -412,13 +412,16 @@ class NullProgress(CampaignProgress):
 # C1 controls (0x9b is a one-byte CSI), bidirectional overrides and line separators
 _UNSAFE = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u200e\u200f\u202a-\u202e"
                      "\u2066-\u2069\u2028\u2029]")
+_UNSAFE_LINE = re.compile(_UNSAFE.pattern[:-1] + "\n\t]")  # in one table cell
 
 
 def terminal_safe(text: str, newlines: bool = True) -> str:
     """`text` with every character a terminal would act on shown as its escape ('\\x1b',
     '\\u202e'), so that a user string printed (a name, a label, an error from a file) is
     read, not executed; newlines (and tabs) are kept when `newlines`, else escaped too."""
-    pattern = _UNSAFE if newlines else re.compile(_UNSAFE.pattern[:-1] + "\n\t]")
+    if text.isascii() and text.isprintable():  # the common case, at C speed
+        return text
+    pattern = _UNSAFE if newlines else _UNSAFE_LINE
     return pattern.sub(lambda m: m.group().encode("unicode_escape").decode("ascii"), text)
 
 
