@@ -309,13 +309,27 @@ def _steady_attrs(name: str) -> dict[str, str]:
         return {"units": "1", "long_name": name}
 
 
+_BINNED = {"theta": "microstructure", "y": "gap profiles"}  # what each binned dimension is
+
+
 def _binned(rows: list[xr.Dataset], dim: str, names: tuple[str, ...]) -> xr.Dataset:
     """The runs' steady-window variables on dimension `dim` (theta: microstructure, y:
     gap profiles) as (run, dim); NaN rows for runs without them. Empty when no run has
-    them or the bins differ between runs."""
+    them. When the runs' bins differ (output.microstructure_bins, output.profile_bins),
+    those of the most runs are kept and the others' rows are NaN, with a warning naming
+    them."""
     with_dim = [ds for ds in rows if dim in ds.dims]
-    if not with_dim or any(ds.sizes[dim] != with_dim[0].sizes[dim] for ds in with_dim):
+    if not with_dim:
         return xr.Dataset()
+    sizes = [ds.sizes[dim] for ds in with_dim]
+    size = max(sorted(set(sizes)), key=sizes.count)  # the most common; the fewest on a tie
+    if len(set(sizes)) > 1:
+        others = [str(ds.attrs.get("run_id", "?")) for ds in with_dim if ds.sizes[dim] != size]
+        counts = ", ".join(f"{n} bins: {sizes.count(n)}" for n in sorted(set(sizes)))
+        _warn(f"the runs' {dim} bins differ ({counts} runs): kept those of the runs with "
+              f"{size} bins; no {_BINNED.get(dim, dim)} for {_runs(len(others))}: "
+              f"{_short(others)}")
+        with_dim = [ds for ds in with_dim if ds.sizes[dim] == size]
     centres = with_dim[0][dim]
     out = {}
     for name in names:
@@ -323,7 +337,7 @@ def _binned(rows: list[xr.Dataset], dim: str, names: tuple[str, ...]) -> xr.Data
             continue
         values = np.full((len(rows), centres.size), np.nan)
         for k, ds in enumerate(rows):
-            if name in ds:
+            if name in ds and ds.sizes.get(dim) == centres.size:
                 values[k] = ds[name].values
         out[name] = (("run", dim), values, schema.steady_variable(name).attrs)
     return xr.Dataset(out, coords={dim: (dim, centres.values, schema.steady_variable(dim).attrs)})

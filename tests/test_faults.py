@@ -647,3 +647,23 @@ def test_an_unreachable_dask_scheduler_is_an_error(tmp_path, write_toml):
                     "--scheduler", "tcp://127.0.0.1:1")
     assert result.exit_code == 2, result.output
     assert "--scheduler tcp://127.0.0.1:1: cannot reach a Dask scheduler" in result.output
+
+
+# -- runs of other bins in one folder: named, not dropped silently ------------------------
+
+def test_runs_of_other_microstructure_bins_are_named_not_dropped(tmp_path, write_toml):
+    # two runs of 12 and 18 bins (a tie: the fewer bins are kept), the other one named
+    path = write_toml(TINY + '[sweep]\nfield = "output.microstructure_bins"\n'
+                      "values = [18, 12]\n")
+    runs = load_campaign(path).runs()
+    out = tmp_path / "out"
+    assert invoke("run", path, "--out", out).exit_code == 0
+    result = invoke("collect", out)
+    assert result.exit_code == 0, result.output
+    assert "theta bins differ (12 bins: 1, 18 bins: 1 runs)" in result.output, result.output
+    assert f"no microstructure for 1 run: {runs[0].run_id}" in result.output
+    with xr.open_dataset(out / "steady.nc") as ds:
+        assert ds.sizes["theta"] == 12
+        micro = [v for v in ds.data_vars if "theta" in ds[v].dims]
+        assert micro and np.isfinite(ds[micro[0]].sel(run=runs[1].run_id)).all()
+        assert np.isnan(ds[micro[0]].sel(run=runs[0].run_id)).all()

@@ -201,3 +201,4 @@ def test_wall_time_of_a_resumed_run_counts_the_earlier_part(reference, tmp_path,
     assert result.exit_code == 0, result.output
     assert "resumed from its checkpoint" in result.output
     assert float(io.read_attrs(paths.dataset)["wall_time_shear"]) >= 1000.0
+
