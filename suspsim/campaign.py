@@ -193,7 +193,8 @@ def status(entry: RunEntry) -> tuple[str, str]:
         if st in FINISHED and more:
             more = "; ".join([more, *_attempt(paths)])
         if st in FINISHED and not more:
-            return st, "; ".join([str(attrs.get("error", "")), *_attempt(paths)]).strip("; ")
+            notes = [str(attrs.get("error", "")), *_longer(entry, attrs), *_attempt(paths)]
+            return st, "; ".join(n for n in notes if n)
         if st not in FINISHED:
             failed = str(attrs.get("error", ""))
     holder = live_holder(paths.lease)
@@ -227,6 +228,20 @@ def status(entry: RunEntry) -> tuple[str, str]:
     if paths.dataset.exists() and failed is None:  # finished, to be continued
         return "todo", "; ".join([more, *notes])
     return "todo", "; ".join(notes)
+
+
+def _longer(entry: RunEntry, attrs: dict) -> list[str]:
+    """A note when the finished run went further than the campaign asks now (its
+    loading.strain was lowered): the longer run is kept, and used whole."""
+    try:
+        have = json.loads(attrs["config"])["loading"]["strain"]
+    except (KeyError, ValueError, TypeError):
+        return []
+    want = entry.config.loading.strain
+    if have <= want + 1e-9:
+        return []
+    return [(f"kept at strain {have:g}, more than loading.strain = {want:g} asks (its "
+             "samples and steady window are those of the longer run)")]
 
 
 def _attempt(paths: RunPaths) -> list[str]:

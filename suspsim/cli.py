@@ -342,7 +342,8 @@ def collect(
     camp.set_aside_unreadable(out_dir, log=_log)  # the readable runs only
     with _collect_warnings():
         try:
-            ds = collect_runs(out_dir, selection, include or (), output=output)
+            ds = collect_runs(out_dir, selection, include or (), output=output,
+                              source=str(source) if source.is_file() else "")
         except (FileNotFoundError, ValueError) as exc:
             _log(f"error: {exc}")
             raise typer.Exit(2) from None

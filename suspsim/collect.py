@@ -14,6 +14,7 @@ engine nor numba.
 from __future__ import annotations
 
 import json
+import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -140,8 +141,59 @@ def select_runs(out_dir: Path, campaign: str | Campaign | None = None,
     return rows
 
 
+CLOCK_SLACK = 60.0  # s: a steady.nc modified further in the future is not trusted
+
+
+def stale(path: Path, newest_run: float) -> bool:
+    """Whether the collected dataset at `path` must be made again: missing, older than
+    the newest finished run (its mtime `newest_run`), or modified in the future (a wrong
+    clock: its age says nothing; warned)."""
+    if not path.exists():
+        return True
+    mtime = path.stat().st_mtime
+    if mtime > time.time() + CLOCK_SLACK:
+        _warn(f"{path} was modified in the future ({mtime - time.time():.0f} s ahead of this "
+              "clock): its age says nothing, collected again")
+        return True
+    return mtime < newest_run
+
+
+def collect_again(out_dir: Path) -> xr.Dataset:
+    """Collect DIR/steady.nc again the way it was made (collected_as: the campaign file
+    or name it was restricted to, and its includes), saying what cannot be done again (a
+    campaign file or an include that is gone)."""
+    out_dir = Path(out_dir)
+    path = steady_path(out_dir)
+    how: dict = {}
+    included: list[str] = []
+    if path.exists():
+        try:
+            with xr.open_dataset(path, engine="netcdf4") as old:
+                how = json.loads(old.attrs.get("collected_as", "{}") or "{}")
+                included = json.loads(old.attrs.get("included", "[]"))
+        except (OSError, ValueError) as exc:
+            _warn(f"{path} cannot be read ({exc}): the whole folder is collected again")
+    selection: str | Campaign | None = how.get("campaign") or None
+    source = str(how.get("campaign_file") or "")
+    if source:
+        from .config import ConfigError, load_campaign
+
+        try:
+            selection = load_campaign(source)
+        except ConfigError as exc:
+            _warn(f"{path} was collected from the campaign file {source}, which cannot be "
+                  f"read now ({exc}): its runs are selected by campaign name instead")
+            source = ""
+    gone = [p for p in included if not Path(p).is_file()]
+    if gone:
+        _warn(f"{path} included {', '.join(gone)}, which {'is' if len(gone) == 1 else 'are'}"
+              " gone: their runs are left out now")
+    return collect(out_dir, selection, [p for p in included if p not in gone], source=source)
+
+
 def collect(out_dir: Path, campaign: str | Campaign | None = None,
-            include: Sequence[Path] = (), output: Path | None = None) -> xr.Dataset:
+            include: Sequence[Path] = (), output: Path | None = None, source: str = "",
+            ) -> xr.Dataset:
     """Merge the finished runs' steady-state results into one dataset on dimension `run`
     (indexed by the run ids; which runs: see the module docstring), with coordinates for
     what the campaign varies (I_v: the nominal value; the measured one is I_v_measured;
@@ -154,7 +206,9 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
     or from an earlier copy of DIR, whose runs are added to those of DIR: a run in both is
     taken from DIR, and the campaign selection applies to them too (with a campaign file,
     its labels and task numbers). The fit is made again over all the runs. output: where
-    to write it instead of DIR/steady.nc (io.WriteError if it cannot be written)."""
+    to write it instead of DIR/steady.nc (io.WriteError if it cannot be written). source:
+    the campaign file `campaign` was read from, recorded (attribute collected_as, with the
+    campaign name) so that collect_again selects the same runs."""
     out_dir = Path(out_dir)
     included = [_read_collected(Path(p)) for p in include]
     elsewhere = frozenset(str(r) for ds in included for r in ds.run.values)
@@ -193,6 +247,13 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
                      n_runs=out.sizes["run"])
     if include:  # for the report, which collects again when a run finishes later
         out.attrs["included"] = json.dumps([str(p) for p in include])  # as given
+    # a campaign file is recorded when its path is known (source); without it the
+    # selection cannot be made again (collect_again takes the whole folder)
+    name = campaign if isinstance(campaign, str) else (
+        campaign.name if isinstance(campaign, Campaign) and source else "")
+    out.attrs["collected_as"] = json.dumps(
+        {"campaign": name or "", "campaign_file": str(Path(source).resolve()) if source
+         else ""})
     # the constitutive law fitted to the campaign, per model (variant), beside Boyer's
     out.attrs.update(fit_attributes(fit_campaign(out)))
     io.write_atomic(out, steady_path(out_dir) if output is None else Path(output))

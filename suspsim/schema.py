@@ -413,6 +413,9 @@ RUN_ATTRIBUTES = {
 }
 STEADY_ATTRIBUTES = {
     **CF_ATTRIBUTES, **PROVENANCE_ATTRIBUTES,
+    "collected_as": "how the runs were selected, as JSON: the campaign name and the "
+                    "campaign file (absolute path; '' for a whole folder), so that the "
+                    "report collects them again the same way",
     "campaign": "name of the collected campaign (several: comma-separated, and the "
                 "coordinate campaign)",
     "stress_sign_convention": "the sign convention of the stresses",

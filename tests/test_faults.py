@@ -667,3 +667,39 @@ def test_runs_of_other_microstructure_bins_are_named_not_dropped(tmp_path, write
         micro = [v for v in ds.data_vars if "theta" in ds[v].dims]
         assert micro and np.isfinite(ds[micro[0]].sel(run=runs[1].run_id)).all()
         assert np.isnan(ds[micro[0]].sel(run=runs[0].run_id)).all()
+
+
+# -- a lowered strain: said, not silent -----------------------------------------------
+def test_a_lowered_strain_is_said(reference, tmp_path, write_toml):
+    out = tmp_path / "out"
+    shutil.copytree(reference / "runs", out / "runs")
+    lowered = write_toml(TINY.replace("strain = 0.3", "strain = 0.25"), "lower.toml")
+    listing = invoke("list", lowered, "--out", out).output
+    assert "kept at strain 0.3, more than loading.strain = 0.25" in listing, listing
+
+
+def test_report_collects_again_the_way_the_file_was_collected(reference, tmp_path,
+                                                              write_toml):
+    out = tmp_path / "out"
+    shutil.copytree(reference / "runs", out / "runs")
+    with_packing(reference, out)
+    tiny = write_toml(TINY, "tiny.toml")
+    other = write_toml(TINY.replace("inertial_number = 0.05", "inertial_number = 0.07"),
+                       "other.toml")
+    assert invoke("run", other, "--out", out).exit_code == 0  # another campaign's run
+    assert invoke("collect", tiny, "--out", out).exit_code == 0
+    steady = out / "steady.nc"
+    with xr.open_dataset(steady) as ds:
+        assert ds.sizes["run"] == 1
+    old = time.time() - 3600
+    os.utime(steady, (old, old))  # a run finished since: the report collects again
+    result = invoke("report", out, "--figures", "fig13", "--format", "png")
+    assert result.exit_code == 0, result.output
+    with xr.open_dataset(steady) as ds:
+        assert ds.sizes["run"] == 1, "collected again without the campaign file's selection"
+        assert json.loads(ds.attrs["collected_as"])["campaign_file"] == str(tiny.resolve())
+    future = time.time() + 86400
+    os.utime(steady, (future, future))  # a wrong clock: not trusted
+    result = invoke("report", out, "--figures", "fig13", "--format", "png")
+    assert result.exit_code == 0 and "modified in the future" in result.output, result.output
+    assert steady.stat().st_mtime < future - 3600

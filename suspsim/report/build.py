@@ -137,12 +137,8 @@ def load_steady(out_dir: Path, infos: list[RunInfo] | None = None) -> xr.Dataset
     infos = run_infos(out_dir) if infos is None else infos
     path = steady_path(out_dir)
     finished = [r.path.stat().st_mtime for r in infos if r.done]
-    if finished and (not path.exists() or path.stat().st_mtime < max(finished)):
-        included = []
-        if path.exists():
-            with xr.open_dataset(path, engine="netcdf4") as old:
-                included = json.loads(old.attrs.get("included", "[]"))
-        collect.collect(out_dir, include=[p for p in included if Path(p).is_file()])
+    if finished and collect.stale(path, max(finished)):
+        collect.collect_again(out_dir)
     if not path.exists():
         raise FileNotFoundError(
             f"no results in {out_dir}: neither steady.nc nor a finished run in "
