@@ -22,6 +22,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -151,16 +152,22 @@ def infeasible(items: list[RunEntry]) -> list[str]:
     """Why runs cannot be built, one line each naming the task and the fields: the cell
     check of the preparation itself (setup.cell_problem), so that it fails here, before
     anything runs, and not after the other runs."""
-    problems, seen = [], {}
-    for e in items:
-        pid = e.config.packing_id
-        if pid not in seen:  # runs sharing a packing share its cell
-            seen[pid] = setup.cell_problem(e.spec)
-        if seen[pid]:
-            where = ", ".join(f"{k} = {v}" for k, v in e.labels.items())
-            problems.append(f"task {e.task} ({e.run_id}{', ' + where if where else ''}): "
-                            f"{seen[pid]}")
-    return problems
+    seen: dict = {}
+    return [p for p in (cell_problem_of(e, seen) for e in items) if p]
+
+
+def cell_problem_of(e: RunEntry, seen: dict, run_id: str = "") -> str:
+    """infeasible's line for one run ('' if its cell can be built); `seen` caches the cell
+    check by what decides it (the seed, the geometry and the radii: runs that share them
+    share their cell)."""
+    m = e.config.material
+    key = (e.config.seed, e.config.geometry, m.radius_mean, m.radius_halfwidth)
+    if key not in seen:
+        seen[key] = setup.cell_problem(e.spec)
+    if not seen[key]:
+        return ""
+    where = ", ".join(f"{k} = {v}" for k, v in e.labels.items())
+    return f"task {e.task} ({run_id or e.run_id}{', ' + where if where else ''}): {seen[key]}"
 
 
 def status(entry: RunEntry) -> tuple[str, str]:
@@ -188,8 +195,9 @@ def status(entry: RunEntry) -> tuple[str, str]:
         if st in FINISHED and more:
             more = "; ".join([more, *_attempt(paths)])
         if st in FINISHED and not more:
-            note = _unsteady_advice(attrs) if st == "unsteady" else str(attrs.get("error", ""))
-            return st, "; ".join([note, *_attempt(paths)]).strip("; ")
+            notes = [_unsteady_advice(attrs) if st == "unsteady" else str(attrs.get("error", "")),
+                     *_longer(entry, attrs), *_attempt(paths)]
+            return st, "; ".join(n for n in notes if n)
         if st not in FINISHED:
             failed = str(attrs.get("error", ""))
     holder = live_holder(paths.lease)
@@ -238,6 +246,20 @@ def _unsteady_advice(attrs: dict) -> str:
         return (f"shear to strain {needed:.3g} ({needed - reached:.2g} more) for a steady "
                 "state (set loading.strain; `run` continues it)")
     return str(attrs.get("steady_reason", ""))
+
+
+def _longer(entry: RunEntry, attrs: dict) -> list[str]:
+    """A note when the finished run went further than the campaign asks now (its
+    loading.strain was lowered): the longer run is kept, and used whole."""
+    try:
+        have = json.loads(attrs["config"])["loading"]["strain"]
+    except (KeyError, ValueError, TypeError):
+        return []
+    want = entry.config.loading.strain
+    if have <= want + 1e-9:
+        return []
+    return [(f"kept at strain {have:g}, more than loading.strain = {want:g} asks (its "
+             "samples and steady window are those of the longer run)")]
 
 
 def _attempt(paths: RunPaths) -> list[str]:
@@ -300,9 +322,12 @@ def set_aside_unreadable(out_dir: Path, log: Callable[[str], None] | None = None
                          ) -> list[Path]:
     """Move every unreadable dataset in DIR/runs aside (<name>.corrupt), each under its
     run's claim (a run being written is left alone), so that collect and report see the
-    readable ones and `run` recomputes the others; returns the files moved."""
+    readable ones and `run` recomputes the others; returns the files moved. In a folder
+    that is not a suspsim output folder (suspsim_folder) nothing is moved nor made: the
+    unreadable files are named and skipped."""
     log = log or (lambda msg: None)
     moved = []
+    unreadable = []
     for path in sorted(runs_dir(out_dir).glob("*.nc")):
         try:
             io.read_attrs(path)
@@ -313,7 +338,13 @@ def set_aside_unreadable(out_dir: Path, log: Callable[[str], None] | None = None
             log(f"warning: {io.not_permitted(path)}, skipped")
             continue
         except io.CorruptFile as exc:
-            reason = str(exc)
+            unreadable.append((path, str(exc)))
+    if unreadable and not suspsim_folder(out_dir):
+        for path, reason in unreadable:
+            log(f"warning: {reason}: skipped, not moved ({out_dir} does not look like a "
+                "suspsim output folder: no run there has a readable dataset)")
+        return moved
+    for path, reason in unreadable:
         claim = Lease(RunPaths(Path(out_dir), path.stem).lease)
         try:
             if claim.try_acquire() is not None:
@@ -329,6 +360,22 @@ def set_aside_unreadable(out_dir: Path, log: Callable[[str], None] | None = None
             log(f"warning: {reason}: moved aside to {target}; `suspsim run` recomputes it")
             moved.append(target)
     return moved
+
+
+def suspsim_folder(out_dir: Path) -> bool:
+    """Whether `out_dir` is a suspsim output folder, into which collect and report may
+    write (move unreadable datasets aside, take claims): `run` made it (its leases/ or
+    status/ folder is there), or a file of its runs/ reads as a run dataset."""
+    out_dir = Path(out_dir)
+    if (out_dir / "leases").is_dir() or (out_dir / "status").is_dir():
+        return True
+    for path in runs_dir(out_dir).glob("*.nc"):
+        try:
+            if "run_id" in io.read_attrs(path):
+                return True
+        except (OSError, io.CorruptFile):
+            continue
+    return False
 
 
 def _set_aside(path: Path) -> Path | None:
@@ -364,6 +411,7 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float, threads: 
 
 
 def _run_entry(entry, campaign, checkpoint_every, threads, log, on_progress) -> Outcome:
+    global _RUNNING
     if _STOP is not None and _STOP.is_set():
         return Outcome(entry.task, "interrupted", message="not started: the campaign stops")
     claim = Lease(entry.paths.lease)
@@ -378,6 +426,12 @@ def _run_entry(entry, campaign, checkpoint_every, threads, log, on_progress) -> 
         if claim.took_over is not None:
             log(f"task {entry.task} ({entry.run_id}): taking over from "
                 f"{claim.took_over.describe()}, which stopped")
+        p = entry.paths  # under the claim, no write of these is under way: clear the rest
+        removed = io.remove_temporaries((p.dataset, p.checkpoint, p.final_state, p.attempt,
+                                         p.status))
+        if removed:
+            log(f"task {entry.task} ({entry.run_id}): removed {removed} temporary file(s) "
+                "left by an interrupted write")
         if entry.paths.dataset.exists():
             try:
                 attrs = io.read_attrs(entry.paths.dataset)
@@ -396,11 +450,15 @@ def _run_entry(entry, campaign, checkpoint_every, threads, log, on_progress) -> 
         # here, in the thread that runs the kernels: the serial path, a pool worker or a
         # Dask task (the count is per Python thread); 1 = the serial kernels
         set_threads(threads)
-        result = execute(
-            entry.spec, entry.out_dir, campaign=campaign, labels=entry.labels,
-            task=entry.task, log=log, progress_label=None, on_progress=on_progress,
-            checkpoint_every=checkpoint_every,
-        )
+        _RUNNING = True
+        try:
+            result = execute(
+                entry.spec, entry.out_dir, campaign=campaign, labels=entry.labels,
+                task=entry.task, log=log, progress_label=None, on_progress=on_progress,
+                checkpoint_every=checkpoint_every,
+            )
+        finally:
+            _RUNNING = False
     except Interrupted as exc:
         return Outcome(entry.task, "interrupted", message=str(exc))
     except RunFailed as exc:
@@ -421,10 +479,33 @@ def _stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+_RUNNING = False  # in pool workers: a run is being computed (the orphan watch reads it)
+ORPHAN_POLL = 1.0  # s between a worker's looks whether its parent is still there
+
+
+def _watch_parent(parent: int) -> None:
+    """In a pool worker (a daemon thread): once the parent is gone (SIGKILL: it never
+    told the worker to stop, and the pool's queues lead nowhere), stop the running run as
+    SIGTERM would (checkpoint, then stop) and exit; an idle worker exits at once."""
+    asked = False
+    while True:
+        time.sleep(ORPHAN_POLL)
+        if os.getppid() == parent:
+            continue
+        if not _RUNNING:
+            os._exit(0)  # nothing of ours to finish: no queue to report to
+        if not asked:
+            asked = True
+            with contextlib.suppress(OSError):  # the run's handler: checkpoint and stop
+                os.kill(os.getpid(), signal.SIGTERM)
+
+
 def _worker_init(stop, messages=None) -> None:
     global _STOP, _MESSAGES
     _STOP = stop  # runs queued before a stop request must not start
     _MESSAGES = messages
+    threading.Thread(target=_watch_parent, args=(os.getppid(),), name="orphan watch",
+                     daemon=True).start()
     # (the worker's numba threads are set by run_entry, as for every run: --threads, 1 by
     # default since the workers already fill the cores; not through the NUMBA_NUM_THREADS
     # variable: numba refuses a change of it once its threads exist)
@@ -450,7 +531,9 @@ def run_campaign(
     campaign's messages printed above its terminal display too. `stop` (set by the
     caller's signal handler): when it is set between two runs, the next one does not start
     (its outcome is 'interrupted'). Returns the outcomes of the runs
-    that were started or skipped because another process holds them. Raises CampaignError,
+    that were started or skipped because another process holds them. With `task`, that
+    run alone is built (the campaign may have been loaded without expanding it), and the
+    results of earlier ids are not looked for (adopt_renamed). Raises CampaignError,
     before anything runs, when a run's cell cannot be built (InfeasibleRuns) or out_dir
     cannot be written (OutputNotWritable), and ValueError for a thread count numba cannot
     give here (local executor; a Dask worker that cannot fails the run). With Dask, a
@@ -466,9 +549,14 @@ def run_campaign(
     progress = progress or NullProgress()
     if executor != "dask":
         check_threads(threads, workers, log)
-    items = entries(campaign, out_dir)
-    if task is not None and not 0 <= task < len(items):
-        raise IndexError(f"task {task} out of range: the campaign has {len(items)} runs")
+    if task is not None:  # a job-array task costs what its run costs: it alone is built
+        try:
+            p = campaign.planned(task)  # IndexError when out of range
+        except ValueError as exc:  # its configuration does not build
+            raise InfeasibleRuns(f"invalid configuration: {exc}") from None
+        items = [RunEntry(task, p.config, p.labels, Path(out_dir))]
+    else:
+        items = entries(campaign, out_dir)
     problems = infeasible(items)
     if problems:
         raise InfeasibleRuns("cannot build " + "; ".join(problems))
@@ -476,9 +564,8 @@ def run_campaign(
         check_writable(out_dir)
     except OSError as exc:
         raise OutputNotWritable(f"output folder: {exc}") from None
-    adopt_renamed(items, log)
-    if task is not None:
-        items = [items[task]]
+    if task is None:  # (a task alone does not look through every dataset of the folder)
+        adopt_renamed(items, log)
     todo = []
     for e in items:
         st = status(e)[0]
@@ -619,7 +706,12 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report, threads, progress
     if not scheduler:
         raise ValueError("--executor dask needs --scheduler ADDRESS of a running scheduler")
     outcomes = []
-    with Client(scheduler) as client:
+    try:
+        client = Client(scheduler)
+    except OSError as exc:  # nothing listens there, or not a scheduler
+        raise CampaignError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there "
+                            f"({exc})") from None
+    with client:
         futures = {client.submit(run_entry, e, name, checkpoint_every, threads,
                                  command_line=command_line, pure=False,
                                  key=f"suspsim-{e.run_id}"): e.task for e in todo}

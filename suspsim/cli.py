@@ -20,8 +20,8 @@ from . import campaign as camp
 from . import io
 from .collect import CollectWarning
 from .collect import collect as collect_runs
-from .config import ConfigError, load_campaign
-from .progress import CampaignProgress
+from .config import ConfigError, expansion_error, load_campaign
+from .progress import CampaignProgress, terminal_safe
 from .runner import STOP_SIGNALS, StopFlag, stop_on_signals
 from .uncertainty import pm
 
@@ -31,8 +31,34 @@ app = typer.Typer(add_completion=True, no_args_is_help=True, rich_markup_mode="m
 
 EXIT_INTERRUPTED = 75  # EX_TEMPFAIL: stopped on request with a checkpoint, run again
 _MAIN = False  # true when this module is the program (main()), not called in-process
-ARRAY_TASK_VARIABLES = ("SLURM_ARRAY_TASK_ID", "PBS_ARRAYID", "PBS_ARRAY_INDEX", "SGE_TASK_ID",
-                        "LSB_JOBINDEX")
+# the job-array index variables, in the order they are looked at, with the index of the
+# campaign's first task (docs/batch.md): SLURM and PBS arrays take the ranges they are
+# given (ask for 0-(N-1)); SGE and LSF arrays start at 1, so index 1 is task 0
+ARRAY_TASK_VARIABLES = {"SLURM_ARRAY_TASK_ID": 0, "PBS_ARRAYID": 0, "PBS_ARRAY_INDEX": 0,
+                        "SGE_TASK_ID": 1, "LSB_JOBINDEX": 1}
+# values that mean "this job is not an array job": SGE sets SGE_TASK_ID=undefined, LSF sets
+# LSB_JOBINDEX=0 in every job that is not part of an array
+NOT_AN_ARRAY = {"SGE_TASK_ID": ("undefined",), "LSB_JOBINDEX": ("0",)}
+
+
+def array_task(environ) -> tuple[int, str] | None:
+    """(task, variable) from the first job-array variable set in `environ`, or None when
+    none is (or it says the job is not an array job); ValueError naming the variable for
+    a value that is not a non-negative integer or an index below the scheduler's first."""
+    for var, first in ARRAY_TASK_VARIABLES.items():
+        if var not in environ:
+            continue
+        value = environ[var].strip()
+        if value in NOT_AN_ARRAY.get(var, ()):
+            return None
+        if not (value.isascii() and value.isdigit()):
+            raise ValueError(f"${var} = {environ[var]!r} is not a job-array index (a whole "
+                             f"number >= {first}); unset it, or give --task N")
+        if int(value) < first:
+            raise ValueError(f"${var} = {value}: {var.split('_')[0]} array indices start at "
+                             f"{first} (index {first} is task 0); unset it, or give --task N")
+        return int(value) - first, var
+    return None
 
 CampaignArg = Annotated[Path, typer.Argument(help="campaign TOML file")]
 OutOpt = Annotated[
@@ -77,16 +103,16 @@ def _root(
     """suspsim: rheology of dense suspensions by DEM(-PFV)."""
 
 
-def _load(path: Path):
+def _load(path: Path, expand: bool = True):
     try:
-        return load_campaign(path)
+        return load_campaign(path, expand=expand)
     except ConfigError as exc:
-        typer.echo(f"error: {exc}", err=True)
+        _log(f"error: {exc}")
         raise typer.Exit(2) from None
 
 
 def _log(msg: str) -> None:
-    typer.echo(msg, err=True)
+    typer.echo(terminal_safe(msg), err=True)
 
 
 def _fmt(pair) -> str:
@@ -110,6 +136,7 @@ def _table(rows: list[list[str]], width: int | None = None,
     from rich.console import Console
     from rich.table import Table
 
+    rows = [[terminal_safe(c, newlines=False) for c in r] for r in rows]
     width = width or terminal_width()
     header, body = rows[0], rows[1:]
     keep = list(range(len(header)))
@@ -155,6 +182,7 @@ def _table(rows: list[list[str]], width: int | None = None,
 def _lines(rows: list[list[str]]) -> str:
     """A table as one aligned line per row, never wrapped (`list`: a run per line, to
     grep; its last column, the detail, runs on past the terminal's width)."""
+    rows = [[terminal_safe(c, newlines=False) for c in r] for r in rows]
     widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
     return "\n".join(" ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
 
@@ -190,7 +218,9 @@ def run(
     task: Annotated[
         int | None,
         typer.Option("--task", help="run only this task index (job arrays); default: "
-                     "$SLURM_ARRAY_TASK_ID (or PBS, SGE, LSF equivalents) when set"),
+                     "$SLURM_ARRAY_TASK_ID or $PBS_ARRAYID / $PBS_ARRAY_INDEX (as given), "
+                     "$SGE_TASK_ID or $LSB_JOBINDEX (minus 1: their arrays start at 1) when "
+                     "set (docs/batch.md)"),
     ] = None,
     executor: Annotated[
         Executor, typer.Option("--executor", help="local (serial or --workers) or a Dask "
@@ -227,21 +257,27 @@ def run(
     Progress goes to stderr: on a terminal, a campaign bar (runs done / running / failed,
     time left) and a line per running run; otherwise (a batch log) a line per running run
     every --log-every seconds with its strain, steps/s and time left."""
-    campaign = _load(campaign_file)
     display = CampaignProgress(stream=sys.stderr, log_every=log_every, quiet=quiet)
     log = display.log
+    if task is None:
+        try:
+            found = array_task(os.environ)
+        except ValueError as exc:
+            _log(f"error: {exc}")
+            raise typer.Exit(2) from None
+        if found is not None:
+            task, var = found
+            shift = f" = {os.environ[var].strip()} - {ARRAY_TASK_VARIABLES[var]}" if (
+                ARRAY_TASK_VARIABLES[var]) else ""
+            log(f"task {task} from ${var}{shift}")
+    # one task: its run alone is built (`validate` checks them all)
+    campaign = _load(campaign_file, expand=task is None)
     out_dir = out or camp.default_out_dir(campaign)
     command_line = None
     if executor == Executor.dask:  # the workers run elsewhere: paths as this client sees them
         out_dir = out_dir.absolute()
         command_line = _client_command_line({campaign_file: campaign_file.absolute(),
                                              out: out_dir})
-    if task is None:
-        for var in ARRAY_TASK_VARIABLES:
-            if os.environ.get(var, "").isdigit():
-                task = int(os.environ[var])
-                log(f"task {task} from ${var}")
-                break
     done_rows = []
     stop = StopFlag()
     try:
@@ -256,10 +292,10 @@ def run(
                 command_line=command_line, stop=stop,
             )
     except camp.InfeasibleRuns as exc:
-        typer.echo(f"error: {campaign_file}: {exc}", err=True)
+        _log(f"error: {campaign_file}: {exc}")
         raise typer.Exit(2) from None
     except (IndexError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
+        _log(f"error: {exc}")
         raise typer.Exit(2) from None
     if done_rows:
         cols = camp.label_columns([e for e, _ in done_rows])
@@ -272,8 +308,7 @@ def run(
         typer.echo(_table(rows, optional=("I", "T_y [Pa]")))
         unsteady = [(e, o) for e, o in done_rows if o.status == "unsteady"]
         for e, o in unsteady:
-            typer.echo(f"warning: task {e.task} ({e.run_id}) has no steady state: "
-                       f"{o.message}", err=True)
+            _log(f"warning: task {e.task} ({e.run_id}) has no steady state: {o.message}")
     typer.echo(f"results in {out_dir}/runs/")
     held = [o for o in outcomes if o.status == "skipped" and o.message.startswith("held")]
     if held:
@@ -302,23 +337,36 @@ def run(
 @app.command()
 def validate(campaign_file: CampaignArg) -> None:
     """Check the campaign file and print the expanded runs; run nothing."""
-    campaign = _load(campaign_file)
-    items = camp.entries(campaign, Path("."))
-    problems = camp.infeasible(items)
+    campaign = _load(campaign_file, expand=False)
+    # every run is built, resolved and its cell checked, one at a time: only its printed
+    # row is kept (a sweep of 100 000 runs is checked in bounded memory)
+    found, problems, warnings, cells = [], [], [], {}
+    try:
+        for task, p in enumerate(campaign.iter_expand()):
+            e = camp.RunEntry(task, p.config, p.labels, Path("."))
+            r = e.spec
+            problem = camp.cell_problem_of(e, cells, p.run_id)
+            if problem:
+                problems.append(problem)
+            found.append((str(task), p.run_id, e.labels, f"{r.pressure:.4g}",
+                          f"{r.viscosity:.4g}", f"{r.shear_rate:.4g}",
+                          f"{r.law.stiffness:.4g}"))
+            warnings += [f"warning: task {task} ({p.run_id}): {w}" for w in r.warnings()]
+    except ValueError as exc:
+        _log(f"error: {expansion_error(campaign_file, exc)}")
+        raise typer.Exit(2) from None
     if problems:
-        typer.echo(f"error: {campaign_file}: cannot build " + "; ".join(problems), err=True)
+        _log(f"error: {campaign_file}: cannot build " + "; ".join(problems))
         raise typer.Exit(2)
-    cols = camp.label_columns(items)
+    cols: list[str] = []
+    for row in found:
+        cols += [k for k in row[2] if k not in cols]
     rows = [["task", "run_id", *cols, "P [Pa]", "eta [Pa s]", "shear rate [1/s]",
              "kappa [Pa]"]]
-    warnings = []
-    for e in items:
-        r = e.spec
-        rows.append([str(e.task), e.run_id, *_label_cells(e, cols), f"{r.pressure:.4g}",
-                     f"{r.viscosity:.4g}", f"{r.shear_rate:.4g}", f"{r.law.stiffness:.4g}"])
-        warnings += [f"warning: task {e.task} ({e.run_id}): {w}" for w in r.warnings()]
+    rows += [[task, rid, *[str(labels.get(c, "")) for c in cols], *rest]
+             for task, rid, labels, *rest in found]
     typer.echo(_table(rows))
-    typer.echo(f"{len(items)} runs")
+    typer.echo(f"{len(found)} runs")
     for w in warnings:
         typer.echo(w, err=True)
 
@@ -356,6 +404,10 @@ def collect(
             "(repeatable)")
     ] = None,
     fit_unsteady: FitUnsteadyOpt = False,
+    output: Annotated[
+        Path | None, typer.Option("--output", help="where to write the collected dataset "
+                                  "(default DIR/steady.nc; e.g. when DIR is read-only)")
+    ] = None,
 ) -> None:
     """Merge finished runs into DIR/steady.nc: all runs of the folder DIR (warns when it
     holds several campaigns or runs of none), those of --campaign NAME, or exactly the
@@ -381,11 +433,17 @@ def collect(
     camp.set_aside_unreadable(out_dir, log=_log)  # the readable runs only
     with _collect_warnings():
         try:
-            ds = collect_runs(out_dir, selection, include or (), fit_unsteady=fit_unsteady)
+            ds = collect_runs(out_dir, selection, include or (), fit_unsteady=fit_unsteady,
+                              output=output, source=str(source) if source.is_file() else "")
         except (FileNotFoundError, ValueError) as exc:
-            typer.echo(f"error: {exc}", err=True)
+            _log(f"error: {exc}")
             raise typer.Exit(2) from None
-    typer.echo(f"{ds.sizes['run']} runs collected into {out_dir / 'steady.nc'}")
+        except io.WriteError as exc:
+            _log(f"error: {exc}" + ("" if output else "; give --output FILE to write the "
+                                     "collected dataset elsewhere"))
+            raise typer.Exit(1) from None
+    target = output or out_dir / "steady.nc"
+    typer.echo(f"{ds.sizes['run']} runs collected into {target}")
 
 
 @contextmanager
@@ -399,7 +457,7 @@ def _collect_warnings():
         finally:
             for w in caught:
                 if issubclass(w.category, CollectWarning):
-                    typer.echo(f"warning: {w.message}", err=True)
+                    _log(f"warning: {w.message}")
                 else:
                     warnings.showwarning(w.message, w.category, w.filename, w.lineno)
 
@@ -459,7 +517,17 @@ def report(
                                       reference_variant=reference_variant,
                                       fit_unsteady=fit_unsteady)
     except (FileNotFoundError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
+        _log(f"error: {exc}")
+        raise typer.Exit(2) from None
+    except io.WriteError as exc:
+        _log(f"error: {exc} (report writes DIR/report/ and DIR/steady.nc: copy the folder "
+             "somewhere writable, or collect with --output and report from the copy)")
+        raise typer.Exit(1) from None
+    except (OSError, KeyError, io.CorruptFile) as exc:  # a truncated or foreign steady.nc
+        what = f"{type(exc).__name__}: {exc}" if isinstance(exc, KeyError) else str(exc)
+        _log(f"error: {out_dir}: the report cannot read its results ({what}); is "
+             f"{out_dir / 'steady.nc'} a collected dataset of suspsim? Remove it and the "
+             "report collects the runs again")
         raise typer.Exit(2) from None
     typer.echo(f"report in {path} and {path.with_suffix('.html').name}")
 

@@ -14,6 +14,7 @@ engine nor numba.
 from __future__ import annotations
 
 import json
+import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -56,6 +57,14 @@ def _read_all(out_dir: Path) -> list[xr.Dataset]:
         try:
             ds = io.read_run(path)
             io.check_run_dataset(ds.attrs, path)
+            RunConfig.model_validate_json(ds.attrs["config"])
+        except (KeyError, ValueError) as exc:  # no configuration, or one this version lacks
+            what = (f"{exc.error_count()} unknown or invalid configuration field(s), e.g. "
+                    f"{'.'.join(map(str, exc.errors()[0]['loc']))}"
+                    if hasattr(exc, "errors") else f"no configuration ({exc})")
+            _warn(f"{path}: its configuration cannot be read by this suspsim ({what}: "
+                  "written by another version?): skipped")
+            continue
         except io.ForeignFile as exc:
             _warn(f"{exc}: skipped (`suspsim run` moves it aside and recomputes the run)")
             continue
@@ -132,8 +141,59 @@ def select_runs(out_dir: Path, campaign: str | Campaign | None = None,
     return rows
 
 
+CLOCK_SLACK = 60.0  # s: a steady.nc modified further in the future is not trusted
+
+
+def stale(path: Path, newest_run: float) -> bool:
+    """Whether the collected dataset at `path` must be made again: missing, older than
+    the newest finished run (its mtime `newest_run`), or modified in the future (a wrong
+    clock: its age says nothing; warned)."""
+    if not path.exists():
+        return True
+    mtime = path.stat().st_mtime
+    if mtime > time.time() + CLOCK_SLACK:
+        _warn(f"{path} was modified in the future ({mtime - time.time():.0f} s ahead of this "
+              "clock): its age says nothing, collected again")
+        return True
+    return mtime < newest_run
+
+
+def collect_again(out_dir: Path) -> xr.Dataset:
+    """Collect DIR/steady.nc again the way it was made (collected_as: the campaign file
+    or name it was restricted to, and its includes), saying what cannot be done again (a
+    campaign file or an include that is gone)."""
+    out_dir = Path(out_dir)
+    path = steady_path(out_dir)
+    how: dict = {}
+    included: list[str] = []
+    if path.exists():
+        try:
+            with xr.open_dataset(path, engine="netcdf4") as old:
+                how = json.loads(old.attrs.get("collected_as", "{}") or "{}")
+                included = json.loads(old.attrs.get("included", "[]"))
+        except (OSError, ValueError) as exc:
+            _warn(f"{path} cannot be read ({exc}): the whole folder is collected again")
+    selection: str | Campaign | None = how.get("campaign") or None
+    source = str(how.get("campaign_file") or "")
+    if source:
+        from .config import ConfigError, load_campaign
+
+        try:
+            selection = load_campaign(source)
+        except ConfigError as exc:
+            _warn(f"{path} was collected from the campaign file {source}, which cannot be "
+                  f"read now ({exc}): its runs are selected by campaign name instead")
+            source = ""
+    gone = [p for p in included if not Path(p).is_file()]
+    if gone:
+        _warn(f"{path} included {', '.join(gone)}, which {'is' if len(gone) == 1 else 'are'}"
+              " gone: their runs are left out now")
+    return collect(out_dir, selection, [p for p in included if p not in gone], source=source)
+
+
 def collect(out_dir: Path, campaign: str | Campaign | None = None,
-            include: Sequence[Path] = (), fit_unsteady: bool = False) -> xr.Dataset:
+            include: Sequence[Path] = (), fit_unsteady: bool = False,
+            output: Path | None = None, source: str = "") -> xr.Dataset:
     """Merge the finished runs' steady-state results into one dataset on dimension `run`
     (indexed by the run ids; which runs: see the module docstring), with coordinates for
     what the campaign varies (I_v: the nominal value; the measured one is I_v_measured;
@@ -146,7 +206,10 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
     or from an earlier copy of DIR, whose runs are added to those of DIR: a run in both is
     taken from DIR, and the campaign selection applies to them too (with a campaign file,
     its labels and task numbers). The fit is made again over all the runs, the unsteady
-    ones only with fit_unsteady."""
+    ones only with fit_unsteady. output: where to write it instead of DIR/steady.nc
+    (io.WriteError if it cannot be written). source: the campaign file `campaign` was read
+    from, recorded (attribute collected_as, with the campaign name) so that collect_again
+    selects the same runs."""
     out_dir = Path(out_dir)
     included = [_read_collected(Path(p)) for p in include]
     elsewhere = frozenset(str(r) for ds in included for r in ds.run.values)
@@ -185,10 +248,17 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
                      n_runs=out.sizes["run"])
     if include:  # for the report, which collects again when a run finishes later
         out.attrs["included"] = json.dumps([str(p) for p in include])  # as given
+    # a campaign file is recorded when its path is known (source); without it the
+    # selection cannot be made again (collect_again takes the whole folder)
+    name = campaign if isinstance(campaign, str) else (
+        campaign.name if isinstance(campaign, Campaign) and source else "")
+    out.attrs["collected_as"] = json.dumps(
+        {"campaign": name or "", "campaign_file": str(Path(source).resolve()) if source
+         else ""})
     # the constitutive law fitted to the campaign, per model (variant), beside Boyer's
     out.attrs.update(fit_attributes(fit_campaign(out, unsteady=fit_unsteady)),
                      fit_with_unsteady=int(fit_unsteady))
-    io.write_atomic(out, steady_path(out_dir))
+    io.write_atomic(out, steady_path(out_dir) if output is None else Path(output))
     return out
 
 
@@ -252,7 +322,12 @@ def _read_collected(path: Path) -> xr.Dataset:
     """A steady.nc given to collect's include, with a coordinate campaign on `run`."""
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such collected dataset")
-    ds = xr.load_dataset(path)
+    try:
+        ds = xr.load_dataset(path, engine="netcdf4")
+    except Exception as exc:  # noqa: BLE001 - truncated, not netCDF, ...: say which file
+        reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        raise ValueError(f"{path}: not a readable collected dataset (steady.nc): "
+                         f"{reason}") from None
     if "run" not in ds.dims or "task" not in ds.coords:
         raise FileNotFoundError(f"{path}: not a collected dataset (steady.nc) of suspsim")
     # the campaign of a single-campaign file is its attribute; a file collected before the
@@ -297,13 +372,27 @@ def _steady_attrs(name: str) -> dict[str, str]:
         return {"units": "1", "long_name": name}
 
 
+_BINNED = {"theta": "microstructure", "y": "gap profiles"}  # what each binned dimension is
+
+
 def _binned(rows: list[xr.Dataset], dim: str, names: tuple[str, ...]) -> xr.Dataset:
     """The runs' steady-window variables on dimension `dim` (theta: microstructure, y:
     gap profiles) as (run, dim); NaN rows for runs without them. Empty when no run has
-    them or the bins differ between runs."""
+    them. When the runs' bins differ (output.microstructure_bins, output.profile_bins),
+    those of the most runs are kept and the others' rows are NaN, with a warning naming
+    them."""
     with_dim = [ds for ds in rows if dim in ds.dims]
-    if not with_dim or any(ds.sizes[dim] != with_dim[0].sizes[dim] for ds in with_dim):
+    if not with_dim:
         return xr.Dataset()
+    sizes = [ds.sizes[dim] for ds in with_dim]
+    size = max(sorted(set(sizes)), key=sizes.count)  # the most common; the fewest on a tie
+    if len(set(sizes)) > 1:
+        others = [str(ds.attrs.get("run_id", "?")) for ds in with_dim if ds.sizes[dim] != size]
+        counts = ", ".join(f"{n} bins: {sizes.count(n)}" for n in sorted(set(sizes)))
+        _warn(f"the runs' {dim} bins differ ({counts} runs): kept those of the runs with "
+              f"{size} bins; no {_BINNED.get(dim, dim)} for {_runs(len(others))}: "
+              f"{_short(others)}")
+        with_dim = [ds for ds in with_dim if ds.sizes[dim] == size]
     centres = with_dim[0][dim]
     out = {}
     for name in names:
@@ -311,7 +400,7 @@ def _binned(rows: list[xr.Dataset], dim: str, names: tuple[str, ...]) -> xr.Data
             continue
         values = np.full((len(rows), centres.size), np.nan)
         for k, ds in enumerate(rows):
-            if name in ds:
+            if name in ds and ds.sizes.get(dim) == centres.size:
                 values[k] = ds[name].values
         out[name] = (("run", dim), values, schema.steady_variable(name).attrs)
     return xr.Dataset(out, coords={dim: (dim, centres.values, schema.steady_variable(dim).attrs)})

@@ -389,6 +389,8 @@ RUN_ATTRIBUTES = {
     "steady_method": "how the steady window was chosen and the errors computed",
     "stress_sign_convention": "the sign convention of the stresses",
     "packing_id": "id of the prepared packing the run started from",
+    "threads": "numba threads the run's kernels used (its last invocation; results are "
+               "bit-identical for one thread count only)",
     "format_version": "version of the run dataset's format (absent: written before it was "
                       "recorded); a newer one than the reading suspsim knows is skipped",
     "n_particles": "number of spheres",
@@ -416,6 +418,9 @@ RUN_ATTRIBUTES = {
 }
 STEADY_ATTRIBUTES = {
     **CF_ATTRIBUTES, **PROVENANCE_ATTRIBUTES,
+    "collected_as": "how the runs were selected, as JSON: the campaign name and the "
+                    "campaign file (absolute path; '' for a whole folder), so that the "
+                    "report collects them again the same way",
     "campaign": "name of the collected campaign (several: comma-separated, and the "
                 "coordinate campaign)",
     "stress_sign_convention": "the sign convention of the stresses",

@@ -583,3 +583,137 @@ def test_a_sweep_over_a_whole_table_is_refused(tmp_path, write_toml, sweep):
         assert result.exit_code == 2, result.output
         assert str(path) in result.output and words in result.output, result.output
     assert not (out / "runs").exists()
+
+
+# -- read-only commands do not write into a folder that is not suspsim's ------------------
+def test_collect_and_report_leave_a_foreign_folder_alone(tmp_path):
+    out = tmp_path / "notes"
+    (out / "runs").mkdir(parents=True)
+    mine = {"a.nc": b"my notes, not netCDF\n", "b.nc": b"\x89PNG\r\n\x1a\n an image"}
+    for name, data in mine.items():
+        (out / "runs" / name).write_bytes(data)
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    for command in (["collect", out], ["report", out, "--figures", "fig13",
+                                       "--format", "png"]):
+        result = invoke(*command)
+        assert result.exit_code == 2, result.output
+        assert "a.nc is unreadable" in result.output and "not moved" in result.output
+        assert sorted(p.relative_to(out) for p in out.rglob("*")) == before  # nothing made
+    for name, data in mine.items():
+        assert (out / "runs" / name).read_bytes() == data
+
+
+# -- no tracebacks: broken inputs and environments are named -----------------------------
+def test_collect_include_of_a_broken_file_names_it(reference, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(reference / "runs", out / "runs")
+    assert invoke("collect", out).exit_code == 0
+    good = (out / "steady.nc").read_bytes()
+    for name, data in (("truncated.nc", good[: len(good) // 2]), ("notes.nc", b"hello\n")):
+        bad = tmp_path / name
+        bad.write_bytes(data)
+        result = invoke("collect", out, "--include", bad)
+        assert result.exit_code == 2, result.output
+        assert f"{bad}: not a readable collected dataset" in result.output, result.output
+
+
+def test_deeply_nested_toml_is_a_config_error(write_toml):
+    path = write_toml("x = " + "[" * 500 + "]" * 500 + "\n[base]\n")
+    result = invoke("validate", path)
+    assert result.exit_code == 2 and "nested too deeply" in result.output, result.output
+
+
+def test_a_dataset_of_a_newer_configuration_is_named_and_skipped(reference, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(reference / "runs", out / "runs")
+    (path,) = sorted((out / "runs").glob("*.nc"))
+    ds = io.read_run(path)
+    cfg = json.loads(ds.attrs["config"])
+    cfg["numerics"]["a_field_of_tomorrow"] = 1
+    ds.attrs["config"] = json.dumps(cfg)
+    io.write_atomic(ds, path)
+    result = invoke("collect", out)  # the only run: skipped, then nothing to collect
+    assert result.exit_code == 2, result.output
+    assert f"{path}: its configuration cannot be read by this suspsim" in result.output
+    assert "numerics.a_field_of_tomorrow" in result.output and path.exists()
+
+
+def test_report_on_a_broken_steady_nc_and_collect_elsewhere(reference, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(reference / "runs", out / "runs")
+    (out / "steady.nc").write_bytes(b"CDF\x01 truncated")  # newer than the runs
+    result = invoke("report", out, "--figures", "fig13", "--format", "png")
+    assert result.exit_code == 2, result.output
+    assert "the report cannot read its results" in result.output
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    result = invoke("collect", out, "--output", blocked / "steady.nc")
+    assert result.exit_code == 1 and f"cannot write {blocked / 'steady.nc'}" in result.output
+    result = invoke("collect", out, "--output", tmp_path / "elsewhere.nc")
+    assert result.exit_code == 0 and "elsewhere.nc" in result.output, result.output
+    assert io.read_run(tmp_path / "elsewhere.nc").sizes["run"] == 1
+
+
+def test_an_unreachable_dask_scheduler_is_an_error(tmp_path, write_toml):
+    pytest.importorskip("distributed")
+    path = write_toml(TINY)
+    result = invoke("run", path, "--out", tmp_path / "out", "--executor", "dask",
+                    "--scheduler", "tcp://127.0.0.1:1")
+    assert result.exit_code == 2, result.output
+    assert "--scheduler tcp://127.0.0.1:1: cannot reach a Dask scheduler" in result.output
+
+
+# -- runs of other bins in one folder: named, not dropped silently ------------------------
+
+def test_runs_of_other_microstructure_bins_are_named_not_dropped(tmp_path, write_toml):
+    # two runs of 12 and 18 bins (a tie: the fewer bins are kept), the other one named
+    path = write_toml(TINY + '[sweep]\nfield = "output.microstructure_bins"\n'
+                      "values = [18, 12]\n")
+    runs = load_campaign(path).runs()
+    out = tmp_path / "out"
+    assert invoke("run", path, "--out", out).exit_code == 0
+    result = invoke("collect", out)
+    assert result.exit_code == 0, result.output
+    assert "theta bins differ (12 bins: 1, 18 bins: 1 runs)" in result.output, result.output
+    assert f"no microstructure for 1 run: {runs[0].run_id}" in result.output
+    with xr.open_dataset(out / "steady.nc") as ds:
+        assert ds.sizes["theta"] == 12
+        micro = [v for v in ds.data_vars if "theta" in ds[v].dims]
+        assert micro and np.isfinite(ds[micro[0]].sel(run=runs[1].run_id)).all()
+        assert np.isnan(ds[micro[0]].sel(run=runs[0].run_id)).all()
+
+
+# -- a lowered strain: said, not silent -----------------------------------------------
+def test_a_lowered_strain_is_said(reference, tmp_path, write_toml):
+    out = tmp_path / "out"
+    shutil.copytree(reference / "runs", out / "runs")
+    lowered = write_toml(TINY.replace("strain = 0.3", "strain = 0.25"), "lower.toml")
+    listing = invoke("list", lowered, "--out", out).output
+    assert "kept at strain 0.3, more than loading.strain = 0.25" in listing, listing
+
+
+def test_report_collects_again_the_way_the_file_was_collected(reference, tmp_path,
+                                                              write_toml):
+    out = tmp_path / "out"
+    shutil.copytree(reference / "runs", out / "runs")
+    with_packing(reference, out)
+    tiny = write_toml(TINY, "tiny.toml")
+    other = write_toml(TINY.replace("inertial_number = 0.05", "inertial_number = 0.07"),
+                       "other.toml")
+    assert invoke("run", other, "--out", out).exit_code == 0  # another campaign's run
+    assert invoke("collect", tiny, "--out", out).exit_code == 0
+    steady = out / "steady.nc"
+    with xr.open_dataset(steady) as ds:
+        assert ds.sizes["run"] == 1
+    old = time.time() - 3600
+    os.utime(steady, (old, old))  # a run finished since: the report collects again
+    result = invoke("report", out, "--figures", "fig13", "--format", "png")
+    assert result.exit_code == 0, result.output
+    with xr.open_dataset(steady) as ds:
+        assert ds.sizes["run"] == 1, "collected again without the campaign file's selection"
+        assert json.loads(ds.attrs["collected_as"])["campaign_file"] == str(tiny.resolve())
+    future = time.time() + 86400
+    os.utime(steady, (future, future))  # a wrong clock: not trusted
+    result = invoke("report", out, "--figures", "fig13", "--format", "png")
+    assert result.exit_code == 0 and "modified in the future" in result.output, result.output
+    assert steady.stat().st_mtime < future - 3600

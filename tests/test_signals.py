@@ -6,18 +6,22 @@ written loses no final state (an extension continues from it).
 Tiny systems (N = 200); the folders reuse the packing of one reference run.
 """
 
+import contextlib
+import json
+import os
 import signal
 import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
 from test_faults import FINISHED, TINY, finish, invoke, spawn, wait_for, with_packing
 
-from suspsim import io
+from suspsim import io, lease
 from suspsim.config import load_campaign
 from suspsim.layout import RunPaths
 
@@ -124,3 +128,62 @@ def test_sigkill_while_the_final_state_is_written_loses_nothing(reference, tmp_p
     assert "continues from its final state" in err
     with xr.open_dataset(paths.dataset) as ds:
         assert float(ds.strain_measured[-1]) >= 0.35 - 1e-9
+
+
+def test_pool_workers_of_a_killed_parent_checkpoint_and_exit(reference, tmp_path,
+                                                             write_toml):
+    path = write_toml(LONG + '[sweep]\nfield = "loading.inertial_number"\n'
+                      'values = [0.05, 0.06, 0.07]\n')
+    runs = load_campaign(path).runs()
+    out = with_packing(reference, tmp_path / "out")
+    proc = spawn("run", path, "--out", out, "--workers", "2")
+    status = [RunPaths(out, r.run_id).status for r in runs[:2]]
+    deadline = time.monotonic() + 120
+    while not all(s.exists() for s in status):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.1)
+    workers = [json.loads(s.read_text())["pid"] for s in status]
+    proc.kill()  # SIGKILL: the workers are not told
+    proc.wait()
+    deadline = time.monotonic() + 60
+    while any(lease.pid_alive(pid) for pid in workers):
+        if time.monotonic() > deadline:
+            for pid in workers:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
+            pytest.fail("the workers of a killed parent did not exit")
+        time.sleep(0.2)
+    for r in runs[:2]:  # each stopped its run with a checkpoint, as on SIGTERM
+        assert RunPaths(out, r.run_id).checkpoint.exists()
+    assert not RunPaths(out, runs[2].run_id).checkpoint.exists()
+
+
+def test_temporaries_of_killed_writes_are_cleared_and_writes_are_flushed(
+        reference, tmp_path, write_toml, monkeypatch):
+    path = write_toml(TINY)
+    rid = run_id(path)
+    out = with_packing(reference, tmp_path / "out")
+    paths = RunPaths(out, rid)
+    left = [paths.checkpoint.with_name(f".{rid}.npz.k1l2d3.tmp"),
+            paths.dataset.with_name(f".{rid}.nc.a9b8c7.tmp"),
+            paths.final_state.with_name(f".{rid}.npz.zz11yy.tmp")]
+    other = paths.dataset.with_name(".0123456789ab.nc.a9b8c7.tmp")  # another run's
+    for tmp in [*left, other]:
+        tmp.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_bytes(b"PK\x03\x04 half a checkpoint")
+    synced = []
+    real = os.fsync
+
+    def fsync(fd):
+        synced.append(os.readlink(f"/proc/self/fd/{fd}"))
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    result = invoke("run", path, "--out", out)
+    assert result.exit_code == 0, result.output
+    assert "removed 3 temporary file(s) left by an interrupted write" in result.output
+    assert not any(t.exists() for t in left) and other.exists()
+    # the dataset, the final state and their folders were flushed to disk
+    for target in (paths.dataset, paths.final_state):
+        assert str(target.parent) in synced
+        assert any(Path(s).name.startswith(f".{target.name}.") for s in synced), synced
