@@ -62,3 +62,19 @@ def test_the_package_kernels_are_cached_by_their_digest():
     digest = k.kernels_digest(Path(k.__file__).parent)[:16]
     assert f"suspsim-{digest}" in lubrication.lubrication._cache._cache_path
     assert f"suspsim-{digest}" not in (numba.config.CACHE_DIR or "")  # restored
+
+
+def test_a_cache_that_cannot_be_written_falls_back_to_the_temporary_folder(tmp_path):
+    """NUMBA_CACHE_DIR on a path that cannot be a folder (as a read-only cache would be):
+    the kernels still load, cached under the temporary folder, instead of numba refusing
+    to cache them at import."""
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("")
+    code = ("import tempfile; from suspsim._kernels import lubrication as l; "
+            "print(l.lubrication._cache._cache_path.startswith(tempfile.gettempdir()))")
+    env = {"PATH": "/usr/bin:/bin", "NUMBA_CACHE_DIR": str(blocker / "cache"),
+           "TMPDIR": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, check=False, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "True"

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import os
+import tempfile
 from pathlib import Path
 
 
@@ -22,16 +24,29 @@ def kernels_digest(folder: Path) -> str:
     return h.hexdigest()
 
 
+def _writable(folder: Path) -> bool:
+    """Whether `folder` exists or can be made, and can be written."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(folder, os.W_OK)
+
+
 def load_kernels(package: str, folder: Path) -> None:
     """Import every module of `package` (in `folder`) with numba's cache directory set, for
     their decoration, to suspsim-<digest> under NUMBA_CACHE_DIR (if set) or under the
-    folder's __pycache__; the directory numba used before is restored afterwards, so that
-    other packages' caches stay where they were."""
+    folder's __pycache__, or, where that cannot be written (a read-only installation or
+    cache), under the system's temporary folder; the directory numba used before is
+    restored afterwards, so that other packages' caches stay where they were."""
     import numba
 
     previous = numba.config.CACHE_DIR
-    base = Path(previous) if previous else folder / "__pycache__"
-    numba.config.CACHE_DIR = str(base / f"suspsim-{kernels_digest(folder)[:16]}")
+    name = f"suspsim-{kernels_digest(folder)[:16]}"
+    target = (Path(previous) if previous else folder / "__pycache__") / name
+    if not _writable(target):  # a read-only installation or cache: numba would refuse
+        target = Path(tempfile.gettempdir()) / f"suspsim-numba-{os.getuid()}" / name
+    numba.config.CACHE_DIR = str(target)
     try:
         for f in sorted(folder.glob("*.py")):
             if f.stem != "__init__":
