@@ -268,6 +268,7 @@ def _from_runs(rows: list[tuple[xr.Dataset, dict, int]]) -> xr.Dataset:
     coords: dict[str, list] = {k: [] for k in COORDINATES}
     extra: dict[str, list] = {}  # sweep labels
     campaigns: list[str] = []
+    configs: list[str] = []
     data: dict[str, list] = {}
     names = sorted({v[: -len("_steady")] for ds, _, _ in rows for v in ds.data_vars
                     if v.endswith("_steady")})
@@ -302,6 +303,7 @@ def _from_runs(rows: list[tuple[xr.Dataset, dict, int]]) -> xr.Dataset:
             data.setdefault(var, []).append(float(ds[var]) if var in ds else np.nan)
         for var in schema.RUN_COST:
             data.setdefault(var.name, []).append(float(a.get(var.name, np.nan)))
+        configs.append(str(a["config"]))
     out = xr.Dataset(
         {k: ("run", np.asarray(v), _steady_attrs(k)) for k, v in data.items()},
         coords={k: ("run", np.asarray(v), schema.steady_variable(k).attrs)
@@ -313,6 +315,8 @@ def _from_runs(rows: list[tuple[xr.Dataset, dict, int]]) -> xr.Dataset:
                                        schema.label_variable(key, ("run",)).attrs)})
     out = out.assign_coords(campaign=("run", np.asarray(campaigns),
                                       schema.CAMPAIGN_COORD.attrs))
+    out[schema.RUN_CONFIG.name] = ("run", np.asarray(configs, dtype=object),
+                                   schema.RUN_CONFIG.attrs)
     datasets = [ds for ds, _, _ in rows]
     out = out.merge(_binned(datasets, "theta", MICRO_PROFILES))
     return out.merge(_binned(datasets, "y", (*PROFILES, *PROFILE_ERRORS)))
@@ -340,6 +344,9 @@ def _read_collected(path: Path) -> xr.Dataset:
     for var in schema.RUN_COST:
         if var.name not in ds:
             ds[var.name] = ("run", np.full(ds.sizes["run"], np.nan), var.attrs)
+    if schema.RUN_CONFIG.name not in ds:
+        ds[schema.RUN_CONFIG.name] = ("run", np.full(ds.sizes["run"], "", dtype=object),
+                                      schema.RUN_CONFIG.attrs)
     return ds
 
 

@@ -271,6 +271,10 @@ RUN_COST = (
         "(of the last one only for a run resumed from a checkpoint of before this was "
         "kept)"),
 )
+# each run's whole configuration, so that steady.nc alone says how every run was made
+RUN_CONFIG = Var("config", ("run",), TEXT, "the run's full configuration, every field, as "
+                 "JSON (the attribute config of its run dataset; '' for a run collected "
+                 "before it was kept)")
 CAMPAIGN_COORD = Var("campaign", ("run",), TEXT,
                      "campaign of the run (only when runs of several campaigns are merged)")
 
@@ -295,7 +299,7 @@ def steady_variables() -> list[Var]:
     out += [Var("steady_strain_start", ("run",), "1", "strain at the start of the steady "
                 "window"),
             Var("steady_strain_end", ("run",), "1", "strain at the end of the steady window"),
-            *RUN_COST]
+            *RUN_COST, RUN_CONFIG]
     for v in run_variables():
         if v.dims in (("theta",), ("y",)) and v.name not in ("theta", "y"):
             out.append(Var(v.name, ("run", *v.dims), v.units, v.long_name))

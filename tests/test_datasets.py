@@ -562,6 +562,30 @@ def test_collect_keeps_each_runs_code_and_cost(mixed, tmp_path):
         assert on_disk.git_commit.values.tolist() == ds.git_commit.values.tolist()
 
 
+def test_collect_keeps_each_runs_whole_configuration(mixed, tmp_path):
+    """steady.nc holds every run's full configuration (the run dataset's attribute config),
+    on disk too, so that the collected file alone says how each run was made; an older
+    collected file without it merges with ''."""
+    toml, folder = mixed
+    campaign = load_campaign(toml)
+    full, _ = _collect(folder, campaign)
+    configs = {r.run_id: r for r in campaign.runs()}
+    assert set(configs) & set(full.run.values.tolist())
+    for run_id in full.run.values.tolist():
+        stored = RunConfig.model_validate_json(str(full.config.sel(run=run_id).values))
+        assert stored.run_id == run_id
+        if run_id in configs:
+            assert stored == configs[run_id]
+    with xr.open_dataset(folder / "steady.nc") as on_disk:
+        assert on_disk.config.values.tolist() == full.config.values.tolist()
+    older = xr.load_dataset(folder / "steady.nc").drop_vars(["config"])
+    older.to_netcdf(tmp_path / "older.nc")
+    first = next(i for i in configs if i in full.run.values.tolist())
+    (folder / "runs" / f"{first}.nc").unlink()
+    ds, _ = _collect(folder, campaign, [tmp_path / "older.nc"])
+    assert str(ds.config.sel(run=first).values) == ""
+
+
 def test_collect_command_line(mixed, tmp_path):
     toml, folder = mixed
     result = cli.invoke(app, ["collect", str(folder)])
