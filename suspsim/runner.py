@@ -124,7 +124,8 @@ class ShearRun:
         vtk.write_snapshot(
             self.vtk_dir, self.n_snapshots, x=s.x, v=s.v, omega=s.omega,
             radius=s.radius, group=s.group, force=sim.force, torque=sim.torque,
-            length=s.length, width=s.width, height=s.height, pairs=pairs, time=s.time,
+            length=s.length, width=s.width, height=s.height, pairs=pairs, time=s.strain,
+            simulated_time=s.time,
         )
         self.n_snapshots += 1
         self.last_snapshot_strain = s.strain

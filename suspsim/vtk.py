@@ -21,7 +21,8 @@ reader, e.g. ParaView refreshing, never sees a partial file):
   data part (0 edge, 1 bottom plate, 2 top plate, the codes of `group`). A few kB.
 
 All three carry the cell size as field data: length (x period), width (z period), height
-(top plate position) [m], and TimeValue [s] when `time` is given.
+(top plate position) [m]; TimeValue when `time` is given (a run gives its shear strain, so
+that ParaView's time axis is the strain) and simulated_time [s] when given.
 
 - ``particles.pvd``, ``network.pvd``, ``box.pvd``: ParaView collection files, one DataSet
   per numbered file up to `index` with its TimeValue as timestep (the index when no time
@@ -163,6 +164,7 @@ def write_snapshot(
     height: float,
     pairs: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
     time: float | None = None,
+    simulated_time: float | None = None,
 ) -> tuple[Path, Path]:
     """Write particles_{index:04d}.vtu, network_{index:04d}.vtu and box_{index:04d}.vtu
     into `folder`, then rewrite particles.pvd, network.pvd and box.pvd to list snapshots
@@ -174,8 +176,10 @@ def write_snapshot(
     length, width: periodic lengths in x and z [m]; height: top plate position [m];
     pairs: kind name ("contact", "lubrication") -> (pi [p] int, pj [p] int, force_on_i
     [p, 3] N, the force of that kind on i from j); pairs whose force is exactly zero are
-    skipped; time: simulated time [s], written as TimeValue for ParaView's time axis.
-    Returns the particles and network paths. The folder is created if needed.
+    skipped; time: the snapshot's place on ParaView's time axis, written as TimeValue
+    (a run writes its shear strain); simulated_time [s], written as field data
+    simulated_time. Returns the particles and network paths. The folder is created if
+    needed.
     """
     x = _array(x, "x", (-1, 3))
     n = len(x)
@@ -193,6 +197,8 @@ def write_snapshot(
     cell_size = {"length": float(length), "width": float(width), "height": float(height)}
     if time is not None:
         cell_size["TimeValue"] = float(time)
+    if simulated_time is not None:
+        cell_size["simulated_time"] = float(simulated_time)
 
     particles_path, network_path = snapshot_paths(folder, index)
     particles_path.parent.mkdir(parents=True, exist_ok=True)

@@ -313,7 +313,8 @@ def test_force_network_slab_keeps_the_central_interactions(tmp_path):
 
 def test_a_run_lists_its_snapshots_in_the_collections(tmp_path):
     """execute() with the default snapshot_interval on a short run: snapshots at strain 0
-    and of the final state, listed by the three .pvd files with the dataset's times."""
+    and of the final state, listed by the three .pvd files on a time axis of shear strain
+    (the simulated time beside it as field data)."""
     from suspsim import runner
     from suspsim.config import Output
     from suspsim.io import read_run
@@ -334,6 +335,8 @@ def test_a_run_lists_its_snapshots_in_the_collections(tmp_path):
         assert [name for _, name in rows] == [f"{series}_{k:04d}.vtu" for k in range(3)]
         times = [t for t, _ in rows]
         assert times[0] == 0.0 and times == sorted(times) and len(set(times)) == 3
-        assert times[-1] == pytest.approx(float(ds.time[-1]))
+        assert times[-1] == pytest.approx(float(ds.strain_measured[-1]))
+        assert times[1] == pytest.approx(0.05, abs=1e-3)  # the snapshot at strain 0.05
     box = meshio.read(folder / "box_0002.vtu")
+    assert box.field_data["simulated_time"][0] == pytest.approx(float(ds.time[-1]))
     assert box.field_data["height"][0] == pytest.approx(float(ds.height[-1]))
