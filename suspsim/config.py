@@ -338,10 +338,12 @@ class Numerics(_Model):
         "normal lubrication element takes the mean of the step's old and new velocities "
         "from the backward-Euler solve (its coefficient k_n dt/(2 (1 + k_n dt/nu_n)) joins "
         "the dashpot matrix), so that its springs leave the time step and a wet run steps "
-        "at the contacts' limit (maxwell_dt_factor has nothing left to act on); not "
-        "validated in shear yet, and it damps the film springs' own oscillation "
-        "numerically (docs/model.md section 2); false: each pair's element is stepped on "
-        "its own at the step's old velocities, its springs counted in the time step")
+        "at the contacts' limit (maxwell_dt_factor has nothing left to act on); it damps "
+        "the film springs' own oscillation numerically and moved mu by +3.2 % (7 paired "
+        "errors) at I_v = 0.02, so maxwell_dt_factor = 0.5, which reaches the same step, is "
+        "the more accurate way there (docs/model.md section 2); false: each pair's element "
+        "is stepped on its own at the step's old velocities, its springs counted in the "
+        "time step")
 
     @model_validator(mode="after")
     def _maxwell_in_solve_needs_the_solve(self) -> Numerics:
