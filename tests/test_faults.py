@@ -132,15 +132,34 @@ def ids(toml):
     return [r.run_id for r in c.runs()], c.runs()[0].packing_id
 
 
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    """The tiny campaign run once, uninterrupted: its folder (packing, dataset)."""
-    root = tmp_path_factory.mktemp("reference")
-    toml = root / "tiny.toml"
-    toml.write_text(TINY)
+def run_id(toml):
+    """The run id of a one-run campaign file."""
+    return load_campaign(toml).runs()[0].run_id
+
+
+def ran_once(tmp_path_factory, text, label):
+    """The output folder of campaign `text` run once, uninterrupted (the body of the
+    module-scoped `reference` fixtures)."""
+    root = tmp_path_factory.mktemp(label)
+    toml = root / "campaign.toml"
+    toml.write_text(text)
     result = invoke("run", toml, "--out", root / "out")
     assert result.exit_code == 0, result.output
     return root / "out"
+
+
+def copy_of(reference, out, *folders):
+    """An output folder with copies of the reference's `folders` (no claims)."""
+    for name in folders:
+        shutil.copytree(reference / name, out / name,
+                        ignore=shutil.ignore_patterns("*.lock", "*.json"))
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The tiny campaign run once, uninterrupted: its folder (packing, dataset)."""
+    return ran_once(tmp_path_factory, TINY, "reference")
 
 
 def with_packing(reference, out: Path) -> Path:

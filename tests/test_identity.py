@@ -11,7 +11,7 @@ import shutil
 import numpy as np
 import pytest
 import xarray as xr
-from test_faults import FINISHED, TINY, TWO, invoke
+from test_faults import FINISHED, TINY, TWO, copy_of, ids, invoke, ran_once
 
 from suspsim import io, setup
 from suspsim.config import load_campaign
@@ -19,28 +19,10 @@ from suspsim.layout import RunPaths
 from suspsim.model import resolve
 
 
-def ids(toml):
-    c = load_campaign(toml)
-    return [r.run_id for r in c.runs()], c.runs()[0].packing_id
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     """The two-run campaign (I_v = 0.05 and 0.06, one packing) run once: its folder."""
-    root = tmp_path_factory.mktemp("identity")
-    toml = root / "two.toml"
-    toml.write_text(TWO)
-    result = invoke("run", toml, "--out", root / "out")
-    assert result.exit_code == 0, result.output
-    return root / "out"
-
-
-def copy_of(reference, out, *folders):
-    """An output folder with copies of the reference's `folders` (no claims)."""
-    for name in folders:
-        shutil.copytree(reference / name, out / name,
-                        ignore=shutil.ignore_patterns("*.lock", "*.json"))
-    return out
+    return ran_once(tmp_path_factory, TWO, "identity")
 
 
 def same_samples(a, b):

@@ -6,37 +6,19 @@ goes on (VTK files are pictures, not results).
 Tiny systems (N = 200, strain 0.3): such runs end 'unsteady', which counts as finished.
 """
 
-import shutil
 
 import pytest
 import xarray as xr
-from test_faults import FINISHED, TINY, invoke
+from test_faults import FINISHED, TINY, copy_of, invoke, ran_once, run_id
 
 from suspsim import io, runner
-from suspsim.config import load_campaign
 from suspsim.layout import RunPaths
-
-
-def run_id(toml):
-    return load_campaign(toml).runs()[0].run_id
 
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     """The tiny campaign run once: its folder (packing, dataset, final state)."""
-    root = tmp_path_factory.mktemp("kept")
-    toml = root / "tiny.toml"
-    toml.write_text(TINY)
-    result = invoke("run", toml, "--out", root / "out")
-    assert result.exit_code == 0, result.output
-    return root / "out"
-
-
-def copy_of(reference, out, *folders):
-    for name in folders:
-        shutil.copytree(reference / name, out / name,
-                        ignore=shutil.ignore_patterns("*.lock", "*.json"))
-    return out
+    return ran_once(tmp_path_factory, TINY, "kept")
 
 
 def last_strain(path):

@@ -9,16 +9,11 @@ import os
 import signal
 import time
 
-from test_faults import TINY, finish, invoke, spawn, wait_for, with_packing
+from test_faults import TINY, finish, invoke, run_id, spawn, wait_for, with_packing
 from test_signals import reference  # noqa: F401 - the module's reference run
 
 from suspsim import io, lease
-from suspsim.config import load_campaign
 from suspsim.layout import RunPaths
-
-
-def run_id(toml):
-    return load_campaign(toml).runs()[0].run_id
 
 
 def record(paths, host, pid, heartbeat):

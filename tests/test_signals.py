@@ -19,7 +19,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-from test_faults import FINISHED, TINY, finish, invoke, spawn, wait_for, with_packing
+from test_faults import (
+    FINISHED,
+    TINY,
+    finish,
+    invoke,
+    ran_once,
+    run_id,
+    spawn,
+    wait_for,
+    with_packing,
+)
 
 from suspsim import io, lease
 from suspsim.config import load_campaign
@@ -28,18 +38,9 @@ from suspsim.layout import RunPaths
 LONG = TINY.replace("strain = 0.3", "strain = 50.0")
 
 
-def run_id(toml):
-    return load_campaign(toml).runs()[0].run_id
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    root = tmp_path_factory.mktemp("signals")
-    toml = root / "tiny.toml"
-    toml.write_text(TINY)
-    result = invoke("run", toml, "--out", root / "out")
-    assert result.exit_code == 0, result.output
-    return root / "out"
+    return ran_once(tmp_path_factory, TINY, "signals")
 
 
 def shearing(reference, tmp_path, write_toml):
