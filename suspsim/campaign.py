@@ -237,11 +237,7 @@ def _unsteady_advice(attrs: dict) -> str:
     """What an unsteady run lacks, from its dataset's attributes: the strain to shear to
     (steady_strain_needed) when known, else its steady_reason."""
     needed = float(attrs.get("steady_strain_needed", float("nan")))
-    stored = attrs.get("config")
-    try:
-        reached = RunConfig.model_validate_json(stored).loading.strain if stored else None
-    except ValueError:
-        reached = None
+    reached = io.stored_strain(attrs)
     if math.isfinite(needed) and reached is not None and needed > reached:
         return (f"shear to strain {needed:.3g} ({needed - reached:.2g} more) for a steady "
                 "state (set loading.strain; `run` continues it)")
@@ -251,12 +247,9 @@ def _unsteady_advice(attrs: dict) -> str:
 def _longer(entry: RunEntry, attrs: dict) -> list[str]:
     """A note when the finished run went further than the campaign asks now (its
     loading.strain was lowered): the longer run is kept, and used whole."""
-    try:
-        have = json.loads(attrs["config"])["loading"]["strain"]
-    except (KeyError, ValueError, TypeError):
-        return []
+    have = io.stored_strain(attrs)
     want = entry.config.loading.strain
-    if have <= want + 1e-9:
+    if have is None or have <= want + 1e-9:
         return []
     return [(f"kept at strain {have:g}, more than loading.strain = {want:g} asks (its "
              "samples and steady window are those of the longer run)")]

@@ -534,6 +534,15 @@ def read_attrs(path: Path) -> dict:
         return dict(ds.attrs)
 
 
+def stored_strain(attrs: dict) -> float | None:
+    """The loading.strain of the configuration a run dataset's attributes record (None when
+    there is none or it cannot be read); plain JSON, no validation: `list` reads it per run."""
+    try:
+        return float(json.loads(attrs["config"])["loading"]["strain"])
+    except (KeyError, ValueError, TypeError):
+        return None
+
+
 def write_checkpoint(arrays: dict[str, np.ndarray], path: Path, compressed: bool = False,
                      ) -> None:
     """Write a run's checkpoint as .npz atomically (see atomic_file), flushed to disk: a

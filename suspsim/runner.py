@@ -391,11 +391,9 @@ def finished_strain(path: Path) -> float | None:
     try:
         attrs = io.read_attrs(path)
         io.check_run_dataset(attrs, path)
-        if attrs.get("status") not in FINISHED:
-            return None
-        return float(json.loads(attrs["config"])["loading"]["strain"])
-    except (OSError, io.CorruptFile, KeyError, ValueError, TypeError):
+    except (OSError, io.CorruptFile):
         return None
+    return io.stored_strain(attrs) if attrs.get("status") in FINISHED else None
 
 
 def _kept_note(paths: RunPaths, kept: float, why: str) -> str:
