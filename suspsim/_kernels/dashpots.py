@@ -32,6 +32,12 @@ def normal_coefficient(table, p):
 
 
 @njit(cache=True, inline="always")
+def coefficients(table, p):
+    """(c_s, c_r, c_t, c_n) of pair p (c_n 0 when the table has no normal column)."""
+    return table[p, 4], table[p, 5], table[p, 6], normal_coefficient(table, p)
+
+
+@njit(cache=True, inline="always")
 def _normal_weights(mass, gi, gj, i, j, weighting):
     """Weights (on i, on j, plate) of the normal element of pair (i, j), 1/f_i + 1/f_j = 1
     over the degrees of freedom it moves, as _pair_weights with the mobility 1/m_k of a
@@ -209,10 +215,7 @@ def _damping_blocks(table, li, lj, radius, mass, inertia, group, weighting, lo, 
     returns their plate damping."""
     plate = 0.0
     for p in range(lo, hi):
-        cs = table[p, 4]
-        cr = table[p, 5]
-        ct = table[p, 6]
-        cn = normal_coefficient(table, p)
+        cs, cr, ct, cn = coefficients(table, p)
         if cs == 0.0 and cr == 0.0 and ct == 0.0 and cn == 0.0:
             continue
         i = li[p]
@@ -326,10 +329,7 @@ def _dashpot_product(table, li, lj, radius, group, u, up, lo, hi, out):
     zeroed); returns their plate row."""
     plate = 0.0
     for p in range(lo, hi):
-        cs = table[p, 4]
-        cr = table[p, 5]
-        ct = table[p, 6]
-        cn = normal_coefficient(table, p)
+        cs, cr, ct, cn = coefficients(table, p)
         if cs == 0.0 and cr == 0.0 and ct == 0.0 and cn == 0.0:
             continue
         i = li[p]
