@@ -32,12 +32,6 @@ def normal_coefficient(table, p):
 
 
 @njit(cache=True, inline="always")
-def coefficients(table, p):
-    """(c_s, c_r, c_t, c_n) of pair p (c_n 0 when the table has no normal column)."""
-    return table[p, 4], table[p, 5], table[p, 6], normal_coefficient(table, p)
-
-
-@njit(cache=True, inline="always")
 def _normal_weights(mass, gi, gj, i, j, weighting):
     """Weights (on i, on j, plate) of the normal element of pair (i, j), 1/f_i + 1/f_j = 1
     over the degrees of freedom it moves, as _pair_weights with the mobility 1/m_k of a
@@ -215,7 +209,10 @@ def _damping_blocks(table, li, lj, radius, mass, inertia, group, weighting, lo, 
     returns their plate damping."""
     plate = 0.0
     for p in range(lo, hi):
-        cs, cr, ct, cn = coefficients(table, p)
+        cs = table[p, 4]
+        cr = table[p, 5]
+        ct = table[p, 6]
+        cn = normal_coefficient(table, p)
         if cs == 0.0 and cr == 0.0 and ct == 0.0 and cn == 0.0:
             continue
         i = li[p]
@@ -298,38 +295,16 @@ def dashpot_product_threaded(table, li, lj, radius, group, u, up, out, chunks, s
     return plate
 
 
-@njit(cache=True, inline="always")
-def _pair_dashpot_force(table, p, cs, cn, i, j, gi, gj, radius, u, up):
-    """(f0, f1, f2, f_n) of pair p at the system velocities u [n, 6], up (as dashpot_product):
-    its shear dashpot force c_s v_t on i [N] (zeros when c_s = 0), v_t = s P_t Δv + n × (a_i
-    ω_i + a_j ω_j), and its normal element's c_n n·Δv [N] along n (0 when c_n = 0)."""
-    n0, n1, n2, s = table[p, 0], table[p, 1], table[p, 2], table[p, 3]
-    vi0, vi1, vi2, wi0, wi1, wi2 = system_velocity(u, up, gi, i)
-    vj0, vj1, vj2, wj0, wj1, wj2 = system_velocity(u, up, gj, j)
-    d0 = vj0 - vi0
-    d1 = vj1 - vi1
-    d2 = vj2 - vi2
-    dn = d0 * n0 + d1 * n1 + d2 * n2
-    f0 = 0.0
-    f1 = 0.0
-    f2 = 0.0
-    if cs != 0.0:
-        q0 = radius[i] * wi0 + radius[j] * wj0
-        q1 = radius[i] * wi1 + radius[j] * wj1
-        q2 = radius[i] * wi2 + radius[j] * wj2
-        f0 = cs * (s * (d0 - dn * n0) + n1 * q2 - n2 * q1)
-        f1 = cs * (s * (d1 - dn * n1) + n2 * q0 - n0 * q2)
-        f2 = cs * (s * (d2 - dn * n2) + n0 * q1 - n1 * q0)
-    return f0, f1, f2, (cn * dn if cn != 0.0 else 0.0)
-
-
 @njit(cache=True)
 def _dashpot_product(table, li, lj, radius, group, u, up, lo, hi, out):
     """The body of dashpot_product for the pairs lo ≤ p < hi (out accumulated, not
     zeroed); returns their plate row."""
     plate = 0.0
     for p in range(lo, hi):
-        cs, cr, ct, cn = coefficients(table, p)
+        cs = table[p, 4]
+        cr = table[p, 5]
+        ct = table[p, 6]
+        cn = normal_coefficient(table, p)
         if cs == 0.0 and cr == 0.0 and ct == 0.0 and cn == 0.0:
             continue
         i = li[p]
@@ -339,16 +314,29 @@ def _dashpot_product(table, li, lj, radius, group, u, up, lo, hi, out):
         n0, n1, n2, s = table[p, 0], table[p, 1], table[p, 2], table[p, 3]
         ai = radius[i]
         aj = radius[j]
-        f0, f1, f2, fn = _pair_dashpot_force(table, p, cs, cn, i, j, gi, gj, radius, u, up)
+        vi0, vi1, vi2, wi0, wi1, wi2 = system_velocity(u, up, gi, i)
+        vj0, vj1, vj2, wj0, wj1, wj2 = system_velocity(u, up, gj, j)
         if cs != 0.0:
+            # G u = v_t = s P_t Δv + n × (a_i ω_i + a_j ω_j)
+            d0 = vj0 - vi0
+            d1 = vj1 - vi1
+            d2 = vj2 - vi2
+            dn = d0 * n0 + d1 * n1 + d2 * n2
+            q0 = ai * wi0 + aj * wj0
+            q1 = ai * wi1 + aj * wj1
+            q2 = ai * wi2 + aj * wj2
+            t0 = s * (d0 - dn * n0) + n1 * q2 - n2 * q1
+            t1 = s * (d1 - dn * n1) + n2 * q0 - n0 * q2
+            t2 = s * (d2 - dn * n2) + n0 * q1 - n1 * q0
             # (c_s/s) Gᵀ v_t: −c_s v_t on v_i, +c_s v_t on v_j, −(c_s a_k/s) n × v_t on ω_k
+            f0 = cs * t0
+            f1 = cs * t1
+            f2 = cs * t2
             m0 = (n1 * f2 - n2 * f1) / s
             m1 = (n2 * f0 - n0 * f2) / s
             m2 = (n0 * f1 - n1 * f0) / s
             plate = system_pair_force(out, plate, i, j, gi, gj, ai, aj, f0, f1, f2, m0, m1, m2)
         if cr != 0.0 or ct != 0.0:
-            _, _, _, wi0, wi1, wi2 = system_velocity(u, up, gi, i)
-            _, _, _, wj0, wj1, wj2 = system_velocity(u, up, gj, j)
             e0 = wi0 - wj0
             e1 = wi1 - wj1
             e2 = wi2 - wj2
@@ -365,8 +353,9 @@ def _dashpot_product(table, li, lj, radius, group, u, up, lo, hi, out):
                 out[j, 4] -= r1
                 out[j, 5] -= r2
         if cn != 0.0:  # c_n n nᵀ on the relative velocity: −f on v_i, +f on v_j
-            plate = system_pair_force(out, plate, i, j, gi, gj, ai, aj, fn * n0, fn * n1,
-                                      fn * n2, 0.0, 0.0, 0.0)
+            dn = ((vj0 - vi0) * n0 + (vj1 - vi1) * n1 + (vj2 - vi2) * n2) * cn
+            plate = system_pair_force(out, plate, i, j, gi, gj, ai, aj, dn * n0, dn * n1,
+                                      dn * n2, 0.0, 0.0, 0.0)
     return plate
 
 
@@ -416,15 +405,24 @@ def _pair_dashpot_forces(table, li, lj, radius, group, u, up, out, lo, hi):
             continue
         i = li[p]
         j = lj[p]
-        f0, f1, f2, fn = _pair_dashpot_force(table, p, cs, cn, i, j, group[i], group[j],
-                                             radius, u, up)
-        out[p, 0] = f0
-        out[p, 1] = f1
-        out[p, 2] = f2
+        n0, n1, n2, s = table[p, 0], table[p, 1], table[p, 2], table[p, 3]
+        vi0, vi1, vi2, wi0, wi1, wi2 = system_velocity(u, up, group[i], i)
+        vj0, vj1, vj2, wj0, wj1, wj2 = system_velocity(u, up, group[j], j)
+        d0 = vj0 - vi0
+        d1 = vj1 - vi1
+        d2 = vj2 - vi2
+        dn = d0 * n0 + d1 * n1 + d2 * n2
+        if cs != 0.0:
+            q0 = radius[i] * wi0 + radius[j] * wj0
+            q1 = radius[i] * wi1 + radius[j] * wj1
+            q2 = radius[i] * wi2 + radius[j] * wj2
+            out[p, 0] = cs * (s * (d0 - dn * n0) + n1 * q2 - n2 * q1)
+            out[p, 1] = cs * (s * (d1 - dn * n1) + n2 * q0 - n0 * q2)
+            out[p, 2] = cs * (s * (d2 - dn * n2) + n0 * q1 - n1 * q0)
         if cn != 0.0:
-            out[p, 0] += fn * table[p, 0]
-            out[p, 1] += fn * table[p, 1]
-            out[p, 2] += fn * table[p, 2]
+            out[p, 0] += cn * dn * n0
+            out[p, 1] += cn * dn * n1
+            out[p, 2] += cn * dn * n2
 
 
 @njit(cache=True)
