@@ -18,10 +18,10 @@ import time
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 
-from suspsim import setup
+from suspsim import packings
 from suspsim.config import RunConfig
 from suspsim.engine import Simulation
-from suspsim.model import build_simulation, resolve
+from suspsim.spec import build_simulation, resolve
 
 CACHE = "results/bench/packings"
 
@@ -32,7 +32,7 @@ def simulation(n: int, inertial_number: float) -> tuple[RunConfig, Simulation]:
     )
     t0 = time.perf_counter()
     spec = resolve(cfg)
-    packing = setup.prepare(spec, CACHE)
+    packing = packings.prepare(spec, CACHE)
     dt_prep = time.perf_counter() - t0
     if dt_prep > 1:
         print(f"  (prepared N = {n} in {dt_prep:.0f} s, cached)")

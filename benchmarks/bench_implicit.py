@@ -25,10 +25,10 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
 
-from suspsim import runner, setup
+from suspsim import runner, packings
 from suspsim.config import RunConfig
 from suspsim.engine import Simulation
-from suspsim.model import build_simulation, resolve
+from suspsim.spec import build_simulation, resolve
 from suspsim.schema import STRESS_TERMS
 from suspsim.steady import batch_means
 
@@ -49,7 +49,7 @@ def config(n: int, scheme: str, rolling: bool, mode: str, strain: float = 5.0,
 
 def build(cfg: RunConfig) -> Simulation:
     spec = resolve(cfg)
-    return build_simulation(spec, setup.prepare(spec, CACHE).state(spec.density))
+    return build_simulation(spec, packings.prepare(spec, CACHE).state(spec.density))
 
 
 def time_steps(sim: Simulation, steps: int) -> float:
@@ -91,7 +91,7 @@ def shear_table(args) -> None:
     runs = {}
     for scheme in args.schemes:
         cfg = config(args.n, scheme, args.rolling, args.mode, strain=args.strain)
-        packing = setup.prepare(resolve(cfg), CACHE)
+        packing = packings.prepare(resolve(cfg), CACHE)
         t0 = time.perf_counter()
         samples, sim = runner.shear(resolve(cfg), packing)
         runs[scheme] = (samples, time.perf_counter() - t0, sim)

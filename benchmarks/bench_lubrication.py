@@ -19,10 +19,10 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 from dataclasses import replace
 
-from suspsim import setup
+from suspsim import packings
 from suspsim.config import RunConfig
 from suspsim.engine import Simulation
-from suspsim.model import build_simulation, resolve
+from suspsim.spec import build_simulation, resolve
 
 CACHE = "results/bench/packings"
 
@@ -49,7 +49,7 @@ def build(n: int, pairs: str, wet: bool) -> Simulation:
         "hydrodynamics": {"pairs": pairs, "rolling": False, "twist": False},
     })
     spec = resolve(cfg)
-    packing = setup.prepare(spec, CACHE)
+    packing = packings.prepare(spec, CACHE)
     if not wet:  # the same packing and loading without the fluid
         spec = replace(spec, lubrication=None)
     return build_simulation(spec, packing.state(spec.density))

@@ -17,9 +17,9 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-from suspsim import runner, setup
+from suspsim import runner, packings
 from suspsim.config import RunConfig
-from suspsim.model import resolve
+from suspsim.spec import resolve
 from suspsim.physics.pore_flow import PoreFlow
 
 CACHE = "results/bench/packings"
@@ -42,7 +42,7 @@ def shear_run(n: int, coupled: bool, remesh: int = 100) -> runner.ShearRun:
                           "permeability_factor": 100.0, "remesh_interval": remesh},
     })
     spec = resolve(cfg)
-    return runner.ShearRun(spec, setup.prepare(spec, CACHE))
+    return runner.ShearRun(spec, packings.prepare(spec, CACHE))
 
 
 def per_step(sim, steps: int) -> float:

@@ -3,7 +3,7 @@
     python benchmarks/bench_pfv_geometry.py [--sizes 1000 8000] [--reps 5] [--colamd]
 
 For each N, on the compacted packing cached by benchmarks/bench_dem.py in
-results/bench/packings (generated with suspsim.setup.make_packing if absent, not saved):
+results/bench/packings (generated with suspsim.packings.make_packing if absent, not saved):
 wall seconds (best of --reps) of triangulate (for scale), pore_geometry, conductances,
 volume_rate_matrix, building + factorising the pressure system (PressureSolver with
 SuperLU on a nested-dissection ordering, and with CHOLMOD if cholespy is
@@ -31,14 +31,14 @@ BOUNDARY = {"top": ("pressure", 0.0), "bottom": ("no_flux", None)}
 
 def packing(n):
     """(x, radius, cell, source) of a compacted packing of n spheres."""
-    from suspsim.setup import Packing
+    from suspsim.packings import Packing
     for path in sorted(glob.glob(f"{PACKINGS}/*.npz")):
         pk = Packing.load(path)
         if len(pk.radius) == n:
             return pk.x, pk.radius, (pk.length, pk.width, pk.height), path
     from suspsim.config import RunConfig
-    from suspsim.model import resolve
-    from suspsim.setup import make_packing
+    from suspsim.spec import resolve
+    from suspsim.packings import make_packing
     pk = make_packing(resolve(RunConfig.model_validate({"geometry": {"n_particles": n}})))
     return pk.x, pk.radius, (pk.length, pk.width, pk.height), "generated"
 

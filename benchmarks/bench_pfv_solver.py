@@ -5,7 +5,7 @@
         [--drag-methods direct amg] [--json FILE]
 
 Set-up of bench_pfv.py (I_v = 0.2, α = 100, normal + shear lubrication, re-mesh every 100
-steps), packings from suspsim.setup.prepare (cached in results/bench/packings). Per N:
+steps), packings from suspsim.packings.prepare (cached in results/bench/packings). Per N:
 
 1. --warmup coupled steps from the prepared packing (the pressure by CG + AMG, warm-started
    as PoreFlow does, whatever the default: a direct factorisation per re-mesh would make

@@ -29,11 +29,11 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from suspsim import setup, threads
+from suspsim import packings, threads
 from suspsim._kernels import backward_euler as kbe
 from suspsim.config import RunConfig
 from suspsim.engine import Simulation
-from suspsim.model import build_simulation, resolve
+from suspsim.spec import build_simulation, resolve
 
 CACHE = "results/bench/packings"
 PHASES = ("contacts", "lubrication", "implicit solve", "CG kernel", "leapfrog", "other")
@@ -117,7 +117,7 @@ def block(sim: Simulation, timers: Timers, steps: int) -> dict[str, float]:
 
 def measure(n: int, rounds: int, steps: int, many: int) -> None:
     spec = resolve(config(n))
-    sim = build_simulation(spec, setup.prepare(spec, CACHE).state(spec.density))
+    sim = build_simulation(spec, packings.prepare(spec, CACHE).state(spec.density))
     timers = Timers()
     instrument(sim, timers)
     for t in (1, many):  # compile or load the kernels, leave the start-up

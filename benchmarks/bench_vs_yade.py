@@ -52,10 +52,10 @@ os.environ.setdefault("NUMBA_NUM_THREADS", str(_threads_arg()))
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from suspsim import setup, threads
+from suspsim import packings, threads
 from suspsim.config import RunConfig
 from suspsim.engine import Simulation
-from suspsim.model import build_simulation, resolve
+from suspsim.spec import build_simulation, resolve
 from suspsim.physics.lubrication import Lubrication
 from suspsim.physics.pore_flow import PoreFlow
 from suspsim.physics.remesh import RemeshPolicy
@@ -134,7 +134,7 @@ def measure(n: int, model: str, setup_name: str, remesh: int, steps: int, repeat
     cfg = config(n, model, setup_name, remesh, displacement)
     spec = resolve(cfg)
     t0 = time.perf_counter()
-    packing = setup.prepare(spec, cache)
+    packing = packings.prepare(spec, cache)
     t_prep = time.perf_counter() - t0
     sim = build_simulation(spec, packing.state(spec.density))
     t0 = time.perf_counter()
@@ -228,7 +228,7 @@ def main() -> None:
             for setup_name in args.setups:
                 spec = resolve(config(n, "lub", setup_name, args.remesh))
                 t0 = time.perf_counter()
-                setup.prepare(spec, args.cache, log=print)
+                packings.prepare(spec, args.cache, log=print)
                 print(f"packing N={n} {setup_name} ({spec.config.packing_id}): "
                       f"{time.perf_counter() - t0:.0f} s", flush=True)
         return

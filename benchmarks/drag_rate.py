@@ -22,8 +22,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 from bench_vs_yade import CACHE, config
 
-from suspsim import setup
-from suspsim.model import build_simulation, resolve
+from suspsim import packings
+from suspsim.spec import build_simulation, resolve
 from suspsim.physics import pore_flow
 
 
@@ -34,7 +34,7 @@ def main() -> None:
     parser.add_argument("--interval", type=int, default=100)
     args = parser.parse_args()
     spec = resolve(config(args.n, "pfv", "defaults", args.interval))
-    sim = build_simulation(spec, setup.prepare(spec, CACHE).state(spec.density))
+    sim = build_simulation(spec, packings.prepare(spec, CACHE).state(spec.density))
     term = next(t for t in sim.terms if isinstance(t, pore_flow.PoreFlow))
     print(f"N = {args.n}, pore pressure α = 100, re-mesh every {args.interval} steps")
     print("| step | warm λ [1/s] | iterations | CPU ms | cold λ [1/s] | iterations | CPU ms "

@@ -34,9 +34,9 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
 
-from suspsim import runner, setup
+from suspsim import runner, packings
 from suspsim.config import RunConfig
-from suspsim.model import resolve
+from suspsim.spec import resolve
 from suspsim.physics.pore_flow import PoreFlow
 
 CACHE = "results/bench/packings"
@@ -50,7 +50,7 @@ def shear_run(n: int, alpha: float) -> runner.ShearRun:
                           "permeability_factor": alpha},
     })
     spec = resolve(cfg)
-    return runner.ShearRun(spec, setup.prepare(spec, CACHE))
+    return runner.ShearRun(spec, packings.prepare(spec, CACHE))
 
 
 def plate_drag_rate(sim, pfv: PoreFlow) -> float:

@@ -28,9 +28,9 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
 
-from suspsim import setup
+from suspsim import packings
 from suspsim.config import RunConfig
-from suspsim.model import build_simulation, resolve
+from suspsim.spec import build_simulation, resolve
 from suspsim.physics.term import Limits
 from suspsim.state import FREE
 
@@ -87,7 +87,7 @@ def main() -> None:
     names = ("sqrt(m/k)", "sqrt(J/kl2)", "m/c", "J/cl2")
     for name, (extra, integration) in MODELS.items():
         spec = resolve(config(args.n, args.iv, extra, integration))
-        sim = build_simulation(spec, setup.prepare(spec, CACHE).state(spec.density))
+        sim = build_simulation(spec, packings.prepare(spec, CACHE).state(spec.density))
         for _ in range(args.steps):
             sim.step()
         lim = limits(sim) * sim.time_step.dt_factor

@@ -31,11 +31,11 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from . import io, setup
+from . import io, packings
 from .config import Campaign, RunConfig
 from .layout import RunPaths, check_writable, runs_dir
 from .lease import Lease, live_holder
-from .model import RunSpec, resolve
+from .spec import RunSpec, resolve
 from .progress import CampaignProgress, NullProgress, RunRow
 from .runner import STOP_SIGNALS, Interrupted, RunFailed, StopFlag, execute
 from .threads import max_threads, set_threads
@@ -150,7 +150,7 @@ def label_columns(items: list[RunEntry]) -> list[str]:
 
 def infeasible(items: list[RunEntry]) -> list[str]:
     """Why runs cannot be built, one line each naming the task and the fields: the cell
-    check of the preparation itself (setup.cell_problem), so that it fails here, before
+    check of the preparation itself (packings.cell_problem), so that it fails here, before
     anything runs, and not after the other runs."""
     seen: dict = {}
     return [p for p in (cell_problem_of(e, seen) for e in items) if p]
@@ -163,7 +163,7 @@ def cell_problem_of(e: RunEntry, seen: dict, run_id: str = "") -> str:
     m = e.config.material
     key = (e.config.seed, e.config.geometry, m.radius_mean, m.radius_halfwidth)
     if key not in seen:
-        seen[key] = setup.cell_problem(e.spec)
+        seen[key] = packings.cell_problem(e.spec)
     if not seen[key]:
         return ""
     where = ", ".join(f"{k} = {v}" for k, v in e.labels.items())

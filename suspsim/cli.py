@@ -544,7 +544,7 @@ def config_reference(
     ] = False,
 ) -> None:
     """Print every configuration field: type, default, unit, allowed range and meaning."""
-    from . import reference
+    from . import config_reference as reference
 
     if defaults and schema:
         typer.echo("error: give --defaults or --schema, not both", err=True)

@@ -29,7 +29,7 @@ from pydantic import (
     model_validator,
 )
 
-# Part of every packing id: bump it when setup.py changes the packing it makes for the same
+# Part of every packing id: bump it when packings.py changes the packing it makes for the same
 # configuration, so that stale cached packings are not reused.
 PACKING_ALGORITHM = 1
 

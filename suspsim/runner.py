@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import io, setup, vtk
+from . import io, packings, vtk
 from . import microstructure as micro
 from . import observables as obs
 from .engine import Simulation
 from .layout import RunPaths
-from .model import RunSpec, build_simulation
+from .spec import RunSpec, build_simulation
 from .progress import Progress
 from .recorder import Recorder
 from .schema import MICRO_FIELD, PROFILE_FIELD, PROFILE_SUMS, PROFILE_TAU_SHARES, steady_names
@@ -78,7 +78,7 @@ class ShearRun:
     """The shear phase of one run: a Simulation, its Recorder and the next sample mark;
     resumable from a checkpoint (engine state + recorded samples)."""
 
-    def __init__(self, spec: RunSpec, packing: setup.Packing):
+    def __init__(self, spec: RunSpec, packing: packings.Packing):
         out = spec.output
         self.spec = spec
         self.packing = packing
@@ -234,7 +234,7 @@ class ShearRun:
                                  "(its spheres differ)")
 
 
-def shear(spec: RunSpec, packing: setup.Packing, progress: Progress | None = None,
+def shear(spec: RunSpec, packing: packings.Packing, progress: Progress | None = None,
           ) -> tuple[dict[str, np.ndarray], Simulation]:
     """Shear the packing to spec.strain; returns the samples and the simulation."""
     run = ShearRun(spec, packing)
@@ -331,10 +331,10 @@ def execute(
         t0 = time.monotonic()
         started = io.now()
         try:
-            packing = setup.prepare(spec, paths.packings, log=_tagged(log, spec, task),
+            packing = packings.prepare(spec, paths.packings, log=_tagged(log, spec, task),
                                     stop=lambda: flag.requested)
             run, started = _start(spec, packing, paths, log, started)
-        except setup.Stopped as exc:
+        except packings.Stopped as exc:
             raise Interrupted(f"{spec.run_id}: {exc} during the preparation, which is redone "
                               "next time") from None
         except Exception as exc:  # noqa: BLE001 - every failure is recorded, not raised raw
@@ -443,12 +443,12 @@ def _tagged(log: Callable[[str], None], spec: RunSpec, task: int) -> Callable[[s
 def _reason(exc: BaseException) -> str:
     """An exception in one line: its message, prefixed by its type unless it is one of the
     run's own (whose messages are written to be read as they are)."""
-    if isinstance(exc, (io.WriteError, io.CorruptFile, setup.PreparationError)):
+    if isinstance(exc, (io.WriteError, io.CorruptFile, packings.PreparationError)):
         return str(exc)
     return f"{type(exc).__name__}: {exc}"
 
 
-def _new_run(spec: RunSpec, packing: setup.Packing, paths: RunPaths) -> ShearRun:
+def _new_run(spec: RunSpec, packing: packings.Packing, paths: RunPaths) -> ShearRun:
     """A ShearRun from the packing, writing its VTK files to paths.vtk if asked to."""
     run = ShearRun(spec, packing)
     if spec.output.snapshots:
@@ -456,7 +456,7 @@ def _new_run(spec: RunSpec, packing: setup.Packing, paths: RunPaths) -> ShearRun
     return run
 
 
-def _start(spec: RunSpec, packing: setup.Packing, paths: RunPaths, log, started: str,
+def _start(spec: RunSpec, packing: packings.Packing, paths: RunPaths, log, started: str,
            ) -> tuple[ShearRun, str]:
     """The run's ShearRun, restored from its checkpoint when there is a readable one (and
     the run's first start time: a resumed run started when its first part did); an
@@ -586,7 +586,7 @@ def _model_attrs(spec: RunSpec) -> dict:
     }
 
 
-def _write_dataset(spec: RunSpec, run: ShearRun, packing: setup.Packing, paths: RunPaths,
+def _write_dataset(spec: RunSpec, run: ShearRun, packing: packings.Packing, paths: RunPaths,
                    error: str | None, timing: dict, meta: dict, kept: float | None = None,
                    ) -> RunResult:
     """The steady state and the run dataset (raises io.WriteError naming the file); then

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import runner, setup
+from . import runner, packings
 from .config import RunConfig
 from .engine import PlateControl, Simulation
-from .model import resolve
+from .spec import resolve
 from .physics.contact import ContactLaw, Contacts
 from .state import State
 
@@ -68,7 +68,7 @@ def steady_mu_phi(numerics: dict, seed: int, folder, n_particles: int = 300,
     cfg = cfg.model_validate({**cfg.model_dump(), "seed": seed, "numerics": numerics,
                               "output": {"steady_min_strain": 2.0}})
     spec = resolve(cfg)
-    samples, sim = runner.shear(spec, setup.prepare(spec, folder))
+    samples, sim = runner.shear(spec, packings.prepare(spec, folder))
     values = runner.steady_state(spec, samples).values()
     return values["mu"][0], values["phi"][0], sim.dt
 

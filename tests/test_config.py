@@ -64,7 +64,7 @@ def test_inconsistent_loading_is_refused(sections, words):
 
 
 def test_stiffness_relative_to_the_pressure():
-    from suspsim.model import resolve
+    from suspsim.spec import resolve
 
     cfg = RunConfig.model_validate({"material": {"stiffness_per_pressure": 400.0},
                                     "loading": {"pressure": 3000.0}})

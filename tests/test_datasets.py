@@ -18,14 +18,14 @@ import xarray as xr
 from typer.testing import CliRunner
 
 from suspsim import collect as coll
-from suspsim import io, runner, schema, setup
+from suspsim import io, runner, schema, packings
 from suspsim import observables as obs
 from suspsim._kernels.stress import pair_stress
 from suspsim.campaign import run_campaign
 from suspsim.cli import app
 from suspsim.config import Material, RunConfig, load_campaign
 from suspsim.engine import PlateControl, Simulation
-from suspsim.model import resolve
+from suspsim.spec import resolve
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.lubrication import Lubrication, LubricationParams
 from suspsim.recorder import Recorder
@@ -381,7 +381,7 @@ def test_start_time_survives_a_resume(tmp_path, packings):
         "geometry": {"n_particles": 200}, "loading": {"strain": 0.15, "inertial_number": 0.1},
         "output": {"steady_min_strain": 0.0, "snapshots": False}})
     spec = resolve(cfg)
-    packing = setup.prepare(spec, packings)
+    packing = packings.prepare(spec, packings)
     run = runner.ShearRun(spec, packing)
     first_start = "2001-02-03T04:05:06+00:00"
     paths = runner.RunPaths(tmp_path, spec.run_id)

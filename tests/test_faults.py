@@ -235,26 +235,26 @@ def test_bad_values_exit_2_naming_the_file_and_field(tmp_path, write_toml, body,
 
 def test_item1_infeasible_cell_agrees_with_the_preparation(tmp_path):
     # the seed decides the radii: N = 150 fits at seed 0, not at seed 1 (largest sphere)
-    from suspsim import setup
+    from suspsim import packings
     from suspsim.config import RunConfig
-    from suspsim.model import resolve
+    from suspsim.spec import resolve
 
     ok = resolve(RunConfig.model_validate({"seed": 0, "geometry": {"n_particles": 150}}))
     bad = resolve(RunConfig.model_validate({"seed": 1, "geometry": {"n_particles": 150}}))
-    assert setup.cell_problem(ok) == ""
-    assert "geometry.height_ratio" in setup.cell_problem(bad)
-    with pytest.raises(setup.PreparationError, match="narrower than 3 diameters"):
-        setup.make_packing(bad)
+    assert packings.cell_problem(ok) == ""
+    assert "geometry.height_ratio" in packings.cell_problem(bad)
+    with pytest.raises(packings.PreparationError, match="narrower than 3 diameters"):
+        packings.make_packing(bad)
 
 
 def test_an_infeasible_cell_suggests_no_height_ratio_below_its_minimum():
     """N = 20 at height_ratio 18 would need height_ratio 2.2 to fit, under the minimum of
     4: the advice is the particle count only, and says why."""
-    from suspsim import setup
+    from suspsim import packings
     from suspsim.config import RunConfig
-    from suspsim.model import resolve
+    from suspsim.spec import resolve
 
-    text = setup.cell_problem(resolve(RunConfig.model_validate(
+    text = packings.cell_problem(resolve(RunConfig.model_validate(
         {"seed": 1, "geometry": {"n_particles": 20}})))
     assert re.search(r"use about \d+ particles or more", text)
     assert "or less" not in text and "below its minimum 4" in text

@@ -13,10 +13,10 @@ import pytest
 import xarray as xr
 from test_faults import FINISHED, TINY, TWO, copy_of, ids, invoke, ran_once
 
-from suspsim import io, setup
+from suspsim import io, packings
 from suspsim.config import load_campaign
 from suspsim.layout import RunPaths
-from suspsim.model import resolve
+from suspsim.spec import resolve
 
 
 @pytest.fixture(scope="module")
@@ -86,14 +86,14 @@ def test_a_packing_without_identity_is_checked_by_its_spheres(reference, tmp_pat
     legacy = tmp_path / "legacy.npz"
     np.savez(legacy, **arrays)
     same = resolve(load_campaign(write_toml(TINY)).runs()[0])
-    assert setup.Packing.load(legacy, same).radius.size == 200  # the same run: accepted
+    assert packings.Packing.load(legacy, same).radius.size == 200  # the same run: accepted
     for text, words in (
             (TINY.replace("n_particles = 200", "n_particles = 220"),
              "200 spheres, not geometry.n_particles = 220"),
             (TINY.replace("seed = 1", "seed = 2"), "its radii are not those")):
         other = resolve(load_campaign(write_toml(text)).runs()[0])
         with pytest.raises(io.ForeignFile, match=words):
-            setup.Packing.load(legacy, other)
+            packings.Packing.load(legacy, other)
 
 
 def test_a_copied_dataset_is_not_a_finished_run(reference, tmp_path, write_toml):

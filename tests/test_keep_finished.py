@@ -85,9 +85,9 @@ def test_a_failed_preparation_of_an_extension_keeps_the_finished_dataset(
     before = paths.dataset.read_bytes()
 
     def fails(*args, **kw):
-        raise runner.setup.PreparationError("injected preparation failure")
+        raise runner.packings.PreparationError("injected preparation failure")
 
-    monkeypatch.setattr(runner.setup, "make_packing", fails)
+    monkeypatch.setattr(runner.packings, "make_packing", fails)
     result = invoke("run", path, "--out", out)
     assert result.exit_code == 1, result.output
     assert "injected preparation failure" in result.output and "is kept" in result.output

@@ -165,7 +165,7 @@ def test_default_rolling_lead_is_three_fifths():
     """Decision: the rolling coefficient's lead defaults to 3/5 (Jeffrey & Onishi's exact
     pure-rolling value); 3/2 (the paper's print) and 3/20 (YADE) stay selectable."""
     from suspsim.config import RunConfig
-    from suspsim.model import resolve
+    from suspsim.spec import resolve
 
     cfg = RunConfig.model_validate({"loading": {"viscous_number": 0.2}})
     params = resolve(cfg).lubrication

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from suspsim import runner, setup
+from suspsim import runner, packings
 from suspsim._kernels import lubrication as kl
 from suspsim.config import Material, RunConfig
 from suspsim.engine import PlateControl, Simulation
 from suspsim.integrators import IntegratorParams, make_integrator
-from suspsim.model import resolve
+from suspsim.spec import resolve
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.lubrication import Lubrication, LubricationParams
 from suspsim.schema import STRESS_TERMS
@@ -168,7 +168,7 @@ def test_stress_shares_add_up_to_the_boundary_stress(packings):
     per-pair element (tests/test_shear.py); the film springs are out of the time step."""
     cfg = small_run_config(n_particles=200, strain=2.0, viscous_number=0.2)
     cfg = cfg.model_validate({**cfg.model_dump(), "numerics": {"maxwell_in_solve": True}})
-    samples, sim = runner.shear(resolve(cfg), setup.prepare(resolve(cfg), packings))
+    samples, sim = runner.shear(resolve(cfg), packings.prepare(resolve(cfg), packings))
     assert sim.integrator.maxwell and sim.terms[1].claimed_normal
     late = samples["strain"] >= 1.0
     tau = sum(samples[f"tau_{t}"][late] for t in STRESS_TERMS).mean()

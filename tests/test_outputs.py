@@ -12,7 +12,7 @@ import pytest
 
 from suspsim import outputs, schema
 from suspsim.config import RunConfig
-from suspsim.model import resolve
+from suspsim.spec import resolve
 from suspsim.runner import ShearRun
 
 sys.path.insert(0, str(Path(__file__).parent / "reference"))

@@ -43,8 +43,8 @@ def rsa_sample(seed=0, n=300, cell=CELL, a_min=0.015, a_max=0.035):
 def compacted_sample(n=300):
     """A compacted packing (φ ≈ 0.57) of n spheres: (x, radius, (L, W, H)), made once."""
     from suspsim.config import RunConfig
-    from suspsim.model import resolve
-    from suspsim.setup import make_packing
+    from suspsim.spec import resolve
+    from suspsim.packings import make_packing
     # threshold mode: the compacted spheres stay inside the slab (offset-mode contacts with
     # the plates overlap them slightly), which the exact volume checks below need
     pk = make_packing(resolve(RunConfig.model_validate(
@@ -58,7 +58,7 @@ def cached_packings():
 
 
 def load_packing(path):
-    from suspsim.setup import Packing
+    from suspsim.packings import Packing
     pk = Packing.load(path)
     return pk.x, pk.radius, (pk.length, pk.width, pk.height)
 

@@ -636,8 +636,8 @@ def test_coupled_run_on_cg_matches_direct_and_resumes_bit_exact(monkeypatch, tmp
     """PoreFlow with CG (method "auto" made to choose it): its drag rate and forces agree
     with the direct path's on the same state, and a resumed run (the warm-start history is checkpointed)
     repeats the uninterrupted one bit for bit."""
-    from suspsim import runner, setup
-    from suspsim.model import resolve
+    from suspsim import runner, packings
+    from suspsim.spec import resolve
     from suspsim.physics.pore_flow import PoreFlow
     from suspsim.testing import small_run_config
 
@@ -645,7 +645,7 @@ def test_coupled_run_on_cg_matches_direct_and_resumes_bit_exact(monkeypatch, tmp
              "permeability_factor": 100.0}
     cfg = resolve(small_run_config(n_particles=200, strain=0.03, viscous_number=0.2,
                                    hydrodynamics=hydro))
-    pk = setup.prepare(cfg, tmp_path)
+    pk = packings.prepare(cfg, tmp_path)
     direct = runner.ShearRun(cfg, pk)
     monkeypatch.setattr(ps, "AUTO_CG_PORES", 0)
     cg = runner.ShearRun(cfg, pk)

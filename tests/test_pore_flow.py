@@ -4,9 +4,9 @@
 import numpy as np
 import pytest
 
-from suspsim import runner, setup
+from suspsim import runner, packings
 from suspsim.engine import PlateControl, Simulation
-from suspsim.model import resolve
+from suspsim.spec import resolve
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.pore_flow import PoreFlow, PoreFlowParams
 from suspsim.schema import STRESS_TERMS
@@ -19,7 +19,7 @@ COUPLED = {"rolling": False, "twist": False, "pore_pressure": True,
 @pytest.fixture(scope="module")
 def packing(packings):
     cfg = small_run_config(n_particles=200, viscous_number=0.2, hydrodynamics=COUPLED)
-    return cfg, setup.prepare(resolve(cfg), packings)
+    return cfg, packings.prepare(resolve(cfg), packings)
 
 
 def still_simulation(cfg, packing):

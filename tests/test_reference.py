@@ -12,7 +12,7 @@ from pydantic import BaseModel, Field
 from typer.testing import CliRunner
 
 from suspsim import config as cfg
-from suspsim import reference as ref
+from suspsim import config_reference as ref
 from suspsim.cli import app
 
 ROOT = Path(__file__).resolve().parents[1]

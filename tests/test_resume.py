@@ -12,7 +12,7 @@ import xarray as xr
 
 from suspsim.config import load_campaign
 from suspsim.layout import RunPaths
-from suspsim.model import resolve
+from suspsim.spec import resolve
 
 CAMPAIGN = """
 name = "resume"
@@ -123,23 +123,23 @@ def test_a_diverging_run_fails_alone(tmp_path, write_toml):
 def test_packing_made_once_under_a_lock(tmp_path):
     from concurrent.futures import ThreadPoolExecutor
 
-    from suspsim import setup
+    from suspsim import packings
     from suspsim.testing import small_run_config
 
     cfg = small_run_config(n_particles=200)
     calls = []
-    real = setup.make_packing
+    real = packings.make_packing
 
     def counting(c, log=None, **kw):
         calls.append(1)
         return real(c, log, **kw)
 
-    setup.make_packing = counting
+    packings.make_packing = counting
     try:
         with ThreadPoolExecutor(2) as pool:
-            packings = list(pool.map(lambda _: setup.prepare(resolve(cfg), tmp_path), range(2)))
+            packings = list(pool.map(lambda _: packings.prepare(resolve(cfg), tmp_path), range(2)))
     finally:
-        setup.make_packing = real
+        packings.make_packing = real
     assert len(calls) == 1
     np.testing.assert_array_equal(packings[0].x, packings[1].x)
     assert not list(tmp_path.glob("*.json"))  # the maker's holder record is gone

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from suspsim import runner, setup
-from suspsim.model import resolve
+from suspsim import runner, packings
+from suspsim.spec import resolve
 from suspsim.schema import MICRO_FIELD, STRESS_TERMS
 from suspsim.testing import small_run_config
 
@@ -12,7 +12,7 @@ from suspsim.testing import small_run_config
 @pytest.fixture(scope="module")
 def sheared(packings):
     cfg = small_run_config(n_particles=250, strain=5.0, inertial_number=0.05)
-    packing = setup.prepare(resolve(cfg), packings)
+    packing = packings.prepare(resolve(cfg), packings)
     samples, sim = runner.shear(resolve(cfg), packing)
     result = runner.steady_state(resolve(cfg), samples)
     window, steady = result.window, result.values()
@@ -21,7 +21,7 @@ def sheared(packings):
 
 def test_packing_is_compacted_and_glued(sheared):
     cfg, samples, window, steady = sheared
-    packing = setup.prepare(resolve(cfg), None)
+    packing = packings.prepare(resolve(cfg), None)
     assert 0.5 < samples["phi"][0] < 0.66
     assert (packing.group == 1).sum() > 5 and (packing.group == 2).sum() > 5
     h_over_a = packing.height / cfg.material.radius_mean
@@ -58,14 +58,14 @@ def test_same_seed_same_result(tmp_path):
     cfg = small_run_config(n_particles=200, strain=0.2, inertial_number=0.1)
     runs = []
     for k in range(2):
-        packing = setup.make_packing(resolve(cfg))
+        packing = packings.make_packing(resolve(cfg))
         samples, _ = runner.shear(resolve(cfg), packing)
         runs.append((packing, samples))
     (p1, s1), (p2, s2) = runs
     np.testing.assert_array_equal(p1.x, p2.x)
     for name in ("T_x", "T_y", "phi", "tau_contact"):
         np.testing.assert_array_equal(s1[name], s2[name])
-    other = setup.make_packing(resolve(cfg.model_copy(update={"seed": cfg.seed + 1})))
+    other = packings.make_packing(resolve(cfg.model_copy(update={"seed": cfg.seed + 1})))
     assert not np.array_equal(other.x, p1.x)
 
 
@@ -73,7 +73,7 @@ def test_same_seed_same_result(tmp_path):
 def sheared_wet(packings):
     cfg = small_run_config(n_particles=200, strain=3.0, viscous_number=0.2,
                            hydrodynamics={"rolling": False, "twist": False})
-    packing = setup.prepare(resolve(cfg), packings)
+    packing = packings.prepare(resolve(cfg), packings)
     samples, sim = runner.shear(resolve(cfg), packing)
     return cfg, samples, sim
 
@@ -155,6 +155,6 @@ def test_offset_mode_runs_through_its_start_up_transient_at_iv_0_2(packings):
     cfg = cfg.model_copy(update={"seed": 1})
     spec = resolve(cfg)
     assert spec.law.offset_mode
-    samples, _ = runner.shear(spec, setup.prepare(spec, packings))
+    samples, _ = runner.shear(spec, packings.prepare(spec, packings))
     assert samples["strain"][-1] >= 0.6 - 1e-9
     assert 0.2 < samples["overlap_max"].max() < 0.5

@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from suspsim import setup
+from suspsim import packings
 from suspsim.engine import PlateControl, Simulation
-from suspsim.model import resolve
+from suspsim.spec import resolve
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.pfv.geometry import conductances, pore_geometry
 from suspsim.physics.pfv.solver import PressureSolver
@@ -44,7 +44,7 @@ def settled(cfg, packing, law):
 def consolidation(n_particles: int, tv_end: float, tmp_path) -> tuple[np.ndarray, np.ndarray]:
     """(T_v [k], U [k]) of a consolidation run, with U from the dry final settlement."""
     cfg = small_run_config(n_particles=n_particles)
-    packing = setup.prepare(resolve(cfg), tmp_path)
+    packing = packings.prepare(resolve(cfg), tmp_path)
     law = ContactLaw.from_material(cfg.material)
     dry = settled(cfg, packing, law)
     h0 = dry.state.height

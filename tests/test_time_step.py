@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from suspsim import runner, setup
+from suspsim import runner, packings
 from suspsim._kernels import stiffness as kk
 from suspsim.config import RunConfig
 from suspsim.engine import PlateControl, Simulation
-from suspsim.model import resolve
+from suspsim.spec import resolve
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.state import FREE, TOP, State
 from suspsim.testing import random_cluster, seed_difference, small_run_config, steady_mu_phi
@@ -138,7 +138,7 @@ def test_spectral_run_takes_larger_stable_steps(packings):
     cfg = small_run_config(n_particles=200, strain=0.3, viscous_number=0.2)
     cfg = cfg.model_validate({**cfg.model_dump(), "numerics": {"time_step": "spectral"}})
     spec = resolve(cfg)
-    samples, sim = runner.shear(spec, setup.prepare(spec, packings))
+    samples, sim = runner.shear(spec, packings.prepare(spec, packings))
     spectral_dt = sim.dt
     sim.time_step.method = "per_sphere"
     sim.update_dt()

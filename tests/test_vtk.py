@@ -319,7 +319,7 @@ def test_a_run_lists_its_snapshots_in_the_collections(tmp_path):
     from suspsim.config import Output
     from suspsim.io import read_run
     from suspsim.layout import RunPaths
-    from suspsim.model import resolve
+    from suspsim.spec import resolve
     from suspsim.testing import small_run_config
 
     assert Output().snapshot_interval == 0.5

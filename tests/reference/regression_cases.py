@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from suspsim import setup
+from suspsim import packings
 from suspsim.config import RunConfig
-from suspsim.model import resolve
+from suspsim.spec import resolve
 from suspsim.runner import ShearRun
 
 HERE = Path(__file__).parent
@@ -120,7 +120,7 @@ CASES = {
 }
 
 
-def initial_velocities(packing: setup.Packing, shear_rate: float, seed: int = 11):
+def initial_velocities(packing: packings.Packing, shear_rate: float, seed: int = 11):
     """An affine shear flow v_x = γ̇ (y − H/2), ω_z = −γ̇/2, with a random part of 10 %
     of the plate speed, for the free spheres ([n, 3] each; glued spheres at rest)."""
     rng = np.random.default_rng(seed)
@@ -135,11 +135,11 @@ def initial_velocities(packing: setup.Packing, shear_rate: float, seed: int = 11
     return np.where(free[:, None], v, 0.0), np.where(free[:, None], omega, 0.0)
 
 
-def make_packing() -> setup.Packing:
-    return setup.make_packing(resolve(RunConfig.model_validate(_base())))
+def make_packing() -> packings.Packing:
+    return packings.make_packing(resolve(RunConfig.model_validate(_base())))
 
 
-def trajectory(config: dict, packing: setup.Packing, v0: np.ndarray, w0: np.ndarray) -> dict:
+def trajectory(config: dict, packing: packings.Packing, v0: np.ndarray, w0: np.ndarray) -> dict:
     """Observables at RECORD_AT and the final FINAL arrays of one case."""
     run = ShearRun(resolve(RunConfig.model_validate(config)), packing)
     sim, rec = run.sim, run.recorder
@@ -177,10 +177,10 @@ def generate() -> dict:
     return data
 
 
-def load_packing(data: dict) -> setup.Packing:
+def load_packing(data: dict) -> packings.Packing:
     p = data["packing"]
     length, width, height = p["cell"]
-    return setup.Packing(np.array(p["x"]), np.array(p["radius"]),
+    return packings.Packing(np.array(p["x"]), np.array(p["radius"]),
                          np.array(p["group"], np.int8), length, width, height, 0)
 
 

@@ -12,7 +12,7 @@ Outputs (shared by `suspsim config` and this module's command line):
 - defaults_toml(): a complete campaign file with every default written out;
 - schema_json(): the JSON schema of a campaign file, for editors;
 - markdown_reference(): docs/configuration.md, regenerated with
-  `python -m suspsim.reference > docs/configuration.md`.
+  `python -m suspsim.config_reference > docs/configuration.md`.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from pydantic.fields import FieldInfo
 
 from . import config as cfg
 
-REGENERATE = "python -m suspsim.reference > docs/configuration.md"
+REGENERATE = "python -m suspsim.config_reference > docs/configuration.md"
 
 # the units a description may end with; anything else in a trailing bracket is a typo
 UNITS = ("kg/m³", "m", "Pa", "Pa s", "1/s", "kg", "deg")
@@ -506,7 +506,7 @@ def markdown_reference() -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":  # python -m suspsim.reference > docs/configuration.md
+if __name__ == "__main__":  # python -m suspsim.config_reference > docs/configuration.md
     import sys
 
     sys.stdout.write(markdown_reference())

@@ -22,7 +22,7 @@ from . import io
 from ._kernels.packing import random_sequential_addition
 from .engine import PlateControl, Simulation
 from .lease import Lease
-from .model import RunSpec
+from .spec import RunSpec
 from .physics.contact import Contacts
 from .state import BOTTOM, FREE, TOP, State
 
