@@ -15,7 +15,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from suspsim.config import load_campaign
+from suspsim.campaign_file import load_campaign
 
 CAMPAIGN = """
 name = "latency"

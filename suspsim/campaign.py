@@ -32,7 +32,8 @@ from pathlib import Path
 from typing import Any
 
 from . import io, packings
-from .config import Campaign, RunConfig
+from .campaign_file import Campaign
+from .config import RunConfig
 from .layout import RunPaths, check_writable, runs_dir
 from .lease import Lease, live_holder
 from .spec import RunSpec, resolve

@@ -20,7 +20,8 @@ from . import campaign as camp
 from . import io
 from .collect import CollectWarning
 from .collect import collect as collect_runs
-from .config import ConfigError, expansion_error, load_campaign
+from .campaign_file import expansion_error, load_campaign
+from .config import ConfigError
 from .progress import CampaignProgress, terminal_safe
 from .runner import STOP_SIGNALS, StopFlag, stop_on_signals
 from .uncertainty import pm

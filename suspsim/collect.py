@@ -24,7 +24,8 @@ import xarray as xr
 
 from . import io, schema
 from .analysis.fit import fit_attributes, fit_campaign
-from .config import Campaign, RunConfig
+from .campaign_file import Campaign
+from .config import RunConfig
 from .layout import runs_dir, steady_path
 from .schema import MICRO_PROFILES, PROFILE_ERRORS, PROFILES, STRESS_SIGN_CONVENTION
 
@@ -176,7 +177,8 @@ def collect_again(out_dir: Path) -> xr.Dataset:
     selection: str | Campaign | None = how.get("campaign") or None
     source = str(how.get("campaign_file") or "")
     if source:
-        from .config import ConfigError, load_campaign
+        from .campaign_file import load_campaign
+        from .config import ConfigError
 
         try:
             selection = load_campaign(source)

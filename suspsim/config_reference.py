@@ -1,4 +1,5 @@
-"""The configuration reference, generated from the pydantic models of suspsim.config.
+"""The configuration reference, generated from the pydantic models of suspsim.config and
+suspsim.campaign_file.
 
 Everything here is read from the models, so that the reference cannot drift from the code:
 the type and default of each field from its annotation, the allowed range from its Field
@@ -30,6 +31,7 @@ import annotated_types as at
 from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
+from . import campaign_file as cf
 from . import config as cfg
 
 REGENERATE = "python -m suspsim.config_reference > docs/configuration.md"
@@ -192,23 +194,23 @@ def _doc(model: type) -> str:
 
 def _own(model: type[BaseModel]) -> tuple[str, ...]:
     """Fields inherited from the overrides base (shown once, in their own table)."""
-    return tuple(n for n in cfg._Overrides.model_fields if n in model.model_fields)
+    return tuple(n for n in cf.Overrides.model_fields if n in model.model_fields)
 
 
 def sections() -> list[Section]:
     """Every table of a campaign file, campaign-level keys first, then the run sections."""
     out = [
-        Section("(top level)", "Campaign keys (top level of the file)", _doc(cfg.Campaign),
-                field_docs(cfg.Campaign)),
-        Section("[[series]]", "[[series]]", _doc(cfg.Series),
-                field_docs(cfg.Series, "series[].", exclude=_own(cfg.Series))),
-        Section("[[variants]]", "[[variants]]", _doc(cfg.Variant),
-                field_docs(cfg.Variant, "variants[].", exclude=_own(cfg.Variant))),
+        Section("(top level)", "Campaign keys (top level of the file)", _doc(cf.Campaign),
+                field_docs(cf.Campaign)),
+        Section("[[series]]", "[[series]]", _doc(cf.Series),
+                field_docs(cf.Series, "series[].", exclude=_own(cf.Series))),
+        Section("[[variants]]", "[[variants]]", _doc(cf.Variant),
+                field_docs(cf.Variant, "variants[].", exclude=_own(cf.Variant))),
         Section("[[series]] and [[variants]]", "Overrides in [[series]] and [[variants]]",
                 "A series or a variant may override any field of the run configuration, "
                 "section by section, as inline tables; the fields they do not name keep the "
-                "base's values.", field_docs(cfg._Overrides)),
-        Section("[sweep]", "[sweep]", _doc(cfg.Sweep), field_docs(cfg.Sweep, "sweep.")),
+                "base's values.", field_docs(cf.Overrides)),
+        Section("[sweep]", "[sweep]", _doc(cf.Sweep), field_docs(cf.Sweep, "sweep.")),
         Section("[base]", "[base]: the run configuration", _doc(cfg.RunConfig),
                 field_docs(cfg.RunConfig, exclude=cfg.SECTIONS)),
     ]
@@ -257,13 +259,13 @@ def defaults_toml(name: str = "defaults") -> str:
     """A valid campaign file with every default written out; the fields whose default is
     unset (None, which TOML cannot write) or an empty list (which a campaign file may not
     give) are commented out."""
-    campaign = cfg.Campaign(name=name)
+    campaign = cf.Campaign(name=name)
     data = campaign.model_dump(mode="python")
     lines = _comment("A complete suspsim campaign file with every default written out "
                      "(`suspsim config --defaults`). Fields that are unset by default are "
                      "commented out. Units and ranges: `suspsim config`, "
                      "docs/configuration.md.") + [""]
-    for f in field_docs(cfg.Campaign):
+    for f in field_docs(cf.Campaign):
         if f.name == "base":
             continue
         lines += _field_comment(f)
@@ -289,7 +291,7 @@ def defaults_toml(name: str = "defaults") -> str:
 
 def schema_json() -> str:
     """The JSON schema of a campaign file (for editors that validate TOML against one)."""
-    return json.dumps(cfg.Campaign.model_json_schema(), indent=2, ensure_ascii=False) + "\n"
+    return json.dumps(cf.Campaign.model_json_schema(), indent=2, ensure_ascii=False) + "\n"
 
 
 # --- docs/configuration.md ---------------------------------------------------------------
@@ -399,7 +401,7 @@ def _table(sec: Section) -> list[str]:
 
 
 def _expansion(example: Example) -> list[str]:
-    campaign = cfg.Campaign.model_validate(tomllib.loads(example.toml))
+    campaign = cf.Campaign.model_validate(tomllib.loads(example.toml))
     planned = campaign.expand()
     cols: list[str] = []
     for p in planned:
@@ -417,7 +419,7 @@ def _expansion(example: Example) -> list[str]:
 _INTRO = f"""\
 # Configuration reference
 
-<!-- Generated from the models of suspsim/config.py by `{REGENERATE}`:
+<!-- Generated from the models of suspsim/config.py and suspsim/campaign_file.py by `{REGENERATE}`:
      do not edit by hand; change the Field descriptions and regenerate. -->
 
 A campaign file is a TOML file that describes a set of runs: one base run configuration and
@@ -480,7 +482,7 @@ Besides each field's range:
   `hydrodynamics.viscosity` > 0 (leave `loading.shear_rate` and `loading.inertial_number`
   unset); `"pressure"` derives P and needs `hydrodynamics.viscosity` > 0 and
   `loading.shear_rate` (leave `loading.pressure` unset).
-- `loading.strain` must leave at least {cfg.MIN_STEADY_SAMPLES} samples,
+- `loading.strain` must leave at least {cf.MIN_STEADY_SAMPLES} samples,
   `output.record_interval` apart, from `output.steady_min_strain` on, so that a steady
   state can be averaged.
 - `suspsim validate` warns when, in `threshold` roughness mode, κ ε_r / P is below

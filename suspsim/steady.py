@@ -452,7 +452,7 @@ def trend_test(y: np.ndarray) -> tuple[float, float, float, float]:
 # ---------------------------------------------------------------------------------------------
 
 MIN_SAMPLES = 10
-"""Fewest samples after ``min_strain`` for any window at all (config.MIN_STEADY_SAMPLES,
+"""Fewest samples after ``min_strain`` for any window at all (campaign_file.MIN_STEADY_SAMPLES,
 which campaign files are checked against, is the same number)."""
 MIN_N_EFF = 10.0
 """Fewest effective samples n/g of a tested series in the window (its g is itself

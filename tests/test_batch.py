@@ -14,7 +14,7 @@ from test_faults import TINY, TWO, app, cli
 
 from suspsim import io
 from suspsim.cli import array_task
-from suspsim.config import load_campaign
+from suspsim.campaign_file import load_campaign
 from suspsim.layout import RunPaths
 
 ARRAY_VARIABLES = ("SLURM_ARRAY_TASK_ID", "PBS_ARRAYID", "PBS_ARRAY_INDEX", "SGE_TASK_ID",

@@ -9,7 +9,8 @@ from typer.testing import CliRunner
 
 from suspsim import campaign as camp
 from suspsim.cli import app
-from suspsim.config import ConfigError, load_campaign
+from suspsim.campaign_file import load_campaign
+from suspsim.config import ConfigError
 
 cli = CliRunner()
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,7 +7,8 @@ import xarray as xr
 from typer.testing import CliRunner
 
 from suspsim.cli import app
-from suspsim.config import RunConfig, load_campaign
+from suspsim.campaign_file import load_campaign
+from suspsim.config import RunConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 cli = CliRunner()

@@ -23,7 +23,8 @@ from suspsim import observables as obs
 from suspsim._kernels.stress import pair_stress
 from suspsim.campaign import run_campaign
 from suspsim.cli import app
-from suspsim.config import Material, RunConfig, load_campaign
+from suspsim.campaign_file import load_campaign
+from suspsim.config import Material, RunConfig
 from suspsim.engine import PlateControl, Simulation
 from suspsim.spec import resolve
 from suspsim.physics.contact import ContactLaw, Contacts

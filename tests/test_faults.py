@@ -26,7 +26,7 @@ from typer.testing import CliRunner
 
 from suspsim import io, lease
 from suspsim.cli import app
-from suspsim.config import load_campaign
+from suspsim.campaign_file import load_campaign
 from suspsim.layout import RunPaths
 
 cli = CliRunner()

@@ -14,7 +14,7 @@ import xarray as xr
 from test_faults import FINISHED, TINY, TWO, copy_of, ids, invoke, ran_once
 
 from suspsim import io, packings
-from suspsim.config import load_campaign
+from suspsim.campaign_file import load_campaign
 from suspsim.layout import RunPaths
 from suspsim.spec import resolve
 

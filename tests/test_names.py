@@ -9,7 +9,7 @@ import xarray as xr
 from test_faults import TINY, invoke
 
 from suspsim import io
-from suspsim.config import load_campaign
+from suspsim.campaign_file import load_campaign
 from suspsim.layout import RunPaths
 
 OSC = "\x1b]0;pwned\x07"  # retitles the terminal window

@@ -20,7 +20,7 @@ from test_faults import TWO, cli, invoke
 import suspsim.collect  # noqa: F401 - loaded before the child drops its privileges
 from suspsim import io
 from suspsim.cli import app
-from suspsim.config import load_campaign
+from suspsim.campaign_file import load_campaign
 from suspsim.layout import RunPaths
 
 

@@ -11,6 +11,7 @@ import pytest
 from pydantic import BaseModel, Field
 from typer.testing import CliRunner
 
+from suspsim import campaign_file as cf
 from suspsim import config as cfg
 from suspsim import config_reference as ref
 from suspsim.cli import app
@@ -19,8 +20,9 @@ ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "configuration.md"
 cli = CliRunner()
 
-MODELS = [m for _, m in inspect.getmembers(cfg, inspect.isclass)
-          if issubclass(m, BaseModel) and m.__module__ == cfg.__name__ and m is not cfg._Model]
+MODELS = [m for module in (cfg, cf) for _, m in inspect.getmembers(module, inspect.isclass)
+          if issubclass(m, BaseModel) and m.__module__ == module.__name__
+          and m is not cfg.StrictModel]
 
 
 def _fields():
@@ -31,7 +33,7 @@ def _fields():
 
 def test_the_models_are_found():
     names = {m.__name__ for m in MODELS}
-    assert {"Campaign", "RunConfig", "Series", "Variant", "Sweep", "_Overrides",
+    assert {"Campaign", "RunConfig", "Series", "Variant", "Sweep", "Overrides",
             "Material", "Output"} <= names
 
 
@@ -78,13 +80,13 @@ def test_field_docs_read_type_default_unit_and_range_from_the_metadata():
 
 def test_the_reference_lists_every_field_with_its_metadata():
     docs = {f.path: f for s in ref.sections() for f in s.fields}
-    expected = {*cfg.Campaign.model_fields, "seed"}
-    expected |= {f"series[].{n}" for n in cfg.Series.model_fields
-                 if n not in cfg._Overrides.model_fields}
-    expected |= {f"variants[].{n}" for n in cfg.Variant.model_fields
-                 if n not in cfg._Overrides.model_fields}
-    expected |= {f"sweep.{n}" for n in cfg.Sweep.model_fields}
-    expected |= set(cfg._Overrides.model_fields)
+    expected = {*cf.Campaign.model_fields, "seed"}
+    expected |= {f"series[].{n}" for n in cf.Series.model_fields
+                 if n not in cf.Overrides.model_fields}
+    expected |= {f"variants[].{n}" for n in cf.Variant.model_fields
+                 if n not in cf.Overrides.model_fields}
+    expected |= {f"sweep.{n}" for n in cf.Sweep.model_fields}
+    expected |= set(cf.Overrides.model_fields)
     for section in cfg.SECTIONS:
         model = cfg.RunConfig.model_fields[section].annotation
         expected |= {f"{section}.{n}" for n in model.model_fields}
@@ -122,11 +124,11 @@ def test_defaults_file_loads_back_to_the_defaults(tmp_path):
     assert result.exit_code == 0, result.output
     path = tmp_path / "defaults.toml"
     path.write_text(result.output)
-    assert cfg.load_campaign(path) == cfg.Campaign(name="defaults")
+    assert cf.load_campaign(path) == cf.Campaign(name="defaults")
     # every default is written out, not left to the models: each field that has a value is
     # in the file, each unset one is a commented line
     data = tomllib.loads(result.output)
-    defaults = cfg.Campaign(name="defaults").model_dump()
+    defaults = cf.Campaign(name="defaults").model_dump()
     top = {k for k, v in defaults.items() if k != "base" and v not in (None, [])}
     assert top <= set(data) and data["base"]["seed"] == defaults["base"]["seed"]
     for k in (k for k, v in defaults.items() if v == []):  # an empty list is refused
@@ -145,7 +147,7 @@ def test_schema_is_the_campaign_schema():
     result = cli.invoke(app, ["config", "--schema"])
     assert result.exit_code == 0, result.output
     schema = json.loads(result.output)
-    assert schema == cfg.Campaign.model_json_schema()
+    assert schema == cf.Campaign.model_json_schema()
     assert schema["$defs"]["Material"]["properties"]["roughness"]["maximum"] == 0.5
 
 
@@ -169,7 +171,7 @@ loading = { strain = 8.0 }
 name = "dry"
 cross_series = false
 ''')
-    planned = cfg.load_campaign(path).expand()
+    planned = cf.load_campaign(path).expand()
     assert [p.labels.get("variant") for p in planned] == ["long", "long", "dry"]
     assert [p.config.loading.strain for p in planned] == [8.0, 8.0, 5.0]
     assert [p.config.loading.viscous_number for p in planned] == [0.1, 0.2, None]
@@ -178,7 +180,7 @@ cross_series = false
 
 @pytest.mark.parametrize("example", ref.EXAMPLES, ids=[e.title for e in ref.EXAMPLES])
 def test_examples_are_valid_campaign_files(example, write_toml):
-    campaign = cfg.load_campaign(write_toml(example.toml))
+    campaign = cf.load_campaign(write_toml(example.toml))
     counts = {"terms": 2 * 2 * 2 + 2, "scaling": 3 * 2, "rough_dry": 3 * 2}
     assert len(campaign.expand()) == counts[campaign.name]
 

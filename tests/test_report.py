@@ -21,7 +21,7 @@ from suspsim import campaign as camp
 from suspsim import io
 from suspsim.analysis import boyer
 from suspsim.cli import app
-from suspsim.config import load_campaign
+from suspsim.campaign_file import load_campaign
 from suspsim.report import build
 from suspsim.report import figures as F
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from suspsim.config import load_campaign
+from suspsim.campaign_file import load_campaign
 from suspsim.layout import RunPaths
 from suspsim.spec import resolve
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from test_faults import TINY, invoke
 
-from suspsim.config import load_campaign
+from suspsim.campaign_file import load_campaign
 
 CAMPAIGNS = sorted((Path(__file__).parents[1] / "campaigns").glob("*.toml"))
 

@@ -32,7 +32,7 @@ from test_faults import (
 )
 
 from suspsim import io, lease
-from suspsim.config import load_campaign
+from suspsim.campaign_file import load_campaign
 from suspsim.layout import RunPaths
 
 LONG = TINY.replace("strain = 0.3", "strain = 50.0")

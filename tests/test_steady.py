@@ -440,7 +440,7 @@ def test_assess_a_tested_series_without_finite_samples():
 
 
 def test_campaign_check_and_assess_agree_on_the_fewest_samples():
-    from suspsim.config import MIN_STEADY_SAMPLES
+    from suspsim.campaign_file import MIN_STEADY_SAMPLES
     from suspsim.steady import MIN_SAMPLES
 
     assert MIN_STEADY_SAMPLES == MIN_SAMPLES
