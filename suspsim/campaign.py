@@ -31,7 +31,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from . import io, packings
+from . import files, io, packings, provenance
 from .campaign_file import Campaign
 from .config import RunConfig
 from .layout import RunPaths, check_writable, runs_dir
@@ -123,7 +123,7 @@ def adopt_renamed(items: list[RunEntry], log: Callable[[str], None] | None = Non
             continue
         try:
             run_id = RunConfig.model_validate_json(io.read_attrs(path)["config"]).run_id
-        except (io.CorruptFile, KeyError, ValueError):
+        except (files.CorruptFile, KeyError, ValueError):
             continue  # unreadable, or a configuration this version no longer reads
         entry = wanted.get(run_id)
         if entry is None or entry.paths.dataset.exists():
@@ -176,7 +176,7 @@ def status(entry: RunEntry) -> tuple[str, str]:
     'running' while a live process holds its claim (detail: the holder, and the strain
     reached or 'preparing'); 'failed' from its dataset (`run` retries it); 'corrupt' when
     its dataset or checkpoint cannot be read, 'mismatch' when it is another run's or of a
-    newer format (io.ForeignFile; `run` moves either aside and recomputes);
+    newer format (files.ForeignFile; `run` moves either aside and recomputes);
     'interrupted' when a checkpoint is left; 'todo' otherwise. Details name the files of
     the run that were moved aside as unreadable."""
     paths = entry.paths
@@ -186,10 +186,10 @@ def status(entry: RunEntry) -> tuple[str, str]:
             attrs = io.read_attrs(paths.dataset)
             io.check_run_dataset(attrs, paths.dataset)
         except PermissionError:
-            return "unreadable", io.not_permitted(paths.dataset)
-        except io.ForeignFile as exc:
+            return "unreadable", files.not_permitted(paths.dataset)
+        except files.ForeignFile as exc:
             return "mismatch", f"{exc}: `run` moves it aside and recomputes the run"
-        except io.CorruptFile as exc:
+        except files.CorruptFile as exc:
             return "corrupt", f"{exc}: `run` moves it aside and recomputes the run"
         st = str(attrs.get("status", "failed"))
         more = _still_to_do(entry, attrs) if st in FINISHED else ""
@@ -208,26 +208,26 @@ def status(entry: RunEntry) -> tuple[str, str]:
         return "failed", failed
     notes = [f"{aside} set aside as " + ("another run's" if aside.suffix == ".foreign"
                                           else "unreadable")
-             for p in (paths.dataset, paths.checkpoint) for aside in io.aside_paths(p)]
+             for p in (paths.dataset, paths.checkpoint) for aside in files.aside_paths(p)]
     packing = paths.packings / f"{entry.config.packing_id}.npz"
     if packing.exists():
         try:
-            io.check_npz(packing)
-            io.npz_identity(packing, entry.config.packing_id, io.PACKING_FORMAT, "packing")
-        except io.CorruptFile as exc:
+            files.check_npz(packing)
+            files.npz_identity(packing, entry.config.packing_id, files.PACKING_FORMAT, "packing")
+        except files.CorruptFile as exc:
             notes.append(f"its packing {exc}: `run` moves it aside and makes it again")
         except PermissionError:
-            notes.append(f"its packing {io.not_permitted(packing)}")
+            notes.append(f"its packing {files.not_permitted(packing)}")
     if paths.checkpoint.exists():
         try:
-            io.check_npz(paths.checkpoint)
-            io.npz_identity(paths.checkpoint, entry.run_id, io.CHECKPOINT_FORMAT, "run")
-        except io.ForeignFile as exc:
+            files.check_npz(paths.checkpoint)
+            files.npz_identity(paths.checkpoint, entry.run_id, files.CHECKPOINT_FORMAT, "run")
+        except files.ForeignFile as exc:
             return "mismatch", f"{exc}: `run` moves it aside and starts the shear again"
-        except io.CorruptFile as exc:
+        except files.CorruptFile as exc:
             return "corrupt", f"{exc}: `run` moves it aside and starts the shear again"
         except PermissionError:
-            return "unreadable", io.not_permitted(paths.checkpoint)
+            return "unreadable", files.not_permitted(paths.checkpoint)
         return "interrupted", "; ".join(["resumes from its checkpoint", *notes])
     if paths.dataset.exists() and failed is None:  # finished, to be continued
         return "todo", "; ".join([more, *notes])
@@ -262,7 +262,7 @@ def _attempt(paths: RunPaths) -> list[str]:
         return []
     try:
         attrs = io.read_attrs(paths.attempt)
-    except io.CorruptFile:
+    except files.CorruptFile:
         return [f"an attempt to continue it left {paths.attempt}"]
     why = str(attrs.get("error", "")) or "it reached less strain"
     return [f"kept: the last attempt to continue it ({paths.attempt}) failed: {why}"
@@ -282,13 +282,13 @@ def _still_to_do(entry: RunEntry, attrs: dict) -> str:
     start = "from the start (no final state kept)"
     if entry.paths.final_state.exists():
         try:
-            io.check_npz(entry.paths.final_state)
-            io.npz_identity(entry.paths.final_state, entry.run_id, io.CHECKPOINT_FORMAT, "run")
+            files.check_npz(entry.paths.final_state)
+            files.npz_identity(entry.paths.final_state, entry.run_id, files.CHECKPOINT_FORMAT, "run")
             start = "from its final state"
-        except io.CorruptFile as exc:
+        except files.CorruptFile as exc:
             start = f"from the start ({exc}: `run` moves it aside)"
         except PermissionError:
-            start = f"from the start? ({io.not_permitted(entry.paths.final_state)})"
+            start = f"from the start? ({files.not_permitted(entry.paths.final_state)})"
     if want.loading.strain > have.loading.strain + 1e-9:
         return (f"extends from strain {have.loading.strain:g} to {want.loading.strain:g}, "
                 f"{start}")
@@ -329,9 +329,9 @@ def set_aside_unreadable(out_dir: Path, log: Callable[[str], None] | None = None
         except FileNotFoundError:
             continue
         except PermissionError:
-            log(f"warning: {io.not_permitted(path)}, skipped")
+            log(f"warning: {files.not_permitted(path)}, skipped")
             continue
-        except io.CorruptFile as exc:
+        except files.CorruptFile as exc:
             unreadable.append((path, str(exc)))
     if unreadable and not suspsim_folder(out_dir):
         for path, reason in unreadable:
@@ -367,7 +367,7 @@ def suspsim_folder(out_dir: Path) -> bool:
         try:
             if "run_id" in io.read_attrs(path):
                 return True
-        except (OSError, io.CorruptFile):
+        except (OSError, files.CorruptFile):
             continue
     return False
 
@@ -379,8 +379,8 @@ def _set_aside(path: Path) -> Path | None:
         return None  # replaced by a good one meanwhile
     except (FileNotFoundError, PermissionError):
         return None
-    except io.CorruptFile:
-        return io.quarantine(path)
+    except files.CorruptFile:
+        return files.quarantine(path)
 
 
 # -- running ---------------------------------------------------------------------------
@@ -399,7 +399,7 @@ def run_entry(entry: RunEntry, campaign: str, checkpoint_every: float, threads: 
     sample (progress.Progress). The run itself writes no progress line: the campaign's
     parent process shows the runs (progress.CampaignProgress). `command_line`: the one the
     run's files record (a Dask task: its client's), default this process's."""
-    with io.recorded_command_line(command_line):
+    with provenance.recorded_command_line(command_line):
         return _run_entry(entry, campaign, checkpoint_every, threads, log or _stderr,
                           on_progress)
 
@@ -421,7 +421,7 @@ def _run_entry(entry, campaign, checkpoint_every, threads, log, on_progress) -> 
             log(f"task {entry.task} ({entry.run_id}): taking over from "
                 f"{claim.took_over.describe()}, which stopped")
         p = entry.paths  # under the claim, no write of these is under way: clear the rest
-        removed = io.remove_temporaries((p.dataset, p.checkpoint, p.final_state, p.attempt,
+        removed = files.remove_temporaries((p.dataset, p.checkpoint, p.final_state, p.attempt,
                                          p.status))
         if removed:
             log(f"task {entry.task} ({entry.run_id}): removed {removed} temporary file(s) "
@@ -432,10 +432,10 @@ def _run_entry(entry, campaign, checkpoint_every, threads, log, on_progress) -> 
                 io.check_run_dataset(attrs, entry.paths.dataset)
                 st = str(attrs.get("status", "failed"))
             except PermissionError:  # another user's result, maybe fine: not replaced
-                return Outcome(entry.task, "failed", message=io.not_permitted(
+                return Outcome(entry.task, "failed", message=files.not_permitted(
                     entry.paths.dataset), recorded=False)
-            except io.CorruptFile as exc:  # unreadable, or another run's (ForeignFile)
-                moved = io.quarantine(entry.paths.dataset, exc)
+            except files.CorruptFile as exc:  # unreadable, or another run's (ForeignFile)
+                moved = files.quarantine(entry.paths.dataset, exc)
                 log(f"task {entry.task} ({entry.run_id}): {exc}: moved aside to {moved}; "
                     "computing the run again")
             else:
@@ -536,7 +536,7 @@ def run_campaign(
     log = log or (lambda msg: None)
     if executor == "dask":
         out_dir = Path(out_dir).absolute()
-        command_line = command_line or io.command_line()
+        command_line = command_line or provenance.command_line()
     # the runs' own messages (compaction, resumption, ...): through the display, if any,
     # else on stderr, from this process and from the pool's workers alike
     run_log = _stderr if progress is None else progress.log

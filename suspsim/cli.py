@@ -17,7 +17,7 @@ from typing import Annotated
 import typer
 
 from . import campaign as camp
-from . import io
+from . import files, provenance
 from .collect import CollectWarning
 from .collect import collect as collect_runs
 from .campaign_file import expansion_error, load_campaign
@@ -81,8 +81,8 @@ class Executor(enum.StrEnum):
 
 def version_text() -> str:
     """'suspsim VERSION', with the git commit of the checkout it runs from, if any."""
-    commit, dirty = io.git_state()
-    text = f"suspsim {io.suspsim_version()}"
+    commit, dirty = provenance.git_state()
+    text = f"suspsim {provenance.suspsim_version()}"
     if commit:
         text += f" (git {commit[:12]}{', modified' if dirty == 1 else ''})"
     return text
@@ -439,7 +439,7 @@ def collect(
         except (FileNotFoundError, ValueError) as exc:
             _log(f"error: {exc}")
             raise typer.Exit(2) from None
-        except io.WriteError as exc:
+        except files.WriteError as exc:
             _log(f"error: {exc}" + ("" if output else "; give --output FILE to write the "
                                      "collected dataset elsewhere"))
             raise typer.Exit(1) from None
@@ -520,11 +520,11 @@ def report(
     except (FileNotFoundError, ValueError) as exc:
         _log(f"error: {exc}")
         raise typer.Exit(2) from None
-    except io.WriteError as exc:
+    except files.WriteError as exc:
         _log(f"error: {exc} (report writes DIR/report/ and DIR/steady.nc: copy the folder "
              "somewhere writable, or collect with --output and report from the copy)")
         raise typer.Exit(1) from None
-    except (OSError, KeyError, io.CorruptFile) as exc:  # a truncated or foreign steady.nc
+    except (OSError, KeyError, files.CorruptFile) as exc:  # a truncated or foreign steady.nc
         what = f"{type(exc).__name__}: {exc}" if isinstance(exc, KeyError) else str(exc)
         _log(f"error: {out_dir}: the report cannot read its results ({what}); is "
              f"{out_dir / 'steady.nc'} a collected dataset of suspsim? Remove it and the "

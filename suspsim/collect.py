@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from . import io, schema
+from . import files, io, provenance, schema
 from .analysis.fit import fit_attributes, fit_campaign
 from .campaign_file import Campaign
 from .config import RunConfig
@@ -66,14 +66,14 @@ def _read_all(out_dir: Path) -> list[xr.Dataset]:
             _warn(f"{path}: its configuration cannot be read by this suspsim ({what}: "
                   "written by another version?): skipped")
             continue
-        except io.ForeignFile as exc:
+        except files.ForeignFile as exc:
             _warn(f"{exc}: skipped (`suspsim run` moves it aside and recomputes the run)")
             continue
-        except io.CorruptFile as exc:
+        except files.CorruptFile as exc:
             _warn(f"{exc}: skipped")
             continue
         except PermissionError:
-            _warn(f"{io.not_permitted(path)}, skipped")
+            _warn(f"{files.not_permitted(path)}, skipped")
             continue
         runs.append(ds)
     return runs
@@ -209,7 +209,7 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
     taken from DIR, and the campaign selection applies to them too (with a campaign file,
     its labels and task numbers). The fit is made again over all the runs, the unsteady
     ones only with fit_unsteady. output: where to write it instead of DIR/steady.nc
-    (io.WriteError if it cannot be written). source: the campaign file `campaign` was read
+    (files.WriteError if it cannot be written). source: the campaign file `campaign` was read
     from, recorded (attribute collected_as, with the campaign name) so that collect_again
     selects the same runs."""
     out_dir = Path(out_dir)
@@ -239,7 +239,7 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
     names_seen = sorted({str(c) for c in out.campaign.values})
     if len(names_seen) == 1:
         out = out.drop_vars("campaign")
-    prov = io.provenance()
+    prov = provenance.provenance()
     label = ", ".join(n for n in names_seen if n) or "(no campaign)"
     out.attrs = io.cf_attributes(f"suspsim steady states of campaign {label}", prov)
     out.attrs.update(prov)

@@ -14,7 +14,7 @@
     DIR/steady.nc                   the collected steady states
 
 An unreadable result, checkpoint or packing is moved aside to <its name>.corrupt, one of
-another run or packing (its recorded identity differs: io.ForeignFile) to
+another run or packing (its recorded identity differs: files.ForeignFile) to
 <its name>.foreign, and recomputed.
 """
 

@@ -37,7 +37,7 @@ from typing import Self
 
 from filelock import FileLock, Timeout
 
-from . import io
+from . import files
 
 HEARTBEAT = 10.0  # s between refreshes of a holder record
 STALE_AFTER = 120.0  # s: a record whose heartbeat is older belongs to no live holder
@@ -219,7 +219,7 @@ class Lease:
 
     def _write(self, now: float) -> None:
         self._mine = Holder(**{**asdict(self._mine), "heartbeat": now})
-        io.write_json_atomic(asdict(self._mine), self.record)
+        files.write_json_atomic(asdict(self._mine), self.record)
 
     def _beat(self) -> None:
         while not self._stop.wait(HEARTBEAT):

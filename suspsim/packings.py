@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import io
+from . import files
 from ._kernels.packing import random_sequential_addition
 from .engine import PlateControl, Simulation
 from .lease import Lease
@@ -64,9 +64,9 @@ class Packing:
 
     def save(self, path: Path, packing_id: str = "") -> None:
         """Write atomically (temporary file in the same folder, then rename), with its
-        identity (the packing id and io.PACKING_FORMAT) when packing_id is given."""
-        ident = io.identity_entries(packing_id, io.PACKING_FORMAT) if packing_id else {}
-        with io.atomic_file(path) as tmp, open(tmp, "wb") as fh:
+        identity (the packing id and files.PACKING_FORMAT) when packing_id is given."""
+        ident = files.identity_entries(packing_id, files.PACKING_FORMAT) if packing_id else {}
+        with files.atomic_file(path) as tmp, open(tmp, "wb") as fh:
             np.savez(
                 fh, x=self.x, radius=self.radius, group=self.group,
                 cell=np.array([self.length, self.width, self.height]),
@@ -75,31 +75,31 @@ class Packing:
 
     @classmethod
     def load(cls, path: Path, spec: RunSpec | None = None) -> Packing:
-        """Read a saved packing; io.CorruptFile if it is unreadable or incomplete, and,
-        given the run `spec`, io.ForeignFile unless it is the packing of that run: its
+        """Read a saved packing; files.CorruptFile if it is unreadable or incomplete, and,
+        given the run `spec`, files.ForeignFile unless it is the packing of that run: its
         identity entries (the packing id) and its spheres (the run's radii, drawn with its
         seed) must agree."""
-        f = io.read_checkpoint(path)
+        f = files.read_checkpoint(path)
         if spec is not None:
-            io.check_identity(f, path, spec.config.packing_id, io.PACKING_FORMAT, "packing")
+            files.check_identity(f, path, spec.config.packing_id, files.PACKING_FORMAT, "packing")
         try:
             length, width, height = f["cell"]
             packing = cls(f["x"], f["radius"], f["group"], float(length), float(width),
                           float(height), int(f["compaction_steps"]))
         except (KeyError, ValueError, TypeError) as exc:
-            raise io.CorruptFile(path, f"not a packing: {exc}") from None
+            raise files.CorruptFile(path, f"not a packing: {exc}") from None
         n = len(packing.radius)
         if packing.x.shape != (n, 3) or packing.group.shape != (n,):
-            raise io.CorruptFile(path, "arrays of inconsistent sizes")
+            raise files.CorruptFile(path, "arrays of inconsistent sizes")
         if spec is not None:
             # also for a file written before packings carried their id: the radii are the
             # first draws of the run's seed, sorted (make_packing only reorders them)
             want = np.sort(draw_radii(spec, np.random.default_rng(spec.config.seed)))
             if n != len(want):
-                raise io.ForeignFile(path, f"is not the packing of this run: {n} spheres, "
+                raise files.ForeignFile(path, f"is not the packing of this run: {n} spheres, "
                                      f"not geometry.n_particles = {len(want)}")
             if not np.array_equal(np.sort(packing.radius), want):
-                raise io.ForeignFile(path, "is not the packing of this run: its radii are "
+                raise files.ForeignFile(path, "is not the packing of this run: its radii are "
                                      "not those its seed and material draw")
         return packing
 
@@ -174,7 +174,7 @@ def prepare(spec: RunSpec, cache_dir: Path | None = None, log=None,
         if path.exists():
             try:
                 return Packing.load(path, spec)
-            except io.CorruptFile:
+            except files.CorruptFile:
                 pass  # moved aside below, under the claim: it may be being replaced
         holder = lease.try_acquire()
         if holder is None:
@@ -182,12 +182,12 @@ def prepare(spec: RunSpec, cache_dir: Path | None = None, log=None,
                 if lease.took_over is not None and log:
                     log(f"packing {path.name}: taking over from "
                         f"{lease.took_over.describe()}, which stopped")
-                io.remove_temporaries([path])  # of killed writes: none is under way
+                files.remove_temporaries([path])  # of killed writes: none is under way
                 if path.exists():
                     try:
                         return Packing.load(path, spec)  # made meanwhile
-                    except io.CorruptFile as exc:
-                        moved = io.quarantine(path, exc)
+                    except files.CorruptFile as exc:
+                        moved = files.quarantine(path, exc)
                         if log:
                             log(f"{exc}: moved aside to {moved.name}; making it again")
                 make_packing(spec, log, stop=stop).save(path, spec.config.packing_id)

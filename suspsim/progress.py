@@ -32,7 +32,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import io
+from . import files
 from .lease import live_holder
 
 
@@ -71,7 +71,7 @@ class Progress:
         if self.live is not None and now - self.t_live > self.LIVE_EVERY:
             self.t_live = now
             try:
-                io.write_json_atomic(info, self.live)
+                files.write_json_atomic(info, self.live)
             except Exception as exc:  # noqa: BLE001
                 self.live = None  # (the status file is a display, not a result)
                 _warn_once(self.stream, exc)

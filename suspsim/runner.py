@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import io, packings, vtk
+from . import files, io, packings, provenance, vtk
 from . import microstructure as micro
 from . import observables as obs
 from .engine import Simulation
@@ -191,10 +191,10 @@ class ShearRun:
 
     def checkpoint(self) -> dict[str, np.ndarray]:
         """Everything to continue bit for bit (engine state, sample mark, snapshots,
-        samples), with the run's identity (io.identity_entries: its run id and
-        io.CHECKPOINT_FORMAT) and the shear wall time so far."""
+        samples), with the run's identity (files.identity_entries: its run id and
+        files.CHECKPOINT_FORMAT) and the shear wall time so far."""
         snap = self.sim.checkpoint()
-        snap.update(io.identity_entries(self.spec.run_id, io.CHECKPOINT_FORMAT))
+        snap.update(files.identity_entries(self.spec.run_id, files.CHECKPOINT_FORMAT))
         snap["run/wall_time_shear"] = np.asarray(self.wall_time())
         snap["run/threads"] = np.asarray(kernel_threads())  # what the samples so far ran on
         snap["run/next_mark"] = np.asarray(self.next_mark)
@@ -223,14 +223,14 @@ class ShearRun:
         }
 
     def check(self, snap: dict[str, np.ndarray], path: Path) -> None:
-        """io.ForeignFile (naming `path`) unless the checkpoint `snap` is this run's: its
+        """files.ForeignFile (naming `path`) unless the checkpoint `snap` is this run's: its
         identity entries, or, for one written before checkpoints carried them, its spheres
         (the radii of this run's packing, in its order)."""
-        if io.check_identity(snap, path, self.spec.run_id, io.CHECKPOINT_FORMAT, "run"):
+        if files.check_identity(snap, path, self.spec.run_id, files.CHECKPOINT_FORMAT, "run"):
             return
         radius = snap.get("state/radius")
         if radius is None or not np.array_equal(radius, self.packing.radius):
-            raise io.ForeignFile(path, "is a checkpoint of another packing than this run's "
+            raise files.ForeignFile(path, "is a checkpoint of another packing than this run's "
                                  "(its spheres differ)")
 
 
@@ -329,7 +329,7 @@ def execute(
     # shear lets the dataset be written, then stops the campaign
     with stop_on_signals(flag):
         t0 = time.monotonic()
-        started = io.now()
+        started = provenance.now()
         try:
             packing = packings.prepare(spec, paths.packings, log=_tagged(log, spec, task),
                                     stop=lambda: flag.requested)
@@ -350,7 +350,7 @@ def execute(
         error = None
         try:
             run.run(progress, stop=flag, checkpoint_every=checkpoint_every,
-                    checkpoint=lambda r: io.write_checkpoint(
+                    checkpoint=lambda r: files.write_checkpoint(
                         {**r.checkpoint(), START_KEY: np.asarray(started)}, paths.checkpoint))
         except DivergenceError as exc:
             error = str(exc)
@@ -367,7 +367,7 @@ def execute(
             _finish(run, paths, log, started, keep_final=not shorter)
         try:
             result = _write_dataset(spec, run, packing, paths, error, timing, meta, kept)
-        except io.WriteError as exc:
+        except files.WriteError as exc:
             kept = (f"; its checkpoint {paths.checkpoint} is kept: run again to "
                     + ("write the dataset" if error is None else "retry")
                     if paths.checkpoint.exists() else "")
@@ -391,7 +391,7 @@ def finished_strain(path: Path) -> float | None:
     try:
         attrs = io.read_attrs(path)
         io.check_run_dataset(attrs, path)
-    except (OSError, io.CorruptFile):
+    except (OSError, files.CorruptFile):
         return None
     return io.stored_strain(attrs) if attrs.get("status") in FINISHED else None
 
@@ -443,7 +443,7 @@ def _tagged(log: Callable[[str], None], spec: RunSpec, task: int) -> Callable[[s
 def _reason(exc: BaseException) -> str:
     """An exception in one line: its message, prefixed by its type unless it is one of the
     run's own (whose messages are written to be read as they are)."""
-    if isinstance(exc, (io.WriteError, io.CorruptFile, packings.PreparationError)):
+    if isinstance(exc, (files.WriteError, files.CorruptFile, packings.PreparationError)):
         return str(exc)
     return f"{type(exc).__name__}: {exc}"
 
@@ -465,16 +465,16 @@ def _start(spec: RunSpec, packing: packings.Packing, paths: RunPaths, log, start
     if not paths.checkpoint.exists():
         return _continued(run, paths, log), started
     try:
-        snap = io.read_checkpoint(paths.checkpoint)
+        snap = files.read_checkpoint(paths.checkpoint)
         run.check(snap, paths.checkpoint)
         run.restore(snap)
         started = str(snap.get(START_KEY, started))
     except PermissionError:
         raise  # another user's file: not ours to move aside
     except Exception as exc:  # noqa: BLE001 - unreadable, or not a checkpoint of this run
-        reason = str(exc) if isinstance(exc, io.CorruptFile) else (
+        reason = str(exc) if isinstance(exc, files.CorruptFile) else (
             f"{paths.checkpoint} does not fit this run ({type(exc).__name__}: {exc})")
-        moved = io.quarantine(paths.checkpoint, exc)
+        moved = files.quarantine(paths.checkpoint, exc)
         log(f"{spec.run_id}: {reason}: moved aside to {moved}; the shear starts again")
         return _new_run(spec, packing, paths), started  # a half-restored run is no start
     log(f"{spec.run_id}: resumed from its checkpoint at strain {run.sim.state.strain:.4g}"
@@ -491,13 +491,13 @@ def _continued(run: ShearRun, paths: RunPaths, log) -> ShearRun:
     if not (paths.final_state.exists() and paths.dataset.exists()):
         return run
     try:
-        snap = io.read_checkpoint(paths.final_state)
+        snap = files.read_checkpoint(paths.final_state)
         run.check(snap, paths.final_state)
         run.restore(snap)
     except PermissionError:
         raise  # another user's file: not ours to move aside
     except Exception as exc:  # noqa: BLE001 - unreadable, or from another version
-        moved = io.quarantine(paths.final_state, exc)
+        moved = files.quarantine(paths.final_state, exc)
         log(f"{run.spec.run_id}: its final state cannot be used ({_reason(exc)}): moved "
             f"aside to {moved}; the shear starts again")
         return _new_run(run.spec, run.packing, paths)
@@ -525,14 +525,14 @@ def _finish(run: ShearRun, paths: RunPaths, log, started: str, keep_final: bool 
             log(f"{run.spec.run_id}: warning: final VTK snapshot not written: {_reason(exc)}")
     if run.final_state is not None and keep_final:
         try:
-            io.write_checkpoint(run.final_state, paths.final_state, compressed=True)
+            files.write_checkpoint(run.final_state, paths.final_state, compressed=True)
             run.final_state = None  # written
-        except io.WriteError as exc:
+        except files.WriteError as exc:
             log(f"{run.spec.run_id}: warning: final state not written yet: {exc}")
     try:
-        io.write_checkpoint({**run.checkpoint(), START_KEY: np.asarray(started)},
+        files.write_checkpoint({**run.checkpoint(), START_KEY: np.asarray(started)},
                             paths.checkpoint)
-    except io.WriteError as exc:
+    except files.WriteError as exc:
         log(f"{run.spec.run_id}: warning: final checkpoint not written: {exc}")
 
 
@@ -546,7 +546,7 @@ def _write_failure(spec: RunSpec, paths: RunPaths, error: str, timing: dict, met
     attrs = {
         **_run_attrs(spec, meta, "failed", error, ""),
         "n_particles": spec.config.geometry.n_particles, **timing, **_model_attrs(spec),
-        "n_snapshots": 0, "end_time": io.now(),
+        "n_snapshots": 0, "end_time": provenance.now(),
     }
     out = spec.output
     empty = {"time": np.zeros(0), "strain": np.zeros(0)}
@@ -557,7 +557,7 @@ def _write_failure(spec: RunSpec, paths: RunPaths, error: str, timing: dict, met
                                        micro_bins=out.microstructure_bins,
                                        profile_bins=out.profile_bins),
                         paths.dataset if kept is None else paths.attempt)
-    except io.WriteError as exc:
+    except files.WriteError as exc:
         log(f"{spec.run_id}: {exc}")
         return False, note
     return True, note
@@ -589,7 +589,7 @@ def _model_attrs(spec: RunSpec) -> dict:
 def _write_dataset(spec: RunSpec, run: ShearRun, packing: packings.Packing, paths: RunPaths,
                    error: str | None, timing: dict, meta: dict, kept: float | None = None,
                    ) -> RunResult:
-    """The steady state and the run dataset (raises io.WriteError naming the file); then
+    """The steady state and the run dataset (raises files.WriteError naming the file); then
     the checkpoint of a finished run goes (it is kept until the dataset is written, so a
     failed write loses nothing; a failed run keeps it, so that a retry resumes). kept: the
     strain of a finished dataset of this run already there, which a failed attempt or one
@@ -621,7 +621,7 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: packings.Packing, path
         "cell_width": sim.state.width, "steps": int(stats.pop("steps")),
         "neighbour_rebuilds": int(stats.pop("neighbour_rebuilds")),
         "compaction_steps": packing.compaction_steps, **timing, **_model_attrs(spec),
-        "n_snapshots": run.n_snapshots, **stats, "end_time": io.now(),
+        "n_snapshots": run.n_snapshots, **stats, "end_time": provenance.now(),
     }
     steady = result.stats if result else {}
     out = spec.output
@@ -641,7 +641,7 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: packings.Packing, path
         return (RunResult(paths.attempt, status, error, {}, note) if error
                 else _kept_result(paths, note))
     if run.final_state is not None:
-        io.write_checkpoint(run.final_state, paths.final_state, compressed=True)
+        files.write_checkpoint(run.final_state, paths.final_state, compressed=True)
     io.write_atomic(ds, paths.dataset)
     paths.attempt.unlink(missing_ok=True)  # superseded by this dataset
     if error is None:

@@ -63,7 +63,7 @@ import meshio
 import numpy as np
 
 from . import outputs
-from .io import atomic_file
+from .files import atomic_file
 from .state import branch_vectors
 
 KIND_CODES = outputs.pair_kinds()  # each term's pair kind, by term name
@@ -356,7 +356,7 @@ def _array(value, name: str, shape: tuple[int, ...], dtype=np.float64) -> np.nda
 
 
 def _write_vtu_atomic(mesh: meshio.Mesh, path: Path, field_data: dict[str, float]) -> None:
-    """Write `mesh` as VTU with scalar field data, atomically (io.atomic_file)."""
+    """Write `mesh` as VTU with scalar field data, atomically (files.atomic_file)."""
     with atomic_file(path) as tmp:
         # meshio cannot read back compressed empty arrays; an empty grid is tiny anyway
         compression = "zlib" if len(mesh.points) else None

@@ -6,7 +6,7 @@ import pytest
 
 
 @pytest.fixture(scope="session")
-def packings(tmp_path_factory) -> Path:
+def packing_cache(tmp_path_factory) -> Path:
     """One packing cache for the whole session: the small test runs that differ only in
     their loading or fluid share a packing (the id hashes what determines it)."""
     return tmp_path_factory.mktemp("packings")

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from test_faults import TINY, TWO, app, cli
 
-from suspsim import io
+from suspsim import files, io
 from suspsim.cli import array_task
 from suspsim.campaign_file import load_campaign
 from suspsim.layout import RunPaths
@@ -94,11 +94,11 @@ def test_the_thread_count_is_recorded_and_a_change_warned(reference, tmp_path, w
     out = tmp_path / "out"
     shutil.copytree(reference / "packings", out / "packings",
                     ignore=shutil.ignore_patterns("*.lock", "*.json"))
-    snap = io.read_checkpoint(RunPaths(reference, run_id).final_state)
+    snap = files.read_checkpoint(RunPaths(reference, run_id).final_state)
     assert int(snap["run/threads"]) == 1
     snap["run/threads"] = np.asarray(2)
     paths = RunPaths(out, run_id)
-    io.write_checkpoint(snap, paths.checkpoint)
+    files.write_checkpoint(snap, paths.checkpoint)
     result = invoke_with({}, "run", path, "--out", out)
     assert result.exit_code == 0, result.output
     assert "warning: resumed on 1 thread(s), its earlier part ran on 2" in result.output

@@ -18,7 +18,7 @@ import xarray as xr
 from typer.testing import CliRunner
 
 from suspsim import collect as coll
-from suspsim import io, runner, schema, packings
+from suspsim import files, io, packings, provenance, runner, schema
 from suspsim import observables as obs
 from suspsim._kernels.stress import pair_stress
 from suspsim.campaign import run_campaign
@@ -149,7 +149,7 @@ def test_cf_and_provenance_attributes(tiny):
             a = ds.attrs
             assert a["Conventions"] == "CF-1.10"
             assert a["title"] and "tiny" in a["title"]
-            assert a["source"] == f"suspsim {io.suspsim_version()}"
+            assert a["source"] == f"suspsim {provenance.suspsim_version()}"
             assert "Marzougui" in a["references"] and "Boyer" in a["references"]
             assert "10.1007/s10035-015-0560-6" in a["references"]
             assert a["history"].startswith(a["created"] + ": ")
@@ -159,7 +159,7 @@ def test_cf_and_provenance_attributes(tiny):
             assert a["scipy_version"] == scipy.__version__
             assert a["xarray_version"] == xr.__version__
             assert a["host"] and a["python_version"]
-            commit, dirty = io.git_state()
+            commit, dirty = provenance.git_state()
             assert a["git_commit"] == commit and int(a["git_dirty"]) == dirty
     for path in paths.values():
         with xr.open_dataset(path) as ds:
@@ -174,7 +174,7 @@ def test_git_state_only_for_a_checkout_that_holds_the_package(tmp_path):
         pytest.skip("no git")
     lone = tmp_path / "installed" / "suspsim"
     lone.mkdir(parents=True)
-    assert io.git_state(lone) == ("", -1)  # not in a checkout: no error
+    assert provenance.git_state(lone) == ("", -1)  # not in a checkout: no error
     repo = tmp_path / "repo"
     package = repo / "suspsim"
     package.mkdir(parents=True)
@@ -191,13 +191,13 @@ def test_git_state_only_for_a_checkout_that_holds_the_package(tmp_path):
     git("add", "suspsim/__init__.py")
     git("commit", "-q", "-m", "x")
     head = git("rev-parse", "HEAD")
-    assert io.git_state(package) == (head, 0)
+    assert provenance.git_state(package) == (head, 0)
     # a package installed into a virtual environment inside some checkout is not it
-    assert io.git_state(venv_package) == ("", -1)
+    assert provenance.git_state(venv_package) == ("", -1)
     (package / "__init__.py").write_text("x = 1\n")
-    io.git_state.cache_clear()
-    assert io.git_state(package) == (head, 1)
-    io.git_state.cache_clear()
+    provenance.git_state.cache_clear()
+    assert provenance.git_state(package) == (head, 1)
+    provenance.git_state.cache_clear()
 
 
 def test_labels_are_attributes_and_scalar_coordinates(tiny):
@@ -377,17 +377,17 @@ def test_steady_profiles_weight_velocities_by_mass():
     assert set(out) == set(schema.PROFILES)
 
 
-def test_start_time_survives_a_resume(tmp_path, packings):
+def test_start_time_survives_a_resume(tmp_path, packing_cache):
     cfg = RunConfig.model_validate({
         "geometry": {"n_particles": 200}, "loading": {"strain": 0.15, "inertial_number": 0.1},
         "output": {"steady_min_strain": 0.0, "snapshots": False}})
     spec = resolve(cfg)
-    packing = packings.prepare(spec, packings)
+    packing = packings.prepare(spec, packing_cache)
     run = runner.ShearRun(spec, packing)
     first_start = "2001-02-03T04:05:06+00:00"
     paths = runner.RunPaths(tmp_path, spec.run_id)
     with pytest.raises(runner.Interrupted):
-        run.run(stop=runner.StopFlag(requested=True), checkpoint=lambda r: io.write_checkpoint(
+        run.run(stop=runner.StopFlag(requested=True), checkpoint=lambda r: files.write_checkpoint(
             {**r.checkpoint(), runner.START_KEY: np.asarray(first_start)}, paths.checkpoint))
     runner.execute(spec, tmp_path, progress_label=None)
     with xr.open_dataset(paths.dataset) as ds:

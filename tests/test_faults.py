@@ -24,7 +24,7 @@ import pytest
 import xarray as xr
 from typer.testing import CliRunner
 
-from suspsim import io, lease
+from suspsim import files, io, lease
 from suspsim.cli import app
 from suspsim.campaign_file import load_campaign
 from suspsim.layout import RunPaths
@@ -377,7 +377,7 @@ def test_item4_corrupt_checkpoint_and_packing(reference, tmp_path, write_toml):
     assert f"{packing_id}.npz is unreadable" in result.output
     assert f"{run_id}.npz is unreadable" in result.output
     assert packing.with_name(packing.name + ".corrupt").exists()
-    assert io.corrupt_path(paths.checkpoint).exists() and not paths.checkpoint.exists()
+    assert files.corrupt_path(paths.checkpoint).exists() and not paths.checkpoint.exists()
     assert io.read_attrs(paths.dataset)["status"] in FINISHED
     # remade with the same seed: the same packing as the reference
     ref = np.load(reference / "packings" / f"{packing_id}.npz")

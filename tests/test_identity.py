@@ -13,7 +13,7 @@ import pytest
 import xarray as xr
 from test_faults import FINISHED, TINY, TWO, copy_of, ids, invoke, ran_once
 
-from suspsim import io, packings
+from suspsim import files, io, packings
 from suspsim.campaign_file import load_campaign
 from suspsim.layout import RunPaths
 from suspsim.spec import resolve
@@ -52,7 +52,7 @@ def test_a_checkpoint_of_another_run_is_not_resumed(reference, tmp_path, write_t
     assert result.exit_code == 0, result.output
     assert f"{b.checkpoint} belongs to run {id0}, not to run {id1}" in result.output
     assert "moved aside" in result.output and "resumed" not in result.output
-    assert io.corrupt_path(b.checkpoint, ".foreign").exists()
+    assert files.corrupt_path(b.checkpoint, ".foreign").exists()
     same_samples(b.dataset, RunPaths(reference, id1).dataset)  # computed straight
 
 
@@ -70,11 +70,11 @@ def test_a_packing_of_another_configuration_is_remade(reference, tmp_path, write
     result = invoke("run", path, "--out", out)
     assert result.exit_code == 0, result.output
     assert f"belongs to packing {ref_packing}" in result.output, result.output
-    assert io.corrupt_path(wrong, ".foreign").exists()
+    assert files.corrupt_path(wrong, ".foreign").exists()
     attrs = io.read_attrs(RunPaths(out, run_id).dataset)
     assert attrs["n_particles"] == 220 and attrs["status"] in FINISHED
     with np.load(wrong) as f:
-        assert str(f[io.OWNER_KEY]) == packing_id and f["radius"].size == 220
+        assert str(f[files.OWNER_KEY]) == packing_id and f["radius"].size == 220
 
 
 def test_a_packing_without_identity_is_checked_by_its_spheres(reference, tmp_path,
@@ -92,7 +92,7 @@ def test_a_packing_without_identity_is_checked_by_its_spheres(reference, tmp_pat
              "200 spheres, not geometry.n_particles = 220"),
             (TINY.replace("seed = 1", "seed = 2"), "its radii are not those")):
         other = resolve(load_campaign(write_toml(text)).runs()[0])
-        with pytest.raises(io.ForeignFile, match=words):
+        with pytest.raises(files.ForeignFile, match=words):
             packings.Packing.load(legacy, other)
 
 
@@ -117,7 +117,7 @@ def test_a_copied_dataset_is_not_a_finished_run(reference, tmp_path, write_toml)
     result = invoke("run", path, "--out", out)
     assert result.exit_code == 0, result.output
     assert f"{b.dataset} holds run {id0}" in result.output and "moved aside" in result.output
-    assert io.corrupt_path(b.dataset, ".foreign").exists()
+    assert files.corrupt_path(b.dataset, ".foreign").exists()
     assert io.read_attrs(b.dataset)["run_id"] == id1
     same_samples(b.dataset, RunPaths(reference, id1).dataset)
 
@@ -152,7 +152,7 @@ def test_a_final_state_of_another_run_does_not_extend_this_one(reference, tmp_pa
     assert result.exit_code == 0, result.output
     assert f"{b.final_state} belongs to run {id0}, not to run {id1}" in result.output
     assert "continues from its final state" not in result.output
-    assert io.corrupt_path(b.final_state, ".foreign").exists()
+    assert files.corrupt_path(b.final_state, ".foreign").exists()
     with xr.open_dataset(b.dataset) as ds:
         assert float(ds.strain_measured[-1]) >= 0.4 - 1e-9
         assert float(ds.strain_measured[0]) < 0.01  # shear started again from its packing
@@ -175,10 +175,10 @@ def test_wall_time_of_a_resumed_run_counts_the_earlier_part(reference, tmp_path,
     (run_id,), _ = ids(path)
     out = copy_of(reference, tmp_path / "out", "packings")
     paths = RunPaths(out, run_id)
-    snap = io.read_checkpoint(RunPaths(reference, run_id).final_state)
+    snap = files.read_checkpoint(RunPaths(reference, run_id).final_state)
     assert float(snap["run/wall_time_shear"]) > 0.0
     snap["run/wall_time_shear"] = np.asarray(1000.0)
-    io.write_checkpoint(snap, paths.checkpoint)
+    files.write_checkpoint(snap, paths.checkpoint)
     result = invoke("run", path, "--out", out)
     assert result.exit_code == 0, result.output
     assert "resumed from its checkpoint" in result.output

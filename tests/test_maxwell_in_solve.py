@@ -161,14 +161,14 @@ def test_forces_stay_pair_forces():
     assert np.abs(p1 - p0).max() < 1e-8 * impulse
 
 
-def test_stress_shares_add_up_to_the_boundary_stress(packings):
+def test_stress_shares_add_up_to_the_boundary_stress(packing_cache):
     """V7 with the element in the solve (N = 200, I_v = 0.2, every lubrication term): the
     recorded pair forces hold the corrected normal forces, so the shares of τ and σ_yy,
     averaged from strain 1, add up to the load on the top plate within 5 %, as with the
     per-pair element (tests/test_shear.py); the film springs are out of the time step."""
     cfg = small_run_config(n_particles=200, strain=2.0, viscous_number=0.2)
     cfg = cfg.model_validate({**cfg.model_dump(), "numerics": {"maxwell_in_solve": True}})
-    samples, sim = runner.shear(resolve(cfg), packings.prepare(resolve(cfg), packings))
+    samples, sim = runner.shear(resolve(cfg), packings.prepare(resolve(cfg), packing_cache))
     assert sim.integrator.maxwell and sim.terms[1].claimed_normal
     late = samples["strain"] >= 1.0
     tau = sum(samples[f"tau_{t}"][late] for t in STRESS_TERMS).mean()

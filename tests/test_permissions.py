@@ -18,7 +18,7 @@ import pytest
 from test_faults import TWO, cli, invoke
 
 import suspsim.collect  # noqa: F401 - loaded before the child drops its privileges
-from suspsim import io
+from suspsim import files, io
 from suspsim.cli import app
 from suspsim.campaign_file import load_campaign
 from suspsim.layout import RunPaths
@@ -89,7 +89,7 @@ def test_a_result_this_user_may_not_read_is_not_corrupt(shared):
         assert "moved aside" not in output
         code, output = as_other_user("run", toml, "--out", out)
         assert code == 1 and "permission denied" in output.lower(), output
-        assert private.exists() and not io.aside_paths(private)
+        assert private.exists() and not files.aside_paths(private)
     finally:
         private.chmod(0o644)
     assert stat.S_IMODE(private.stat().st_mode) == 0o644

@@ -17,9 +17,9 @@ COUPLED = {"rolling": False, "twist": False, "pore_pressure": True,
 
 
 @pytest.fixture(scope="module")
-def packing(packings):
+def packing(packing_cache):
     cfg = small_run_config(n_particles=200, viscous_number=0.2, hydrodynamics=COUPLED)
-    return cfg, packings.prepare(resolve(cfg), packings)
+    return cfg, packings.prepare(resolve(cfg), packing_cache)
 
 
 def still_simulation(cfg, packing):

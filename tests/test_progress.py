@@ -10,7 +10,7 @@ import time
 import pytest
 from typer.testing import CliRunner
 
-from suspsim import io
+from suspsim import provenance
 from suspsim.cli import app
 from suspsim.progress import CampaignProgress, Progress, RunRow, important
 
@@ -250,7 +250,7 @@ def test_pool_writes_every_dataset_and_no_carriage_return(tmp_path, write_toml):
 def test_version_help_and_choices():
     result = cli.invoke(app, ["--version"])
     assert result.exit_code == 0
-    assert result.output.startswith(f"suspsim {io.suspsim_version()}")
+    assert result.output.startswith(f"suspsim {provenance.suspsim_version()}")
     for args in (["-h"], ["run", "-h"], ["collect", "-h"]):
         result = cli.invoke(app, args)
         assert result.exit_code == 0 and "Usage" in result.output, args

@@ -137,11 +137,11 @@ def test_packing_made_once_under_a_lock(tmp_path):
     packings.make_packing = counting
     try:
         with ThreadPoolExecutor(2) as pool:
-            packings = list(pool.map(lambda _: packings.prepare(resolve(cfg), tmp_path), range(2)))
+            made = list(pool.map(lambda _: packings.prepare(resolve(cfg), tmp_path), range(2)))
     finally:
         packings.make_packing = real
     assert len(calls) == 1
-    np.testing.assert_array_equal(packings[0].x, packings[1].x)
+    np.testing.assert_array_equal(made[0].x, made[1].x)
     assert not list(tmp_path.glob("*.json"))  # the maker's holder record is gone
 
 
@@ -173,10 +173,10 @@ def test_atomic_files_are_readable_like_normal_files(tmp_path):
     import os
     import stat
 
-    from suspsim import io
+    from suspsim import files
 
     path = tmp_path / "a.json"
-    io.write_json_atomic({"x": 1}, path)
+    files.write_json_atomic({"x": 1}, path)
     mask = os.umask(0o022)
     os.umask(mask)
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask
@@ -201,7 +201,7 @@ snapshots = false
 """
 
 
-def test_a_longer_strain_continues_a_finished_run_bit_for_bit(tmp_path, write_toml, packings,
+def test_a_longer_strain_continues_a_finished_run_bit_for_bit(tmp_path, write_toml, packing_cache,
                                                             capfd):
     """Raising loading.strain keeps the run id and continues the finished run from its
     final state: the samples equal those of a run made straight to the longer strain. A new
@@ -212,7 +212,7 @@ def test_a_longer_strain_continues_a_finished_run_bit_for_bit(tmp_path, write_to
     def run(text, out, name):
         c = load_campaign(write_toml(text, name))
         (out / "packings").mkdir(parents=True, exist_ok=True)
-        for p in packings.glob("*.npz"):  # share the session's packings
+        for p in packing_cache.glob("*.npz"):  # share the session's packings
             target = out / "packings" / p.name
             if not target.exists():
                 target.symlink_to(p)

@@ -10,9 +10,9 @@ from suspsim.testing import small_run_config
 
 
 @pytest.fixture(scope="module")
-def sheared(packings):
+def sheared(packing_cache):
     cfg = small_run_config(n_particles=250, strain=5.0, inertial_number=0.05)
-    packing = packings.prepare(resolve(cfg), packings)
+    packing = packings.prepare(resolve(cfg), packing_cache)
     samples, sim = runner.shear(resolve(cfg), packing)
     result = runner.steady_state(resolve(cfg), samples)
     window, steady = result.window, result.values()
@@ -70,10 +70,10 @@ def test_same_seed_same_result(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def sheared_wet(packings):
+def sheared_wet(packing_cache):
     cfg = small_run_config(n_particles=200, strain=3.0, viscous_number=0.2,
                            hydrodynamics={"rolling": False, "twist": False})
-    packing = packings.prepare(resolve(cfg), packings)
+    packing = packings.prepare(resolve(cfg), packing_cache)
     samples, sim = runner.shear(resolve(cfg), packing)
     return cfg, samples, sim
 
@@ -147,7 +147,7 @@ def test_divergence_guard_lets_physical_overlaps_through():
 
 
 @pytest.mark.validation
-def test_offset_mode_runs_through_its_start_up_transient_at_iv_0_2(packings):
+def test_offset_mode_runs_through_its_start_up_transient_at_iv_0_2(packing_cache):
     """The reported case: N = 1000, seed 1, offset mode, normal + shear lubrication,
     I_v = 0.2; it stopped at strain 0.2-0.29 with an overlap of 0.30."""
     cfg = small_run_config(n_particles=1000, strain=0.6, viscous_number=0.2,
@@ -155,6 +155,6 @@ def test_offset_mode_runs_through_its_start_up_transient_at_iv_0_2(packings):
     cfg = cfg.model_copy(update={"seed": 1})
     spec = resolve(cfg)
     assert spec.law.offset_mode
-    samples, _ = runner.shear(spec, packings.prepare(spec, packings))
+    samples, _ = runner.shear(spec, packings.prepare(spec, packing_cache))
     assert samples["strain"][-1] >= 0.6 - 1e-9
     assert 0.2 < samples["overlap_max"].max() < 0.5

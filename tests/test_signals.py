@@ -31,7 +31,7 @@ from test_faults import (
     with_packing,
 )
 
-from suspsim import io, lease
+from suspsim import files, io, lease
 from suspsim.campaign_file import load_campaign
 from suspsim.layout import RunPaths
 
@@ -65,7 +65,7 @@ def test_hangup_and_usr1_checkpoint_and_stop_like_sigterm(reference, tmp_path, w
     assert "interrupted: checkpoints written" in err
     ckpt = RunPaths(out, rid).checkpoint
     assert ckpt.exists()
-    strain = float(io.read_checkpoint(ckpt)["state/strain"])
+    strain = float(files.read_checkpoint(ckpt)["state/strain"])
     assert strain > 0.0
     listing = invoke("list", path, "--out", out).output
     assert "interrupted" in listing
@@ -99,7 +99,7 @@ def test_sigkill_while_the_final_state_is_written_loses_nothing(reference, tmp_p
         import os, signal, sys
         from pathlib import Path
         from suspsim import io
-        real = io.write_checkpoint
+        real = files.write_checkpoint
         def write(arrays, path, compressed=False):
             if Path(path).parent.name == "final":
                 Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -107,7 +107,7 @@ def test_sigkill_while_the_final_state_is_written_loses_nothing(reference, tmp_p
                     fh.write(b"PK")  # what a kill mid-write leaves behind
                 os.kill(os.getpid(), signal.SIGKILL)
             return real(arrays, path, compressed)
-        io.write_checkpoint = write
+        files.write_checkpoint = write
         from suspsim.cli import app
         sys.argv = ["suspsim", "run", {str(path)!r}, "--out", {str(out)!r}]
         app()
@@ -121,8 +121,8 @@ def test_sigkill_while_the_final_state_is_written_loses_nothing(reference, tmp_p
     assert io.read_attrs(paths.dataset)["status"] in FINISHED
     assert paths.final_state.exists()
     ref = RunPaths(reference, rid)
-    np.testing.assert_array_equal(io.read_checkpoint(paths.final_state)["state/x"],
-                                  io.read_checkpoint(ref.final_state)["state/x"])
+    np.testing.assert_array_equal(files.read_checkpoint(paths.final_state)["state/x"],
+                                  files.read_checkpoint(ref.final_state)["state/x"])
     longer = write_toml(TINY.replace("strain = 0.3", "strain = 0.35"), "longer.toml")
     rc, _, err = finish(spawn("run", longer, "--out", out))
     assert rc == 0, err

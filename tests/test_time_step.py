@@ -132,13 +132,13 @@ def test_default_time_step_keeps_the_run_id():
     assert spectral.run_id != base.run_id
 
 
-def test_spectral_run_takes_larger_stable_steps(packings):
+def test_spectral_run_takes_larger_stable_steps(packing_cache):
     """A lubricated shear run (N = 200, I_v = 0.2) with the spectral estimate: dt larger
     than the per-sphere one on the same state, no divergence, the imposed pressure held."""
     cfg = small_run_config(n_particles=200, strain=0.3, viscous_number=0.2)
     cfg = cfg.model_validate({**cfg.model_dump(), "numerics": {"time_step": "spectral"}})
     spec = resolve(cfg)
-    samples, sim = runner.shear(spec, packings.prepare(spec, packings))
+    samples, sim = runner.shear(spec, packings.prepare(spec, packing_cache))
     spectral_dt = sim.dt
     sim.time_step.method = "per_sphere"
     sim.update_dt()

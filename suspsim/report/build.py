@@ -31,7 +31,7 @@ import xarray as xr
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .. import collect, io, vtk
+from .. import collect, files, io, provenance, vtk
 from ..analysis.boyer import I0, MU1, MU2, PHI_M, boyer_mu, boyer_phi
 from ..analysis.fit import fit_campaign, fit_table
 from ..layout import RunPaths, runs_dir, steady_path
@@ -131,10 +131,10 @@ def run_infos(out_dir: Path) -> list[RunInfo]:
             attrs = io.read_attrs(path)
             io.check_run_dataset(attrs, path)
         except PermissionError:  # another user's: named, left out
-            warnings.warn(f"{io.not_permitted(path)}, skipped", collect.CollectWarning,
+            warnings.warn(f"{files.not_permitted(path)}, skipped", collect.CollectWarning,
                           stacklevel=2)
             continue
-        except io.CorruptFile as exc:  # another run's, or unreadable: named, left out
+        except files.CorruptFile as exc:  # another run's, or unreadable: named, left out
             warnings.warn(f"{exc}: skipped", collect.CollectWarning, stacklevel=2)
             continue
         infos.append(RunInfo(path, attrs))
@@ -512,13 +512,13 @@ def _render_styled(name, plan, report_dir, formats) -> list[Path]:
     extra = sum(leg.get_window_extent(renderer).height for leg in fig.legends) / fig.dpi
     if extra:
         fig.set_size_inches(fig.get_figwidth(), fig.get_figheight() + extra)
-    files = []
+    written = []
     for fmt in formats:
         path = report_dir / f"{name}.{fmt}"
-        with io.atomic_file(path) as tmp:
+        with files.atomic_file(path) as tmp:
             fig.savefig(tmp, format=fmt, dpi=DPI)
-        files.append(path)
-    return files
+        written.append(path)
+    return written
 
 
 def _fmt(value: float, err: float | None = None) -> str:
@@ -598,7 +598,7 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
     not_done = [r for r in infos if not r.done]
     written = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     intro = (f"{steady.sizes['run']} finished runs from `steady.nc`; suspsim "
-             f"{io.suspsim_version()}, written {written}. What the paper found is summarised "
+             f"{provenance.suspsim_version()}, written {written}. What the paper found is summarised "
              "in the repository's docs/model.md (section 7, the targets); the black lines are "
              f"the Boyer et al. (2011) law (mu1 = {MU1}, mu2 = {MU2}, I0 = {I0}, "
              f"phi_m = {PHI_M}). I_v axes are {'logarithmic' if log_iv else 'linear'}.")
@@ -738,9 +738,9 @@ def build_report(out_dir: Path, figures: Sequence[str] | None = None,
     others = [p for p in figure_files(report_dir) if p not in written]
     text = _markdown(steady, outcomes, infos, formats, others, log_iv, ref, fit_unsteady)
     path = report_dir / "report.md"
-    with io.atomic_file(path) as tmp:
+    with files.atomic_file(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
-    with io.atomic_file(report_dir / "report.html") as tmp:
+    with files.atomic_file(report_dir / "report.html") as tmp:
         tmp.write_text(html.markdown_to_html(text, title=f"Report: "
                                              f"{steady.attrs.get('campaign', '') or 'campaign'}"),
                        encoding="utf-8")
