@@ -51,7 +51,7 @@ def build(n: int, pairs: str, wet: bool) -> Simulation:
     spec = resolve(cfg)
     packing = packings.prepare(spec, CACHE)
     if not wet:  # the same packing and loading without the fluid
-        spec = replace(spec, lubrication=None)
+        spec = replace(spec, terms=())
     return build_simulation(spec, packing.state(spec.density))
 
 

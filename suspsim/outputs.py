@@ -1,10 +1,12 @@
-"""What each force term records: its stress shares, its sampled scalars, its pair kind in the
-VTK files and its run counters, declared once per term.
+"""The force terms, declared once each: where a term's parameters are made and what it
+records (its stress shares, its sampled scalars, its pair kind in the VTK files and its run
+counters).
 
-The dataset catalogue (schema.py), the recorder, the figures and the VTK writer derive their
-lists from TERMS, so that a new term declares its outputs here and nowhere else. Each term
-class names its declaration (ForceTerm.records); tests/test_outputs.py checks that a term
-produces what it declares.
+TERMS is the one list of terms: the run spec makes the optional terms from it (spec.resolve,
+in this order), and the dataset catalogue (schema.py), the recorder, the figures and the VTK
+writer derive their lists from it, so that a new term is declared here and nowhere else.
+Each term class names its declaration (ForceTerm.records); tests/test_outputs.py checks that
+a term produces what it declares.
 
 Imports nothing: the collection and the report use it through schema.py.
 """
@@ -43,12 +45,14 @@ class Scalar:
 
 @dataclass(frozen=True)
 class TermOutputs:
-    """The outputs of one force term: `term` its name (ForceTerm.name), its shares and
-    scalars in recording order, `pair_kind` the code of its pairs in the VTK network files
-    (None: no pairs), and its run counters (name -> description, for the dataset
-    attributes)."""
+    """The declaration of one force term: `term` its name (ForceTerm.name); `params` where
+    its parameters are made, "module:class" of a physics.term.TermParams ("" for the
+    contacts, which every run has); its shares and scalars in recording order, `pair_kind`
+    the code of its pairs in the VTK network files (None: no pairs), and its run counters
+    (name -> description, for the dataset attributes)."""
 
     term: str
+    params: str = ""
     shares: tuple[Share, ...] = ()
     scalars: tuple[Scalar, ...] = ()
     pair_kind: int | None = None
@@ -67,6 +71,7 @@ CONTACT = TermOutputs(
 )
 LUBRICATION = TermOutputs(
     term="lubrication",
+    params="suspsim.physics.lubrication:LubricationParams",
     shares=(Share("lub_normal", "normal lubrication", "normal lubrication", r"\tau_{lub,n}"),
             Share("lub_shear", "shear lubrication", "shear lubrication", r"\tau_{lub,s}")),
     pair_kind=1,
@@ -79,6 +84,7 @@ LUBRICATION = TermOutputs(
 )
 PORE_FLOW = TermOutputs(
     term="pore_flow",
+    params="suspsim.physics.pore_flow:PoreFlowParams",
     shares=(Share("fluid", "pore pressure (fluid drag)", "pore pressure", r"\tau_f",
                   tensor=False, pair=False),),
     scalars=(Scalar("pore_pressure", "Pa", "mean pore pressure", absent=0.0),),

@@ -1,8 +1,9 @@
 """The run configuration resolved once into a frozen RunSpec, and the Simulation it builds.
 
 `resolve(cfg)` decides everything a run's physics and numerics need: the loading (P, γ̇, η
-from whichever of them the configuration gives), the contact law, the lubrication and
-pore-flow parameters (None when the term is off), the plate control, the re-mesh policy,
+from whichever of them the configuration gives), the contact law, the parameters of the
+optional force terms that are on (each term of outputs.TERMS makes its own from the
+configuration: this module names none of them), the plate control, the re-mesh policy,
 the time-step factor and the Verlet skin in metres. Everything downstream of the
 configuration (the preparation, the Simulation, the recorder, the dataset attributes)
 reads RunSpec fields and never the configuration's sections again.
@@ -10,15 +11,16 @@ reads RunSpec fields and never the configuration's sections again.
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
 
+from . import outputs
 from .config import MIN_STIFFNESS_MARGIN, Output, RunConfig
 from .engine import PlateControl, Simulation
 from .integrators import IntegratorParams, make_integrator
 from .physics.contact import ContactLaw, Contacts
-from .physics.lubrication import Lubrication, LubricationParams
-from .physics.pore_flow import PoreFlow, PoreFlowParams
 from .physics.remesh import RemeshPolicy
+from .physics.term import TermParams
 from .state import TOP, State
 
 
@@ -31,8 +33,9 @@ class RunSpec:
     """Everything a run's physics and numerics are made of, resolved from a RunConfig.
 
     pressure P [Pa], shear_rate γ̇ [1/s], viscosity η [Pa s] (0: dry); density ρ [kg/m³],
-    radius_mean ā [m]; law: the contact law; lubrication, pore_flow: the parameters of
-    those terms, or None when off; remesh: their re-mesh policy; constant_velocity: hold V
+    radius_mean ā [m]; law: the contact law; terms: the parameters of the optional force
+    terms that are on, in evaluation order (physics.term.TermParams); remesh: their re-mesh
+    policy; constant_velocity: hold V
     fixed instead of γ̇; plate_mass: top plate mass [kg] (None: the mass of its glued
     layer); integration: how a step advances (the dashpots' scheme, suspsim.integrators);
     dt_factor c_dt; maxwell_dt_factor: c_M of the Maxwell springs, or None (counted with the
@@ -50,8 +53,7 @@ class RunSpec:
     density: float
     radius_mean: float
     law: ContactLaw
-    lubrication: LubricationParams | None
-    pore_flow: PoreFlowParams | None
+    terms: tuple[TermParams, ...]
     remesh: RemeshPolicy
     constant_velocity: bool
     plate_mass: float | None
@@ -70,8 +72,15 @@ class RunSpec:
 
     @property
     def wet(self) -> bool:
-        """True when a fluid acts (lubrication or pore pressure)."""
-        return self.lubrication is not None or self.pore_flow is not None
+        """True when a fluid acts (a term is on in a run of viscosity η > 0)."""
+        return self.viscosity > 0 and bool(self.terms)
+
+    def term(self, name: str) -> TermParams | None:
+        """The parameters of the term `name` (ForceTerm.name), or None when it is off."""
+        for decl, params in zip(_declarations(self.terms), self.terms, strict=True):
+            if decl.term == name:
+                return params
+        return None
 
     @property
     def viscous_number(self) -> float:
@@ -97,12 +106,22 @@ class RunSpec:
         """Which hydrodynamic terms are on, in words (dataset attribute)."""
         if not self.wet:
             return "none (dry)"
-        lub = self.lubrication
-        on = [t for t in ("normal", "shear", "rolling", "twist") if lub and getattr(lub, t)]
-        text = ", ".join(on) + f" lubrication; pairs: {lub.pairs}" if on else "no lubrication"
-        if self.pore_flow is not None:
-            text += f"; pore pressure (DEM-PFV, alpha = {self.pore_flow.alpha:g})"
-        return text
+        words = [p.describe() for p in self.terms]
+        if self.term("lubrication") is None:
+            words.insert(0, "no lubrication")
+        return "; ".join(words)
+
+
+def _params_class(decl: outputs.TermOutputs) -> type:
+    """The TermParams class a term's declaration names ("module:class")."""
+    module, name = decl.params.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def _declarations(terms: tuple[TermParams, ...]) -> list[outputs.TermOutputs]:
+    """The declaration (outputs.TERMS) of each term's parameters."""
+    by_class = {_params_class(d): d for d in outputs.TERMS if d.params}
+    return [by_class[type(p)] for p in terms]
 
 
 def resolve(cfg: RunConfig) -> RunSpec:
@@ -111,17 +130,11 @@ def resolve(cfg: RunConfig) -> RunSpec:
     m, hydro, num = cfg.material, cfg.hydrodynamics, cfg.numerics
     eta = rates.viscosity
     law = ContactLaw.from_material(m, rates.pressure)
-    lubrication = None
-    if eta > 0 and (hydro.normal or hydro.shear or hydro.rolling or hydro.twist):
-        lubrication = LubricationParams.from_config(hydro, eta)
-    pore_flow = None
-    if eta > 0 and hydro.pore_pressure:
-        pore_flow = PoreFlowParams(viscosity=eta, alpha=hydro.permeability_factor,
-                                   solver=hydro.pressure_solver)
+    made = (_params_class(d).from_config(cfg, rates) for d in outputs.TERMS if d.params)
     return RunSpec(
         config=cfg, pressure=rates.pressure, shear_rate=rates.shear_rate, viscosity=eta,
-        density=m.density, radius_mean=m.radius_mean, law=law, lubrication=lubrication,
-        pore_flow=pore_flow,
+        density=m.density, radius_mean=m.radius_mean, law=law,
+        terms=tuple(p for p in made if p is not None),
         remesh=RemeshPolicy(hydro.remesh_interval, hydro.remesh_displacement),
         constant_velocity=cfg.loading.velocity_control == "constant_velocity",
         plate_mass=cfg.loading.plate_mass, integration=IntegratorParams.from_config(num),
@@ -133,13 +146,9 @@ def resolve(cfg: RunConfig) -> RunSpec:
 
 
 def force_terms(spec: RunSpec) -> tuple:
-    """The force terms after the contacts: lubrication, then the pore-pressure coupling."""
-    terms = []
-    if spec.lubrication is not None:
-        terms.append(Lubrication(spec.lubrication, spec.law))
-    if spec.pore_flow is not None:
-        terms.append(PoreFlow(spec.pore_flow))
-    return tuple(terms)
+    """The force terms after the contacts, in the order of outputs.TERMS (lubrication,
+    then the pore-pressure coupling)."""
+    return tuple(p.make_term(spec.law) for p in spec.terms)
 
 
 def build_simulation(spec: RunSpec, state: State) -> Simulation:

@@ -168,7 +168,7 @@ def test_default_rolling_lead_is_three_fifths():
     from suspsim.spec import resolve
 
     cfg = RunConfig.model_validate({"loading": {"viscous_number": 0.2}})
-    params = resolve(cfg).lubrication
+    params = resolve(cfg).term("lubrication")
     assert params.rolling_coefficient == 0.6 == LubricationParams(viscosity=1.0).rolling_coefficient
     a, h = 0.025, 0.001
     lg = math.log(a / h)

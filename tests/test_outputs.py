@@ -76,46 +76,58 @@ def test_the_catalogue_holds_every_declared_output(coupled):
         assert name in data and np.isfinite(data[name][-1]), name
 
 
-# A new term, declared in outputs.TERMS before the modules that derive from it are imported
-# (as an edit of outputs.py would): a spring between every pair of neighbouring spheres,
-# with a share of the stress, a sampled scalar in its own unit and its own pair kind.
-NEW_TERM = r'''
-import json, sys
-import numpy as np
-from suspsim import outputs
-outputs.TERMS = (*outputs.TERMS, outputs.TermOutputs(
-    term="tether", shares=(outputs.Share("tether", "tethers between neighbours", "tethers",
-                                         r"\tau_t"),),
-    scalars=(outputs.Scalar("tether_tension", "N", "mean tension of the tethers",
-                            absent=0.0),),
-    pair_kind=7, statistics={"tether_pairs": "tethered pairs"}))
+# A new term made with the edits a developer would make, and only those: its module (here
+# a file in the test's folder), its switch in config.py and its declaration in outputs.py
+# (both edits made in the process before anything else of suspsim is imported, as editing
+# the files would). Then a real `suspsim run`: the run spec, the Simulation, the recorder,
+# the dataset, the VTK writer and the figures' labels take the term with no other edit. The
+# term is a weak spring between every pair of neighbouring spheres, with a share of the
+# stress, a sampled scalar in its own unit, its own pair kind and a counter.
+TETHER_MODULE = r"""
+from dataclasses import dataclass
 
-from suspsim import schema, vtk
+import numpy as np
+
 from suspsim._kernels.stress import pair_stress
-from suspsim.config import Material
-from suspsim.engine import PlateControl, Simulation
-from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.term import PairForces, TermBase
-from suspsim.recorder import Recorder
-from suspsim.report.figures import SHARE_LABELS
 from suspsim.state import branch_vectors
-from suspsim.testing import random_cluster
+
+
+@dataclass(frozen=True)
+class TetherParams:
+    stiffness: float  # [N/m]
+
+    @classmethod
+    def from_config(cls, cfg, rates):
+        hydro = cfg.hydrodynamics
+        return cls(hydro.tether_stiffness) if hydro.tether else None
+
+    def make_term(self, law):
+        return Tether(self)
+
+    def describe(self):
+        return f"tethers ({self.stiffness:g} N/m)"
 
 
 class Tether(TermBase):
     name = "tether"
-    records = outputs.TERMS[-1]
+
+    def __init__(self, params):
+        from suspsim import outputs
+        self.records = outputs.TERMS[-1]
+        self.k = params.stiffness
 
     def attach(self, sim, mesh):
         s = sim.state
-        self.i, self.j = np.triu_indices(s.n, 1)
-        near = np.linalg.norm(branch_vectors(s.x, self.i, self.j, s.length, s.width),
-                              axis=1) < 4 * s.radius.mean()
-        self.i, self.j = self.i[near], self.j[near]
+        i, j = np.triu_indices(s.n, 1)
+        d = np.linalg.norm(branch_vectors(s.x, i, j, s.length, s.width), axis=1)
+        near = d < 2.2 * s.radius.mean()
+        self.i, self.j = i[near], j[near]
+        self.f = np.zeros((len(self.i), 3))
 
     def add_forces(self, sim):
         s = sim.state
-        self.f = 1e-3 * branch_vectors(s.x, self.i, self.j, s.length, s.width)  # on i
+        self.f = self.k * 1e-3 * branch_vectors(s.x, self.i, self.j, s.length, s.width)
         np.add.at(sim.force, self.i, self.f)
         np.add.at(sim.force, self.j, -self.f)
 
@@ -131,43 +143,100 @@ class Tether(TermBase):
 
     def statistics(self):
         return {"tether_pairs": len(self.i)}
+"""
 
+NEW_TERM = r"""
+import json, sys
+from pydantic import Field
 
-s = random_cluster(30, 1, spread=0.08)
-law = ContactLaw.from_material(Material())
-sim = Simulation(s, Contacts(law, 0.005), PlateControl(pressure=750.0, servo_speed=0.0),
-                 terms=(Tether(),))
-for _ in range(3):
-    sim.step()
-sim.compute_forces()
-rec = Recorder(viscosity=0.0, density=2500.0, mean_diameter=0.05, band=0.6, bins=4)
-rec.sample(sim)
-pairs = {name: (p.i, p.j, p.total) for name, p in sim.pair_forces().items()}
+# the edit of config.py: the term's switch and setting
+from suspsim import config
+
+class Hydrodynamics(config.Hydrodynamics):
+    tether: bool = Field(False, description="weak springs between neighbouring spheres")
+    tether_stiffness: float = Field(1e-3, gt=0, description="their stiffness [N/m]")
+
+class RunConfig(config.RunConfig):
+    hydrodynamics: Hydrodynamics = Field(Hydrodynamics(), description="hydrodynamics")
+
+config.Hydrodynamics, config.RunConfig = Hydrodynamics, RunConfig
+
+# the edit of outputs.py: the term's declaration, last in the evaluation order
+from suspsim import outputs
+outputs.TERMS = (*outputs.TERMS, outputs.TermOutputs(
+    term="tether", params="tether_term:TetherParams",
+    shares=(outputs.Share("tether", "tethers between neighbours", "tethers", r"\tau_t"),),
+    scalars=(outputs.Scalar("tether_tension", "N", "mean tension of the tethers",
+                            absent=0.0),),
+    pair_kind=7, statistics={"tether_pairs": "tethered pairs"}))
+
 folder = sys.argv[1]
-_, network = vtk.write_snapshot(folder, 0, x=s.x, v=s.v, omega=s.omega, radius=s.radius,
-                                group=s.group, force=sim.force, torque=sim.torque,
-                                length=s.length, width=s.width, height=s.height, pairs=pairs)
-variables = {v.name: v.units for v in schema.run_variables()}
-print(json.dumps({
-    "units": {k: variables.get(k) for k in ("tau_tether", "sigma_tether", "tether_tension")},
-    "recorded": {k: rec.data[k][-1] for k in ("tau_tether", "tether_tension")},
-    "kinds": sorted(set(vtk.read_network(network).kind.tolist())),
-    "label": SHARE_LABELS.get("tether"), "statistics": sim.statistics().get("tether_pairs"),
-    "attribute": schema.RUN_ATTRIBUTES.get("tether_pairs"),
-}))
-'''
+sys.path.insert(0, folder)  # the term's module
+from suspsim import io, vtk
+from suspsim.cli import app
+from suspsim.report.figures import SHARE_LABELS
+
+try:
+    app(["run", f"{folder}/tether.toml", "--out", f"{folder}/out"])
+except SystemExit as exc:
+    assert not exc.code, exc.code
+got = {}
+for path in sorted((__import__("pathlib").Path(folder) / "out" / "runs").glob("*.nc")):
+    ds = io.read_run(path)
+    on = bool(json.loads(ds.attrs["config"])["hydrodynamics"]["tether"])
+    networks = sorted((path.parents[1] / "snapshots" / path.stem).glob("*network*.vtu"))
+    got["on" if on else "off"] = {
+        "units": {k: ds[k].attrs.get("units") for k in ("tau_tether", "tether_tension")},
+        "tau": float(abs(ds["tau_tether"]).max()),
+        "tension": float(ds["tether_tension"].max()),
+        "pairs": int(ds.attrs.get("tether_pairs", 0)),
+        "terms": ds.attrs["hydrodynamic_terms"],
+        "kinds": sorted(set(vtk.read_network(networks[-1]).kind.tolist())),
+    }
+got["label"] = SHARE_LABELS.get("tether")
+print(json.dumps(got))
+"""
+
+TETHER_CAMPAIGN = """
+name = "tether"
+[base]
+seed = 1
+[base.geometry]
+n_particles = 200
+[base.loading]
+inertial_number = 0.05
+viscous_number = 0.1
+strain = 0.15
+[base.hydrodynamics]
+shear = false
+rolling = false
+twist = false
+[base.output]
+steady_min_strain = 0.02
+snapshot_interval = 0.15
+[sweep]
+field = "hydrodynamics.tether"
+values = [false, true]
+"""
 
 
-def test_a_new_term_needs_no_edit_of_the_modules_that_record_it(tmp_path):
-    """Declared once, a new term's share and scalar are dataset variables with their units,
-    the recorder records them, the figures label the share and the VTK network files carry
-    its pairs with its kind code."""
+def test_a_new_term_runs_with_five_edits_and_no_other(tmp_path):
+    """A term with its module, a configuration switch and its declaration (the edits of
+    docs/code.md, "Adding a force term"; a numpy term needs no kernel) runs in `suspsim
+    run`: made by the run spec when its switch is on, its share and scalar recorded in the
+    dataset with their units, its counter an attribute, its description in
+    hydrodynamic_terms, its pairs in the VTK network with its kind code, its share labelled
+    in the figures; and when the switch is off the run has none of it."""
+    (tmp_path / "tether_term.py").write_text(TETHER_MODULE)
+    (tmp_path / "tether.toml").write_text(TETHER_CAMPAIGN)
     done = subprocess.run([sys.executable, "-c", NEW_TERM, str(tmp_path)], capture_output=True,
-                          text=True, check=False, timeout=600)
-    assert done.returncode == 0, done.stderr
+                          text=True, check=False, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
     got = json.loads(done.stdout.strip().splitlines()[-1])
-    assert got["units"] == {"tau_tether": "Pa", "sigma_tether": "Pa", "tether_tension": "N"}
-    assert got["recorded"]["tether_tension"] > 0 and got["recorded"]["tau_tether"] != 0
-    assert 7 in got["kinds"]
+    on, off = got["on"], got["off"]
+    assert on["units"] == off["units"] == {"tau_tether": "Pa", "tether_tension": "N"}
+    assert on["tau"] > 0 and on["tension"] > 0 and on["pairs"] > 0
+    assert "tethers (0.001 N/m)" in on["terms"] and "tethers" not in off["terms"]
+    assert 7 in on["kinds"] and 7 not in off["kinds"]
+    assert off["tau"] == 0 and off["tension"] == 0
     assert got["label"] == r"tethers $\tau_t$"
-    assert got["statistics"] > 0 and got["attribute"] == "tethered pairs"

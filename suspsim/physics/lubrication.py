@@ -65,15 +65,28 @@ class LubricationParams:
             deflected_gap=bool(self.deflected_gap))
 
     @classmethod
-    def from_config(cls, hydro, viscosity: float) -> LubricationParams:
-        """From config.Hydrodynamics and the resolved η [Pa s]."""
+    def from_config(cls, cfg, rates) -> LubricationParams | None:
+        """From the run configuration and its resolved rates (config.Rates: η [Pa s]); None
+        when the term is off (dry, or all four lubrication terms off)."""
+        hydro = cfg.hydrodynamics
+        if rates.viscosity <= 0 or not (hydro.normal or hydro.shear or hydro.rolling
+                                        or hydro.twist):
+            return None
         return cls(
-            viscosity=viscosity, normal=hydro.normal, shear=hydro.shear,
+            viscosity=rates.viscosity, normal=hydro.normal, shear=hydro.shear,
             rolling=hydro.rolling, twist=hydro.twist, shear_model=hydro.shear_model,
             rolling_coefficient=hydro.rolling_coefficient, min_gap=hydro.min_gap,
             deflected_gap=hydro.maxwell_gap == "deflected", pairs=hydro.pairs,
             cutoff=hydro.cutoff, remesh_displacement=hydro.remesh_displacement,
         )
+
+    def make_term(self, law: ContactLaw) -> Lubrication:
+        return Lubrication(self, law)
+
+    def describe(self) -> str:
+        """The terms that are on and the pair selection, in words (dataset attribute)."""
+        on = [t for t in ("normal", "shear", "rolling", "twist") if getattr(self, t)]
+        return ", ".join(on) + f" lubrication; pairs: {self.pairs}"
 
 
 class Lubrication(TermBase):

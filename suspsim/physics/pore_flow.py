@@ -58,6 +58,22 @@ class PoreFlowParams:
     alpha: float = 1.0
     solver: str = "auto"  # PressureSolver method: "auto" (by size), "direct" or "cg"
 
+    @classmethod
+    def from_config(cls, cfg, rates) -> PoreFlowParams | None:
+        """From the run configuration and its resolved rates (η [Pa s]); None when the
+        term is off (dry, or no pore pressure)."""
+        hydro = cfg.hydrodynamics
+        if rates.viscosity <= 0 or not hydro.pore_pressure:
+            return None
+        return cls(viscosity=rates.viscosity, alpha=hydro.permeability_factor,
+                   solver=hydro.pressure_solver)
+
+    def make_term(self, law) -> PoreFlow:  # the fluid does not depend on the contact law
+        return PoreFlow(self)
+
+    def describe(self) -> str:
+        return f"pore pressure (DEM-PFV, alpha = {self.alpha:g})"
+
 
 class PoreFlow(TermBase):
     """The pore-pressure force term of a Simulation (see physics.term.ForceTerm)."""

@@ -118,6 +118,24 @@ class Springs:
     g_r: np.ndarray | None = None
 
 
+class TermParams(Protocol):
+    """The parameters of an optional force term (lubrication, pore pressure, ...), resolved
+    once from the run configuration. spec.resolve finds the class through the term's
+    declaration (outputs.TermOutputs.params) and keeps the instances of the terms that are
+    on in RunSpec.terms; spec.build_simulation makes each term from them."""
+
+    @classmethod
+    def from_config(cls, cfg, rates) -> TermParams | None:
+        """From the config.RunConfig and its config.Rates (P, γ̇, η); None: the term is
+        off for this run."""
+
+    def make_term(self, law) -> ForceTerm:
+        """The force term, given the contact law (physics.contact.ContactLaw)."""
+
+    def describe(self) -> str:
+        """The term as it is set, in words (the dataset's hydrodynamic_terms attribute)."""
+
+
 class ForceTerm(Protocol):
     """A force term of a Simulation (contacts, lubrication, pore-pressure coupling)."""
 
