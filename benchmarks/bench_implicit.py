@@ -25,11 +25,11 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
 
-from suspsim import runner, packings
+from suspsim import packings, runner
 from suspsim.config import RunConfig
 from suspsim.engine import Simulation
-from suspsim.spec import build_simulation, resolve
 from suspsim.schema import STRESS_TERMS
+from suspsim.spec import build_simulation, resolve
 from suspsim.steady import batch_means
 
 CACHE = "results/bench/packings"

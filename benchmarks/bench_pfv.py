@@ -17,10 +17,10 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-from suspsim import runner, packings
+from suspsim import packings, runner
 from suspsim.config import RunConfig
-from suspsim.spec import resolve
 from suspsim.physics.pore_flow import PoreFlow
+from suspsim.spec import resolve
 
 CACHE = "results/bench/packings"
 

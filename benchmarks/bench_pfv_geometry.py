@@ -37,8 +37,8 @@ def packing(n):
         if len(pk.radius) == n:
             return pk.x, pk.radius, (pk.length, pk.width, pk.height), path
     from suspsim.config import RunConfig
-    from suspsim.spec import resolve
     from suspsim.packings import make_packing
+    from suspsim.spec import resolve
     pk = make_packing(resolve(RunConfig.model_validate({"geometry": {"n_particles": n}})))
     return pk.x, pk.radius, (pk.length, pk.width, pk.height), "generated"
 

@@ -55,10 +55,10 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 from suspsim import packings, threads
 from suspsim.config import RunConfig
 from suspsim.engine import Simulation
-from suspsim.spec import build_simulation, resolve
 from suspsim.physics.lubrication import Lubrication
 from suspsim.physics.pore_flow import PoreFlow
 from suspsim.physics.remesh import RemeshPolicy
+from suspsim.spec import build_simulation, resolve
 
 CACHE = "results/bench/packings"
 MODELS = ("dry", "lub", "pfv")

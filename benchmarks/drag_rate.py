@@ -23,8 +23,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 from bench_vs_yade import CACHE, config
 
 from suspsim import packings
-from suspsim.spec import build_simulation, resolve
 from suspsim.physics import pore_flow
+from suspsim.spec import build_simulation, resolve
 
 
 def main() -> None:

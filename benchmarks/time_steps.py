@@ -30,8 +30,8 @@ import numpy as np
 
 from suspsim import packings
 from suspsim.config import RunConfig
-from suspsim.spec import build_simulation, resolve
 from suspsim.physics.term import Limits
+from suspsim.spec import build_simulation, resolve
 from suspsim.state import FREE
 
 CACHE = "results/bench/packings"

@@ -36,9 +36,9 @@ from .campaign_file import Campaign
 from .config import RunConfig
 from .layout import RunPaths, check_writable, runs_dir
 from .lease import Lease, live_holder
-from .spec import RunSpec, resolve
 from .progress import CampaignProgress, NullProgress, RunRow
 from .runner import STOP_SIGNALS, Interrupted, RunFailed, StopFlag, execute
+from .spec import RunSpec, resolve
 from .threads import max_threads, set_threads
 from .uncertainty import pm
 from .warmup import warm_up

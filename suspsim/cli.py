@@ -18,9 +18,9 @@ import typer
 
 from . import campaign as camp
 from . import files, provenance
+from .campaign_file import expansion_error, load_campaign
 from .collect import CollectWarning
 from .collect import collect as collect_runs
-from .campaign_file import expansion_error, load_campaign
 from .config import ConfigError
 from .progress import CampaignProgress, terminal_safe
 from .runner import STOP_SIGNALS, StopFlag, stop_on_signals

@@ -22,8 +22,8 @@ from . import files
 from ._kernels.packing import random_sequential_addition
 from .engine import PlateControl, Simulation
 from .lease import Lease
-from .spec import RunSpec
 from .physics.contact import Contacts
+from .spec import RunSpec
 from .state import BOTTOM, FREE, TOP, State
 
 WAIT_POLL = 0.5  # s between looks while another process makes a packing

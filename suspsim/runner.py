@@ -20,10 +20,10 @@ from . import microstructure as micro
 from . import observables as obs
 from .engine import Simulation
 from .layout import RunPaths
-from .spec import RunSpec, build_simulation
 from .progress import Progress
 from .recorder import Recorder
 from .schema import MICRO_FIELD, PROFILE_FIELD, PROFILE_SUMS, PROFILE_TAU_SHARES, steady_names
+from .spec import RunSpec, build_simulation
 from .state import BOTTOM, FREE, TOP
 from .steady import SteadyResult, assess, series_stats
 from .threads import kernel_threads

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import runner, packings
+from . import packings, runner
 from .config import RunConfig
 from .engine import PlateControl, Simulation
-from .spec import resolve
 from .physics.contact import ContactLaw, Contacts
+from .spec import resolve
 from .state import State
 
 

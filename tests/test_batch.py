@@ -13,8 +13,8 @@ import pytest
 from test_faults import TINY, TWO, app, cli
 
 from suspsim import files, io
-from suspsim.cli import array_task
 from suspsim.campaign_file import load_campaign
+from suspsim.cli import array_task
 from suspsim.layout import RunPaths
 
 ARRAY_VARIABLES = ("SLURM_ARRAY_TASK_ID", "PBS_ARRAYID", "PBS_ARRAY_INDEX", "SGE_TASK_ID",

@@ -8,8 +8,8 @@ import xarray as xr
 from typer.testing import CliRunner
 
 from suspsim import campaign as camp
-from suspsim.cli import app
 from suspsim.campaign_file import load_campaign
+from suspsim.cli import app
 from suspsim.config import ConfigError
 
 cli = CliRunner()

@@ -6,8 +6,8 @@ import pytest
 import xarray as xr
 from typer.testing import CliRunner
 
-from suspsim.cli import app
 from suspsim.campaign_file import load_campaign
+from suspsim.cli import app
 from suspsim.config import RunConfig
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -22,15 +22,15 @@ from suspsim import files, io, packings, provenance, runner, schema
 from suspsim import observables as obs
 from suspsim._kernels.stress import pair_stress
 from suspsim.campaign import run_campaign
-from suspsim.cli import app
 from suspsim.campaign_file import load_campaign
+from suspsim.cli import app
 from suspsim.config import Material, RunConfig
 from suspsim.engine import PlateControl, Simulation
-from suspsim.spec import resolve
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.lubrication import Lubrication, LubricationParams
 from suspsim.recorder import Recorder
 from suspsim.report.build import load_steady
+from suspsim.spec import resolve
 from suspsim.state import BOTTOM, FREE, TOP, State
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -25,8 +25,8 @@ import xarray as xr
 from typer.testing import CliRunner
 
 from suspsim import files, io, lease
-from suspsim.cli import app
 from suspsim.campaign_file import load_campaign
+from suspsim.cli import app
 from suspsim.layout import RunPaths
 
 cli = CliRunner()

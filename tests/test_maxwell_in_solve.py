@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from suspsim import runner, packings
+from suspsim import packings, runner
 from suspsim._kernels import lubrication as kl
 from suspsim.config import Material, RunConfig
 from suspsim.engine import PlateControl, Simulation
 from suspsim.integrators import IntegratorParams, make_integrator
-from suspsim.spec import resolve
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.lubrication import Lubrication, LubricationParams
 from suspsim.schema import STRESS_TERMS
+from suspsim.spec import resolve
 from suspsim.testing import random_cluster, small_run_config, two_spheres
 
 LAW = ContactLaw.from_material(Material(roughness_mode="offset"))

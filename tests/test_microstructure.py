@@ -7,9 +7,9 @@ import pytest
 
 from suspsim import microstructure as micro
 from suspsim._kernels.stress import pair_stress
-from suspsim.spec import resolve
 from suspsim.physics.term import PairForces
 from suspsim.schema import MICRO_PROFILES, MICRO_SUMS
+from suspsim.spec import resolve
 from suspsim.state import State, branch_vectors
 
 ROW = {name: k for k, name in enumerate(MICRO_SUMS)}

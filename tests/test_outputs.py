@@ -12,8 +12,8 @@ import pytest
 
 from suspsim import outputs, schema
 from suspsim.config import RunConfig
-from suspsim.spec import resolve
 from suspsim.runner import ShearRun
+from suspsim.spec import resolve
 
 sys.path.insert(0, str(Path(__file__).parent / "reference"))
 import regression_cases as rc

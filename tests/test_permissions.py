@@ -19,8 +19,8 @@ from test_faults import TWO, cli, invoke
 
 import suspsim.collect  # noqa: F401 - loaded before the child drops its privileges
 from suspsim import files, io
-from suspsim.cli import app
 from suspsim.campaign_file import load_campaign
+from suspsim.cli import app
 from suspsim.layout import RunPaths
 
 

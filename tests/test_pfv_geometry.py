@@ -43,8 +43,8 @@ def rsa_sample(seed=0, n=300, cell=CELL, a_min=0.015, a_max=0.035):
 def compacted_sample(n=300):
     """A compacted packing (φ ≈ 0.57) of n spheres: (x, radius, (L, W, H)), made once."""
     from suspsim.config import RunConfig
-    from suspsim.spec import resolve
     from suspsim.packings import make_packing
+    from suspsim.spec import resolve
     # threshold mode: the compacted spheres stay inside the slab (offset-mode contacts with
     # the plates overlap them slightly), which the exact volume checks below need
     pk = make_packing(resolve(RunConfig.model_validate(

@@ -636,9 +636,9 @@ def test_coupled_run_on_cg_matches_direct_and_resumes_bit_exact(monkeypatch, tmp
     """PoreFlow with CG (method "auto" made to choose it): its drag rate and forces agree
     with the direct path's on the same state, and a resumed run (the warm-start history is checkpointed)
     repeats the uninterrupted one bit for bit."""
-    from suspsim import runner, packings
-    from suspsim.spec import resolve
+    from suspsim import packings, runner
     from suspsim.physics.pore_flow import PoreFlow
+    from suspsim.spec import resolve
     from suspsim.testing import small_run_config
 
     hydro = {"rolling": False, "twist": False, "pore_pressure": True,

@@ -4,12 +4,12 @@
 import numpy as np
 import pytest
 
-from suspsim import runner, packings
+from suspsim import packings, runner
 from suspsim.engine import PlateControl, Simulation
-from suspsim.spec import resolve
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.pore_flow import PoreFlow, PoreFlowParams
 from suspsim.schema import STRESS_TERMS
+from suspsim.spec import resolve
 from suspsim.testing import small_run_config
 
 COUPLED = {"rolling": False, "twist": False, "pore_pressure": True,

@@ -20,8 +20,8 @@ from typer.testing import CliRunner
 from suspsim import campaign as camp
 from suspsim import io
 from suspsim.analysis import boyer
-from suspsim.cli import app
 from suspsim.campaign_file import load_campaign
+from suspsim.cli import app
 from suspsim.report import build
 from suspsim.report import figures as F
 

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from suspsim import runner, packings
-from suspsim.spec import resolve
+from suspsim import packings, runner
 from suspsim.schema import MICRO_FIELD, STRESS_TERMS
+from suspsim.spec import resolve
 from suspsim.testing import small_run_config
 
 

@@ -12,13 +12,13 @@ import pytest
 
 from suspsim import packings
 from suspsim.engine import PlateControl, Simulation
-from suspsim.spec import resolve
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.pfv.geometry import conductances, pore_geometry
 from suspsim.physics.pfv.solver import PressureSolver
 from suspsim.physics.pfv.triangulation import triangulate
 from suspsim.physics.pore_flow import PoreFlow, PoreFlowParams
 from suspsim.physics.remesh import RemeshPolicy
+from suspsim.spec import resolve
 from suspsim.state import TOP
 from suspsim.testing import small_run_config
 

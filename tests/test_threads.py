@@ -27,10 +27,10 @@ from suspsim._kernels import integrate as kint
 from suspsim._kernels import lubrication as kl
 from suspsim.config import Material, RunConfig
 from suspsim.engine import PlateControl, Simulation
-from suspsim.spec import resolve
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.lubrication import Lubrication, LubricationParams
 from suspsim.runner import ShearRun
+from suspsim.spec import resolve
 from suspsim.testing import random_cluster
 
 sys.path.insert(0, str(Path(__file__).parent / "reference"))

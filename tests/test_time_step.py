@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from suspsim import runner, packings
+from suspsim import packings, runner
 from suspsim._kernels import stiffness as kk
 from suspsim.config import RunConfig
 from suspsim.engine import PlateControl, Simulation
-from suspsim.spec import resolve
 from suspsim.physics.contact import ContactLaw, Contacts
+from suspsim.spec import resolve
 from suspsim.state import FREE, TOP, State
 from suspsim.testing import random_cluster, seed_difference, small_run_config, steady_mu_phi
 

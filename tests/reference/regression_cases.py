@@ -33,8 +33,8 @@ import numpy as np
 
 from suspsim import packings
 from suspsim.config import RunConfig
-from suspsim.spec import resolve
 from suspsim.runner import ShearRun
+from suspsim.spec import resolve
 
 HERE = Path(__file__).parent
 REFERENCE = Path(os.environ.get("SUSPSIM_REGRESSION_REFERENCE", HERE / "regression.json"))
