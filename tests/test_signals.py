@@ -98,7 +98,7 @@ def test_sigkill_while_the_final_state_is_written_loses_nothing(reference, tmp_p
     script = textwrap.dedent(f"""
         import os, signal, sys
         from pathlib import Path
-        from suspsim import io
+        from suspsim import files
         real = files.write_checkpoint
         def write(arrays, path, compressed=False):
             if Path(path).parent.name == "final":
