@@ -23,6 +23,7 @@ import numpy as np
 import xarray as xr
 
 from . import io, schema
+from .analysis import bulk
 from .analysis.fit import fit_attributes, fit_campaign
 from .config import Campaign, RunConfig
 from .layout import runs_dir, steady_path
@@ -166,11 +167,13 @@ def collect_again(out_dir: Path) -> xr.Dataset:
     path = steady_path(out_dir)
     how: dict = {}
     included: list[str] = []
+    fit_bulk = False
     if path.exists():
         try:
             with xr.open_dataset(path, engine="netcdf4") as old:
                 how = json.loads(old.attrs.get("collected_as", "{}") or "{}")
                 included = json.loads(old.attrs.get("included", "[]"))
+                fit_bulk = old.attrs.get("fit_basis") == "bulk"
         except (OSError, ValueError) as exc:
             _warn(f"{path} cannot be read ({exc}): the whole folder is collected again")
     selection: str | Campaign | None = how.get("campaign") or None
@@ -188,12 +191,14 @@ def collect_again(out_dir: Path) -> xr.Dataset:
     if gone:
         _warn(f"{path} included {', '.join(gone)}, which {'is' if len(gone) == 1 else 'are'}"
               " gone: their runs are left out now")
-    return collect(out_dir, selection, [p for p in included if p not in gone], source=source)
+    return collect(out_dir, selection, [p for p in included if p not in gone], source=source,
+                   fit_bulk=fit_bulk)
 
 
 def collect(out_dir: Path, campaign: str | Campaign | None = None,
             include: Sequence[Path] = (), fit_unsteady: bool = False,
-            output: Path | None = None, source: str = "") -> xr.Dataset:
+            output: Path | None = None, source: str = "",
+            fit_bulk: bool = False) -> xr.Dataset:
     """Merge the finished runs' steady-state results into one dataset on dimension `run`
     (indexed by the run ids; which runs: see the module docstring), with coordinates for
     what the campaign varies (I_v: the nominal value; the measured one is I_v_measured;
@@ -209,7 +214,8 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
     ones only with fit_unsteady. output: where to write it instead of DIR/steady.nc
     (io.WriteError if it cannot be written). source: the campaign file `campaign` was read
     from, recorded (attribute collected_as, with the campaign name) so that collect_again
-    selects the same runs."""
+    selects the same runs. fit_bulk: the law is fitted at the bulk values (I_v_bulk,
+    phi_bulk: at_bulk) instead of the nominal ones (attribute fit_basis says which)."""
     out_dir = Path(out_dir)
     included = [_read_collected(Path(p)) for p in include]
     elsewhere = frozenset(str(r) for ds in included for r in ds.run.values)
@@ -256,8 +262,10 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
         {"campaign": name or "", "campaign_file": str(Path(source).resolve()) if source
          else ""})
     # the constitutive law fitted to the campaign, per model (variant), beside Boyer's
-    out.attrs.update(fit_attributes(fit_campaign(out, unsteady=fit_unsteady)),
-                     fit_with_unsteady=int(fit_unsteady))
+    fitted = at_bulk(out) if fit_bulk else out
+    out.attrs.update(fit_attributes(fit_campaign(fitted, unsteady=fit_unsteady)),
+                     fit_with_unsteady=int(fit_unsteady),
+                     fit_basis="bulk" if fit_bulk else "nominal")
     io.write_atomic(out, steady_path(out_dir) if output is None else Path(output))
     return out
 
@@ -303,6 +311,8 @@ def _from_runs(rows: list[tuple[xr.Dataset, dict, int]]) -> xr.Dataset:
             data.setdefault(var, []).append(float(ds[var]) if var in ds else np.nan)
         for var in schema.RUN_COST:
             data.setdefault(var.name, []).append(float(a.get(var.name, np.nan)))
+        for name, value in run_bulk(ds).items():
+            data.setdefault(name, []).append(value)
         configs.append(str(a["config"]))
     out = xr.Dataset(
         {k: ("run", np.asarray(v), _steady_attrs(k)) for k, v in data.items()},
@@ -347,7 +357,7 @@ def _read_collected(path: Path) -> xr.Dataset:
     if schema.RUN_CONFIG.name not in ds:
         ds[schema.RUN_CONFIG.name] = ("run", np.full(ds.sizes["run"], "", dtype=object),
                                       schema.RUN_CONFIG.attrs)
-    return ds
+    return with_bulk(ds)
 
 
 def _select_included(ds: xr.Dataset, campaign: str | Campaign | None, have: set[str],
@@ -411,3 +421,81 @@ def _binned(rows: list[xr.Dataset], dim: str, names: tuple[str, ...]) -> xr.Data
                 values[k] = ds[name].values
         out[name] = (("run", dim), values, schema.steady_variable(name).attrs)
     return xr.Dataset(out, coords={dim: (dim, centres.values, schema.steady_variable(dim).attrs)})
+
+
+# -- bulk values (analysis/bulk.py) ------------------------------------------------------
+def _window_rate(ds: xr.Dataset) -> float:
+    """The mean measured V/H [1/s] of a run dataset over its steady window (samples whose
+    strain mark lies in [steady_strain_start, steady_strain_end]); the imposed shear rate
+    when the dataset has no such series."""
+    start, end = (float(ds[v]) if v in ds else np.nan
+                  for v in ("steady_strain_start", "steady_strain_end"))
+    if "shear_rate" in ds and "strain" in ds.coords and np.isfinite(start):
+        marks = np.asarray(ds["strain"].values, dtype=float)
+        inside = (marks >= start - 1e-9) & (marks <= end + 1e-9)
+        if inside.any():
+            return float(np.nanmean(ds["shear_rate"].values[inside]))
+    return float(ds.attrs.get("imposed_shear_rate", np.nan))
+
+
+def run_bulk(ds: xr.Dataset) -> dict[str, float]:
+    """The bulk values (bulk.BULK_NAMES) of a run dataset: its own, or, for a dataset
+    written before they were kept, computed from its steady profiles."""
+    if all(name in ds for name in bulk.BULK_NAMES):
+        return {name: float(ds[name]) for name in bulk.BULK_NAMES}
+    if "profile_velocity_scaled" not in ds:
+        return dict.fromkeys(bulk.BULK_NAMES, float("nan"))
+    err = ds.get("profile_velocity_scaled_err")
+    return bulk.bulk_values(
+        np.asarray(ds["y"].values, dtype=float), ds["profile_velocity_scaled"].values,
+        None if err is None else err.values, float(ds.attrs.get("viscosity", np.nan)),
+        float(ds.attrs.get("pressure", np.nan)), _window_rate(ds),
+        bulk.band_of(ds.attrs.get("config")))
+
+
+def with_bulk(steady: xr.Dataset) -> xr.Dataset:
+    """A collected dataset with the bulk values (schema.BULK_LONG_NAMES) on `run`: as they
+    are when it has them, else computed from its profiles (profile_velocity_scaled and,
+    where it has them, their errors), its coordinates viscosity, pressure and shear_rate
+    (the imposed one: the steady window's V/H is not kept in steady.nc; under the default
+    velocity control the two are equal) and each run's output.bulk_band from its config
+    (the default for runs collected before it was kept). NaN without profiles."""
+    if all(name in steady for name in bulk.BULK_NAMES):
+        return steady
+    n = steady.sizes["run"]
+    values = {name: np.full(n, np.nan) for name in bulk.BULK_NAMES}
+    if "profile_velocity_scaled" in steady and "y" in steady.dims:
+        y = np.asarray(steady["y"].values, dtype=float)
+        u = steady["profile_velocity_scaled"].values
+        err = (steady["profile_velocity_scaled_err"].values
+               if "profile_velocity_scaled_err" in steady else None)
+        configs = (steady[schema.RUN_CONFIG.name].values if schema.RUN_CONFIG.name in steady
+                   else [None] * n)
+        for k in range(n):
+            got = bulk.bulk_values(
+                y, u[k], None if err is None else err[k],
+                *(float(steady[c].values[k]) for c in ("viscosity", "pressure", "shear_rate")),
+                bulk.band_of(str(configs[k]) if configs[k] else None))
+            for name in bulk.BULK_NAMES:
+                values[name][k] = got[name]
+    out = steady.copy()
+    for name, column in values.items():
+        out[name] = ("run", column, schema.steady_variable(name).attrs)
+    return out
+
+
+def at_bulk(steady: xr.Dataset) -> xr.Dataset:
+    """The collected dataset seen at its bulk values, for the fit and the report's
+    --bulk: I_v_measured (which the fit and the figures take as I_v) is I_v_bulk, phi and
+    phi_contact are phi_bulk (the solid fraction of the same central band), each with its
+    error; mu stays (it is uniform across the gap). Runs without a bulk I_v (dry runs,
+    runs without profiles) keep NaN there: the figures fall back to the nominal I_v."""
+    steady = with_bulk(steady)
+    out = steady.copy()
+    out["I_v_measured"] = steady["I_v_bulk"]
+    out["I_v_measured_err"] = steady["I_v_bulk_err"]
+    if "phi_bulk" in steady:
+        for name in ("phi", "phi_contact"):
+            out[name] = steady["phi_bulk"]
+            out[f"{name}_err"] = steady["phi_bulk_err"]
+    return out

@@ -31,6 +31,7 @@ import xarray as xr
 from . import microstructure as micro
 from . import observables as obs
 from . import schema
+from .analysis import bulk
 from .schema import (
     CONVENTIONS,
     LABEL_COORDS,
@@ -371,6 +372,10 @@ def run_dataset(
         for name in names:
             given = values.get(name) if values else None
             data[name] = _var(name, dim, np.full(bins, np.nan) if given is None else given)
+    # the bulk shear rate and viscous number from the gap profiles (analysis/bulk.py)
+    rates = None if window is None else np.asarray(samples["shear_rate"])[window.start:window.stop]
+    for name, value in bulk.run_values(profiles, rates, attrs).items():
+        data[name] = _var(name, (), value)
     if any(np.ndim(v) == 3 for v in samples.values()):
         coords["row"] = _var("row", "row", ["x", "y", "z"])
         coords["col"] = _var("col", "col", ["x", "y", "z"])

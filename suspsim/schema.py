@@ -171,6 +171,23 @@ PROFILE_LONG_NAMES = {
 }
 
 
+# -- bulk values (suspsim.analysis.bulk) ----------------------------------------------
+# the shear rate and viscous number of the central band (output.bulk_band of H, y/H in
+# [0.2, 0.8] by default) from the steady scaled velocity profile; the solid fraction of
+# that band is phi_bulk, the bulk mu the boundary mu (uniform in steady plane shear)
+BULK_LONG_NAMES = {
+    "shear_rate_ratio_bulk": "central shear rate over the nominal one V / H: weighted "
+    "least-squares slope of profile_velocity_scaled against y / H over the bins inside the "
+    "band of phi_bulk (output.bulk_band of H; unweighted without profile errors)",
+    "shear_rate_ratio_bulk_err": "standard error of shear_rate_ratio_bulk (weighted "
+    "least squares, the bins taken as independent; without profile errors, from the "
+    "residual scatter)",
+    "I_v_bulk": "bulk viscous number eta shear_rate_ratio_bulk (V / H) / P, P the imposed "
+    "normal stress (sigma_yy is uniform across the gap and its mean T_y equals P)",
+    "I_v_bulk_err": "standard error of I_v_bulk (from that of shear_rate_ratio_bulk)",
+}
+
+
 # -- the catalogue ---------------------------------------------------------------------
 @dataclass(frozen=True)
 class Var:
@@ -239,6 +256,7 @@ def run_variables() -> list[Var]:
     out += [Var(f"{n}_err", ("y",), PROFILE_UNITS[n], f"standard error of {n} (per-sample "
                 "values over the steady window, sqrt(var g / n))") for n in PROFILES]
     out += list(_RUN_SCALAR_COORDS)
+    out += [Var(n, (), "1", t) for n, t in BULK_LONG_NAMES.items()]
     return out
 
 
@@ -300,6 +318,7 @@ def steady_variables() -> list[Var]:
                 "window"),
             Var("steady_strain_end", ("run",), "1", "strain at the end of the steady window"),
             *RUN_COST, RUN_CONFIG]
+    out += [Var(n, ("run",), "1", t) for n, t in BULK_LONG_NAMES.items()]
     for v in run_variables():
         if v.dims in (("theta",), ("y",)) and v.name not in ("theta", "y"):
             out.append(Var(v.name, ("run", *v.dims), v.units, v.long_name))
@@ -441,6 +460,9 @@ STEADY_ATTRIBUTES = {
     "fit_runs": "run ids of the runs fitted, space-separated",
     "fit_with_unsteady": "1 if the fits take the runs of status 'unsteady' too (collect "
                          "--fit-unsteady), 0 if they leave them out",
+    "fit_basis": "'nominal': the law is fitted at I_v_measured and phi_contact; 'bulk' "
+                 "(collect --bulk): at I_v_bulk and phi_bulk, the values of the central band "
+                 "(absent: collected before the choice existed, nominal)",
     "fit_max_correlation": "largest |correlation| of two fitted parameters",
     "fit_condition": "condition number of the fit's normal matrix (unit columns)",
     **{f"fit_{k}{suffix}": f"{what} of {k} in Boyer et al.'s law fitted to the campaign"
@@ -495,6 +517,9 @@ def markdown() -> str:
                           tuple(STEADY_SUFFIXES), "(scalar)")
     lines += ["", "The steady window:", ""]
     lines += _table([v for v in run if v.name.startswith("steady_strain")])
+    lines += ["", ("Bulk values, from the steady profiles (NaN without them; "
+                   "suspsim/analysis/bulk.py):"), ""]
+    lines += _table([v for v in run if v.name in BULK_LONG_NAMES])
     lines += ["", ("Steady-window microstructure (dimension `theta`) and gap profiles "
                    "(dimension `y`):"), ""]
     lines += _table([v for v in run if v.dims in (("theta",), ("y",))])
@@ -502,7 +527,8 @@ def markdown() -> str:
                    "concatenated; a sweep adds one named by its field path, e.g. "
                    "`loading.inertial_number`):"), ""]
     lines += _table([v for v in run if v.dims == () and v.name not in stats
-                     and not v.name.startswith("steady_strain")])
+                     and not v.name.startswith("steady_strain")
+                     and v.name not in BULK_LONG_NAMES])
     lines += ["", "Attributes:", ""] + _attr_table(RUN_ATTRIBUTES)
     lines += ["", "Statuses:", "", "| status | meaning |", "|---|---|"]
     lines += [f"| `{k}` | {v} |" for k, v in STATUSES.items()]
