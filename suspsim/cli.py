@@ -69,6 +69,11 @@ FitUnsteadyOpt = Annotated[
     bool, typer.Option("--fit-unsteady", help="fit Boyer's law to the runs without a steady "
                        "state (status unsteady) too; by default they are left out")
 ]
+BulkOpt = Annotated[
+    bool, typer.Option("--bulk", help="compare with Boyer's law and fit it at the bulk "
+                       "values (I_v_bulk from the central shear rate, phi_bulk) instead of "
+                       "the nominal ones (I_v_measured, phi)")
+]
 
 
 class Executor(enum.StrEnum):
@@ -404,6 +409,7 @@ def collect(
             "(repeatable)")
     ] = None,
     fit_unsteady: FitUnsteadyOpt = False,
+    bulk: BulkOpt = False,
     output: Annotated[
         Path | None, typer.Option("--output", help="where to write the collected dataset "
                                   "(default DIR/steady.nc; e.g. when DIR is read-only)")
@@ -434,7 +440,8 @@ def collect(
     with _collect_warnings():
         try:
             ds = collect_runs(out_dir, selection, include or (), fit_unsteady=fit_unsteady,
-                              output=output, source=str(source) if source.is_file() else "")
+                              output=output, source=str(source) if source.is_file() else "",
+                              fit_bulk=bulk)
         except (FileNotFoundError, ValueError) as exc:
             _log(f"error: {exc}")
             raise typer.Exit(2) from None
@@ -501,6 +508,7 @@ def report(
                                  "runs of the same name)")
     ] = None,
     fit_unsteady: FitUnsteadyOpt = False,
+    bulk: BulkOpt = False,
 ) -> None:
     """Render the figures the results support and a summary page into DIR/report/
     (report.md and report.html). report.md describes the figures of this invocation;
@@ -515,7 +523,7 @@ def report(
             path = build.build_report(out_dir, figures=names, formats=kinds, log_iv=log_iv,
                                       log=_log, reference=reference,
                                       reference_variant=reference_variant,
-                                      fit_unsteady=fit_unsteady)
+                                      fit_unsteady=fit_unsteady, bulk=bulk)
     except (FileNotFoundError, ValueError) as exc:
         _log(f"error: {exc}")
         raise typer.Exit(2) from None

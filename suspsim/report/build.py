@@ -537,23 +537,41 @@ DRY_TABLE_NOTE = (
     "is the quasi-static one, which a dry run approaches only as its inertial number I → 0.")
 
 
+BULK_TABLE_NOTE = (
+    "I_v_bulk is the viscous number of the central band (y/H in [0.2, 0.8] by default, the "
+    "band of phi_bulk): eta times the slope of the steady velocity profile there over the "
+    "imposed P, error from the slope's (suspsim/analysis/bulk.py); the bulk columns compare "
+    "mu and phi_bulk with the law at it.")
+BULK_NOTE = (
+    "Figures 9 to 12, the reference comparison and the fit are at the bulk values "
+    "(`--bulk`): I_v is I_v_bulk, phi is phi_bulk (both of the central band; mu is uniform "
+    "across the gap and stays the boundary one); runs without profiles keep their nominal "
+    "I_v.")
+
+
 def steady_table(steady: xr.Dataset) -> str:
     """Markdown table, one row per run: labels, I_v, mu and phi with standard errors, the
     Boyer law at the run's I_v and the deviations from it in % (not for dry runs, which
     have no I_v: see DRY_TABLE_NOTE). phi is the whole cell's, with its loose layers at the
     plates; phi_bulk, of the central band, is the fairer comparison with a law for
-    unbounded flow."""
+    unbounded flow. The last columns compare mu and phi_bulk with the law at the bulk
+    viscous number I_v_bulk (the central band's shear rate: collect.with_bulk)."""
     iv, iv_err = F.viscous_number(steady)
     mu, mu_err = F.steady_values(steady, "mu")
     phi, phi_err = F.steady_values(steady, "phi")
     bulk, bulk_err = (F.steady_values(steady, "phi_bulk") if "phi_bulk" in steady
                       else (np.full_like(phi, np.nan), np.full_like(phi, np.nan)))
+    steady = collect.with_bulk(steady)
+    iv_bulk, iv_bulk_err = F.steady_values(steady, "I_v_bulk")
     dry = F.dry_runs(steady)
     mu_b = boyer_mu(np.where(np.isfinite(iv) & (iv >= 0), iv, 0.0))
     phi_b = boyer_phi(np.where(np.isfinite(iv) & (iv >= 0), iv, 0.0))
+    at_bulk = np.isfinite(iv_bulk) & (iv_bulk >= 0)
+    mu_bb = boyer_mu(np.where(at_bulk, iv_bulk, 0.0))
+    phi_bb = boyer_phi(np.where(at_bulk, iv_bulk, 0.0))
     header = ["task", "run_id", "series", "variant", "eps_r", "I_v (nominal)", "I_v",
               "mu", "phi", "phi_bulk", "mu Boyer", "phi Boyer", "Δmu [%]", "Δphi [%]",
-              "Δphi_bulk [%]", "status"]
+              "Δphi_bulk [%]", "I_v_bulk", "Δmu bulk [%]", "Δphi_bulk bulk [%]", "status"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
 
     def coord(name, i, default=""):
@@ -564,7 +582,8 @@ def steady_table(steady: xr.Dataset) -> str:
                md(coord("variant", i)), f"{float(coord('roughness', i, np.nan)):g}"]
         if dry[i]:
             row += ["dry", "dry", _fmt(mu[i], mu_err[i]), _fmt(phi[i], phi_err[i]),
-                    _fmt(bulk[i], bulk_err[i]), "dry", "dry", "n/a", "n/a", "n/a"]
+                    _fmt(bulk[i], bulk_err[i]), "dry", "dry", "n/a", "n/a", "n/a", "dry",
+                    "n/a", "n/a"]
         else:
             valid = np.isfinite(iv[i])
             row += [f"{float(coord('I_v', i, np.nan)):.4g}", _fmt(iv[i], iv_err[i]),
@@ -573,7 +592,10 @@ def steady_table(steady: xr.Dataset) -> str:
                     _fmt(mu_b[i]) if valid else "n/a", _fmt(phi_b[i]) if valid else "n/a",
                     _deviation(mu[i], mu_b[i]) if valid else "n/a",
                     _deviation(phi[i], phi_b[i]) if valid else "n/a",
-                    _deviation(bulk[i], phi_b[i]) if valid else "n/a"]
+                    _deviation(bulk[i], phi_b[i]) if valid else "n/a",
+                    _fmt(iv_bulk[i], iv_bulk_err[i]),
+                    _deviation(mu[i], mu_bb[i]) if at_bulk[i] else "n/a",
+                    _deviation(bulk[i], phi_bb[i]) if at_bulk[i] else "n/a"]
         row.append(md(coord("status", i, "done")))
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
@@ -593,7 +615,8 @@ def _date(path: Path) -> str:
 
 def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
               formats: Sequence[str], others: Sequence[Path], log_iv: bool,
-              reference: overlay.Reference | None = None, fit_unsteady: bool = False) -> str:
+              reference: overlay.Reference | None = None, fit_unsteady: bool = False,
+              bulk: bool = False) -> str:
     title = steady.attrs.get("campaign", "") or "campaign"
     not_done = [r for r in infos if not r.done]
     written = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
@@ -601,7 +624,8 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
              f"{io.suspsim_version()}, written {written}. What the paper found is summarised "
              "in the repository's docs/model.md (section 7, the targets); the black lines are "
              f"the Boyer et al. (2011) law (mu1 = {MU1}, mu2 = {MU2}, I0 = {I0}, "
-             f"phi_m = {PHI_M}). I_v axes are {'logarithmic' if log_iv else 'linear'}.")
+             f"phi_m = {PHI_M}). I_v axes are {'logarithmic' if log_iv else 'linear'}."
+             + (" " + BULK_NOTE if bulk else ""))
     out = [f"# Report: {md(title)}", "", intro, ""]
     if not_done:
         out += [f"{len(not_done)} run(s) in `runs/` did not finish and are not shown: "
@@ -634,8 +658,9 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
     note = ("Standard errors from each series' statistical inefficiency g over the steady "
             "window, sqrt(var g / n), as in the datasets; I_v is the measured steady value (the "
             "nominal one where there is none); the Boyer law is evaluated at it. "
-            + DRY_TABLE_NOTE)
+            + DRY_TABLE_NOTE + " " + BULK_TABLE_NOTE)
     out += ["## Steady state", "", note, "", steady_table(steady), ""]
+    shown = collect.at_bulk(steady) if bulk else steady
     if reference is not None:
         names = ", ".join(md(v) for v in reference.variants if v)
         plural = "s" if len(reference.variants) > 1 else ""
@@ -650,8 +675,10 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
                  "error and half the spread of the seeds. This campaign's runs are averaged "
                  "the same way per variant, series and roughness (the number of runs in "
                  "brackets); Δ is this campaign minus the reference, with the combined "
-                 "error in σ."), "", overlay.table(reference, steady), ""]
-    fits = fit_campaign(steady, unsteady=fit_unsteady)
+                 "error in σ." + (" At the bulk values (`--bulk`): I_v_bulk and phi_bulk "
+                                  "on both sides." if bulk else "")), "",
+                overlay.table(reference, shown), ""]
+    fits = fit_campaign(shown, unsteady=fit_unsteady)
     if fits:
         unsteady = F.unsteady_runs(steady)
         left_out = ([] if fit_unsteady or "run_id" not in steady.coords
@@ -663,8 +690,10 @@ def _markdown(steady: xr.Dataset, outcomes: list[Outcome], infos: list[RunInfo],
         out += ["## The constitutive law fitted to this campaign", "",
                 ("Boyer et al.'s forms mu(I_v) = mu1 + (mu2 − mu1)/(1 + I0/I_v) + I_v + "
                  "(5/2) phi_m I_v^½ and phi(I_v) = phi_m/(1 + I_v^½), fitted together by "
-                 "least squares weighted by the runs' standard errors (phi: phi_contact); dry "
-                 "runs enter as I_v = 0. Also in steady.nc's attributes (fit_*). " + which),
+                 "least squares weighted by the runs' standard errors ("
+                 + ("at the bulk values, I_v_bulk and phi_bulk (`--bulk`)" if bulk else
+                    "phi: phi_contact") + "); dry runs enter as I_v = 0. Also in steady.nc's "
+                 "attributes (fit_*, at the values its fit_basis says). " + which),
                 ""]
         for variant, fit in fits.items():
             if variant:
@@ -688,7 +717,8 @@ def _check(values: Sequence[str], allowed: Sequence[str], what: str) -> list[str
 def build_report(out_dir: Path, figures: Sequence[str] | None = None,
                  formats: Sequence[str] = ("png", "pdf"), log_iv: bool = False,
                  log: Callable[[str], None] | None = None, reference: Path | None = None,
-                 reference_variant: str | None = None, fit_unsteady: bool = False) -> Path:
+                 reference_variant: str | None = None, fit_unsteady: bool = False,
+                 bulk: bool = False) -> Path:
     """Render the figures the results support into DIR/report/<name>.<format> and write
     DIR/report/report.md and report.html (the same page, figures inline); returns the
     path of report.md.
@@ -697,7 +727,9 @@ def build_report(out_dir: Path, figures: Sequence[str] | None = None,
     I_v axes (figures 9 to 12); reference: another campaign's steady.nc whose points are
     drawn beside this one's in figures 9 to 12 and compared in a table, of the variant
     reference_variant (overlay.load_reference); fit_unsteady: the law is fitted to the
-    runs of status 'unsteady' too (default: to the others only). Deletes nothing: figure files of earlier
+    runs of status 'unsteady' too (default: to the others only); bulk: figures 9 to 12,
+    the reference comparison and the fit at the bulk values (collect.at_bulk: I_v_bulk,
+    phi_bulk) instead of the nominal ones. Deletes nothing: figure files of earlier
     invocations are listed on the page apart from this invocation's. Raises
     FileNotFoundError when DIR holds no results and ValueError for an unknown name or an
     unusable reference."""
@@ -711,7 +743,7 @@ def build_report(out_dir: Path, figures: Sequence[str] | None = None,
     if reference is not None:
         variants = [str(v) for v in np.unique(steady["variant"].values)] if (
             "variant" in steady.coords) else []
-        ref = overlay.load_reference(reference, reference_variant, variants)
+        ref = overlay.load_reference(reference, reference_variant, variants, bulk=bulk)
     report_dir = out_dir / "report"
     report_dir.mkdir(parents=True, exist_ok=True)
     planners = {"fig7": _plan_fig7, "fig8": _plan_fig8,
@@ -722,9 +754,10 @@ def build_report(out_dir: Path, figures: Sequence[str] | None = None,
                 "fig13": _plan_fig13, "fig13polar": _plan_fig13polar,
                 "profiles": _plan_profiles,
                 "network": lambda s, i: _plan_network(s, i, out_dir)}
+    shown = collect.at_bulk(steady) if bulk else steady  # what figures 9 to 12 draw
     outcomes = []
     for name in names:
-        plan = planners[name](steady, infos)
+        plan = planners[name](shown, infos)
         try:
             if isinstance(plan, Skip):
                 raise F.NotEnoughData(plan.reason)
@@ -736,7 +769,8 @@ def build_report(out_dir: Path, figures: Sequence[str] | None = None,
         outcomes.append(outcome)
     written = {p for o in outcomes for p in o.files}
     others = [p for p in figure_files(report_dir) if p not in written]
-    text = _markdown(steady, outcomes, infos, formats, others, log_iv, ref, fit_unsteady)
+    text = _markdown(steady, outcomes, infos, formats, others, log_iv, ref, fit_unsteady,
+                     bulk)
     path = report_dir / "report.md"
     with io.atomic_file(path) as tmp:
         tmp.write_text(text, encoding="utf-8")

@@ -377,10 +377,11 @@ def draw_reference(ax_mu: Axes, ax_phi: Axes | None, reference, steady: xr.Datas
         # beside the campaign's runs of its own variant
         label = s.label if len(drawn) == 1 else (
             f"reference: {reference.campaign}" if k == 0 else None)
-        keep = s.iv > 0 if log_iv else np.ones(s.iv.size, bool)
+        x = s.iv if s.x is None else s.x  # bulk: at the reference's I_v_bulk
+        keep = x > 0 if log_iv else np.ones(x.size, bool)
         for ax, y, err in ((ax_mu, s.mu, s.mu_err), (ax_phi, s.phi, s.phi_err)):
             if ax is not None:
-                ax.errorbar(s.iv[keep], y[keep], yerr=err[keep], fmt="s", ms=5, mfc="none",
+                ax.errorbar(x[keep], y[keep], yerr=err[keep], fmt="s", ms=5, mfc="none",
                             color=REFERENCE_COLOUR, capsize=2, ls="none", zorder=1,
                             label=label)
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from .. import collect
 from ..uncertainty import pm
 from . import figures as F
 from .html import escape
@@ -39,6 +40,7 @@ class ReferenceSeries:
     phi_err: np.ndarray
     runs: np.ndarray
     unsteady: np.ndarray
+    x: np.ndarray | None = None  # I_v where the points are drawn (bulk: mean I_v_bulk)
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,7 @@ class Reference:
     series: tuple[ReferenceSeries, ...]
     by_name: bool = False
     commit: str = ""
+    bulk: bool = False  # at the bulk values: I_v_bulk and phi_bulk (collect.at_bulk)
 
     def for_variants(self, variants: Sequence[str]) -> list[ReferenceSeries]:
         """The series to set beside the campaign's runs of these variants."""
@@ -84,14 +87,17 @@ def _same_roughness(a: float, b: float | None) -> bool:
 
 
 def load_reference(path: Path, variant: str | None = None,
-                   campaign_variants: Sequence[str] = ()) -> Reference:
+                   campaign_variants: Sequence[str] = (), bulk: bool = False) -> Reference:
     """The reference points of the collected dataset at `path`.
 
     variant: the variant whose runs to use, set beside every run of the campaign. None:
     the only one the file has; else every variant it shares with the campaign
     (campaign_variants), each set beside the campaign's runs of the same name; else
     ValueError asking for one. ValueError too when the file is not a readable collected
-    dataset, or has no lubricated run with a steady state."""
+    dataset, or has no lubricated run with a steady state. bulk: the points at the bulk
+    values (collect.at_bulk: phi is phi_bulk, each point drawn at its runs' mean I_v_bulk;
+    computed from the file's profiles when it lacks them); they are still matched with the
+    campaign's runs by nominal I_v."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"--reference {path}: no such file")
@@ -104,9 +110,12 @@ def load_reference(path: Path, variant: str | None = None,
     if "run" not in ds.dims or missing:
         raise ValueError(f"--reference {path}: not a collected steady.nc (no "
                          f"{', '.join(missing) or 'run dimension'})")
+    if bulk:
+        ds = collect.at_bulk(ds)
     mu, mu_err = F.steady_values(ds, "mu")
     phi, phi_err = F.steady_values(ds, "phi")
     iv = np.round(ds["I_v"].values.astype(float), 12)
+    drawn_iv = np.asarray(ds["I_v_measured"].values, dtype=float) if bulk else iv
     eps = _roughness(ds)
     names = _text(ds, "variant")
     unsteady = F.unsteady_runs(ds)
@@ -139,15 +148,18 @@ def load_reference(path: Path, variant: str | None = None,
             for x in sorted(set(iv[in_e].tolist())):
                 k = in_e[iv[in_e] == x]
                 rows.append((x, *_combine(mu[k], mu_err[k]), *_combine(phi[k], phi_err[k]),
-                             k.size, int(np.count_nonzero(unsteady[k]))))
+                             k.size, int(np.count_nonzero(unsteady[k])),
+                             float(np.nanmean(drawn_iv[k])) if np.isfinite(drawn_iv[k]).any()
+                             else x))
             label = f"reference: {campaign}" + (f", {v}" if v else "")
             if np.isfinite(e):
                 label += rf", $\varepsilon_r$ = {e:g}"
             cols = np.array(rows, dtype=float).T
             series.append(ReferenceSeries(label, v, float(e), *cols[:5],
-                                          cols[5].astype(int), cols[6].astype(int)))
+                                          cols[5].astype(int), cols[6].astype(int),
+                                          cols[7] if bulk else None))
     return Reference(path, campaign, tuple(chosen), tuple(series), by_name,
-                     str(ds.attrs.get("git_commit", "")))
+                     str(ds.attrs.get("git_commit", "")), bulk)
 
 
 def table(reference: Reference, steady: xr.Dataset) -> str:
@@ -163,8 +175,12 @@ def table(reference: Reference, steady: xr.Dataset) -> str:
     # NaN roughness (none recorded) as None: NaN keys would never compare equal
     eps = [float(e) if np.isfinite(e) else None for e in _roughness(steady)]
     keys = list(zip(_text(steady, "variant"), _text(steady, "series"), eps, iv, strict=True))
+    bulk_iv = (np.asarray(steady["I_v_measured"].values, dtype=float) if reference.bulk
+               and "I_v_measured" in steady else None)  # at_bulk: I_v_bulk
+    extra = " I_v_bulk (runs / reference) |" if bulk_iv is not None else ""
     lines = [("| runs | I_v | mu | mu reference | Δmu | phi | phi reference | Δphi | "
-              "unsteady (runs / reference) |"), "|---|---|---|---|---|---|---|---|---|"]
+              "unsteady (runs / reference) |" + extra),
+             "|---|---|---|---|---|---|---|---|---|" + ("---|" if extra else "")]
     for key in dict.fromkeys(k for k, u in zip(keys, usable, strict=True) if u):
         variant, series, e, x = key
         match = [(s, int(np.flatnonzero(s.iv == x)[0]))
@@ -186,11 +202,19 @@ def table(reference: Reference, steady: xr.Dataset) -> str:
             f"{pm(ref.phi[j], ref.phi_err[j])} | "
             f"{_difference(p, pe, ref.phi[j], ref.phi_err[j], relative=False)} | "
             f"{int(np.count_nonzero(unsteady[idx]))} of {idx.size} / "
-            f"{ref.unsteady[j]} of {ref.runs[j]} |")
+            f"{ref.unsteady[j]} of {ref.runs[j]} |"
+            + (f" {_mean(bulk_iv[idx]):.4g} / {ref.x[j]:.4g} |" if bulk_iv is not None
+               and ref.x is not None else (" n/a |" if extra else "")))
     if len(lines) == 2:
         return ("No lubricated run of this campaign has the I_v and roughness of a "
                 "reference point.")
     return "\n".join(lines)
+
+
+def _mean(values: np.ndarray) -> float:
+    """Mean of the finite values (NaN when there is none)."""
+    finite = values[np.isfinite(values)]
+    return float(finite.mean()) if finite.size else float("nan")
 
 
 def _difference(value, err, ref, ref_err, relative: bool = True) -> str:
