@@ -425,14 +425,14 @@ def _binned(rows: list[xr.Dataset], dim: str, names: tuple[str, ...]) -> xr.Data
 
 # -- bulk values (analysis/bulk.py) ------------------------------------------------------
 def _window_rate(ds: xr.Dataset) -> float:
-    """The mean measured V/H [1/s] of a run dataset over its steady window (samples whose
-    strain mark lies in [steady_strain_start, steady_strain_end]); the imposed shear rate
-    when the dataset has no such series."""
+    """The mean measured V/H [1/s] of a run dataset over its steady window (the samples
+    whose measured strain, which the window's ends are, lies in [steady_strain_start,
+    steady_strain_end]); the imposed shear rate when the dataset has no such series."""
     start, end = (float(ds[v]) if v in ds else np.nan
                   for v in ("steady_strain_start", "steady_strain_end"))
-    if "shear_rate" in ds and "strain" in ds.coords and np.isfinite(start):
-        marks = np.asarray(ds["strain"].values, dtype=float)
-        inside = (marks >= start - 1e-9) & (marks <= end + 1e-9)
+    if "shear_rate" in ds and "strain_measured" in ds and np.isfinite(start):
+        strain = np.asarray(ds["strain_measured"].values, dtype=float)
+        inside = (strain >= start - 1e-12) & (strain <= end + 1e-12)
         if inside.any():
             return float(np.nanmean(ds["shear_rate"].values[inside]))
     return float(ds.attrs.get("imposed_shear_rate", np.nan))
