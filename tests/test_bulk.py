@@ -230,3 +230,35 @@ def test_the_committed_reference_file_gets_its_central_shear_rates():
     got = float(steady.shear_rate_ratio_bulk[first])
     assert got == pytest.approx(by_hand, abs=0.05)
     assert 1.1 < got < 1.3  # the centre shears faster than V/H at small I_v
+
+
+def test_report_bulk_draws_fits_and_tabulates_at_the_bulk_values(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    from suspsim.report import build, overlay
+
+    source = Path(__file__).resolve().parents[1] / "validation" / "lubrication_terms.nc"
+    ref = overlay.load_reference(source, "all", bulk=True)
+    steady = coll.with_bulk(xr.load_dataset(source))
+    (series,) = ref.series
+    k = np.flatnonzero((steady.variant.values == "all") & (steady.I_v.values == 0.01))
+    j = int(np.flatnonzero(series.iv == 0.01)[0])
+    assert series.x[j] == pytest.approx(steady.I_v_bulk.values[k].mean())
+    assert series.phi[j] == pytest.approx(steady.phi_bulk.values[k].mean())
+    assert overlay.load_reference(source, "all").series[0].x is None
+    pages = {}
+    for flag in (False, True):
+        out = tmp_path / str(flag)
+        out.mkdir()
+        shutil.copy(source, out / "steady.nc")
+        page = build.build_report(out, figures=["fig10"], formats=["png"], reference=source,
+                                  reference_variant="all", bulk=flag)
+        pages[flag] = page.read_text()
+    assert "I_v_bulk (runs / reference)" in pages[True]
+    assert "I_v_bulk (runs / reference)" not in pages[False]
+    assert "Δmu bulk [%]" in pages[False] and "Δmu bulk [%]" in pages[True]
+    # the fit at the bulk values is another fit
+    fitted = [[line for line in pages[f].splitlines() if line.startswith("| phi_m |")]
+              for f in (False, True)]
+    assert fitted[0] and fitted[1] and fitted[0] != fitted[1]
