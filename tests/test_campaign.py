@@ -159,13 +159,26 @@ def test_shipped_campaigns_expand_and_round_trip(path):
         assert again.run_id == cfg.run_id and again.rates() == cfg.rates()
 
 
+def _scheduler_address(info, deadline: float) -> str:
+    """The address the dask scheduler writes into its scheduler file, once the file is
+    complete (it appears before its JSON is written: reading it at once may find it empty)."""
+    import json
+    import time
+
+    while time.monotonic() < deadline:
+        try:
+            return json.loads(info.read_text())["address"]
+        except (FileNotFoundError, json.JSONDecodeError, KeyError):
+            time.sleep(0.2)
+    raise TimeoutError(f"the dask scheduler wrote no address into {info} within 60 s")
+
+
 @pytest.fixture
 def dask_cluster(tmp_path):
     """A real `dask scheduler` and `dask worker` (loopback, free ports), each started in its
     own working directory, as on a cluster; yields (scheduler address, worker folder). Both
     processes are stopped at the end."""
     pytest.importorskip("distributed")
-    import json
     import os
     import shutil
     import subprocess
@@ -184,10 +197,7 @@ def dask_cluster(tmp_path):
             [dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
              "--scheduler-file", str(info)], cwd=worker_dir, env=env,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        deadline = time.monotonic() + 60
-        while not info.exists() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        address = json.loads(info.read_text())["address"]
+        address = _scheduler_address(info, deadline=time.monotonic() + 60)
         procs.append(subprocess.Popen(
             [dask, "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny",
              "--no-dashboard"], cwd=worker_dir, env=env,
