@@ -118,6 +118,7 @@ def run_dataset(
     record_interval: float | None = None,
     micro_bins: int | None = None,
     profile_bins: int | None = None,
+    bulk_slope: tuple[float, float] | None = None,
 ) -> xr.Dataset:
     """The per-run dataset (every name, unit and long name from schema.run_variables()).
 
@@ -170,7 +171,7 @@ def run_dataset(
             data[name] = _var(name, dim, np.full(bins, np.nan) if given is None else given)
     # the bulk shear rate and viscous number from the gap profiles (analysis/bulk.py)
     rates = None if window is None else np.asarray(samples["shear_rate"])[window.start:window.stop]
-    for name, value in bulk.run_values(profiles, rates, attrs).items():
+    for name, value in bulk.run_values(profiles, rates, attrs, bulk_slope).items():
         data[name] = _var(name, (), value)
     if any(np.ndim(v) == 3 for v in samples.values()):
         coords["row"] = _var("row", "row", ["x", "y", "z"])

@@ -18,6 +18,7 @@ import numpy as np
 from . import files, io, packings, provenance, vtk
 from . import microstructure as micro
 from . import observables as obs
+from .analysis import bulk
 from .engine import Simulation
 from .layout import RunPaths
 from .progress import Progress
@@ -433,6 +434,23 @@ def profile_errors(rows: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
+def _bulk_slope(rows: np.ndarray, band: float) -> tuple[float, float] | None:
+    """(mean, standard error) of the central slope of each sample's scaled velocity
+    profile over the steady window (analysis.bulk.sample_slopes; rows as profile_errors
+    takes them), the error from their time series (steady.series_stats); None with fewer
+    than two samples that have a slope."""
+    k = {name: j for j, name in enumerate(PROFILE_SUMS)}
+    rows = np.asarray(rows, dtype=float)
+    mass = np.where(rows[:, k["mass"]] > 0, rows[:, k["mass"]], np.nan)
+    u = rows[:, k["momentum_x_scaled"]] / mass
+    slopes = bulk.sample_slopes(bulk.profile_centres(u.shape[1]), u, bulk.band_window(band))
+    slopes = slopes[np.isfinite(slopes)]
+    if slopes.size < 2:
+        return None
+    stats = series_stats(slopes)
+    return float(stats.mean), float(stats.error)
+
+
 def _tagged(log: Callable[[str], None], spec: RunSpec, task: int) -> Callable[[str], None]:
     """`log` with each message prefixed by the time and the run it is about: the
     preparation's lines of several workers interleave."""
@@ -605,12 +623,13 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: packings.Packing, path
     if window is not None and sums is not None:
         profiles = micro.steady_profiles(sums[window.start:window.stop], sim.state.n,
                                          spec.pressure)
-    gap_profiles = None
+    gap_profiles, bulk_slope = None, None
     # a checkpoint written before the profiles were recorded has fewer rows: no profiles
     if (window is not None and heights is not None
             and len(heights) == len(samples["strain"])):
         rows = heights[window.start:window.stop]
         gap_profiles = {**obs.steady_profiles(rows), **profile_errors(rows)}
+        bulk_slope = _bulk_slope(rows, spec.output.bulk_band)
     stats = sim.statistics()
     attrs = {
         **_run_attrs(spec, meta, status, error or "", result.reason if result else ""),
@@ -627,7 +646,8 @@ def _write_dataset(spec: RunSpec, run: ShearRun, packing: packings.Packing, path
     out = spec.output
     ds = io.run_dataset(samples, steady, window, attrs, profiles, gap_profiles,
                         labels=meta["labels"], record_interval=out.record_interval,
-                        micro_bins=out.microstructure_bins, profile_bins=out.profile_bins)
+                        micro_bins=out.microstructure_bins, profile_bins=out.profile_bins,
+                        bulk_slope=bulk_slope)
     note = ""
     if kept is not None and error is not None:
         note = _kept_note(paths, kept, "not replaced by a failure")

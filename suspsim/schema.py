@@ -176,12 +176,14 @@ PROFILE_LONG_NAMES = {
 # [0.2, 0.8] by default) from the steady scaled velocity profile; the solid fraction of
 # that band is phi_bulk, the bulk mu the boundary mu (uniform in steady plane shear)
 BULK_LONG_NAMES = {
-    "shear_rate_ratio_bulk": "central shear rate over the nominal one V / H: weighted "
-    "least-squares slope of profile_velocity_scaled against y / H over the bins inside the "
-    "band of phi_bulk (output.bulk_band of H; unweighted without profile errors)",
-    "shear_rate_ratio_bulk_err": "standard error of shear_rate_ratio_bulk (weighted "
-    "least squares, the bins taken as independent; without profile errors, from the "
-    "residual scatter)",
+    "shear_rate_ratio_bulk": "central shear rate over the nominal one V / H: mean over "
+    "the steady window of the least-squares slope of each sample's scaled velocity profile "
+    "against y / H over the bins inside the band of phi_bulk (output.bulk_band of H); for "
+    "datasets written without it, collect takes the slope of profile_velocity_scaled, "
+    "weighted by its errors",
+    "shear_rate_ratio_bulk_err": "standard error of shear_rate_ratio_bulk, from the time "
+    "series of the per-sample slopes (statistical inefficiency); for datasets written "
+    "without it, the weighted fit's, the bins taken as independent (2-3 times too small)",
     "I_v_bulk": "bulk viscous number eta shear_rate_ratio_bulk (V / H) / P, P the imposed "
     "normal stress (sigma_yy is uniform across the gap and its mean T_y equals P)",
     "I_v_bulk_err": "standard error of I_v_bulk (from that of shear_rate_ratio_bulk)",

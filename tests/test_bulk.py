@@ -83,6 +83,48 @@ def test_bins_outside_the_window_do_not_enter():
     assert abs(whole.value - SLOPE) > 5 * whole.error
 
 
+def _rows(rng, samples, bins, slope_noise, bin_noise, memory=0.0):
+    """Per-sample profile rows (schema.PROFILE_SUMS layout [samples, sums, bins]) of a
+    linear profile of slope 1 whose whole central part fluctuates together from sample to
+    sample (slope noise, AR(1) in time with `memory`) plus independent noise per bin."""
+    y = bulk.profile_centres(bins)
+    k = {name: j for j, name in enumerate(schema.PROFILE_SUMS)}
+    rows = np.zeros((samples, len(schema.PROFILE_SUMS), bins))
+    common = np.empty(samples)
+    state = 0.0
+    for t in range(samples):
+        state = memory * state + np.sqrt(1 - memory**2) * rng.standard_normal()
+        common[t] = state
+    u = ((1.0 + slope_noise * common)[:, None] * (y - 0.5)
+         + bin_noise * rng.standard_normal((samples, bins)))
+    rows[:, k["mass"]] = 2.0
+    rows[:, k["momentum_x_scaled"]] = 2.0 * u
+    return rows
+
+
+def test_the_dataset_error_of_the_bulk_slope_holds_when_the_bins_move_together():
+    """A run's bulk slope and its error come from the time series of each sample's own
+    slope: where one sample's whole profile moves together (and samples are correlated in
+    time) that error matches the scatter of the slope over independent repetitions, while
+    the weighted fit of the mean profile, taking the bins as independent, is far too small."""
+    from suspsim.runner import _bulk_slope, profile_errors
+
+    rng = np.random.default_rng(5)
+    means, errors, independent = [], [], []
+    for _ in range(300):
+        rows = _rows(rng, samples=200, bins=20, slope_noise=0.3, bin_noise=0.01, memory=0.5)
+        mean, error = _bulk_slope(rows, 0.6)
+        means.append(mean)
+        errors.append(error)
+        u = rows[:, 2].mean(axis=0) / 2.0
+        err = profile_errors(rows)["profile_velocity_scaled_err"]
+        independent.append(bulk.central_slope(bulk.profile_centres(20), u, err).error)
+    scatter = np.std(means, ddof=1)
+    assert np.mean(means) == pytest.approx(1.0, abs=3 * scatter / np.sqrt(len(means)))
+    assert np.mean(errors) == pytest.approx(scatter, rel=0.15)
+    assert np.mean(independent) < 0.5 * scatter
+
+
 def test_bulk_values_and_window_mean():
     rng = np.random.default_rng(10)
     sigma = np.full(BINS, 0.002)
@@ -150,15 +192,21 @@ def test_a_run_dataset_carries_the_bulk_values(wet):
         assert ds[name].attrs["long_name"] == schema.variable(name).long_name
     ratio, err = float(ds.shear_rate_ratio_bulk), float(ds.shear_rate_ratio_bulk_err)
     assert 0.5 < ratio < 2.0 and 0 < err < 0.5
-    # the same numbers from the dataset's own profiles, at the imposed shear rate (the
-    # default control keeps V/H at it)
+    # the slope of the dataset's own steady profile (what collect computes for an older
+    # dataset) agrees within the error
     again = bulk.bulk_values(ds.y.values, ds.profile_velocity_scaled.values,
                              ds.profile_velocity_scaled_err.values, ds.attrs["viscosity"],
                              ds.attrs["pressure"], ds.attrs["imposed_shear_rate"])
-    for name in bulk.BULK_NAMES:
-        assert float(ds[name]) == pytest.approx(again[name], rel=1e-9)
+    assert abs(ratio - again["shear_rate_ratio_bulk"]) < 2 * err
     nominal = ds.attrs["viscosity"] * ds.attrs["imposed_shear_rate"] / ds.attrs["pressure"]
     assert float(ds.I_v_bulk) == pytest.approx(ratio * nominal, rel=1e-9)
+
+
+def _from_profiles(ds: xr.Dataset) -> dict[str, float]:
+    """The bulk values of a run dataset's own steady profile (central_slope)."""
+    return bulk.bulk_values(ds.y.values, ds.profile_velocity_scaled.values,
+                            ds.profile_velocity_scaled_err.values, ds.attrs["viscosity"],
+                            ds.attrs["pressure"], ds.attrs["imposed_shear_rate"])
 
 
 def _without_bulk(ds: xr.Dataset) -> xr.Dataset:
@@ -176,10 +224,12 @@ def test_collect_computes_them_for_an_old_run_dataset(wet, tmp_path):
         warnings.simplefilter("ignore", coll.CollectWarning)
         steady = coll.collect(old)
         fresh = coll.collect(out, output=tmp_path / "fresh.nc")
+    expected = _from_profiles(original)
     for name in bulk.BULK_NAMES:
         assert steady[name].attrs["long_name"] == schema.steady_variable(name).long_name
-        # from the profiles and the steady window's V/H: the stored values
-        np.testing.assert_allclose(steady[name].values, float(original[name]), rtol=1e-9)
+        # the older dataset: from its profiles and the steady window's V/H (the default
+        # control keeps V/H at the imposed rate); the current one: its stored values
+        np.testing.assert_allclose(steady[name].values, expected[name], rtol=1e-9)
         np.testing.assert_allclose(fresh[name].values, float(original[name]), rtol=1e-9)
     assert steady.attrs["fit_basis"] == "nominal"
 
@@ -193,8 +243,9 @@ def test_collect_computes_them_for_an_included_steady_file(wet, tmp_path):
         io.write_atomic(_without_bulk(collected), tmp_path / "older.nc")
         steady = coll.collect(tmp_path / "empty", include=[tmp_path / "older.nc"],
                               output=tmp_path / "again.nc", fit_bulk=True)
+    expected = _from_profiles(original)  # its profiles are the run's
     for name in bulk.BULK_NAMES:
-        np.testing.assert_allclose(steady[name].values, float(original[name]), rtol=1e-9)
+        np.testing.assert_allclose(steady[name].values, expected[name], rtol=1e-9)
     assert steady.attrs["fit_basis"] == "bulk"
     with xr.open_dataset(tmp_path / "again.nc") as ds:
         assert ds.attrs["fit_basis"] == "bulk" and "I_v_bulk" in ds

@@ -13,15 +13,19 @@ with b = output.bulk_band (DEFAULT_BAND = 0.6: y/H in [0.2, 0.8]). Only the prof
 layers and of the plates' layering are outside it.
 
 Shear rate. γ̇_bulk / (V/H) is the slope of the scaled velocity profile
-u(y/H) = ⟨v_x⟩ / ((V/H) H) against y/H over the window bins, by weighted least squares
-with weights 1/σ_k², σ_k the profile's standard errors (sqrt(var g / n) of each bin over
-the steady window); its standard error is the weighted least-squares one,
-(Σ_k (y_k − ȳ_w)² / σ_k²)^(−1/2). This treats the bins as independent: their correlation
-(one sample's whole central profile moving together) is ignored, because the profiles
-keep each bin's error only. Without usable errors (datasets written before the profile
-errors were kept) the fit is unweighted and its error is the ordinary least-squares one
-from the residual scatter, s (Σ_k (y_k − ȳ)²)^(−1/2) with s² the residual variance on
-n − 2 degrees of freedom: a curvature of the profile then counts as noise.
+u(y/H) = ⟨v_x⟩ / ((V/H) H) against y/H over the window bins. When a run's dataset is
+written, each sample's own profile gives a slope (sample_slopes, unweighted least squares)
+and the bulk value is their mean over the steady window, with the error of that mean from
+their time series (steady.series_stats): one sample's whole central profile moves
+together, so the bins are correlated, and only the per-sample series sees it. For a
+dataset written without the bulk values (collect), only the steady profile is at hand:
+its slope by weighted least squares with weights 1/σ_k², σ_k the profile's standard errors,
+with the weighted least-squares error (Σ_k (y_k − ȳ_w)² / σ_k²)^(−1/2), which treats the
+bins as independent and is 2-3 times too small where they move together. Without usable
+errors (datasets written before the profile errors were kept) the fit is unweighted and
+its error is the ordinary least-squares one from the residual scatter,
+s (Σ_k (y_k − ȳ)²)^(−1/2) with s² the residual variance on n − 2 degrees of freedom: a
+curvature of the profile then counts as noise.
 
 Viscous number. I_v,bulk = η γ̇_bulk / P with P the imposed normal stress. In steady
 plane shear without gravity the momentum balance gives ∂σ_yy/∂y = 0 (and ∂σ_xy/∂y = 0):
@@ -153,9 +157,24 @@ BULK_NAMES = ("shear_rate_ratio_bulk", "shear_rate_ratio_bulk_err", "I_v_bulk",
               "I_v_bulk_err")
 
 
+def sample_slopes(y: np.ndarray, u_samples: np.ndarray,
+                  window: tuple[float, float] = band_window()) -> np.ndarray:
+    """The unweighted central slope of each sample's own profile [samples] (NaN for a
+    sample with fewer than MIN_BINS usable window bins).
+
+    y : bin centres y/H [bins]; u_samples : per-sample profiles [samples, bins] (e.g. each
+    sample's Σ m v_x / Σ m, scaled by (V/H) H). Their mean over the steady window is the
+    bulk slope and the statistical error of that mean (steady.series_stats: the time
+    correlation through the statistical inefficiency) the honest error: one sample's whole
+    central profile moves together, so the bins are not independent (central_slope's
+    weighted error, which treats them so, is 2-3 times smaller on the reference runs)."""
+    return np.array([central_slope(y, row, None, window).value for row in u_samples])
+
+
 def bulk_values(y: np.ndarray, u_scaled: np.ndarray, u_scaled_err: np.ndarray | None,
                 viscosity: float, pressure: float, shear_rate: float,
-                band: float = DEFAULT_BAND) -> dict[str, float]:
+                band: float = DEFAULT_BAND, slope: tuple[float, float] | None = None
+                ) -> dict[str, float]:
     """The bulk values of one run (BULK_NAMES), NaN where they cannot be had.
 
     y : bin centres y/H [bins]; u_scaled, u_scaled_err : the steady scaled velocity
@@ -163,13 +182,19 @@ def bulk_values(y: np.ndarray, u_scaled: np.ndarray, u_scaled_err: np.ndarray | 
     None); viscosity η [Pa s]; pressure: the imposed P [Pa]; shear_rate: the nominal
     shear rate V/H over the steady window [1/s]; band: output.bulk_band.
 
-    shear_rate_ratio_bulk = γ̇_bulk / (V/H) (the slope of u_scaled over the window) and
-    I_v_bulk = η γ̇_bulk / P, each with its standard error (P and V/H taken as exact).
+    shear_rate_ratio_bulk = γ̇_bulk / (V/H) and I_v_bulk = η γ̇_bulk / P, each with its
+    standard error (P and V/H taken as exact). slope: (mean, error) of the per-sample
+    slopes (sample_slopes) when the run's samples are at hand, as when its dataset is
+    written; otherwise (an older dataset) the slope of the steady profile u_scaled over the
+    window (central_slope), whose error takes the bins as independent.
     """
-    slope = central_slope(y, u_scaled, u_scaled_err, band_window(band))
+    if slope is None:
+        fit = central_slope(y, u_scaled, u_scaled_err, band_window(band))
+        slope = (fit.value, fit.error)
+    value, error = slope
     nominal = viscosity * shear_rate / pressure if pressure > 0 else np.nan
-    return {"shear_rate_ratio_bulk": slope.value, "shear_rate_ratio_bulk_err": slope.error,
-            "I_v_bulk": slope.value * nominal, "I_v_bulk_err": slope.error * nominal}
+    return {"shear_rate_ratio_bulk": value, "shear_rate_ratio_bulk_err": error,
+            "I_v_bulk": value * nominal, "I_v_bulk_err": error * nominal}
 
 
 def profile_centres(bins: int) -> np.ndarray:
@@ -178,13 +203,14 @@ def profile_centres(bins: int) -> np.ndarray:
 
 
 def run_values(profiles: dict | None, shear_rate: np.ndarray | None,
-               attrs: dict) -> dict[str, float]:
+               attrs: dict, slope: tuple[float, float] | None = None) -> dict[str, float]:
     """The bulk values (BULK_NAMES) of a run dataset being assembled.
 
     profiles : the steady gap profiles (schema.PROFILES and PROFILE_ERRORS, each [bins]),
     or None (no steady window); shear_rate : the measured V/H [1/s] of the samples of the
     steady window [n], or None; attrs : the run's attributes (viscosity [Pa s], pressure
-    [Pa], config JSON for output.bulk_band). All NaN without profiles."""
+    [Pa], config JSON for output.bulk_band); slope: (mean, error) of the window's
+    per-sample slopes (bulk_values). All NaN without profiles."""
     u = None if not profiles else profiles.get("profile_velocity_scaled")
     rates = np.asarray([] if shear_rate is None else shear_rate, dtype=float)
     rates = rates[np.isfinite(rates)]
@@ -194,4 +220,4 @@ def run_values(profiles: dict | None, shear_rate: np.ndarray | None,
     return bulk_values(profile_centres(u.size), u, profiles.get("profile_velocity_scaled_err"),
                        float(attrs.get("viscosity", np.nan)),
                        float(attrs.get("pressure", np.nan)), float(rates.mean()),
-                       band_of(attrs.get("config")))
+                       band_of(attrs.get("config")), slope)
