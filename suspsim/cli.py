@@ -1,4 +1,10 @@
-"""The `suspsim` command line: parsing and printing only (logic lives in campaign/runner)."""
+"""The `suspsim` command line: parsing and printing only (logic lives in campaign/runner).
+
+Importing this module imports typer and the standard library only: each command imports
+what it needs (the configuration, the campaign, numba, xarray) when it runs, so that
+`--version`, `--help`, `config` and the shell's completion answer in a fraction of a
+second (tests/test_cli_startup.py checks which modules they load).
+"""
 
 from __future__ import annotations
 
@@ -16,14 +22,7 @@ from typing import Annotated
 
 import typer
 
-from . import campaign as camp
-from . import io
-from .collect import CollectWarning
-from .collect import collect as collect_runs
-from .config import ConfigError, expansion_error, load_campaign
-from .progress import CampaignProgress, terminal_safe
-from .runner import STOP_SIGNALS, StopFlag, stop_on_signals
-from .uncertainty import pm
+from .version import version_text
 
 app = typer.Typer(add_completion=True, no_args_is_help=True, rich_markup_mode="markdown",
                   context_settings={"help_option_names": ["-h", "--help"]},
@@ -78,15 +77,6 @@ class Executor(enum.StrEnum):
     dask = "dask"
 
 
-def version_text() -> str:
-    """'suspsim VERSION', with the git commit of the checkout it runs from, if any."""
-    commit, dirty = io.git_state()
-    text = f"suspsim {io.suspsim_version()}"
-    if commit:
-        text += f" (git {commit[:12]}{', modified' if dirty == 1 else ''})"
-    return text
-
-
 def _print_version(value: bool) -> None:
     if value:
         typer.echo(version_text())
@@ -104,6 +94,8 @@ def _root(
 
 
 def _load(path: Path, expand: bool = True):
+    from .config import ConfigError, load_campaign
+
     try:
         return load_campaign(path, expand=expand)
     except ConfigError as exc:
@@ -112,10 +104,14 @@ def _load(path: Path, expand: bool = True):
 
 
 def _log(msg: str) -> None:
+    from .progress import terminal_safe
+
     typer.echo(terminal_safe(msg), err=True)
 
 
 def _fmt(pair) -> str:
+    from .uncertainty import pm
+
     return pm(*pair)
 
 
@@ -135,6 +131,8 @@ def _table(rows: list[list[str]], width: int | None = None,
 
     from rich.console import Console
     from rich.table import Table
+
+    from .progress import terminal_safe
 
     rows = [[terminal_safe(c, newlines=False) for c in r] for r in rows]
     width = width or terminal_width()
@@ -182,6 +180,8 @@ def _table(rows: list[list[str]], width: int | None = None,
 def _lines(rows: list[list[str]]) -> str:
     """A table as one aligned line per row, never wrapped (`list`: a run per line, to
     grep; its last column, the detail, runs on past the terminal's width)."""
+    from .progress import terminal_safe
+
     rows = [[terminal_safe(c, newlines=False) for c in r] for r in rows]
     widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
     return "\n".join(" ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
@@ -257,6 +257,10 @@ def run(
     Progress goes to stderr: on a terminal, a campaign bar (runs done / running / failed,
     time left) and a line per running run; otherwise (a batch log) a line per running run
     every --log-every seconds with its strain, steps/s and time left."""
+    from . import campaign as camp
+    from .progress import CampaignProgress
+    from .runner import StopFlag, stop_on_signals
+
     display = CampaignProgress(stream=sys.stderr, log_every=log_every, quiet=quiet)
     log = display.log
     if task is None:
@@ -337,6 +341,9 @@ def run(
 @app.command()
 def validate(campaign_file: CampaignArg) -> None:
     """Check the campaign file and print the expanded runs; run nothing."""
+    from . import campaign as camp
+    from .config import expansion_error
+
     campaign = _load(campaign_file, expand=False)
     # every run is built, resolved and its cell checked, one at a time: only its printed
     # row is kept (a sweep of 100 000 runs is checked in bounded memory)
@@ -374,6 +381,8 @@ def validate(campaign_file: CampaignArg) -> None:
 @app.command("list")
 def list_runs(campaign_file: CampaignArg, out: OutOpt = None) -> None:
     """One line per run: task, run id, what varies, status."""
+    from . import campaign as camp
+
     campaign = _load(campaign_file)
     items = camp.entries(campaign, out or camp.default_out_dir(campaign))
     camp.adopt_renamed(items, _log)
@@ -414,6 +423,10 @@ def collect(
     runs of a campaign file (warns about those it does not find), with those of the
     --include files. Unreadable datasets are moved aside as NAME.corrupt, for `run` to
     recompute."""
+    from . import campaign as camp
+    from . import io
+    from .collect import collect as collect_runs
+
     if source.is_file():
         if campaign_name is not None:
             typer.echo("error: --campaign goes with an output folder; a campaign file "
@@ -450,6 +463,8 @@ def collect(
 def _collect_warnings():
     """Within the block, CollectWarnings (runs left out, missing, mixed) are printed as
     'warning: ...' lines on stderr; other warnings as Python prints them."""
+    from .collect import CollectWarning
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", CollectWarning)
         try:
@@ -505,6 +520,8 @@ def report(
     """Render the figures the results support and a summary page into DIR/report/
     (report.md and report.html). report.md describes the figures of this invocation;
     figure files of earlier ones are kept and listed apart with their dates."""
+    from . import campaign as camp
+    from . import io
     from .report import build  # matplotlib is loaded only for a report
 
     names = None if figures is None else _csv_option("--figures", figures, build.FIGURES)
@@ -567,8 +584,10 @@ def main() -> None:  # pragma: no cover
     finally:
         # the command is done and exits with its code: a stop signal now (a second SIGTERM
         # just after the one that stopped a run) must not turn that code into a kill; the
-        # interpreter resets every handler but SIG_IGN as it shuts down
-        for sig in STOP_SIGNALS:
+        # interpreter resets every handler but SIG_IGN as it shuts down; a command that
+        # never imported the runner set no handler
+        runner = sys.modules.get(f"{__package__ or 'suspsim'}.runner")
+        for sig in runner.STOP_SIGNALS if runner is not None else ():
             signal.signal(sig, signal.SIG_IGN)
 
 
