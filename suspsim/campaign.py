@@ -35,10 +35,10 @@ from . import io, packings
 from .config import Campaign, RunConfig
 from .layout import RunPaths, check_writable, runs_dir
 from .lease import Lease, live_holder
-from .spec import RunSpec, resolve
 from .progress import CampaignProgress, NullProgress, RunRow
 from .runner import STOP_SIGNALS, Interrupted, RunFailed, StopFlag, execute
-from .threads import max_threads, set_threads
+from .spec import RunSpec, resolve
+from .threads import max_threads, numba_threads_problem, set_threads
 from .uncertainty import pm
 from .warmup import warm_up
 
@@ -617,8 +617,12 @@ def run_campaign(
 
 
 def check_threads(threads: int, workers: int, log: Callable[[str], None]) -> None:
-    """ValueError if numba cannot run `threads` threads in this process; a warning through
-    `log` when threads × workers exceeds the cores available to it."""
+    """ValueError if numba cannot run `threads` threads in this process (or its
+    NUMBA_NUM_THREADS is refused: threads.numba_threads_problem); a warning through `log`
+    when threads × workers exceeds the cores available to it."""
+    problem = numba_threads_problem()
+    if problem:
+        raise ValueError(problem)
     if not 1 <= threads <= max_threads():
         raise ValueError(f"--threads {threads}: numba can use 1 to {max_threads()} threads "
                          "here (NUMBA_NUM_THREADS, by default the number of cores)")

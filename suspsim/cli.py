@@ -257,6 +257,12 @@ def run(
     Progress goes to stderr: on a terminal, a campaign bar (runs done / running / failed,
     time left) and a line per running run; otherwise (a batch log) a line per running run
     every --log-every seconds with its strain, steps/s and time left."""
+    from .threads import numba_threads_problem
+
+    problem = numba_threads_problem()  # before numba is imported: nothing has started
+    if problem:
+        _log(f"error: {problem}")
+        raise typer.Exit(2)
     from . import campaign as camp
     from .progress import CampaignProgress
     from .runner import StopFlag, stop_on_signals
@@ -345,6 +351,7 @@ def validate(campaign_file: CampaignArg) -> None:
     from .config import expansion_error
 
     campaign = _load(campaign_file, expand=False)
+    _threads_note()
     # every run is built, resolved and its cell checked, one at a time: only its printed
     # row is kept (a sweep of 100 000 runs is checked in bounded memory)
     found, problems, warnings, cells = [], [], [], {}
@@ -378,6 +385,16 @@ def validate(campaign_file: CampaignArg) -> None:
         typer.echo(w, err=True)
 
 
+def _threads_note() -> None:
+    """A warning when numba runs with its default thread count here because the
+    NUMBA_NUM_THREADS of the environment is refused, which `run` stops on."""
+    from .threads import numba_threads_problem
+
+    problem = numba_threads_problem()
+    if problem:
+        _log(f"warning: {problem}; `suspsim run` stops on it (ignored here)")
+
+
 @app.command("list")
 def list_runs(campaign_file: CampaignArg, out: OutOpt = None) -> None:
     """One line per run: task, run id, what varies, status."""
@@ -385,6 +402,7 @@ def list_runs(campaign_file: CampaignArg, out: OutOpt = None) -> None:
 
     campaign = _load(campaign_file)
     items = camp.entries(campaign, out or camp.default_out_dir(campaign))
+    _threads_note()
     camp.adopt_renamed(items, _log)
     cols = camp.label_columns(items)
     rows = [["task", "run_id", *cols, "status", "detail"]]

@@ -75,3 +75,65 @@ def test_version_as_a_program():
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("suspsim ")
+
+
+TINY = """
+name = "tiny"
+[base]
+seed = 1
+[base.geometry]
+n_particles = 200
+[base.loading]
+inertial_number = 0.05
+strain = 0.3
+[base.output]
+steady_min_strain = 0.05
+snapshots = false
+"""
+
+
+def _suspsim(tmp_path, value: str, *args: str) -> subprocess.CompletedProcess:
+    """`python -m suspsim.cli ARGS` in tmp_path with NUMBA_NUM_THREADS = value."""
+    return subprocess.run([sys.executable, "-m", "suspsim.cli", *args], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "NUMBA_NUM_THREADS": value})
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "abc"])
+def test_a_refused_numba_thread_count_stops_run_only(tmp_path, value):
+    """numba raises on NUMBA_NUM_THREADS = 0 or -1 when it is imported (and falls back to
+    its default on 'abc'): --version, config, validate and list still work, saying so
+    where numba is used; run exits 2 naming the variable before anything is made."""
+    (tmp_path / "tiny.toml").write_text(TINY)
+    for args in (["--version"], ["config", "--defaults"]):
+        proc = _suspsim(tmp_path, value, *args)
+        assert proc.returncode == 0, proc.stderr
+        assert "Traceback" not in proc.stderr
+    for args, shown in ((["validate", "tiny.toml"], "1 runs"),
+                        (["list", "tiny.toml", "--out", "out"], "todo")):
+        proc = _suspsim(tmp_path, value, *args)
+        assert proc.returncode == 0, proc.stderr
+        assert "Traceback" not in proc.stderr
+        assert f"warning: $NUMBA_NUM_THREADS = '{value}'" in proc.stderr, proc.stderr
+        assert shown in proc.stdout
+    proc = _suspsim(tmp_path, value, "run", "tiny.toml", "--out", "out")
+    assert proc.returncode == 2, (proc.stdout, proc.stderr)
+    assert "Traceback" not in proc.stderr
+    first = proc.stderr.strip().splitlines()[0]
+    assert first.startswith(f"error: $NUMBA_NUM_THREADS = '{value}' is not a thread count")
+    assert "whole number >= 1" in first
+    assert not (tmp_path / "out").exists()  # nothing made
+
+
+def test_a_thread_count_numba_takes_is_not_refused(monkeypatch):
+    from suspsim import threads
+
+    monkeypatch.setattr(threads, "_set_aside", None)
+    for value in ("1", "2", "16"):
+        monkeypatch.setenv("NUMBA_NUM_THREADS", value)
+        assert threads.numba_threads_problem() == ""
+    monkeypatch.delenv("NUMBA_NUM_THREADS")
+    assert threads.numba_threads_problem() == ""
+    for value in ("0", "-3", "two", "1.5", ""):
+        monkeypatch.setenv("NUMBA_NUM_THREADS", value)
+        assert "NUMBA_NUM_THREADS" in threads.numba_threads_problem()

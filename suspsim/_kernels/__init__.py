@@ -15,6 +15,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from ..threads import import_numba
+
 
 def kernels_digest(folder: Path) -> str:
     """sha256 of the names and contents of the .py files of `folder`."""
@@ -38,8 +40,9 @@ def load_kernels(package: str, folder: Path) -> None:
     their decoration, to suspsim-<digest> under NUMBA_CACHE_DIR (if set) or under the
     folder's __pycache__, or, where that cannot be written (a read-only installation or
     cache), under the system's temporary folder; the directory numba used before is
-    restored afterwards, so that other packages' caches stay where they were."""
-    import numba
+    restored afterwards, so that other packages' caches stay where they were. numba is
+    imported through threads.import_numba (a NUMBA_NUM_THREADS it refuses is set aside)."""
+    numba = import_numba()
 
     previous = numba.config.CACHE_DIR
     name = f"suspsim-{kernels_digest(folder)[:16]}"
