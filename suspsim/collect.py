@@ -135,10 +135,35 @@ def select_runs(out_dir: Path, campaign: str | Campaign | None = None,
                   f"empty): {_short(orphans)}")
     if not finished and not elsewhere:
         raise FileNotFoundError(f"no finished run in {where}")
+    _warn_reused_tasks(finished, where)
     rows = [(ds, json.loads(ds.attrs.get("labels", "{}") or "{}"),
              int(ds.attrs.get("task", -1))) for ds in finished]
     rows.sort(key=lambda r: (str(r[0].attrs.get("campaign", "")), r[2]))
     return rows
+
+
+def _warn_reused_tasks(runs: list[xr.Dataset], where: Path) -> None:
+    """Warn, per campaign, when runs of one campaign name carry the same task number under
+    different run ids: a campaign never numbers two of its runs alike, so these are the
+    runs of an earlier version of its file (edited since: another value, another base)
+    beside those of the current one, collected together; the campaign file selects the
+    current ones (`collect FILE`)."""
+    ids: dict[tuple[str, int], list[str]] = {}
+    for ds in runs:
+        name, task = str(ds.attrs.get("campaign", "")), int(ds.attrs.get("task", -1))
+        if name and task >= 0:  # runs of no campaign have no numbering to compare
+            ids.setdefault((name, task), []).append(str(ds.attrs.get("run_id")))
+    shared: dict[str, list[str]] = {}
+    for (name, task), run_ids in sorted(ids.items()):
+        if len(set(run_ids)) > 1:
+            shared.setdefault(name, []).append(f"task {task}: {', '.join(sorted(run_ids))}")
+    for name, clashes in shared.items():
+        listed = "; ".join(clashes[:8]) + (f"; and {len(clashes) - 8} more tasks"
+                                           if len(clashes) > 8 else "")
+        _warn(f"{where}: runs of campaign {name} share task numbers under different run "
+              f"ids ({listed}): its campaign file was probably edited after the older of "
+              "them ran, and both versions' runs are collected together; `suspsim collect "
+              "FILE` (the campaign file) takes the current file's runs only")
 
 
 CLOCK_SLACK = 60.0  # s: a steady.nc modified further in the future is not trusted
@@ -246,8 +271,9 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
                      stress_sign_convention=str(first.get(
                          "stress_sign_convention", STRESS_SIGN_CONVENTION)),
                      n_runs=out.sizes["run"])
-    if include:  # for the report, which collects again when a run finishes later
-        out.attrs["included"] = json.dumps([str(p) for p in include])  # as given
+    if include:  # for the report, which collects again when a run finishes later, maybe
+        # from another working directory: the paths resolved
+        out.attrs["included"] = json.dumps([str(Path(p).resolve()) for p in include])
     # a campaign file is recorded when its path is known (source); without it the
     # selection cannot be made again (collect_again takes the whole folder)
     name = campaign if isinstance(campaign, str) else (
@@ -358,18 +384,42 @@ def _select_included(ds: xr.Dataset, campaign: str | Campaign | None, have: set[
     ids = [str(r) for r in ds.run.values]
     keep = [r for r in ids if r not in have]
     if isinstance(campaign, Campaign):
-        planned = {p.config.run_id: task for task, p in enumerate(campaign.expand())}
+        planned = {p.config.run_id: (task, p.labels) for task, p in
+                   enumerate(campaign.expand())}
         outside = [r for r in keep if r not in planned]
         keep = [r for r in keep if r in planned]
         if outside:
             _warn(f"{_runs(len(outside))} in {path} outside the expansion of the campaign "
                   f"file {campaign.name}: {_short(outside)}; left out")
         part = ds.sel(run=keep)
-        return part.assign_coords(task=("run", np.asarray([planned[r] for r in keep], int),
+        part = part.assign_coords(task=("run", np.asarray([planned[r][0] for r in keep], int),
                                         ds.task.attrs))
+        return _relabel(part, {r: planned[r][1] for r in keep})
     if isinstance(campaign, str):
         keep = [r for r in keep if str(ds.campaign.sel(run=r).values) == campaign]
     return ds.sel(run=keep)
+
+
+def _relabel(part: xr.Dataset, labels: dict[str, dict]) -> xr.Dataset:
+    """The runs of `part` (an included dataset's) labelled as the campaign file labels them
+    now, `labels` by run id (the run id identifies the run: its configuration), as
+    _from_runs labels the folder's runs: variant, series, the nominal I_v and the sweep
+    labels. A variant renamed since `part` was collected takes its new name."""
+    ids = [str(r) for r in part.run.values]
+    if not ids:
+        return part
+    new = {}
+    for key in ("variant", "series"):
+        new[key] = [str(labels[r].get(key, "")) for r in ids]
+    new["I_v"] = [float(labels[r]["I_v"]) if "I_v" in labels[r] else float(
+        part.I_v.sel(run=r)) for r in ids]
+    for key in dict.fromkeys(k for r in ids for k in labels[r]):
+        if key not in schema.LABEL_COORDS:  # a sweep label
+            new[key] = [io._netcdf_value(labels[r][key]) if key in labels[r] else np.nan
+                        for r in ids]
+    return part.assign_coords({
+        key: ("run", np.asarray(values), part[key].attrs if key in part.coords else
+              schema.label_variable(key, ("run",)).attrs) for key, values in new.items()})
 
 
 def _steady_attrs(name: str) -> dict[str, str]:

@@ -18,18 +18,19 @@ import xarray as xr
 from typer.testing import CliRunner
 
 from suspsim import collect as coll
-from suspsim import io, runner, schema, packings
+from suspsim import io, runner, schema
 from suspsim import observables as obs
 from suspsim._kernels.stress import pair_stress
 from suspsim.campaign import run_campaign
 from suspsim.cli import app
 from suspsim.config import Material, RunConfig, load_campaign
 from suspsim.engine import PlateControl, Simulation
-from suspsim.spec import resolve
+from suspsim.packings import prepare
 from suspsim.physics.contact import ContactLaw, Contacts
 from suspsim.physics.lubrication import Lubrication, LubricationParams
 from suspsim.recorder import Recorder
 from suspsim.report.build import load_steady
+from suspsim.spec import resolve
 from suspsim.state import BOTTOM, FREE, TOP, State
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -381,7 +382,7 @@ def test_start_time_survives_a_resume(tmp_path, packings):
         "geometry": {"n_particles": 200}, "loading": {"strain": 0.15, "inertial_number": 0.1},
         "output": {"steady_min_strain": 0.0, "snapshots": False}})
     spec = resolve(cfg)
-    packing = packings.prepare(spec, packings)
+    packing = prepare(spec, packings)  # (the fixture: the session's packing folder)
     run = runner.ShearRun(spec, packing)
     first_start = "2001-02-03T04:05:06+00:00"
     paths = runner.RunPaths(tmp_path, spec.run_id)
@@ -415,24 +416,28 @@ def test_steady_nc_is_indexed_by_run_with_labelled_coordinates(tiny):
                                           run.profile_velocity.values)
 
 
-def _copy_run(src: Path, dst_dir: Path, run_id: str, campaign: str) -> None:
-    """A copy of a run dataset under another run id and campaign (a stand-in for the runs
-    of another campaign sharing the folder)."""
+def _copy_run(src: Path, dst_dir: Path, run_id: str, campaign: str, task: int,
+              labels: dict | None = None) -> None:
+    """A copy of a run dataset under another run id, campaign and task number (and labels,
+    if given): a stand-in for the runs of another campaign sharing the folder."""
     ds = io.read_run(src)
-    ds = ds.assign_coords(run=run_id, campaign=campaign)
-    ds.attrs.update(run_id=run_id, campaign=campaign)
+    ds = ds.assign_coords(run=run_id, campaign=campaign, task=task)
+    ds.attrs.update(run_id=run_id, campaign=campaign, task=task)
+    if labels is not None:
+        ds.attrs["labels"] = json.dumps(labels)
     io.write_atomic(ds, dst_dir / f"{run_id}.nc")
 
 
 @pytest.fixture
 def mixed(tiny, tmp_path):
-    """The tiny campaign's folder plus two runs of campaign 'other' and one of none."""
+    """The tiny campaign's folder plus two runs of campaign 'other' (its tasks 0 and 1, as
+    a campaign numbers its runs) and one of none (task -1)."""
     toml, out, paths, _ = tiny
     folder = tmp_path / "mixed"
     shutil.copytree(out / "runs", folder / "runs")
-    for run_id, campaign in (("other000001", "other"), ("other000002", "other"),
-                             ("orphan00001", "")):
-        _copy_run(paths["dry"], folder / "runs", run_id, campaign)
+    for run_id, campaign, task in (("other000001", "other", 0), ("other000002", "other", 1),
+                                   ("orphan00001", "", -1)):
+        _copy_run(paths["dry"], folder / "runs", run_id, campaign, task)
     return toml, folder
 
 
@@ -605,6 +610,89 @@ def test_collect_command_line(mixed, tmp_path):
         result = cli.invoke(app, ["collect", *args])
         assert result.exit_code == 2, (args, result.output)
         assert words in result.output
+
+
+@pytest.fixture
+def edited(tiny, tmp_path):
+    """The tiny campaign's folder plus the run its file had as task 1 before an edit (a
+    copy of the dry run under another run id, with the campaign's name and task 1)."""
+    toml, out, paths, _ = tiny
+    folder = tmp_path / "edited"
+    shutil.copytree(out / "runs", folder / "runs")
+    _copy_run(paths["dry"], folder / "runs", "olderdry0001", "tiny", 1,
+              {"variant": "dry", "I_v": 0.1})
+    ids = [r.run_id for r in load_campaign(toml).runs()]
+    return toml, folder, ids
+
+
+def test_collecting_a_folder_warns_about_an_edited_campaigns_older_runs(edited):
+    """Runs of one campaign with one task number and two run ids: the older version of an
+    edited file beside the current one. Collecting the folder (or the campaign by name)
+    says so, naming the runs; the campaign file takes the current runs."""
+    toml, folder, ids = edited
+    for selection in (None, "tiny"):
+        ds, warned = _collect(folder, selection)
+        assert sorted(ds.run.values.tolist()) == sorted([*ids[:2], "olderdry0001"])
+        reused = [w for w in warned if "share task numbers" in w]
+        assert len(reused) == 1, warned
+        assert f"task 1: {', '.join(sorted([ids[1], 'olderdry0001']))}" in reused[0]
+        assert "campaign tiny" in reused[0] and "edited" in reused[0]
+        assert "collect FILE" in reused[0]
+        assert ids[0] not in reused[0]  # task 0 has one run only
+    ds, warned = _collect(folder, load_campaign(toml))
+    assert ds.run.values.tolist() == ids[:2]
+    assert not any("share task numbers" in w for w in warned)
+    result = cli.invoke(app, ["collect", str(folder)])
+    assert result.exit_code == 0
+    assert "warning:" in result.output and "share task numbers" in result.output
+
+
+def test_an_included_run_takes_the_label_the_campaign_file_gives_it_now(tiny, tmp_path):
+    """A variant renamed in the campaign file (its runs keep their ids): collected with
+    the file, the runs of an included steady.nc collected before the rename are labelled
+    as the file labels them now, like the folder's own runs."""
+    toml, out, _, _ = tiny
+    folder = tmp_path / "renamed"
+    shutil.copytree(out / "runs", folder / "runs")
+    ids = [r.run_id for r in load_campaign(toml).runs()]
+    before, _ = _collect(folder, load_campaign(toml))
+    assert before.variant.values.tolist() == ["lubricated", "dry"]
+    saved = tmp_path / "before.nc"
+    shutil.copy(folder / "steady.nc", saved)
+    (folder / "runs" / f"{ids[1]}.nc").unlink()  # the dry run: only in the included file
+    renamed_toml = tmp_path / "tiny.toml"
+    renamed_toml.write_text(TINY.replace('name = "dry"', 'name = "arid"'))
+    renamed = load_campaign(renamed_toml)
+    assert [r.run_id for r in renamed.runs()] == ids  # a label is not the run's identity
+    ds, _ = _collect(folder, renamed, [saved])
+    assert ds.run.values.tolist() == ids[:2]
+    assert ds.variant.values.tolist() == ["lubricated", "arid"]
+    assert ds.task.values.tolist() == [0, 1]
+    np.testing.assert_array_equal(ds.I_v.values, before.I_v.values)
+    assert float(ds.mu.sel(run=ids[1])) == float(before.mu.sel(run=ids[1]))
+
+
+def test_included_paths_are_recorded_resolved(mixed, tmp_path, monkeypatch):
+    """An include given relative to the working directory is found again when the report
+    collects from another one."""
+    toml, folder = mixed
+    campaign = load_campaign(toml)
+    ids = [r.run_id for r in campaign.runs()]
+    _collect(folder, campaign)
+    shutil.copy(folder / "steady.nc", tmp_path / "elsewhere.nc")
+    (folder / "runs" / f"{ids[0]}.nc").unlink()
+    monkeypatch.chdir(tmp_path)
+    ds, _ = _collect(folder, campaign, [Path("elsewhere.nc")], source=str(toml))
+    assert json.loads(ds.attrs["included"]) == [str((tmp_path / "elsewhere.nc").resolve())]
+    elsewhere = tmp_path / "another"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    os.utime(folder / "steady.nc", (1e9, 1e9))  # older than the runs: collected again
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", coll.CollectWarning)
+        again = load_steady(folder)
+    assert not any("gone" in str(w.message) for w in caught)
+    assert again.run.values.tolist() == ids[:2]  # the included run too
 
 
 # -- docs/datasets.md ------------------------------------------------------------------
