@@ -534,29 +534,38 @@ def report(
                                  "runs of the same name)")
     ] = None,
     fit_unsteady: FitUnsteadyOpt = False,
+    output: Annotated[
+        Path | None, typer.Option("--output", help="the folder to write the figures, "
+                                  "report.md and report.html into (default DIR/report/); "
+                                  "nothing is then written into DIR (e.g. a read-only one): "
+                                  "a steady.nc to collect again goes there too")
+    ] = None,
 ) -> None:
     """Render the figures the results support and a summary page into DIR/report/
-    (report.md and report.html). report.md describes the figures of this invocation;
-    figure files of earlier ones are kept and listed apart with their dates."""
+    (report.md and report.html), or into --output. report.md describes the figures of
+    this invocation; figure files of earlier ones are kept and listed apart with their
+    dates."""
     from . import campaign as camp
     from . import io
     from .report import build  # matplotlib is loaded only for a report
 
     names = None if figures is None else _csv_option("--figures", figures, build.FIGURES)
     kinds = _csv_option("--format", formats, build.FORMATS)
-    camp.set_aside_unreadable(out_dir, log=_log)  # as collect: the readable runs only
+    if output is None:  # (with --output, DIR is read only: unreadable runs are skipped)
+        camp.set_aside_unreadable(out_dir, log=_log)  # as collect: the readable runs only
     try:
         with _collect_warnings():
             path = build.build_report(out_dir, figures=names, formats=kinds, log_iv=log_iv,
                                       log=_log, reference=reference,
                                       reference_variant=reference_variant,
-                                      fit_unsteady=fit_unsteady)
+                                      fit_unsteady=fit_unsteady, output=output)
     except (FileNotFoundError, ValueError) as exc:
         _log(f"error: {exc}")
         raise typer.Exit(2) from None
     except io.WriteError as exc:
-        _log(f"error: {exc} (report writes DIR/report/ and DIR/steady.nc: copy the folder "
-             "somewhere writable, or collect with --output and report from the copy)")
+        _log(f"error: {exc}" + ("" if output else " (report writes DIR/report/ and, when "
+                                 "it must collect again, DIR/steady.nc: give --output "
+                                 "FOLDER to write the report elsewhere)"))
         raise typer.Exit(1) from None
     except (OSError, KeyError, io.CorruptFile) as exc:  # a truncated or foreign steady.nc
         what = f"{type(exc).__name__}: {exc}" if isinstance(exc, KeyError) else str(exc)

@@ -183,10 +183,11 @@ def stale(path: Path, newest_run: float) -> bool:
     return mtime < newest_run
 
 
-def collect_again(out_dir: Path) -> xr.Dataset:
+def collect_again(out_dir: Path, output: Path | None = None) -> xr.Dataset:
     """Collect DIR/steady.nc again the way it was made (collected_as: the campaign file
     or name it was restricted to, and its includes), saying what cannot be done again (a
-    campaign file or an include that is gone)."""
+    campaign file or an include that is gone); written to `output` instead of
+    DIR/steady.nc when given (a read-only DIR)."""
     out_dir = Path(out_dir)
     path = steady_path(out_dir)
     how: dict = {}
@@ -213,7 +214,8 @@ def collect_again(out_dir: Path) -> xr.Dataset:
     if gone:
         _warn(f"{path} included {', '.join(gone)}, which {'is' if len(gone) == 1 else 'are'}"
               " gone: their runs are left out now")
-    return collect(out_dir, selection, [p for p in included if p not in gone], source=source)
+    return collect(out_dir, selection, [p for p in included if p not in gone], source=source,
+                   output=output)
 
 
 def collect(out_dir: Path, campaign: str | Campaign | None = None,

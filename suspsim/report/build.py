@@ -3,7 +3,8 @@ summary page report.md with its HTML twin report.html (figures, the table of ste
 against the Boyer law, and the reason for every figure the data cannot support).
 
 Reads DIR/steady.nc (collected first when it is missing or older than a finished run) and
-DIR/runs/*.nc; writes only under DIR/report/, each file to a temporary name first and then
+DIR/runs/*.nc; writes only under DIR/report/ (or the folder given as output, then
+nothing into DIR: a steady.nc collected again goes there too), each file to a temporary name first and then
 renamed, so that a reader never sees half a picture. Figures are drawn on matplotlib
 Figure objects with the Agg canvas, not through pyplot: nothing changes the caller's
 backend and no figure stays registered after it is saved.
@@ -141,16 +142,19 @@ def run_infos(out_dir: Path) -> list[RunInfo]:
     return sorted(infos, key=lambda r: int(r.attrs.get("task", 0)))
 
 
-def load_steady(out_dir: Path, infos: list[RunInfo] | None = None) -> xr.Dataset:
+def load_steady(out_dir: Path, infos: list[RunInfo] | None = None,
+                output: Path | None = None) -> xr.Dataset:
     """DIR/steady.nc, collected first if it is missing or older than a finished run (a
-    report of stale numbers would mislead), with the datasets it had included. Raises
+    report of stale numbers would mislead), with the datasets it had included; collected
+    into `output` (a file) instead when given, DIR being left as it is. Raises
     FileNotFoundError without results."""
     out_dir = Path(out_dir)
     infos = run_infos(out_dir) if infos is None else infos
     path = steady_path(out_dir)
     finished = [r.path.stat().st_mtime for r in infos if r.done]
     if finished and collect.stale(path, max(finished)):
-        collect.collect_again(out_dir)
+        collect.collect_again(out_dir, output)
+        path = path if output is None else Path(output)
     if not path.exists():
         raise FileNotFoundError(
             f"no results in {out_dir}: neither steady.nc nor a finished run in "
@@ -685,13 +689,25 @@ def _check(values: Sequence[str], allowed: Sequence[str], what: str) -> list[str
     return list(dict.fromkeys(values))
 
 
+def _make_folder(folder: Path) -> None:
+    """Make `folder` (and its parents); io.WriteError naming it when it cannot be made (a
+    read-only results folder), not an error of reading."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise io.WriteError(folder, exc) from exc
+
+
 def build_report(out_dir: Path, figures: Sequence[str] | None = None,
                  formats: Sequence[str] = ("png", "pdf"), log_iv: bool = False,
                  log: Callable[[str], None] | None = None, reference: Path | None = None,
-                 reference_variant: str | None = None, fit_unsteady: bool = False) -> Path:
+                 reference_variant: str | None = None, fit_unsteady: bool = False,
+                 output: Path | None = None) -> Path:
     """Render the figures the results support into DIR/report/<name>.<format> and write
     DIR/report/report.md and report.html (the same page, figures inline); returns the
-    path of report.md.
+    path of report.md. output: the folder to write them into instead of DIR/report (a
+    read-only DIR: nothing is then written into DIR; a steady.nc that must be collected
+    again goes to output/steady.nc).
 
     figures: names from FIGURES (default all); formats: from FORMATS; log_iv: logarithmic
     I_v axes (figures 9 to 12); reference: another campaign's steady.nc whose points are
@@ -706,14 +722,17 @@ def build_report(out_dir: Path, figures: Sequence[str] | None = None,
     formats = _check(formats, FORMATS, "formats")
     log = log or (lambda msg: None)
     infos = run_infos(out_dir)
-    steady = load_steady(out_dir, infos)
+    report_dir = out_dir / "report" if output is None else Path(output)
+    if output is not None:  # first: a steady.nc collected again goes there too
+        _make_folder(report_dir)
+    steady = load_steady(out_dir, infos,
+                         None if output is None else report_dir / steady_path(out_dir).name)
     ref = None
     if reference is not None:
         variants = [str(v) for v in np.unique(steady["variant"].values)] if (
             "variant" in steady.coords) else []
         ref = overlay.load_reference(reference, reference_variant, variants)
-    report_dir = out_dir / "report"
-    report_dir.mkdir(parents=True, exist_ok=True)
+    _make_folder(report_dir)
     planners = {"fig7": _plan_fig7, "fig8": _plan_fig8,
                 "fig9": lambda s, i: _plan_fig9(s, i, log_iv, ref),
                 "fig10": lambda s, i: _plan_fig10(s, i, log_iv, ref),
