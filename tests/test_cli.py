@@ -110,3 +110,44 @@ def test_quickstart_end_to_end(tmp_path):
     listing = cli.invoke(app, ["list", str(path), "--out", str(tmp_path)])
     finished = listing.output.count("done") + listing.output.count("unsteady")
     assert finished == len(campaign.runs())
+
+
+COUPLED = """
+name = "coupled"
+[base.hydrodynamics]
+pore_pressure = true
+[base.loading]
+strain = 3.0
+[base.output]
+steady_min_strain = 1.0
+[[series]]
+control = "viscosity"
+viscous_number = [0.2, 0.3]
+[[variants]]
+name = "physical"
+hydrodynamics = { permeability_factor = 1.0 }
+[[variants]]
+name = "paper"
+hydrodynamics = { permeability_factor = 100.0 }
+[[variants]]
+name = "uncoupled"
+hydrodynamics = { pore_pressure = false, permeability_factor = 1.0 }
+"""
+
+
+def test_validate_warns_about_the_suction_of_a_coupled_start_of_shear(write_toml):
+    """docs/validation.md: at α = 100 and H = 18 ā every coupled run at I_v <= 0.2 ran
+    through, and three of four at I_v = 0.3 and 0.45 stopped on the overlap guard; the
+    transient's strain grows like I_v (H/ā)²/α. So α = 1 at I_v = 0.2 (100 times longer)
+    and α = 100 at I_v = 0.3 are warned, α = 100 at 0.2 and the uncoupled runs are not;
+    the run is a warning, not an error."""
+    result = cli.invoke(app, ["validate", str(write_toml(COUPLED))])
+    assert result.exit_code == 0, result.output
+    warned = {line.split()[2] for line in result.output.splitlines()
+              if "permeability_factor" in line and line.startswith("warning: task")}
+    # tasks: physical 0.2, 0.3; paper 0.2, 0.3; uncoupled 0.2, 0.3
+    assert warned == {"0", "1", "3"}, result.output
+    (first,) = [line for line in result.output.splitlines() if line.startswith("warning: task 0")]
+    assert "α = 1 at I_v = 0.2" in first and "overlap guard" in first
+    assert "permeability_factor >= 100" in first  # the paper's α at the measured boundary
+    assert "100 times" in first
