@@ -35,15 +35,15 @@ def _loaded_after(args: list[str], env: dict[str, str] | None = None) -> tuple[i
         print(json.dumps([code, [m for m in {HEAVY!r} if m in sys.modules]]), file=sys.stderr)
     """)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          env={**os.environ, **(env or {})}, timeout=120)
+                          env={**os.environ, **(env or {})}, timeout=120, check=False)
     code, loaded = json.loads(proc.stderr.strip().splitlines()[-1])
     return code, loaded, proc.stdout
 
 
 def test_importing_the_cli_loads_nothing_heavy():
     proc = subprocess.run(
-        [sys.executable, "-c", "import sys, suspsim.cli; "
-         f"print(' '.join(m for m in {HEAVY!r} if m in sys.modules))"],
+        [sys.executable, "-c", ("import sys, suspsim.cli; "
+                                f"print(' '.join(m for m in {HEAVY!r} if m in sys.modules))")],
         capture_output=True, text=True, check=True, timeout=120)
     assert proc.stdout.split() == []
 
@@ -72,7 +72,7 @@ def test_shell_completion_loads_nothing_heavy():
 def test_version_as_a_program():
     # `python -m suspsim.cli` goes through main(), which resets the stop signals' handlers
     proc = subprocess.run([sys.executable, "-m", "suspsim.cli", "--version"],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("suspsim ")
 
@@ -95,7 +95,7 @@ snapshots = false
 def _suspsim(tmp_path, value: str, *args: str) -> subprocess.CompletedProcess:
     """`python -m suspsim.cli ARGS` in tmp_path with NUMBA_NUM_THREADS = value."""
     return subprocess.run([sys.executable, "-m", "suspsim.cli", *args], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=300,
+                          capture_output=True, text=True, timeout=300, check=False,
                           env={**os.environ, "NUMBA_NUM_THREADS": value})
 
 
