@@ -35,10 +35,11 @@ from . import io, packings
 from .config import Campaign, RunConfig
 from .layout import RunPaths, check_writable, runs_dir
 from .lease import Lease, live_holder
+from .numba_env import numba_threads_problem
 from .progress import CampaignProgress, NullProgress, RunRow
 from .runner import STOP_SIGNALS, Interrupted, RunFailed, StopFlag, execute
 from .spec import RunSpec, resolve
-from .threads import max_threads, numba_threads_problem, set_threads
+from .threads import max_threads, set_threads
 from .uncertainty import pm
 from .warmup import warm_up
 
@@ -618,7 +619,7 @@ def run_campaign(
 
 def check_threads(threads: int, workers: int, log: Callable[[str], None]) -> None:
     """ValueError if numba cannot run `threads` threads in this process (or its
-    NUMBA_NUM_THREADS is refused: threads.numba_threads_problem); a warning through `log`
+    NUMBA_NUM_THREADS is refused: numba_env.numba_threads_problem); a warning through `log`
     when threads × workers exceeds the cores available to it."""
     problem = numba_threads_problem()
     if problem:

@@ -257,7 +257,7 @@ def run(
     Progress goes to stderr: on a terminal, a campaign bar (runs done / running / failed,
     time left) and a line per running run; otherwise (a batch log) a line per running run
     every --log-every seconds with its strain, steps/s and time left."""
-    from .threads import numba_threads_problem
+    from .numba_env import numba_threads_problem
 
     problem = numba_threads_problem()  # before numba is imported: nothing has started
     if problem:
@@ -420,7 +420,7 @@ def _suction_warning(config, spec) -> list[str]:
 def _threads_note() -> None:
     """A warning when numba runs with its default thread count here because the
     NUMBA_NUM_THREADS of the environment is refused, which `run` stops on."""
-    from .threads import numba_threads_problem
+    from .numba_env import numba_threads_problem
 
     problem = numba_threads_problem()
     if problem:

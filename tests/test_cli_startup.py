@@ -126,14 +126,14 @@ def test_a_refused_numba_thread_count_stops_run_only(tmp_path, value):
 
 
 def test_a_thread_count_numba_takes_is_not_refused(monkeypatch):
-    from suspsim import threads
+    from suspsim import numba_env
 
-    monkeypatch.setattr(threads, "_set_aside", None)
+    monkeypatch.setattr(numba_env, "_set_aside", None)
     for value in ("1", "2", "16"):
         monkeypatch.setenv("NUMBA_NUM_THREADS", value)
-        assert threads.numba_threads_problem() == ""
+        assert numba_env.numba_threads_problem() == ""
     monkeypatch.delenv("NUMBA_NUM_THREADS")
-    assert threads.numba_threads_problem() == ""
+    assert numba_env.numba_threads_problem() == ""
     for value in ("0", "-3", "two", "1.5", ""):
         monkeypatch.setenv("NUMBA_NUM_THREADS", value)
-        assert "NUMBA_NUM_THREADS" in threads.numba_threads_problem()
+        assert "NUMBA_NUM_THREADS" in numba_env.numba_threads_problem()

@@ -15,7 +15,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from ..threads import import_numba
+from ..numba_env import import_numba
 
 
 def kernels_digest(folder: Path) -> str:
@@ -41,7 +41,7 @@ def load_kernels(package: str, folder: Path) -> None:
     folder's __pycache__, or, where that cannot be written (a read-only installation or
     cache), under the system's temporary folder; the directory numba used before is
     restored afterwards, so that other packages' caches stay where they were. numba is
-    imported through threads.import_numba (a NUMBA_NUM_THREADS it refuses is set aside)."""
+    imported through numba_env.import_numba (a NUMBA_NUM_THREADS it refuses is set aside)."""
     numba = import_numba()
 
     previous = numba.config.CACHE_DIR
