@@ -36,6 +36,7 @@ from .campaign_file import Campaign
 from .config import RunConfig
 from .layout import RunPaths, check_writable, runs_dir
 from .lease import Lease, live_holder
+from .numba_env import numba_threads_problem
 from .progress import CampaignProgress, NullProgress, RunRow
 from .runner import STOP_SIGNALS, Interrupted, RunFailed, StopFlag, execute
 from .spec import RunSpec, resolve
@@ -618,8 +619,12 @@ def run_campaign(
 
 
 def check_threads(threads: int, workers: int, log: Callable[[str], None]) -> None:
-    """ValueError if numba cannot run `threads` threads in this process; a warning through
-    `log` when threads × workers exceeds the cores available to it."""
+    """ValueError if numba cannot run `threads` threads in this process (or its
+    NUMBA_NUM_THREADS is refused: numba_env.numba_threads_problem); a warning through `log`
+    when threads × workers exceeds the cores available to it."""
+    problem = numba_threads_problem()
+    if problem:
+        raise ValueError(problem)
     if not 1 <= threads <= max_threads():
         raise ValueError(f"--threads {threads}: numba can use 1 to {max_threads()} threads "
                          "here (NUMBA_NUM_THREADS, by default the number of cores)")

@@ -1,4 +1,10 @@
-"""The `suspsim` command line: parsing and printing only (logic lives in campaign/runner)."""
+"""The `suspsim` command line: parsing and printing only (logic lives in campaign/runner).
+
+Importing this module imports typer and the standard library only: each command imports
+what it needs (the configuration, the campaign, numba, xarray) when it runs, so that
+`--version`, `--help`, `config` and the shell's completion answer in a fraction of a
+second (tests/test_cli_startup.py checks which modules they load).
+"""
 
 from __future__ import annotations
 
@@ -16,15 +22,7 @@ from typing import Annotated
 
 import typer
 
-from . import campaign as camp
-from . import files, provenance
-from .campaign_file import expansion_error, load_campaign
-from .collect import CollectWarning
-from .collect import collect as collect_runs
-from .config import ConfigError
-from .progress import CampaignProgress, terminal_safe
-from .runner import STOP_SIGNALS, StopFlag, stop_on_signals
-from .uncertainty import pm
+from .provenance import version_text
 
 app = typer.Typer(add_completion=True, no_args_is_help=True, rich_markup_mode="markdown",
                   context_settings={"help_option_names": ["-h", "--help"]},
@@ -84,15 +82,6 @@ class Executor(enum.StrEnum):
     dask = "dask"
 
 
-def version_text() -> str:
-    """'suspsim VERSION', with the git commit of the checkout it runs from, if any."""
-    commit, dirty = provenance.git_state()
-    text = f"suspsim {provenance.suspsim_version()}"
-    if commit:
-        text += f" (git {commit[:12]}{', modified' if dirty == 1 else ''})"
-    return text
-
-
 def _print_version(value: bool) -> None:
     if value:
         typer.echo(version_text())
@@ -110,6 +99,8 @@ def _root(
 
 
 def _load(path: Path, expand: bool = True):
+    from .config import ConfigError, load_campaign
+
     try:
         return load_campaign(path, expand=expand)
     except ConfigError as exc:
@@ -118,10 +109,14 @@ def _load(path: Path, expand: bool = True):
 
 
 def _log(msg: str) -> None:
+    from .progress import terminal_safe
+
     typer.echo(terminal_safe(msg), err=True)
 
 
 def _fmt(pair) -> str:
+    from .uncertainty import pm
+
     return pm(*pair)
 
 
@@ -141,6 +136,8 @@ def _table(rows: list[list[str]], width: int | None = None,
 
     from rich.console import Console
     from rich.table import Table
+
+    from .progress import terminal_safe
 
     rows = [[terminal_safe(c, newlines=False) for c in r] for r in rows]
     width = width or terminal_width()
@@ -188,6 +185,8 @@ def _table(rows: list[list[str]], width: int | None = None,
 def _lines(rows: list[list[str]]) -> str:
     """A table as one aligned line per row, never wrapped (`list`: a run per line, to
     grep; its last column, the detail, runs on past the terminal's width)."""
+    from .progress import terminal_safe
+
     rows = [[terminal_safe(c, newlines=False) for c in r] for r in rows]
     widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
     return "\n".join(" ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
@@ -263,6 +262,16 @@ def run(
     Progress goes to stderr: on a terminal, a campaign bar (runs done / running / failed,
     time left) and a line per running run; otherwise (a batch log) a line per running run
     every --log-every seconds with its strain, steps/s and time left."""
+    from .numba_env import numba_threads_problem
+
+    problem = numba_threads_problem()  # before numba is imported: nothing has started
+    if problem:
+        _log(f"error: {problem}")
+        raise typer.Exit(2)
+    from . import campaign as camp
+    from .progress import CampaignProgress
+    from .runner import StopFlag, stop_on_signals
+
     display = CampaignProgress(stream=sys.stderr, log_every=log_every, quiet=quiet)
     log = display.log
     if task is None:
@@ -343,7 +352,11 @@ def run(
 @app.command()
 def validate(campaign_file: CampaignArg) -> None:
     """Check the campaign file and print the expanded runs; run nothing."""
+    from . import campaign as camp
+    from .config import expansion_error
+
     campaign = _load(campaign_file, expand=False)
+    _threads_note()
     # every run is built, resolved and its cell checked, one at a time: only its printed
     # row is kept (a sweep of 100 000 runs is checked in bounded memory)
     found, problems, warnings, cells = [], [], [], {}
@@ -357,7 +370,8 @@ def validate(campaign_file: CampaignArg) -> None:
             found.append((str(task), p.run_id, e.labels, f"{r.pressure:.4g}",
                           f"{r.viscosity:.4g}", f"{r.shear_rate:.4g}",
                           f"{r.law.stiffness:.4g}"))
-            warnings += [f"warning: task {task} ({p.run_id}): {w}" for w in r.warnings()]
+            warnings += [f"warning: task {task} ({p.run_id}): {w}"
+                         for w in [*r.warnings(), *_suction_warning(p.config, r)]]
     except ValueError as exc:
         _log(f"error: {expansion_error(campaign_file, exc)}")
         raise typer.Exit(2) from None
@@ -377,11 +391,55 @@ def validate(campaign_file: CampaignArg) -> None:
         typer.echo(w, err=True)
 
 
+# The coupled start of shear (hydrodynamics.pore_pressure) sucks the sample: its transient
+# lasts a time proportional to η (H/a)²/α (docs/model.md, the paper's targets), a strain
+# proportional to I_v (H/ā)²/α. Measured (docs/validation.md, "The pore pressure at steady
+# state"; N = 1000, H = 18 ā, κ/P = 667, α = 100): every coupled run at I_v <= 0.2 ran
+# through, I_v (H/ā)²/α <= 0.65; at I_v = 0.3 and 0.45 (0.97 and 1.46) three of four stopped
+# on the overlap guard in the start of shear.
+SUCTION_RAN_THROUGH = 0.2 * 18.0**2 / 100.0  # the largest I_v (H/ā)²/α all runs survived
+
+
+def _suction_warning(config, spec) -> list[str]:
+    """A warning when a coupled run's start-up suction lasts longer (in strain) than in
+    any measured coupled run that ran through: I_v (H/ā)²/α above SUCTION_RAN_THROUGH."""
+    if spec.pore_flow is None or spec.pressure <= 0:
+        return []
+    alpha, height = spec.pore_flow.alpha, config.geometry.height_ratio
+    iv = spec.viscosity * spec.shear_rate / spec.pressure
+    strain = iv * height**2 / alpha
+    if strain <= SUCTION_RAN_THROUGH * (1 + 1e-9):
+        return []
+    needed = iv * height**2 / SUCTION_RAN_THROUGH
+    return [(f"pore pressure with hydrodynamics.permeability_factor α = {alpha:g} at I_v = "
+             f"{iv:.3g} and H = {height:g} ā: the strain over which the suction of the start "
+             f"of shear relaxes grows like I_v (H/ā)²/α, here {strain:.3g}, "
+             f"{strain / SUCTION_RAN_THROUGH:.3g} times the most at which the measured coupled "
+             "runs all ran through (0.65); at 1.5 and 2.2 times that, three of four stopped on "
+             "the overlap guard (docs/validation.md). The run is likely to stop there early: "
+             f"set permeability_factor >= {needed:.3g} (α = 100, as in the paper's shear "
+             "campaigns, suffices up to I_v = 0.2 at H = 18 ā), or stiffer contacts "
+             "(material.stiffness_per_pressure)")]
+
+
+def _threads_note() -> None:
+    """A warning when numba runs with its default thread count here because the
+    NUMBA_NUM_THREADS of the environment is refused, which `run` stops on."""
+    from .numba_env import numba_threads_problem
+
+    problem = numba_threads_problem()
+    if problem:
+        _log(f"warning: {problem}; `suspsim run` stops on it (ignored here)")
+
+
 @app.command("list")
 def list_runs(campaign_file: CampaignArg, out: OutOpt = None) -> None:
     """One line per run: task, run id, what varies, status."""
+    from . import campaign as camp
+
     campaign = _load(campaign_file)
     items = camp.entries(campaign, out or camp.default_out_dir(campaign))
+    _threads_note()
     camp.adopt_renamed(items, _log)
     cols = camp.label_columns(items)
     rows = [["task", "run_id", *cols, "status", "detail"]]
@@ -421,6 +479,10 @@ def collect(
     runs of a campaign file (warns about those it does not find), with those of the
     --include files. Unreadable datasets are moved aside as NAME.corrupt, for `run` to
     recompute."""
+    from . import campaign as camp
+    from . import files
+    from .collect import collect as collect_runs
+
     if source.is_file():
         if campaign_name is not None:
             typer.echo("error: --campaign goes with an output folder; a campaign file "
@@ -458,6 +520,8 @@ def collect(
 def _collect_warnings():
     """Within the block, CollectWarnings (runs left out, missing, mixed) are printed as
     'warning: ...' lines on stderr; other warnings as Python prints them."""
+    from .collect import CollectWarning
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", CollectWarning)
         try:
@@ -510,27 +574,39 @@ def report(
     ] = None,
     fit_unsteady: FitUnsteadyOpt = False,
     bulk: BulkOpt = False,
+    output: Annotated[
+        Path | None, typer.Option("--output", help="the folder to write the figures, "
+                                  "report.md and report.html into (default DIR/report/); "
+                                  "nothing is then written into DIR (e.g. a read-only one): "
+                                  "a steady.nc to collect again goes there too")
+    ] = None,
 ) -> None:
     """Render the figures the results support and a summary page into DIR/report/
-    (report.md and report.html). report.md describes the figures of this invocation;
-    figure files of earlier ones are kept and listed apart with their dates."""
+    (report.md and report.html), or into --output. report.md describes the figures of
+    this invocation; figure files of earlier ones are kept and listed apart with their
+    dates."""
+    from . import campaign as camp
+    from . import files
     from .report import build  # matplotlib is loaded only for a report
 
     names = None if figures is None else _csv_option("--figures", figures, build.FIGURES)
     kinds = _csv_option("--format", formats, build.FORMATS)
-    camp.set_aside_unreadable(out_dir, log=_log)  # as collect: the readable runs only
+    if output is None:  # (with --output, DIR is read only: unreadable runs are skipped)
+        camp.set_aside_unreadable(out_dir, log=_log)  # as collect: the readable runs only
     try:
         with _collect_warnings():
             path = build.build_report(out_dir, figures=names, formats=kinds, log_iv=log_iv,
                                       log=_log, reference=reference,
                                       reference_variant=reference_variant,
-                                      fit_unsteady=fit_unsteady, bulk=bulk)
+                                      fit_unsteady=fit_unsteady, output=output,
+                                      bulk=bulk)
     except (FileNotFoundError, ValueError) as exc:
         _log(f"error: {exc}")
         raise typer.Exit(2) from None
     except files.WriteError as exc:
-        _log(f"error: {exc} (report writes DIR/report/ and DIR/steady.nc: copy the folder "
-             "somewhere writable, or collect with --output and report from the copy)")
+        _log(f"error: {exc}" + ("" if output else " (report writes DIR/report/ and, when "
+                                 "it must collect again, DIR/steady.nc: give --output "
+                                 "FOLDER to write the report elsewhere)"))
         raise typer.Exit(1) from None
     except (OSError, KeyError, files.CorruptFile) as exc:  # a truncated or foreign steady.nc
         what = f"{type(exc).__name__}: {exc}" if isinstance(exc, KeyError) else str(exc)
@@ -576,8 +652,10 @@ def main() -> None:  # pragma: no cover
     finally:
         # the command is done and exits with its code: a stop signal now (a second SIGTERM
         # just after the one that stopped a run) must not turn that code into a kill; the
-        # interpreter resets every handler but SIG_IGN as it shuts down
-        for sig in STOP_SIGNALS:
+        # interpreter resets every handler but SIG_IGN as it shuts down; a command that
+        # never imported the runner set no handler
+        runner = sys.modules.get(f"{__package__ or 'suspsim'}.runner")
+        for sig in runner.STOP_SIGNALS if runner is not None else ():
             signal.signal(sig, signal.SIG_IGN)
 
 

@@ -97,3 +97,13 @@ def recorded_command_line(line: str | None):
         yield
     finally:
         _CLIENT_COMMAND_LINE.reset(token)
+
+
+def version_text() -> str:
+    """'suspsim VERSION', with the git commit of the checkout it runs from, if any (for
+    `suspsim --version`, which imports nothing but this module)."""
+    commit, dirty = git_state()
+    text = f"suspsim {suspsim_version()}"
+    if commit:
+        text += f" (git {commit[:12]}{', modified' if dirty == 1 else ''})"
+    return text

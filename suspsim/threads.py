@@ -11,11 +11,16 @@ the machine it runs on. campaign.py calls set_threads for every run (`suspsim ru
 
 numba's thread count is per Python thread (numba.set_num_threads), hence so is this
 setting: a Dask worker's task threads each set their own.
+
+numba is imported through numba_env.import_numba (a NUMBA_NUM_THREADS it refuses is set
+aside there: numba_env.py).
 """
 
 from __future__ import annotations
 
 import threading
+
+from .numba_env import import_numba
 
 _local = threading.local()
 
@@ -42,9 +47,7 @@ _LAUNCH = threading.Lock()
 def max_threads() -> int:
     """The most threads numba can use in this process (NUMBA_NUM_THREADS, by default the
     number of cores available to the process)."""
-    import numba
-
-    return int(numba.config.NUMBA_NUM_THREADS)
+    return int(import_numba().config.NUMBA_NUM_THREADS)
 
 
 def set_threads(n: int) -> None:
@@ -58,7 +61,7 @@ def set_threads(n: int) -> None:
         raise ValueError(f"{n} threads: numba can use 1 to {max_threads()} threads in this "
                          "process (NUMBA_NUM_THREADS, by default the number of cores)")
     if n > 1 or getattr(_local, "threads", 1) > 1:
-        import numba
+        numba = import_numba()
 
         if numba.config.THREADING_LAYER == "default":  # nobody chose: see LAYERS
             numba.config.THREADING_LAYER_PRIORITY = LAYERS
@@ -72,9 +75,7 @@ def kernel_threads() -> int:
     calling thread."""
     if getattr(_local, "threads", 1) == 1:
         return 1
-    import numba
-
-    return numba.get_num_threads()
+    return import_numba().get_num_threads()
 
 
 def chunks_for(work: int) -> int:
