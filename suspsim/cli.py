@@ -99,7 +99,8 @@ def _root(
 
 
 def _load(path: Path, expand: bool = True):
-    from .config import ConfigError, load_campaign
+    from .campaign_file import load_campaign
+    from .config import ConfigError
 
     try:
         return load_campaign(path, expand=expand)
@@ -353,7 +354,7 @@ def run(
 def validate(campaign_file: CampaignArg) -> None:
     """Check the campaign file and print the expanded runs; run nothing."""
     from . import campaign as camp
-    from .config import expansion_error
+    from .campaign_file import expansion_error
 
     campaign = _load(campaign_file, expand=False)
     _threads_note()
@@ -371,7 +372,7 @@ def validate(campaign_file: CampaignArg) -> None:
                           f"{r.viscosity:.4g}", f"{r.shear_rate:.4g}",
                           f"{r.law.stiffness:.4g}"))
             warnings += [f"warning: task {task} ({p.run_id}): {w}"
-                         for w in [*r.warnings(), *_suction_warning(p.config, r)]]
+                         for w in r.warnings()]
     except ValueError as exc:
         _log(f"error: {expansion_error(campaign_file, exc)}")
         raise typer.Exit(2) from None
@@ -389,37 +390,6 @@ def validate(campaign_file: CampaignArg) -> None:
     typer.echo(f"{len(found)} runs")
     for w in warnings:
         typer.echo(w, err=True)
-
-
-# The coupled start of shear (hydrodynamics.pore_pressure) sucks the sample: its transient
-# lasts a time proportional to η (H/a)²/α (docs/model.md, the paper's targets), a strain
-# proportional to I_v (H/ā)²/α. Measured (docs/validation.md, "The pore pressure at steady
-# state"; N = 1000, H = 18 ā, κ/P = 667, α = 100): every coupled run at I_v <= 0.2 ran
-# through, I_v (H/ā)²/α <= 0.65; at I_v = 0.3 and 0.45 (0.97 and 1.46) three of four stopped
-# on the overlap guard in the start of shear.
-SUCTION_RAN_THROUGH = 0.2 * 18.0**2 / 100.0  # the largest I_v (H/ā)²/α all runs survived
-
-
-def _suction_warning(config, spec) -> list[str]:
-    """A warning when a coupled run's start-up suction lasts longer (in strain) than in
-    any measured coupled run that ran through: I_v (H/ā)²/α above SUCTION_RAN_THROUGH."""
-    if spec.pore_flow is None or spec.pressure <= 0:
-        return []
-    alpha, height = spec.pore_flow.alpha, config.geometry.height_ratio
-    iv = spec.viscosity * spec.shear_rate / spec.pressure
-    strain = iv * height**2 / alpha
-    if strain <= SUCTION_RAN_THROUGH * (1 + 1e-9):
-        return []
-    needed = iv * height**2 / SUCTION_RAN_THROUGH
-    return [(f"pore pressure with hydrodynamics.permeability_factor α = {alpha:g} at I_v = "
-             f"{iv:.3g} and H = {height:g} ā: the strain over which the suction of the start "
-             f"of shear relaxes grows like I_v (H/ā)²/α, here {strain:.3g}, "
-             f"{strain / SUCTION_RAN_THROUGH:.3g} times the most at which the measured coupled "
-             "runs all ran through (0.65); at 1.5 and 2.2 times that, three of four stopped on "
-             "the overlap guard (docs/validation.md). The run is likely to stop there early: "
-             f"set permeability_factor >= {needed:.3g} (α = 100, as in the paper's shear "
-             "campaigns, suffices up to I_v = 0.2 at H = 18 ā), or stiffer contacts "
-             "(material.stiffness_per_pressure)")]
 
 
 def _threads_note() -> None:

@@ -451,7 +451,7 @@ STEADY_ATTRIBUTES = {
     "stress_sign_convention": "the sign convention of the stresses",
     "n_runs": "number of runs collected",
     "included": "the collected datasets whose runs were added (collect --include), as a "
-                "JSON list of their paths as given; absent when none",
+                "JSON list of their absolute paths; absent when none",
     # Boyer et al.'s law fitted to the campaign (suspsim.analysis.fit): for a campaign with
     # several variants each fit's names carry the variant, fit_<variant>_mu1, ...
     "fit_reduced_chi2": "reduced chi-square of the fit of Boyer et al.'s law (per variant: "

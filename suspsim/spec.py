@@ -23,6 +23,14 @@ from .physics.remesh import RemeshPolicy
 from .physics.term import TermParams
 from .state import TOP, State
 
+# The coupled start of shear (hydrodynamics.pore_pressure) sucks the sample: its transient
+# lasts a time proportional to η (H/a)²/α (docs/model.md, the paper's targets), a strain
+# proportional to I_v (H/ā)²/α. Measured (docs/validation.md, "The pore pressure at steady
+# state"; N = 1000, H = 18 ā, κ/P = 667, α = 100): every coupled run at I_v <= 0.2 ran
+# through, I_v (H/ā)²/α <= 0.65; at I_v = 0.3 and 0.45 (0.97 and 1.46) three of four stopped
+# on the overlap guard in the start of shear.
+SUCTION_RAN_THROUGH = 0.2 * 18.0**2 / 100.0  # the largest I_v (H/ā)²/α all runs survived
+
 
 class ModelError(ValueError):
     """The configuration cannot be turned into a simulation (e.g. no glued top layer)."""
@@ -100,7 +108,31 @@ class RunSpec:
                 f"κ ε_r / P = {margin:.3g} < {MIN_STIFFNESS_MARGIN:g} in threshold mode: "
                 "contacts deflect through the roughness layer onto the gap floor; raise "
                 "material.stiffness or set material.stiffness_per_pressure (κ/P)")
+        out += self._suction_warning()
         return out
+
+    def _suction_warning(self) -> list[str]:
+        """A warning when a coupled run's start-up suction lasts longer (in strain) than in
+        any measured coupled run that ran through: I_v (H/ā)²/α above
+        SUCTION_RAN_THROUGH."""
+        pore = self.term("pore_flow")
+        if pore is None or self.pressure <= 0:
+            return []
+        alpha, height = pore.alpha, self.config.geometry.height_ratio
+        iv = self.viscous_number
+        strain = iv * height**2 / alpha
+        if strain <= SUCTION_RAN_THROUGH * (1 + 1e-9):
+            return []
+        needed = iv * height**2 / SUCTION_RAN_THROUGH
+        return [(f"pore pressure with hydrodynamics.permeability_factor α = {alpha:g} at "
+                 f"I_v = {iv:.3g} and H = {height:g} ā: the strain over which the suction of "
+                 f"the start of shear relaxes grows like I_v (H/ā)²/α, here {strain:.3g}, "
+                 f"{strain / SUCTION_RAN_THROUGH:.3g} times the most at which the measured "
+                 "coupled runs all ran through (0.65); at 1.5 and 2.2 times that, three of "
+                 "four stopped on the overlap guard (docs/validation.md). The run is likely "
+                 f"to stop there early: set permeability_factor >= {needed:.3g} (α = 100, as "
+                 "in the paper's shear campaigns, suffices up to I_v = 0.2 at H = 18 ā), or "
+                 "stiffer contacts (material.stiffness_per_pressure)")]
 
     def hydrodynamic_terms(self) -> str:
         """Which hydrodynamic terms are on, in words (dataset attribute)."""
