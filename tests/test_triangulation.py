@@ -318,14 +318,14 @@ def test_joggle_fallback(monkeypatch):
 
     x, radius = rsa_sample(13)
     plain = triangulate_quietly(x, radius, *CELL)
-    real = tm.ConvexHull
+    real = tm._hull_facets
 
-    def failing(points, qhull_options=""):
-        if "QJ" not in qhull_options:
+    def failing(points, options):
+        if "QJ" not in options:
             raise tm.QhullError("QH6154 simulated precision error")
-        return real(points, qhull_options=qhull_options)
+        return real(points, options)
 
-    monkeypatch.setattr(tm, "ConvexHull", failing)
+    monkeypatch.setattr(tm, "_hull_facets", failing)
     with pytest.warns(TriangulationWarning, match="QJ"):
         jog = triangulate(x, radius, *CELL)
     assert jog.joggled and not plain.joggled

@@ -30,6 +30,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+from ..._kernels import triangulation as kt
+
+try:  # Qhull's facets without ConvexHull's extras (its volume and area, ~6 % of the hull)
+    from scipy.spatial._qhull import _Qhull
+except ImportError:  # a scipy without it: ConvexHull, the same Qhull run
+    _Qhull = None
+
 SPHERE, BOTTOM_PLATE, TOP_PLATE = 0, 1, 2  # codes of Triangulation.plate
 
 # Qt: simplicial output (merged facets triangulated); Q12: accept wide merges, which
@@ -144,11 +151,9 @@ class Triangulation:
         """Unique sphere-sphere pairs (i < j, both < n_spheres), sorted by (i, j), one entry per
         physical pair whatever the shifts (for lubrication). Cached, read-only."""
         if "pairs" not in self._cache:
-            i, j, _ = self.edges()
-            n = self.n_spheres
-            m = (j < n) & (i < j)
-            key = _unique(i[m] * n + j[m])
-            out = (key // n, key % n)
+            # the sphere-sphere edges of edges() without their shifts, i.e. those with
+            # i < j < n_spheres, made from the tetrahedra directly
+            out = kt.sphere_pairs(self.tets, self.n_spheres)
             for arr in out:
                 arr.setflags(write=False)
             self._cache["pairs"] = out
@@ -273,8 +278,8 @@ def triangulate(x, radius, length, width, height, band=None, plate_spacing=None,
 
 def _plate_points(rng, length, width, y, spacing) -> np.ndarray:
     """Jittered grid [m, 3] on the plane at height y, strictly inside [0, L) × [0, W)."""
-    nx = max(1, int(round(length / spacing)))
-    nz = max(1, int(round(width / spacing)))
+    nx = max(1, round(length / spacing))
+    nz = max(1, round(width / spacing))
     ix, iz = np.meshgrid(np.arange(nx), np.arange(nz), indexing="ij")
     # jitter of ±1/4 cell: the grid is then generic (no co-circular quadruples) and stays
     # strictly inside the cell
@@ -342,14 +347,31 @@ def _extend(points, length, width, bx, bz):
 
 
 def _hull(lifted):
-    """ConvexHull of the lifted points, retried with "QJ" on a Qhull error; and whether it
-    was joggled."""
+    """The convex hull of the lifted points [N, 4]: (simplices [F, 4] point indices, plane
+    equations [F, 5]) of its facets, as ConvexHull gives them, retried with "QJ" on a Qhull
+    error; and whether it was joggled."""
     try:
-        return ConvexHull(lifted, qhull_options=QHULL_OPTIONS), False
+        return _hull_facets(lifted, QHULL_OPTIONS), False
     except QhullError as err:
         warnings.warn(f"Qhull failed ({str(err).splitlines()[0]}); retrying with joggled "
                       "input (QJ)", TriangulationWarning, stacklevel=4)
-    return ConvexHull(lifted, qhull_options=QHULL_OPTIONS + " QJ"), True
+    return _hull_facets(lifted, QHULL_OPTIONS + " QJ"), True
+
+
+def _hull_facets(lifted, options):
+    """(simplices, equations) of ConvexHull(lifted, qhull_options=options): the same Qhull
+    run through scipy's own wrapper, without the volume and area ConvexHull also computes."""
+    if _Qhull is None:
+        hull = ConvexHull(lifted, qhull_options=options)
+        return hull.simplices, hull.equations
+    qhull = _Qhull(b"i", np.ascontiguousarray(lifted, dtype=np.float64),
+                   options.encode("latin1"), required_options=b"Qt")
+    try:
+        qhull.triangulate()
+        simplices, _, equations, _, _ = qhull.get_simplex_facet_array()
+    finally:
+        qhull.close()
+    return simplices, equations
 
 
 def _triangulate_once(points, weights, lift_weights, cell, band, depth, diameter):
@@ -383,25 +405,21 @@ def _triangulate_once(points, weights, lift_weights, cell, band, depth, diameter
     lift[:n_ext] -= lift_weights[base] / diameter**2
     lift -= lift.mean()
     s_lift = np.abs(xs).max() / max(np.abs(lift).max(), 1e-300)
-    hull, joggled = _hull(np.column_stack([xs, lift * s_lift]))
+    (simp, eq), joggled = _hull(np.column_stack([xs, lift * s_lift]))
 
-    eq = hull.equations
-    simp = hull.simplices
-    lower = np.flatnonzero((eq[:, 3] < -LOWER_TOL) & (simp.max(axis=1) < n_ext))
+    lower = kt.lower_facets(simp, eq, n_ext, LOWER_TOL)
     simp = simp[lower]
     eq = eq[lower]
     keep = _keep_once(points, pos, base, ks, simp, eq, length, width)
     simp, eq = simp[keep], eq[keep]
 
-    # swapping vertices 2 and 3 orients positively
+    # swapping vertices 2 and 3 orients positively (vertex 0, all vpos is used for below,
+    # stays)
     vpos = pos[simp]
     vol = _signed_volumes(vpos)
     neg = vol < 0
-    simp[neg, 2], simp[neg, 3] = simp[neg, 3], simp[neg, 2]
-    vpos[neg, 2], vpos[neg, 3] = vpos[neg, 3], vpos[neg, 2]
+    vb, vk = kt.orient_and_gather(simp, neg, base, ks)  # [t, 4] base ids, [t, 4, 2] shifts
     vol[neg] = -vol[neg]  # exact: see _signed_volumes
-    vb = base[simp]  # [t, 4] base ids
-    vk = ks[simp]  # [t, 4, 2] shifts
     # flat tetrahedra (co-spherical points Qhull merged) have no unique power centre and no
     # volume: the checks below skip them
     solid = np.abs(vol) > 1e-12 * diameter**3
@@ -451,24 +469,7 @@ def _keep_once(points, pos, base, ks, simp, eq, length, width) -> np.ndarray:
     if n_groups == t:
         # no merged facet: a float prefilter first (it settles all but the tetrahedra
         # within round-off of the cell's faces), then the exact test on the rest
-        keep = np.zeros(t, bool)
-        cx = pos[simp, 0].sum(axis=1) * 0.25
-        cz = pos[simp, 2].sum(axis=1) * 0.25
-        tol = 1e-9
-        cand = np.flatnonzero((cx > -tol * length) & (cx < (1 + tol) * length)
-                              & (cz > -tol * width) & (cz < (1 + tol) * width))
-        sc = simp[cand]
-        vb, vk = base[sc], ks[sc].astype(np.int64)
-        code = np.sort(vb * 9 + (vk[..., 0] + 1) * 3 + (vk[..., 1] + 1), axis=1)
-        sb = code // 9
-        ok = np.ones(len(cand), bool)
-        for axis, col, size in ((0, 0, length), (2, 1, width)):
-            xs = points[sb, axis]
-            u = ((xs[:, 0] + xs[:, 1]) + xs[:, 2]) + xs[:, 3]
-            ssum = vk[..., col].sum(axis=1).astype(np.float64)
-            ok &= (-ssum * size <= u) & (u < (4.0 - ssum) * size)
-        keep[cand[ok]] = True
-        return keep
+        return kt.keep_unmerged(points, pos, base, ks, simp, length, width, 1e-9)
     vb, vk = base[simp], ks[simp].astype(np.int64)
     code = vb * 9 + (vk[..., 0] + 1) * 3 + (vk[..., 1] + 1)  # [T, 4] (base id, shift) order
     key = _unique((group[:, None] * (9 * n) + code).ravel())  # distinct vertices per group
