@@ -423,3 +423,127 @@ def test_deterministic():
     p = t1.points[len(x):]
     assert np.all((p[:, 0] >= 0) & (p[:, 0] < CELL[0]) & (p[:, 2] >= 0) & (p[:, 2] < CELL[1]))
     assert np.all(p[plate[len(x):] == 1, 1] == 0) and np.all(p[plate[len(x):] == 2, 1] == CELL[2])
+
+
+# -- 6. the kernels against the numpy expressions they replaced ------------------------------
+
+
+def captured_calls(monkeypatch, module, name, *args):
+    """The arguments of every call of module.name during triangulate(*args)."""
+    calls = []
+    real = getattr(module, name)
+
+    def spy(*a):
+        calls.append(a)
+        return real(*a)
+
+    monkeypatch.setattr(module, name, spy)
+    triangulate_quietly(*args)
+    monkeypatch.undo()
+    return calls
+
+
+@pytest.mark.parametrize("name", ["random", "sc"])
+def test_hull_facets_are_convexhulls(name, monkeypatch):
+    """scipy's Qhull wrapper gives ConvexHull's simplices and planes, bit for bit."""
+    from scipy.spatial import ConvexHull
+
+    import suspsim.physics.pfv.triangulation as tm
+
+    if tm._Qhull is None:
+        pytest.skip("this scipy has no _Qhull: ConvexHull is used")
+    x, radius, cell = SAMPLES[name]()
+    ((lifted, options),) = captured_calls(monkeypatch, tm, "_hull_facets", x, radius, *cell)
+    simplices, equations = tm._hull_facets(lifted, options)
+    hull = ConvexHull(lifted, qhull_options=options)
+    assert simplices.dtype == hull.simplices.dtype
+    assert np.array_equal(simplices, hull.simplices)
+    assert equations.tobytes() == hull.equations.tobytes()
+
+
+def keep_unmerged_numpy(points, pos, base, ks, simp, length, width, tol):
+    """The keep-once test of unmerged facets as numpy expressions."""
+    keep = np.zeros(len(simp), bool)
+    cx = pos[simp, 0].sum(axis=1) * 0.25
+    cz = pos[simp, 2].sum(axis=1) * 0.25
+    cand = np.flatnonzero((cx > -tol * length) & (cx < (1 + tol) * length)
+                          & (cz > -tol * width) & (cz < (1 + tol) * width))
+    vb, vk = base[simp[cand]], ks[simp[cand]].astype(np.int64)
+    sb = np.sort(vb * 9 + (vk[..., 0] + 1) * 3 + (vk[..., 1] + 1), axis=1) // 9
+    ok = np.ones(len(cand), bool)
+    for axis, col, size in ((0, 0, length), (2, 1, width)):
+        xs = points[sb, axis]
+        u = ((xs[:, 0] + xs[:, 1]) + xs[:, 2]) + xs[:, 3]
+        ssum = vk[..., col].sum(axis=1).astype(np.float64)
+        ok &= (-ssum * size <= u) & (u < (4.0 - ssum) * size)
+    keep[cand[ok]] = True
+    return keep
+
+
+@pytest.mark.parametrize("name", ["random", "fcc", "fcc_on_faces"])
+def test_keep_unmerged_is_the_numpy_test(name, monkeypatch):
+    """The kernel keeps the facets the numpy test keeps; lattice spheres on the cell's
+    faces put centroids exactly on them, where the exact test decides."""
+    from suspsim._kernels import triangulation as kt
+
+    x, radius, cell = SAMPLES[name]()
+    calls = captured_calls(monkeypatch, kt, "keep_unmerged", x, radius, *cell)
+    assert calls
+    for args in calls:
+        got = kt.keep_unmerged(*args)
+        assert np.array_equal(got, keep_unmerged_numpy(*args))
+        assert 0 < np.count_nonzero(got) < len(got)
+
+
+@pytest.mark.parametrize("name", ["random", "fcc"])
+def test_power_sphere_checks_are_the_numpy_expressions(name, monkeypatch):
+    """rho, certified and reached as the numpy expressions give them, bit for bit, also
+    with a negative R², a NaN centre and a sentinel moved inside some power spheres."""
+    from suspsim._kernels import triangulation as kt
+
+    x, radius, cell = SAMPLES[name]()
+    calls = captured_calls(monkeypatch, kt, "power_sphere_checks", x, radius, *cell)
+    assert calls
+    for hint, pos, first, w0, wmax, sentinels, margin, bx, bz, length, width in calls:
+        hint = hint.copy()
+        w0 = w0.copy()
+        w0[:5] += 10.0  # R² < 0
+        hint[5] = np.nan
+        sentinels = np.vstack([sentinels, hint[10:11] + 1e-3])  # inside tetrahedron 10's
+        args = (hint, pos, first, w0, wmax, sentinels, margin, bx, bz, length, width)
+        rho, certified, reached = kt.power_sphere_checks(*args)
+
+        r2 = np.sum((hint - pos[first]) ** 2, axis=1) - w0
+        rho_np = np.sqrt(np.maximum(r2, 0.0) + wmax)
+        cert_np = ((hint[:, 0] - rho_np >= -bx) & (hint[:, 0] + rho_np <= length + bx)
+                   & (hint[:, 2] - rho_np >= -bz) & (hint[:, 2] + rho_np <= width + bz))
+        reached_np = np.zeros(len(hint), bool)
+        for sp in sentinels:
+            reached_np |= np.sum((hint - sp) ** 2, axis=1) < r2 + margin
+        assert rho.tobytes() == rho_np.tobytes()
+        assert np.array_equal(certified, cert_np) and not certified[5]
+        assert np.array_equal(reached, reached_np) and reached[10]
+        assert certified.any()
+
+
+@pytest.mark.parametrize("name", ["random", "sc_on_faces", "tiny"])
+def test_sphere_pairs_kernel_is_the_sorted_unique_edges(name):
+    """The pairs of the tetrahedra's edges between two different spheres, by np.unique,
+    also in a cell one sphere wide (edges from a sphere to its own images)."""
+    from suspsim._kernels import triangulation as kt
+
+    if name == "tiny":
+        x, radius, cell = simple_cubic(1, 2, 1, 0.05, 0.0)
+    else:
+        x, radius, cell = SAMPLES[name]()
+    tri = triangulate_quietly(x, radius, *cell)
+    n = tri.n_spheres
+    a = tri.tets[:, [0, 0, 0, 1, 1, 2]].ravel()
+    b = tri.tets[:, [1, 2, 3, 2, 3, 3]].ravel()
+    m = (a != b) & (a < n) & (b < n)
+    key = np.unique(np.minimum(a[m], b[m]) * n + np.maximum(a[m], b[m]))
+    pi, pj = kt.sphere_pairs(tri.tets, n)
+    assert pi.dtype == pj.dtype == np.int64
+    assert np.array_equal(pi, key // n) and np.array_equal(pj, key % n)
+    if name == "tiny":
+        assert np.any(a == b), "no self-image edge: the case does not test them"

@@ -104,7 +104,8 @@ def sphere_pairs(tets, n_spheres):
     tetrahedra tets [t, 4] (base ids), sorted by (i, j): one entry per pair whatever the
     periodic shifts of its edges; edges between a point and its own image are left out.
 
-    Each edge goes to the bucket of its smaller id; a bucket is sorted and deduplicated."""
+    Each edge goes to the bucket of its smaller id; a bucket's distinct partners are sorted.
+    """
     count = np.zeros(n_spheres + 1, np.int64)
     t = tets.shape[0]
     for f in range(t):
@@ -126,12 +127,54 @@ def sphere_pairs(tets, n_spheres):
                     fill[lo] += 1
     pi = np.empty(start[-1], np.int64)
     pj = np.empty(start[-1], np.int64)
+    seen = np.full(n_spheres, -1, np.int64)  # seen[j] == i: pair (i, j) already out
     k = 0
     for i in range(n_spheres):
-        row = np.sort(other[start[i]:start[i + 1]])
-        for q in range(row.shape[0]):
-            if q == 0 or row[q] != row[q - 1]:
+        first = k
+        for q in range(start[i], start[i + 1]):
+            j = other[q]
+            if seen[j] != i:
+                seen[j] = i
+                w = k  # insertion into the sorted run pj[first:k]: about ten partners
+                while w > first and pj[w - 1] > j:
+                    pj[w] = pj[w - 1]
+                    w -= 1
+                pj[w] = j
                 pi[k] = i
-                pj[k] = row[q]
                 k += 1
     return pi[:k].copy(), pj[:k].copy()
+
+
+@njit(cache=True)
+def power_sphere_checks(hint, pos, first, w_first, w_max, sentinels, margin, bx, bz, length,
+                        width):
+    """For tetrahedra with power centres hint [t, 3] and first vertices pos[first] (pos
+    [N, 3], first [t]) of weights w_first [t]: the power radius grown by √w_max, rho [t]
+    (√(max(R², 0) + w_max), R² = |c − p_0|² − w_0), whether that sphere lies within the
+    band (bx, bz) around the cell, certified [t], and whether a sentinel (sentinels [s, 3],
+    weight 0) is within R² + margin of c, reached [t].
+
+    Squares summed x, y, z in order and the other operations as triangulation's numpy
+    expressions do them, so that the decisions are the same to the last bit."""
+    t = hint.shape[0]
+    rho = np.empty(t)
+    certified = np.empty(t, np.bool_)
+    reached = np.zeros(t, np.bool_)
+    for f in range(t):
+        p = first[f]
+        d0 = hint[f, 0] - pos[p, 0]
+        d1 = hint[f, 1] - pos[p, 1]
+        d2 = hint[f, 2] - pos[p, 2]
+        r2 = ((d0 * d0 + d1 * d1) + d2 * d2) - w_first[f]
+        m = r2 if (r2 > 0.0 or np.isnan(r2)) else 0.0  # np.maximum(r2, 0): NaN stays NaN
+        rf = np.sqrt(m + w_max)
+        rho[f] = rf
+        certified[f] = ((hint[f, 0] - rf >= -bx) and (hint[f, 0] + rf <= length + bx)
+                        and (hint[f, 2] - rf >= -bz) and (hint[f, 2] + rf <= width + bz))
+        for s in range(sentinels.shape[0]):
+            e0 = hint[f, 0] - sentinels[s, 0]
+            e1 = hint[f, 1] - sentinels[s, 1]
+            e2 = hint[f, 2] - sentinels[s, 2]
+            if ((e0 * e0 + e1 * e1) + e2 * e2) < r2 + margin:
+                reached[f] = True
+    return rho, certified, reached

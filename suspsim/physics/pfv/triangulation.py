@@ -413,8 +413,7 @@ def _triangulate_once(points, weights, lift_weights, cell, band, depth, diameter
     keep = _keep_once(points, pos, base, ks, simp, eq, length, width)
     simp, eq = simp[keep], eq[keep]
 
-    # swapping vertices 2 and 3 orients positively (vertex 0, all vpos is used for below,
-    # stays)
+    # swapping vertices 2 and 3 orients positively
     vpos = pos[simp]
     vol = _signed_volumes(vpos)
     neg = vol < 0
@@ -426,20 +425,16 @@ def _triangulate_once(points, weights, lift_weights, cell, band, depth, diameter
 
     # power centre C of the facet plane n·(X, s·l) + d = 0, from l = 2C·X − |C|² + R²
     hint = origin + diameter * (-eq[:, :3] / (2.0 * eq[:, 3:4] * s_lift))
-    r2 = np.sum((hint - vpos[:, 0]) ** 2, axis=1) - weights[vb[:, 0]]
     # A point q missing from the extended set (outside [−bx, L + bx) in x, or the like in
     # z) with weight ≤ w_max is no closer in power than the vertices, whatever its
-    # position, if |c − q|² ≥ R² + w_max: then the tetrahedron is one of the infinite
-    # periodic triangulation.
-    rho = np.sqrt(np.maximum(r2, 0.0) + weights.max())
-    certified = ((hint[:, 0] - rho >= -bx) & (hint[:, 0] + rho <= length + bx)
-                 & (hint[:, 2] - rho >= -bz) & (hint[:, 2] + rho <= width + bz))
-    # the sentinels (weight 0) must be outside every kept power sphere, with a margin
-    # well above the lifting perturbation
+    # position, if |c − q|² ≥ R² + w_max (R² = |c − p_0|² − w_0): then the tetrahedron is
+    # one of the infinite periodic triangulation (certified). The sentinels (weight 0)
+    # must be outside every kept power sphere, with a margin well above the lifting
+    # perturbation (reached: one is not).
     margin = 1e-6 * diameter**2
-    reached = np.zeros(len(vb), bool)
-    for sp in sentinels:
-        reached |= np.sum((hint - sp) ** 2, axis=1) < r2 + margin
+    rho, certified, reached = kt.power_sphere_checks(
+        hint, pos, simp[:, 0], weights[vb[:, 0]], weights.max(), sentinels, margin, bx, bz,
+        length, width)
     bad = solid & ~certified
     # band that would have certified them (their power spheres grown by √w_max)
     need = 0.0
