@@ -32,7 +32,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from ..._kernels import triangulation as kt
 
-try:  # Qhull's facets without ConvexHull's extras (its volume and area, ~6 % of the hull)
+try:  # Qhull's facets without ConvexHull's extras (its volume and area, 7-16 % of the call)
     from scipy.spatial._qhull import _Qhull
 except ImportError:  # a scipy without it: ConvexHull, the same Qhull run
     _Qhull = None
