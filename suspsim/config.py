@@ -317,13 +317,17 @@ class Numerics(StrictModel):
         "chains reach 0.3 of the smaller radius at I_v = 0.2, κ/P = 667), and the recorded "
         "overlap_max shows it"
     )
-    lubrication_integration: Literal["implicit", "implicit_block", "explicit"] = Field(
+    lubrication_integration: Literal["implicit", "implicit_block", "explicit", "auto"] = Field(
         "implicit", description="time integration of the lubrication dashpots (shear force "
         "and its torques, rolling, twist): 'implicit': backward Euler solved by conjugate "
         "gradients, stable at the elastic time step whatever the viscosity, dissipative and "
         "momentum-conserving; 'implicit_block': per-sphere 6x6 blocks, cheaper, but not "
         "momentum-conserving at large viscosity; 'explicit': with the rest of the forces, "
-        "under the dashpots' viscous time-step limits")
+        "under the dashpots' viscous time-step limits; 'auto': 'implicit' or 'explicit', "
+        "chosen again at every time-step estimate by the predicted CPU per unit strain "
+        "(the ratio of the two steps against a fixed cost ratio of an implicit step to an "
+        "explicit one, with a hysteresis band; docs/model.md section 2); the run records "
+        "the share of its steps and strain that were implicit and its switches")
     implicit_tolerance: float = Field(
         1e-4, gt=0, le=0.1, description="relative residual at which the backward-Euler "
         "solve of the implicit dashpots stops: the relative error of the step's forces (and "

@@ -145,7 +145,9 @@ class Simulation:
 
     # -- time step ------------------------------------------------------------------------
     def update_dt(self) -> None:
-        self.dt = self.time_step.estimate(self)
+        """Re-estimate dt; the integrator chooses between the limits it is given (the "auto"
+        scheme may switch between explicit and implicit dashpots here)."""
+        self.dt = self.integrator.estimate_dt(self, self.time_step)
         self.dt_stale = False
 
     # -- one step ----------------------------------------------------------------------

@@ -24,6 +24,7 @@ leaves their viscous limits out of the time step, and books the corrections it g
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,13 +35,17 @@ from ._kernels import integrate as ki
 from .physics.term import Dashpots, ForceTerm, Host
 from .threads import call
 
-SCHEMES = ("implicit", "implicit_block", "explicit")
+if TYPE_CHECKING:
+    from .timestep import TimeStep
+
+SCHEMES = ("implicit", "implicit_block", "explicit", "auto")
 
 
 @dataclass(frozen=True)
 class IntegratorParams:
     """scheme: how the lubrication dashpots are integrated, 'implicit' (backward Euler, the
-    default), 'implicit_block' (per-sphere blocks) or 'explicit' (with the other forces);
+    default), 'implicit_block' (per-sphere blocks), 'explicit' (with the other forces) or
+    'auto' (backward Euler or explicit, whichever costs less per unit strain: AutoDashpots);
     tolerance: relative residual of the backward-Euler solve; maxwell: the visco-elastic
     normal element in the backward-Euler solve too (numerics.maxwell_in_solve)."""
 
@@ -66,6 +71,8 @@ def make_integrator(params: IntegratorParams) -> Leapfrog:
         return BlockUpdate()
     if params.scheme == "explicit":
         return Leapfrog()
+    if params.scheme == "auto":
+        return AutoDashpots(params.tolerance)
     raise ValueError(f"unknown integration scheme {params.scheme!r}; expected one of "
                      f"{SCHEMES}")
 
@@ -79,6 +86,11 @@ class Leapfrog:
 
     def adopt(self, term: ForceTerm) -> None:
         """A term joins the Simulation (the leapfrog claims nothing)."""
+
+    def estimate_dt(self, sim: Host, time_step: TimeStep) -> float:
+        """dt [s] at sim's current positions (Simulation.update_dt): the time step's estimate
+        with the limits of the dashpots as they are claimed now."""
+        return time_step.estimate(sim)
 
     def solve(self, sim: Host) -> None:
         """After every term's forces, before a sample: nothing to solve for."""
@@ -314,3 +326,144 @@ class BlockUpdate(ImplicitDashpots):
              s.radius, s.mass, s.inertia, s.group, self.weighting, du, weights, correction,
              unbalanced, work=len(dash.i))
         return f_eff, t_eff, dup, correction
+
+
+class AutoDashpots(BackwardEuler):
+    """The dashpots by backward Euler or explicitly, whichever is predicted to cost less CPU
+    per unit strain, decided afresh at every time-step estimate (docs/model.md §2, "Choosing
+    the scheme"). The estimate gives both steps (TimeStep.estimates): dt_e with the
+    dashpots' viscous limits, dt_i without them. An implicit step costs R times an explicit
+    one,
+
+        R = STEP_COST + ITERATION_COST × k,
+
+    k the mean conjugate-gradient iterations of the implicit steps so far (START_ITERATIONS
+    before the first): deterministic counts, never timings, so that a run and its resumed
+    twin choose alike. Per unit strain the implicit scheme costs R/dt_i against 1/dt_e: it
+    wins when r = dt_i/dt_e exceeds R. The first decision takes the cheaper outright; later
+    a switch needs a margin HYSTERESIS: explicit → implicit once r > HYSTERESIS × R,
+    implicit → explicit once r < R / HYSTERESIS. A switch claims or releases the terms'
+    dashpots (their limits and tables follow) and, to implicit, restarts the solve from
+    zero (the last increments belong to another step size and scheme)."""
+
+    name = "auto"
+    # measured at N = 300 on one thread, per step after a strain of 0.1 (docs/performance.md):
+    # an implicit step costs 1.52 explicit ones at 1.18 iterations (I_v = 0.02) and 1.77 at
+    # 2.32 (I_v = 0.2): the fixed part (the table, the blocks, the start and the per-pair
+    # forces) and one pair product per iteration
+    STEP_COST = 1.26
+    ITERATION_COST = 0.22
+    START_ITERATIONS = 2.0
+    HYSTERESIS = 1.25
+
+    def __init__(self, tolerance: float = 1e-4):
+        super().__init__(tolerance)
+        self.candidates: list[ForceTerm] = []  # the terms with dashpots, claimed or not
+        self.implicit: bool | None = None  # the current scheme; None before the first choice
+        self.switches = 0
+        self.steps_implicit = 0
+        self.steps_explicit = 0
+        self.strain_implicit = 0.0
+        self.strain_explicit = 0.0
+
+    def adopt(self, term: ForceTerm) -> None:
+        if not term.claim_dashpots(normal=False):
+            return
+        self.candidates.append(term)
+        if self.implicit is False:
+            term.release_dashpots()
+        else:  # the choice is made at the estimate that follows
+            self.terms.append(term)
+
+    def cost_ratio(self) -> float:
+        """R: the predicted cost of an implicit step over an explicit one's."""
+        k = (self.solver_iterations / self.solver_calls if self.solver_calls
+             else self.START_ITERATIONS)
+        return self.STEP_COST + self.ITERATION_COST * k
+
+    def choose(self, dt_explicit: float, dt_implicit: float) -> bool:
+        """Whether the next steps are implicit, by the rule of the class docstring."""
+        ratio, cost = dt_implicit / dt_explicit, self.cost_ratio()
+        if self.implicit is None:
+            return ratio > cost
+        if self.implicit:
+            return ratio >= cost / self.HYSTERESIS
+        return ratio > cost * self.HYSTERESIS
+
+    def estimate_dt(self, sim, time_step):
+        dt_explicit, dt_implicit = time_step.estimates(sim)
+        if not self.candidates:  # nothing to choose between (dt_explicit = dt_implicit)
+            return dt_explicit
+        implicit = self.choose(dt_explicit, dt_implicit)
+        if implicit != self.implicit:
+            self.switches += self.implicit is not None
+            self.set_scheme(implicit)
+        return dt_implicit if implicit else dt_explicit
+
+    def set_scheme(self, implicit: bool) -> None:
+        """Claim or release the candidates' dashpots; to implicit, a cold start of the
+        solve (no extrapolation from the last increments, a new preconditioner)."""
+        for term in self.candidates:
+            if implicit:
+                term.claim_dashpots(normal=False)
+            else:
+                term.release_dashpots()
+        self.terms = list(self.candidates) if implicit else []
+        if implicit:
+            self._du_guess, self._du_before = np.zeros((0, 6)), np.zeros((0, 6))
+            self._preconditioner = None
+        self._effective = None
+        self.implicit = implicit
+
+    def advance(self, sim):
+        implicit = bool(self.terms)
+        super().advance(sim)
+        s = sim.state
+        strain = float(s.plate_speed / s.height * sim.dt)  # as Simulation.advance counts it
+        if implicit:
+            self.steps_implicit += 1
+            self.strain_implicit += strain
+        else:
+            self.steps_explicit += 1
+            self.strain_explicit += strain
+
+    def statistics(self) -> dict[str, float | int]:
+        steps = self.steps_implicit + self.steps_explicit
+        strain = self.strain_implicit + self.strain_explicit
+        out: dict[str, float | int] = {
+            "auto_implicit_step_fraction": self.steps_implicit / max(1, steps),
+            "auto_implicit_strain_fraction": float(self.strain_implicit / strain) if strain
+            else 0.0,
+            "auto_switches": self.switches}
+        if self.solver_calls:
+            out.update(solver_iterations_per_step=self.solver_iterations / self.solver_calls,
+                       solver_unconverged=self.solver_unconverged)
+        return out
+
+    _AUTO = ("switches", "steps_implicit", "steps_explicit", "strain_implicit",
+             "strain_explicit")
+
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        """The solver's (BackwardEuler.checkpoint), the current scheme (-1 before the first
+        choice, 0 explicit, 1 implicit) and the counters."""
+        out = super().checkpoint()
+        out["auto_scheme"] = np.array(-1 if self.implicit is None else int(self.implicit))
+        out.update({f"auto_{k}": np.array(getattr(self, k)) for k in self._AUTO})
+        return out
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        super().restore(snap)
+        for k in self._AUTO:
+            if f"auto_{k}" in snap:
+                value = snap[f"auto_{k}"][()]
+                setattr(self, k, float(value) if k.startswith("strain") else int(value))
+        scheme = int(snap.get("auto_scheme", np.array(-1)))
+        if scheme >= 0:  # the claims as they were (the solver's start stays as restored)
+            for term in self.candidates:
+                if scheme:
+                    term.claim_dashpots(normal=False)
+                else:
+                    term.release_dashpots()
+            self.terms = list(self.candidates) if scheme else []
+            self._effective = None
+            self.implicit = bool(scheme)

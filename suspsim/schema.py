@@ -438,6 +438,13 @@ RUN_ATTRIBUTES = {
                                   "lubrication dashpots per step (implicit runs)",
     "solver_unconverged": "steps whose implicit solve stopped at its iteration limit above "
                           "numerics.implicit_tolerance (implicit runs)",
+    "auto_implicit_step_fraction": "fraction of the shear's time steps whose lubrication "
+                                   "dashpots were implicit (numerics.lubrication_integration "
+                                   "= 'auto' only)",
+    "auto_implicit_strain_fraction": "fraction of the shear strain made with implicit "
+                                     "lubrication dashpots ('auto' only)",
+    "auto_switches": "switches between explicit and implicit dashpots after the first choice "
+                     "('auto' only)",
 }
 STEADY_ATTRIBUTES = {
     **CF_ATTRIBUTES, **PROVENANCE_ATTRIBUTES,

@@ -32,6 +32,15 @@ class TimeStep:
         """dt [s] of sim at its current positions."""
         return self.critical_dt(sim) * self.dt_factor
 
+    def estimates(self, sim: Host) -> tuple[float, float]:
+        """(dt_explicit, dt_implicit) [s] of sim at its current positions: with the viscous
+        limits of every dashpot an implicit integrator can take (claim_dashpots), and
+        without them, whether they are claimed now or not (integrators.AutoDashpots). Both
+        from one evaluation of the terms' limits; the normal Maxwell dashpot's bound k_n dt
+        is taken at the current dt (of whichever scheme runs now)."""
+        explicit, implicit = self._critical_times(sim, split=True)
+        return explicit * self.dt_factor, implicit * self.dt_factor
+
     def critical_dt(self, sim: Host) -> float:
         """The critical time [s] from every term's contributions: min over free spheres of
         √(m/Σk), √(J/Σ k_s λ²), m/Σc and J/Σ(c λ²); with method "spectral" the two elastic
@@ -46,12 +55,19 @@ class TimeStep:
         per-sphere sum 2–4 times larger without making any one interaction faster, and
         only need the leapfrog to stay well inside its stability limit (2 on dt √(Σk/m));
         c_M = 0.5 still gives 12 steps per period of a sphere on all its springs."""
+        return self._critical_times(sim, split=False)[0]
+
+    def _critical_times(self, sim: Host, split: bool) -> tuple[float, ...]:
+        """split False: (the critical time [s],) of critical_dt; True: (with, without) the
+        viscous limits of the claimable dashpots (Limits.c_trans_dashpots)."""
         s = sim.state
         k_trans, k_rot = np.zeros(s.n), np.zeros(s.n)
         separate = self.stability_factor is not None
         limits = Limits(k_trans=k_trans, k_rot=k_rot, c_trans=np.zeros(s.n),
                         c_rot=np.zeros(s.n),
-                        k_stability=np.zeros(s.n) if separate else k_trans)
+                        k_stability=np.zeros(s.n) if separate else k_trans,
+                        c_trans_dashpots=np.zeros(s.n) if split else None,
+                        c_rot_dashpots=np.zeros(s.n) if split else None)
         for term in sim.terms:
             term.add_limits(sim, limits)
         free = s.group == FREE
@@ -68,7 +84,12 @@ class TimeStep:
                     ratio = self.stability_factor / self.dt_factor
                     total = k_trans[free] + limits.k_stability[free]
                     elastic = (*elastic, ratio * np.sqrt(m / total).min())
-        return float(min(*elastic, *viscous))
+            if not split:
+                return (float(min(*elastic, *viscous)),)
+            c_t = limits.c_trans[free] + limits.c_trans_dashpots[free]
+            c_r = limits.c_rot[free] + limits.c_rot_dashpots[free]
+            with_dashpots = ((m / c_t).min(), (j / c_r).min())
+        return float(min(*elastic, *with_dashpots)), float(min(*elastic, *viscous))
 
     @staticmethod
     def spectral_time(sim: Host) -> float:

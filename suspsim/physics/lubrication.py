@@ -9,7 +9,8 @@ move rigidly together).
 Their dashpot parts (shear force and its torques, rolling, twist) are integrated with the
 other forces unless an implicit integrator claims them (suspsim.integrators, the default):
 the term then tabulates them at every force evaluation, leaves their viscous limits out of
-the time step and adds the integrator's correction to its recorded shear forces.
+the time step and adds the integrator's correction to its recorded shear forces, until it
+releases them again (the "auto" scheme's switch to explicit dashpots).
 """
 
 from __future__ import annotations
@@ -167,6 +168,12 @@ class Lubrication(TermBase):
         self.table = self._new_table(len(self.li))
         return True
 
+    def release_dashpots(self) -> None:
+        """Back to explicit dashpots (integrators.AutoDashpots): no table, viscous limits."""
+        self.claimed = False
+        self.claimed_normal = False
+        self.table = self._new_table(len(self.li))
+
     def _new_table(self, pairs: int) -> np.ndarray:
         """[pairs, 7] or, with the normal element claimed, [pairs, 8] (Dashpots)."""
         return np.zeros((pairs, 8 if self.claimed_normal else 7))
@@ -202,10 +209,13 @@ class Lubrication(TermBase):
     def add_limits(self, sim, limits) -> None:
         """Maxwell springs into k_stability; the viscous sums only while no implicit integrator
         has claimed the dashpots (its update is stable at the elastic limit, docs/model.md
-        §2)."""
+        §2), or into the limits' own dashpot sums when it asks for them (Limits: the time
+        step of both schemes, integrators.AutoDashpots)."""
         s = sim.state
         c_trans, c_rot, k_film = limits.c_trans, limits.c_rot, limits.k_stability
-        if self.claimed:
+        if limits.c_trans_dashpots is not None:
+            c_trans, c_rot = limits.c_trans_dashpots, limits.c_rot_dashpots
+        elif self.claimed:
             c_trans, c_rot = np.zeros_like(c_trans), np.zeros_like(c_rot)
         if self.claimed_normal:  # a position-implicit spring in the solve: no limit
             k_film = np.zeros_like(k_film)

@@ -94,13 +94,19 @@ class Limits:
     lever arms); c_trans [N s/m] and c_rot [N m s] the viscous coefficients; k_stability
     [N/m] the springs that need only the leapfrog's stability (the Maxwell springs of the
     normal lubrication): the same array as k_trans unless they have their own factor
-    (numerics.maxwell_dt_factor)."""
+    (numerics.maxwell_dt_factor). c_trans_dashpots [N s/m] and c_rot_dashpots [N m s]: when
+    set (the time step weighs the explicit and the implicit dashpots against each other,
+    numerics.lubrication_integration = "auto"), a term adds the viscous coefficients of the
+    dashpots an implicit integrator takes (claim_dashpots) there instead, claimed or not;
+    None: into c_trans and c_rot while they are not claimed, nowhere once they are."""
 
     k_trans: np.ndarray
     k_rot: np.ndarray
     c_trans: np.ndarray
     c_rot: np.ndarray
     k_stability: np.ndarray
+    c_trans_dashpots: np.ndarray | None = None
+    c_rot_dashpots: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -163,6 +169,11 @@ class ForceTerm(Protocol):
         their viscous limits out of add_limits; normal: the visco-elastic normal element
         too (its velocity coefficient in the table's eighth column; its springs then leave
         the time step, and the correction's normal part goes into its history)."""
+
+    def release_dashpots(self) -> None:
+        """The inverse of claim_dashpots (an integrator that switches to explicit dashpots,
+        integrators.AutoDashpots): the term computes them with its other forces again and
+        counts their viscous limits in add_limits."""
 
     def dashpots(self, sim: Host) -> Dashpots:
         """Claimed terms: the dashpots of the last force evaluation."""
@@ -228,6 +239,9 @@ class TermBase:
 
     def claim_dashpots(self, normal: bool = False) -> bool:
         return False
+
+    def release_dashpots(self) -> None:
+        pass
 
     def prepare(self, sim) -> None:
         pass
