@@ -433,7 +433,7 @@ class AutoDashpots(BackwardEuler):
         out: dict[str, float | int] = {
             "auto_implicit_step_fraction": self.steps_implicit / max(1, steps),
             "auto_implicit_strain_fraction": float(self.strain_implicit / strain) if strain
-            else 0.0,
+            else float("nan"),
             "auto_switches": self.switches}
         if self.solver_calls:
             out.update(solver_iterations_per_step=self.solver_iterations / self.solver_calls,
