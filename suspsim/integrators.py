@@ -1,5 +1,6 @@
-"""How a Simulation advances one step: the leapfrog with the top plate's law of motion, and
-the two implicit treatments of the lubrication dashpots on top of it (docs/model.md §2).
+"""How a Simulation advances one step: the leapfrog with the top plate's law of motion, the
+two implicit treatments of the lubrication dashpots on top of it, and the choice between
+explicit and backward-Euler dashpots at each time-step estimate ("auto") (docs/model.md §2).
 
 A Simulation owns one integrator, made by `make_integrator` from IntegratorParams
 (numerics.lubrication_integration and numerics.implicit_tolerance). Within a step:
