@@ -348,12 +348,12 @@ class AutoDashpots(BackwardEuler):
     zero (the last increments belong to another step size and scheme)."""
 
     name = "auto"
-    # measured at N = 300 on one thread, per step after a strain of 0.1 (docs/performance.md):
-    # an implicit step costs 1.52 explicit ones at 1.18 iterations (I_v = 0.02) and 1.77 at
-    # 2.32 (I_v = 0.2): the fixed part (the table, the blocks, the start and the per-pair
+    # measured at N = 300 on one thread over shear runs to strain 3 (docs/performance.md):
+    # an implicit step cost 1.62 explicit ones at 1.14 iterations (I_v = 0.02) and 1.75 at
+    # 2.15 (I_v = 0.2): the fixed part (the table, the blocks, the start and the per-pair
     # forces) and one pair product per iteration
-    STEP_COST = 1.26
-    ITERATION_COST = 0.22
+    STEP_COST = 1.47
+    ITERATION_COST = 0.13
     START_ITERATIONS = 2.0
     HYSTERESIS = 1.25
 
