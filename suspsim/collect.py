@@ -249,22 +249,25 @@ def collect(out_dir: Path, campaign: str | Campaign | None = None,
     elsewhere = frozenset(str(r) for ds in included for r in ds.run.values)
     rows = select_runs(out_dir, campaign, elsewhere)
     parts = [_from_runs(rows)] if rows else []
+    sources = [str(runs_dir(out_dir))] if rows else []
     have = {str(r) for part in parts for r in part.run.values}
     for path, ds in zip(include, included):
         part = _select_included(ds, campaign, have, Path(path))
         if part.sizes["run"]:
             parts.append(part)
+            sources.append(str(path))
             have |= {str(r) for r in part.run.values}
     if not parts:
         raise FileNotFoundError(f"no finished run in {runs_dir(out_dir)} or in "
                                 f"{', '.join(map(str, include))}")
-    try:  # join "exact": the microstructure and profile bins must be the same
+    _check_same_bins(parts, sources)
+    try:  # join "exact": the microstructure and profile bins are the same (checked above)
         out = parts[0] if len(parts) == 1 else xr.concat(
             parts, "run", join="exact", fill_value=np.nan, data_vars="all",
             coords="different", compat="equals", combine_attrs="drop")
     except ValueError as exc:
-        raise ValueError(f"the included datasets cannot be merged with the runs: {exc} "
-                         "(different theta or y bins?)") from None
+        raise ValueError(f"the included datasets cannot be merged with the runs of "
+                         f"{sources[0]}: {exc}") from None
     order = sorted(range(out.sizes["run"]),
                    key=lambda k: (str(out.campaign.values[k]), int(out.task.values[k])))
     out = out.isel(run=order)
@@ -359,6 +362,20 @@ def _from_runs(rows: list[tuple[xr.Dataset, dict, int]]) -> xr.Dataset:
     datasets = [ds for ds, _, _ in rows]
     out = out.merge(_binned(datasets, "theta", MICRO_PROFILES))
     return out.merge(_binned(datasets, "y", (*PROFILES, *PROFILE_ERRORS)))
+
+
+def _check_same_bins(parts: list[xr.Dataset], sources: list[str]) -> None:
+    """ValueError naming the files and their bin counts when the parts to merge have
+    different microstructure (theta) or profile (y) bins: one steady.nc holds one binning
+    (collect the runs of each binning apart, or make them again with the same
+    output.microstructure_bins / output.profile_bins)."""
+    for dim, field in (("theta", "output.microstructure_bins"), ("y", "output.profile_bins")):
+        sizes = {src: part.sizes[dim] for src, part in zip(sources, parts) if dim in part.dims}
+        if len(set(sizes.values())) > 1:
+            found = "; ".join(f"{src}: {n}" for src, n in sizes.items())
+            raise ValueError(f"the included datasets have other {dim} bins than the runs "
+                             f"({field}): {found}; one collected dataset holds one binning: "
+                             "collect them apart")
 
 
 def _read_collected(path: Path) -> xr.Dataset:

@@ -779,3 +779,22 @@ def test_compliance_checker_passes_when_installed(tiny):
         out = subprocess.run([checker, "-t", "cf:1.10", str(path)], capture_output=True,
                              text=True, timeout=300, check=False).stdout
         assert "All tests passed!" in out, out
+
+
+def test_an_include_of_other_profile_bins_is_refused_naming_the_files(tiny, tmp_path):
+    """A collected dataset whose profile bins differ from the runs' cannot join them: the
+    error names the bins, the setting and each source with its bin count (it used to guess
+    at "theta or y bins" for any merge failure)."""
+    _, out, _, steady = tiny
+    with xr.open_dataset(steady) as ds:
+        other = ds.load()
+    other = other.isel(y=slice(0, None, 2))  # half the bins
+    other = other.assign_coords(run=[f"x{r}" for r in other.run.values])  # other runs
+    io.write_atomic(other, tmp_path / "other.nc")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", coll.CollectWarning)
+        with pytest.raises(ValueError, match="other y bins") as err:
+            coll.collect(out, include=[tmp_path / "other.nc"], output=tmp_path / "s.nc")
+    text = str(err.value)
+    assert "output.profile_bins" in text and str(tmp_path / "other.nc") in text
+    assert f": {other.sizes['y']}" in text and f": {2 * other.sizes['y']}" in text
