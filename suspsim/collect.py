@@ -173,8 +173,9 @@ CLOCK_SLACK = 60.0  # s: a steady.nc modified further in the future is not trust
 
 def stale(path: Path, newest_run: float) -> bool:
     """Whether the collected dataset at `path` must be made again: missing, older than
-    the newest finished run (its mtime `newest_run`), or modified in the future (a wrong
-    clock: its age says nothing; warned)."""
+    the newest finished run (its mtime `newest_run`) or than the campaign file or an
+    included file it was collected from (an edited file: a renamed variant, a changed
+    include), or modified in the future (a wrong clock: its age says nothing; warned)."""
     if not path.exists():
         return True
     mtime = path.stat().st_mtime
@@ -182,7 +183,20 @@ def stale(path: Path, newest_run: float) -> bool:
         _warn(f"{path} was modified in the future ({mtime - time.time():.0f} s ahead of this "
               "clock): its age says nothing, collected again")
         return True
-    return mtime < newest_run
+    return mtime < max(newest_run, *_sources_mtimes(path))
+
+
+def _sources_mtimes(path: Path) -> list[float]:
+    """Modification times of the files a collected dataset was made from and that still
+    exist: its campaign file (attribute collected_as) and its included files."""
+    try:
+        with xr.open_dataset(path, engine="netcdf4") as ds:
+            how = json.loads(ds.attrs.get("collected_as", "{}") or "{}")
+            included = json.loads(ds.attrs.get("included", "[]") or "[]")
+    except (OSError, ValueError):
+        return []  # unreadable: collect_again says so and collects the whole folder
+    sources = [how.get("campaign_file") or "", *included]
+    return [Path(p).stat().st_mtime for p in sources if p and Path(p).is_file()]
 
 
 def collect_again(out_dir: Path, output: Path | None = None) -> xr.Dataset:

@@ -798,3 +798,30 @@ def test_an_include_of_other_profile_bins_is_refused_naming_the_files(tiny, tmp_
     text = str(err.value)
     assert "output.profile_bins" in text and str(tmp_path / "other.nc") in text
     assert f": {other.sizes['y']}" in text and f": {2 * other.sizes['y']}" in text
+
+
+def test_report_collects_again_after_the_campaign_file_was_edited(tiny, tmp_path):
+    """A variant renamed in the campaign file a folder was collected from: the file is
+    newer than steady.nc, so report collects again, the way it was collected (with the
+    file), and the figures get the new label; an untouched file leaves steady.nc alone."""
+    from suspsim.report.build import load_steady
+
+    _, out, _, _ = tiny
+    folder = tmp_path / "renamed"
+    shutil.copytree(out / "runs", folder / "runs")
+    toml = tmp_path / "tiny.toml"
+    toml.write_text(TINY)
+    result = cli.invoke(app, ["collect", str(toml), "--out", str(folder)])
+    assert result.exit_code == 0, result.output
+    steady = folder / "steady.nc"
+    old = os.path.getmtime(steady) - 100  # well before: no run and no file is newer
+    os.utime(steady, (old + 50, old + 50))
+    for p in (folder / "runs").glob("*.nc"):
+        os.utime(p, (old, old))
+    os.utime(toml, (old, old))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", coll.CollectWarning)
+        assert sorted(load_steady(folder).variant.values.tolist()) == ["dry", "lubricated"]
+        assert os.path.getmtime(steady) == old + 50  # not collected again
+        toml.write_text(TINY.replace('name = "dry"', 'name = "arid"'))  # newer now
+        assert sorted(load_steady(folder).variant.values.tolist()) == ["arid", "lubricated"]
