@@ -201,20 +201,22 @@ def _sources_mtimes(path: Path) -> list[float]:
 
 def collect_again(out_dir: Path, output: Path | None = None) -> xr.Dataset:
     """Collect DIR/steady.nc again the way it was made (collected_as: the campaign file
-    or name it was restricted to, and its includes), saying what cannot be done again (a
+    or name it was restricted to, and its includes; its fit's basis and whether it took
+    the unsteady runs), saying what cannot be done again (a
     campaign file or an include that is gone); written to `output` instead of
     DIR/steady.nc when given (a read-only DIR)."""
     out_dir = Path(out_dir)
     path = steady_path(out_dir)
     how: dict = {}
     included: list[str] = []
-    fit_bulk = False
+    fit_bulk = fit_unsteady = False
     if path.exists():
         try:
             with xr.open_dataset(path, engine="netcdf4") as old:
                 how = json.loads(old.attrs.get("collected_as", "{}") or "{}")
                 included = json.loads(old.attrs.get("included", "[]"))
                 fit_bulk = old.attrs.get("fit_basis") == "bulk"
+                fit_unsteady = bool(int(old.attrs.get("fit_with_unsteady", 0)))
         except (OSError, ValueError) as exc:
             _warn(f"{path} cannot be read ({exc}): the whole folder is collected again")
     selection: str | Campaign | None = how.get("campaign") or None
@@ -234,7 +236,7 @@ def collect_again(out_dir: Path, output: Path | None = None) -> xr.Dataset:
         _warn(f"{path} included {', '.join(gone)}, which {'is' if len(gone) == 1 else 'are'}"
               " gone: their runs are left out now")
     return collect(out_dir, selection, [p for p in included if p not in gone], source=source,
-                   output=output, fit_bulk=fit_bulk)
+                   output=output, fit_bulk=fit_bulk, fit_unsteady=fit_unsteady)
 
 
 def collect(out_dir: Path, campaign: str | Campaign | None = None,

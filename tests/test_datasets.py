@@ -825,3 +825,17 @@ def test_report_collects_again_after_the_campaign_file_was_edited(tiny, tmp_path
         assert os.path.getmtime(steady) == old + 50  # not collected again
         toml.write_text(TINY.replace('name = "dry"', 'name = "arid"'))  # newer now
         assert sorted(load_steady(folder).variant.values.tolist()) == ["arid", "lubricated"]
+
+
+def test_collecting_again_keeps_the_fit_of_the_unsteady_runs(tiny, tmp_path):
+    """A steady.nc collected with the unsteady runs in its fit (--fit-unsteady) is
+    collected again (by report, when a run is newer) with them in the fit too."""
+    _, out, _, _ = tiny
+    folder = tmp_path / "again"
+    shutil.copytree(out / "runs", folder / "runs")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", coll.CollectWarning)
+        first = coll.collect(folder, fit_unsteady=True)
+        again = coll.collect_again(folder)
+    assert first.attrs["fit_with_unsteady"] == 1
+    assert again.attrs["fit_with_unsteady"] == 1
