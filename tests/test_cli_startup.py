@@ -14,6 +14,7 @@ import sys
 import textwrap
 
 import pytest
+from test_faults import TINY
 
 # what a command that neither simulates nor reads datasets must not load
 HEAVY = ("numba", "xarray", "netCDF4", "scipy", "matplotlib", "numpy", "pandas")
@@ -75,21 +76,6 @@ def test_version_as_a_program():
                           capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("suspsim ")
-
-
-TINY = """
-name = "tiny"
-[base]
-seed = 1
-[base.geometry]
-n_particles = 200
-[base.loading]
-inertial_number = 0.05
-strain = 0.3
-[base.output]
-steady_min_strain = 0.05
-snapshots = false
-"""
 
 
 def _suspsim(tmp_path, value: str, *args: str) -> subprocess.CompletedProcess:
