@@ -215,7 +215,24 @@ class Hydrodynamics(StrictModel):
     rolling_coefficient: float = Field(
         0.6, gt=0, le=10, description="leading coefficient λ_r of the rolling resistance "
         "c_r = π η a³ (λ_r ln(a/h) + …): 3/5 is Jeffrey & Onishi's exact value for pure "
-        "rolling, 3/2 the paper's printed formula, 3/20 YADE's")
+        "rolling, 3/2 the paper's printed formula, 3/20 YADE's; used by resistance = "
+        "'leading' only")
+    resistance: Literal["leading", "reduced_radius", "logarithmic", "full"] = Field(
+        "leading", description="the pair law of the lubrication (docs/model.md §4.2): "
+        "'leading': the leading terms with the mean radius a: ν_n = (3/2) π η a²/h, c_s of "
+        "shear_model, c_r with rolling_coefficient, c_t; or a step of the two-sphere "
+        "lubrication correction of Jeffrey & Onishi (1984, coefficients as corrected by "
+        "Townsend 2018) restricted to the relative motion of the pair: 'reduced_radius' "
+        "(step a): the squeeze 6π η a_red²/h (a_red = a_i a_j/(a_i + a_j)) and the ln(1/ξ) "
+        "terms of shear and rolling with their exact size dependence, including the "
+        "coupling of sliding and rolling of unequal spheres; 'logarithmic' (step b): + the "
+        "ln(1/ξ) squeeze term and every ξ ln(1/ξ) term; 'full' (step c): + the O(1) terms "
+        "(minus the one-body drag), which also give the twist (steps a and b keep the "
+        "leading twist c_t). ξ = h/a; each coefficient is joined to 0 between ξ = 0.5 and "
+        "1 (a cubic), nothing acts from h = a on; the squeeze k_n is the dashpot of the "
+        "Maxwell element in place of ν_n. A step replaces shear_model and "
+        "rolling_coefficient (leave them at their defaults); 'full' needs radii within a "
+        "ratio of 4")
     min_gap: float = Field(
         0.01, gt=0, le=1, description="in threshold mode, the smallest gap the lubrication "
         "coefficients see, relative to the roughness, h_min/ε, which keeps them finite at "
@@ -257,6 +274,25 @@ class Hydrodynamics(StrictModel):
         0.3, gt=0, le=5, description="rebuild the triangulation earlier once a sphere has "
         "moved this multiple of the smallest radius since the last rebuild"
     )
+
+    @model_validator(mode="after")
+    def _one_pair_law(self) -> Hydrodynamics:
+        # a step of the correction law has its own shear and rolling coefficients: the
+        # leading law's options would be silently ignored
+        if self.resistance == "leading":
+            return self
+        if self.shear_model != "frankel_acrivos":
+            raise ValueError(
+                f"hydrodynamics.shear_model = '{self.shear_model}' applies to resistance = "
+                f"'leading' only: resistance = '{self.resistance}' has its own shear "
+                "coefficient (its step (a) is Jeffrey–Onishi's for equal spheres); leave "
+                "shear_model at 'frankel_acrivos'")
+        if self.rolling_coefficient != 0.6:
+            raise ValueError(
+                f"hydrodynamics.rolling_coefficient = {self.rolling_coefficient} applies to "
+                f"resistance = 'leading' only: resistance = '{self.resistance}' has its own "
+                "rolling coefficient (3/5 for equal spheres at step (a)); leave it at 0.6")
+        return self
 
 
 class Compaction(StrictModel):
@@ -437,6 +473,20 @@ class RunConfig(StrictModel):
         )
 
     @model_validator(mode="after")
+    def _full_resistance_radii(self) -> RunConfig:
+        # the O(1) terms are tabulated for ratios 1/10 … 10 and checked positive
+        # semi-definite for 1/4 … 4 (docs/model.md §4.2)
+        m = self.material
+        if self.hydrodynamics.resistance == "full":
+            ratio = (m.radius_mean + m.radius_halfwidth) / (m.radius_mean - m.radius_halfwidth)
+            if ratio > 4.0:
+                raise ValueError(
+                    "hydrodynamics.resistance = 'full' needs radii within a ratio of 4: "
+                    f"material.radius_mean ± radius_halfwidth gives {ratio:.3g} (at most "
+                    "radius_halfwidth = 0.6 radius_mean)")
+        return self
+
+    @model_validator(mode="after")
     def _rates_consistent(self) -> RunConfig:
         try:
             rates = self.rates()  # raises ValueError naming the fields in conflict
@@ -527,7 +577,8 @@ NOT_IDENTITY = (("loading", "strain"), ("output", "steady_min_strain"),
 # fields added after results existed, left out of the run id at these (their default)
 # values: a run that does not use them keeps the id it had before they existed
 LATER_FIELDS = {("numerics", "time_step"): "per_sphere", ("numerics", "maxwell_dt_factor"): None,
-                ("numerics", "maxwell_in_solve"): False}
+                ("numerics", "maxwell_in_solve"): False,
+                ("hydrodynamics", "resistance"): "leading"}
 
 
 def _hash(data: Any) -> str:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .dashpots import _expand, _pair_weights
+from .dashpots import _expand, _pair_weights, arm_shift
 from .neighbours import chunk_bounds
 
 THETA = 1.0  # θ of θ_k = max(0, θ − 1/(dt g_k)) on the weighted blocks; 1: no sign change
@@ -168,8 +168,11 @@ def _pair_corrections(
         n0, n1, n2, s = table[p, 0], table[p, 1], table[p, 2], table[p, 3]
         wsi, wsj, _, _, _ = _pair_weights(mass, inertia, radius, group[i], group[j], i, j, s,
                                           weighting)
-        ci = _force_share(du, i, group[i], -1.0, radius[i], n0, n1, n2, s, wsi * cs, weights[i])
-        cj = _force_share(du, j, group[j], 1.0, radius[j], n0, n1, n2, s, wsj * cs, weights[j])
+        beta = arm_shift(table, p)  # the shear dashpot's lever arms a_i − β, a_j + β
+        ci = _force_share(du, i, group[i], -1.0, radius[i] - beta, n0, n1, n2, s, wsi * cs,
+                          weights[i])
+        cj = _force_share(du, j, group[j], 1.0, radius[j] + beta, n0, n1, n2, s, wsj * cs,
+                          weights[j])
         for c in range(3):
             balanced[p, c] = 0.5 * (ci[c] - cj[c])
             net[p, c] = ci[c] + cj[c]

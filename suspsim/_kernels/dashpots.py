@@ -9,7 +9,10 @@ shear coefficient [N s/m], c_r and c_t the rolling and twist coefficients [N m s
 an eighth column when the visco-elastic normal element joins the solve, its effective
 coefficient c_n = k_n dt/(2 (1 + k_n dt/ν_n)) [N s/m] along n; for frozen positions the
 kernel's dashpot forces and torques (the Maxwell force's velocity part for c_n) are exactly
-−D u, D = Σ_p D_p symmetric positive semi-definite.
+−D u, D = Σ_p D_p symmetric positive semi-definite. A correction pair law (docs/model.md
+§4.2) adds the arm shift β [m] in column 8 (tables of width 9, whose column 7 stays 0, or
+10 with c_n): its shear dashpot acts on v_t with the lever arms a_i − β and a_j + β, the
+sliding–rolling coupling K12 = β K11 of its shear–rolling block.
 
 Unknowns. u = (v_k, ω_k) for the free spheres (6 per sphere) and the top plate's y velocity:
 a top-glued sphere (group 2) moves with (0, u_plate, 0) and does not rotate, a bottom-glued
@@ -23,12 +26,20 @@ from .neighbours import add_chunks, chunk_bounds, ordered_sum
 
 EQUAL, MOBILITY = 0, 1  # weights f of the two spheres of a pair (docs/model.md §2)
 NORMAL = 7  # the column of c_n, when the table has it
+ARM = 8  # the column of the arm shift β, when the table has it
 
 
 @njit(cache=True, inline="always")
 def normal_coefficient(table, p):
     """c_n of pair p [N s/m], 0 when the table has no normal column."""
     return table[p, NORMAL] if table.shape[1] > NORMAL else 0.0
+
+
+@njit(cache=True, inline="always")
+def arm_shift(table, p):
+    """β of pair p [m]: its shear dashpot's lever arms are a_i − β and a_j + β (0, the
+    radii, when the table has no arm column)."""
+    return table[p, ARM] if table.shape[1] > ARM else 0.0
 
 
 @njit(cache=True, inline="always")
@@ -221,10 +232,13 @@ def _damping_blocks(table, li, lj, radius, mass, inertia, group, weighting, lo, 
         gi = group[i]
         gj = group[j]
         wsi, wsj, wri, wrj, wp = _pair_weights(mass, inertia, radius, gi, gj, i, j, s, weighting)
+        beta = arm_shift(table, p)
         if gi == 0:
-            _add_block(sums, i, -1.0, radius[i], n0, n1, n2, s, wsi * cs, wri * cr, wri * ct)
+            _add_block(sums, i, -1.0, radius[i] - beta, n0, n1, n2, s, wsi * cs, wri * cr,
+                       wri * ct)
         if gj == 0:
-            _add_block(sums, j, 1.0, radius[j], n0, n1, n2, s, wsj * cs, wrj * cr, wrj * ct)
+            _add_block(sums, j, 1.0, radius[j] + beta, n0, n1, n2, s, wsj * cs, wrj * cr,
+                       wrj * ct)
         plate += wp * cs * s * (1.0 - n1 * n1)
         if cn != 0.0:
             wni, wnj, wnp = _normal_weights(mass, gi, gj, i, j, weighting)
@@ -312,8 +326,9 @@ def _dashpot_product(table, li, lj, radius, group, u, up, lo, hi, out):
         gi = group[i]
         gj = group[j]
         n0, n1, n2, s = table[p, 0], table[p, 1], table[p, 2], table[p, 3]
-        ai = radius[i]
-        aj = radius[j]
+        beta = arm_shift(table, p)
+        ai = radius[i] - beta  # the shear dashpot's lever arms
+        aj = radius[j] + beta
         vi0, vi1, vi2, wi0, wi1, wi2 = system_velocity(u, up, gi, i)
         vj0, vj1, vj2, wj0, wj1, wj2 = system_velocity(u, up, gj, j)
         if cs != 0.0:
@@ -413,9 +428,12 @@ def _pair_dashpot_forces(table, li, lj, radius, group, u, up, out, lo, hi):
         d2 = vj2 - vi2
         dn = d0 * n0 + d1 * n1 + d2 * n2
         if cs != 0.0:
-            q0 = radius[i] * wi0 + radius[j] * wj0
-            q1 = radius[i] * wi1 + radius[j] * wj1
-            q2 = radius[i] * wi2 + radius[j] * wj2
+            beta = arm_shift(table, p)
+            ai = radius[i] - beta
+            aj = radius[j] + beta
+            q0 = ai * wi0 + aj * wj0
+            q1 = ai * wi1 + aj * wj1
+            q2 = ai * wi2 + aj * wj2
             out[p, 0] = cs * (s * (d0 - dn * n0) + n1 * q2 - n2 * q1)
             out[p, 1] = cs * (s * (d1 - dn * n1) + n2 * q0 - n0 * q2)
             out[p, 2] = cs * (s * (d2 - dn * n2) + n0 * q1 - n1 * q0)

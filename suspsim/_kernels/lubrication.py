@@ -11,10 +11,24 @@ from collections import namedtuple
 import numpy as np
 from numba import njit, prange
 
+from . import resistance as rs
 from .neighbours import add_pair_force, add_pair_torque, chunk_bounds, ordered_sum, pair_gap
 
 FRANKEL_ACRIVOS = 0
 JEFFREY_ONISHI = 1
+
+# The pair law (hydrodynamics.resistance, docs/model.md §4.2): the leading-order law of §4,
+# or a step of the two-sphere correction of resistance.py, whose step code is pair_law − 1.
+LEADING_LAW = 0
+REDUCED_RADIUS = 1  # step (a), resistance.LEADING
+LOGARITHMIC = 2  # step (b), resistance.LOGS
+FULL = 3  # step (c), resistance.CONSTANTS
+
+# Dashpot table columns beyond the first seven (_kernels/dashpots.py): c_n in column 7 of a
+# table of width 8 or 10; the arm shift β of a correction law in column 8 of a table of
+# width 9 or 10 (width 9: column 7 stays 0, the normal element is not in the solve).
+NORMAL_COLUMN = 7
+ARM_COLUMN = 8
 
 # The parameters of the lubrication kernels, one record (physics.lubrication builds it once
 # from the run spec: LubricationParams.kernel). Names and units as in the configuration:
@@ -23,10 +37,11 @@ JEFFREY_ONISHI = 1
 # h ≥ cutoff·a get nothing (and F reset; inf for the triangulation's pairs); normal, shear,
 # rolling, twist: the switches; shear_model: FRANKEL_ACRIVOS or JEFFREY_ONISHI;
 # rolling_coefficient: the leading coefficient of c_r; deflected_gap: ν_n at h − F/k_n
-# instead of h.
+# instead of h; pair_law: LEADING_LAW (default) or a step of the correction law.
 LubricationKernel = namedtuple("LubricationKernel", (
     "stiffness", "viscosity", "roughness", "offset_mode", "min_gap", "cutoff", "normal",
-    "shear", "rolling", "twist", "shear_model", "rolling_coefficient", "deflected_gap"))
+    "shear", "rolling", "twist", "shear_model", "rolling_coefficient", "deflected_gap",
+    "pair_law"), defaults=(LEADING_LAW,))
 
 
 @njit(cache=True, inline="always")
@@ -69,6 +84,36 @@ def twist_coefficient(eta, a, he):
     return math.pi * eta * a * a * he * math.log(a / he)
 
 
+@njit(cache=True, inline="always")
+def dashpot_of(prm, ai, aj, a, h_nu):
+    """The dashpot of the Maxwell normal element [N s/m] at the gap h_nu: ν_n of the
+    leading law, or the correction law's squeeze k_n (0 from h = a on)."""
+    if prm.pair_law == LEADING_LAW:
+        return normal_coefficient(prm.viscosity, a, h_nu)
+    return rs.squeeze(h_nu, ai, aj, prm.viscosity, prm.pair_law - 1)
+
+
+@njit(cache=True, inline="always")
+def correction_dashpots(prm, ai, aj, a, he, s):
+    """(c_s [N s/m], β [m], c_r, c_t [N m s]) of a correction law (prm.pair_law ≠ LEADING_LAW)
+    in the leading law's form: the shear dashpot c_s = s K11 on v_t with the lever arms
+    a_i − β, a_j + β (β = K12/K11: the sliding–rolling coupling), the rolling dashpot
+    c_r = K22 − K12²/K11 (the Schur complement, ≥ 0 as K is positive semi-definite; floored
+    at 0 against rounding), the twist k_t at step (c) and the leading law's c_t before it
+    (the correction has no twist term below O(1)). Switched-off terms give 0; without the
+    shear or the rolling there is no coupling (β = 0, c_r = K22). s = A/d."""
+    k11, k12, k22, kt = rs.tangential(he, ai, aj, prm.viscosity, prm.pair_law - 1)
+    cs = s * k11 if prm.shear else 0.0
+    beta = 0.0
+    if prm.shear and prm.rolling and k11 > 0.0:
+        beta = k12 / k11
+    cr = max(k22 - beta * k12, 0.0) if prm.rolling else 0.0
+    ct = 0.0
+    if prm.twist:
+        ct = kt if prm.pair_law == FULL else twist_coefficient(prm.viscosity, a, he)
+    return cs, beta, cr, ct
+
+
 @njit(cache=True)
 def lubrication(
     x, v, omega, radius, li, lj, f_normal, f_pair, length, width,
@@ -84,7 +129,8 @@ def lubrication(
     table: optional [p, 7] or [p, 8], receives each pair's dashpots (n0, n1, n2, A/d, c_s,
     c_r, c_t) and, with an eighth column, the normal element's velocity coefficient
     c_n = k_n dt/(2 (1 + k_n dt/ν_n)); zeros for a pair beyond the cutoff (the implicit
-    update's dashpot matrix, _kernels/dashpots.py).
+    update's dashpot matrix, _kernels/dashpots.py). A correction law (prm.pair_law) takes
+    [p, 9] or, with c_n, [p, 10]: the arm shift β in column 8 (ARM_COLUMN).
     Returns the number of pairs whose gap was floored at h_min.
     """
     return _lubrication(
@@ -167,32 +213,46 @@ def _lubrication(
             h_nu = he
             if prm.deflected_gap:
                 h_nu = effective_gap(h - f_normal[p] / kn, eps, h_min, prm.offset_mode)
-            nu = normal_coefficient(prm.viscosity, a, h_nu)
-            # backward Euler of dF/dt = k_n (v − F/ν): stable for any k_n dt/ν
-            fn = (f_normal[p] + kn * vn * dt) / (1.0 + kn * dt / nu)
-            if table is not None and table.shape[1] > 7:
-                # its velocity part for the implicit solve, at the mean of the old and the
-                # new velocity: dF/dΔv = k_n dt/(2 (1 + k_n dt/ν)) (docs/model.md §2)
-                table[p, 7] = 0.5 * kn * dt / (1.0 + kn * dt / nu)
+            nu = dashpot_of(prm, ai, aj, a, h_nu)
+            fn = 0.0  # no dashpot (a correction law beyond h = a): the force relaxes at once
+            if nu > 0.0:
+                # backward Euler of dF/dt = k_n (v − F/ν): stable for any k_n dt/ν
+                fn = (f_normal[p] + kn * vn * dt) / (1.0 + kn * dt / nu)
+                if table is not None and (table.shape[1] == 8 or table.shape[1] == 10):
+                    # its velocity part for the implicit solve, at the mean of the old and the
+                    # new velocity: dF/dΔv = k_n dt/(2 (1 + k_n dt/ν)) (docs/model.md §2)
+                    table[p, NORMAL_COLUMN] = 0.5 * kn * dt / (1.0 + kn * dt / nu)
             f_normal[p] = fn
             add_pair_force(force, i, j, fn * n0, fn * n1, fn * n2)
             f_pair[p, 0, 0] = fn * n0
             f_pair[p, 0, 1] = fn * n1
             f_pair[p, 0, 2] = fn * n2
+        s = big_a / d
+        cs = 0.0
+        cr = 0.0
+        ct = 0.0
+        beta = 0.0
+        if prm.pair_law != LEADING_LAW:
+            cs, beta, cr, ct = correction_dashpots(prm, ai, aj, a, he, s)
+            if table is not None and table.shape[1] > ARM_COLUMN:
+                table[p, ARM_COLUMN] = beta
         if table is not None:
             table[p, 0] = n0
             table[p, 1] = n1
             table[p, 2] = n2
             table[p, 3] = big_a / d
         if prm.shear:
-            cs = shear_coefficient(prm.viscosity, a, he, prm.shear_model)
+            if prm.pair_law == LEADING_LAW:
+                cs = shear_coefficient(prm.viscosity, a, he, prm.shear_model)
             if table is not None:
                 table[p, 4] = cs
-            # objective tangential velocity: A/(A + h) Δv_t − (a_i ω_i + a_j ω_j) × n
-            s = big_a / d
-            w0 = ai * omega[i, 0] + aj * omega[j, 0]
-            w1 = ai * omega[i, 1] + aj * omega[j, 1]
-            w2 = ai * omega[i, 2] + aj * omega[j, 2]
+            # objective tangential velocity: A/(A + h) Δv_t − (a_i ω_i + a_j ω_j) × n, with
+            # the arms a_i − β, a_j + β of a correction law's coupling (β = 0: the law of §4)
+            arm_i = ai - beta
+            arm_j = aj + beta
+            w0 = arm_i * omega[i, 0] + arm_j * omega[j, 0]
+            w1 = arm_i * omega[i, 1] + arm_j * omega[j, 1]
+            w2 = arm_i * omega[i, 2] + arm_j * omega[j, 2]
             f0 = cs * (s * (dv0 - vn * n0) - (w1 * n2 - w2 * n1))
             f1 = cs * (s * (dv1 - vn * n1) - (w2 * n0 - w0 * n2))
             f2 = cs * (s * (dv2 - vn * n2) - (w0 * n1 - w1 * n0))
@@ -204,15 +264,16 @@ def _lubrication(
             c0 = (n1 * f2 - n2 * f1) / s
             c1 = (n2 * f0 - n0 * f2) / s
             c2 = (n0 * f1 - n1 * f0) / s
-            add_pair_torque(torque, i, j, ai, aj, c0, c1, c2)
+            add_pair_torque(torque, i, j, arm_i, arm_j, c0, c1, c2)
         if (prm.rolling or prm.twist) and he < a:
             dw0 = omega[i, 0] - omega[j, 0]
             dw1 = omega[i, 1] - omega[j, 1]
             dw2 = omega[i, 2] - omega[j, 2]
             wn = dw0 * n0 + dw1 * n1 + dw2 * n2
-            cr = (rolling_coefficient(prm.viscosity, a, he, prm.rolling_coefficient)
-                  if prm.rolling else 0.0)
-            ct = twist_coefficient(prm.viscosity, a, he) if prm.twist else 0.0
+            if prm.pair_law == LEADING_LAW:
+                cr = (rolling_coefficient(prm.viscosity, a, he, prm.rolling_coefficient)
+                      if prm.rolling else 0.0)
+                ct = twist_coefficient(prm.viscosity, a, he) if prm.twist else 0.0
             if table is not None:
                 table[p, 5] = cr
                 table[p, 6] = ct
@@ -256,15 +317,21 @@ def lubrication_limits(x, radius, li, lj, length, width, prm, dt, k_film, c_tran
             kn = prm.stiffness * 2.0 * ai * aj / big_a
             k_film[i] += kn
             k_film[j] += kn
-            ct += min(normal_coefficient(prm.viscosity, a, he), kn * dt)
-        cs = shear_coefficient(prm.viscosity, a, he, prm.shear_model) if prm.shear else 0.0
+            ct += min(dashpot_of(prm, ai, aj, a, he), kn * dt)
+        cs = 0.0
+        beta = 0.0
+        if prm.pair_law == LEADING_LAW:
+            cs = shear_coefficient(prm.viscosity, a, he, prm.shear_model) if prm.shear else 0.0
+            if prm.rolling:
+                cr += rolling_coefficient(prm.viscosity, a, he, prm.rolling_coefficient)
+            if prm.twist:
+                cr += twist_coefficient(prm.viscosity, a, he)
+        else:
+            cs, beta, c_roll, c_twist = correction_dashpots(prm, ai, aj, a, he, big_a / d)
+            cr += c_roll + c_twist
         ct += cs
-        if prm.rolling:
-            cr += rolling_coefficient(prm.viscosity, a, he, prm.rolling_coefficient)
-        if prm.twist:
-            cr += twist_coefficient(prm.viscosity, a, he)
         c_trans[i] += ct
         c_trans[j] += ct
         g = d / big_a
-        c_rot[i] += cs * (ai * g) ** 2 + cr
-        c_rot[j] += cs * (aj * g) ** 2 + cr
+        c_rot[i] += cs * ((ai - beta) * g) ** 2 + cr
+        c_rot[j] += cs * ((aj + beta) * g) ** 2 + cr

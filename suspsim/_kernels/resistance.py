@@ -173,27 +173,43 @@ def constants(lam):
     """The ten O(1) constants [10] (columns of _CONSTANTS) at the size ratio λ = a_2/a_1:
     cubic Lagrange interpolation in ln λ. λ must lie in [1/10, 10], the table's range (the
     near-field forms need ξ ≪ min(λ, 1/λ); the joins below are checked for [1/4, 4])."""
+    return np.array(_constants(lam))
+
+
+@njit(cache=True)
+def _constants(lam):
+    """constants(λ) as a tuple of ten floats (no allocation: the engine's pair loop)."""
     if not 0.1 * (1.0 - 1e-12) <= lam <= 10.0 * (1.0 + 1e-12):
         raise ValueError("size ratio a_j/a_i outside [1/10, 10]")
     n = _CONSTANTS.shape[0]
     x = (math.log(lam) + _LN_LAMBDA_MAX) / (2.0 * _LN_LAMBDA_MAX) * (n - 1)
     x = min(max(x, 0.0), n - 1.0)
     i0 = min(max(int(x) - 1, 0), n - 4)  # x ≥ 0: int is the floor
-    out = np.zeros(_CONSTANTS.shape[1])
+    c0 = c1 = c2 = c3 = c4 = c5 = c6 = c7 = c8 = c9 = 0.0
     for k in range(4):
         w = 1.0
         for m in range(4):
             if m != k:
                 w *= (x - (i0 + m)) / (k - m)
-        out += w * _CONSTANTS[i0 + k]
-    return out
+        row = _CONSTANTS[i0 + k]
+        c0 += w * row[0]
+        c1 += w * row[1]
+        c2 += w * row[2]
+        c3 += w * row[3]
+        c4 += w * row[4]
+        c5 += w * row[5]
+        c6 += w * row[6]
+        c7 += w * row[7]
+        c8 += w * row[8]
+        c9 += w * row[9]
+    return c0, c1, c2, c3, c4, c5, c6, c7, c8, c9
 
 
 @njit(cache=True)
 def _sphere_one(xi, lam, step, weight):
     """The correction scalars normalised by sphere 1, at ratio λ, up to `step`, the O(1)
     terms (minus the one-body values) multiplied by `weight` (1 but in a join):
-    (X11A, X12A, Y11A, Y12A, Y11B, Y12B, Y11C, Y12C, X11C, X12C). Coefficients g_k:
+    (X11A, X12A, Y11A, Y12A, Y11B, Y12B, Y11C, Y12C, X11C, X12C), a tuple. Coefficients g_k:
     Jeffrey & Onishi 1984 eqs. 3.17, 4.16, 5.6, 7.10, corrected by Townsend 2018."""
     lg = math.log(1.0 / xi)
     p1 = 1.0 + lam
@@ -223,16 +239,14 @@ def _sphere_one(xi, lam, step, weight):
         yc11 += yc3 * xi * lg
         yc12 += yc5 * xi * lg
         xc -= xc3 * xi * lg
-    out = np.array([xa, -xa, ya, -ya, yb, -yb, yc11, yc12, xc, -xc])
     if step >= CONSTANTS and weight > 0.0:
-        c = constants(lam)
+        c = _constants(lam)
         # minus the one-body resistances (1 on the diagonal of A and C)
-        c[0] -= 1.0
-        c[2] -= 1.0
-        c[6] -= 1.0
-        c[8] -= 1.0
-        out += weight * c
-    return out
+        return (xa + weight * (c[0] - 1.0), -xa + weight * c[1], ya + weight * (c[2] - 1.0),
+                -ya + weight * c[3], yb + weight * c[4], -yb + weight * c[5],
+                yc11 + weight * (c[6] - 1.0), yc12 + weight * c[7], xc + weight * (c[8] - 1.0),
+                -xc + weight * c[9])
+    return xa, -xa, ya, -ya, yb, -yb, yc11, yc12, xc, -xc
 
 
 @njit(cache=True)
@@ -423,3 +437,88 @@ def pair_forces(n, d, ai, aj, dv, omega_i, omega_j, kn, k11, k12, k22, kt):
     torque_i = ai * ngt - ngr - kt * wn * n
     torque_j = aj * ngt + ngr + kt * wn * n
     return force_i, torque_i, torque_j
+
+
+# -- the engine's path: the same coefficients, allocation-free, with the engine's join ------
+
+# The join the engine uses (hydrodynamics.resistance, docs/model.md §4.2): each coefficient
+# is the expansion up to ξ = ENGINE_XI_JOIN, joined to 0 at ξ = ENGINE_XI_CUT (h = a, where
+# the logarithms change sign and the law above's rolling and twist stop too).
+ENGINE_XI_JOIN = 0.5
+ENGINE_XI_CUT = 1.0
+
+
+@njit(cache=True)
+def squeeze(h, ai, aj, eta, step):
+    """squeeze_coefficient(h, ai, aj, eta, step, ENGINE_XI_JOIN, ENGINE_XI_CUT) [N s/m],
+    computed without arrays (the per-pair call of the lubrication kernel)."""
+    xi = 2.0 * h / (ai + aj)
+    w = window(xi, ENGINE_XI_JOIN, ENGINE_XI_CUT)
+    if w == 0.0:
+        return 0.0
+    lam = aj / ai
+    one = _sphere_one(xi, lam, step, 1.0)
+    two = _sphere_one(xi, 1.0 / lam, step, 1.0)
+    return w * 6.0 * math.pi * eta * ai * (one[0] + lam * two[0] - 2.0 * one[1]) / 4.0
+
+
+@njit(cache=True)
+def tangential(h, ai, aj, eta, step):
+    """(K11 [N s/m], K12 [N s], K22 [N m s], k_t [N m s]): shear_rolling_coefficients and
+    twist_coefficient with the engine's join (ENGINE_XI_JOIN, ENGINE_XI_CUT), computed
+    without arrays; the projection K = Qᵀ R̂ Q of _tangential_raw written out."""
+    xi = 2.0 * h / (ai + aj)
+    w = window(xi, ENGINE_XI_JOIN, ENGINE_XI_CUT)
+    if w == 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    lam = aj / ai
+    wc = window(xi, CONSTANTS_JOIN, CONSTANTS_CUT)
+    one = _sphere_one(xi, lam, step, wc)
+    two = _sphere_one(xi, 1.0 / lam, step, wc)
+    a = 0.5 * (ai + aj)
+    fa = 6.0 * math.pi * eta * ai
+    fb = 4.0 * math.pi * eta * ai**2 / a
+    fc = 8.0 * math.pi * eta * ai**3 / (a * a)
+    # R̂ = S⁻¹ R S⁻¹ on (U_1, U_2, a Ω_1, a Ω_2) (tangential_matrix, scalars' entries)
+    r00 = fa * one[2]
+    r01 = fa * one[3]
+    r11 = fa * lam * two[2]
+    r02 = -fb * one[4]
+    r03 = -fb * (-lam**2 * two[5])
+    r12 = -fb * one[5]
+    r13 = -fb * (-lam**2 * two[4])
+    r22 = fc * one[6]
+    r23 = fc * one[7]
+    r33 = fc * lam**3 * two[6]
+    # P̂ = P S⁻¹: rows (−s, s, −a_1/a, −a_2/a) and (0, 0, 1/a, −1/a); Q = P̂ᵀ (P̂ P̂ᵀ)⁻¹
+    s = 2.0 / (2.0 + xi)
+    p00, p01, p02, p03 = -s, s, -ai / a, -aj / a
+    p12, p13 = 1.0 / a, -1.0 / a
+    m00 = p00 * p00 + p01 * p01 + p02 * p02 + p03 * p03
+    m01 = p02 * p12 + p03 * p13
+    m11 = p12 * p12 + p13 * p13
+    det = m00 * m11 - m01 * m01
+    q00, q01 = p00 * m11 / det, -p00 * m01 / det
+    q10, q11 = p01 * m11 / det, -p01 * m01 / det
+    q20, q21 = (p02 * m11 - p12 * m01) / det, (-p02 * m01 + p12 * m00) / det
+    q30, q31 = (p03 * m11 - p13 * m01) / det, (-p03 * m01 + p13 * m00) / det
+    # R̂ Q, column by column, then Qᵀ (R̂ Q)
+    t00 = r00 * q00 + r01 * q10 + r02 * q20 + r03 * q30
+    t10 = r01 * q00 + r11 * q10 + r12 * q20 + r13 * q30
+    t20 = r02 * q00 + r12 * q10 + r22 * q20 + r23 * q30
+    t30 = r03 * q00 + r13 * q10 + r23 * q20 + r33 * q30
+    t01 = r00 * q01 + r01 * q11 + r02 * q21 + r03 * q31
+    t11 = r01 * q01 + r11 * q11 + r12 * q21 + r13 * q31
+    t21 = r02 * q01 + r12 * q11 + r22 * q21 + r23 * q31
+    t31 = r03 * q01 + r13 * q11 + r23 * q21 + r33 * q31
+    k11 = q00 * t00 + q10 * t10 + q20 * t20 + q30 * t30
+    k12 = 0.5 * (q00 * t01 + q10 * t11 + q20 * t21 + q30 * t31
+                 + q01 * t00 + q11 * t10 + q21 * t20 + q31 * t30)
+    k22 = q01 * t01 + q11 * t11 + q21 * t21 + q31 * t31
+    kt = 0.0
+    if step >= CONSTANTS:
+        # the twist's O(1) terms have weight 1 (twist_coefficient)
+        o1 = _sphere_one(xi, lam, step, 1.0)
+        o2 = _sphere_one(xi, 1.0 / lam, step, 1.0)
+        kt = w * 8.0 * math.pi * eta * ai**3 * (o1[8] + lam**3 * o2[8] - 2.0 * o1[9]) / 4.0
+    return w * k11, w * k12, w * k22, kt

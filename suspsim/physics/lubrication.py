@@ -30,6 +30,11 @@ from .contact import ContactLaw
 from .term import Dashpots, PairForces, Springs, TermBase
 
 
+# hydrodynamics.resistance → the kernel record's pair_law (docs/model.md §4.2)
+PAIR_LAWS = {"leading": kl.LEADING_LAW, "reduced_radius": kl.REDUCED_RADIUS,
+             "logarithmic": kl.LOGARITHMIC, "full": kl.FULL}
+
+
 @dataclass(frozen=True)
 class LubricationParams:
     """Kernel parameters: η [Pa s], switches, models and the pair selection (the cut-off
@@ -42,6 +47,7 @@ class LubricationParams:
     twist: bool = True
     shear_model: str = "frankel_acrivos"
     rolling_coefficient: float = 0.6
+    resistance: str = "leading"
     min_gap: float = 0.01
     deflected_gap: bool = False
     pairs: str = "delaunay"
@@ -62,7 +68,7 @@ class LubricationParams:
             shear_model=(kl.JEFFREY_ONISHI if self.shear_model == "jeffrey_onishi"
                          else kl.FRANKEL_ACRIVOS),
             rolling_coefficient=float(self.rolling_coefficient),
-            deflected_gap=bool(self.deflected_gap))
+            deflected_gap=bool(self.deflected_gap), pair_law=PAIR_LAWS[self.resistance])
 
     @classmethod
     def from_config(cls, cfg, rates) -> LubricationParams | None:
@@ -75,7 +81,8 @@ class LubricationParams:
         return cls(
             viscosity=rates.viscosity, normal=hydro.normal, shear=hydro.shear,
             rolling=hydro.rolling, twist=hydro.twist, shear_model=hydro.shear_model,
-            rolling_coefficient=hydro.rolling_coefficient, min_gap=hydro.min_gap,
+            rolling_coefficient=hydro.rolling_coefficient, resistance=hydro.resistance,
+            min_gap=hydro.min_gap,
             deflected_gap=hydro.maxwell_gap == "deflected", pairs=hydro.pairs,
             cutoff=hydro.cutoff, remesh_displacement=hydro.remesh_displacement,
         )
@@ -86,7 +93,8 @@ class LubricationParams:
     def describe(self) -> str:
         """The terms that are on and the pair selection, in words (dataset attribute)."""
         on = [t for t in ("normal", "shear", "rolling", "twist") if getattr(self, t)]
-        return ", ".join(on) + f" lubrication; pairs: {self.pairs}"
+        law = "" if self.resistance == "leading" else f"; pair law: {self.resistance}"
+        return ", ".join(on) + f" lubrication; pairs: {self.pairs}" + law
 
 
 class Lubrication(TermBase):
@@ -168,8 +176,12 @@ class Lubrication(TermBase):
         return True
 
     def _new_table(self, pairs: int) -> np.ndarray:
-        """[pairs, 7] or, with the normal element claimed, [pairs, 8] (Dashpots)."""
-        return np.zeros((pairs, 8 if self.claimed_normal else 7))
+        """[pairs, 7] or, with the normal element claimed, [pairs, 8] (Dashpots); a
+        correction pair law adds its arm column (two more: kl.ARM_COLUMN)."""
+        width = 8 if self.claimed_normal else 7
+        if self.kernel.pair_law != kl.LEADING_LAW:
+            width += 2
+        return np.zeros((pairs, width))
 
     def dashpots(self, sim) -> Dashpots:
         return Dashpots(self.li, self.lj, self.table)
