@@ -302,7 +302,7 @@ def lubrication_limits(x, radius, li, lj, length, width, prm, dt, k_film, c_tran
     for p in range(li.shape[0]):
         i = li[p]
         j = lj[p]
-        dx, dy, dz, d, h = pair_gap(x, radius, i, j, length, width)
+        _, _, _, d, h = pair_gap(x, radius, i, j, length, width)
         ai = radius[i]
         aj = radius[j]
         big_a = ai + aj

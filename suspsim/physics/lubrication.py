@@ -29,7 +29,6 @@ from ..threads import call
 from .contact import ContactLaw
 from .term import Dashpots, PairForces, Springs, TermBase
 
-
 # hydrodynamics.resistance → the kernel record's pair_law (docs/model.md §4.2)
 PAIR_LAWS = {"leading": kl.LEADING_LAW, "reduced_radius": kl.REDUCED_RADIUS,
              "logarithmic": kl.LOGARITHMIC, "full": kl.FULL}

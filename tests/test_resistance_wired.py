@@ -1,0 +1,350 @@
+"""The correction pair law as the engine runs it (hydrodynamics.resistance, docs/model.md
+§4.2): the running kernel's coefficients are resistance.py's, its forces are the reference
+block law's, pairs balance, dissipate and get nothing for rigid motions, the implicit
+solve's dashpot matrix is the explicit kernel's, and backward Euler conserves momentum."""
+
+import math
+
+import numpy as np
+import pytest
+
+from suspsim._kernels import dashpots as kd
+from suspsim._kernels import lubrication as kl
+from suspsim._kernels import resistance as rs
+from suspsim.config import ConfigError, Material, RunConfig
+from suspsim.engine import PlateControl, Simulation
+from suspsim.integrators import IntegratorParams, make_integrator
+from suspsim.physics.contact import ContactLaw, Contacts
+from suspsim.physics.lubrication import PAIR_LAWS, Lubrication, LubricationParams
+from suspsim.state import State
+from suspsim.testing import two_spheres
+
+LAW = ContactLaw.from_material(Material(roughness=0.01, roughness_mode="threshold"))
+ETA = 98.0  # [Pa s]
+SKIN = 0.005  # Verlet skin [m]
+STEPS = {"reduced_radius": rs.LEADING, "logarithmic": rs.LOGS, "full": rs.CONSTANTS}
+JOIN, CUT = 0.5, 1.0  # the engine's join, as documented
+
+
+def params(resistance, eta=ETA, **kw):
+    kw = {"pairs": "cutoff", "cutoff": 1.5, **kw}
+    return LubricationParams(viscosity=eta, resistance=resistance, **kw)
+
+
+def reference(h, ai, aj, resistance):
+    """(ν_n, K11, K12, K22, k_t) from resistance.py's array functions; steps (a) and (b)
+    keep the leading law's twist."""
+    step = STEPS[resistance]
+    kn = rs.squeeze_coefficient(h, ai, aj, ETA, step, JOIN, CUT)
+    k11, k12, k22 = rs.shear_rolling_coefficients(h, ai, aj, ETA, step, JOIN, CUT)
+    if step == rs.CONSTANTS:
+        kt = rs.twist_coefficient(h, ai, aj, ETA, step, JOIN, CUT)
+    else:
+        kt = kl.twist_coefficient(ETA, 0.5 * (ai + aj), h)
+    return kn, k11, k12, k22, kt
+
+
+def one_call(s, prm, table=None, dt=1e-6, f_normal=None):
+    """One kernel evaluation on pair (0, 1): force, torque [2, 3], f_normal [1]."""
+    force, torque = np.zeros((2, 3)), np.zeros((2, 3))
+    f_normal = np.zeros(1) if f_normal is None else f_normal
+    args = (s.x, s.v, s.omega, s.radius, np.array([0]), np.array([1]), f_normal,
+            np.zeros((1, 2, 3)), s.length, s.width, prm, dt, force, torque)
+    kl.lubrication(*args) if table is None else kl.lubrication(*args, table)
+    return force, torque, f_normal
+
+
+def moving_pair(ai, aj, h, rng):
+    s = two_spheres(ai, aj, gap=h, normal=rng.normal(size=3))
+    s.v[:] = rng.normal(0, 0.01, (2, 3))
+    s.omega[:] = rng.normal(0, 1.0, (2, 3))
+    return s
+
+
+@pytest.mark.parametrize("resistance", list(STEPS))
+@pytest.mark.parametrize("ratio", [1.0, 2.0, 0.5])
+@pytest.mark.parametrize("xi", [0.02, 0.1, 0.3, 0.7])
+def test_running_kernel_takes_resistance_coefficients(resistance, ratio, xi):
+    """The table of the running kernel (claimed normal element: width 10) holds c_s = s K11,
+    β = K12/K11, c_r = K22 − K12²/K11, c_t and c_n of the Maxwell element with resistance.py's
+    squeeze as its dashpot; the normal force of one step from F = 0 is k vn dt/(1 + k dt/ν)."""
+    ai = 0.02
+    aj = ratio * ai
+    a = 0.5 * (ai + aj)
+    h = xi * a
+    s = moving_pair(ai, aj, h, np.random.default_rng(1))
+    prm = params(resistance).kernel(LAW)
+    table = np.zeros((1, 10))
+    dt = 1e-6
+    _, _, f_normal = one_call(s, prm, table, dt)
+    nu, k11, k12, k22, kt = reference(h, ai, aj, resistance)
+    d = np.linalg.norm(s.x[1] - s.x[0])
+    n = (s.x[1] - s.x[0]) / d
+    sc = (ai + aj) / d
+    rel = 1e-12
+    assert table[0, 4] == pytest.approx(sc * k11, rel=rel)
+    assert table[0, kd.ARM] == pytest.approx(k12 / k11, rel=rel, abs=1e-15 * a)
+    assert table[0, 5] == pytest.approx(k22 - k12**2 / k11, rel=1e-9)
+    assert table[0, 6] == pytest.approx(kt, rel=rel)
+    kn = LAW.stiffness * 2 * ai * aj / (ai + aj)
+    vn = (s.v[1] - s.v[0]) @ n
+    assert f_normal[0] == pytest.approx(kn * vn * dt / (1 + kn * dt / nu), rel=rel)
+    assert table[0, kd.NORMAL] == pytest.approx(0.5 * kn * dt / (1 + kn * dt / nu), rel=rel)
+    if ratio == 1.0:
+        assert abs(table[0, kd.ARM]) < 1e-12 * a  # no coupling for equal spheres
+    else:
+        assert abs(table[0, kd.ARM]) > 1e-3 * a
+
+
+@pytest.mark.parametrize("resistance", list(STEPS))
+def test_kernel_forces_are_the_reference_block_law(resistance):
+    """Dashpots only (normal force off): the kernel's forces and torques are
+    resistance.pair_forces with the reference coefficients (the coupling K12 included)."""
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        ai = 0.02
+        aj = ai * rng.choice([1.0, 2.0, 0.5, 1.7])
+        a = 0.5 * (ai + aj)
+        h = a * rng.uniform(0.01, 0.95)
+        s = moving_pair(ai, aj, h, rng)
+        force, torque, _ = one_call(s, params(resistance, normal=False).kernel(LAW))
+        _, k11, k12, k22, kt = reference(h, ai, aj, resistance)
+        d = np.linalg.norm(s.x[1] - s.x[0])
+        n = (s.x[1] - s.x[0]) / d
+        fi, ti, tj = rs.pair_forces(n, d, ai, aj, s.v[1] - s.v[0], s.omega[0], s.omega[1],
+                                    0.0, k11, k12, k22, kt)
+        scale = np.abs(fi).max()
+        np.testing.assert_allclose(force[0], fi, rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(force[1], -fi, rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(torque[0], ti, rtol=0, atol=1e-10 * scale * a)
+        np.testing.assert_allclose(torque[1], tj, rtol=0, atol=1e-10 * scale * a)
+
+
+def pair_matrix(s, prm):
+    """D [12, 12] of the kernel's dashpots (normal force off) for pair (0, 1), column by
+    column from unit velocities: force and torque are −D u."""
+    dash = prm._replace(normal=False)
+    out = np.zeros((12, 12))
+    for col in range(12):
+        v, w = np.zeros((2, 3)), np.zeros((2, 3))
+        (v if col % 6 < 3 else w)[col // 6, col % 3] = 1.0
+        s2 = State.from_spheres(s.x, s.radius, 2500.0, s.length, s.width, 1.0)
+        s2.v[:], s2.omega[:] = v, w
+        force, torque, _ = one_call(s2, dash)
+        out[:, col] = -np.concatenate((force, torque), axis=1).ravel()
+    return out
+
+
+@pytest.mark.parametrize("resistance", ["leading", *STEPS])
+@pytest.mark.parametrize("ratio", [1.0, 2.0, 1 / 2.33])
+def test_pair_balances_dissipates_and_spares_rigid_motion(resistance, ratio):
+    """At every gap from 0.001 a to 1.2 a (through the join and beyond h = a): forces equal
+    and opposite, no net torque about the origin, D symmetric positive semi-definite (the
+    power −uᵀ D u ≤ 0), and D annihilates the rigid motions of the pair."""
+    rng = np.random.default_rng(3)
+    ai = 0.02
+    aj = ratio * ai
+    a = 0.5 * (ai + aj)
+    for xi in np.concatenate((np.geomspace(1e-3, 0.4, 12), np.linspace(0.45, 1.2, 10))):
+        s = moving_pair(ai, aj, xi * a, rng)
+        prm = params(resistance).kernel(LAW)
+        force, torque, _ = one_call(s, prm, f_normal=np.array([1e-3]))
+        scale = np.abs(force).max()
+        if resistance != "leading":
+            assert (scale > 0) == (xi < 1)  # nothing acts from h = a on
+        np.testing.assert_allclose(force[0], -force[1], rtol=0, atol=1e-13 * scale)
+        net = torque.sum(axis=0) + np.cross(s.x[0], force[0]) + np.cross(s.x[1], force[1])
+        assert np.abs(net).max() <= 1e-12 * scale * np.abs(s.x).max()
+        d = pair_matrix(s, prm)
+        big = np.abs(d).max()
+        np.testing.assert_allclose(d, d.T, atol=1e-12 * big)
+        assert np.linalg.eigvalsh(0.5 * (d + d.T)).min() >= -1e-12 * big
+        # rigid motions: a translation and a rotation about the origin
+        for spin in np.eye(3):
+            u = np.concatenate([np.concatenate((np.cross(spin, x), spin)) for x in s.x])
+            assert np.abs(d @ u).max() <= 1e-10 * big * np.abs(u).max()
+        for vel in np.eye(3):
+            u = np.tile(np.concatenate((vel, np.zeros(3))), 2)
+            assert np.abs(d @ u).max() <= 1e-12 * big
+
+
+def separated_cluster(n, seed, ball=0.09, radius=0.025, gap=0.002):
+    """n spheres (radii radius·[0.6, 1.4]) at least `gap` apart in a cube of half-side
+    `ball` [m]: lubrication without contacts; random velocities and spins."""
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(0.6 * radius, 1.4 * radius, n)
+    x = []
+    for k in range(n):
+        for _ in range(100_000):
+            p = 0.5 + rng.uniform(-ball, ball, 3)
+            if all(np.linalg.norm(p - q) > r[k] + r[m] + gap for m, q in enumerate(x)):
+                x.append(p)
+                break
+    s = State.from_spheres(np.array(x), r, 2500.0, 1.0, 1.0, 1.0)
+    s.v[:] = rng.normal(0, 0.01, (n, 3))
+    s.omega[:] = rng.normal(0, 1.0, (n, 3))
+    return s
+
+
+def simulation(s, lub, scheme, maxwell=False):
+    return Simulation(s, Contacts(LAW, SKIN), PlateControl(pressure=1.0, servo_speed=0.0),
+                      terms=(lub,), integrator=make_integrator(
+                          IntegratorParams(scheme, 1e-8, maxwell=maxwell)))
+
+
+def kernel_matrix(s, lub):
+    """D [6n, 6n] of the explicit kernel (normal force off), column by column."""
+    n = s.n
+    out = np.zeros((6 * n, 6 * n))
+    dash = lub.kernel._replace(normal=False, deflected_gap=False)
+    for k in range(n):
+        for c in range(6):
+            v, w = np.zeros((n, 3)), np.zeros((n, 3))
+            (v if c < 3 else w)[k, c % 3] = 1.0
+            force, torque = np.zeros((n, 3)), np.zeros((n, 3))
+            kl.lubrication(s.x, v, w, s.radius, lub.li, lub.lj, np.zeros(len(lub.li)),
+                           np.zeros((len(lub.li), 2, 3)), s.length, s.width, dash, 1e-4,
+                           force, torque)
+            out[:, 6 * k + c] = -np.concatenate((force, torque), axis=1).ravel()
+    return out
+
+
+@pytest.mark.parametrize("resistance", list(STEPS))
+def test_implicit_dashpot_matrix_is_the_explicit_kernels(resistance):
+    """The table the kernel fills (with the arm column) gives the implicit solve's product
+    D u = the explicit kernel's −(force, torque) at any u, and the weighted self blocks
+    bound D (EQUAL and MOBILITY weights), as for the leading law."""
+    s = separated_cluster(10, 4, ball=0.06, gap=0.0005)
+    lub = Lubrication(params(resistance, normal=False), LAW)
+    sim = simulation(s, lub, "implicit")
+    sim.compute_forces()
+    assert lub.table.shape[1] == 9 and np.abs(lub.table[:, kd.ARM]).max() > 0
+    d = kernel_matrix(s, lub)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        u = rng.normal(size=(s.n, 6))
+        out = np.zeros((s.n, 6))
+        kd.dashpot_product(lub.table, lub.li, lub.lj, s.radius, s.group, u, 0.0, out)
+        np.testing.assert_allclose(out.ravel(), d @ u.ravel(), rtol=0,
+                                   atol=1e-10 * np.abs(d).max() * np.abs(u).max())
+    for weighting in (kd.EQUAL, kd.MOBILITY):
+        sums = np.empty((s.n, kd.NSUM))
+        kd.damping_blocks(lub.table, lub.li, lub.lj, s.radius, s.mass, s.inertia, s.group,
+                          weighting, sums)
+        blocks = kd.block_matrix(sums)
+        b = np.zeros_like(d)
+        for k in range(s.n):
+            b[6 * k:6 * k + 6, 6 * k:6 * k + 6] = blocks[k]
+        assert np.linalg.eigvalsh(b - d).min() >= -1e-10 * np.abs(d).max()
+
+
+@pytest.mark.parametrize("resistance", list(STEPS))
+def test_explicit_and_implicit_one_step_agree_at_small_dt(resistance):
+    """A pair at ξ = 0.05 (λ = 2), one step from the same state at a small dt: the shear
+    force each records and the velocities it reaches agree between the explicit leapfrog and
+    backward Euler (normal element in the solve) to O(dt)."""
+    out = {}
+    for scheme, maxwell in (("explicit", False), ("implicit", True)):
+        s = moving_pair(0.02, 0.04, 0.05 * 0.03, np.random.default_rng(6))
+        lub = Lubrication(params(resistance), LAW)
+        sim = simulation(s, lub, scheme, maxwell)
+        sim.dt = 1e-8
+        sim.step()
+        out[scheme] = (lub.f_pair.copy(), s.v.copy(), s.omega.copy(), lub.f_normal.copy())
+    (fe, ve, we, ne), (fi, vi, wi, ni) = out["explicit"], out["implicit"]
+    assert np.abs(fe[:, 1]).max() > 0
+    np.testing.assert_allclose(fi[:, 1], fe[:, 1], rtol=0, atol=1e-3 * np.abs(fe[:, 1]).max())
+    np.testing.assert_allclose(ni, ne, rtol=1e-3, atol=1e-3 * np.abs(ne).max())
+    np.testing.assert_allclose(vi, ve, rtol=0, atol=1e-6 * np.abs(ve).max())
+    np.testing.assert_allclose(wi, we, rtol=0, atol=1e-6 * np.abs(we).max())
+
+
+def kinetic(s):
+    return 0.5 * np.sum(s.mass[:, None] * s.v**2) + 0.5 * np.sum(s.inertia[:, None] * s.omega**2)
+
+
+@pytest.mark.parametrize("resistance", list(STEPS))
+@pytest.mark.parametrize("eta", [ETA, 1000 * ETA])
+def test_backward_euler_dissipates_and_conserves_momentum(resistance, eta):
+    """As for the leading law (test_implicit.py): random clusters, dashpots only, many
+    steps: the kinetic energy never increases and the momentum is kept to the solver's
+    tolerance."""
+    for seed in range(2):
+        s = separated_cluster(20, seed)
+        lub = Lubrication(params(resistance, eta, normal=False, cutoff=1.0), LAW)
+        sim = simulation(s, lub, "implicit")
+        p0 = (s.mass[:, None] * s.v).sum(axis=0)
+        exchanged = 0.0
+        steps = 0
+        for _ in range(150):
+            sim.compute_forces()
+            if sim.contacts.n_contacts.any():
+                break
+            e = kinetic(s)
+            exchanged += sim.dt * np.abs(sim.force).sum()
+            sim.advance()
+            assert kinetic(s) <= e * (1 + 1e-9)
+            steps += 1
+        assert steps > 50 and sim.integrator.solver_unconverged == 0
+        p1 = (s.mass[:, None] * s.v).sum(axis=0)
+        assert np.abs(p1 - p0).max() < 10 * sim.integrator.tolerance * exchanged
+
+
+def test_limits_count_the_correction_law():
+    """The time-step limit kernel takes the law's coefficients: the rotational sum of a pair
+    is c_s ((a_k ∓ β) d/A)² + c_r + c_t with the table's values, the translational one
+    min(ν, k_n dt) + c_s with resistance.py's squeeze as ν."""
+    s = moving_pair(0.02, 0.04, 0.03 * 0.03, np.random.default_rng(7))
+    prm = params("logarithmic").kernel(LAW)
+    table = np.zeros((1, 9))
+    one_call(s, prm, table)
+    k_film, c_trans, c_rot = np.zeros(2), np.zeros(2), np.zeros(2)
+    dt = 1e-5
+    kl.lubrication_limits(s.x, s.radius, np.array([0]), np.array([1]), s.length, s.width,
+                          prm, dt, k_film, c_trans, c_rot)
+    _, _, _, sc, cs, cr, ct, _, beta = table[0]
+    kn = LAW.stiffness * 2 * 0.02 * 0.04 / 0.06
+    nu = rs.squeeze_coefficient(0.03 * 0.03, 0.02, 0.04, ETA, rs.LOGS, JOIN, CUT)
+    assert c_trans[0] == pytest.approx(min(nu, kn * dt) + cs, rel=1e-12)
+    assert c_rot[0] == pytest.approx(cs * ((0.02 - beta) / sc) ** 2 + cr + ct, rel=1e-12)
+    assert c_rot[1] == pytest.approx(cs * ((0.04 + beta) / sc) ** 2 + cr + ct, rel=1e-12)
+
+
+def test_default_is_the_leading_law_and_keeps_run_ids():
+    """resistance = 'leading' is the default, maps to the leading law, is left out of the run
+    id at its default, and a step changes the id."""
+    assert RunConfig().hydrodynamics.resistance == "leading"
+    assert LubricationParams(viscosity=1.0).kernel(LAW).pair_law == kl.LEADING_LAW
+    assert PAIR_LAWS["full"] == kl.FULL and kl.FULL - 1 == rs.CONSTANTS
+    assert "resistance" not in RunConfig().identity()["hydrodynamics"]
+    step = RunConfig.model_validate({"hydrodynamics": {"resistance": "logarithmic"}})
+    assert step.run_id != RunConfig().run_id
+
+
+@pytest.mark.parametrize("hydro, material, words", [
+    ({"resistance": "logarithmic", "shear_model": "jeffrey_onishi"}, {}, "shear_model"),
+    ({"resistance": "reduced_radius", "rolling_coefficient": 1.5}, {}, "rolling_coefficient"),
+    ({"resistance": "full"}, {"radius_halfwidth": 0.016}, "ratio of 4"),
+    ({"resistance": "exact"}, {}, "resistance"),
+])
+def test_refused_combinations(hydro, material, words, tmp_path):
+    """Options the correction law would ignore, or ratios its constants do not cover, are
+    refused with the field named, before any run."""
+    from pydantic import ValidationError
+
+    with pytest.raises((ValidationError, ConfigError)) as err:
+        RunConfig.model_validate({"hydrodynamics": hydro, "material": material})
+    assert words in str(err.value)
+    # and these pass
+    RunConfig.model_validate({"hydrodynamics": {"resistance": "full"},
+                              "material": {"radius_halfwidth": 0.015}})
+    RunConfig.model_validate({"hydrodynamics": {"shear_model": "jeffrey_onishi"}})
+
+
+def test_engine_join_is_the_documented_one():
+    assert (rs.ENGINE_XI_JOIN, rs.ENGINE_XI_CUT) == (JOIN, CUT)
+    # nothing acts from h = a on
+    s = moving_pair(0.02, 0.03, 0.025 * 1.01, np.random.default_rng(8))
+    force, torque, f_normal = one_call(s, params("full").kernel(LAW), f_normal=np.array([1.0]))
+    assert np.abs(force).max() == 0 and np.abs(torque).max() == 0 and f_normal[0] == 0
+    assert math.isfinite(rs.squeeze(1e-9, 0.02, 0.03, ETA, rs.CONSTANTS))
