@@ -85,24 +85,15 @@ def twist_coefficient(eta, a, he):
 
 
 @njit(cache=True, inline="always")
-def dashpot_of(prm, ai, aj, a, h_nu):
-    """The dashpot of the Maxwell normal element [N s/m] at the gap h_nu: ν_n of the
-    leading law, or the correction law's squeeze k_n (0 from h = a on)."""
-    if prm.pair_law == LEADING_LAW:
-        return normal_coefficient(prm.viscosity, a, h_nu)
-    return rs.squeeze(h_nu, ai, aj, prm.viscosity, prm.pair_law - 1)
-
-
-@njit(cache=True, inline="always")
-def correction_dashpots(prm, ai, aj, a, he, s):
+def correction_dashpots(prm, a, he, s, k11, k12, k22, kt):
     """(c_s [N s/m], β [m], c_r, c_t [N m s]) of a correction law (prm.pair_law ≠ LEADING_LAW)
-    in the leading law's form: the shear dashpot c_s = s K11 on v_t with the lever arms
+    from its block (K11, K12, K22) and twist k_t at the gap he (resistance.pair_law), in
+    the leading law's form: the shear dashpot c_s = s K11 on v_t with the lever arms
     a_i − β, a_j + β (β = K12/K11: the sliding–rolling coupling), the rolling dashpot
     c_r = K22 − K12²/K11 (the Schur complement, ≥ 0 as K is positive semi-definite; floored
     at 0 against rounding), the twist k_t at step (c) and the leading law's c_t before it
     (the correction has no twist term below O(1)). Switched-off terms give 0; without the
     shear or the rolling there is no coupling (β = 0, c_r = K22). s = A/d."""
-    k11, k12, k22, kt = rs.tangential(he, ai, aj, prm.viscosity, prm.pair_law - 1)
     cs = s * k11 if prm.shear else 0.0
     beta = 0.0
     if prm.shear and prm.rolling and k11 > 0.0:
@@ -208,12 +199,20 @@ def _lubrication(
         dv1 = v[j, 1] - v[i, 1]
         dv2 = v[j, 2] - v[i, 2]
         vn = dv0 * n0 + dv1 * n1 + dv2 * n2
+        k_sq = k11 = k12 = k22 = kt = 0.0
+        if prm.pair_law != LEADING_LAW:  # the correction law's coefficients at h_e
+            k_sq, k11, k12, k22, kt = rs.pair_law(he, ai, aj, prm.viscosity, prm.pair_law - 1)
         if prm.normal:
             kn = prm.stiffness * 2.0 * ai * aj / big_a
             h_nu = he
             if prm.deflected_gap:
                 h_nu = effective_gap(h - f_normal[p] / kn, eps, h_min, prm.offset_mode)
-            nu = dashpot_of(prm, ai, aj, a, h_nu)
+            if prm.pair_law == LEADING_LAW:
+                nu = normal_coefficient(prm.viscosity, a, h_nu)
+            elif prm.deflected_gap:
+                nu = rs.squeeze(h_nu, ai, aj, prm.viscosity, prm.pair_law - 1)
+            else:
+                nu = k_sq
             fn = 0.0  # no dashpot (a correction law beyond h = a): the force relaxes at once
             if nu > 0.0:
                 # backward Euler of dF/dt = k_n (v − F/ν): stable for any k_n dt/ν
@@ -233,7 +232,7 @@ def _lubrication(
         ct = 0.0
         beta = 0.0
         if prm.pair_law != LEADING_LAW:
-            cs, beta, cr, ct = correction_dashpots(prm, ai, aj, a, he, s)
+            cs, beta, cr, ct = correction_dashpots(prm, a, he, s, k11, k12, k22, kt)
             if table is not None and table.shape[1] > ARM_COLUMN:
                 table[p, ARM_COLUMN] = beta
         if table is not None:
@@ -313,11 +312,15 @@ def lubrication_limits(x, radius, li, lj, length, width, prm, dt, k_film, c_tran
         he = effective_gap(h, eps, prm.min_gap * eps, prm.offset_mode)
         ct = 0.0
         cr = 0.0
+        k_sq = k11 = k12 = k22 = kt = 0.0
+        if prm.pair_law != LEADING_LAW:
+            k_sq, k11, k12, k22, kt = rs.pair_law(he, ai, aj, prm.viscosity, prm.pair_law - 1)
         if prm.normal:
             kn = prm.stiffness * 2.0 * ai * aj / big_a
             k_film[i] += kn
             k_film[j] += kn
-            ct += min(dashpot_of(prm, ai, aj, a, he), kn * dt)
+            nu = normal_coefficient(prm.viscosity, a, he) if prm.pair_law == LEADING_LAW else k_sq
+            ct += min(nu, kn * dt)
         cs = 0.0
         beta = 0.0
         if prm.pair_law == LEADING_LAW:
@@ -327,7 +330,8 @@ def lubrication_limits(x, radius, li, lj, length, width, prm, dt, k_film, c_tran
             if prm.twist:
                 cr += twist_coefficient(prm.viscosity, a, he)
         else:
-            cs, beta, c_roll, c_twist = correction_dashpots(prm, ai, aj, a, he, big_a / d)
+            cs, beta, c_roll, c_twist = correction_dashpots(prm, a, he, big_a / d, k11, k12,
+                                                            k22, kt)
             cr += c_roll + c_twist
         ct += cs
         c_trans[i] += ct

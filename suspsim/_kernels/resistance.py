@@ -462,34 +462,59 @@ def squeeze(h, ai, aj, eta, step):
     return w * 6.0 * math.pi * eta * ai * (one[0] + lam * two[0] - 2.0 * one[1]) / 4.0
 
 
+@njit(cache=True, inline="always")
+def _with_constants(o, c, weight):
+    """The scalars o of _sphere_one (weight 0: no O(1) terms) with the constants c
+    (_constants) times `weight`, minus the one-body values: _sphere_one's own sums."""
+    return (o[0] + weight * (c[0] - 1.0), o[1] + weight * c[1], o[2] + weight * (c[2] - 1.0),
+            o[3] + weight * c[3], o[4] + weight * c[4], o[5] + weight * c[5],
+            o[6] + weight * (c[6] - 1.0), o[7] + weight * c[7], o[8] + weight * (c[8] - 1.0),
+            o[9] + weight * c[9])
+
+
 @njit(cache=True)
-def tangential(h, ai, aj, eta, step):
-    """(K11 [N s/m], K12 [N s], K22 [N m s], k_t [N m s]): shear_rolling_coefficients and
-    twist_coefficient with the engine's join (ENGINE_XI_JOIN, ENGINE_XI_CUT), computed
-    without arrays; the projection K = Qᵀ R̂ Q of _tangential_raw written out."""
+def pair_law(h, ai, aj, eta, step):
+    """(k_n [N s/m], K11 [N s/m], K12 [N s], K22 [N m s], k_t [N m s]) at the gap h [m]:
+    squeeze_coefficient, shear_rolling_coefficients and twist_coefficient with the engine's
+    join (ENGINE_XI_JOIN, ENGINE_XI_CUT), in one pass and without arrays (the lubrication
+    kernel's per-pair call): the scalar functions of both spheres once, the projection
+    K = Qᵀ R̂ Q of _tangential_raw written out."""
     xi = 2.0 * h / (ai + aj)
     w = window(xi, ENGINE_XI_JOIN, ENGINE_XI_CUT)
     if w == 0.0:
-        return 0.0, 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0
     lam = aj / ai
-    wc = window(xi, CONSTANTS_JOIN, CONSTANTS_CUT)
-    one = _sphere_one(xi, lam, step, wc)
-    two = _sphere_one(xi, 1.0 / lam, step, wc)
+    one = _sphere_one(xi, lam, step, 0.0)  # weight 0: the expansion without O(1) terms
+    two = _sphere_one(xi, 1.0 / lam, step, 0.0)
+    o1, o2, t1, t2 = one, two, one, two  # squeeze and twist (weight 1), tangential (wc)
+    if step >= CONSTANTS:
+        c1 = _constants(lam)
+        c2 = _constants(1.0 / lam)
+        o1 = _with_constants(one, c1, 1.0)
+        o2 = _with_constants(two, c2, 1.0)
+        wc = window(xi, CONSTANTS_JOIN, CONSTANTS_CUT)
+        if wc > 0.0:
+            t1 = _with_constants(one, c1, wc)
+            t2 = _with_constants(two, c2, wc)
+    kn = w * 6.0 * math.pi * eta * ai * (o1[0] + lam * o2[0] - 2.0 * o1[1]) / 4.0
+    kt = 0.0
+    if step >= CONSTANTS:
+        kt = w * 8.0 * math.pi * eta * ai**3 * (o1[8] + lam**3 * o2[8] - 2.0 * o1[9]) / 4.0
     a = 0.5 * (ai + aj)
     fa = 6.0 * math.pi * eta * ai
     fb = 4.0 * math.pi * eta * ai**2 / a
     fc = 8.0 * math.pi * eta * ai**3 / (a * a)
     # R̂ = S⁻¹ R S⁻¹ on (U_1, U_2, a Ω_1, a Ω_2) (tangential_matrix, scalars' entries)
-    r00 = fa * one[2]
-    r01 = fa * one[3]
-    r11 = fa * lam * two[2]
-    r02 = -fb * one[4]
-    r03 = -fb * (-lam**2 * two[5])
-    r12 = -fb * one[5]
-    r13 = -fb * (-lam**2 * two[4])
-    r22 = fc * one[6]
-    r23 = fc * one[7]
-    r33 = fc * lam**3 * two[6]
+    r00 = fa * t1[2]
+    r01 = fa * t1[3]
+    r11 = fa * lam * t2[2]
+    r02 = -fb * t1[4]
+    r03 = -fb * (-lam**2 * t2[5])
+    r12 = -fb * t1[5]
+    r13 = -fb * (-lam**2 * t2[4])
+    r22 = fc * t1[6]
+    r23 = fc * t1[7]
+    r33 = fc * lam**3 * t2[6]
     # P̂ = P S⁻¹: rows (−s, s, −a_1/a, −a_2/a) and (0, 0, 1/a, −1/a); Q = P̂ᵀ (P̂ P̂ᵀ)⁻¹
     s = 2.0 / (2.0 + xi)
     p00, p01, p02, p03 = -s, s, -ai / a, -aj / a
@@ -515,10 +540,11 @@ def tangential(h, ai, aj, eta, step):
     k12 = 0.5 * (q00 * t01 + q10 * t11 + q20 * t21 + q30 * t31
                  + q01 * t00 + q11 * t10 + q21 * t20 + q31 * t30)
     k22 = q01 * t01 + q11 * t11 + q21 * t21 + q31 * t31
-    kt = 0.0
-    if step >= CONSTANTS:
-        # the twist's O(1) terms have weight 1 (twist_coefficient)
-        o1 = _sphere_one(xi, lam, step, 1.0)
-        o2 = _sphere_one(xi, 1.0 / lam, step, 1.0)
-        kt = w * 8.0 * math.pi * eta * ai**3 * (o1[8] + lam**3 * o2[8] - 2.0 * o1[9]) / 4.0
-    return w * k11, w * k12, w * k22, kt
+    return kn, w * k11, w * k12, w * k22, kt
+
+
+@njit(cache=True)
+def tangential(h, ai, aj, eta, step):
+    """(K11 [N s/m], K12 [N s], K22 [N m s], k_t [N m s]) of pair_law."""
+    _, k11, k12, k22, kt = pair_law(h, ai, aj, eta, step)
+    return k11, k12, k22, kt
