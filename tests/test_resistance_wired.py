@@ -348,3 +348,21 @@ def test_engine_join_is_the_documented_one():
     force, torque, f_normal = one_call(s, params("full").kernel(LAW), f_normal=np.array([1.0]))
     assert np.abs(force).max() == 0 and np.abs(torque).max() == 0 and f_normal[0] == 0
     assert math.isfinite(rs.squeeze(1e-9, 0.02, 0.03, ETA, rs.CONSTANTS))
+
+
+def test_deflected_gap_takes_the_squeeze_at_the_deflected_gap():
+    """maxwell_gap = 'deflected': the Maxwell element's dashpot is the step's squeeze at
+    h − F/k_n (regularised), not at h."""
+    ai, aj, h = 0.02, 0.04, 0.1 * 0.03
+    s = moving_pair(ai, aj, h, np.random.default_rng(9))
+    kn = LAW.stiffness * 2 * ai * aj / (ai + aj)
+    f0 = 0.5 * h * kn  # deflects the gap to h/2
+    dt = 1e-6
+    prm = params("logarithmic", deflected_gap=True).kernel(LAW)
+    _, _, f_normal = one_call(s, prm, dt=dt, f_normal=np.array([f0]))
+    d = np.linalg.norm(s.x[1] - s.x[0])
+    vn = (s.v[1] - s.v[0]) @ (s.x[1] - s.x[0]) / d
+    nu = rs.squeeze_coefficient(h - f0 / kn, ai, aj, ETA, rs.LOGS, JOIN, CUT)
+    assert f_normal[0] == pytest.approx((f0 + kn * vn * dt) / (1 + kn * dt / nu), rel=1e-12)
+    nu_h = rs.squeeze_coefficient(h, ai, aj, ETA, rs.LOGS, JOIN, CUT)
+    assert f_normal[0] != pytest.approx((f0 + kn * vn * dt) / (1 + kn * dt / nu_h), rel=1e-6)
