@@ -1,5 +1,6 @@
 """Two-sphere lubrication corrections for the relative motion of a pair (docs/model.md
-§4.2, "A more exact pair law"; an option, not yet used by the engine).
+§4.2, "A more exact pair law"; the option hydrodynamics.resistance: the lubrication kernel
+calls pair_law and squeeze, the engine's allocation-free path at the end of this module).
 
 For two rigid spheres of radii a_1 = a_i, a_2 = a_j (λ = a_2/a_1), gap h and dimensionless
 gap ξ = 2h/(a_1 + a_2) = h/a (a the mean radius), the exact two-sphere resistance is given
