@@ -183,7 +183,7 @@ def stale(path: Path, newest_run: float) -> bool:
         _warn(f"{path} was modified in the future ({mtime - time.time():.0f} s ahead of this "
               "clock): its age says nothing, collected again")
         return True
-    return mtime < max(newest_run, *_sources_mtimes(path))
+    return mtime < max([newest_run, *_sources_mtimes(path)])
 
 
 def _sources_mtimes(path: Path) -> list[float]:
