@@ -417,21 +417,27 @@ def profile_errors(rows: np.ndarray) -> dict[str, np.ndarray]:
     the window mean of each bin's per-sample value (velocities: the sample's Σ m v / Σ m;
     samples without a sphere centre in the bin left out), sqrt(var g / n) with g the
     statistical inefficiency (steady.series_stats); NaN with fewer than two samples."""
+    out = {}
+    for name, series in _per_sample_profiles(rows).items():
+        out[f"{name}_err"] = np.array([
+            series_stats(series[:, b]).error if np.count_nonzero(np.isfinite(series[:, b])) > 1
+            else np.nan for b in range(series.shape[1])])
+    return out
+
+
+def _per_sample_profiles(rows: np.ndarray) -> dict[str, np.ndarray]:
+    """Each sample's own profiles [samples, bins] by schema.PROFILES name, from the rows
+    [samples, len(PROFILE_SUMS), bins]: velocities the sample's Σ m v / Σ m (NaN in a bin
+    without a sphere centre), the solid fraction and the stress shares as recorded."""
     k = {name: j for j, name in enumerate(PROFILE_SUMS)}
     rows = np.asarray(rows, dtype=float)
     mass = np.where(rows[:, k["mass"]] > 0, rows[:, k["mass"]], np.nan)
-    per_sample = {
+    return {
         "profile_velocity": rows[:, k["momentum_x"]] / mass,
         "profile_velocity_scaled": rows[:, k["momentum_x_scaled"]] / mass,
         "profile_phi": rows[:, k["phi"]],
         **{f"profile_tau_{t}": rows[:, k[f"tau_{t}"]] for t in PROFILE_TAU_SHARES},
     }
-    out = {}
-    for name, series in per_sample.items():
-        out[f"{name}_err"] = np.array([
-            series_stats(series[:, b]).error if np.count_nonzero(np.isfinite(series[:, b])) > 1
-            else np.nan for b in range(series.shape[1])])
-    return out
 
 
 def _bulk_slope(rows: np.ndarray, band: float) -> tuple[float, float] | None:
@@ -439,10 +445,7 @@ def _bulk_slope(rows: np.ndarray, band: float) -> tuple[float, float] | None:
     profile over the steady window (analysis.bulk.sample_slopes; rows as profile_errors
     takes them), the error from their time series (steady.series_stats); None with fewer
     than two samples that have a slope."""
-    k = {name: j for j, name in enumerate(PROFILE_SUMS)}
-    rows = np.asarray(rows, dtype=float)
-    mass = np.where(rows[:, k["mass"]] > 0, rows[:, k["mass"]], np.nan)
-    u = rows[:, k["momentum_x_scaled"]] / mass
+    u = _per_sample_profiles(rows)["profile_velocity_scaled"]
     slopes = bulk.sample_slopes(bulk.profile_centres(u.shape[1]), u, bulk.band_window(band))
     slopes = slopes[np.isfinite(slopes)]
     if slopes.size < 2:
