@@ -190,13 +190,24 @@ def _sources_mtimes(path: Path) -> list[float]:
     """Modification times of the files a collected dataset was made from and that still
     exist: its campaign file (attribute collected_as) and its included files."""
     try:
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            how = json.loads(ds.attrs.get("collected_as", "{}") or "{}")
-            included = json.loads(ds.attrs.get("included", "[]") or "[]")
+        how = _how_collected(path)
     except (OSError, ValueError):
         return []  # unreadable: collect_again says so and collects the whole folder
-    sources = [how.get("campaign_file") or "", *included]
+    sources = [how["campaign_file"], *how["included"]]
     return [Path(p).stat().st_mtime for p in sources if p and Path(p).is_file()]
+
+
+def _how_collected(path: Path) -> dict:
+    """How the collected dataset at `path` was made, from its attributes: campaign (name,
+    or ""), campaign_file ("" when none), included (paths), fit_bulk, fit_unsteady;
+    OSError or ValueError when it cannot be read."""
+    with xr.open_dataset(path, engine="netcdf4") as ds:
+        how = json.loads(ds.attrs.get("collected_as", "{}") or "{}")
+        return {"campaign": how.get("campaign") or "",
+                "campaign_file": str(how.get("campaign_file") or ""),
+                "included": json.loads(ds.attrs.get("included", "[]") or "[]"),
+                "fit_bulk": ds.attrs.get("fit_basis") == "bulk",
+                "fit_unsteady": bool(int(ds.attrs.get("fit_with_unsteady", 0)))}
 
 
 def collect_again(out_dir: Path, output: Path | None = None) -> xr.Dataset:
@@ -207,20 +218,15 @@ def collect_again(out_dir: Path, output: Path | None = None) -> xr.Dataset:
     DIR/steady.nc when given (a read-only DIR)."""
     out_dir = Path(out_dir)
     path = steady_path(out_dir)
-    how: dict = {}
-    included: list[str] = []
-    fit_bulk = fit_unsteady = False
+    how = {"campaign": "", "campaign_file": "", "included": [], "fit_bulk": False,
+           "fit_unsteady": False}
     if path.exists():
         try:
-            with xr.open_dataset(path, engine="netcdf4") as old:
-                how = json.loads(old.attrs.get("collected_as", "{}") or "{}")
-                included = json.loads(old.attrs.get("included", "[]"))
-                fit_bulk = old.attrs.get("fit_basis") == "bulk"
-                fit_unsteady = bool(int(old.attrs.get("fit_with_unsteady", 0)))
+            how = _how_collected(path)
         except (OSError, ValueError) as exc:
             _warn(f"{path} cannot be read ({exc}): the whole folder is collected again")
-    selection: str | Campaign | None = how.get("campaign") or None
-    source = str(how.get("campaign_file") or "")
+    selection: str | Campaign | None = how["campaign"] or None
+    source, included = how["campaign_file"], how["included"]
     if source:
         from .campaign_file import load_campaign
         from .config import ConfigError
@@ -236,7 +242,7 @@ def collect_again(out_dir: Path, output: Path | None = None) -> xr.Dataset:
         _warn(f"{path} included {', '.join(gone)}, which {'is' if len(gone) == 1 else 'are'}"
               " gone: their runs are left out now")
     return collect(out_dir, selection, [p for p in included if p not in gone], source=source,
-                   output=output, fit_bulk=fit_bulk, fit_unsteady=fit_unsteady)
+                   output=output, fit_bulk=how["fit_bulk"], fit_unsteady=how["fit_unsteady"])
 
 
 def collect(out_dir: Path, campaign: str | Campaign | None = None,
