@@ -404,15 +404,19 @@ class AutoDashpots(BackwardEuler):
     def set_scheme(self, implicit: bool) -> None:
         """Claim or release the candidates' dashpots; to implicit, a cold start of the
         solve (no extrapolation from the last increments, a new preconditioner)."""
+        self._claim(implicit)
+        if implicit:
+            self._du_guess, self._du_before = np.zeros((0, 6)), np.zeros((0, 6))
+            self._preconditioner = None
+
+    def _claim(self, implicit: bool) -> None:
+        """The candidates' dashpots claimed (implicit) or released, as the scheme says."""
         for term in self.candidates:
             if implicit:
                 term.claim_dashpots(normal=False)
             else:
                 term.release_dashpots()
         self.terms = list(self.candidates) if implicit else []
-        if implicit:
-            self._du_guess, self._du_before = np.zeros((0, 6)), np.zeros((0, 6))
-            self._preconditioner = None
         self._effective = None
         self.implicit = implicit
 
@@ -460,11 +464,4 @@ class AutoDashpots(BackwardEuler):
                 setattr(self, k, float(value) if k.startswith("strain") else int(value))
         scheme = int(snap.get("auto_scheme", np.array(-1)))
         if scheme >= 0:  # the claims as they were (the solver's start stays as restored)
-            for term in self.candidates:
-                if scheme:
-                    term.claim_dashpots(normal=False)
-                else:
-                    term.release_dashpots()
-            self.terms = list(self.candidates) if scheme else []
-            self._effective = None
-            self.implicit = bool(scheme)
+            self._claim(bool(scheme))
