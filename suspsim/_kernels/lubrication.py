@@ -12,6 +12,8 @@ import numpy as np
 from numba import njit, prange
 
 from . import resistance as rs
+from .dashpots import ARM as ARM_COLUMN
+from .dashpots import NORMAL as NORMAL_COLUMN
 from .neighbours import add_pair_force, add_pair_torque, chunk_bounds, ordered_sum, pair_gap
 
 FRANKEL_ACRIVOS = 0
@@ -24,11 +26,10 @@ REDUCED_RADIUS = 1  # step (a), resistance.LEADING
 LOGARITHMIC = 2  # step (b), resistance.LOGS
 FULL = 3  # step (c), resistance.CONSTANTS
 
-# Dashpot table columns beyond the first seven (_kernels/dashpots.py): c_n in column 7 of a
-# table of width 8 or 10; the arm shift β of a correction law in column 8 of a table of
-# width 9 or 10 (width 9: column 7 stays 0, the normal element is not in the solve).
-NORMAL_COLUMN = 7
-ARM_COLUMN = 8
+# Dashpot table columns beyond the first seven, as _kernels/dashpots.py reads them: c_n in
+# column NORMAL_COLUMN of a table of width 8 or 10; the arm shift β of a correction law in
+# column ARM_COLUMN of a table of width 9 or 10 (width 9: column 7 stays 0, the normal
+# element is not in the solve).
 
 # The parameters of the lubrication kernels, one record (physics.lubrication builds it once
 # from the run spec: LubricationParams.kernel). Names and units as in the configuration:
