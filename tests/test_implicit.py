@@ -450,6 +450,28 @@ def test_one_unresolved_step_of_a_pair(scheme):
     np.testing.assert_allclose(vt, expected * vt0, rtol=1e-6, atol=1e-9 * np.abs(vt0).max())
 
 
+def assert_dissipates_and_keeps_momentum(sim):
+    """Up to 150 steps of sim until a contact forms (at least 50): the kinetic energy never
+    increases and the total momentum is kept to the solver's tolerance, relative to the
+    impulses dt F of the steps."""
+    s = sim.state
+    p0 = (s.mass[:, None] * s.v).sum(axis=0)
+    exchanged = 0.0
+    steps = 0
+    for _ in range(150):
+        sim.compute_forces()
+        if sim.contacts.n_contacts.any():
+            break
+        e = kinetic(s)
+        exchanged += sim.dt * np.abs(sim.force).sum()
+        sim.advance()
+        assert kinetic(s) <= e * (1 + 1e-9)
+        steps += 1
+    assert steps > 50 and sim.integrator.solver_unconverged == 0
+    p1 = (s.mass[:, None] * s.v).sum(axis=0)
+    assert np.abs(p1 - p0).max() < 10 * sim.integrator.tolerance * exchanged
+
+
 @pytest.mark.parametrize("eta", [ETA, 1000 * ETA])
 def test_backward_euler_dissipates_and_conserves_momentum(eta):
     """Random clusters, dashpots only (no contact, no normal force), many steps: the kinetic
@@ -459,21 +481,7 @@ def test_backward_euler_dissipates_and_conserves_momentum(eta):
         s = separated_cluster(20, seed)
         lub = Lubrication(params(eta, normal=False), LAW)
         sim = simulation(s, lub)
-        p0 = (s.mass[:, None] * s.v).sum(axis=0)
-        exchanged = 0.0
-        steps = 0
-        for _ in range(150):
-            sim.compute_forces()
-            if sim.contacts.n_contacts.any():
-                break
-            e = kinetic(s)
-            exchanged += sim.dt * np.abs(sim.force).sum()
-            sim.advance()
-            assert kinetic(s) <= e * (1 + 1e-9)
-            steps += 1
-        assert steps > 50 and sim.integrator.solver_unconverged == 0
-        p1 = (s.mass[:, None] * s.v).sum(axis=0)
-        assert np.abs(p1 - p0).max() < 10 * sim.integrator.tolerance * exchanged
+        assert_dissipates_and_keeps_momentum(sim)
 
 
 class UniformAcceleration(TermBase):

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from test_implicit import assert_dissipates_and_keeps_momentum
 
 from suspsim._kernels import dashpots as kd
 from suspsim._kernels import lubrication as kl
@@ -259,10 +260,6 @@ def test_explicit_and_implicit_one_step_agree_at_small_dt(resistance):
     np.testing.assert_allclose(wi, we, rtol=0, atol=1e-6 * np.abs(we).max())
 
 
-def kinetic(s):
-    return 0.5 * np.sum(s.mass[:, None] * s.v**2) + 0.5 * np.sum(s.inertia[:, None] * s.omega**2)
-
-
 @pytest.mark.parametrize("resistance", list(STEPS))
 @pytest.mark.parametrize("eta", [ETA, 1000 * ETA])
 def test_backward_euler_dissipates_and_conserves_momentum(resistance, eta):
@@ -273,21 +270,7 @@ def test_backward_euler_dissipates_and_conserves_momentum(resistance, eta):
         s = separated_cluster(20, seed)
         lub = Lubrication(params(resistance, eta, normal=False, cutoff=1.0), LAW)
         sim = simulation(s, lub, "implicit")
-        p0 = (s.mass[:, None] * s.v).sum(axis=0)
-        exchanged = 0.0
-        steps = 0
-        for _ in range(150):
-            sim.compute_forces()
-            if sim.contacts.n_contacts.any():
-                break
-            e = kinetic(s)
-            exchanged += sim.dt * np.abs(sim.force).sum()
-            sim.advance()
-            assert kinetic(s) <= e * (1 + 1e-9)
-            steps += 1
-        assert steps > 50 and sim.integrator.solver_unconverged == 0
-        p1 = (s.mass[:, None] * s.v).sum(axis=0)
-        assert np.abs(p1 - p0).max() < 10 * sim.integrator.tolerance * exchanged
+        assert_dissipates_and_keeps_momentum(sim)
 
 
 def test_limits_count_the_correction_law():
