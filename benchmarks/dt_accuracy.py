@@ -2,12 +2,14 @@
 
     NUMBA_NUM_THREADS=1 python benchmarks/dt_accuracy.py [--n 300] [--strain 6]
         [--seeds 1 2 3] [--iv 0.2] [--alpha A]
-        [--steps per_sphere:0.2 spectral:0.2 per_sphere:0.4 per_sphere:0.2:0.5]
+        [--steps per_sphere:0.2 spectral:0.2 per_sphere:0.4 per_sphere:0.2:0.5
+                 per_sphere:0.2:lubrication_integration=explicit]
 
 For each time-step choice (numerics.time_step : numerics.dt_factor, with an optional third
-field numerics.maxwell_dt_factor) and seed, a lubricated shear run at I_v = --iv with every
-other setting at its default (--alpha: with the pore pressure on, permeability factor A);
-steady μ and φ averaged from strain 2 on. Prints each choice's mean over the seeds and its
+field numerics.maxwell_dt_factor and key=value fields for other numerics settings) and
+seed, a lubricated shear run at I_v = --iv with every other setting at its default
+(--alpha: with the pore pressure on, permeability factor A); steady μ and φ averaged from
+strain 2 on. Prints each choice's mean over the seeds and its
 difference from the first choice with the standard error of that difference from the
 spread of the seeds. Choices with the first one's dt_factor start from the same packings
 (dt_factor is part of the packing's identity, the rest is not), so for them the paired
@@ -26,11 +28,20 @@ from suspsim.testing import paired_difference, seed_difference, steady_mu_phi
 
 
 def parse_choice(text: str) -> dict:
-    """'per_sphere:0.2[:0.5]' → the numerics fields of one time-step choice."""
+    """'per_sphere:0.2[:0.5][:key=value ...]' → the numerics fields of one choice: a bare
+    third field is maxwell_dt_factor, a key=value field any other numerics field (e.g.
+    lubrication_integration=explicit; a value that reads as a number is one)."""
     fields = text.split(":")
     numerics = {"time_step": fields[0], "dt_factor": float(fields[1])}
-    if len(fields) > 2:
-        numerics["maxwell_dt_factor"] = float(fields[2])
+    for field in fields[2:]:
+        key, sep, value = field.partition("=")
+        if not sep:
+            numerics["maxwell_dt_factor"] = float(field)
+            continue
+        try:
+            numerics[key] = float(value)
+        except ValueError:
+            numerics[key] = value
     return numerics
 
 
