@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from test_implicit import assert_dissipates_and_keeps_momentum
+from test_implicit import assert_dissipates_and_keeps_momentum, separated_cluster
 
 from suspsim._kernels import dashpots as kd
 from suspsim._kernels import lubrication as kl
@@ -167,24 +167,6 @@ def test_pair_balances_dissipates_and_spares_rigid_motion(resistance, ratio):
         for vel in np.eye(3):
             u = np.tile(np.concatenate((vel, np.zeros(3))), 2)
             assert np.abs(d @ u).max() <= 1e-12 * big
-
-
-def separated_cluster(n, seed, ball=0.09, radius=0.025, gap=0.002):
-    """n spheres (radii radius·[0.6, 1.4]) at least `gap` apart in a cube of half-side
-    `ball` [m]: lubrication without contacts; random velocities and spins."""
-    rng = np.random.default_rng(seed)
-    r = rng.uniform(0.6 * radius, 1.4 * radius, n)
-    x = []
-    for k in range(n):
-        for _ in range(100_000):
-            p = 0.5 + rng.uniform(-ball, ball, 3)
-            if all(np.linalg.norm(p - q) > r[k] + r[m] + gap for m, q in enumerate(x)):
-                x.append(p)
-                break
-    s = State.from_spheres(np.array(x), r, 2500.0, 1.0, 1.0, 1.0)
-    s.v[:] = rng.normal(0, 0.01, (n, 3))
-    s.omega[:] = rng.normal(0, 1.0, (n, 3))
-    return s
 
 
 def simulation(s, lub, scheme, maxwell=False):
