@@ -1,0 +1,111 @@
+"""The roughness limit ε_r → 0: the table of docs/validation.md from a roughness_limit folder.
+
+    python benchmarks/roughness_limit_table.py results/roughness_limit
+        [results/roughness_limit_stiffness ...]
+
+Reads each folder's run datasets (runs/*.nc, finished runs only) and prints one row per
+(I_v, ε_r, κ/P), the seeds' mean: μ, φ, the contact and lubrication parts of μ
+(τ_contact/T_y and (τ_lub,normal + τ_lub,shear)/T_y), each with the error that combines
+the seeds' spread with the runs' own statistical errors (the larger of the two: the
+standard error of the seeds' mean, and the runs' errors added in quadrature over the
+number of seeds); then the two numbers that say which limit a row describes:
+
+- De = γ̇ ν_n(2ε) / k_n = (3π/4) I_v (P/κ) / ε_r, the Maxwell Deborah number of a pair at
+  the roughness floor (offset roughness: h_e = 2 ε_r a there; ν_n = (3/2) π η a² / h_e,
+  k_n = κ a): above about 1 the films near contact act as springs, not dashpots;
+- δ/ε = (P/κ)/ε_r, the typical elastic overlap over the roughness (δ/a ~ P/κ), and the
+  measured largest overlap over ε (`overlap_max` of the steady window, mean over it and the
+  seeds, over ε_r): above 1 the spheres interpenetrate by more than their asperities;
+
+and the cost: dt [s], CG iterations a step, the shear's wall time [min] (seeds' mean).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+FINISHED = ("done", "unsteady")
+
+
+def run_row(path: Path) -> tuple[tuple, dict] | None:
+    """(I_v, ε_r, κ/P) and the values of one finished run dataset; None if unfinished."""
+    with xr.open_dataset(path) as d:
+        if d.attrs.get("status") not in FINISHED:
+            return None
+        cfg = json.loads(d.attrs["config"])
+        pressure = float(d.attrs["pressure"])
+        stiffness = cfg["material"]["stiffness"]
+        kappa_p = (cfg["material"]["stiffness_per_pressure"]
+                   or (stiffness / pressure if stiffness else 5e5 / pressure))
+        roughness = float(d.attrs["roughness"])
+        ty = float(d.T_y_steady)
+        window = (d.strain >= float(d.steady_strain_start)) & (
+            d.strain <= float(d.steady_strain_end))
+        lub = float(d.tau_lub_normal_steady + d.tau_lub_shear_steady)
+        lub_err = math.hypot(float(d.tau_lub_normal_steady_err),
+                             float(d.tau_lub_shear_steady_err))
+        values = {
+            "mu": (float(d.mu_steady), float(d.mu_steady_err)),
+            "phi": (float(d.phi_steady), float(d.phi_steady_err)),
+            "mu_contact": (float(d.tau_contact_steady) / ty,
+                           float(d.tau_contact_steady_err) / ty),
+            "mu_lub": (lub / ty, lub_err / ty),
+            "overlap": float(d.overlap_max.where(window).mean()) / roughness,
+            "dt": float(d.dt.where(window).mean()),
+            "iterations": float(d.attrs.get("solver_iterations_per_step", np.nan)),
+            "minutes": float(d.attrs["wall_time_shear"]) / 60.0,
+            "status": d.attrs["status"],
+        }
+        key = (round(float(cfg["loading"]["viscous_number"]), 6), roughness,
+               round(kappa_p))
+    return key, values
+
+
+def combined(pairs: list[tuple[float, float]]) -> tuple[float, float]:
+    """The seeds' mean and its error: the larger of the standard error of the mean from the
+    spread of the seeds and the runs' own errors, added in quadrature over the seeds."""
+    v = np.array([p[0] for p in pairs])
+    e = np.array([p[1] for p in pairs])
+    own = math.sqrt(float((e**2).sum())) / len(v)
+    spread = float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0
+    return float(v.mean()), max(own, spread)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("folders", nargs="+", type=Path)
+    args = parser.parse_args()
+    rows = defaultdict(list)
+    for folder in args.folders:
+        for path in sorted((folder / "runs").glob("*.nc")):
+            got = run_row(path)
+            if got is not None:
+                rows[got[0]].append(got[1])
+    print("| I_v | ε_r | κ/P | seeds | μ | φ | μ_contact | μ_lub | De | δ/ε | overlap_max/ε "
+          "| dt [s] | CG it. | shear [min] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for (iv, eps, kappa_p), runs in sorted(rows.items()):
+        cells = []
+        for name, digits in (("mu", 3), ("phi", 4), ("mu_contact", 3), ("mu_lub", 3)):
+            m, e = combined([r[name] for r in runs])
+            cells.append(f"{m:.{digits}f} ± {e:.{digits}f}")
+        de = 0.75 * math.pi * iv / (kappa_p * eps)
+        overlap = 1.0 / (kappa_p * eps)
+        unsteady = sum(r["status"] == "unsteady" for r in runs)
+        seeds = f"{len(runs)}" + (f" ({unsteady} unsteady)" if unsteady else "")
+        mean = {k: np.mean([r[k] for r in runs]) for k in ("overlap", "dt", "iterations",
+                                                          "minutes")}
+        print(f"| {iv:g} | {eps:g} | {kappa_p} | {seeds} | " + " | ".join(cells)
+              + f" | {de:.2g} | {overlap:.2g} | {mean['overlap']:.3g} | {mean['dt']:.3g} "
+              f"| {mean['iterations']:.2f} | {mean['minutes']:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
