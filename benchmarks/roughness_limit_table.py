@@ -23,13 +23,14 @@ and the cost: dt [s], CG iterations a step, the shear's wall time [min] (seeds' 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
+
+from suspsim.config import RunConfig
 
 FINISHED = ("done", "unsteady")
 
@@ -39,11 +40,9 @@ def run_row(path: Path) -> tuple[tuple, dict] | None:
     with xr.open_dataset(path) as d:
         if d.attrs.get("status") not in FINISHED:
             return None
-        cfg = json.loads(d.attrs["config"])
+        cfg = RunConfig.model_validate_json(d.attrs["config"])
         pressure = float(d.attrs["pressure"])
-        stiffness = cfg["material"]["stiffness"]
-        kappa_p = (cfg["material"]["stiffness_per_pressure"]
-                   or (stiffness / pressure if stiffness else 5e5 / pressure))
+        kappa_p = cfg.material.kappa(pressure) / pressure
         roughness = float(d.attrs["roughness"])
         ty = float(d.T_y_steady)
         window = (d.strain >= float(d.steady_strain_start)) & (
@@ -63,8 +62,7 @@ def run_row(path: Path) -> tuple[tuple, dict] | None:
             "minutes": float(d.attrs["wall_time_shear"]) / 60.0,
             "status": d.attrs["status"],
         }
-        key = (round(float(cfg["loading"]["viscous_number"]), 6), roughness,
-               round(kappa_p))
+        key = (round(float(cfg.loading.viscous_number), 6), roughness, round(kappa_p))
     return key, values
 
 

@@ -125,7 +125,7 @@ def test_the_dataset_error_of_the_bulk_slope_holds_when_the_bins_move_together()
     assert np.mean(independent) < 0.5 * scatter
 
 
-def test_bulk_values_and_window_mean():
+def test_bulk_values_and_window():
     rng = np.random.default_rng(10)
     sigma = np.full(BINS, 0.002)
     u = profile(rng, sigma)
@@ -135,9 +135,7 @@ def test_bulk_values_and_window_mean():
     assert got["shear_rate_ratio_bulk"] == slope.value
     assert got["I_v_bulk"] == pytest.approx(eta * slope.value * rate / p, rel=1e-12)
     assert got["I_v_bulk_err"] == pytest.approx(eta * slope.error * rate / p, rel=1e-12)
-    phi = np.where(bulk.window_bins(Y, bulk.band_window()), 0.55, 0.44)
-    mean, err = bulk.window_mean(Y, phi, np.full(BINS, 0.012))
-    assert mean == pytest.approx(0.55) and err == pytest.approx(0.012 / np.sqrt(12))
+    assert bulk.window_bins(Y, bulk.band_window()).sum() == 12  # y/H in [0.2, 0.8]
     # a narrower band (output.bulk_band) narrows the window
     assert bulk.window_bins(Y, bulk.band_window(0.4)).sum() == 8
 

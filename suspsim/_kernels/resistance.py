@@ -542,10 +542,3 @@ def pair_law(h, ai, aj, eta, step):
                  + q01 * t00 + q11 * t10 + q21 * t20 + q31 * t30)
     k22 = q01 * t01 + q11 * t11 + q21 * t21 + q31 * t31
     return kn, w * k11, w * k12, w * k22, kt
-
-
-@njit(cache=True)
-def tangential(h, ai, aj, eta, step):
-    """(K11 [N s/m], K12 [N s], K22 [N m s], k_t [N m s]) of pair_law."""
-    _, k11, k12, k22, kt = pair_law(h, ai, aj, eta, step)
-    return k11, k12, k22, kt

@@ -37,9 +37,7 @@ shear stresses are the pair parts only and miss the plates' and the fluid's shar
 
 The solid fraction of the same window is φ_bulk, which every run already records per
 sample (the exact sphere volume in the band); its steady error, from the band's own time
-series, accounts for the bins' correlation. :func:`window_mean` gives the profile mean
-over the window (equal to φ_bulk when the bins tile the band) with the error of
-independent bins, for datasets that lack φ_bulk.
+series, accounts for the bins' correlation.
 
 Only numpy: the collection and the report use it without the simulator.
 """
@@ -134,25 +132,7 @@ def central_slope(y: np.ndarray, u: np.ndarray, u_err: np.ndarray | None = None,
     return Slope(slope, float(np.sqrt(ss / (n - 2) / sxx)), np.nan, n, False)
 
 
-def window_mean(y: np.ndarray, values: np.ndarray, errors: np.ndarray | None = None,
-                window: tuple[float, float] = band_window()) -> tuple[float, float]:
-    """Mean of a profile over the window bins and its standard error, the bins taken as
-    independent: sqrt(Σ σ_k²) / n (NaN without errors). For the solid fraction prefer
-    φ_bulk, whose error accounts for the bins' correlation (module docstring).
-
-    y : bin centres y/H [bins]; values, errors : [bins] (profile units)."""
-    inside = window_bins(y, window) & np.isfinite(values)
-    n = int(np.count_nonzero(inside))
-    if n == 0:
-        return float("nan"), float("nan")
-    mean = float(np.mean(np.asarray(values, dtype=float)[inside]))
-    if errors is None:
-        return mean, float("nan")
-    err = np.asarray(errors, dtype=float)[inside]
-    return mean, float(np.sqrt(np.sum(err**2)) / n)
-
-
-# the bulk values each run dataset and steady.nc hold (schema.BULK_VARIABLES declares them)
+# the bulk values each run dataset and steady.nc hold (schema.BULK_LONG_NAMES declares them)
 BULK_NAMES = ("shear_rate_ratio_bulk", "shear_rate_ratio_bulk_err", "I_v_bulk",
               "I_v_bulk_err")
 
