@@ -240,14 +240,10 @@ def _sphere_one(xi, lam, step, weight):
         yc11 += yc3 * xi * lg
         yc12 += yc5 * xi * lg
         xc -= xc3 * xi * lg
+    out = (xa, -xa, ya, -ya, yb, -yb, yc11, yc12, xc, -xc)
     if step >= CONSTANTS and weight > 0.0:
-        c = _constants(lam)
-        # minus the one-body resistances (1 on the diagonal of A and C)
-        return (xa + weight * (c[0] - 1.0), -xa + weight * c[1], ya + weight * (c[2] - 1.0),
-                -ya + weight * c[3], yb + weight * c[4], -yb + weight * c[5],
-                yc11 + weight * (c[6] - 1.0), yc12 + weight * c[7], xc + weight * (c[8] - 1.0),
-                -xc + weight * c[9])
-    return xa, -xa, ya, -ya, yb, -yb, yc11, yc12, xc, -xc
+        return _with_constants(out, _constants(lam), weight)
+    return out
 
 
 @njit(cache=True)
@@ -458,15 +454,21 @@ def squeeze(h, ai, aj, eta, step):
     if w == 0.0:
         return 0.0
     lam = aj / ai
-    one = _sphere_one(xi, lam, step, 1.0)
-    two = _sphere_one(xi, 1.0 / lam, step, 1.0)
-    return w * 6.0 * math.pi * eta * ai * (one[0] + lam * two[0] - 2.0 * one[1]) / 4.0
+    return _squeeze_of(w, eta, ai, lam, _sphere_one(xi, lam, step, 1.0),
+                       _sphere_one(xi, 1.0 / lam, step, 1.0))
+
+
+@njit(cache=True, inline="always")
+def _squeeze_of(w, eta, ai, lam, o1, o2):
+    """k_n [N s/m] of squeeze_coefficient from both spheres' scalars o1, o2 of _sphere_one
+    (with their O(1) terms at step CONSTANTS) and the window w (squeeze and pair_law)."""
+    return w * 6.0 * math.pi * eta * ai * (o1[0] + lam * o2[0] - 2.0 * o1[1]) / 4.0
 
 
 @njit(cache=True, inline="always")
 def _with_constants(o, c, weight):
-    """The scalars o of _sphere_one (weight 0: no O(1) terms) with the constants c
-    (_constants) times `weight`, minus the one-body values: _sphere_one's own sums."""
+    """The scalars o of _sphere_one without O(1) terms plus the constants c (_constants)
+    times `weight`, minus the one-body resistances (1 on the diagonal of A and C)."""
     return (o[0] + weight * (c[0] - 1.0), o[1] + weight * c[1], o[2] + weight * (c[2] - 1.0),
             o[3] + weight * c[3], o[4] + weight * c[4], o[5] + weight * c[5],
             o[6] + weight * (c[6] - 1.0), o[7] + weight * c[7], o[8] + weight * (c[8] - 1.0),
@@ -497,7 +499,7 @@ def pair_law(h, ai, aj, eta, step):
         if wc > 0.0:
             t1 = _with_constants(one, c1, wc)
             t2 = _with_constants(two, c2, wc)
-    kn = w * 6.0 * math.pi * eta * ai * (o1[0] + lam * o2[0] - 2.0 * o1[1]) / 4.0
+    kn = _squeeze_of(w, eta, ai, lam, o1, o2)
     kt = 0.0
     if step >= CONSTANTS:
         kt = w * 8.0 * math.pi * eta * ai**3 * (o1[8] + lam**3 * o2[8] - 2.0 * o1[9]) / 4.0
