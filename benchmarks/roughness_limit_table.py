@@ -14,8 +14,10 @@ number of seeds); then the two numbers that say which limit a row describes:
   the roughness floor (offset roughness: h_e = 2 ε_r a there; ν_n = (3/2) π η a² / h_e,
   k_n = κ a): above about 1 the films near contact act as springs, not dashpots;
 - δ/ε = (P/κ)/ε_r, the typical elastic overlap over the roughness (δ/a ~ P/κ), and the
-  measured largest overlap over ε (`overlap_max` of the steady window, mean over it and the
-  seeds, over ε_r): above 1 the spheres interpenetrate by more than their asperities;
+  measured one: the mean overlap of the touching pairs (h < 0, of the Verlet pairs) of the
+  run's final state over ε = ε_r ā of each pair (final/<run id>.npz, seeds' mean), with the
+  share of the lubricated pairs that touch: above 1 the spheres interpenetrate by more
+  than their asperities;
 
 and the cost: dt [s], CG iterations a step, the shear's wall time [min] (seeds' mean).
 """
@@ -31,6 +33,7 @@ import numpy as np
 import xarray as xr
 
 from suspsim.config import RunConfig
+from suspsim.state import branch_vectors
 
 FINISHED = ("done", "unsteady")
 
@@ -56,7 +59,8 @@ def run_row(path: Path) -> tuple[tuple, dict] | None:
             "mu_contact": (float(d.tau_contact_steady) / ty,
                            float(d.tau_contact_steady_err) / ty),
             "mu_lub": (lub / ty, lub_err / ty),
-            "overlap": float(d.overlap_max.where(window).mean()) / roughness,
+            **final_overlap(path.parent.parent / "final" / f"{d.attrs['run_id']}.npz",
+                            roughness),
             "dt": float(d.dt.where(window).mean()),
             "iterations": float(d.attrs.get("solver_iterations_per_step", np.nan)),
             "minutes": float(d.attrs["wall_time_shear"]) / 60.0,
@@ -64,6 +68,28 @@ def run_row(path: Path) -> tuple[tuple, dict] | None:
         }
         key = (round(float(cfg.loading.viscous_number), 6), roughness, round(kappa_p))
     return key, values
+
+
+def final_overlap(path: Path, roughness: float) -> dict[str, float]:
+    """The mean overlap over ε of the touching pairs of a final state, and the share of its
+    lubricated pairs that touch (NaN without the file)."""
+    if not path.exists():
+        return {"overlap": float("nan"), "touching": float("nan")}
+    with np.load(path, allow_pickle=False) as f:
+        x, radius = f["state/x"], f["state/radius"]
+        length, width = float(f["state/length"]), float(f["state/width"])
+        pairs = {k: (f[f"term/{k}/{a}"], f[f"term/{k}/{b}"])
+                 for k, a, b in (("contact", "pi", "pj"), ("lubrication", "li", "lj"))}
+
+    def gaps(i, j):
+        d = np.linalg.norm(branch_vectors(x, i, j, length, width), axis=1)
+        return d - radius[i] - radius[j], 0.5 * (radius[i] + radius[j])
+
+    h, a = gaps(*pairs["contact"])
+    touching = h < 0
+    h_lub, _ = gaps(*pairs["lubrication"])
+    return {"overlap": float(np.mean(-h[touching] / (roughness * a[touching]))),
+            "touching": float(np.mean(h_lub < 0))}
 
 
 def combined(pairs: list[tuple[float, float]]) -> tuple[float, float]:
@@ -86,9 +112,9 @@ def main() -> None:
             got = run_row(path)
             if got is not None:
                 rows[got[0]].append(got[1])
-    print("| I_v | ε_r | κ/P | seeds | μ | φ | μ_contact | μ_lub | De | δ/ε | overlap_max/ε "
-          "| dt [s] | CG it. | shear [min] |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| I_v | ε_r | κ/P | seeds | μ | φ | μ_contact | μ_lub | De | δ/ε expected "
+          "| δ/ε measured | touching | dt [s] | CG it. | shear [min] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for (iv, eps, kappa_p), runs in sorted(rows.items()):
         cells = []
         for name, digits in (("mu", 3), ("phi", 4), ("mu_contact", 3), ("mu_lub", 3)):
@@ -98,10 +124,11 @@ def main() -> None:
         overlap = 1.0 / (kappa_p * eps)
         unsteady = sum(r["status"] == "unsteady" for r in runs)
         seeds = f"{len(runs)}" + (f" ({unsteady} unsteady)" if unsteady else "")
-        mean = {k: np.mean([r[k] for r in runs]) for k in ("overlap", "dt", "iterations",
-                                                          "minutes")}
+        mean = {k: np.mean([r[k] for r in runs]) for k in ("overlap", "touching", "dt",
+                                                          "iterations", "minutes")}
         print(f"| {iv:g} | {eps:g} | {kappa_p} | {seeds} | " + " | ".join(cells)
-              + f" | {de:.2g} | {overlap:.2g} | {mean['overlap']:.3g} | {mean['dt']:.3g} "
+              + f" | {de:.2g} | {overlap:.2g} | {mean['overlap']:.2g} "
+              f"| {100 * mean['touching']:.0f} % | {mean['dt']:.3g} "
               f"| {mean['iterations']:.2f} | {mean['minutes']:.1f} |")
 
 
