@@ -310,7 +310,8 @@ class Compaction(StrictModel):
     plate_speed: float = Field(
         0.05, gt=0, description="largest speed of the top plate during compaction, in units "
         "of ā √(κ ā/m̄), m̄ the mass of a sphere of radius ā (0.05 keeps the impact overlaps "
-        "near 1 % of ā)"
+        "near 1 % of ā). The servo's gain grows like plate_speed κ/P: for stiffer grains than "
+        "κ/P = 667 lower it (0.016 at κ/P = 6670, where 0.05 never settles)"
     )
     tolerance: float = Field(
         0.01, gt=0, lt=0.5, description="compaction ends once |T_y − P|/P and the mean "

@@ -27,6 +27,9 @@ from .spec import RunSpec
 from .state import BOTTOM, FREE, TOP, State
 
 WAIT_POLL = 0.5  # s between looks while another process makes a packing
+# κ/P at which the compaction's servo settles at the default plate_speed (the paper's
+# stiffness; at ten times it the plate rings and the compaction never converges)
+SERVO_STIFFNESS = 667.0
 
 
 class PreparationError(RuntimeError):
@@ -276,10 +279,20 @@ def compact(state: State, spec: RunSpec, log=None, check_every: int = 200,
                 return sim.n_steps
         else:
             ok_checks = 0
+    advice = "raise max_steps or compaction.tolerance"
+    ratio = law.stiffness / p
+    if ratio > SERVO_STIFFNESS:
+        # stiff grains: the plate servo may ring, the spheres never settling. Its gain (plate
+        # motion per step per stress error, over the overlap that carries P) grows like
+        # plate_speed κ/P: the servo speed goes like √κ, the step like 1/√κ
+        speed = c.plate_speed * SERVO_STIFFNESS / ratio
+        advice = (f"at κ/P = {ratio:.4g} lower compaction.plate_speed first: the servo's gain "
+                  f"grows like plate_speed κ/P, {speed:.2g} keeps the gain of κ/P = "
+                  f"{SERVO_STIFFNESS:g} and three times that has been seen to settle; or "
+                  + advice)
     raise PreparationError(
         f"compaction did not converge in compaction.max_steps = {c.max_steps} steps "
-        f"(T_y/P = {stress / p:.3f}, unbalanced force {unbalanced:.3g}); raise max_steps or "
-        "compaction.tolerance"
+        f"(T_y/P = {stress / p:.3f}, unbalanced force {unbalanced:.3g}); {advice}"
     )
 
 

@@ -1,12 +1,18 @@
 """A small sheared packing: boundary vs bulk stress, imposed normal stress, determinism."""
 
+import tomllib
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from suspsim import packings, runner
+from suspsim.config import RunConfig
 from suspsim.schema import MICRO_FIELD, STRESS_TERMS
 from suspsim.spec import resolve
 from suspsim.testing import small_run_config
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -158,3 +164,22 @@ def test_offset_mode_runs_through_its_start_up_transient_at_iv_0_2(packing_cache
     samples, _ = runner.shear(spec, packings.prepare(spec, packing_cache))
     assert samples["strain"][-1] >= 0.6 - 1e-9
     assert 0.2 < samples["overlap_max"].max() < 0.5
+
+
+def test_stiff_grains_compact_at_the_stiffness_campaigns_plate_speed():
+    """At κ/P = 6670 the default plate servo rings (the spheres never settle): the
+    compaction fails, naming compaction.plate_speed; the plate_speed of
+    campaigns/roughness_limit_stiffness.toml compacts the same packing."""
+    campaign = tomllib.loads(
+        (ROOT / "campaigns" / "roughness_limit_stiffness.toml").read_text())
+    base = {"seed": 1, "geometry": {"n_particles": 200},
+            "material": {"stiffness_per_pressure": 6670.0}}
+
+    def spec(compaction):
+        return resolve(RunConfig.model_validate({**base, "compaction": compaction}))
+
+    with pytest.raises(packings.PreparationError, match="lower compaction.plate_speed"):
+        packings.make_packing(spec({"max_steps": 300_000}))
+    packing = packings.make_packing(spec({**campaign["base"]["compaction"],
+                                          "max_steps": 300_000}))
+    assert packing.compaction_steps < 300_000
