@@ -7,7 +7,11 @@ import math
 
 import numpy as np
 import pytest
-from test_implicit import assert_dissipates_and_keeps_momentum, separated_cluster
+from test_implicit import (
+    assert_dissipates_and_keeps_momentum,
+    dashpot_matrix,
+    separated_cluster,
+)
 
 from suspsim._kernels import dashpots as kd
 from suspsim._kernels import lubrication as kl
@@ -175,23 +179,6 @@ def simulation(s, lub, scheme, maxwell=False):
                           IntegratorParams(scheme, 1e-8, maxwell=maxwell)))
 
 
-def kernel_matrix(s, lub):
-    """D [6n, 6n] of the explicit kernel (normal force off), column by column."""
-    n = s.n
-    out = np.zeros((6 * n, 6 * n))
-    dash = lub.kernel._replace(normal=False, deflected_gap=False)
-    for k in range(n):
-        for c in range(6):
-            v, w = np.zeros((n, 3)), np.zeros((n, 3))
-            (v if c < 3 else w)[k, c % 3] = 1.0
-            force, torque = np.zeros((n, 3)), np.zeros((n, 3))
-            kl.lubrication(s.x, v, w, s.radius, lub.li, lub.lj, np.zeros(len(lub.li)),
-                           np.zeros((len(lub.li), 2, 3)), s.length, s.width, dash, 1e-4,
-                           force, torque)
-            out[:, 6 * k + c] = -np.concatenate((force, torque), axis=1).ravel()
-    return out
-
-
 @pytest.mark.parametrize("resistance", list(STEPS))
 def test_implicit_dashpot_matrix_is_the_explicit_kernels(resistance):
     """The table the kernel fills (with the arm column) gives the implicit solve's product
@@ -202,7 +189,7 @@ def test_implicit_dashpot_matrix_is_the_explicit_kernels(resistance):
     sim = simulation(s, lub, "implicit")
     sim.compute_forces()
     assert lub.table.shape[1] == 9 and np.abs(lub.table[:, kd.ARM]).max() > 0
-    d = kernel_matrix(s, lub)
+    d = dashpot_matrix(s, lub)
     rng = np.random.default_rng(5)
     for _ in range(5):
         u = rng.normal(size=(s.n, 6))
