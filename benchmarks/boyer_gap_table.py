@@ -1,0 +1,116 @@
+"""The gap to Boyer's law at small I_v, model by model: the table of docs/validation.md
+("Where the gap to Boyer's law comes from: the table").
+
+    python benchmarks/boyer_gap_table.py validation/lubrication_terms.nc:variant=all \
+        validation/pair_law.nc validation/roughness_limit.nc:roughness=0.0003 \
+        validation/roughness_limit_stiffness.nc --iv 0.01 0.02 0.05
+
+Each argument is a collected steady.nc, optionally with filters KEY=VALUE (a coordinate on
+`run`: variant, roughness, seed ...) after a colon, comma-separated. Its finished runs
+(`done`, `unsteady`) at the chosen I_v are grouped by (I_v, campaign, variant, ε_r, κ/P),
+one row per group: the seeds' mean of μ, φ, φ_bulk, I_v_bulk and the contact part of μ,
+each with the error of benchmarks/roughness_limit_table.py (the larger of the runs' own
+errors added in quadrature over the seeds and the standard error of the seeds' mean), and
+Boyer's μ and φ at the nominal I_v and at the bulk I_v beside them (suspsim.analysis.boyer).
+The bulk values are the central band's (output.bulk_band, y/H in 0.2-0.8 by default;
+computed from the profiles where a file was collected without them: collect.with_bulk).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from roughness_limit_table import combined  # noqa: E402  (the same error rule)
+
+from suspsim.analysis.boyer import boyer_mu, boyer_phi  # noqa: E402
+from suspsim.collect import with_bulk  # noqa: E402
+from suspsim.config import Material, RunConfig  # noqa: E402
+
+FINISHED = ("done", "unsteady")
+VALUES = ("mu", "phi", "phi_bulk", "I_v_bulk", "mu_contact")
+
+
+def parse_source(text: str) -> tuple[Path, dict[str, str]]:
+    """'FILE' or 'FILE:KEY=VALUE,KEY=VALUE' -> (path, filters)."""
+    path, _, spec = text.partition(":")
+    filters = dict(item.split("=", 1) for item in spec.split(",") if item)
+    return Path(path), filters
+
+
+def matches(value, wanted: str) -> bool:
+    """A coordinate value against a filter's text: numbers compare as numbers."""
+    try:
+        return math.isclose(float(value), float(wanted), rel_tol=1e-9)
+    except ValueError:
+        return str(value) == wanted
+
+
+def group_rows(path: Path, filters: dict[str, str], ivs: list[float]) -> dict:
+    """{(I_v, campaign, variant, ε_r, κ/P): [run values]} of one collected file."""
+    rows = defaultdict(list)
+    with xr.open_dataset(path) as raw:
+        steady = with_bulk(raw.load())
+    for k in range(steady.sizes["run"]):
+        run = steady.isel(run=k)
+        if str(run.status.values) not in FINISHED:
+            continue
+        if not all(matches(run[key].values, v) for key, v in filters.items()):
+            continue
+        iv = float(run.I_v)
+        if not any(math.isclose(iv, w, rel_tol=1e-9) for w in ivs):
+            continue
+        # files collected before the configuration was kept ran the default material
+        material = (RunConfig.model_validate_json(str(run.config.values)).material
+                    if "config" in run else Material())
+        pressure = float(run.pressure)
+        key = (iv, steady.attrs.get("campaign", path.stem), str(run.variant.values) or "–",
+               float(run.roughness), round(material.kappa(pressure) / pressure))
+        ty = float(run.T_y)
+        rows[key].append({
+            **{name: (float(run[name]), float(run[f"{name}_err"]))
+               for name in ("mu", "phi", "phi_bulk", "I_v_bulk")},
+            "mu_contact": (float(run.tau_contact) / ty, float(run.tau_contact_err) / ty),
+        })
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("sources", nargs="+", help="FILE[:KEY=VALUE,...]")
+    parser.add_argument("--iv", nargs="+", type=float, default=[0.01, 0.02, 0.05])
+    args = parser.parse_args()
+    rows = {}
+    for text in args.sources:
+        rows.update(group_rows(*parse_source(text), args.iv))
+    print("| I_v | campaign | variant | ε_r | κ/P | seeds | μ | Δμ at I_v | φ | Δφ at I_v "
+          "| I_v_bulk | Δμ at I_v_bulk | φ_bulk | Δφ_bulk at I_v_bulk | μ_contact |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for key in sorted(rows, key=lambda k: (k[0], k[1], k[2], -k[3], k[4])):
+        iv, campaign, variant, eps, kappa_p = key
+        m = {name: combined([r[name] for r in rows[key]]) for name in VALUES}
+        iv_b = m["I_v_bulk"][0]
+        cells = [
+            f"{m['mu'][0]:.3f} ± {m['mu'][1]:.3f}",
+            f"{100 * (m['mu'][0] / boyer_mu(iv) - 1):+.1f} % ({boyer_mu(iv):.3f})",
+            f"{m['phi'][0]:.4f} ± {m['phi'][1]:.4f}",
+            f"{m['phi'][0] - boyer_phi(iv):+.3f} ({boyer_phi(iv):.3f})",
+            f"{iv_b:.4f} ± {m['I_v_bulk'][1]:.4f}",
+            f"{100 * (m['mu'][0] / boyer_mu(iv_b) - 1):+.1f} % ({boyer_mu(iv_b):.3f})",
+            f"{m['phi_bulk'][0]:.4f} ± {m['phi_bulk'][1]:.4f}",
+            f"{m['phi_bulk'][0] - boyer_phi(iv_b):+.3f} ({boyer_phi(iv_b):.3f})",
+            f"{m['mu_contact'][0]:.3f} ± {m['mu_contact'][1]:.3f}",
+        ]
+        print(f"| {iv:g} | {campaign} | {variant} | {eps:g} | {kappa_p} | {len(rows[key])} | "
+              + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
