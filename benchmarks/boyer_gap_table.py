@@ -1,5 +1,5 @@
 """The gap to Boyer's law at small I_v, model by model: the table of docs/validation.md
-("Where the gap to Boyer's law comes from: the table").
+("The gap to Boyer's law, model by model").
 
     python benchmarks/boyer_gap_table.py validation/lubrication_terms.nc:variant=all \
         validation/pair_law.nc validation/roughness_limit.nc:roughness=0.0003 \
@@ -8,12 +8,13 @@
 Each argument is a collected steady.nc, optionally with filters KEY=VALUE (a coordinate on
 `run`: variant, roughness, seed ...) after a colon, comma-separated. Its finished runs
 (`done`, `unsteady`) at the chosen I_v are grouped by (I_v, campaign, variant, ε_r, κ/P),
-one row per group: the seeds' mean of μ, φ, φ_bulk, I_v_bulk and the contact part of μ,
-each with the error of benchmarks/roughness_limit_table.py (the larger of the runs' own
+one row per group: the seeds' mean of μ, φ, φ_bulk and I_v_bulk, each with the error of benchmarks/roughness_limit_table.py (the larger of the runs' own
 errors added in quadrature over the seeds and the standard error of the seeds' mean), and
 Boyer's μ and φ at the nominal I_v and at the bulk I_v beside them (suspsim.analysis.boyer).
 The bulk values are the central band's (output.bulk_band, y/H in 0.2-0.8 by default;
 computed from the profiles where a file was collected without them: collect.with_bulk).
+With --shares it prints instead μ's parts (contacts, normal and shear lubrication) and the
+shear's wall time per run.
 """
 
 from __future__ import annotations
@@ -35,7 +36,9 @@ from suspsim.collect import with_bulk  # noqa: E402
 from suspsim.config import Material, RunConfig  # noqa: E402
 
 FINISHED = ("done", "unsteady")
-VALUES = ("mu", "phi", "phi_bulk", "I_v_bulk", "mu_contact")
+VALUES = ("mu", "phi", "phi_bulk", "I_v_bulk")
+# the stress shares of --shares: tau_<name>/T_y
+SHARES = ("contact", "lub_normal", "lub_shear")
 
 
 def parse_source(text: str) -> tuple[Path, dict[str, str]]:
@@ -77,39 +80,67 @@ def group_rows(path: Path, filters: dict[str, str], ivs: list[float]) -> dict:
         rows[key].append({
             **{name: (float(run[name]), float(run[f"{name}_err"]))
                for name in ("mu", "phi", "phi_bulk", "I_v_bulk")},
-            "mu_contact": (float(run.tau_contact) / ty, float(run.tau_contact_err) / ty),
+            **{f"mu_{name}": (float(run[f"tau_{name}"]) / ty, float(run[f"tau_{name}_err"]) / ty)
+               for name in SHARES},
+            "minutes": float(run.wall_time_shear) / 60.0,
         })
     return rows
+
+
+def signed(x: float, fmt: str) -> str:
+    """x with its sign, the minus as in the docs' tables (U+2212)."""
+    return f"{x:+{fmt}}".replace("-", "\u2212")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("sources", nargs="+", help="FILE[:KEY=VALUE,...]")
     parser.add_argument("--iv", nargs="+", type=float, default=[0.01, 0.02, 0.05])
+    parser.add_argument("--shares", action="store_true",
+                        help="print the stress shares and the cost instead")
     args = parser.parse_args()
     rows = {}
     for text in args.sources:
         rows.update(group_rows(*parse_source(text), args.iv))
+    if args.shares:
+        print_shares(rows)
+        return
     print("| I_v | campaign | variant | ε_r | κ/P | seeds | μ | Δμ at I_v | φ | Δφ at I_v "
-          "| I_v_bulk | Δμ at I_v_bulk | φ_bulk | Δφ_bulk at I_v_bulk | μ_contact |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| I_v_bulk | Δμ at I_v_bulk | φ_bulk | Δφ_bulk at I_v_bulk |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for key in sorted(rows, key=lambda k: (k[0], k[1], k[2], -k[3], k[4])):
         iv, campaign, variant, eps, kappa_p = key
         m = {name: combined([r[name] for r in rows[key]]) for name in VALUES}
         iv_b = m["I_v_bulk"][0]
         cells = [
             f"{m['mu'][0]:.3f} ± {m['mu'][1]:.3f}",
-            f"{100 * (m['mu'][0] / boyer_mu(iv) - 1):+.1f} % ({boyer_mu(iv):.3f})",
+            f"{signed(100 * (m['mu'][0] / boyer_mu(iv) - 1), '.1f')} % ({boyer_mu(iv):.3f})",
             f"{m['phi'][0]:.4f} ± {m['phi'][1]:.4f}",
-            f"{m['phi'][0] - boyer_phi(iv):+.3f} ({boyer_phi(iv):.3f})",
+            f"{signed(m['phi'][0] - boyer_phi(iv), '.3f')} ({boyer_phi(iv):.3f})",
             f"{iv_b:.4f} ± {m['I_v_bulk'][1]:.4f}",
-            f"{100 * (m['mu'][0] / boyer_mu(iv_b) - 1):+.1f} % ({boyer_mu(iv_b):.3f})",
+            f"{signed(100 * (m['mu'][0] / boyer_mu(iv_b) - 1), '.1f')} % ({boyer_mu(iv_b):.3f})",
             f"{m['phi_bulk'][0]:.4f} ± {m['phi_bulk'][1]:.4f}",
-            f"{m['phi_bulk'][0] - boyer_phi(iv_b):+.3f} ({boyer_phi(iv_b):.3f})",
-            f"{m['mu_contact'][0]:.3f} ± {m['mu_contact'][1]:.3f}",
+            f"{signed(m['phi_bulk'][0] - boyer_phi(iv_b), '.3f')} ({boyer_phi(iv_b):.3f})",
         ]
         print(f"| {iv:g} | {campaign} | {variant} | {eps:g} | {kappa_p} | {len(rows[key])} | "
               + " | ".join(cells) + " |")
+
+
+def print_shares(rows: dict) -> None:
+    """μ and its parts τ_contact/T_y, τ_lub,normal/T_y, τ_lub,shear/T_y per group, with
+    the shear's wall time per run (seeds' mean; NaN where a file did not keep it)."""
+    print("| I_v | campaign | variant | ε_r | κ/P | seeds | μ | μ_contact | μ_lub,normal "
+          "| μ_lub,shear | shear [min] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for key in sorted(rows, key=lambda k: (k[0], k[1], k[2], -k[3], k[4])):
+        iv, campaign, variant, eps, kappa_p = key
+        cells = []
+        for name in ("mu",) + tuple(f"mu_{n}" for n in SHARES):
+            m, e = combined([r[name] for r in rows[key]])
+            cells.append(f"{m:.3f} ± {e:.3f}")
+        minutes = np.mean([r["minutes"] for r in rows[key]])
+        print(f"| {iv:g} | {campaign} | {variant} | {eps:g} | {kappa_p} | {len(rows[key])} | "
+              + " | ".join(cells) + f" | {minutes:.1f} |")
 
 
 if __name__ == "__main__":
