@@ -216,8 +216,9 @@ class Hydrodynamics(StrictModel):
         0.6, gt=0, le=10, description="leading coefficient λ_r of the rolling resistance "
         "c_r = π η a³ (λ_r ln(a/h) + …): 3/5 is Jeffrey & Onishi's exact value for pure "
         "rolling, 3/2 the paper's printed formula, 3/20 YADE's; used by resistance = "
-        "'leading' only")
-    resistance: Literal["leading", "reduced_radius", "logarithmic", "full"] = Field(
+        "'leading' and 'leading_cut' only")
+    resistance: Literal["leading", "reduced_radius", "logarithmic", "full",
+                        "leading_cut"] = Field(
         "leading", description="the pair law of the lubrication (docs/model.md §4.2): "
         "'leading': the leading terms with the mean radius a: ν_n = (3/2) π η a²/h, c_s of "
         "shear_model, c_r with rolling_coefficient, c_t; or a step of the two-sphere "
@@ -232,7 +233,9 @@ class Hydrodynamics(StrictModel):
         "1 (a cubic), nothing acts from h = a on; the squeeze k_n is the dashpot of the "
         "Maxwell element in place of ν_n. A step replaces shear_model and "
         "rolling_coefficient (leave them at their defaults); 'full' needs radii within a "
-        "ratio of 4")
+        "ratio of 4. 'leading_cut': the leading law with the steps' join, so that nothing "
+        "acts from h = a on either (it keeps shear_model and rolling_coefficient): the law "
+        "a step is read against on the same pairs and gaps")
     min_gap: float = Field(
         0.01, gt=0, le=1, description="in threshold mode, the smallest gap the lubrication "
         "coefficients see, relative to the roughness, h_min/ε, which keeps them finite at "
@@ -279,19 +282,20 @@ class Hydrodynamics(StrictModel):
     def _one_pair_law(self) -> Hydrodynamics:
         # a step of the correction law has its own shear and rolling coefficients: the
         # leading law's options would be silently ignored
-        if self.resistance == "leading":
+        if self.resistance in ("leading", "leading_cut"):
             return self
         if self.shear_model != "frankel_acrivos":
             raise ValueError(
                 f"hydrodynamics.shear_model = '{self.shear_model}' applies to resistance = "
-                f"'leading' only: resistance = '{self.resistance}' has its own shear "
-                "coefficient (its step (a) is Jeffrey–Onishi's for equal spheres); leave "
-                "shear_model at 'frankel_acrivos'")
+                f"'leading' and 'leading_cut' only: resistance = '{self.resistance}' has its "
+                "own shear coefficient (its step (a) is Jeffrey–Onishi's for equal spheres); "
+                "leave shear_model at 'frankel_acrivos'")
         if self.rolling_coefficient != 0.6:
             raise ValueError(
                 f"hydrodynamics.rolling_coefficient = {self.rolling_coefficient} applies to "
-                f"resistance = 'leading' only: resistance = '{self.resistance}' has its own "
-                "rolling coefficient (3/5 for equal spheres at step (a)); leave it at 0.6")
+                f"resistance = 'leading' and 'leading_cut' only: resistance = "
+                f"'{self.resistance}' has its own rolling coefficient (3/5 for equal spheres "
+                "at step (a)); leave it at 0.6")
         return self
 
 

@@ -140,7 +140,71 @@ def pair_matrix(s, prm):
     return out
 
 
-@pytest.mark.parametrize("resistance", ["leading", *STEPS])
+@pytest.mark.parametrize("deflected", [False, True])
+@pytest.mark.parametrize("ratio", [1.0, 2.0])
+@pytest.mark.parametrize("xi", [0.02, 0.3, 0.5, 0.6, 0.8, 0.95, 1.0, 1.05])
+def test_leading_cut_is_the_leading_law_times_the_window(xi, ratio, deflected):
+    """resistance = 'leading_cut': every coefficient of the leading law times the steps'
+    window w(h_e/a) (1 up to 0.5, 1 − 3t² + 2t³ to 0 at 1), the Maxwell dashpot ν_n times w
+    at the gap it is evaluated at (h − F/k_n when deflected): the same table and normal
+    force as the leading law up to ξ = 0.5, nothing from h = a on."""
+    ai = 0.02
+    aj = ratio * ai
+    a = 0.5 * (ai + aj)
+    h = xi * a
+    kn = LAW.stiffness * 2 * ai * aj / (ai + aj)
+    f0 = -0.2 * h * kn if deflected else 0.0  # a compressed film: h − F/k_n = 1.2 h
+    dt = 1e-6
+    got = {}
+    for law in ("leading", "leading_cut"):
+        s = moving_pair(ai, aj, h, np.random.default_rng(10))
+        table = np.zeros((1, 8))
+        prm = params(law, deflected_gap=deflected).kernel(LAW)
+        _, _, f_normal = one_call(s, prm, table, dt, f_normal=np.array([f0]))
+        got[law] = (table[0], f_normal[0])
+    t = (xi - JOIN) / (CUT - JOIN)
+    w = 1.0 if xi <= JOIN else (0.0 if xi >= CUT else 1 - 3 * t**2 + 2 * t**3)
+    (lead, f_lead), (cut, f_cut) = got["leading"], got["leading_cut"]
+    assert lead[4] > 0  # the leading law's Frankel–Acrivos shear acts at every gap
+    np.testing.assert_array_equal(cut[:4], lead[:4])  # n and A/d
+    np.testing.assert_allclose(cut[4:7], w * lead[4:7], rtol=1e-13, atol=0)
+    d = np.linalg.norm(s.x[1] - s.x[0])
+    vn = (s.v[1] - s.v[0]) @ (s.x[1] - s.x[0]) / d
+    h_nu = h - f0 / kn
+    nu = 1.5 * math.pi * ETA * a * a / h_nu * rs.window(h_nu / a, JOIN, CUT)
+    expected = (f0 + kn * vn * dt) / (1 + kn * dt / nu) if nu > 0 else 0.0
+    assert f_cut == pytest.approx(expected, rel=1e-12, abs=1e-300)
+    if h_nu <= JOIN * a:
+        assert f_cut == f_lead and np.array_equal(cut, lead)
+    if xi >= CUT:
+        assert not cut[4:].any() and f_cut == 0.0
+
+
+def test_leading_cut_limits_take_the_window():
+    """The time-step limit kernel of 'leading_cut': min(w ν, k_n dt) + w c_s, and w times
+    the rotational sums, with w = window(h/a); the Maxwell springs count as before."""
+    ai, aj = 0.02, 0.04
+    a = 0.03
+    h = 0.7 * a
+    s = moving_pair(ai, aj, h, np.random.default_rng(11))
+    dt = 1e-5
+    sums = {}
+    for law in ("leading", "leading_cut"):
+        k_film, c_trans, c_rot = np.zeros(2), np.zeros(2), np.zeros(2)
+        kl.lubrication_limits(s.x, s.radius, np.array([0]), np.array([1]), s.length,
+                              s.width, params(law).kernel(LAW), dt, k_film, c_trans, c_rot)
+        sums[law] = (k_film, c_trans, c_rot)
+    w = rs.window(0.7, JOIN, CUT)
+    assert 0 < w < 1
+    kn = LAW.stiffness * 2 * ai * aj / (ai + aj)
+    nu = 1.5 * math.pi * ETA * a * a / h
+    cs = kl.shear_coefficient(ETA, a, h, kl.FRANKEL_ACRIVOS)
+    np.testing.assert_array_equal(sums["leading_cut"][0], sums["leading"][0])
+    assert sums["leading_cut"][1][0] == pytest.approx(min(w * nu, kn * dt) + w * cs, rel=1e-12)
+    np.testing.assert_allclose(sums["leading_cut"][2], w * sums["leading"][2], rtol=1e-12)
+
+
+@pytest.mark.parametrize("resistance", ["leading", "leading_cut", *STEPS])
 @pytest.mark.parametrize("ratio", [1.0, 2.0, 1 / 2.33])
 def test_pair_balances_dissipates_and_spares_rigid_motion(resistance, ratio):
     """At every gap from 0.001 a to 1.2 a (through the join and beyond h = a): forces equal
@@ -291,6 +355,9 @@ def test_refused_combinations(hydro, material, words, tmp_path):
     RunConfig.model_validate({"hydrodynamics": {"resistance": "full"},
                               "material": {"radius_halfwidth": 0.015}})
     RunConfig.model_validate({"hydrodynamics": {"shear_model": "jeffrey_onishi"}})
+    RunConfig.model_validate({"hydrodynamics": {"resistance": "leading_cut",
+                                                "shear_model": "jeffrey_onishi",
+                                                "rolling_coefficient": 1.5}})
 
 
 def test_engine_join_is_the_documented_one():

@@ -20,11 +20,14 @@ FRANKEL_ACRIVOS = 0
 JEFFREY_ONISHI = 1
 
 # The pair law (hydrodynamics.resistance, docs/model.md §4.2): the leading-order law of §4,
-# or a step of the two-sphere correction of resistance.py, whose step code is pair_law − 1.
+# a step of the two-sphere correction of resistance.py, whose step code is pair_law − 1, or
+# the leading law joined to 0 at h = a with the steps' window (LEADING_CUT: the law the
+# steps' coefficients are read against, on the same pairs and the same range of gaps).
 LEADING_LAW = 0
 REDUCED_RADIUS = 1  # step (a), resistance.LEADING
 LOGARITHMIC = 2  # step (b), resistance.LOGS
 FULL = 3  # step (c), resistance.CONSTANTS
+LEADING_CUT = 4
 
 # Dashpot table columns beyond the first seven, as _kernels/dashpots.py reads them: c_n in
 # column NORMAL_COLUMN of a table of width 8 or 10; the arm shift β of a correction law in
@@ -38,7 +41,7 @@ FULL = 3  # step (c), resistance.CONSTANTS
 # h ≥ cutoff·a get nothing (and F reset; inf for the triangulation's pairs); normal, shear,
 # rolling, twist: the switches; shear_model: FRANKEL_ACRIVOS or JEFFREY_ONISHI;
 # rolling_coefficient: the leading coefficient of c_r; deflected_gap: ν_n at h − F/k_n
-# instead of h; pair_law: LEADING_LAW (default) or a step of the correction law.
+# instead of h; pair_law: LEADING_LAW (default), a step of the correction law or LEADING_CUT.
 LubricationKernel = namedtuple("LubricationKernel", (
     "stiffness", "viscosity", "roughness", "offset_mode", "min_gap", "cutoff", "normal",
     "shear", "rolling", "twist", "shear_model", "rolling_coefficient", "deflected_gap",
@@ -86,8 +89,23 @@ def twist_coefficient(eta, a, he):
 
 
 @njit(cache=True, inline="always")
+def leading_window(prm, a, he):
+    """The factor on the leading law's coefficients at the gap he [m]: 1, or with LEADING_CUT
+    the steps' window w(h_e/a) (resistance.window between ENGINE_XI_JOIN and ENGINE_XI_CUT)."""
+    if prm.pair_law == LEADING_CUT:
+        return rs.window(he / a, rs.ENGINE_XI_JOIN, rs.ENGINE_XI_CUT)
+    return 1.0
+
+
+@njit(cache=True, inline="always")
+def is_correction(prm):
+    """Whether prm.pair_law is a step of the two-sphere correction law."""
+    return prm.pair_law != LEADING_LAW and prm.pair_law != LEADING_CUT
+
+
+@njit(cache=True, inline="always")
 def correction_dashpots(prm, a, he, s, k11, k12, k22, kt):
-    """(c_s [N s/m], β [m], c_r, c_t [N m s]) of a correction law (prm.pair_law ≠ LEADING_LAW)
+    """(c_s [N s/m], β [m], c_r, c_t [N m s]) of a correction law (is_correction(prm))
     from its block (K11, K12, K22) and twist k_t at the gap he (resistance.pair_law), in
     the leading law's form: the shear dashpot c_s = s K11 on v_t with the lever arms
     a_i − β, a_j + β (β = K12/K11: the sliding–rolling coupling), the rolling dashpot
@@ -122,7 +140,8 @@ def lubrication(
     c_r, c_t) and, with an eighth column, the normal element's velocity coefficient
     c_n = k_n dt/(2 (1 + k_n dt/ν_n)); zeros for a pair beyond the cutoff (the implicit
     update's dashpot matrix, _kernels/dashpots.py). A correction law (prm.pair_law) takes
-    [p, 9] or, with c_n, [p, 10]: the arm shift β in column 8 (ARM_COLUMN).
+    [p, 9] or, with c_n, [p, 10]: the arm shift β in column 8 (ARM_COLUMN). LEADING_CUT
+    takes the leading law's table, its coefficients times the window.
     Returns the number of pairs whose gap was floored at h_min.
     """
     return _lubrication(
@@ -201,20 +220,21 @@ def _lubrication(
         dv2 = v[j, 2] - v[i, 2]
         vn = dv0 * n0 + dv1 * n1 + dv2 * n2
         k_sq = k11 = k12 = k22 = kt = 0.0
-        if prm.pair_law != LEADING_LAW:  # the correction law's coefficients at h_e
+        correction = is_correction(prm)
+        if correction:  # the correction law's coefficients at h_e
             k_sq, k11, k12, k22, kt = rs.pair_law(he, ai, aj, prm.viscosity, prm.pair_law - 1)
         if prm.normal:
             kn = prm.stiffness * 2.0 * ai * aj / big_a
             h_nu = he
             if prm.deflected_gap:
                 h_nu = effective_gap(h - f_normal[p] / kn, eps, h_min, prm.offset_mode)
-            if prm.pair_law == LEADING_LAW:
-                nu = normal_coefficient(prm.viscosity, a, h_nu)
+            if not correction:
+                nu = normal_coefficient(prm.viscosity, a, h_nu) * leading_window(prm, a, h_nu)
             elif prm.deflected_gap:
                 nu = rs.squeeze(h_nu, ai, aj, prm.viscosity, prm.pair_law - 1)
             else:
                 nu = k_sq
-            fn = 0.0  # no dashpot (a correction law beyond h = a): the force relaxes at once
+            fn = 0.0  # no dashpot (a joined law beyond h = a): the force relaxes at once
             if nu > 0.0:
                 # backward Euler of dF/dt = k_n (v − F/ν): stable for any k_n dt/ν
                 fn = (f_normal[p] + kn * vn * dt) / (1.0 + kn * dt / nu)
@@ -232,7 +252,8 @@ def _lubrication(
         cr = 0.0
         ct = 0.0
         beta = 0.0
-        if prm.pair_law != LEADING_LAW:
+        w = leading_window(prm, a, he)
+        if correction:
             cs, beta, cr, ct = correction_dashpots(prm, a, he, s, k11, k12, k22, kt)
             if table is not None and table.shape[1] > ARM_COLUMN:
                 table[p, ARM_COLUMN] = beta
@@ -242,8 +263,8 @@ def _lubrication(
             table[p, 2] = n2
             table[p, 3] = big_a / d
         if prm.shear:
-            if prm.pair_law == LEADING_LAW:
-                cs = shear_coefficient(prm.viscosity, a, he, prm.shear_model)
+            if not correction:
+                cs = shear_coefficient(prm.viscosity, a, he, prm.shear_model) * w
             if table is not None:
                 table[p, 4] = cs
             # objective tangential velocity: A/(A + h) Δv_t − (a_i ω_i + a_j ω_j) × n, with
@@ -270,10 +291,10 @@ def _lubrication(
             dw1 = omega[i, 1] - omega[j, 1]
             dw2 = omega[i, 2] - omega[j, 2]
             wn = dw0 * n0 + dw1 * n1 + dw2 * n2
-            if prm.pair_law == LEADING_LAW:
-                cr = (rolling_coefficient(prm.viscosity, a, he, prm.rolling_coefficient)
+            if not correction:
+                cr = (rolling_coefficient(prm.viscosity, a, he, prm.rolling_coefficient) * w
                       if prm.rolling else 0.0)
-                ct = twist_coefficient(prm.viscosity, a, he) if prm.twist else 0.0
+                ct = twist_coefficient(prm.viscosity, a, he) * w if prm.twist else 0.0
             if table is not None:
                 table[p, 5] = cr
                 table[p, 6] = ct
@@ -314,22 +335,24 @@ def lubrication_limits(x, radius, li, lj, length, width, prm, dt, k_film, c_tran
         ct = 0.0
         cr = 0.0
         k_sq = k11 = k12 = k22 = kt = 0.0
-        if prm.pair_law != LEADING_LAW:
+        correction = is_correction(prm)
+        if correction:
             k_sq, k11, k12, k22, kt = rs.pair_law(he, ai, aj, prm.viscosity, prm.pair_law - 1)
+        w = leading_window(prm, a, he)
         if prm.normal:
             kn = prm.stiffness * 2.0 * ai * aj / big_a
             k_film[i] += kn
             k_film[j] += kn
-            nu = normal_coefficient(prm.viscosity, a, he) if prm.pair_law == LEADING_LAW else k_sq
+            nu = k_sq if correction else normal_coefficient(prm.viscosity, a, he) * w
             ct += min(nu, kn * dt)
         cs = 0.0
         beta = 0.0
-        if prm.pair_law == LEADING_LAW:
-            cs = shear_coefficient(prm.viscosity, a, he, prm.shear_model) if prm.shear else 0.0
+        if not correction:
+            cs = shear_coefficient(prm.viscosity, a, he, prm.shear_model) * w if prm.shear else 0.0
             if prm.rolling:
-                cr += rolling_coefficient(prm.viscosity, a, he, prm.rolling_coefficient)
+                cr += rolling_coefficient(prm.viscosity, a, he, prm.rolling_coefficient) * w
             if prm.twist:
-                cr += twist_coefficient(prm.viscosity, a, he)
+                cr += twist_coefficient(prm.viscosity, a, he) * w
         else:
             cs, beta, c_roll, c_twist = correction_dashpots(prm, a, he, big_a / d, k11, k12,
                                                             k22, kt)

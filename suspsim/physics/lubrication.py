@@ -32,7 +32,7 @@ from .term import Dashpots, PairForces, Springs, TermBase
 
 # hydrodynamics.resistance → the kernel record's pair_law (docs/model.md §4.2)
 PAIR_LAWS = {"leading": kl.LEADING_LAW, "reduced_radius": kl.REDUCED_RADIUS,
-             "logarithmic": kl.LOGARITHMIC, "full": kl.FULL}
+             "logarithmic": kl.LOGARITHMIC, "full": kl.FULL, "leading_cut": kl.LEADING_CUT}
 
 
 @dataclass(frozen=True)
@@ -185,7 +185,7 @@ class Lubrication(TermBase):
         """[pairs, 7] or, with the normal element claimed, [pairs, 8] (Dashpots); a
         correction pair law adds its arm column (two more: kl.ARM_COLUMN)."""
         width = 8 if self.claimed_normal else 7
-        if self.kernel.pair_law != kl.LEADING_LAW:
+        if self.kernel.pair_law not in (kl.LEADING_LAW, kl.LEADING_CUT):
             width += 2
         return np.zeros((pairs, width))
 
