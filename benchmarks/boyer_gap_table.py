@@ -13,7 +13,7 @@ errors added in quadrature over the seeds and the standard error of the seeds' m
 Boyer's μ and φ at the nominal I_v and at the bulk I_v beside them (suspsim.analysis.boyer).
 The bulk values are the central band's (output.bulk_band, y/H in 0.2-0.8 by default;
 computed from the profiles where a file was collected without them: collect.with_bulk).
-With --shares it prints instead μ's parts (contacts, normal and shear lubrication) and the
+With --shares it prints instead μ, φ and μ's parts (contacts, normal and shear lubrication) and the
 shear's wall time per run.
 """
 
@@ -127,17 +127,18 @@ def main() -> None:
 
 
 def print_shares(rows: dict) -> None:
-    """μ and its parts τ_contact/T_y, τ_lub,normal/T_y, τ_lub,shear/T_y per group, with
+    """μ, φ and μ's parts τ_contact/T_y, τ_lub,normal/T_y, τ_lub,shear/T_y per group, with
     the shear's wall time per run (seeds' mean; NaN where a file did not keep it)."""
-    print("| I_v | campaign | variant | ε_r | κ/P | seeds | μ | μ_contact | μ_lub,normal "
+    print("| I_v | campaign | variant | ε_r | κ/P | seeds | μ | φ | μ_contact | μ_lub,normal "
           "| μ_lub,shear | shear [min] |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for key in sorted(rows, key=lambda k: (k[0], k[1], k[2], -k[3], k[4])):
         iv, campaign, variant, eps, kappa_p = key
         cells = []
-        for name in ("mu",) + tuple(f"mu_{n}" for n in SHARES):
+        for name in ("mu", "phi") + tuple(f"mu_{n}" for n in SHARES):
             m, e = combined([r[name] for r in rows[key]])
-            cells.append(f"{m:.3f} ± {e:.3f}")
+            digits = 4 if name == "phi" else 3
+            cells.append(f"{m:.{digits}f} ± {e:.{digits}f}")
         minutes = np.mean([r["minutes"] for r in rows[key]])
         print(f"| {iv:g} | {campaign} | {variant} | {eps:g} | {kappa_p} | {len(rows[key])} | "
               + " | ".join(cells) + f" | {minutes:.1f} |")
