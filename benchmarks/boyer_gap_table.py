@@ -83,6 +83,7 @@ def group_rows(path: Path, filters: dict[str, str], ivs: list[float]) -> dict:
             **{f"mu_{name}": (float(run[f"tau_{name}"]) / ty, float(run[f"tau_{name}_err"]) / ty)
                for name in SHARES},
             "minutes": float(run.wall_time_shear) / 60.0,
+            "unsteady": str(run.status.values) == "unsteady",
         })
     return rows
 
@@ -122,8 +123,14 @@ def main() -> None:
             f"{m['phi_bulk'][0]:.4f} ± {m['phi_bulk'][1]:.4f}",
             f"{signed(m['phi_bulk'][0] - boyer_phi(iv_b), '.3f')} ({boyer_phi(iv_b):.3f})",
         ]
-        print(f"| {iv:g} | {campaign} | {variant} | {eps:g} | {kappa_p} | {len(rows[key])} | "
+        print(f"| {iv:g} | {campaign} | {variant} | {eps:g} | {kappa_p} | {seeds(rows[key])} | "
               + " | ".join(cells) + " |")
+
+
+def seeds(runs: list[dict]) -> str:
+    """The number of runs of a group, and how many of them are unsteady."""
+    unsteady = sum(r["unsteady"] for r in runs)
+    return f"{len(runs)}" + (f" ({unsteady} unsteady)" if unsteady else "")
 
 
 def print_shares(rows: dict) -> None:
@@ -140,7 +147,7 @@ def print_shares(rows: dict) -> None:
             digits = 4 if name == "phi" else 3
             cells.append(f"{m:.{digits}f} ± {e:.{digits}f}")
         minutes = np.mean([r["minutes"] for r in rows[key]])
-        print(f"| {iv:g} | {campaign} | {variant} | {eps:g} | {kappa_p} | {len(rows[key])} | "
+        print(f"| {iv:g} | {campaign} | {variant} | {eps:g} | {kappa_p} | {seeds(rows[key])} | "
               + " | ".join(cells) + f" | {minutes:.1f} |")
 
 
