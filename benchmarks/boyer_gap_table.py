@@ -8,13 +8,14 @@
 Each argument is a collected steady.nc, optionally with filters KEY=VALUE (a coordinate on
 `run`: variant, roughness, seed ...) after a colon, comma-separated. Its finished runs
 (`done`, `unsteady`) at the chosen I_v are grouped by (I_v, campaign, variant, ε_r, κ/P),
-one row per group: the seeds' mean of μ, φ, φ_bulk and I_v_bulk, each with the error of benchmarks/roughness_limit_table.py (the larger of the runs' own
-errors added in quadrature over the seeds and the standard error of the seeds' mean), and
-Boyer's μ and φ at the nominal I_v and at the bulk I_v beside them (suspsim.analysis.boyer).
-The bulk values are the central band's (output.bulk_band, y/H in 0.2-0.8 by default;
-computed from the profiles where a file was collected without them: collect.with_bulk).
-With --shares it prints instead μ, φ and μ's parts (contacts, normal and shear lubrication) and the
-shear's wall time per run.
+one row per group: the seeds' mean of μ, φ, φ_bulk and I_v_bulk, each with the error of
+benchmarks/roughness_limit_table.py (the larger of the runs' own errors added in
+quadrature over the seeds and the standard error of the seeds' mean), and Boyer's μ and φ
+at the nominal and at the bulk I_v beside them (suspsim.analysis.boyer). The bulk values
+are the central band's (output.bulk_band, y/H in 0.2-0.8 by default; computed from the
+profiles where a file was collected without them: collect.with_bulk). With --shares it
+prints instead μ, φ and μ's parts (contacts, normal and shear lubrication) and the shear's
+wall time per run.
 """
 
 from __future__ import annotations
@@ -78,8 +79,7 @@ def group_rows(path: Path, filters: dict[str, str], ivs: list[float]) -> dict:
                float(run.roughness), round(material.kappa(pressure) / pressure))
         ty = float(run.T_y)
         rows[key].append({
-            **{name: (float(run[name]), float(run[f"{name}_err"]))
-               for name in ("mu", "phi", "phi_bulk", "I_v_bulk")},
+            **{name: (float(run[name]), float(run[f"{name}_err"])) for name in VALUES},
             **{f"mu_{name}": (float(run[f"tau_{name}"]) / ty, float(run[f"tau_{name}_err"]) / ty)
                for name in SHARES},
             "minutes": float(run.wall_time_shear) / 60.0,
