@@ -33,10 +33,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from roughness_limit_table import combined  # noqa: E402  (the same error rule)
 
 from suspsim.analysis.boyer import boyer_mu, boyer_phi  # noqa: E402
+from suspsim.campaign import FINISHED  # noqa: E402  (done, unsteady)
 from suspsim.collect import with_bulk  # noqa: E402
 from suspsim.config import Material, RunConfig  # noqa: E402
 
-FINISHED = ("done", "unsteady")
 VALUES = ("mu", "phi", "phi_bulk", "I_v_bulk")
 # the stress shares of --shares: tau_<name>/T_y
 SHARES = ("contact", "lub_normal", "lub_shear")
@@ -88,6 +88,20 @@ def group_rows(path: Path, filters: dict[str, str], ivs: list[float]) -> dict:
     return rows
 
 
+def ordered(rows: dict) -> list:
+    """The groups' keys by I_v, campaign, variant, falling ε_r, κ/P."""
+    return sorted(rows, key=lambda k: (k[0], k[1], k[2], -k[3], k[4]))
+
+
+def row_start(key: tuple, runs: list[dict]) -> str:
+    """A table row's first cells: I_v, campaign, variant, ε_r, κ/P and the runs (how many
+    of them unsteady)."""
+    iv, campaign, variant, eps, kappa_p = key
+    unsteady = sum(r["unsteady"] for r in runs)
+    count = f"{len(runs)}" + (f" ({unsteady} unsteady)" if unsteady else "")
+    return f"| {iv:g} | {campaign} | {variant} | {eps:g} | {kappa_p} | {count} | "
+
+
 def signed(x: float, fmt: str) -> str:
     """x with its sign, the minus as in the docs' tables (U+2212)."""
     return f"{x:+{fmt}}".replace("-", "\u2212")
@@ -109,8 +123,8 @@ def main() -> None:
     print("| I_v | campaign | variant | ε_r | κ/P | seeds | μ | Δμ at I_v | φ | Δφ at I_v "
           "| I_v_bulk | Δμ at I_v_bulk | φ_bulk | Δφ_bulk at I_v_bulk |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for key in sorted(rows, key=lambda k: (k[0], k[1], k[2], -k[3], k[4])):
-        iv, campaign, variant, eps, kappa_p = key
+    for key in ordered(rows):
+        iv = key[0]
         m = {name: combined([r[name] for r in rows[key]]) for name in VALUES}
         iv_b = m["I_v_bulk"][0]
         cells = [
@@ -123,14 +137,7 @@ def main() -> None:
             f"{m['phi_bulk'][0]:.4f} ± {m['phi_bulk'][1]:.4f}",
             f"{signed(m['phi_bulk'][0] - boyer_phi(iv_b), '.3f')} ({boyer_phi(iv_b):.3f})",
         ]
-        print(f"| {iv:g} | {campaign} | {variant} | {eps:g} | {kappa_p} | {seeds(rows[key])} | "
-              + " | ".join(cells) + " |")
-
-
-def seeds(runs: list[dict]) -> str:
-    """The number of runs of a group, and how many of them are unsteady."""
-    unsteady = sum(r["unsteady"] for r in runs)
-    return f"{len(runs)}" + (f" ({unsteady} unsteady)" if unsteady else "")
+        print(row_start(key, rows[key]) + " | ".join(cells) + " |")
 
 
 def print_shares(rows: dict) -> None:
@@ -139,16 +146,14 @@ def print_shares(rows: dict) -> None:
     print("| I_v | campaign | variant | ε_r | κ/P | seeds | μ | φ | μ_contact | μ_lub,normal "
           "| μ_lub,shear | shear [min] |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for key in sorted(rows, key=lambda k: (k[0], k[1], k[2], -k[3], k[4])):
-        iv, campaign, variant, eps, kappa_p = key
+    for key in ordered(rows):
         cells = []
         for name in ("mu", "phi") + tuple(f"mu_{n}" for n in SHARES):
             m, e = combined([r[name] for r in rows[key]])
             digits = 4 if name == "phi" else 3
             cells.append(f"{m:.{digits}f} ± {e:.{digits}f}")
         minutes = np.mean([r["minutes"] for r in rows[key]])
-        print(f"| {iv:g} | {campaign} | {variant} | {eps:g} | {kappa_p} | {seeds(rows[key])} | "
-              + " | ".join(cells) + f" | {minutes:.1f} |")
+        print(row_start(key, rows[key]) + " | ".join(cells) + f" | {minutes:.1f} |")
 
 
 if __name__ == "__main__":
