@@ -185,7 +185,7 @@ class Lubrication(TermBase):
         """[pairs, 7] or, with the normal element claimed, [pairs, 8] (Dashpots); a
         correction pair law adds its arm column (two more: kl.ARM_COLUMN)."""
         width = 8 if self.claimed_normal else 7
-        if self.kernel.pair_law not in (kl.LEADING_LAW, kl.LEADING_CUT):
+        if kl.is_correction.py_func(self.kernel):  # the kernels' own test, in Python
             width += 2
         return np.zeros((pairs, width))
 
