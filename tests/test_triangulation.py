@@ -409,6 +409,92 @@ def test_band_sufficiency():
     assert same_triangulation(narrow, full)
 
 
+def qhull_bands(monkeypatch, *args, **kwargs):
+    """(triangulation, the band of each Qhull run it made) of triangulate(*args, **kwargs)."""
+    import suspsim.physics.pfv.triangulation as tr
+
+    bands, once = [], tr._triangulate_once
+
+    def counted(points, weights, lift_weights, cell, band, depth, diameter):
+        bands.append(band)
+        return once(points, weights, lift_weights, cell, band, depth, diameter)
+
+    with monkeypatch.context() as m:
+        m.setattr(tr, "_triangulate_once", counted)
+        return triangulate(*args, **kwargs), bands
+
+
+@pytest.mark.parametrize("seed", [11, 13])
+def test_band_needed_is_the_narrowest_certifying_band(seed, monkeypatch):
+    """band_needed certifies every tetrahedron at the first Qhull run; a band 1 % narrower
+    leaves one uncertified (a second run, on a wider band): it is the narrowest."""
+    x, radius = rsa_sample(seed)
+    full = triangulate_quietly(x, radius, *CELL, band=max(CELL[0], CELL[1]))
+    need = full.band_needed
+    assert 0.0 < need < max(CELL[0], CELL[1])
+    for factor, runs in ((1.001, 1), (0.99, 2)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", TriangulationWarning)  # "too narrow", as given
+            tri, bands = qhull_bands(monkeypatch, x, radius, *CELL, band=factor * need)
+        assert len(bands) == runs and bands[0] == factor * need
+        assert same_triangulation(tri, full)
+
+
+def test_band_hint_starts_wider_and_gives_the_same_tetrahedra(monkeypatch):
+    """A band hint wider than the default is the first Qhull run's band (silently); one
+    narrower than the default changes nothing; either way the same triangulation."""
+    x, radius = rsa_sample(11)
+    default, bands = qhull_bands(monkeypatch, x, radius, *CELL)
+    wide, wide_bands = qhull_bands(monkeypatch, x, radius, *CELL, band_hint=2.0 * bands[0])
+    assert wide_bands == [2.0 * bands[0]] and wide.band == 2.0 * bands[0]
+    assert same_triangulation(wide, default)
+    assert abs(wide.band_needed - default.band_needed) < 1e-9 * default.band_needed
+    narrow, narrow_bands = qhull_bands(monkeypatch, x, radius, *CELL, band_hint=0.5 * bands[0])
+    assert narrow_bands == bands
+    assert np.array_equal(narrow.tets, default.tets)
+
+
+def test_remesh_schedule_carries_the_band_and_resumes_it(monkeypatch):
+    """Each mesh of the schedule starts from BAND_MARGIN × the band its predecessor needed;
+    a checkpoint brings back both bands, so that a restored schedule rebuilds the current
+    mesh from the same Qhull input (the same tetrahedra in the same order, as the pore
+    geometry needs) and starts the next one from the same band, whether or not the current
+    mesh was rebuilt."""
+    from suspsim.physics.remesh import BAND_MARGIN, RemeshPolicy, RemeshSchedule
+    from suspsim.state import State
+
+    x, radius = rsa_sample(13)
+    state = State.from_spheres(x, radius, 2500.0, *CELL)
+    schedule = RemeshSchedule(RemeshPolicy())
+    first = schedule.start(state).triangulation
+    assert schedule.band_hint == 0.0
+    state.x = state.x + np.random.default_rng(1).normal(0.0, 1e-3, state.x.shape)
+    mesh = schedule.remesh(state)
+    assert schedule.band_hint == BAND_MARGIN * first.band_needed > 0.0
+    # the hint is wider than the default band here: it is the band of the one Qhull run
+    tri, bands = qhull_bands(monkeypatch, mesh.x, radius, *CELL, band_hint=schedule.band_hint)
+    assert bands == [schedule.band_hint]
+    assert np.array_equal(mesh.triangulation.tets, tri.tets)
+    snap = schedule.checkpoint()
+    assert snap["next_band_hint"] == BAND_MARGIN * mesh.triangulation.band_needed
+
+    for rebuild in (True, False):
+        back = RemeshSchedule(RemeshPolicy())
+        back.restore(snap)
+        if rebuild:
+            again = back.current(state).triangulation
+            assert np.array_equal(again.tets, mesh.triangulation.tets)
+            assert np.array_equal(again.shifts, mesh.triangulation.shifts)
+        back.remesh(state)
+        assert back.band_hint == snap["next_band_hint"]
+
+    # a checkpoint from before the band hints restores to the default band
+    old = {k: v for k, v in snap.items() if "band_hint" not in k}
+    back = RemeshSchedule(RemeshPolicy())
+    back.restore(old)
+    assert back.band_hint == back.next_band_hint == 0.0
+
+
 def test_deterministic():
     x, radius = rsa_sample(12)
     t1 = triangulate(x, radius, *CELL)

@@ -74,7 +74,9 @@ class Triangulation:
     image shift (kx, kz) of each vertex: its position is points[id] + (kx L, 0, kz W).
     length, width, height: L, W, H [m]; joggled: Qhull needed "QJ" (input joggled);
     band: width [m] of the band of periodic images finally used; n_extended: number of
-    points (with images) given to Qhull.
+    points (with images) given to Qhull; band_needed: the narrowest band [m] that certifies
+    every tetrahedron (how far their power spheres, grown by the largest weight's root,
+    reach beyond the x and z faces).
     """
 
     points: np.ndarray
@@ -89,6 +91,7 @@ class Triangulation:
     joggled: bool
     band: float = 0.0
     n_extended: int = 0
+    band_needed: float = 0.0
     # power centres from Qhull's facet planes: the fallback for (near-)flat tetrahedra
     _centre_hint: np.ndarray | None = field(default=None, repr=False)
     _cache: dict = field(default_factory=dict, repr=False)
@@ -175,13 +178,17 @@ class Triangulation:
 
 
 def triangulate(x, radius, length, width, height, band=None, plate_spacing=None, seed=0,
-                ) -> Triangulation:
+                band_hint=0.0) -> Triangulation:
     """Periodic regular triangulation of the spheres (x [n, 3] [m], radius [n] [m]) between
     plates at y = 0 and y = height, periodic in x (length) and z (width) [m].
 
     band [m]: width of the band of periodic images (default BAND × the largest diameter);
     widened automatically while a kept tetrahedron might depend on points outside it, with
     a TriangulationWarning when it was given;
+    band_hint [m]: without a given band, start from this band where it is wider than the
+    default (e.g. the band_needed of the previous mesh of a configuration like this one:
+    the same tetrahedra from one Qhull run instead of two, when the default band would be
+    too narrow);
     plate_spacing [m]: spacing of the plate points (default: the mean diameter, or the mean
     distance (L W H / n)^(1/3) between centres if larger, i.e. in dilute samples); seed: of
     the plate points' jitter and of the degeneracy-breaking perturbation (deterministic).
@@ -226,15 +233,17 @@ def triangulate(x, radius, length, width, height, band=None, plate_spacing=None,
         [seed, 1]).uniform(-1.0, 1.0, n)
 
     given = band is not None  # the default band widens silently: the result is the same
-    band = BAND * 2.0 * float(radius.max()) if band is None else float(band)
+    if band is None:
+        band = min(max(BAND * 2.0 * float(radius.max()), float(band_hint)), max(length, width))
+    band = float(band)
     if band <= 0:
         raise ValueError("band must be positive")
     cell = (length, width, height)
     depth = max(length, width, 4.0 * max(spacing, 2.0 * float(radius.max())))
     depth_tries = 0
     while True:
-        tets, shifts, hint, joggled, n_band, need, n_depth, n_ext, total = _triangulate_once(
-            points, weights, lift_weights, cell, band, depth, diameter)
+        (tets, shifts, hint, joggled, n_band, need, needed, n_depth, n_ext,
+         total) = _triangulate_once(points, weights, lift_weights, cell, band, depth, diameter)
         retry = False
         if n_depth and depth_tries < 3:
             warnings.warn(f"{n_depth} tetrahedra reach the sentinel points {depth:.4g} m "
@@ -266,7 +275,7 @@ def triangulate(x, radius, length, width, height, band=None, plate_spacing=None,
                       "(cell too small for its spheres)", TriangulationWarning, stacklevel=2)
 
     tri = Triangulation(points, weights, n, plate, tets, shifts, length, width, height,
-                        joggled, band, n_ext, hint)
+                        joggled, band, n_ext, needed, hint)
     if short:
         warnings.warn(f"tetrahedra volume {total:.12g} m³ differs from the cell's "
                       f"{length * width * height:.12g} m³", TriangulationWarning, stacklevel=2)
@@ -379,8 +388,9 @@ def _triangulate_once(points, weights, lift_weights, cell, band, depth, diameter
     depth beyond the plates.
 
     Returns (tets, shifts, power centre hints, joggled, number of kept tetrahedra not
-    certified by the band, the band that would certify them, number reached by a sentinel,
-    number of points given to Qhull, total volume).
+    certified by the band, the band that would certify them, the band that certifies every
+    kept tetrahedron, number reached by a sentinel, number of points given to Qhull, total
+    volume).
     """
     length, width, height = cell
     bx, bz = min(band, length), min(band, width)
@@ -436,14 +446,20 @@ def _triangulate_once(points, weights, lift_weights, cell, band, depth, diameter
         hint, pos, simp[:, 0], weights[vb[:, 0]], weights.max(), sentinels, margin, bx, bz,
         length, width)
     bad = solid & ~certified
-    # band that would have certified them (their power spheres grown by √w_max)
-    need = 0.0
-    if np.any(bad):
-        hb, rb = hint[bad], rho[bad]
-        need = float(max(np.max(rb - hb[:, 0]), np.max(hb[:, 0] + rb - length),
-                         np.max(rb - hb[:, 2]), np.max(hb[:, 2] + rb - width)))
-    return (vb, vk, hint, joggled, int(np.count_nonzero(bad)), need,
+    return (vb, vk, hint, joggled, int(np.count_nonzero(bad)), _band_needed(hint, rho, bad,
+            length, width), _band_needed(hint, rho, solid, length, width),
             int(np.count_nonzero(solid & reached)), n_ext + len(sentinels), float(vol.sum()))
+
+
+def _band_needed(hint, rho, mask, length, width) -> float:
+    """The band [m] that certifies the tetrahedra of mask [t] (power centres hint [t, 3],
+    power radii grown by √w_max rho [t]): how far their spheres reach beyond the cell's x
+    and z faces; 0 for none."""
+    if not np.any(mask):
+        return 0.0
+    hb, rb = hint[mask], rho[mask]
+    return float(max(np.max(rb - hb[:, 0]), np.max(hb[:, 0] + rb - length),
+                     np.max(rb - hb[:, 2]), np.max(hb[:, 2] + rb - width)))
 
 
 def _keep_once(points, pos, base, ks, simp, eq, length, width) -> np.ndarray:
