@@ -9,8 +9,8 @@ Each argument is a collected steady.nc, optionally with filters KEY=VALUE (a coo
 `run`: variant, roughness, seed ...) after a colon, comma-separated. Its finished runs
 (`done`, `unsteady`) at the chosen I_v are grouped by (I_v, campaign, variant, ε_r, κ/P),
 one row per group: the seeds' mean of μ, φ, φ_bulk and I_v_bulk, each with the error of
-benchmarks/roughness_limit_table.py (the larger of the runs' own errors added in
-quadrature over the seeds and the standard error of the seeds' mean), and Boyer's μ and φ
+suspsim.uncertainty.seed_mean (the larger of the runs' largest standard error and half the
+spread of the seeds, as the report and the other tables), and Boyer's μ and φ
 at the nominal and at the bulk I_v beside them (suspsim.analysis.boyer). The bulk values
 are the central band's (output.bulk_band, y/H in 0.2-0.8 by default; computed from the
 profiles where a file was collected without them: collect.with_bulk). With --shares it

@@ -6,9 +6,9 @@
 Reads each folder's run datasets (runs/*.nc, finished runs only) and prints one row per
 (I_v, ε_r, κ/P), the seeds' mean: μ, φ, the contact and lubrication parts of μ
 (τ_contact/T_y and (τ_lub,normal + τ_lub,shear)/T_y), each with the error that combines
-the seeds' spread with the runs' own statistical errors (the larger of the two: the
-standard error of the seeds' mean, and the runs' errors added in quadrature over the
-number of seeds); then the two numbers that say which limit a row describes:
+the seeds' spread with the runs' own statistical errors (suspsim.uncertainty.seed_mean:
+the larger of the runs' largest standard error and half the spread of the seeds); then
+the two numbers that say which limit a row describes:
 
 - De = γ̇ ν_n(2ε) / k_n = (3π/4) I_v (P/κ) / ε_r, the Maxwell Deborah number of a pair at
   the roughness floor (offset roughness: h_e = 2 ε_r a there; ν_n = (3/2) π η a² / h_e,
@@ -34,6 +34,7 @@ import xarray as xr
 
 from suspsim.config import RunConfig
 from suspsim.state import branch_vectors
+from suspsim.uncertainty import seed_mean
 
 FINISHED = ("done", "unsteady")
 
@@ -93,13 +94,9 @@ def final_overlap(path: Path, roughness: float) -> dict[str, float]:
 
 
 def combined(pairs: list[tuple[float, float]]) -> tuple[float, float]:
-    """The seeds' mean and its error: the larger of the standard error of the mean from the
-    spread of the seeds and the runs' own errors, added in quadrature over the seeds."""
-    v = np.array([p[0] for p in pairs])
-    e = np.array([p[1] for p in pairs])
-    own = math.sqrt(float((e**2).sum())) / len(v)
-    spread = float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0
-    return float(v.mean()), max(own, spread)
+    """The seeds' mean and its error from (value, error) per run, by the rule of the
+    report and the other tables of docs/validation.md (uncertainty.seed_mean)."""
+    return seed_mean([p[0] for p in pairs], [p[1] for p in pairs])
 
 
 def main() -> None:

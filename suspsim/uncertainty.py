@@ -1,6 +1,7 @@
 """A value with its standard error, as text: the error to two significant digits and the
 value rounded to the same decimal (so that no digit is printed that the error makes
-meaningless). One helper for the command line, the report and the campaign summary.
+meaningless). One helper for the command line, the report and the campaign summary; and
+the one rule by which runs of several seeds make one value with its error (seed_mean).
 
 Kept by hand rather than through the `uncertainties` package: that is a dependency for one
 format call, and its PDG rule keeps one or two digits depending on the error's leading
@@ -10,6 +11,8 @@ digits, where a table reads better with a fixed two.
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 ERROR_DIGITS = 2  # significant digits of the error
 PLAIN_DIGITS = 4  # significant digits of a value without an error
@@ -47,3 +50,17 @@ def pm(value: float, err: float | None = None, digits: int = ERROR_DIGITS) -> st
         step = 10.0 ** (-places)
         return f"{round(value / step) * step:.0f} ± {round(err / step) * step:.0f}"
     return f"{value:.{places}f} ± {err:.{places}f}"
+
+
+def seed_mean(values, errors) -> tuple[float, float]:
+    """The mean of the runs of several seeds at one point (values [k], their own standard
+    errors [k]) and its error: the larger of the runs' largest standard error and half the
+    spread of the seeds (for two seeds the standard error of their mean). Conservative on
+    purpose: with few seeds neither estimate alone is reliable, the runs' own errors miss
+    the seed-to-seed differences of the packings, and the spread of two or three values is
+    itself uncertain by a factor ~2. NaN errors are ignored; none finite: the spread."""
+    values = np.asarray(values, dtype=float)
+    errors = np.asarray(errors, dtype=float)
+    spread = 0.5 * float(values.max() - values.min())
+    own = float(np.nanmax(errors)) if np.isfinite(errors).any() else np.nan
+    return float(values.mean()), float(np.nanmax([own, spread]))

@@ -24,6 +24,7 @@ from suspsim.campaign_file import load_campaign
 from suspsim.cli import app
 from suspsim.report import build
 from suspsim.report import figures as F
+from suspsim.uncertainty import seed_mean
 
 cli = CliRunner()
 SHARES = ("contact", "lub_normal", "lub_shear", "fluid", "inertial")
@@ -789,6 +790,19 @@ def test_report_imports_neither_the_engine_nor_numba():
 
 
 # -- reference results beside a campaign (suspsim report --reference) ------------------
+@pytest.mark.parametrize("values, errors, mean, err", [
+    ([1.0, 1.2], [0.05, 0.02], 1.1, 0.1),       # the seeds differ more than the runs' errors
+    ([1.0, 1.02], [0.03, 0.05], 1.01, 0.05),    # the larger run error wins
+    ([1.0, 1.2, 1.1], [np.nan, 0.02, np.nan], 1.1, 0.1),  # NaN errors left out
+    ([0.5], [np.nan], 0.5, 0.0),                # one seed without an error: no spread either
+])
+def test_seed_mean_is_the_larger_of_the_largest_run_error_and_half_the_spread(
+        values, errors, mean, err):
+    """The one rule of the reference overlay and of the tables in docs/validation.md."""
+    m, e = seed_mean(values, errors)
+    assert m == pytest.approx(mean) and e == pytest.approx(err)
+
+
 def reference_file(tmp_path: Path, variants=("all",), ivs=(0.02, 0.2)) -> Path:
     """A collected reference: two seeds per (variant, I_v) at ε_r = 0.035, the second
     seed's mu 4 % above the first's, phi 0.004 below; one dry run."""

@@ -19,7 +19,7 @@ import numpy as np
 import xarray as xr
 
 from .. import collect
-from ..uncertainty import pm
+from ..uncertainty import pm, seed_mean
 from . import figures as F
 from .html import escape
 
@@ -71,14 +71,6 @@ def _text(ds: xr.Dataset, coord: str) -> np.ndarray:
 def _roughness(ds: xr.Dataset) -> np.ndarray:
     return (ds["roughness"].values.astype(float) if "roughness" in ds.coords
             else np.full(ds.sizes["run"], np.nan))
-
-
-def _combine(values: np.ndarray, errors: np.ndarray) -> tuple[float, float]:
-    """Mean over seeds; error: the larger of the largest standard error and half the
-    spread."""
-    spread = 0.5 * (values.max() - values.min())
-    err = np.nanmax(errors) if np.isfinite(errors).any() else np.nan
-    return float(values.mean()), float(np.nanmax([err, spread]))
 
 
 def _same_roughness(a: float, b: float | None) -> bool:
@@ -147,7 +139,7 @@ def load_reference(path: Path, variant: str | None = None,
             rows = []
             for x in sorted(set(iv[in_e].tolist())):
                 k = in_e[iv[in_e] == x]
-                rows.append((x, *_combine(mu[k], mu_err[k]), *_combine(phi[k], phi_err[k]),
+                rows.append((x, *seed_mean(mu[k], mu_err[k]), *seed_mean(phi[k], phi_err[k]),
                              k.size, int(np.count_nonzero(unsteady[k])),
                              float(np.nanmean(drawn_iv[k])) if np.isfinite(drawn_iv[k]).any()
                              else x))
@@ -190,8 +182,8 @@ def table(reference: Reference, steady: xr.Dataset) -> str:
             continue
         ref, j = match[0]
         idx = np.array([i for i, k in enumerate(keys) if k == key and usable[i]])
-        m, me = _combine(mu[idx], mu_err[idx])
-        p, pe = _combine(phi[idx], phi_err[idx])
+        m, me = seed_mean(mu[idx], mu_err[idx])
+        p, pe = seed_mean(phi[idx], phi_err[idx])
         name = " / ".join(escape(v) for v in (variant, series) if v) or "(runs)"
         if e is not None:
             name += f", ε_r = {e:g}"
