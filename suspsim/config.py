@@ -27,6 +27,12 @@ from pydantic import (
 # Part of every packing id: bump it when packings.py changes the packing it makes for the same
 # configuration, so that stale cached packings are not reused.
 PACKING_ALGORITHM = 1
+# compaction.plate_speed when unset: PLATE_SPEED up to κ/P = SERVO_STIFFNESS, scaled by
+# SERVO_STIFFNESS/(κ/P) for stiffer grains. The servo's gain grows like plate_speed κ/P; at
+# κ/P = 6670, 0.05 rings and never converges while 0.016 settles, the gain of 0.05 at
+# κ/P ≈ 2100: the scaled speed keeps the gain of κ/P = 2000 (0.015 at 6670)
+PLATE_SPEED = 0.05
+SERVO_STIFFNESS = 2000.0
 
 
 DEFAULT_PRESSURE = 750.0  # P of the reference set-up [Pa] (docs/model.md §7)
@@ -311,11 +317,12 @@ class Compaction(StrictModel):
     damping: float = Field(
         0.4, ge=0, lt=1, description="Cundall's local (non-viscous) damping coefficient "
         "during compaction (0: none)")
-    plate_speed: float = Field(
-        0.05, gt=0, description="largest speed of the top plate during compaction, in units "
-        "of ā √(κ ā/m̄), m̄ the mass of a sphere of radius ā (0.05 keeps the impact overlaps "
-        "near 1 % of ā). The servo's gain grows like plate_speed κ/P: for stiffer grains than "
-        "κ/P = 667 lower it (0.016 at κ/P = 6670, where 0.05 never settles)"
+    plate_speed: float | None = Field(
+        None, gt=0, description="largest speed of the top plate during compaction, in units "
+        "of ā √(κ ā/m̄), m̄ the mass of a sphere of radius ā. The servo's gain grows like "
+        "plate_speed κ/P: at κ/P = 6670, 0.05 rings and never settles, 0.016 does; unset: "
+        "0.05 up to κ/P = 2000 (impact overlaps near 1 % of ā), 0.05 · 2000/(κ/P) for "
+        "stiffer grains (the gain of κ/P = 2000; 0.015 at 6670)"
     )
     tolerance: float = Field(
         0.01, gt=0, lt=0.5, description="compaction ends once |T_y − P|/P and the mean "
@@ -452,9 +459,23 @@ class RunConfig(StrictModel):
         steady-window start re-analyses it, neither makes it another run."""
         return _hash(self.identity())
 
+    def plate_speed(self) -> float:
+        """compaction.plate_speed, or its value for these grains when unset."""
+        if self.compaction.plate_speed is not None:
+            return self.compaction.plate_speed
+        pressure = self.rates().pressure
+        ratio = self.material.kappa(pressure) / pressure
+        return PLATE_SPEED * min(1.0, SERVO_STIFFNESS / ratio)
+
+    def _compaction_identity(self) -> dict[str, Any]:
+        # the unset plate speed by its value: up to κ/P = 2000 the 0.05 that was the default
+        # before it could be unset (the same ids), for stiffer grains a new value (new ids)
+        return {**self.compaction.model_dump(mode="json"), "plate_speed": self.plate_speed()}
+
     def identity(self) -> dict[str, Any]:
         """The configuration (JSON form) that determines the run's trajectory and samples."""
         data = self.model_dump(mode="json")
+        data["compaction"] = self._compaction_identity()
         for section, key in NOT_IDENTITY:
             del data[section][key]
         for (section, key), default in LATER_FIELDS.items():
@@ -471,7 +492,7 @@ class RunConfig(StrictModel):
                 "algorithm": PACKING_ALGORITHM,
                 "seed": self.seed,
                 "geometry": self.geometry.model_dump(mode="json"),
-                "compaction": self.compaction.model_dump(mode="json"),
+                "compaction": self._compaction_identity(),
                 "pressure": self.rates().pressure,
                 "material": m.model_dump(
                     mode="json", exclude={"friction_angle", "restitution"}

@@ -20,6 +20,7 @@ import numpy as np
 
 from . import files
 from ._kernels.packing import random_sequential_addition
+from .config import PLATE_SPEED, SERVO_STIFFNESS
 from .engine import PlateControl, Simulation
 from .lease import Lease
 from .physics.contact import Contacts
@@ -27,9 +28,6 @@ from .spec import RunSpec
 from .state import BOTTOM, FREE, TOP, State
 
 WAIT_POLL = 0.5  # s between looks while another process makes a packing
-# κ/P at which the compaction's servo settles at the default plate_speed (the paper's
-# stiffness; at ten times it the plate rings and the compaction never converges)
-SERVO_STIFFNESS = 667.0
 
 
 class PreparationError(RuntimeError):
@@ -242,7 +240,7 @@ def compact(state: State, spec: RunSpec, log=None, check_every: int = 200,
     """Push the top plate down by a velocity servo until T_y = P in a balanced packing.
 
     The servo speed is compaction.plate_speed · a √(κ a / m) (impact overlaps ≈ that
-    fraction of a). Converged when, averaged over `check_every` steps, |T_y − P| / P and
+    fraction of a; unset: RunConfig.plate_speed(), scaled down for stiff grains). Converged when, averaged over `check_every` steps, |T_y − P| / P and
     the unbalanced force (mean |net force| on spheres over P d̄²) are both below
     compaction.tolerance. Returns the number of steps. Raises Stopped, within one step,
     when stop() is true (the compaction can take hours at large N: a batch system's
@@ -253,7 +251,7 @@ def compact(state: State, spec: RunSpec, log=None, check_every: int = 200,
     law = replace(spec.law, friction=math.tan(math.radians(c.friction_angle)))
     a = spec.radius_mean
     mass = spec.density * 4.0 / 3.0 * math.pi * a**3
-    speed = c.plate_speed * a * math.sqrt(law.stiffness * a / mass)
+    speed = spec.config.plate_speed() * a * math.sqrt(law.stiffness * a / mass)
     p = spec.pressure
     plates = PlateControl(pressure=p, servo_speed=speed)
     sim = Simulation(state, Contacts(law, spec.skin), plates, dt_factor=spec.dt_factor,
@@ -281,15 +279,14 @@ def compact(state: State, spec: RunSpec, log=None, check_every: int = 200,
             ok_checks = 0
     advice = "raise max_steps or compaction.tolerance"
     ratio = law.stiffness / p
-    if ratio > SERVO_STIFFNESS:
+    if c.plate_speed is not None and c.plate_speed * ratio > PLATE_SPEED * SERVO_STIFFNESS:
         # stiff grains: the plate servo may ring, the spheres never settling. Its gain (plate
         # motion per step per stress error, over the overlap that carries P) grows like
         # plate_speed κ/P: the servo speed goes like √κ, the step like 1/√κ
-        speed = c.plate_speed * SERVO_STIFFNESS / ratio
-        advice = (f"at κ/P = {ratio:.4g} lower compaction.plate_speed first: the servo's gain "
-                  f"grows like plate_speed κ/P, {speed:.2g} keeps the gain of κ/P = "
-                  f"{SERVO_STIFFNESS:g} and three times that has been seen to settle; or "
-                  + advice)
+        advice = (f"at κ/P = {ratio:.4g} lower compaction.plate_speed first, or leave it "
+                  f"unset: the servo's gain grows like plate_speed κ/P, and the unset value, "
+                  f"{spec.config.plate_speed():.2g} here, keeps the gain of {PLATE_SPEED:g} "
+                  f"at κ/P = {SERVO_STIFFNESS:g}, which settles; or " + advice)
     raise PreparationError(
         f"compaction did not converge in compaction.max_steps = {c.max_steps} steps "
         f"(T_y/P = {stress / p:.3f}, unbalanced force {unbalanced:.3g}); {advice}"

@@ -166,20 +166,37 @@ def test_offset_mode_runs_through_its_start_up_transient_at_iv_0_2(packing_cache
     assert 0.2 < samples["overlap_max"].max() < 0.5
 
 
-def test_stiff_grains_compact_at_the_stiffness_campaigns_plate_speed():
-    """At κ/P = 6670 the default plate servo rings (the spheres never settle): the
-    compaction fails, naming compaction.plate_speed; the plate_speed of
-    campaigns/roughness_limit_stiffness.toml compacts the same packing."""
+def test_stiff_grains_compact_at_the_default_and_at_the_campaigns_plate_speed():
+    """At κ/P = 6670 a plate speed of 0.05 (the value up to κ/P = 2000) rings the servo (the
+    spheres never settle): given, the compaction fails, naming compaction.plate_speed.
+    Unset, the speed is scaled by 2000/(κ/P) (the gain of κ/P = 2000) and the packing
+    settles; so does it at the plate_speed of campaigns/roughness_limit_stiffness.toml."""
     campaign = tomllib.loads(
         (ROOT / "campaigns" / "roughness_limit_stiffness.toml").read_text())
     base = {"seed": 1, "geometry": {"n_particles": 200},
             "material": {"stiffness_per_pressure": 6670.0}}
 
-    def spec(compaction):
-        return resolve(RunConfig.model_validate({**base, "compaction": compaction}))
+    def config(compaction):
+        return RunConfig.model_validate({**base, "compaction": compaction})
 
     with pytest.raises(packings.PreparationError, match="lower compaction.plate_speed"):
-        packings.make_packing(spec({"max_steps": 300_000}))
-    packing = packings.make_packing(spec({**campaign["base"]["compaction"],
-                                          "max_steps": 300_000}))
+        packings.make_packing(resolve(config({"plate_speed": 0.05, "max_steps": 300_000})))
+    unset = config({"max_steps": 300_000})
+    assert unset.plate_speed() == pytest.approx(0.05 * 2000.0 / 6670.0)
+    assert packings.make_packing(resolve(unset)).compaction_steps < 300_000
+    packing = packings.make_packing(resolve(config({**campaign["base"]["compaction"],
+                                                    "max_steps": 300_000})))
     assert packing.compaction_steps < 300_000
+
+
+def test_the_unset_plate_speed_keeps_the_ids_up_to_the_papers_stiffness():
+    """Unset, compaction.plate_speed is 0.05 up to κ/P = 2000, as when 0.05 was its default:
+    the run and packing ids are those of a given 0.05 (results made before keep theirs);
+    for stiffer grains, whose speed is scaled, they differ from a given 0.05."""
+    for ratio, same in ((300.0, True), (667.0, True), (2000.0, True), (6670.0, False)):
+        base = {"material": {"stiffness_per_pressure": ratio}}
+        unset = RunConfig.model_validate(base)
+        given = RunConfig.model_validate({**base, "compaction": {"plate_speed": 0.05}})
+        assert (unset.run_id == given.run_id) is same
+        assert (unset.packing_id == given.packing_id) is same
+    assert RunConfig().plate_speed() == 0.05
