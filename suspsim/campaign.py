@@ -108,6 +108,19 @@ def entries(campaign: Campaign, out_dir: Path) -> list[RunEntry]:
             for task, p in enumerate(campaign.expand())]
 
 
+def extended(entry: RunEntry, strain: float) -> RunEntry:
+    """The entry with loading.strain raised to `strain` (unchanged if it is that long
+    already). loading.strain is not part of the run id: a finished run of the entry is
+    continued from its final state, and its dataset, which then holds the longer run,
+    stays finished for the campaign as written (it asks for less)."""
+    load = entry.config.loading
+    if load.strain >= strain:
+        return entry
+    config = entry.config.model_copy(update={"loading": load.model_copy(
+        update={"strain": float(strain)})})
+    return RunEntry(entry.task, config, entry.labels, entry.out_dir)
+
+
 def adopt_renamed(items: list[RunEntry], log: Callable[[str], None] | None = None) -> int:
     """Give the results that an earlier version of suspsim stored under another run id
     (its hash covered the strain and the VTK settings, config.NOT_IDENTITY now leaves them
@@ -516,7 +529,7 @@ def run_campaign(
     log: Callable[[str], None] | None = None,
     on_outcome: Callable[[RunEntry, Outcome], None] | None = None, threads: int = 1,
     progress: CampaignProgress | None = None, command_line: str | None = None,
-    stop: StopFlag | None = None,
+    stop: StopFlag | None = None, extend_to: float | None = None,
 ) -> list[Outcome]:
     """Run every run that is not done (or only `task`). Runs go one after the other,
     over `workers` processes, or to the Dask scheduler at `scheduler`
@@ -533,7 +546,8 @@ def run_campaign(
     cannot be written (OutputNotWritable), and ValueError for a thread count numba cannot
     give here (local executor; a Dask worker that cannot fails the run). With Dask, a
     relative out_dir is the client's (made absolute here: the workers run elsewhere), and
-    the runs record `command_line` (default: this process's)."""
+    the runs record `command_line` (default: this process's). `extend_to`: the runs whose
+    loading.strain is smaller shear to this strain instead (extended: see `extended`)."""
     log = log or (lambda msg: None)
     if executor == "dask":
         out_dir = Path(out_dir).absolute()
@@ -552,6 +566,8 @@ def run_campaign(
         items = [RunEntry(task, p.config, p.labels, Path(out_dir))]
     else:
         items = entries(campaign, out_dir)
+    if extend_to is not None:
+        items = [extended(e, extend_to) for e in items]
     problems = infeasible(items)
     if problems:
         raise InfeasibleRuns("cannot build " + "; ".join(problems))

@@ -248,6 +248,14 @@ def run(
         bool, typer.Option("--quiet", "-q", help="no progress and no informational "
                            "messages: only warnings, errors and the final summary")
     ] = False,
+    extend_to: Annotated[
+        float | None,
+        typer.Option("--extend-to", help="shear the runs (all, or --task's) to this strain where the "
+                     "campaign asks for less, e.g. one that ended unsteady: a finished run "
+                     "continues from its final state, and the campaign as written then "
+                     "counts its longer dataset as finished (0 < strain ≤ 1000, as "
+                     "loading.strain)"),
+    ] = None,
 ) -> None:
     """Run every run of the campaign that has no finished result yet.
 
@@ -268,6 +276,10 @@ def run(
     problem = numba_threads_problem()  # before numba is imported: nothing has started
     if problem:
         _log(f"error: {problem}")
+        raise typer.Exit(2)
+    if extend_to is not None and not 0.0 < extend_to <= 1000.0:
+        _log(f"error: --extend-to {extend_to:g}: a strain must be in (0, 1000], as "
+             "loading.strain")
         raise typer.Exit(2)
     from . import campaign as camp
     from .progress import CampaignProgress
@@ -305,7 +317,7 @@ def run(
                 scheduler=scheduler, checkpoint_every=checkpoint_every, log=log,
                 threads=threads, on_outcome=lambda e, o: done_rows.append((e, o))
                 if o.status in camp.FINISHED else None, progress=display,
-                command_line=command_line, stop=stop,
+                command_line=command_line, stop=stop, extend_to=extend_to,
             )
     except camp.InfeasibleRuns as exc:
         _log(f"error: {campaign_file}: {exc}")

@@ -48,6 +48,17 @@ def test_message_states_the_allowed_range_and_the_value(tmp_path, write_toml):
     assert "less than or equal to 0.5" in result.output and "0.9" in result.output
 
 
+@pytest.mark.parametrize("strain", ["0", "-1", "2000"])
+def test_extend_to_outside_the_strain_range_exits_2_before_any_work(tmp_path, write_toml,
+                                                                    strain):
+    path = write_toml('name = "x"\n')
+    result = cli.invoke(app, ["run", str(path), "--out", str(tmp_path / "out"),
+                              "--extend-to", strain])
+    assert result.exit_code == 2, result.output
+    assert "--extend-to" in result.output and "(0, 1000]" in result.output
+    assert not (tmp_path / "out").exists()
+
+
 def test_run_id_is_stable_and_sensitive():
     a = RunConfig()
     assert a.run_id == RunConfig().run_id

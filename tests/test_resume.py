@@ -234,6 +234,15 @@ def test_a_longer_strain_continues_a_finished_run_bit_for_bit(tmp_path, write_to
                         tmp_path / "straight" / "runs" / f"{entry.run_id}.nc")
     with xr.open_dataset(tmp_path / "ext" / "runs" / f"{entry.run_id}.nc") as ds:
         assert float(ds.strain_measured[-1]) >= 0.5 - 1e-9
+    # `run --extend-to 0.5` on the short campaign does the same, and the short campaign
+    # then counts the longer run as finished
+    flagged = tmp_path / "flagged"
+    run(short, flagged, "short.toml")
+    outcomes = camp.run_campaign(c_short, flagged, task=0, extend_to=0.5)
+    assert len(outcomes) == 1 and outcomes[0].status in camp.FINISHED
+    assert_same_samples(flagged / "runs" / f"{entry.run_id}.nc",
+                        tmp_path / "straight" / "runs" / f"{entry.run_id}.nc")
+    assert camp.run_campaign(c_short, flagged) == []
     # a finished run is not rerun; a new window start re-analyses it without new samples
     _, outcomes, _ = run(long, tmp_path / "ext", "again.toml")
     assert outcomes == []
