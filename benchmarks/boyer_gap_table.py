@@ -11,7 +11,8 @@ Each argument is a collected steady.nc, optionally with filters KEY=VALUE (a coo
 one row per group: the seeds' mean of μ, φ, φ_bulk and I_v_bulk, each with the error of
 suspsim.uncertainty.seed_mean (the larger of the runs' largest standard error and half the
 spread of the seeds, as the report and the other tables), and Boyer's μ and φ
-at the nominal and at the bulk I_v beside them (suspsim.analysis.boyer). The bulk values
+at the nominal and at the bulk I_v beside them (suspsim.analysis.boyer); with --wide, μ and
+φ alone, a row per I_v and a column per model. The bulk values
 are the central band's (output.bulk_band, y/H in 0.2-0.8 by default; computed from the
 profiles where a file was collected without them: collect.with_bulk). With --shares it
 prints instead μ, φ and μ's parts (contacts, normal and shear lubrication) and the shear's
@@ -113,12 +114,17 @@ def main() -> None:
     parser.add_argument("--iv", nargs="+", type=float, default=[0.01, 0.02, 0.05])
     parser.add_argument("--shares", action="store_true",
                         help="print the stress shares and the cost instead")
+    parser.add_argument("--wide", action="store_true",
+                        help="print μ and φ instead, a row per I_v, a column per model")
     args = parser.parse_args()
     rows = {}
     for text in args.sources:
         rows.update(group_rows(*parse_source(text), args.iv))
     if args.shares:
         print_shares(rows)
+        return
+    if args.wide:
+        print_wide(rows)
         return
     print("| I_v | campaign | variant | ε_r | κ/P | seeds | μ | Δμ at I_v | φ | Δφ at I_v "
           "| I_v_bulk | Δμ at I_v_bulk | φ_bulk | Δφ_bulk at I_v_bulk |")
@@ -138,6 +144,29 @@ def main() -> None:
             f"{signed(m['phi_bulk'][0] - boyer_phi(iv_b), '.3f')} ({boyer_phi(iv_b):.3f})",
         ]
         print(row_start(key, rows[key]) + " | ".join(cells) + " |")
+
+
+def print_wide(rows: dict) -> None:
+    """μ and φ (seeds' mean ± error) per I_v (rows) and model (columns: the groups without
+    their I_v, named by variant, or by campaign where there is none), Boyer's law last; a
+    group with an unsteady run is marked *."""
+    models = sorted({key[1:] for key in rows}, key=lambda m: (m[0], m[1], -m[2], m[3]))
+    names = [m[1] if m[1] != "–" else f"{m[0]} (ε_r {m[2]:g}, κ/P {m[3]})" for m in models]
+    print("| I_v | quantity | " + " | ".join(names) + " | Boyer |")
+    print("|---|---|" + "---|" * (len(models) + 1))
+    for iv in sorted({key[0] for key in rows}):
+        for name, digits, law in (("mu", 3, boyer_mu), ("phi", 4, boyer_phi)):
+            cells = []
+            for model in models:
+                runs = rows.get((iv, *model))
+                if not runs:
+                    cells.append("–")
+                    continue
+                m, e = combined([r[name] for r in runs])
+                star = "*" if any(r["unsteady"] for r in runs) else ""
+                cells.append(f"{m:.{digits}f} ± {e:.{digits}f}{star}")
+            print(f"| {iv:g} | {'μ' if name == 'mu' else 'φ'} | " + " | ".join(cells)
+                  + f" | {law(iv):.{digits}f} |")
 
 
 def print_shares(rows: dict) -> None:
