@@ -250,11 +250,11 @@ def run(
     ] = False,
     extend_to: Annotated[
         float | None,
-        typer.Option("--extend-to", help="shear the runs (all, or --task's) to this strain where the "
-                     "campaign asks for less, e.g. one that ended unsteady: a finished run "
-                     "continues from its final state, and the campaign as written then "
-                     "counts its longer dataset as finished (0 < strain ≤ 1000, as "
-                     "loading.strain)"),
+        typer.Option("--extend-to", help="shear the runs (all, or --task's) to this strain "
+                     "where the campaign asks for less, e.g. one that ended unsteady: a "
+                     "finished run continues from its final state, and the campaign as "
+                     "written then counts its longer dataset as finished (0 < strain ≤ "
+                     "1000, as loading.strain)"),
     ] = None,
 ) -> None:
     """Run every run of the campaign that has no finished result yet.

@@ -240,11 +240,12 @@ def compact(state: State, spec: RunSpec, log=None, check_every: int = 200,
     """Push the top plate down by a velocity servo until T_y = P in a balanced packing.
 
     The servo speed is compaction.plate_speed · a √(κ a / m) (impact overlaps ≈ that
-    fraction of a; unset: RunConfig.plate_speed(), scaled down for stiff grains). Converged when, averaged over `check_every` steps, |T_y − P| / P and
-    the unbalanced force (mean |net force| on spheres over P d̄²) are both below
-    compaction.tolerance. Returns the number of steps. Raises Stopped, within one step,
-    when stop() is true (the compaction can take hours at large N: a batch system's
-    grace period after SIGTERM is far shorter).
+    fraction of a; unset: RunConfig.plate_speed(), scaled down for stiff grains). Converged
+    when, averaged over `check_every` steps, |T_y − P| / P and the unbalanced force (mean
+    |net force| on spheres over P d̄²) are both below compaction.tolerance. Returns the
+    number of steps. Raises Stopped, within one step, when stop() is true (the compaction
+    can take hours at large N: a batch system's grace period after SIGTERM is far
+    shorter).
     """
     stop = stop or _never
     c = spec.config.compaction
