@@ -504,16 +504,19 @@ def _collect_warnings():
     'warning: ...' lines on stderr; other warnings as Python prints them."""
     from .collect import CollectWarning
 
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", CollectWarning)
-        try:
+    caught: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", CollectWarning)
             yield
-        finally:
-            for w in caught:
-                if issubclass(w.category, CollectWarning):
-                    _log(f"warning: {w.message}")
-                else:
-                    warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    finally:
+        # printed once the recording has stopped: inside it, showwarning would record the
+        # warning again, into the very list being printed, for ever
+        for w in caught:
+            if issubclass(w.category, CollectWarning):
+                _log(f"warning: {w.message}")
+            else:
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
 
 
 def _csv_option(option: str, text: str, allowed: tuple[str, ...]) -> list[str]:

@@ -59,6 +59,34 @@ def test_extend_to_outside_the_strain_range_exits_2_before_any_work(tmp_path, wr
     assert not (tmp_path / "out").exists()
 
 
+def test_collect_prints_each_warning_once_and_returns():
+    """collect's warnings are printed after the block: a CollectWarning as 'warning: ...',
+    another (here a RuntimeWarning, as numpy gives) as Python prints it, each once. Printed
+    while still recording, the other kind was recorded again into the list being printed,
+    and the command never ended (it filled the memory: found on a real collect)."""
+    import resource
+    import subprocess
+    import sys
+
+    code = ("import warnings\n"
+            "from suspsim.cli import _collect_warnings\n"
+            "from suspsim.collect import CollectWarning\n"
+            "with _collect_warnings():\n"
+            "    warnings.warn('plain', RuntimeWarning)\n"
+            "    warnings.warn('runs left out', CollectWarning)\n"
+            "print('after')\n")
+
+    def limit_memory():  # the old code fails here fast instead of filling the machine
+        resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))
+
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, preexec_fn=limit_memory)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "after"
+    assert done.stderr.count("RuntimeWarning: plain") == 1
+    assert done.stderr.count("warning: runs left out") == 1
+
+
 def test_run_id_is_stable_and_sensitive():
     a = RunConfig()
     assert a.run_id == RunConfig().run_id

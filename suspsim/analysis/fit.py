@@ -141,8 +141,9 @@ def fit_boyer(iv, mu, mu_err, phi, phi_err) -> BoyerFit:
     intervals["I0"] = (float(np.exp(log_i0 - t * sigma[2])), float(np.exp(log_i0 + t * sigma[2])))
     corr, cond = _correlation(jac, cov)
     refusal = _refusal(intervals, corr, cond)
+    off = np.abs(corr - np.eye(len(NAMES)))  # all NaN when a parameter is undetermined
     return BoyerFit(values, errors, intervals, chi2, len(iv), refusal,
-                    float(np.nanmax(np.abs(corr - np.eye(len(NAMES))))), cond)
+                    float(np.nanmax(off)) if np.isfinite(off).any() else float("nan"), cond)
 
 
 def _correlation(jac: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, float]:
