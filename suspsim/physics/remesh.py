@@ -71,7 +71,7 @@ class RemeshSchedule:
         self.n_remesh = 0
         self._steps_since = 0
         self.band_hint = 0.0  # the current mesh's first band [m]
-        self.next_band_hint = 0.0  # the next mesh's, as of the last checkpoint [m]
+        self.next_band_hint = 0.0  # the next mesh's, from a checkpoint (no mesh yet) [m]
         self._mesh: Mesh | None = None
 
     def start(self, state: State) -> Mesh:
@@ -110,15 +110,14 @@ class RemeshSchedule:
         # the lubrication pairs come back from the checkpoint: then the stored value
         return self.next_band_hint if self._mesh is None else self._mesh.next_band_hint()
 
-    _CHECKPOINT = ("x_ref", "mesh_height", "n_remesh", "_steps_since", "band_hint",
-                   "next_band_hint")
+    _CHECKPOINT = ("x_ref", "mesh_height", "n_remesh", "_steps_since", "band_hint")
 
     def checkpoint(self) -> dict[str, np.ndarray]:
-        self.next_band_hint = self._next_band_hint()
-        return checkpoint_attributes(self, self._CHECKPOINT)
+        return {**checkpoint_attributes(self, self._CHECKPOINT),
+                "next_band_hint": np.array(self._next_band_hint())}
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
         # checkpoints written before the band hints: the default band, as then
         snap = {"band_hint": np.array(0.0), "next_band_hint": np.array(0.0), **snap}
-        restore_attributes(self, snap, self._CHECKPOINT)
+        restore_attributes(self, snap, (*self._CHECKPOINT, "next_band_hint"))
         self._mesh = None
