@@ -41,12 +41,13 @@ steady_min_strain = {window}
 """
 
 
-def campaign_text(name: str, n: int, model: str, strain: float) -> str:
+def campaign_text(name: str, n: int, model: str, strain: float, iv: float = 0.2) -> str:
+    """The one-run campaign of the set-up: I = 0.14, wet runs at viscous number iv."""
     hydro = {"dry": "", "lub": "", "pfv": "pore_pressure = true\npermeability_factor = 100.0"}
     text = CAMPAIGN.format(name=name, n=n, strain=strain, window=min(1.0, 0.5 * strain),
                            hydro=hydro[model])
     if model != "dry":
-        text += '[[series]]\ncontrol = "viscosity"\nviscous_number = [0.2]\n'
+        text += f'[[series]]\ncontrol = "viscosity"\nviscous_number = [{iv}]\n'
     return text
 
 

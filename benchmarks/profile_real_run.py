@@ -6,7 +6,7 @@ cProfile, its step loop split into parts, in ms per step and as shares of the lo
 
 The set-up of bench_real_run.py (I = 0.14, defaults, one thread; the pore pressure at
 α = 100 for pfv): `suspsim run` to the first strain, then its extension to the second in
-this process under cProfile. cProfile adds a little to every Python call, so the parts
+this process, its step loop (ShearRun.run) under cProfile. cProfile adds a little to every Python call, so the parts
 made of many small calls (the glue) come out somewhat larger than they are; the kernels
 are single calls. --top K also prints the K functions of largest own time.
 """
@@ -23,7 +23,8 @@ import sys
 from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-sys.path.insert(0, str(Path(__file__).parent))
+CHECKOUT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(Path(__file__).parent), str(CHECKOUT)]
 
 from bench_real_run import campaign_text, env_for  # noqa: E402
 
@@ -48,15 +49,12 @@ PARTS = {
 LOOP = ("suspsim/runner.py", "run")
 
 
-def cumulative(stats: pstats.Stats, where: tuple[str, str]) -> float:
-    """Cumulative time [s] of the function `where` (file suffix, name), 0 if never called."""
-    return sum(v[3] for (f, _, name), v in stats.stats.items()
-               if f.endswith(where[0]) and name == where[1])
-
-
-def calls(stats: pstats.Stats, where: tuple[str, str]) -> int:
-    return sum(v[1] for (f, _, name), v in stats.stats.items()
-               if f.endswith(where[0]) and name == where[1])
+def timed(stats: pstats.Stats, where: tuple[str, str]) -> tuple[int, float]:
+    """(calls, cumulative time [s]) of the function `where` (file suffix, name): 0, 0.0 if
+    it was never called."""
+    rows = [v for (f, _, name), v in stats.stats.items()
+            if f.endswith(where[0]) and name == where[1]]
+    return sum(v[1] for v in rows), sum(v[3] for v in rows)
 
 
 def main() -> None:
@@ -74,30 +72,34 @@ def main() -> None:
     toml, out = folder / f"{name}.toml", folder / name
     shutil.rmtree(out, ignore_errors=True)
 
-    def write(strain):
-        toml.write_text(campaign_text(name, args.n, args.model, strain).replace(
-            "[0.2]", f"[{args.iv}]"))
-
-    write(args.strain[0])
-    checkout = Path(__file__).resolve().parents[1]
+    toml.write_text(campaign_text(name, args.n, args.model, args.strain[0], args.iv))
     subprocess.run([sys.executable, "-m", "suspsim.cli", "run", str(toml), "--out", str(out),
-                    "--quiet"], check=True, env=env_for(checkout), stdout=subprocess.DEVNULL)
-    write(args.strain[1])
+                    "--quiet"], check=True, env=env_for(CHECKOUT), stdout=subprocess.DEVNULL)
+    toml.write_text(campaign_text(name, args.n, args.model, args.strain[1], args.iv))
+    from suspsim import runner  # this checkout's (first on sys.path), as the child's
     from suspsim.cli import main as cli
 
+    # only the step loop is profiled: set-up (the first dt estimate, the packing, the mesh)
+    # and the dataset's writing would otherwise count in its parts
+    profile, loop_only = cProfile.Profile(), runner.ShearRun.run
+
+    def profiled(run, *args, **kwargs):
+        profile.enable()
+        try:
+            return loop_only(run, *args, **kwargs)
+        finally:
+            profile.disable()
+
+    runner.ShearRun.run = profiled
     sys.argv = ["suspsim", "run", str(toml), "--out", str(out), "--quiet"]
-    profile = cProfile.Profile()
-    profile.enable()
     try:
         cli()
     except SystemExit as done:
         if done.code:
             raise
-    finally:
-        profile.disable()
     stats = pstats.Stats(profile)
-    loop = cumulative(stats, LOOP)
-    steps = calls(stats, ("suspsim/engine.py", "compute_forces"))
+    loop = timed(stats, LOOP)[1]
+    steps = timed(stats, ("suspsim/engine.py", "compute_forces"))[0]
     print(f"N = {args.n}, {args.model}, I_v = {args.iv:g}, one thread: the extension from "
           f"strain {args.strain[0]:g} to {args.strain[1]:g}, {steps} steps, "
           f"{1e3 * loop / steps:.2f} ms per step in the step loop (under cProfile), "
@@ -106,12 +108,11 @@ def main() -> None:
     print("|---|---|---|---|")
     named = 0.0
     for part, where in PARTS.items():
-        t = sum(cumulative(stats, w) for w in where)
+        n, t = (sum(col) for col in zip(*(timed(stats, w) for w in where)))
         if t == 0.0:
             continue
         named += t
-        print(f"| {part} | {sum(calls(stats, w) for w in where)} | {1e3 * t / steps:.3f} | "
-              f"{100 * t / loop:.1f} % |")
+        print(f"| {part} | {n} | {1e3 * t / steps:.3f} | {100 * t / loop:.1f} % |")
     rest = loop - named
     print(f"| the rest of the loop (its own Python) | – | {1e3 * rest / steps:.3f} | "
           f"{100 * rest / loop:.1f} % |")

@@ -64,8 +64,7 @@ def measure(checkout: Path, folder: Path, n: int, iv: float, strains) -> dict:
     toml, out, report = folder / f"{name}.toml", folder / name, folder / "qhull.json"
     shutil.rmtree(out, ignore_errors=True)
     for strain in strains:
-        text = campaign_text(name, n, "lub", strain).replace("[0.2]", f"[{iv}]")
-        toml.write_text(text)
+        toml.write_text(campaign_text(name, n, "lub", strain, iv))
         subprocess.run([sys.executable, __file__, "--child", str(toml), str(out), str(report)],
                        check=True, env=env_for(checkout), stdout=subprocess.DEVNULL)
     data = json.loads(report.read_text())  # the extension's (the second invocation's)
