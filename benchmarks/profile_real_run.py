@@ -6,9 +6,10 @@ cProfile, its step loop split into parts, in ms per step and as shares of the lo
 
 The set-up of bench_real_run.py (I = 0.14, defaults, one thread; the pore pressure at
 α = 100 for pfv): `suspsim run` to the first strain, then its extension to the second in
-this process, its step loop (ShearRun.run) under cProfile. cProfile adds a little to every Python call, so the parts
-made of many small calls (the glue) come out somewhat larger than they are; the kernels
-are single calls. --top K also prints the K functions of largest own time.
+this process, its step loop (ShearRun.run) under cProfile. cProfile adds a little to every
+Python call, so the parts made of many small calls (the glue) come out somewhat larger
+than they are; the kernels are single calls. --top K also prints the K functions of
+largest own time.
 """
 
 from __future__ import annotations
