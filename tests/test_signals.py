@@ -44,14 +44,19 @@ def reference(tmp_path_factory):
 
 
 def shearing(reference, tmp_path, write_toml):
-    """A spawned `run` of the long tiny campaign, once its shear has checkpointed."""
+    """A spawned `run` of the long tiny campaign, once its shear has started (its live
+    status file is written at the first sample). No periodic checkpoint falls within the
+    test (the default interval, 300 s), so a checkpoint afterwards is the signal's. (Waiting
+    for a periodic checkpoint and unlinking it raced: a signal during the next periodic
+    write, after its rename, rightly stops with that checkpoint, which the unlink could
+    have removed.)"""
     path = write_toml(LONG)
     rid = run_id(path)
     out = with_packing(reference, tmp_path / "out")
-    proc = spawn("run", path, "--out", out, "--checkpoint-every", "1")
-    ckpt = RunPaths(out, rid).checkpoint
-    wait_for(ckpt, proc)
-    ckpt.unlink()  # so that the one the signal writes is seen
+    proc = spawn("run", path, "--out", out)
+    paths = RunPaths(out, rid)
+    wait_for(paths.status, proc)
+    assert not paths.checkpoint.exists()
     return path, out, rid, proc
 
 
