@@ -13,7 +13,8 @@ the pore pressure at α = 100; `dry`: the same γ̇ without fluid. Two set-ups:
 rolling and twist lubrication, rolling lead coefficient 0.6; implicit dashpots);
 `issue`: the earlier set-up of the comparison table (threshold roughness, rolling and twist
 off, still implicit dashpots); `spectral`: the defaults with numerics.time_step =
-"spectral"; `maxwell`: the defaults with numerics.maxwell_dt_factor = 0.5. All: dt_factor
+"spectral"; `maxwell`: the defaults with numerics.maxwell_dt_factor = 0.5; `flips`: the
+defaults with hydrodynamics.remesh_method = "flips"; `maxwell_flips`: both. All: dt_factor
 0.2, the re-mesh interval given here (or the one that re-meshes every `--remesh-strain` of
 shear strain at the run's dt, e.g. 0.0164, YADE's 50 steps at 2.14e-4 s) and the re-mesh
 on displacement (0.3 a_min by default).
@@ -62,7 +63,7 @@ from suspsim.spec import build_simulation, resolve
 
 CACHE = "results/bench/packings"
 MODELS = ("dry", "lub", "pfv")
-SETUPS = ("defaults", "issue", "spectral", "maxwell")
+SETUPS = ("defaults", "issue", "spectral", "maxwell", "flips", "maxwell_flips")
 
 
 def config(n: int, model: str, setup_name: str, remesh: int,
@@ -71,7 +72,10 @@ def config(n: int, model: str, setup_name: str, remesh: int,
     hydro: dict = {"remesh_interval": remesh}
     material: dict = {}
     numerics: dict = {"spectral": {"time_step": "spectral"},
-                      "maxwell": {"maxwell_dt_factor": 0.5}}.get(setup_name, {})
+                      "maxwell": {"maxwell_dt_factor": 0.5},
+                      "maxwell_flips": {"maxwell_dt_factor": 0.5}}.get(setup_name, {})
+    if setup_name in ("flips", "maxwell_flips"):
+        hydro["remesh_method"] = "flips"
     if setup_name == "issue":
         hydro |= {"rolling": False, "twist": False}
         material["roughness_mode"] = "threshold"

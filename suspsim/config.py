@@ -283,6 +283,13 @@ class Hydrodynamics(StrictModel):
         0.3, gt=0, le=5, description="rebuild the triangulation earlier once a sphere has "
         "moved this multiple of the smallest radius since the last rebuild"
     )
+    remesh_method: Literal["rebuild", "flips"] = Field(
+        "rebuild", description="how a re-mesh makes the new triangulation: 'rebuild': anew "
+        "with Qhull every time; 'flips': from the last mesh's, by the flips that make its "
+        "faces regular again at the new positions (the same tetrahedra; rebuilt with Qhull "
+        "wherever the update cannot vouch for its result), every mesh's tetrahedra then in "
+        "one canonical order: a lubricated run is the 'rebuild' run bit for bit, a coupled "
+        "run's pore network is numbered otherwise (round-off differences)")
 
     @model_validator(mode="after")
     def _one_pair_law(self) -> Hydrodynamics:
@@ -608,6 +615,7 @@ NOT_IDENTITY = (("loading", "strain"), ("output", "steady_min_strain"),
 # values: a run that does not use them keeps the id it had before they existed
 LATER_FIELDS = {("numerics", "time_step"): "per_sphere", ("numerics", "maxwell_dt_factor"): None,
                 ("numerics", "maxwell_in_solve"): False,
+                ("hydrodynamics", "remesh_method"): "rebuild",
                 ("hydrodynamics", "resistance"): "leading"}
 
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from .._kernels import neighbours as kn
 from ..state import State, checkpoint_attributes, restore_attributes
+from .pfv import flips
 from .pfv.triangulation import Triangulation, triangulate
 
 # the next mesh's first band of periodic images: this times the band its predecessor needed
@@ -32,29 +33,46 @@ BAND_MARGIN = 1.1
 @dataclass(frozen=True)
 class RemeshPolicy:
     """interval: steps between meshes; displacement: re-mesh early once a sphere moved this
-    fraction of the smallest radius."""
+    fraction of the smallest radius; method: "rebuild" (Qhull at every mesh) or "flips" (the
+    last mesh's triangulation updated where it can be, physics/pfv/flips.py)."""
 
     interval: int = 100
     displacement: float = 0.3
+    method: str = "rebuild"
 
 
 class Mesh:
     """The configuration of one re-mesh: positions x [n, 3] [m], radii [n] [m], the cell
     (length, width, height [m]), and its periodic regular triangulation, made on demand
-    from a first band of periodic images band_hint [m] (0: the default)."""
+    from a first band of periodic images band_hint [m] (0: the default); with method
+    "flips", by flips of the previous mesh's triangulation (previous: that mesh, if any)
+    where they succeed, and in canonical form either way."""
 
-    def __init__(self, x: np.ndarray, state: State, height: float, band_hint: float = 0.0):
+    def __init__(self, x: np.ndarray, state: State, height: float, band_hint: float = 0.0,
+                 method: str = "rebuild", previous: Mesh | None = None):
         self.x = x
         self.radius = state.radius
         self.length, self.width, self.height = state.length, state.width, height
         self.band_hint = band_hint
+        self.method = method
+        self._previous = previous
         self._tri: Triangulation | None = None
 
     @property
     def triangulation(self) -> Triangulation:
         if self._tri is None:
-            self._tri = triangulate(self.x, self.radius, self.length, self.width, self.height,
-                                    band_hint=self.band_hint)
+            old = None if self._previous is None else self._previous._tri
+            self._previous = None  # not kept beyond this mesh
+            tri = None
+            if old is not None:
+                tri = flips.update(old, self.x, self.radius, self.length, self.width,
+                                   self.height)
+            if tri is None:
+                tri = triangulate(self.x, self.radius, self.length, self.width, self.height,
+                                  band_hint=self.band_hint)
+                if self.method == "flips":
+                    tri = flips.canonical(tri)
+            self._tri = tri
         return self._tri
 
     def next_band_hint(self) -> float:
@@ -93,14 +111,17 @@ class RemeshSchedule:
     def current(self, state: State) -> Mesh:
         """The mesh of the last re-mesh (rebuilt from its positions after a restore)."""
         if self._mesh is None:
-            self._mesh = Mesh(self.x_ref.copy(), state, self.mesh_height, self.band_hint)
+            self._mesh = Mesh(self.x_ref.copy(), state, self.mesh_height, self.band_hint,
+                              self.policy.method)
         return self._mesh
 
     def _new_mesh(self, state: State) -> Mesh:
         self.band_hint = self._next_band_hint()
         self.x_ref = state.x.copy()
         self.mesh_height = state.height
-        self._mesh = Mesh(self.x_ref.copy(), state, state.height, self.band_hint)
+        previous = self._mesh if self.policy.method == "flips" else None
+        self._mesh = Mesh(self.x_ref.copy(), state, state.height, self.band_hint,
+                          self.policy.method, previous)
         self._steps_since = 0
         self.n_remesh += 1
         return self._mesh

@@ -76,7 +76,8 @@ class Triangulation:
     band: width [m] of the band of periodic images finally used; n_extended: number of
     points (with images) given to Qhull; band_needed: the narrowest band [m] that certifies
     every tetrahedron (how far their power spheres, grown by the largest weight's root,
-    reach beyond the x and z faces).
+    reach beyond the x and z faces); flips: made from the previous mesh by this many flips
+    (physics/pfv/flips.py), −1 if built by Qhull.
     """
 
     points: np.ndarray
@@ -95,6 +96,7 @@ class Triangulation:
     # power centres from Qhull's facet planes: the fallback for (near-)flat tetrahedra
     _centre_hint: np.ndarray | None = field(default=None, repr=False)
     _cache: dict = field(default_factory=dict, repr=False)
+    flips: int = -1
 
     @property
     def n_tets(self) -> int:
@@ -193,44 +195,11 @@ def triangulate(x, radius, length, width, height, band=None, plate_spacing=None,
     distance (L W H / n)^(1/3) between centres if larger, i.e. in dilute samples); seed: of
     the plate points' jitter and of the degeneracy-breaking perturbation (deterministic).
     """
-    x = np.array(x, dtype=np.float64, copy=True).reshape(-1, 3)
-    radius = np.asarray(radius, dtype=np.float64).reshape(-1)
+    points, weights, plate, lift_weights, spacing, diameter = sites(
+        x, radius, length, width, height, plate_spacing, seed)
     length, width, height = float(length), float(width), float(height)
-    n = len(x)
-    if n == 0 or radius.shape != (n,):
-        raise ValueError(f"need n ≥ 1 spheres with one radius each (x {x.shape}, radius "
-                         f"{radius.shape})")
-    if min(length, width, height) <= 0 or np.any(radius <= 0):
-        raise ValueError("cell sizes and radii must be positive")
-    if not np.all(np.isfinite(x)):
-        raise ValueError("sphere positions must be finite")
-    if np.any(x[:, 1] <= 0) or np.any(x[:, 1] >= height):
-        k = int(np.argmax((x[:, 1] <= 0) | (x[:, 1] >= height)))
-        raise ValueError(f"sphere {k} has its centre at y = {x[k, 1]:.6g}, outside the plates "
-                         f"(0, {height:.6g})")
-    # base positions in the cell: the periodic-image bookkeeping assumes [0, L) × [0, W)
-    for axis, size in ((0, length), (2, width)):
-        x[:, axis] = np.mod(x[:, axis], size)
-        x[x[:, axis] >= size, axis] -= size  # np.mod(−tiny, L) rounds to L
-
-    diameter = 2.0 * float(radius.mean())
-    # about the mean diameter in a dense packing; the mean distance between centres in a
-    # dilute one, lest the plates hold far more points than the spheres
-    mean_gap = (length * width * height / n) ** (1.0 / 3.0)
-    spacing = max(diameter, mean_gap) if plate_spacing is None else float(plate_spacing)
-    if spacing <= 0:
-        raise ValueError("plate_spacing must be positive")
-    rng = np.random.default_rng(seed)
-    bottom = _plate_points(rng, length, width, 0.0, spacing)
-    top = _plate_points(rng, length, width, height, spacing)
-    points = np.vstack([x, bottom, top])
-    weights = np.concatenate([radius**2, np.zeros(len(bottom) + len(top))])
-    plate = np.concatenate([np.full(n, SPHERE), np.full(len(bottom), BOTTOM_PLATE),
-                            np.full(len(top), TOP_PLATE)]).astype(np.int8)
-    # plate points need no perturbation: their jitter already makes them generic
-    lift_weights = weights.copy()
-    lift_weights[:n] += PERTURBATION * diameter**2 * np.random.default_rng(
-        [seed, 1]).uniform(-1.0, 1.0, n)
+    radius = np.asarray(radius, dtype=np.float64).reshape(-1)
+    n = len(radius)
 
     given = band is not None  # the default band widens silently: the result is the same
     if band is None:
@@ -280,6 +249,54 @@ def triangulate(x, radius, length, width, height, band=None, plate_spacing=None,
         warnings.warn(f"tetrahedra volume {total:.12g} m³ differs from the cell's "
                       f"{length * width * height:.12g} m³", TriangulationWarning, stacklevel=2)
     return tri
+
+
+def sites(x, radius, length, width, height, plate_spacing=None, seed=0):
+    """The weighted points of the triangulation of spheres x [n, 3] [m], radius [n] [m] in
+    the cell: (points [n + m, 3] (spheres wrapped into [0, L) × [0, W), then the plate
+    points, bottom first) [m], weights [n + m] [m²], plate codes [n + m] int8, the lifted
+    weights with the degeneracy-breaking perturbation [n + m] [m²], the plate spacing [m],
+    the mean diameter [m]); the same arrays for the same input, bit for bit (triangulate and
+    the flip update both start here)."""
+    x = np.array(x, dtype=np.float64, copy=True).reshape(-1, 3)
+    radius = np.asarray(radius, dtype=np.float64).reshape(-1)
+    length, width, height = float(length), float(width), float(height)
+    n = len(x)
+    if n == 0 or radius.shape != (n,):
+        raise ValueError(f"need n ≥ 1 spheres with one radius each (x {x.shape}, radius "
+                         f"{radius.shape})")
+    if min(length, width, height) <= 0 or np.any(radius <= 0):
+        raise ValueError("cell sizes and radii must be positive")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("sphere positions must be finite")
+    if np.any(x[:, 1] <= 0) or np.any(x[:, 1] >= height):
+        k = int(np.argmax((x[:, 1] <= 0) | (x[:, 1] >= height)))
+        raise ValueError(f"sphere {k} has its centre at y = {x[k, 1]:.6g}, outside the plates "
+                         f"(0, {height:.6g})")
+    # base positions in the cell: the periodic-image bookkeeping assumes [0, L) × [0, W)
+    for axis, size in ((0, length), (2, width)):
+        x[:, axis] = np.mod(x[:, axis], size)
+        x[x[:, axis] >= size, axis] -= size  # np.mod(−tiny, L) rounds to L
+
+    diameter = 2.0 * float(radius.mean())
+    # about the mean diameter in a dense packing; the mean distance between centres in a
+    # dilute one, lest the plates hold far more points than the spheres
+    mean_gap = (length * width * height / n) ** (1.0 / 3.0)
+    spacing = max(diameter, mean_gap) if plate_spacing is None else float(plate_spacing)
+    if spacing <= 0:
+        raise ValueError("plate_spacing must be positive")
+    rng = np.random.default_rng(seed)
+    bottom = _plate_points(rng, length, width, 0.0, spacing)
+    top = _plate_points(rng, length, width, height, spacing)
+    points = np.vstack([x, bottom, top])
+    weights = np.concatenate([radius**2, np.zeros(len(bottom) + len(top))])
+    plate = np.concatenate([np.full(n, SPHERE), np.full(len(bottom), BOTTOM_PLATE),
+                            np.full(len(top), TOP_PLATE)]).astype(np.int8)
+    # plate points need no perturbation: their jitter already makes them generic
+    lift_weights = weights.copy()
+    lift_weights[:n] += PERTURBATION * diameter**2 * np.random.default_rng(
+        [seed, 1]).uniform(-1.0, 1.0, n)
+    return points, weights, plate, lift_weights, spacing, diameter
 
 
 # -- internals -----------------------------------------------------------------------------
