@@ -107,13 +107,13 @@ def _orient(p, q, r, s):
 
 
 @njit(cache=True)
-def _power_test(p, w, q, wq):
+def _power_test(p, w, q, wq, m):
     """Sign of q's conflict with the positively oriented tetrahedron p [4, 3] (lifted
     weights w [4]): +1 if the weighted point (q, wq) is closer in power than the vertices to
     their orthocentre (the face between them is not regular), −1 if not, 0 if undecided.
+    m: scratch [4, 4].
 
     det [u_k, |u_k|² − w_k + wq], u_k = p_k − q: the lifted points' orientation in 4-D."""
-    m = np.empty((4, 4))
     scale = 0.0
     for k in range(4):
         ux, uy, uz = p[k, 0] - q[0], p[k, 1] - q[1], p[k, 2] - q[2]
@@ -230,7 +230,24 @@ def flip_to_regular(pos, lw, tets_in, shifts_in, nbr_in, length, width, max_flip
                 top += 1
     flips = 0
     r = np.empty((4, 3))  # scratch positions for the orientations of the flip test
-    while top > 0:
+    m4 = np.empty((4, 4))  # scratch of the power test
+    new = np.empty(4, np.int64)
+    others = np.empty(3, np.int64)
+    # faces found not regular and not flippable when popped: tried again once the stack is
+    # empty, for as long as flips go on (another flip can make them flippable)
+    skipped = np.empty(stack.shape[0], np.int64)
+    n_skipped = 0
+    flips_at_pass = -1
+    while True:
+        if top == 0:
+            if n_skipped == 0:
+                break
+            if flips == flips_at_pass:
+                return FAIL_STUCK, empty[0], empty[1], empty[2], flips
+            flips_at_pass = flips
+            stack[:n_skipped] = skipped[:n_skipped]
+            top = n_skipped
+            n_skipped = 0
         top -= 1
         t, k = stack[top] // 4, stack[top] % 4
         if not alive[t]:
@@ -242,7 +259,7 @@ def flip_to_regular(pos, lw, tets_in, shifts_in, nbr_in, length, width, max_flip
         ox, oz = _offset(tets, shifts, t, u, tets[t, (k + 1) % 4])
         _position(pos, tets, shifts, u, ku, ox, oz, length, width, q)
         e_id = tets[u, ku]
-        sign = _power_test(p, w, q, lw[e_id])
+        sign = _power_test(p, w, q, lw[e_id], m4)
         if sign == 0:
             return FAIL_AMBIGUOUS, empty[0], empty[1], empty[2], flips
         if sign < 0:
@@ -266,12 +283,13 @@ def flip_to_regular(pos, lw, tets_in, shifts_in, nbr_in, length, width, max_flip
                 neg = x
                 n_neg += 1
         if n_neg > 1:
-            continue  # not flippable now; another flip may make it so (checked at the end)
+            skipped[n_skipped] = 4 * t + k  # not flippable now; another flip may make it so
+            n_skipped += 1
+            continue
         if flips >= max_flips or n_t + 2 > cap:
             return FAIL_CAPACITY, empty[0], empty[1], empty[2], flips
         if n_neg == 0:
             # 2-3: T, U → one new tetrahedron per face vertex x (T with x replaced by e)
-            new = np.empty(4, np.int64)
             for x in range(4):
                 if x == k:
                     continue
@@ -299,7 +317,6 @@ def flip_to_regular(pos, lw, tets_in, shifts_in, nbr_in, length, width, max_flip
                 ux = _slot(tets, u, tets[t, x])
                 wu = nbr[u, ux]
                 nbr[nt, k] = wu
-                others = np.empty(3, np.int64)
                 m = 0
                 for v in range(4):
                     if v != k:
@@ -325,21 +342,18 @@ def flip_to_regular(pos, lw, tets_in, shifts_in, nbr_in, length, width, max_flip
             # by e (both positive)
             z = neg
             v_t = nbr[t, z]
-            if v_t < 0:
+            # V must hold e, be the tetrahedron across U's face opposite z as well (the edge
+            # has three tetrahedra), and its e must be U's image of e (in T's frame)
+            e_slot_v = -1 if v_t < 0 else _slot(tets, v_t, e_id)
+            ok = e_slot_v >= 0 and nbr[u, _slot(tets, u, tets[t, z])] == v_t
+            if ok:
+                vx, vz = _offset(tets, shifts, t, v_t, tets[t, k])
+                ok = (shifts[v_t, e_slot_v, 0] + vx == shifts[u, ku, 0] + ox
+                      and shifts[v_t, e_slot_v, 1] + vz == shifts[u, ku, 1] + oz)
+            if not ok:
+                skipped[n_skipped] = 4 * t + k
+                n_skipped += 1
                 continue
-            e_slot_v = _slot(tets, v_t, e_id)
-            if e_slot_v < 0:
-                continue
-            # V must be the tetrahedron across U's face opposite z as well (edge degree 3)
-            uz = _slot(tets, u, tets[t, z])
-            if nbr[u, uz] != v_t:
-                continue
-            # and e in V must be the same image as U's e (in T's frame)
-            vx, vz = _offset(tets, shifts, t, v_t, tets[t, k])
-            if (shifts[v_t, e_slot_v, 0] + vx != shifts[u, ku, 0] + ox
-                    or shifts[v_t, e_slot_v, 1] + vz != shifts[u, ku, 1] + oz):
-                continue
-            new = np.empty(4, np.int64)
             for x in range(4):
                 if x == k or x == z:
                     continue
@@ -388,7 +402,9 @@ def flip_to_regular(pos, lw, tets_in, shifts_in, nbr_in, length, width, max_flip
                     stack[top] = 4 * new[x] + v
                     top += 1
         flips += 1
-    # every interior face regular, every tetrahedron positive: or no result
+    # every face was checked regular after its last change (a face is pushed whenever one of
+    # its tetrahedra is made), and every tetrahedron is positive (the original ones checked
+    # above, each new one by the flip test)
     live = np.flatnonzero(alive[:n_t])
     remap = np.full(n_t, -1, np.int64)
     for i in range(live.shape[0]):
@@ -397,22 +413,11 @@ def flip_to_regular(pos, lw, tets_in, shifts_in, nbr_in, length, width, max_flip
     out_s = shifts[live].copy()
     out_n = np.empty((live.shape[0], 4), np.int64)
     for i in range(live.shape[0]):
-        t = live[i]
-        _tet_state(pos, lw, tets, shifts, t, length, width, p, w)
-        det, scale = _orient(p[0], p[1], p[2], p[3])
-        if det <= AMBIGUOUS * scale:
-            return FAIL_INVERTED, empty[0], empty[1], empty[2], flips
         for k in range(4):
-            out_n[i, k] = -1 if nbr[t, k] < 0 else remap[nbr[t, k]]
-            if nbr[t, k] >= 0 and remap[nbr[t, k]] < 0:
-                return FAIL_STUCK, empty[0], empty[1], empty[2], flips
-            u, ku = _across(tets, nbr, t, k)
-            if u < 0:
-                continue
-            ox, oz = _offset(tets, shifts, t, u, tets[t, (k + 1) % 4])
-            _position(pos, tets, shifts, u, ku, ox, oz, length, width, q)
-            if _power_test(p, w, q, lw[tets[u, ku]]) >= 0:
-                return FAIL_STUCK, empty[0], empty[1], empty[2], flips
+            g = nbr[live[i], k]
+            out_n[i, k] = -1 if g < 0 else remap[g]
+            if g >= 0 and remap[g] < 0:
+                return FAIL_STUCK, empty[0], empty[1], empty[2], flips  # a broken link
     return OK, out_t, out_s, out_n, flips
 
 
