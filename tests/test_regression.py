@@ -63,3 +63,28 @@ def test_reference_cases_exercise_every_term():
         "samples"]["dt"][0]
     # the time step changes at re-meshes / rebuilds within the trajectory
     assert len(set(cases["lubrication_threshold"]["samples"]["dt"])) > 1
+
+
+def test_the_flips_cases_are_the_rebuilding_cases(start, monkeypatch):
+    """The re-mesh by flips: a lubricated trajectory is the rebuilding one bit for bit, a
+    coupled one the same up to the round-off of the pore network's other numbering; and
+    the flips cases do re-mesh by flips."""
+    cases = DATA["cases"]
+    for part in ("samples", "final"):
+        for k, values in cases["implicit_offset"][part].items():
+            np.testing.assert_array_equal(cases["flips_offset"][part][k], values, err_msg=k)
+            ref = np.asarray(cases["implicit_pore_pressure"][part][k], float)
+            got = np.asarray(cases["flips_pore_pressure"][part][k], float)
+            assert np.abs(got - ref).max() <= 1e-9 * max(np.abs(ref).max(), 1e-300), k
+    from suspsim.physics.pfv import flips
+
+    updated = []
+    update = flips.update
+
+    def counting(*args, **kwargs):
+        updated.append(update(*args, **kwargs))
+        return updated[-1]
+
+    monkeypatch.setattr(flips, "update", counting)
+    rc.trajectory(cases["flips_pore_pressure"]["config"], *start)
+    assert len(updated) >= 2 and all(t is not None for t in updated)

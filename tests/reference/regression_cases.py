@@ -10,6 +10,7 @@ so that every force term acts from the first step), runs a short shear and recor
 observables at a few steps and the final state.
 
     python tests/reference/regression_cases.py      # regenerate regression.json
+    python tests/reference/regression_cases.py NAME ...   # add or redo these cases only
 
 Regenerate only when a change of the numbers is intended, and say why in the commit.
 
@@ -67,7 +68,8 @@ def _base() -> dict:
                           "rolling_coefficient": 1.5, "min_gap": 0.01,
                           "maxwell_gap": "geometric", "pore_pressure": False,
                           "permeability_factor": 1.0, "pairs": "delaunay", "cutoff": 1.0,
-                          "remesh_interval": 25, "remesh_displacement": 0.3},
+                          "remesh_interval": 25, "remesh_displacement": 0.3,
+                          "remesh_method": "rebuild"},
         "compaction": {"initial_phi": 0.3, "friction_angle": 5.0, "damping": 0.4,
                        "plate_speed": 0.05, "tolerance": 0.01, "max_steps": 2_000_000},
         # a small skin: the neighbour list is rebuilt within the short trajectory
@@ -117,6 +119,19 @@ CASES = {
                        "twist": True, "rolling_coefficient": 0.6, "pore_pressure": True,
                        "permeability_factor": 100.0},
         numerics={"lubrication_integration": "implicit"}),
+    # the re-mesh by flips (added with it): implicit_offset's trajectory bit for bit, and
+    # implicit_pore_pressure's up to the round-off of the pore network's other numbering
+    "flips_offset": _case(
+        material={"roughness_mode": "offset"},
+        hydrodynamics={"viscosity": ETA, "normal": True, "shear": True, "rolling": True,
+                       "twist": True, "rolling_coefficient": 0.6, "remesh_method": "flips"},
+        numerics={"lubrication_integration": "implicit"}),
+    "flips_pore_pressure": _case(
+        material={"roughness_mode": "offset"},
+        hydrodynamics={"viscosity": ETA, "normal": True, "shear": True, "rolling": True,
+                       "twist": True, "rolling_coefficient": 0.6, "pore_pressure": True,
+                       "permeability_factor": 100.0, "remesh_method": "flips"},
+        numerics={"lubrication_integration": "implicit"}),
 }
 
 
@@ -159,7 +174,17 @@ def trajectory(config: dict, packing: packings.Packing, v0: np.ndarray, w0: np.n
     return out
 
 
-def generate() -> dict:
+def generate(names=None, stored: dict | None = None) -> dict:
+    """The reference: every case, or only the cases names (a list) added to or redone in
+    the stored reference, whose packing and initial velocities they then start from."""
+    if names:
+        packing = load_packing(stored)
+        v0, w0 = np.array(stored["initial"]["v"]), np.array(stored["initial"]["omega"])
+        for name in names:
+            stored["cases"][name] = {"config": CASES[name],
+                                     **trajectory(CASES[name], packing, v0, w0)}
+            print(f"{name}: done", file=sys.stderr)
+        return stored
     packing = make_packing()
     rate = RunConfig.model_validate(_base()).rates().shear_rate
     v0, w0 = initial_velocities(packing, rate)
@@ -185,5 +210,7 @@ def load_packing(data: dict) -> packings.Packing:
 
 
 if __name__ == "__main__":
-    REFERENCE.write_text(json.dumps(generate(), separators=(",", ":")))
+    names = sys.argv[1:]
+    stored = json.loads(REFERENCE.read_text()) if names else None
+    REFERENCE.write_text(json.dumps(generate(names, stored), separators=(",", ":")))
     print(f"wrote {REFERENCE} ({REFERENCE.stat().st_size / 1e3:.0f} kB)", file=sys.stderr)
