@@ -126,7 +126,7 @@ def test_a_lubricated_run_with_flips_is_the_rebuilding_run_bit_for_bit(packing_c
 def test_a_coupled_run_with_flips_resumes_bit_for_bit(packing_cache, count_updates):
     hydro = {"rolling": False, "twist": False, "pore_pressure": True,
              "permeability_factor": 100.0}
-    spec = lubricated(200, 0.05, "flips", hydro)
+    spec = lubricated(200, 0.08, "flips", hydro)
     pk = packings.prepare(spec, packing_cache)
     whole = runner.ShearRun(spec, pk)
     whole.run()
