@@ -577,3 +577,29 @@ def power_spheres(points, weights, tets, shifts, length, width, flat_tol):
         band = max(band, rho - centres[f, 0], centres[f, 0] + rho - length,
                    rho - centres[f, 2], centres[f, 2] + rho - width)
     return centres, band, False
+
+
+@njit(cache=True)
+def morton_keys(points, tets, shifts, length, width, height):
+    """Z-order keys [t] of the tetrahedra's centroids (tets [t, 4], shifts [t, 4, 2] of
+    points [P, 3] [m], centroids in [0, L) × [0, H] × [0, W)) on a 1024³ grid: sorted by
+    them, tetrahedra near in space are near in memory (the pore network's per-step passes
+    and its factorisation's fill depend on it)."""
+    t = tets.shape[0]
+    keys = np.empty(t, np.int64)
+    c = np.empty(3)
+    for f in range(t):
+        c[:] = 0.0
+        for v in range(4):
+            b = tets[f, v]
+            c[0] += points[b, 0] + np.float64(shifts[f, v, 0]) * length
+            c[1] += points[b, 1]
+            c[2] += points[b, 2] + np.float64(shifts[f, v, 1]) * width
+        key = 0
+        for axis, size in ((0, length), (1, height), (2, width)):
+            q = np.int64(0.25 * c[axis] / size * 1024.0)
+            q = min(max(q, 0), 1023)
+            for bit in range(10):
+                key |= ((q >> bit) & 1) << (3 * bit + axis)
+        keys[f] = key
+    return keys

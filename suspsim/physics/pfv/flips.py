@@ -43,7 +43,7 @@ def canonical(tri: Triangulation, nbr: np.ndarray | None = None) -> Triangulatio
         if not ok:
             return tri
     form = _canonical_form(tri.points, tri.tets, tri.shifts.astype(np.int64), nbr,
-                           tri.length, tri.width)
+                           tri.length, tri.width, tri.height)
     if form is None:
         return tri
     tets, shifts, nbr, order = form
@@ -92,7 +92,7 @@ def update(old: Triangulation, x, radius, length, width, height, seed=0,
         return None if tri is None else replace(tri, flips=half.flips + tri.flips)
     if status != kf.OK:
         return None
-    form = _canonical_form(points, tets, shifts, nbr, old.length, old.width)
+    form = _canonical_form(points, tets, shifts, nbr, old.length, old.width, float(height))
     if form is None:
         return None
     tets, shifts, nbr, _ = form
@@ -106,13 +106,17 @@ def update(old: Triangulation, x, radius, length, width, height, seed=0,
     return tri
 
 
-def _canonical_form(points, tets, shifts, nbr, length, width):
+def _canonical_form(points, tets, shifts, nbr, length, width, height):
     """(tets [t, 4], shifts [t, 4, 2] int8, nbr [t, 4], order [t]: the input index of each)
-    of the canonical form, sorted by vertex ids, then shifts; None if a tetrahedron has no
-    image in the cell or shifts beyond int8."""
+    of the canonical form, in the Z-order of the centroids, ties by vertex ids, then shifts
+    (sorted by ids alone, neighbouring pores would be far apart in memory: a coupled step
+    cost twice as much); None if a tetrahedron has no image in the cell or shifts beyond
+    int8."""
     tets, shifts, perm, ok = kf.canonical(points, tets, shifts, length, width)
     if not ok or np.abs(shifts).max(initial=0) > 127:
         return None
-    order = kf.tet_order(tets, shifts, len(points))
+    by_ids = kf.tet_order(tets, shifts, len(points))
+    keys = kf.morton_keys(points, tets, shifts, length, width, height)
+    order = by_ids[np.argsort(keys[by_ids], kind="stable")]
     return (tets[order], shifts[order].astype(np.int8), kf.permute_adjacency(nbr, order, perm),
             order)
