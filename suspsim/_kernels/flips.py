@@ -184,6 +184,7 @@ def _relink(tets, nbr, w, old, new, a, b, c):
 
 @njit(cache=True)
 def _tet_state(pos, lw, tets, shifts, t, length, width, p, w):
+    """p [4, 3], w [4] = the positions (in t's frame) and lifted weights of t's vertices."""
     for v in range(4):
         _position(pos, tets, shifts, t, v, 0, 0, length, width, p[v])
         w[v] = lw[tets[t, v]]
@@ -200,7 +201,7 @@ def flip_to_regular(pos, lw, tets_in, shifts_in, nbr_in, length, width, max_flip
     FAIL codes (a tetrahedron inverted by the motion, an undecided sign, a face no flip
     mends, more than max_flips flips)."""
     t0 = tets_in.shape[0]
-    cap = t0 + max_flips + 8
+    cap = t0 + 3 * max_flips + 8  # a flip makes at most three tetrahedra (slots not reused)
     tets = np.empty((cap, 4), np.int64)
     shifts = np.empty((cap, 4, 2), np.int64)
     nbr = np.full((cap, 4), -1, np.int64)
@@ -248,6 +249,8 @@ def flip_to_regular(pos, lw, tets_in, shifts_in, nbr_in, length, width, max_flip
             stack[:n_skipped] = skipped[:n_skipped]
             top = n_skipped
             n_skipped = 0
+        if top + 12 > stack.shape[0] or n_skipped == skipped.shape[0]:
+            return FAIL_CAPACITY, empty[0], empty[1], empty[2], flips  # an iteration adds ≤ 12
         top -= 1
         t, k = stack[top] // 4, stack[top] % 4
         if not alive[t]:
@@ -286,7 +289,7 @@ def flip_to_regular(pos, lw, tets_in, shifts_in, nbr_in, length, width, max_flip
             skipped[n_skipped] = 4 * t + k  # not flippable now; another flip may make it so
             n_skipped += 1
             continue
-        if flips >= max_flips or n_t + 2 > cap:
+        if flips >= max_flips or n_t + 3 > cap:
             return FAIL_CAPACITY, empty[0], empty[1], empty[2], flips
         if n_neg == 0:
             # 2-3: T, U → one new tetrahedron per face vertex x (T with x replaced by e)
