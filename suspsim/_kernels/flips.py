@@ -182,6 +182,20 @@ def _relink(tets, nbr, w, old, new, a, b, c):
             return
 
 
+@njit(cache=True, inline="always")
+def _replaced(tets, shifts, alive, t, x, vid, sx, sz, nt):
+    """Tetrahedron nt (a new slot, made alive) = t with its vertex x replaced by vertex vid
+    at shift (sx, sz) in t's frame."""
+    for v in range(4):
+        tets[nt, v] = tets[t, v]
+        shifts[nt, v, 0] = shifts[t, v, 0]
+        shifts[nt, v, 1] = shifts[t, v, 1]
+    tets[nt, x] = vid
+    shifts[nt, x, 0] = sx
+    shifts[nt, x, 1] = sz
+    alive[nt] = True
+
+
 @njit(cache=True)
 def _tet_state(pos, lw, tets, shifts, t, length, width, p, w):
     """p [4, 3], w [4] = the positions (in t's frame) and lifted weights of t's vertices."""
@@ -294,19 +308,11 @@ def flip_to_regular(pos, lw, tets_in, shifts_in, nbr_in, length, width, max_flip
         if n_neg == 0:
             # 2-3: T, U → one new tetrahedron per face vertex x (T with x replaced by e)
             for x in range(4):
-                if x == k:
-                    continue
-                nt = n_t
-                n_t += 1
-                new[x] = nt
-                alive[nt] = True
-                for v in range(4):
-                    tets[nt, v] = tets[t, v]
-                    shifts[nt, v, 0] = shifts[t, v, 0]
-                    shifts[nt, v, 1] = shifts[t, v, 1]
-                tets[nt, x] = e_id
-                shifts[nt, x, 0] = shifts[u, ku, 0] + ox
-                shifts[nt, x, 1] = shifts[u, ku, 1] + oz
+                if x != k:
+                    new[x] = n_t
+                    _replaced(tets, shifts, alive, t, x, e_id, shifts[u, ku, 0] + ox,
+                              shifts[u, ku, 1] + oz, n_t)
+                    n_t += 1
             for x in range(4):
                 if x == k:
                     continue
@@ -358,19 +364,11 @@ def flip_to_regular(pos, lw, tets_in, shifts_in, nbr_in, length, width, max_flip
                 n_skipped += 1
                 continue
             for x in range(4):
-                if x == k or x == z:
-                    continue
-                nt = n_t
-                n_t += 1
-                new[x] = nt
-                alive[nt] = True
-                for v in range(4):
-                    tets[nt, v] = tets[t, v]
-                    shifts[nt, v, 0] = shifts[t, v, 0]
-                    shifts[nt, v, 1] = shifts[t, v, 1]
-                tets[nt, x] = e_id
-                shifts[nt, x, 0] = shifts[u, ku, 0] + ox
-                shifts[nt, x, 1] = shifts[u, ku, 1] + oz
+                if x != k and x != z:
+                    new[x] = n_t
+                    _replaced(tets, shifts, alive, t, x, e_id, shifts[u, ku, 0] + ox,
+                              shifts[u, ku, 1] + oz, n_t)
+                    n_t += 1
             for x in range(4):
                 if x == k or x == z:
                     continue
