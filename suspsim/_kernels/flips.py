@@ -26,10 +26,13 @@ def face_adjacency(tets, shifts, plate):
     """Neighbours nbr [t, 4] (−1: boundary) of tetrahedra tets [t, 4], shifts [t, 4, 2],
     matched by their faces' vertex ids and relative shifts; and whether the structure is one
     the flips can work on: distinct ids in every tetrahedron, every face shared by two
-    tetrahedra or a boundary face of three points of one plate (plate [P] codes, 0 sphere)."""
+    tetrahedra or a boundary face of three points of one plate (plate [P] codes, 0 sphere),
+    and few enough points for one int64 key per face."""
     t = tets.shape[0]
     n_pts = plate.shape[0]
     nbr = np.full((t, 4), -1, np.int64)
+    if float(n_pts) ** 3 * 625.0 >= 9.0e18:
+        return nbr, False  # the face keys would overflow int64 (beyond ~245 000 points)
     for f in range(t):
         for a in range(3):
             for b in range(a + 1, 4):
