@@ -45,11 +45,11 @@ class Mesh:
     """The configuration of one re-mesh: positions x [n, 3] [m], radii [n] [m], the cell
     (length, width, height [m]), and its periodic regular triangulation, made on demand
     from a first band of periodic images band_hint [m] (0: the default); with method
-    "flips", by flips of the previous mesh's triangulation (previous: that mesh, if any)
-    where they succeed, and in canonical form either way."""
+    "flips", by flips of the previous mesh's triangulation (previous, if it was made) where
+    they succeed, and in canonical form either way."""
 
     def __init__(self, x: np.ndarray, state: State, height: float, band_hint: float = 0.0,
-                 method: str = "rebuild", previous: Mesh | None = None):
+                 method: str = "rebuild", previous: Triangulation | None = None):
         self.x = x
         self.radius = state.radius
         self.length, self.width, self.height = state.length, state.width, height
@@ -61,12 +61,11 @@ class Mesh:
     @property
     def triangulation(self) -> Triangulation:
         if self._tri is None:
-            old = None if self._previous is None else self._previous._tri
-            self._previous = None  # not kept beyond this mesh
             tri = None
-            if old is not None:
-                tri = flips.update(old, self.x, self.radius, self.length, self.width,
-                                   self.height)
+            if self._previous is not None:
+                tri = flips.update(self._previous, self.x, self.radius, self.length,
+                                   self.width, self.height)
+                self._previous = None  # not kept beyond this mesh
             if tri is None:
                 tri = triangulate(self.x, self.radius, self.length, self.width, self.height,
                                   band_hint=self.band_hint)
@@ -119,7 +118,10 @@ class RemeshSchedule:
         self.band_hint = self._next_band_hint()
         self.x_ref = state.x.copy()
         self.mesh_height = state.height
-        previous = self._mesh if self.policy.method == "flips" else None
+        # the last mesh's triangulation, if it was made (cut-off pairs without pore pressure
+        # make none)
+        previous = (self._mesh._tri if self.policy.method == "flips" and self._mesh is not None
+                    else None)
         self._mesh = Mesh(self.x_ref.copy(), state, state.height, self.band_hint,
                           self.policy.method, previous)
         self._steps_since = 0

@@ -34,14 +34,13 @@ FLAT = 1e-12
 MAX_HALVINGS = 3
 
 
-def canonical(tri: Triangulation, nbr: np.ndarray | None = None) -> Triangulation:
-    """tri in canonical form (kernels/flips.canonical), with its face adjacency nbr [t, 4]
-    (built if not given) in its cache for the next update; tri itself if its tetrahedra
-    cannot be put so (repeated ids or shifts beyond int8: cells of a few spheres)."""
-    if nbr is None:
-        nbr, ok = kf.face_adjacency(tri.tets, tri.shifts.astype(np.int64), tri.plate)
-        if not ok:
-            return tri
+def canonical(tri: Triangulation) -> Triangulation:
+    """tri in canonical form (kernels/flips.canonical), with its face adjacency [t, 4] in its
+    cache for the next update; tri itself if its tetrahedra cannot be put so (repeated ids or
+    shifts beyond int8: cells of a few spheres; more points than the face keys hold)."""
+    nbr, ok = kf.face_adjacency(tri.tets, tri.shifts.astype(np.int64), tri.plate)
+    if not ok:
+        return tri
     form = _canonical_form(tri.points, tri.tets, tri.shifts.astype(np.int64), nbr,
                            tri.length, tri.width, tri.height)
     if form is None:
