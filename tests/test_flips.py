@@ -140,3 +140,28 @@ def test_a_coupled_run_with_flips_resumes_bit_for_bit(packing_cache, count_updat
     for name in ("T_x", "T_y", "pore_pressure", "phi"):
         np.testing.assert_array_equal(resumed.recorder.arrays()[name],
                                       whole.recorder.arrays()[name], err_msg=name)
+
+
+def test_the_schedule_updates_the_last_made_mesh_and_holds_no_older_one(count_updates):
+    """With method "flips" a re-mesh updates the last mesh's triangulation when it was made,
+    rebuilds when it was not (cut-off pairs make none), and keeps nothing older."""
+    from suspsim.physics.remesh import RemeshPolicy, RemeshSchedule
+    from suspsim.state import State
+
+    x, radius = rsa_sample(6)
+    state = State.from_spheres(x, radius, 2500.0, *CELL)
+    schedule = RemeshSchedule(RemeshPolicy(method="flips"))
+    first = schedule.start(state)
+    first.triangulation  # made
+    state.x = moved(state.x, radius, 3, 0.1)
+    second = schedule.remesh(state)  # from first's triangulation
+    assert second._previous is first.triangulation
+    state.x = moved(state.x, radius, 4, 0.1)
+    third = schedule.remesh(state)  # second's was never made: a rebuild, no chain
+    assert third._previous is None
+    assert_same(third.triangulation, rebuilt(state.x, radius, CELL))
+    assert count_updates == []
+    state.x = moved(state.x, radius, 5, 0.1)
+    fourth = schedule.remesh(state)
+    assert_same(fourth.triangulation, rebuilt(state.x, radius, CELL))
+    assert count_updates == [True] and fourth._previous is None
