@@ -358,8 +358,8 @@ class Numerics(StrictModel):
         "(docs/model.md section 2); a value c_M: the contacts alone take dt_factor and the "
         "contacts with the Maxwell springs take c_M (0.5: 1.7-2.1 times the step, 0.72 of "
         "the cost per unit strain at N = 1000; mu and phi unchanged within their errors at "
-        "I_v = 0.02, 0.05, 0.2 and 0.45 (paired errors of at most 1 % of mu); at 0.005 mu "
-        "1.7 % ± 0.7 % lower, not settled (docs/performance.md); ignored by time_step = "
+        "I_v = 0.005, 0.02, 0.05, 0.2 and 0.45 (paired errors of at most 1 % of mu; at "
+        "0.005 mu 0.8 % ± 0.6 % lower, docs/performance.md); ignored by time_step = "
         "'spectral')")
     skin: float = Field(
         0.4, gt=0, le=2, description="Verlet-list skin as a multiple of the mean radius ā; "
