@@ -86,9 +86,11 @@ def real_run(checkout: Path, folder: Path, n: int, model: str,
     figures = []
     for strain in strains:
         toml.write_text(campaign_text(name, n, model, strain, setup=setup))
+        # from the checkout: `python -m` puts the working folder first on sys.path, ahead
+        # of PYTHONPATH, so from elsewhere it would run the working folder's code
         subprocess.run([sys.executable, "-m", "suspsim.cli", "run", str(toml), "--out",
                         str(out), "--quiet"], check=True, env=env_for(checkout),
-                       stdout=subprocess.DEVNULL)
+                       stdout=subprocess.DEVNULL, cwd=checkout)
         (dataset,) = sorted((out / "runs").glob("*.nc"))
         figures.append(shear_figures(dataset))
     (s0, w0, r0, _), (s1, w1, r1, total) = figures

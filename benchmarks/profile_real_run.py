@@ -75,7 +75,8 @@ def main() -> None:
 
     toml.write_text(campaign_text(name, args.n, args.model, args.strain[0], args.iv))
     subprocess.run([sys.executable, "-m", "suspsim.cli", "run", str(toml), "--out", str(out),
-                    "--quiet"], check=True, env=env_for(CHECKOUT), stdout=subprocess.DEVNULL)
+                    "--quiet"], check=True, env=env_for(CHECKOUT), stdout=subprocess.DEVNULL,
+                   cwd=CHECKOUT)  # `-m` puts the working folder ahead of PYTHONPATH
     toml.write_text(campaign_text(name, args.n, args.model, args.strain[1], args.iv))
     from suspsim import runner  # this checkout's (first on sys.path), as the child's
     from suspsim.cli import main as cli
