@@ -1,5 +1,5 @@
-"""Campaign execution: expand into runs, skip finished ones, run the rest in order, in a
-process pool or on a Dask cluster; status of each run (collection: collect.py).
+"""Campaign execution: expand into runs, skip finished ones, run the rest (in order, or to a
+process pool or a Dask cluster dearest first); status of each run (collection: collect.py).
 
 Runs never share mutable files: each writes its own dataset, checkpoint and status file
 (atomic renames), so any number of processes (a pool, job-array tasks, Dask workers) can
@@ -533,7 +533,8 @@ def run_campaign(
 ) -> list[Outcome]:
     """Run every run that is not done (or only `task`). Runs go one after the other,
     over `workers` processes, or to the Dask scheduler at `scheduler`
-    (executor = 'dask'), each on `threads` numba threads. `progress` (default: none) is
+    (executor = 'dask'), each on `threads` numba threads; to a pool or Dask the dearest
+    first (expected_cost). `progress` (default: none) is
     told the runs to do, their starts, live figures and outcomes, and prints the runs' own
     messages (without it they go to stderr); give its `log` as `log` to have the
     campaign's messages printed above its terminal display too. `stop` (set by the
@@ -634,6 +635,23 @@ def run_campaign(
     return outcomes
 
 
+# the cost of a step relative to a lubricated one at N = 1000 (docs/performance.md, "What a
+# shipped campaign costs": a coupled run at I_v = 0.02 took 2.3 times the lubricated one; a
+# dry step is about a tenth of a lubricated one, "Against YADE")
+COUPLED_STEP_COST, DRY_STEP_COST = 2.3, 0.1
+
+
+def expected_cost(entry: RunEntry) -> float:
+    """A run's cost in arbitrary units, to start the dearest first: N × the shear time
+    strain / γ̇ [s] (the steps at a dt that depends little on the run), times the relative
+    cost of its steps (dry, lubricated, coupled)."""
+    cfg = entry.config
+    rates = cfg.rates()
+    step = (DRY_STEP_COST if rates.viscosity == 0 else
+            COUPLED_STEP_COST if cfg.hydrodynamics.pore_pressure else 1.0)
+    return cfg.geometry.n_particles * cfg.loading.strain / rates.shear_rate * step
+
+
 def check_threads(threads: int, workers: int, log: Callable[[str], None]) -> None:
     """ValueError if numba cannot run `threads` threads in this process (or its
     NUMBA_NUM_THREADS is refused: numba_env.numba_threads_problem); a warning through `log`
@@ -680,8 +698,10 @@ def _run_pool(todo, name, workers, checkpoint_every, report, threads, progress, 
 
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
                              initargs=(stop, messages)) as pool:
+        # the dearest runs first, so that the last ones to start are short and the workers
+        # finish together (a sub-campaign whose coupled run started last ran it alone)
         futures = {pool.submit(run_entry, e, name, checkpoint_every, threads): e.task
-                   for e in todo}
+                   for e in sorted(todo, key=expected_cost, reverse=True)}
         # the display starts after the workers were forked (on the first submit): they
         # must not inherit its thread nor its hold on stderr
         forward = _forward_signals(pool, list(futures), stop)
@@ -729,7 +749,8 @@ def _run_dask(todo, name, scheduler, checkpoint_every, report, threads, progress
     with client:
         futures = {client.submit(run_entry, e, name, checkpoint_every, threads,
                                  command_line=command_line, pure=False,
-                                 key=f"suspsim-{e.run_id}"): e.task for e in todo}
+                                 key=f"suspsim-{e.run_id}"): e.task
+                   for e in sorted(todo, key=expected_cost, reverse=True)}  # dearest first
         progress.begin(rows)
         try:
             # outcomes from the futures; the running runs' figures from their live files

@@ -264,3 +264,57 @@ def test_an_unsteady_run_says_to_which_strain_to_shear(tmp_path, write_toml):
     assert listed.exit_code == 0, listed.output
     assert f"shear to strain {needed:.3g}" in listed.output
     assert f"({needed - 0.15:.2g} more)" in listed.output
+
+
+COSTS = """
+name = "costs"
+[base.geometry]
+n_particles = 200
+[base.loading]
+strain = 2.0
+[[series]]
+control = "viscosity"
+viscous_number = [0.005, 0.2]
+[[variants]]
+name = "lubricated"
+[[variants]]
+name = "coupled"
+hydrodynamics = { pore_pressure = true }
+[[variants]]
+name = "dry"
+cross_series = false
+loading = { inertial_number = 0.14 }
+"""
+
+
+def test_a_pool_starts_the_dearest_runs_first(tmp_path, write_toml, monkeypatch):
+    """expected_cost ranks the runs as their measured costs do (a lower shear rate, the pore
+    pressure and a fluid each cost more), and the pool submits them in that order."""
+    c = load_campaign(write_toml(COSTS))
+    entries = camp.entries(c, tmp_path)
+    cost = {(e.labels["variant"], round(e.config.rates().viscous_number, 3)):
+            camp.expected_cost(e) for e in entries}
+    assert cost[("lubricated", 0.005)] > cost[("lubricated", 0.2)] > cost[("dry", 0.0)] > 0
+    assert cost[("coupled", 0.2)] > cost[("lubricated", 0.2)]
+    submitted = []
+
+    class Recorder:  # the pool, recording what is submitted and running nothing
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def submit(self, fn, entry, *args, **kwargs):
+            submitted.append(entry.task)
+            raise RuntimeError("recorded")
+
+    monkeypatch.setattr(camp, "ProcessPoolExecutor", Recorder)
+    monkeypatch.setattr(camp, "warm_up", lambda: None)
+    with pytest.raises(RuntimeError, match="recorded"):
+        camp._run_pool(entries, c.name, 2, 300.0, None, 1, None, [], print)
+    by_cost = sorted(entries, key=camp.expected_cost, reverse=True)
+    assert submitted == [by_cost[0].task]  # the first submission is the dearest run
