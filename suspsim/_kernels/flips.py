@@ -549,6 +549,9 @@ def power_spheres(points, weights, tets, shifts, length, width, flat_tol):
     w_max = weights.max()
     centres = np.empty((t, 3))
     p = np.empty((4, 3))
+    d = np.empty((3, 3))  # scratch of Cramer's rule, allocated once
+    rhs = np.empty(3)
+    m = np.empty((3, 3))
     band = 0.0
     for f in range(t):
         for v in range(4):
@@ -560,15 +563,13 @@ def power_spheres(points, weights, tets, shifts, length, width, flat_tol):
         if abs(det) <= flat_tol * scale:
             return centres, band, True
         # 2 (p_k − p_0)·c' = |p_k − p_0|² − w_k + w_0 for c' = c − p_0, by Cramer's rule
-        d = np.empty((3, 3))
-        rhs = np.empty(3)
         for k in range(3):
             for c in range(3):
                 d[k, c] = p[k + 1, c] - p[0, c]
             rhs[k] = (d[k, 0] ** 2 + d[k, 1] ** 2 + d[k, 2] ** 2
                       - weights[tets[f, k + 1]] + weights[tets[f, 0]])
         for c in range(3):
-            m = d.copy()
+            m[:] = d
             for k in range(3):
                 m[k, c] = rhs[k]
             num = (m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1])
